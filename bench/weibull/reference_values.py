@@ -1,0 +1,113 @@
+"""Independent reference values for the grainbreak-stats tests (scipy/numpy).
+
+Run: bench/.venv/bin/python bench/weibull/reference_values.py
+Prints the numbers hard-coded in crates/stats/tests/*.rs, computed here without any
+grainbreak code: scipy.stats.weibull_min.fit(floc=0) for the MLE, numpy.polyfit on the
+Weibull plot for least squares, a profile likelihood maximised numerically by
+scipy.optimize for the likelihood-ratio intervals, scipy.optimize.curve_fit for regressions.
+"""
+import numpy as np
+from scipy import stats, optimize
+
+SMALL = np.array([12.3, 15.1, 17.8, 9.4, 21.0, 14.2, 18.9, 11.7, 16.5, 13.3, 19.6, 10.8])
+
+
+def lsq(x, ps):
+    k = (ps > 0) & (ps < 1)
+    b, a = np.polyfit(np.log(x[k]), np.log(-np.log(ps[k])), 1)
+    return b, np.exp(-a / b)
+
+
+def plotting(x):
+    x = np.sort(x)
+    n = len(x)
+    i = np.arange(1, n + 1)
+    return x, {
+        "paper": np.array([(x >= v).sum() / n for v in x]),
+        "paper-rank": (n - i + 1) / n,
+        "mean-rank": 1 - i / (n + 1),
+        "hazen": 1 - (i - 0.5) / n,
+        "bernard": 1 - (i - 0.3) / (n + 0.4),
+    }
+
+
+def ll(x, m, s):
+    return stats.weibull_min.logpdf(x, m, scale=s).sum()
+
+
+def lr_ci(x, level=0.95):
+    m, _, s = stats.weibull_min.fit(x, floc=0)
+    lmax = ll(x, m, s)
+    q = stats.chi2.ppf(level, 1)
+    prof_m = lambda mm: -optimize.minimize_scalar(lambda ls: -ll(x, mm, np.exp(ls)),
+                                                  bounds=(np.log(s) - 3, np.log(s) + 3),
+                                                  method="bounded",
+                                                  options={"xatol": 1e-12}).fun
+    prof_s = lambda ss: -optimize.minimize_scalar(lambda lm: -ll(x, np.exp(lm), ss),
+                                                  bounds=(np.log(m) - 4, np.log(m) + 4),
+                                                  method="bounded",
+                                                  options={"xatol": 1e-12}).fun
+    fm = lambda mm: 2 * (lmax - prof_m(mm)) - q
+    fs = lambda ss: 2 * (lmax - prof_s(ss)) - q
+    return (m, s,
+            [optimize.brentq(fm, m / 5, m, xtol=1e-12), optimize.brentq(fm, m, m * 5, xtol=1e-12)],
+            [optimize.brentq(fs, s / 3, s, xtol=1e-12), optimize.brentq(fs, s, s * 3, xtol=1e-12)])
+
+
+def exact_mle(x):
+    """Root of the MLE profile equation in 40-digit arithmetic (mpmath): scipy's
+    weibull_min.fit stops its optimiser at ~1e-7 relative, so it is not exact."""
+    from mpmath import mp, mpf, log, findroot
+    mp.dps = 40
+    v = [mpf(repr(float(a))) for a in x]
+    mean_ln = sum(log(a) for a in v) / len(v)
+    g = lambda m: sum(a ** m * log(a) for a in v) / sum(a ** m for a in v) - 1 / m - mean_ln
+    m = findroot(g, stats.weibull_min.fit(x, floc=0)[0])
+    s = (sum(a ** m for a in v) / len(v)) ** (1 / m)
+    return float(m), float(s)
+
+
+def weibull_refs(name, x):
+    m, s, mci, sci = lr_ci(x)
+    print(f"{name}: n={len(x)} MLE (scipy) m={m!r} sigma0={s!r}")
+    print(f"  MLE exact (mpmath) m, sigma0 = {exact_mle(x)!r}")
+    print(f"  LR 95% m_ci={mci!r} sigma0_ci={sci!r}")
+    xs, pss = plotting(x)
+    for k, ps in pss.items():
+        mm, ss = lsq(xs, ps)
+        print(f"  LSQ {k}: m={mm!r} sigma0={ss!r}")
+
+
+weibull_refs("small", SMALL)
+try:
+    glass = np.loadtxt("/work/shared/data/glass-fibre-strength/smith_naylor_1987_glass_fibre_strength.csv", skiprows=1)
+    weibull_refs("glass", glass)
+except OSError:
+    print("glass-fibre data not found; skipped")
+
+# Regression data set: F_D-like x, y with noise, fixed numbers.
+X = np.array([1.20, 1.28, 1.35, 1.41, 1.50, 1.57, 1.63, 1.72, 1.80, 1.88, 1.95, 2.00])
+Y = np.array([2.31, 2.40, 2.43, 2.55, 2.61, 2.74, 2.80, 2.95, 3.11, 3.20, 3.41, 3.46])
+
+
+def report(name, f, p, x=X, y=Y):
+    r = y - f(x, *p)
+    sse = (r ** 2).sum()
+    r2 = 1 - sse / ((y - y.mean()) ** 2).sum()
+    print(f"{name}: params={list(map(float, p))!r} r2={r2!r} mse={sse / len(y)!r}")
+
+
+lin = np.polyfit(X, Y, 1)
+report("linear", lambda x, a, b: a + b * x, [lin[1], lin[0]])
+ll_b, ll_a = np.polyfit(X, np.log(Y), 1)
+report("exp-loglin", lambda x, a, b: a * np.exp(b * x), [np.exp(ll_a), ll_b])
+fexp = lambda x, a, b: a * np.exp(b * x)
+p, _ = optimize.curve_fit(fexp, X, Y, p0=[np.exp(ll_a), ll_b], xtol=1e-14, ftol=1e-14, gtol=1e-14, maxfev=100000)
+report("exp", fexp, p)
+foff = lambda x, a, b, c: a * np.exp(b * x) + c
+p, _ = optimize.curve_fit(foff, X, Y, p0=[0.1, 1.5, 2.0], xtol=1e-15, ftol=1e-15, gtol=1e-15, maxfev=100000)
+report("exp-offset", foff, p)
+fpow = lambda x, a, b: a * x ** b
+pb, pa = np.polyfit(np.log(X), np.log(Y), 1)
+p, _ = optimize.curve_fit(fpow, X, Y, p0=[np.exp(pa), pb], xtol=1e-14, ftol=1e-14, gtol=1e-14, maxfev=100000)
+report("power", fpow, p)
