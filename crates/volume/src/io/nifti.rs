@@ -1,0 +1,157 @@
+//! NIfTI-1 single-file volumes (`.nii`, `.nii.gz`). The 348-byte header is read directly: only
+//! dim, datatype, pixdim, vox_offset, the scaling fields and xyzt_units matter for CT.
+//!
+//! Spacing unit from xyzt_units (metre, mm, um); unknown units are taken as mm, the NIfTI
+//! world convention.
+
+use crate::error::{Result, VolumeError};
+use crate::volume::{each, AnyVolume, Volume};
+use crate::voxel::{DType, Voxel};
+use std::io::{Read, Write};
+use std::path::Path;
+
+fn rd_i16(b: &[u8], o: usize, be: bool) -> i16 {
+    let a = [b[o], b[o + 1]];
+    if be { i16::from_be_bytes(a) } else { i16::from_le_bytes(a) }
+}
+fn rd_i32(b: &[u8], o: usize, be: bool) -> i32 {
+    let a = [b[o], b[o + 1], b[o + 2], b[o + 3]];
+    if be { i32::from_be_bytes(a) } else { i32::from_le_bytes(a) }
+}
+fn rd_f32(b: &[u8], o: usize, be: bool) -> f32 {
+    f32::from_bits(rd_i32(b, o, be) as u32)
+}
+
+pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f64; 3]>)> {
+    let f = std::fs::File::open(path).map_err(|e| VolumeError::io(path, e))?;
+    let mut r: Box<dyn Read> = if gz {
+        Box::new(flate2::read::MultiGzDecoder::new(std::io::BufReader::new(f)))
+    } else {
+        Box::new(std::io::BufReader::new(f))
+    };
+    let trunc = |e: std::io::Error| {
+        if e.kind() == std::io::ErrorKind::UnexpectedEof {
+            VolumeError::format(path, "NIfTI file is truncated")
+        } else {
+            VolumeError::format(path, format!("NIfTI file unreadable: {e}"))
+        }
+    };
+    let mut h = [0u8; 348];
+    r.read_exact(&mut h).map_err(trunc)?;
+    let be = match (i32::from_le_bytes([h[0], h[1], h[2], h[3]]), i32::from_be_bytes([h[0], h[1], h[2], h[3]])) {
+        (348, _) => false,
+        (_, 348) => true,
+        _ => return Err(VolumeError::format(path, "not a NIfTI-1 file (sizeof_hdr is not 348)")),
+    };
+    if &h[344..347] != b"n+1" {
+        return Err(VolumeError::unsupported(path, "NIfTI header/image pairs (.hdr/.img); only single-file .nii"));
+    }
+    let ndim = rd_i16(&h, 40, be);
+    if !(2..=4).contains(&ndim) {
+        return Err(VolumeError::unsupported(path, format!("NIfTI with {ndim} dimensions")));
+    }
+    let dims: Vec<i64> = (1..=ndim as usize).map(|i| rd_i16(&h, 40 + 2 * i, be) as i64).collect();
+    if dims.iter().any(|&d| d < 1) || (ndim == 4 && dims[3] != 1) {
+        return Err(VolumeError::unsupported(path, format!("NIfTI dims {dims:?}: only one 3D volume")));
+    }
+    let (nx, ny, nz) = (dims[0] as usize, dims[1] as usize, if ndim >= 3 { dims[2] as usize } else { 1 });
+    let datatype = rd_i16(&h, 70, be);
+    let dtype = match datatype {
+        2 => DType::U8,
+        512 => DType::U16,
+        768 => DType::U32,
+        16 => DType::F32,
+        t => return Err(VolumeError::unsupported(path, format!("NIfTI datatype code {t} (supported: 2 uint8, 512 uint16, 768 uint32, 16 float32)"))),
+    };
+    let pix = [rd_f32(&h, 80, be), rd_f32(&h, 84, be), rd_f32(&h, 88, be)];
+    let unit = match h[123] & 7 {
+        1 => 1.0,
+        2 => 1e-3,
+        3 => 1e-6,
+        _ => 1e-3,
+    };
+    let spacing = if pix.iter().all(|p| p.is_finite() && *p > 0.0) {
+        Some([pix[2] as f64 * unit, pix[1] as f64 * unit, pix[0] as f64 * unit])
+    } else {
+        None
+    };
+    let vox_offset = rd_f32(&h, 108, be);
+    if !(vox_offset >= 348.0) || vox_offset.fract() != 0.0 {
+        return Err(VolumeError::format(path, format!("bad vox_offset {vox_offset}")));
+    }
+    let mut skip = vec![0u8; vox_offset as usize - 348];
+    r.read_exact(&mut skip).map_err(trunc)?;
+    let slope = rd_f32(&h, 112, be);
+    let inter = rd_f32(&h, 116, be);
+    let scaled = slope.is_finite() && slope != 0.0 && (slope != 1.0 || inter != 0.0);
+    let shape = [nz, ny, nx];
+    let sp = spacing.unwrap_or([1.0; 3]);
+    fn load<T: Voxel>(r: &mut dyn Read, shape: [usize; 3], sp: [f64; 3], be: bool) -> std::io::Result<Volume<T>> {
+        let n: usize = shape.iter().product();
+        let mut data = vec![T::default(); n];
+        r.read_exact(bytemuck::cast_slice_mut(&mut data))?;
+        if be == cfg!(target_endian = "little") {
+            data.iter_mut().for_each(|v| *v = v.swap_bytes());
+        }
+        Ok(Volume::new(shape, sp, data).expect("shape checked"))
+    }
+    crate::volume::check_geometry(shape, sp)?;
+    let v = match dtype {
+        DType::U8 => AnyVolume::U8(load(&mut r, shape, sp, be).map_err(trunc)?),
+        DType::U16 => AnyVolume::U16(load(&mut r, shape, sp, be).map_err(trunc)?),
+        DType::U32 => AnyVolume::U32(load(&mut r, shape, sp, be).map_err(trunc)?),
+        DType::F32 => AnyVolume::F32(load(&mut r, shape, sp, be).map_err(trunc)?),
+    };
+    // Stored values are scaled by scl_slope/scl_inter; apply them so grey values mean what the
+    // writer meant (the result is float, as nibabel does).
+    let v = if scaled {
+        let f = v.to_f32();
+        AnyVolume::F32(f.map(|x| x * slope + inter))
+    } else {
+        v
+    };
+    Ok((v, spacing))
+}
+
+pub(crate) fn write_nifti(w: &mut dyn Write, v: &AnyVolume, gz: bool) -> std::io::Result<()> {
+    let [nz, ny, nx] = v.shape();
+    let sp = v.spacing_m();
+    let mut h = [0u8; 352];
+    h[0..4].copy_from_slice(&348i32.to_le_bytes());
+    let dims: [i16; 8] = [3, nx as i16, ny as i16, nz as i16, 1, 1, 1, 1];
+    if [nx, ny, nz].iter().any(|&n| n > i16::MAX as usize) {
+        return Err(std::io::Error::new(std::io::ErrorKind::InvalidInput, "NIfTI-1 dimensions are limited to 32767"));
+    }
+    for (i, d) in dims.iter().enumerate() {
+        h[40 + 2 * i..42 + 2 * i].copy_from_slice(&d.to_le_bytes());
+    }
+    let (code, bits): (i16, i16) = match v.dtype() {
+        DType::U8 => (2, 8),
+        DType::U16 => (512, 16),
+        DType::U32 => (768, 32),
+        DType::F32 => (16, 32),
+    };
+    h[70..72].copy_from_slice(&code.to_le_bytes());
+    h[72..74].copy_from_slice(&bits.to_le_bytes());
+    // pixdim in micrometres (xyzt_units = 3).
+    let pixdim = [1.0f32, (sp[2] * 1e6) as f32, (sp[1] * 1e6) as f32, (sp[0] * 1e6) as f32, 1.0, 0.0, 0.0, 0.0];
+    for (i, p) in pixdim.iter().enumerate() {
+        h[76 + 4 * i..80 + 4 * i].copy_from_slice(&p.to_le_bytes());
+    }
+    h[108..112].copy_from_slice(&352f32.to_le_bytes());
+    h[112..116].copy_from_slice(&1f32.to_le_bytes());
+    h[123] = 3;
+    h[344..348].copy_from_slice(b"n+1\0");
+    let write_all = |w: &mut dyn Write| -> std::io::Result<()> {
+        w.write_all(&h)?;
+        each!(v, x => super::raw::write_raw_data(w, x, super::Endian::Little))
+    };
+    if gz {
+        let mut g = flate2::write::GzEncoder::new(w, flate2::Compression::fast());
+        write_all(&mut g)?;
+        g.finish()?;
+        Ok(())
+    } else {
+        write_all(w)
+    }
+}

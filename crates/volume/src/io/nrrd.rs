@@ -1,0 +1,198 @@
+//! NRRD (Teem) volumes: a text header, then raw or gzip-compressed data, attached or detached.
+//! No maintained crate reads NRRD, and the subset CT data uses is short to write.
+//!
+//! Spacing comes from `spacings` or the diagonal of `space directions`; lengths are taken in
+//! `space units` when given, otherwise in millimetres (the convention of 3D Slicer and ITK).
+
+use super::Endian;
+use crate::error::{Result, VolumeError};
+use crate::volume::{each, AnyVolume, Volume};
+use crate::voxel::{DType, Voxel};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::Path;
+
+fn parse_vec(path: &Path, s: &str) -> Result<Vec<f64>> {
+    s.trim_matches(|c| c == '(' || c == ')')
+        .split(',')
+        .map(|t| {
+            t.trim()
+                .parse::<f64>()
+                .map_err(|_| VolumeError::format(path, format!("bad number `{t}` in `{s}`")))
+        })
+        .collect()
+}
+
+fn unit_m(u: &str) -> Option<f64> {
+    match u.trim().trim_matches('"') {
+        "m" => Some(1.0),
+        "mm" => Some(1e-3),
+        "um" | "µm" | "micron" => Some(1e-6),
+        "nm" => Some(1e-9),
+        _ => None,
+    }
+}
+
+pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
+    let f = std::fs::File::open(path).map_err(|e| VolumeError::io(path, e))?;
+    let mut r = BufReader::new(f);
+    let mut line = String::new();
+    r.read_line(&mut line).map_err(|e| VolumeError::io(path, e))?;
+    if !line.starts_with("NRRD000") {
+        return Err(VolumeError::format(path, "not a NRRD file (missing NRRD000x magic)"));
+    }
+    let mut fields = std::collections::HashMap::new();
+    loop {
+        line.clear();
+        let n = r.read_line(&mut line).map_err(|e| VolumeError::io(path, e))?;
+        if n == 0 {
+            break; // detached header files may end here
+        }
+        let l = line.trim_end_matches(['\n', '\r']);
+        if l.is_empty() {
+            break;
+        }
+        if l.starts_with('#') {
+            continue;
+        }
+        if let Some((k, v)) = l.split_once(": ") {
+            fields.insert(k.trim().to_ascii_lowercase(), v.trim().to_string());
+        } else if let Some((k, v)) = l.split_once(":=") {
+            fields.insert(k.trim().to_ascii_lowercase(), v.trim().to_string());
+        } else {
+            return Err(VolumeError::format(path, format!("malformed NRRD header line `{l}`")));
+        }
+    }
+    let get = |k: &str| {
+        fields
+            .get(k)
+            .map(String::as_str)
+            .ok_or_else(|| VolumeError::format(path, format!("NRRD header has no `{k}` field")))
+    };
+    let dtype = match get("type")? {
+        "uchar" | "unsigned char" | "uint8" | "uint8_t" => DType::U8,
+        "ushort" | "unsigned short" | "unsigned short int" | "uint16" | "uint16_t" => DType::U16,
+        "uint" | "unsigned int" | "uint32" | "uint32_t" => DType::U32,
+        "float" => DType::F32,
+        t => return Err(VolumeError::unsupported(path, format!("NRRD type `{t}` (supported: uint8, uint16, uint32, float)"))),
+    };
+    let dim: usize = get("dimension")?.parse().map_err(|_| VolumeError::format(path, "bad `dimension`"))?;
+    let sizes: Vec<usize> = get("sizes")?
+        .split_whitespace()
+        .map(|s| s.parse().map_err(|_| VolumeError::format(path, format!("bad size `{s}`"))))
+        .collect::<Result<_>>()?;
+    if sizes.len() != dim || !(2..=3).contains(&dim) {
+        return Err(VolumeError::unsupported(path, format!("NRRD with dimension {dim} and sizes {sizes:?}: only 2D and 3D scalar volumes")));
+    }
+    // NRRD lists the fastest axis first.
+    let shape = if dim == 3 { [sizes[2], sizes[1], sizes[0]] } else { [1, sizes[1], sizes[0]] };
+    let endian = match fields.get("endian").map(String::as_str) {
+        Some("big") => Endian::Big,
+        Some("little") | None => Endian::Little,
+        Some(e) => return Err(VolumeError::format(path, format!("bad endian `{e}`"))),
+    };
+    let unit = fields
+        .get("space units")
+        .and_then(|u| u.split_whitespace().next().and_then(unit_m))
+        .unwrap_or(1e-3);
+    let mut sp_xyz: Option<Vec<f64>> = None;
+    if let Some(s) = fields.get("spacings") {
+        sp_xyz = Some(s.split_whitespace().map(|t| t.parse::<f64>().unwrap_or(f64::NAN)).collect());
+    } else if let Some(s) = fields.get("space directions") {
+        let mut v = Vec::new();
+        for (i, d) in s.split_whitespace().enumerate() {
+            if d == "none" {
+                continue;
+            }
+            let c = parse_vec(path, d)?;
+            // Length of the direction vector = spacing along that axis (handles rotated frames).
+            let len = c.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let _ = i;
+            v.push(len);
+        }
+        sp_xyz = Some(v);
+    }
+    let spacing = match sp_xyz {
+        Some(v) if v.len() >= dim && v.iter().take(dim).all(|s| s.is_finite() && *s > 0.0) => {
+            if dim == 3 {
+                Some([v[2] * unit, v[1] * unit, v[0] * unit])
+            } else {
+                Some([v[0] * unit, v[1] * unit, v[0] * unit])
+            }
+        }
+        _ => None,
+    };
+    let encoding = get("encoding")?.to_string();
+    let mut payload: Box<dyn Read> = if let Some(df) = fields.get("data file").or(fields.get("datafile")) {
+        let p = path.parent().unwrap_or(Path::new(".")).join(df);
+        Box::new(BufReader::new(std::fs::File::open(&p).map_err(|e| VolumeError::io(&p, e))?))
+    } else {
+        Box::new(r)
+    };
+    if let Some(skip) = fields.get("byte skip") {
+        let n: u64 = skip.parse().map_err(|_| VolumeError::unsupported(path, format!("byte skip `{skip}`")))?;
+        std::io::copy(&mut (&mut payload).take(n), &mut std::io::sink()).map_err(|e| VolumeError::io(path, e))?;
+    }
+    let mut payload: Box<dyn Read> = match encoding.as_str() {
+        "raw" => payload,
+        "gzip" | "gz" => Box::new(flate2::read::MultiGzDecoder::new(payload)),
+        e => return Err(VolumeError::unsupported(path, format!("NRRD encoding `{e}` (supported: raw, gzip)"))),
+    };
+    let sp = spacing.unwrap_or([1.0; 3]);
+    fn load<T: Voxel>(path: &Path, r: &mut dyn Read, shape: [usize; 3], sp: [f64; 3], endian: Endian) -> Result<Volume<T>> {
+        let n = crate::volume::check_geometry(shape, sp)?;
+        let mut data = vec![T::default(); n];
+        r.read_exact(bytemuck::cast_slice_mut(&mut data)).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::UnexpectedEof {
+                VolumeError::format(path, format!("NRRD data is truncated: expected {n} voxels"))
+            } else {
+                VolumeError::format(path, format!("NRRD data unreadable: {e}"))
+            }
+        })?;
+        if (endian == Endian::Big) == cfg!(target_endian = "little") {
+            data.iter_mut().for_each(|v| *v = v.swap_bytes());
+        }
+        Volume::new(shape, sp, data)
+    }
+    let v = match dtype {
+        DType::U8 => AnyVolume::U8(load(path, &mut payload, shape, sp, endian)?),
+        DType::U16 => AnyVolume::U16(load(path, &mut payload, shape, sp, endian)?),
+        DType::U32 => AnyVolume::U32(load(path, &mut payload, shape, sp, endian)?),
+        DType::F32 => AnyVolume::F32(load(path, &mut payload, shape, sp, endian)?),
+    };
+    Ok((v, spacing))
+}
+
+/// Write an attached NRRD with gzip or raw encoding, spacing in millimetres.
+pub(crate) fn write_nrrd(w: &mut dyn Write, v: &AnyVolume, gzip: bool) -> std::io::Result<()> {
+    let [nz, ny, nx] = v.shape();
+    let sp = v.spacing_m();
+    let o = v.origin_m();
+    let ty = match v.dtype() {
+        DType::U8 => "uint8",
+        DType::U16 => "uint16",
+        DType::U32 => "uint32",
+        DType::F32 => "float",
+    };
+    write!(
+        w,
+        "NRRD0004\n# written by grainbreak {}\ntype: {ty}\ndimension: 3\nspace: left-posterior-superior\nsizes: {nx} {ny} {nz}\n\
+         space directions: ({},0,0) (0,{},0) (0,0,{})\nspace units: \"mm\" \"mm\" \"mm\"\nspace origin: ({},{},{})\n\
+         kinds: domain domain domain\nendian: little\nencoding: {}\n\n",
+        env!("CARGO_PKG_VERSION"),
+        sp[2] * 1e3,
+        sp[1] * 1e3,
+        sp[0] * 1e3,
+        o[2] * 1e3,
+        o[1] * 1e3,
+        o[0] * 1e3,
+        if gzip { "gzip" } else { "raw" }
+    )?;
+    if gzip {
+        let mut gz = flate2::write::GzEncoder::new(w, flate2::Compression::fast());
+        each!(v, x => super::raw::write_raw_data(&mut gz, x, Endian::Little))?;
+        gz.finish()?;
+        Ok(())
+    } else {
+        each!(v, x => super::raw::write_raw_data(w, x, Endian::Little))
+    }
+}

@@ -1,0 +1,108 @@
+//! Parsing of lengths with units and of shapes, as typed on the command line.
+
+use crate::error::{Result, VolumeError};
+
+/// Parse a length into metres. Accepts a bare number (metres) or a number with a unit suffix:
+/// `m`, `mm`, `um` (also `µm`, `micron`), `nm`. Examples: `20um`, `0.02mm`, `2e-5`.
+pub fn parse_length_m(s: &str) -> Result<f64> {
+    let t = s.trim();
+    let split = t
+        .find(|c: char| c.is_alphabetic() || c == 'µ')
+        .unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let v: f64 = num
+        .trim()
+        .parse()
+        .map_err(|_| VolumeError::Argument(format!("`{s}` is not a length (try 20um, 0.02mm or 2e-5)")))?;
+    let f = match unit.trim() {
+        "" | "m" => 1.0,
+        "mm" => 1e-3,
+        "um" | "µm" | "micron" | "microns" => 1e-6,
+        "nm" => 1e-9,
+        u => {
+            return Err(VolumeError::Argument(format!(
+                "unknown length unit `{u}` in `{s}` (use m, mm, um or nm)"
+            )))
+        }
+    };
+    let m = v * f;
+    if !m.is_finite() || m <= 0.0 {
+        return Err(VolumeError::Argument(format!("length `{s}` must be positive and finite")));
+    }
+    if m > 1.0 {
+        return Err(VolumeError::Argument(format!(
+            "length `{s}` is over 1 m: voxel sizes are given in metres or with a unit such as 20um"
+        )));
+    }
+    Ok(m)
+}
+
+/// Parse a voxel size: one length for isotropic voxels, or `Z,Y,X` lengths.
+pub fn parse_voxel_size(s: &str) -> Result<[f64; 3]> {
+    let parts: Vec<&str> = s.split(',').collect();
+    match parts.len() {
+        1 => {
+            let v = parse_length_m(parts[0])?;
+            Ok([v, v, v])
+        }
+        3 => Ok([
+            parse_length_m(parts[0])?,
+            parse_length_m(parts[1])?,
+            parse_length_m(parts[2])?,
+        ]),
+        _ => Err(VolumeError::Argument(format!(
+            "voxel size `{s}`: give one length or three as Z,Y,X"
+        ))),
+    }
+}
+
+/// Parse a shape `ZxYxX` (e.g. `96x256x256`).
+pub fn parse_shape(s: &str) -> Result<[usize; 3]> {
+    let parts: Vec<&str> = s.split(['x', 'X']).collect();
+    if parts.len() != 3 {
+        return Err(VolumeError::Argument(format!("shape `{s}` must be ZxYxX, e.g. 96x256x256")));
+    }
+    let mut out = [0usize; 3];
+    for (o, p) in out.iter_mut().zip(&parts) {
+        *o = p
+            .trim()
+            .parse()
+            .map_err(|_| VolumeError::Argument(format!("shape `{s}`: `{p}` is not a whole number")))?;
+        if *o == 0 {
+            return Err(VolumeError::Argument(format!("shape `{s}` has a zero dimension")));
+        }
+    }
+    Ok(out)
+}
+
+/// Format metres as micrometres for people.
+pub fn fmt_um(m: f64) -> String {
+    format!("{:.4} um", m * 1e6)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lengths() {
+        assert!((parse_length_m("20um").unwrap() - 20e-6).abs() < 1e-18);
+        assert!((parse_length_m("0.02mm").unwrap() - 20e-6).abs() < 1e-18);
+        assert!((parse_length_m("2e-5").unwrap() - 2e-5).abs() < 1e-18);
+        assert!((parse_length_m("1.5 mm").unwrap() - 1.5e-3).abs() < 1e-18);
+        assert!(parse_length_m("20").is_err(), "20 m is absurd for a voxel");
+        assert!(parse_length_m("-1um").is_err());
+        assert!(parse_length_m("nanum").is_err());
+        assert!(parse_length_m("3furlong").is_err());
+    }
+
+    #[test]
+    fn shapes() {
+        assert_eq!(parse_shape("96x256x128").unwrap(), [96, 256, 128]);
+        assert!(parse_shape("96x256").is_err());
+        assert!(parse_shape("0x2x2").is_err());
+        assert!(parse_shape("ax2x2").is_err());
+        let v = parse_voxel_size("10um,20um,20um").unwrap();
+        assert!((v[0] - 1e-5).abs() < 1e-18 && (v[2] - 2e-5).abs() < 1e-18);
+    }
+}
