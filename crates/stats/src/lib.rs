@@ -9,6 +9,7 @@
 
 pub mod error;
 pub mod histogram;
+pub mod lab;
 pub mod regression;
 pub mod strength;
 pub mod survival;
@@ -18,6 +19,10 @@ pub mod weibull;
 
 pub use error::{Result, StatsError};
 pub use histogram::{histogram, linear_edges, log_edges, Histogram};
+pub use lab::{
+    import_lab_curves, read_curve_file, read_peak_table, splitting_peak, LabImport, PeakRule,
+    SplittingPeak,
+};
 pub use regression::{fit_all, fit_model, Model, RegressionFit};
 pub use strength::{jaeger_strength_pa, jaeger_strengths_pa};
 pub use survival::{linearised_points, survival_probabilities, SurvivalEstimator};
