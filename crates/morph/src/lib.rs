@@ -1,0 +1,25 @@
+//! Meshes, shape measures and box-counting fractal dimension of grains and fragments.
+//!
+//! Conventions: volumes are C-order slices with a `shape` in (z, y, x) order and x fastest,
+//! `spacing_m` in the same (z, y, x) order. Mesh vertices are (x, y, z) in metres, voxel
+//! (z, y, x) having its centre at (x·sx, y·sy, z·sz). Lengths are in metres unless a name
+//! says otherwise (`_vox` = voxel units).
+
+pub mod error;
+pub mod label_mesh;
+pub mod marching_cubes;
+pub mod mass;
+pub mod meshio;
+pub mod smooth;
+pub mod trimesh;
+
+#[cfg(test)]
+pub(crate) mod testutil;
+
+pub use error::{MeshError, MorphError};
+pub use label_mesh::{label_boxes, label_to_mesh, LabelBox};
+pub use marching_cubes::marching_cubes;
+pub use mass::{mass_properties, principal_axes, MassProperties, PrincipalAxes};
+pub use meshio::{read_mesh, write_mesh, MeshFormat};
+pub use smooth::{gaussian_filter, taubin_smooth};
+pub use trimesh::{Topology, TriMesh};

@@ -1,0 +1,99 @@
+//! Gaussian pre-smoothing of binary masks and Taubin smoothing of meshes.
+
+use crate::TriMesh;
+
+/// Separable Gaussian filter of a (z, y, x) f32 field, standard deviation `sigma_vox` voxels
+/// in every axis, kernel truncated at 4 sigma (scipy.ndimage.gaussian_filter's default),
+/// values outside the array taken as 0 (`mode='constant'`). Callers that crop a grain pad it
+/// by more than the kernel radius, where this equals scipy's default `reflect` mode. spam
+/// (and hence the Sand Atlas) smooths binary grains with sigma 0.75 before marching cubes,
+/// which removes the +9 % staircase area bias of the binary surface.
+pub fn gaussian_filter(field: &mut [f32], shape: [usize; 3], sigma_vox: f64) {
+    if !(sigma_vox > 0.0) {
+        return;
+    }
+    let radius = (4.0 * sigma_vox + 0.5) as usize;
+    let mut k: Vec<f64> = (0..=2 * radius)
+        .map(|i| {
+            let x = i as f64 - radius as f64;
+            (-0.5 * x * x / (sigma_vox * sigma_vox)).exp()
+        })
+        .collect();
+    let s: f64 = k.iter().sum();
+    k.iter_mut().for_each(|w| *w /= s);
+    let [nz, ny, nx] = shape;
+    let strides = [nx * ny, nx, 1];
+    let mut line = Vec::new();
+    for axis in 0..3 {
+        let n = shape[axis];
+        let stride = strides[axis];
+        // Every line along `axis`: iterate over the other two indices.
+        let (others, counts): ([usize; 2], [usize; 2]) = match axis {
+            0 => ([strides[1], 1], [ny, nx]),
+            1 => ([strides[0], 1], [nz, nx]),
+            _ => ([strides[0], strides[1]], [nz, ny]),
+        };
+        for a in 0..counts[0] {
+            for b in 0..counts[1] {
+                let base = a * others[0] + b * others[1];
+                line.clear();
+                line.extend((0..n).map(|i| field[base + i * stride] as f64));
+                for i in 0..n {
+                    let lo = i.saturating_sub(radius);
+                    let hi = (i + radius).min(n - 1);
+                    let mut acc = 0.0;
+                    for j in lo..=hi {
+                        acc += k[j + radius - i] * line[j];
+                    }
+                    field[base + i * stride] = acc as f32;
+                }
+            }
+        }
+    }
+}
+
+/// Taubin's lambda|mu smoothing (Taubin 1995, "A signal processing approach to fair surface
+/// design"): alternating shrink (lambda > 0) and inflate (mu < -lambda) steps of the uniform
+/// umbrella Laplacian, which removes staircase noise with little volume loss, unlike plain
+/// Laplacian smoothing. Common values: lambda 0.5, mu -0.53. Connectivity is unchanged.
+pub fn taubin_smooth(mesh: &mut TriMesh, iterations: usize, lambda: f64, mu: f64) {
+    if iterations == 0 || mesh.vertices.is_empty() {
+        return;
+    }
+    let n = mesh.vertices.len();
+    let mut nbr: Vec<Vec<u32>> = vec![Vec::new(); n];
+    for t in &mesh.triangles {
+        for k in 0..3 {
+            let (a, b) = (t[k], t[(k + 1) % 3]);
+            nbr[a as usize].push(b);
+            nbr[b as usize].push(a);
+        }
+    }
+    for l in &mut nbr {
+        l.sort_unstable();
+        l.dedup();
+    }
+    let mut next = mesh.vertices.clone();
+    for _ in 0..iterations {
+        for factor in [lambda, mu] {
+            for (i, l) in nbr.iter().enumerate() {
+                if l.is_empty() {
+                    continue;
+                }
+                let p = mesh.vertices[i];
+                let mut c = [0.0; 3];
+                for &j in l {
+                    let q = mesh.vertices[j as usize];
+                    for k in 0..3 {
+                        c[k] += q[k];
+                    }
+                }
+                let m = l.len() as f64;
+                for k in 0..3 {
+                    next[i][k] = p[k] + factor * (c[k] / m - p[k]);
+                }
+            }
+            std::mem::swap(&mut mesh.vertices, &mut next);
+        }
+    }
+}
