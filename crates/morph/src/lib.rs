@@ -5,6 +5,7 @@
 //! (z, y, x) having its centre at (x·sx, y·sy, z·sz). Lengths are in metres unless a name
 //! says otherwise (`_vox` = voxel units).
 
+pub mod boxcount;
 pub mod error;
 pub mod label_mesh;
 pub mod marching_cubes;
@@ -12,14 +13,19 @@ pub mod mass;
 pub mod meshio;
 pub mod smooth;
 pub mod trimesh;
+pub mod voxelize;
 
 #[cfg(test)]
 pub(crate) mod testutil;
 
+pub use boxcount::{
+    box_count, Anchor, BoxCountOptions, BoxCountResult, CountMode, MaxSize, SizeLadder,
+};
 pub use error::{MeshError, MorphError};
 pub use label_mesh::{label_boxes, label_to_mesh, LabelBox};
 pub use marching_cubes::marching_cubes;
 pub use mass::{mass_properties, principal_axes, MassProperties, PrincipalAxes};
-pub use meshio::{read_mesh, write_mesh, MeshFormat};
+pub use meshio::{read_closed_mesh, read_mesh, write_mesh, MeshFormat};
 pub use smooth::{gaussian_filter, taubin_smooth};
 pub use trimesh::{Topology, TriMesh};
+pub use voxelize::{box_count_mesh, mesh_to_voxels, VoxelGrid};

@@ -1,0 +1,560 @@
+//! 3D box-counting fractal dimension of a binary object.
+//!
+//! F_D is the least-squares slope of ln N(r) against ln(1/r), N(r) the number of grid boxes
+//! of side r voxels that the object occupies. The paper counts "cubes containing the object"
+//! for r from 1 voxel to half the object (a mass count on r = 1, 2, 4, ...); PoreSpy counts
+//! boxes holding both phases (boundary), BoneJ counts the hollowed outline and minimises over
+//! grid shifts. All of these are options here, and every result carries N(r), the local
+//! slopes and R² so that a dimension is never reported without its evidence.
+//!
+//! Counting is separable: the occupancy is OR-reduced in blocks of r along x, then y, then z,
+//! costing about one pass over the object per size and grid offset.
+
+use crate::error::{check_grid, MorphError};
+
+/// What a box must contain to be counted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CountMode {
+    /// At least one object voxel (the paper's reading; Moisy's boxcount.m).
+    Mass,
+    /// At least one object and one background voxel (PoreSpy's boxcount).
+    Boundary,
+    /// At least one outline voxel: object voxels with a 6-neighbour in the background
+    /// (BoneJ counts the hollowed object).
+    Outline,
+}
+
+/// Box sizes in voxels.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SizeLadder {
+    /// 1, 2, 4, 8, ...
+    Pow2,
+    /// round(F^k) for k = 0, 1, ..., duplicates removed (F > 1).
+    Geometric(f64),
+    /// Exactly these sizes (sorted, deduplicated).
+    List(Vec<usize>),
+}
+
+/// Largest box size of a ladder.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MaxSize {
+    /// Half the object's largest bounding-box extent (the paper: "1/2 of the entire volume").
+    Half,
+    /// At most this many voxels.
+    Voxels(usize),
+}
+
+/// Where the box grid starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Anchor {
+    /// At the object's bounding-box corner, so the result does not depend on where the
+    /// object sits in the volume (default).
+    BoundingBox,
+    /// At voxel (0, 0, 0) of the array (PoreSpy, Moisy).
+    Array,
+}
+
+/// Options of [`box_count`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct BoxCountOptions {
+    pub mode: CountMode,
+    pub sizes: SizeLadder,
+    pub max_size: MaxSize,
+    pub anchor: Anchor,
+    /// Grid offsets tried per axis and size (1 = the anchored grid only). With k > 1 the
+    /// offsets floor(i r / k), i < k, are tried on every axis and the smallest N(r) kept
+    /// (BoneJ's shift minimisation): aligned counts are the least biased.
+    pub offsets: usize,
+    /// Fit only sizes in [A, B] voxels (inclusive); None = all sizes.
+    pub fit_range: Option<(usize, usize)>,
+}
+
+impl Default for BoxCountOptions {
+    /// The paper's procedure: mass count, sizes 1, 2, 4, ... up to half the object's extent,
+    /// grid at the bounding box, no offsets, all sizes fitted.
+    fn default() -> Self {
+        BoxCountOptions {
+            mode: CountMode::Mass,
+            sizes: SizeLadder::Pow2,
+            max_size: MaxSize::Half,
+            anchor: Anchor::BoundingBox,
+            offsets: 1,
+            fit_range: None,
+        }
+    }
+}
+
+/// Result of [`box_count`].
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct BoxCountResult {
+    pub sizes_vox: Vec<usize>,
+    pub counts: Vec<u64>,
+    /// -Δ ln N / Δ ln r between consecutive sizes (length n - 1).
+    pub local_slopes: Vec<f64>,
+    /// Fitted box-counting dimension (NaN when fewer than two sizes were fitted).
+    pub fd: f64,
+    /// Coefficient of determination of the log-log fit.
+    pub r2: f64,
+    /// Number of sizes in the fit.
+    pub n_fit: usize,
+}
+
+/// Box-counting dimension of the non-zero voxels of `mask` ((z, y, x), C order), in voxel
+/// units (isotropic voxels assumed: with anisotropic ones re-voxelise first, e.g. through
+/// [`crate::mesh_to_voxels`]). Voxels outside the array count as background. Errors on an
+/// empty object, a size ladder with no admissible size, or bad parameters.
+pub fn box_count(
+    mask: &[u8],
+    shape: [usize; 3],
+    opts: &BoxCountOptions,
+) -> Result<BoxCountResult, MorphError> {
+    check_grid(mask.len(), shape, [1.0; 3])?;
+    if opts.offsets == 0 || opts.offsets > 4096 {
+        return Err(MorphError::BadParameter {
+            name: "offsets",
+            msg: format!("{} (expected 1 to 4096)", opts.offsets),
+        });
+    }
+    let [_, ny, nx] = shape;
+    // Bounding box of the object.
+    let mut lo = [usize::MAX; 3];
+    let mut hi = [0usize; 3];
+    let mut any = false;
+    for (i, &v) in mask.iter().enumerate() {
+        if v != 0 {
+            let p = [i / (ny * nx), (i / nx) % ny, i % nx];
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+            any = true;
+        }
+    }
+    if !any {
+        return Err(MorphError::EmptyObject);
+    }
+    let origin = match opts.anchor {
+        Anchor::BoundingBox => lo,
+        Anchor::Array => [0; 3],
+    };
+    let ext: [usize; 3] = std::array::from_fn(|k| hi[k] + 1 - origin[k]);
+    let max_ext = (0..3).map(|k| hi[k] + 1 - lo[k]).max().unwrap();
+    let max_size = match opts.max_size {
+        MaxSize::Half => (max_ext / 2).max(1),
+        MaxSize::Voxels(n) if n >= 1 => n,
+        MaxSize::Voxels(n) => {
+            return Err(MorphError::BadParameter {
+                name: "max_size",
+                msg: format!("{n}"),
+            })
+        }
+    };
+    let sizes = ladder(&opts.sizes, max_size)?;
+    // Per-voxel state over the region [origin, hi]: bit 0 object, bit 1 background.
+    let region: Vec<u8> = build_region(mask, shape, origin, ext, opts.mode);
+    let mut counts = Vec::with_capacity(sizes.len());
+    for &s in &sizes {
+        let offs: Vec<usize> = {
+            let mut o: Vec<usize> = (0..opts.offsets).map(|i| i * s / opts.offsets).collect();
+            o.dedup();
+            o
+        };
+        counts.push(min_count(&region, ext, s, &offs, opts.mode));
+    }
+    let local_slopes = (1..sizes.len())
+        .map(|i| {
+            -((counts[i] as f64).ln() - (counts[i - 1] as f64).ln())
+                / ((sizes[i] as f64).ln() - (sizes[i - 1] as f64).ln())
+        })
+        .collect();
+    let (a, b) = opts.fit_range.unwrap_or((1, usize::MAX));
+    if a > b {
+        return Err(MorphError::BadParameter {
+            name: "fit_range",
+            msg: format!("{a}:{b} is empty"),
+        });
+    }
+    let pts: Vec<(f64, f64)> = sizes
+        .iter()
+        .zip(&counts)
+        .filter(|(s, c)| **s >= a && **s <= b && **c > 0)
+        .map(|(s, c)| (-(*s as f64).ln(), (*c as f64).ln()))
+        .collect();
+    let (fd, r2) = fit_line(&pts);
+    Ok(BoxCountResult {
+        sizes_vox: sizes,
+        counts,
+        local_slopes,
+        fd,
+        r2,
+        n_fit: pts.len(),
+    })
+}
+
+/// The sizes of a ladder up to `max`.
+pub fn ladder(l: &SizeLadder, max: usize) -> Result<Vec<usize>, MorphError> {
+    let mut v: Vec<usize> = match l {
+        SizeLadder::Pow2 => std::iter::successors(Some(1usize), |s| s.checked_mul(2))
+            .take_while(|s| *s <= max)
+            .collect(),
+        SizeLadder::Geometric(f) => {
+            if !(f.is_finite() && *f > 1.0) {
+                return Err(MorphError::BadParameter {
+                    name: "sizes",
+                    msg: format!("geometric factor {f} must be > 1"),
+                });
+            }
+            let mut out = Vec::new();
+            let mut x = 1.0f64;
+            while x.round() as usize <= max {
+                out.push(x.round() as usize);
+                x *= f;
+            }
+            out
+        }
+        SizeLadder::List(s) => {
+            if s.contains(&0) {
+                return Err(MorphError::BadParameter {
+                    name: "sizes",
+                    msg: "box size 0".into(),
+                });
+            }
+            s.iter()
+                .copied()
+                .filter(|x| *x <= max || matches!(l, SizeLadder::List(_)))
+                .collect()
+        }
+    };
+    v.sort_unstable();
+    v.dedup();
+    if v.len() < 2 {
+        return Err(MorphError::BadParameter {
+            name: "sizes",
+            msg: format!(
+                "only {} box size(s) available up to {max} voxels; at least 2 are needed",
+                v.len()
+            ),
+        });
+    }
+    Ok(v)
+}
+
+fn build_region(
+    mask: &[u8],
+    shape: [usize; 3],
+    origin: [usize; 3],
+    ext: [usize; 3],
+    mode: CountMode,
+) -> Vec<u8> {
+    let [nz, ny, nx] = shape;
+    let at = |z: usize, y: usize, x: usize| mask[(z * ny + y) * nx + x] != 0;
+    let mut r = vec![0u8; ext[0] * ext[1] * ext[2]];
+    for dz in 0..ext[0] {
+        for dy in 0..ext[1] {
+            for dx in 0..ext[2] {
+                let (z, y, x) = (origin[0] + dz, origin[1] + dy, origin[2] + dx);
+                let obj = at(z, y, x);
+                let v = match mode {
+                    CountMode::Mass => obj as u8,
+                    CountMode::Boundary => {
+                        if obj {
+                            1
+                        } else {
+                            2
+                        }
+                    }
+                    CountMode::Outline => {
+                        let surface = obj
+                            && (z == 0
+                                || y == 0
+                                || x == 0
+                                || z + 1 == nz
+                                || y + 1 == ny
+                                || x + 1 == nx
+                                || !at(z - 1, y, x)
+                                || !at(z + 1, y, x)
+                                || !at(z, y - 1, x)
+                                || !at(z, y + 1, x)
+                                || !at(z, y, x - 1)
+                                || !at(z, y, x + 1));
+                        surface as u8
+                    }
+                };
+                r[(dz * ext[1] + dy) * ext[2] + dx] = v;
+            }
+        }
+    }
+    r
+}
+
+/// Smallest count over all offset combinations for box size `s`.
+fn min_count(region: &[u8], ext: [usize; 3], s: usize, offs: &[usize], mode: CountMode) -> u64 {
+    let [ez, ey, ex] = ext;
+    let nb = |e: usize, o: usize| (e + o).div_ceil(s);
+    let mut best = u64::MAX;
+    for &ox in offs {
+        let bx = nb(ex, ox);
+        // Stage x: [ez][ey][bx].
+        let mut sx = vec![0u8; ez * ey * bx];
+        for row in 0..ez * ey {
+            let src = &region[row * ex..(row + 1) * ex];
+            let dst = &mut sx[row * bx..(row + 1) * bx];
+            for (i, &v) in src.iter().enumerate() {
+                dst[(i + ox) / s] |= v;
+            }
+        }
+        if mode == CountMode::Boundary {
+            // Boxes reaching past the region hold background.
+            if ox > 0 || ex % s != 0 || (ex + ox) % s != 0 {
+                for row in 0..ez * ey {
+                    if ox > 0 {
+                        sx[row * bx] |= 2;
+                    }
+                    if (ex + ox) % s != 0 {
+                        sx[row * bx + bx - 1] |= 2;
+                    }
+                }
+            }
+        }
+        for &oy in offs {
+            let by = nb(ey, oy);
+            let mut sy = vec![0u8; ez * by * bx];
+            for z in 0..ez {
+                for y in 0..ey {
+                    let src = &sx[(z * ey + y) * bx..(z * ey + y + 1) * bx];
+                    let dst =
+                        &mut sy[(z * by + (y + oy) / s) * bx..(z * by + (y + oy) / s + 1) * bx];
+                    for (d, v) in dst.iter_mut().zip(src) {
+                        *d |= v;
+                    }
+                }
+                if mode == CountMode::Boundary {
+                    for x in 0..bx {
+                        if oy > 0 {
+                            sy[(z * by) * bx + x] |= 2;
+                        }
+                        if (ey + oy) % s != 0 {
+                            sy[(z * by + by - 1) * bx + x] |= 2;
+                        }
+                    }
+                }
+            }
+            for &oz in offs {
+                let bz = nb(ez, oz);
+                let mut sz = vec![0u8; bz * by * bx];
+                for z in 0..ez {
+                    let src = &sy[z * by * bx..(z + 1) * by * bx];
+                    let dst = &mut sz[((z + oz) / s) * by * bx..((z + oz) / s + 1) * by * bx];
+                    for (d, v) in dst.iter_mut().zip(src) {
+                        *d |= v;
+                    }
+                }
+                if mode == CountMode::Boundary {
+                    let plane = by * bx;
+                    for i in 0..plane {
+                        if oz > 0 {
+                            sz[i] |= 2;
+                        }
+                        if (ez + oz) % s != 0 {
+                            sz[(bz - 1) * plane + i] |= 2;
+                        }
+                    }
+                }
+                let want = if mode == CountMode::Boundary { 3 } else { 1 };
+                let n = sz.iter().filter(|&&v| v & want == want).count() as u64;
+                best = best.min(n);
+            }
+        }
+    }
+    best
+}
+
+/// Least-squares slope and R² of y on x (NaN slope with fewer than two points). A
+/// perfectly flat set (all y equal) has slope 0 and R² 1.
+pub(crate) fn fit_line(p: &[(f64, f64)]) -> (f64, f64) {
+    let n = p.len() as f64;
+    if p.len() < 2 {
+        return (f64::NAN, f64::NAN);
+    }
+    let mx = p.iter().map(|q| q.0).sum::<f64>() / n;
+    let my = p.iter().map(|q| q.1).sum::<f64>() / n;
+    let sxx: f64 = p.iter().map(|q| (q.0 - mx).powi(2)).sum();
+    let sxy: f64 = p.iter().map(|q| (q.0 - mx) * (q.1 - my)).sum();
+    let syy: f64 = p.iter().map(|q| (q.1 - my).powi(2)).sum();
+    if sxx == 0.0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let slope = sxy / sxx;
+    let r2 = if syy == 0.0 {
+        1.0
+    } else {
+        (sxy * sxy) / (sxx * syy)
+    };
+    (slope, r2)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn menger(level: u32) -> (Vec<u8>, usize) {
+        let n = 3usize.pow(level);
+        let mut m = vec![0u8; n * n * n];
+        for z in 0..n {
+            for y in 0..n {
+                for x in 0..n {
+                    let (mut a, mut b, mut c) = (x, y, z);
+                    let mut keep = true;
+                    while a > 0 || b > 0 || c > 0 {
+                        let ones = (a % 3 == 1) as u8 + (b % 3 == 1) as u8 + (c % 3 == 1) as u8;
+                        if ones >= 2 {
+                            keep = false;
+                            break;
+                        }
+                        a /= 3;
+                        b /= 3;
+                        c /= 3;
+                    }
+                    m[(z * n + y) * n + x] = keep as u8;
+                }
+            }
+        }
+        (m, n)
+    }
+
+    #[test]
+    fn menger_sponge_level4() {
+        let (m, n) = menger(4);
+        let opts = BoxCountOptions {
+            sizes: SizeLadder::List(vec![1, 3, 9, 27]),
+            ..Default::default()
+        };
+        let r = box_count(&m, [n; 3], &opts).unwrap();
+        assert_eq!(r.counts, vec![160000, 8000, 400, 20]);
+        let exact = 20f64.ln() / 3f64.ln();
+        assert!((r.fd - exact).abs() < 1e-12, "{}", r.fd);
+        assert!((r.fd - 2.7268).abs() < 5e-5);
+        assert!((r.r2 - 1.0).abs() < 1e-12);
+        // Powers of two on the same sponge (analysis.md: 2.506).
+        let p2 = box_count(&m, [n; 3], &BoxCountOptions::default()).unwrap();
+        assert_eq!(p2.sizes_vox, vec![1, 2, 4, 8, 16, 32]);
+        assert!((p2.fd - 2.506).abs() < 0.001, "pow2 {}", p2.fd);
+    }
+
+    #[test]
+    fn menger_shift_and_offset_minimisation() {
+        // The sponge one voxel into an array anchored at (0, 0, 0): misaligned grids inflate
+        // counts (analysis.md: 2.397); minimising over grid offsets restores 2.7268.
+        let (m, n) = menger(4);
+        let p = n + 1;
+        let mut a = vec![0u8; p * p * p];
+        for z in 0..n {
+            for y in 0..n {
+                for x in 0..n {
+                    a[((z + 1) * p + y + 1) * p + x + 1] = m[(z * n + y) * n + x];
+                }
+            }
+        }
+        let base = BoxCountOptions {
+            sizes: SizeLadder::List(vec![1, 3, 9, 27]),
+            anchor: Anchor::Array,
+            ..Default::default()
+        };
+        let shifted = box_count(&a, [p; 3], &base).unwrap();
+        assert!((shifted.fd - 2.397).abs() < 0.001, "shifted {}", shifted.fd);
+        let min = box_count(
+            &a,
+            [p; 3],
+            &BoxCountOptions {
+                offsets: 27,
+                ..base
+            },
+        )
+        .unwrap();
+        assert!(
+            (min.fd - 20f64.ln() / 3f64.ln()).abs() < 1e-12,
+            "offset-minimised {}",
+            min.fd
+        );
+    }
+
+    #[test]
+    fn sierpinski_tetrahedron_cube_plane() {
+        let n = 64;
+        let s: Vec<u8> = (0..n * n * n)
+            .map(|i| ((i % n) ^ (i / n % n) ^ (i / (n * n))) == 0)
+            .map(|b| b as u8)
+            .collect();
+        let r = box_count(&s, [n; 3], &BoxCountOptions::default()).unwrap();
+        assert_eq!(r.sizes_vox, vec![1, 2, 4, 8, 16, 32]);
+        assert!((r.fd - 2.0).abs() < 1e-12, "sierpinski {}", r.fd);
+        let cube = vec![1u8; n * n * n];
+        let r = box_count(&cube, [n; 3], &BoxCountOptions::default()).unwrap();
+        assert!((r.fd - 3.0).abs() < 1e-12);
+        let plane = vec![1u8; n * n];
+        let r = box_count(&plane, [1, n, n], &BoxCountOptions::default()).unwrap();
+        assert!((r.fd - 2.0).abs() < 1e-12);
+        // Boundary and outline counts of a solid cube see its surface: dimension ~2.
+        for mode in [CountMode::Boundary, CountMode::Outline] {
+            let mut padded = vec![0u8; 66 * 66 * 66];
+            for z in 1..65 {
+                for y in 1..65 {
+                    for x in 1..65 {
+                        padded[(z * 66 + y) * 66 + x] = 1;
+                    }
+                }
+            }
+            // Anchored at the array, the grid is one voxel off the faces so boxes straddle them
+            // (with a grid aligned to the faces no box holds both phases: N = 0).
+            let o = BoxCountOptions {
+                mode,
+                anchor: Anchor::Array,
+                ..Default::default()
+            };
+            let r = box_count(&padded, [66; 3], &o).unwrap();
+            assert!((r.fd - 2.0).abs() < 0.1, "{mode:?} {} {:?}", r.fd, r.counts);
+        }
+    }
+
+    #[test]
+    fn bad_input() {
+        let z = vec![0u8; 8];
+        assert!(matches!(
+            box_count(&z, [2, 2, 2], &BoxCountOptions::default()),
+            Err(MorphError::EmptyObject)
+        ));
+        assert!(box_count(&z, [2, 2, 3], &BoxCountOptions::default()).is_err());
+        let one = vec![1u8; 8];
+        // A 2-voxel object has only size 1 up to half its extent.
+        assert!(box_count(&one, [2, 2, 2], &BoxCountOptions::default()).is_err());
+        let big = vec![1u8; 512];
+        assert!(box_count(
+            &big,
+            [8; 3],
+            &BoxCountOptions {
+                sizes: SizeLadder::Geometric(0.5),
+                ..Default::default()
+            }
+        )
+        .is_err());
+        assert!(box_count(
+            &big,
+            [8; 3],
+            &BoxCountOptions {
+                offsets: 0,
+                ..Default::default()
+            }
+        )
+        .is_err());
+        assert!(box_count(
+            &big,
+            [8; 3],
+            &BoxCountOptions {
+                fit_range: Some((4, 2)),
+                ..Default::default()
+            }
+        )
+        .is_err());
+    }
+}
