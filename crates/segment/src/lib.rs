@@ -1,0 +1,32 @@
+//! `grainbreak-segment`: the classical 3D grain segmentation (no model weights needed) and the
+//! scoring used to judge every segmenter.
+//!
+//! Pipeline (spam / scikit-image semantics, see `shared/design/reconstruction.md`):
+//! percentile normalisation -> median / Gaussian / bilateral denoising -> Otsu, multi-Otsu or
+//! manual threshold -> fill holes -> remove small objects -> optional opening -> exact EDT ->
+//! h-maxima or peak_local_max markers -> marker-controlled watershed of -EDT masked to the solid
+//! -> post-processing (border grains, minimum volume, over/under-segmentation QC).
+//!
+//! Every step is a plain function on a C-order slice plus `shape = [nz, ny, nx]` and
+//! `spacing = [dz, dy, dx]` in metres, scikit-image style; [`pipeline::segment`] chains them.
+
+pub mod binary;
+pub mod edt;
+pub mod error;
+pub mod grey;
+pub mod grid;
+pub mod label;
+pub mod markers;
+pub mod maxfilter;
+pub mod score;
+pub mod median;
+pub mod normalize;
+
+
+
+pub mod smooth;
+pub mod threshold;
+pub mod watershed;
+
+pub use error::{Result, SegmentError};
+pub use grid::{Connectivity, Shape};

@@ -1,0 +1,206 @@
+//! Marker-controlled watershed by priority flooding.
+//!
+//! Algorithm: Meyer's flooding (F. Meyer, "Topographic distance and watershed lines", Signal
+//! Processing 38, 1994) with a priority queue ordered by (grey value, insertion age), exactly
+//! as `skimage.segmentation.watershed`: the oldest entry wins among equal values, which
+//! floods plateaus breadth-first from their borders and makes the result deterministic and
+//! independent of the thread count (the flood itself is sequential; it is O(N log F) with F
+//! the front size, small next to N). Optional compactness (Neubert & Protzel 2014) adds
+//! `compactness * distance to the seed voxel` to the priority, giving rounder regions.
+
+use crate::error::{Result, SegmentError};
+use crate::grid::{check_shape, unravel, Connectivity, Neighbours, Shape};
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+#[inline]
+fn f64_key(v: f64) -> u64 {
+    let b = v.to_bits();
+    if b & 0x8000_0000_0000_0000 != 0 {
+        !b
+    } else {
+        b | 0x8000_0000_0000_0000
+    }
+}
+
+/// Options of [`watershed_in_place`].
+#[derive(Clone, Copy, Debug)]
+pub struct WatershedOptions {
+    /// Neighbourhood of the flood (spam uses 26, scikit-image's default is 6).
+    pub connectivity: Connectivity,
+    /// 0 for the classic watershed; > 0 for compact watershed.
+    pub compactness: f64,
+    /// Relative voxel spacing for the compactness distance (spacing / finest spacing).
+    pub rel_spacing: [f64; 3],
+}
+
+impl Default for WatershedOptions {
+    fn default() -> Self {
+        Self { connectivity: Connectivity::TwentySix, compactness: 0.0, rel_spacing: [1.0; 3] }
+    }
+}
+
+/// Floods `image` (lowest first; pass the negated distance map to grow grains from their
+/// centres) from the seeds in `labels` (non-zero = seed label), writing the result into
+/// `labels` in place (no second label volume: 4 bytes per voxel in total). Voxels outside
+/// `mask` stay 0, as do masked voxels that no seed can reach. Seeds outside the mask are
+/// cleared. Returns the number of voxels labelled by the flood.
+pub fn watershed_in_place(image: &[f32], labels: &mut [u32], mask: Option<&[bool]>, shape: Shape, opts: WatershedOptions) -> Result<usize> {
+    let n = check_shape(image.len(), shape)?;
+    check_shape(labels.len(), shape)?;
+    if let Some(m) = mask {
+        check_shape(m.len(), shape)?;
+    }
+    if !(opts.compactness.is_finite() && opts.compactness >= 0.0) {
+        return Err(SegmentError::BadParam { name: "compactness", reason: format!("{} must be finite and >= 0", opts.compactness) });
+    }
+    let inside = |i: usize| mask.is_none_or(|m| m[i]);
+    let nb = Neighbours::new(shape, opts.connectivity);
+    let compact = opts.compactness > 0.0;
+    // Entry: (priority key << 64 | age, voxel, seed voxel).
+    let mut heap: BinaryHeap<Reverse<(u128, u64, u64)>> = BinaryHeap::new();
+    let mut age: u64 = 0;
+    for i in 0..n {
+        if labels[i] != 0 {
+            if !inside(i) {
+                labels[i] = 0;
+                continue;
+            }
+            let v = image[i] as f64;
+            if !v.is_finite() {
+                return Err(SegmentError::NonFinite { index: i, value: v });
+            }
+            heap.push(Reverse((((f64_key(v) as u128) << 64) | age as u128, i as u64, i as u64)));
+            age += 1;
+        }
+    }
+    let mut flooded = 0usize;
+    while let Some(Reverse((_, iu, src))) = heap.pop() {
+        let i = iu as usize;
+        let lab = if compact {
+            // Compact mode labels at pop time: a voxel may be queued by several seeds and the
+            // cheapest (value + compactness * distance) claims it.
+            if labels[i] != 0 && iu != src {
+                continue;
+            }
+            if iu != src {
+                labels[i] = labels[src as usize];
+                flooded += 1;
+            }
+            labels[i]
+        } else {
+            labels[i]
+        };
+        let (z, y, x) = unravel(i, shape);
+        let (sz, sy, sx) = if compact { unravel(src as usize, shape) } else { (0, 0, 0) };
+        let mut err = None;
+        nb.for_each(i, z, y, x, |j| {
+            if labels[j] != 0 || !inside(j) {
+                return;
+            }
+            let mut v = image[j] as f64;
+            if !v.is_finite() {
+                err = Some(SegmentError::NonFinite { index: j, value: v });
+                return;
+            }
+            if compact {
+                let (jz, jy, jx) = unravel(j, shape);
+                let d = ((jz as f64 - sz as f64) * opts.rel_spacing[0]).powi(2)
+                    + ((jy as f64 - sy as f64) * opts.rel_spacing[1]).powi(2)
+                    + ((jx as f64 - sx as f64) * opts.rel_spacing[2]).powi(2);
+                v += opts.compactness * d.sqrt();
+            } else {
+                labels[j] = lab;
+                flooded += 1;
+            }
+            heap.push(Reverse((((f64_key(v) as u128) << 64) | age as u128, j as u64, src)));
+            age += 1;
+        });
+        if let Some(e) = err {
+            return Err(e);
+        }
+    }
+    Ok(flooded)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::edt::distance_transform_edt;
+    use crate::markers::{h_maxima, label_markers};
+
+    #[test]
+    fn two_overlapping_spheres_split_at_the_neck() {
+        // Spheres of radius 8 centred 12 voxels apart along x: the neck is the plane x = 16.
+        let shape = [21, 21, 37];
+        let (c1, c2) = ([10.0, 10.0, 10.0], [10.0, 10.0, 22.0]);
+        let mut mask = vec![false; 21 * 21 * 37];
+        for z in 0..21 {
+            for y in 0..21 {
+                for x in 0..37 {
+                    let p = [z as f64, y as f64, x as f64];
+                    let d = |c: [f64; 3]| ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
+                    mask[(z * 21 + y) * 37 + x] = d(c1) <= 8.0 || d(c2) <= 8.0;
+                }
+            }
+        }
+        let dist = distance_transform_edt(&mask, shape, [1.0; 3]).unwrap();
+        let mk = h_maxima(&dist, Some(&mask), shape, 1.0, Connectivity::TwentySix).unwrap();
+        let (mut lab, nm) = label_markers(&mk, shape, Connectivity::TwentySix).unwrap();
+        assert_eq!(nm, 2);
+        let neg: Vec<f32> = dist.iter().map(|d| -d).collect();
+        watershed_in_place(&neg, &mut lab, Some(&mask), shape, WatershedOptions::default()).unwrap();
+        let mut wrong = 0;
+        let mut total = 0;
+        for z in 0..21 {
+            for y in 0..21 {
+                for x in 0..37 {
+                    let i = (z * 21 + y) * 37 + x;
+                    if !mask[i] {
+                        assert_eq!(lab[i], 0);
+                        continue;
+                    }
+                    assert_ne!(lab[i], 0);
+                    total += 1;
+                    let want = if x < 16 { lab[(10 * 21 + 10) * 37 + 10] } else if x > 16 { lab[(10 * 21 + 10) * 37 + 22] } else { lab[i] };
+                    if lab[i] != want {
+                        wrong += 1;
+                    }
+                }
+            }
+        }
+        assert_ne!(lab[(10 * 21 + 10) * 37 + 10], lab[(10 * 21 + 10) * 37 + 22]);
+        assert_eq!(wrong, 0, "{wrong} of {total} voxels on the wrong side of the neck");
+    }
+
+    #[test]
+    fn plateau_is_split_halfway_and_unreached_stays_zero() {
+        // Flat line between two seeds: FIFO tie-breaking splits it in the middle.
+        let img = vec![0f32; 10];
+        let mut lab = vec![0u32; 10];
+        lab[0] = 1;
+        lab[7] = 2;
+        let mut mask = vec![true; 10];
+        mask[8] = false;
+        watershed_in_place(&img, &mut lab, Some(&mask), [1, 1, 10], WatershedOptions::default()).unwrap();
+        assert_eq!(lab, vec![1, 1, 1, 1, 2, 2, 2, 2, 0, 0]);
+    }
+
+    #[test]
+    fn compactness_moves_the_boundary_towards_the_middle() {
+        // Ramp descending to the right: classic watershed lets seed 2 (right, low) take less
+        // than compact watershed does not... check that compact gives the geometric midpoint.
+        let img: Vec<f32> = (0..21).map(|x| -(x as f32) * 0.01).collect();
+        let mut a = vec![0u32; 21];
+        a[0] = 1;
+        a[20] = 2;
+        let mut b = a.clone();
+        watershed_in_place(&img, &mut a, None, [1, 1, 21], WatershedOptions::default()).unwrap();
+        // Classic: flooding from the low seed 2 proceeds first and takes everything down to x = 1.
+        assert_eq!(a.iter().filter(|&&l| l == 1).count(), 1);
+        let o = WatershedOptions { compactness: 1.0, ..Default::default() };
+        watershed_in_place(&img, &mut b, None, [1, 1, 21], o).unwrap();
+        let n1 = b.iter().filter(|&&l| l == 1).count();
+        assert!((10..=11).contains(&n1), "{b:?}");
+    }
+}
