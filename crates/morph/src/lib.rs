@@ -11,6 +11,7 @@ pub mod label_mesh;
 pub mod marching_cubes;
 pub mod mass;
 pub mod meshio;
+pub mod shape;
 pub mod smooth;
 pub mod trimesh;
 pub mod voxelize;
@@ -26,6 +27,10 @@ pub use label_mesh::{label_boxes, label_to_mesh, LabelBox};
 pub use marching_cubes::marching_cubes;
 pub use mass::{mass_properties, principal_axes, MassProperties, PrincipalAxes};
 pub use meshio::{read_closed_mesh, read_mesh, write_mesh, MeshFormat};
+pub use shape::{
+    measure_labels, measure_labels_meshes, measure_mesh, sphericity, AxesMode, MeasureOptions,
+    ParticleMeasures,
+};
 pub use smooth::{gaussian_filter, taubin_smooth};
 pub use trimesh::{Topology, TriMesh};
-pub use voxelize::{box_count_mesh, mesh_to_voxels, VoxelGrid};
+pub use voxelize::{box_count_mesh, mesh_to_voxels, mesh_to_voxels_on, VoxelGrid};

@@ -48,7 +48,38 @@ pub fn mesh_to_voxels(mesh: &TriMesh, pitch_m: f64) -> Result<VoxelGrid, MorphEr
         });
     }
     let origin: [f64; 3] = std::array::from_fn(|k| lo[k] - pitch_m);
-    let (nx, ny, nz) = (n[0], n[1], n[2]);
+    Ok(fill(mesh, pitch_m, origin, [n[2], n[1], n[0]]))
+}
+
+/// Solid voxelisation of a closed mesh onto a given grid: `shape` (z, y, x), voxel (0, 0, 0)
+/// centred at `origin_m` (x, y, z), cubic voxels of side `pitch_m`. Parts of the mesh outside
+/// the grid are clipped. Use it to compare with an existing voxel volume voxel by voxel.
+pub fn mesh_to_voxels_on(
+    mesh: &TriMesh,
+    pitch_m: f64,
+    origin_m: [f64; 3],
+    shape: [usize; 3],
+) -> Result<VoxelGrid, MorphError> {
+    mesh.check_closed()?;
+    if !(pitch_m.is_finite() && pitch_m > 0.0) || origin_m.iter().any(|o| !o.is_finite()) {
+        return Err(MorphError::BadParameter {
+            name: "pitch_m",
+            msg: format!("{pitch_m} / origin {origin_m:?}"),
+        });
+    }
+    if shape.iter().any(|&n| n == 0)
+        || shape.iter().map(|&n| n as u128).product::<u128>() > (1u128 << 31)
+    {
+        return Err(MorphError::BadParameter {
+            name: "shape",
+            msg: format!("{shape:?}"),
+        });
+    }
+    Ok(fill(mesh, pitch_m, origin_m, shape))
+}
+
+fn fill(mesh: &TriMesh, pitch_m: f64, origin: [f64; 3], shape: [usize; 3]) -> VoxelGrid {
+    let (nx, ny, nz) = (shape[2], shape[1], shape[0]);
     let mut crossings: Vec<Vec<(f64, i8)>> = vec![Vec::new(); ny * nz];
     let v = &mesh.vertices;
     for t in &mesh.triangles {
@@ -66,6 +97,9 @@ pub fn mesh_to_voxels(mesh: &TriMesh, pitch_m: f64) -> Result<VoxelGrid, MorphEr
         let zmin = p.iter().map(|q| q[2]).fold(f64::INFINITY, f64::min);
         let zmax = p.iter().map(|q| q[2]).fold(f64::NEG_INFINITY, f64::max);
         let j0 = (((ymin - origin[1]) / pitch_m).ceil().max(0.0)) as usize;
+        if ymax < origin[1] || zmax < origin[2] {
+            continue;
+        }
         let j1 = (((ymax - origin[1]) / pitch_m).floor() as usize).min(ny - 1);
         let k0 = (((zmin - origin[2]) / pitch_m).ceil().max(0.0)) as usize;
         let k1 = (((zmax - origin[2]) / pitch_m).floor() as usize).min(nz - 1);
@@ -131,12 +165,12 @@ pub fn mesh_to_voxels(mesh: &TriMesh, pitch_m: f64) -> Result<VoxelGrid, MorphEr
             }
         }
     }
-    Ok(VoxelGrid {
+    VoxelGrid {
         mask,
         shape: [nz, ny, nx],
         origin_m: origin,
         pitch_m,
-    })
+    }
 }
 
 /// Box-counting dimension of a closed mesh re-voxelised so that its largest extent spans
