@@ -6,7 +6,11 @@ mod cmd;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "grainbreak", version, about = "Micro-CT sand grains: reconstruct, measure, crush, analyse")]
+#[command(
+    name = "grainbreak",
+    version,
+    about = "Micro-CT sand grains: reconstruct, measure, crush, analyse"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -15,11 +19,30 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     // Each variant: one subcommand, implemented in cmd/<name>.rs as `Args` + `run`.
+    /// Shape, type, voxel size and grey-value statistics of a volume.
+    Info(cmd::info::Args),
+    /// Convert a volume between TIFF, NRRD, NIfTI and raw.
+    Convert(cmd::convert::Args),
+    /// Synthetic micro-CT sand with exact ground truth.
+    Phantom(cmd::phantom::Args),
+    /// The whole chain on the built-in phantom.
+    Demo(cmd::demo::Args),
+    /// Weibull fit of grain strengths (MLE or least squares) with confidence intervals.
+    Weibull(cmd::weibull::Args),
+    /// Regressions y = f(x) (linear, exponential, power) with R^2 and MSE.
+    Fit(cmd::fit::Args),
 }
 
 fn main() {
     let cli = Cli::parse();
-    let result: anyhow::Result<()> = match cli.command {};
+    let result: anyhow::Result<()> = match cli.command {
+        Command::Info(a) => cmd::info::run(a),
+        Command::Convert(a) => cmd::convert::run(a),
+        Command::Phantom(a) => cmd::phantom::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
+        Command::Weibull(a) => cmd::weibull::run(a),
+        Command::Fit(a) => cmd::fit::run(a),
+    };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
         std::process::exit(1);

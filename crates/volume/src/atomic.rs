@@ -26,7 +26,10 @@ where
     if !dir.is_dir() {
         return Err(VolumeError::io(
             path,
-            std::io::Error::new(std::io::ErrorKind::NotFound, "output directory does not exist"),
+            std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "output directory does not exist",
+            ),
         ));
     }
     let name = path
@@ -71,7 +74,11 @@ mod tests {
         });
         assert!(r.is_err());
         assert!(!p.exists());
-        assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 0, "temp file left behind");
+        assert_eq!(
+            std::fs::read_dir(d.path()).unwrap().count(),
+            0,
+            "temp file left behind"
+        );
     }
 
     #[test]

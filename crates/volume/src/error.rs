@@ -22,13 +22,22 @@ pub enum VolumeError {
 
 impl VolumeError {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Self::Io { path: path.into(), source }
+        Self::Io {
+            path: path.into(),
+            source,
+        }
     }
     pub fn format(path: impl Into<PathBuf>, msg: impl Into<String>) -> Self {
-        Self::Format { path: path.into(), msg: msg.into() }
+        Self::Format {
+            path: path.into(),
+            msg: msg.into(),
+        }
     }
     pub fn unsupported(path: impl Into<PathBuf>, msg: impl Into<String>) -> Self {
-        Self::Unsupported { path: path.into(), msg: msg.into() }
+        Self::Unsupported {
+            path: path.into(),
+            msg: msg.into(),
+        }
     }
 }
 

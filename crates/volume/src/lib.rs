@@ -7,6 +7,8 @@
 pub mod atomic;
 pub mod error;
 pub mod io;
+pub mod phantom;
+pub mod polytope;
 pub mod stats;
 pub mod units;
 pub mod volume;

@@ -34,7 +34,15 @@ fn summarize_slice<T: Voxel>(d: &[T], percents: &[f64]) -> Summary {
         nan: usize,
         nz: usize,
     }
-    let id = Acc { min: f64::INFINITY, max: f64::NEG_INFINITY, sum: 0.0, sum2: 0.0, n: 0, nan: 0, nz: 0 };
+    let id = Acc {
+        min: f64::INFINITY,
+        max: f64::NEG_INFINITY,
+        sum: 0.0,
+        sum2: 0.0,
+        n: 0,
+        nan: 0,
+        nz: 0,
+    };
     // Fixed-size chunks reduced in order: identical sums whatever the thread count.
     let parts: Vec<Acc> = d
         .par_chunks(1 << 16)
@@ -68,13 +76,28 @@ fn summarize_slice<T: Voxel>(d: &[T], percents: &[f64]) -> Summary {
         nz: a.nz + b.nz,
     });
     if a.n == 0 {
-        return Summary { min: f64::NAN, max: f64::NAN, mean: f64::NAN, std: f64::NAN, percentiles: vec![], n_nan: a.nan, n_nonzero: 0 };
+        return Summary {
+            min: f64::NAN,
+            max: f64::NAN,
+            mean: f64::NAN,
+            std: f64::NAN,
+            percentiles: vec![],
+            n_nan: a.nan,
+            n_nonzero: 0,
+        };
     }
     let mean = a.sum / a.n as f64;
     let var = (a.sum2 / a.n as f64 - mean * mean).max(0.0);
     const BINS: usize = 65536;
     let integer = matches!(T::DTYPE, crate::DType::U8 | crate::DType::U16);
-    let (lo, width) = if integer { (0.0, 1.0) } else { (a.min, ((a.max - a.min) / (BINS - 1) as f64).max(f64::MIN_POSITIVE)) };
+    let (lo, width) = if integer {
+        (0.0, 1.0)
+    } else {
+        (
+            a.min,
+            ((a.max - a.min) / (BINS - 1) as f64).max(f64::MIN_POSITIVE),
+        )
+    };
     let hist = d
         .par_chunks(1 << 16)
         .map(|c| {
@@ -89,10 +112,13 @@ fn summarize_slice<T: Voxel>(d: &[T], percents: &[f64]) -> Summary {
             }
             h
         })
-        .reduce(|| vec![0u64; BINS], |mut x, y| {
-            x.iter_mut().zip(&y).for_each(|(p, q)| *p += q);
-            x
-        });
+        .reduce(
+            || vec![0u64; BINS],
+            |mut x, y| {
+                x.iter_mut().zip(&y).for_each(|(p, q)| *p += q);
+                x
+            },
+        );
     let mut percentiles = Vec::new();
     for &p in percents {
         let rank = ((p / 100.0) * a.n as f64).ceil().max(1.0) as u64;
@@ -101,13 +127,25 @@ fn summarize_slice<T: Voxel>(d: &[T], percents: &[f64]) -> Summary {
         for (i, &h) in hist.iter().enumerate() {
             c += h;
             if c >= rank {
-                val = if integer { i as f64 } else { (lo + i as f64 * width).min(a.max) };
+                val = if integer {
+                    i as f64
+                } else {
+                    (lo + i as f64 * width).min(a.max)
+                };
                 break;
             }
         }
         percentiles.push((p, val));
     }
-    Summary { min: a.min, max: a.max, mean, std: var.sqrt(), percentiles, n_nan: a.nan, n_nonzero: a.nz }
+    Summary {
+        min: a.min,
+        max: a.max,
+        mean,
+        std: var.sqrt(),
+        percentiles,
+        n_nan: a.nan,
+        n_nonzero: a.nz,
+    }
 }
 
 #[cfg(test)]
@@ -121,7 +159,10 @@ mod tests {
         let s = summarize(&AnyVolume::U16(v), &[1.0, 50.0, 99.0, 100.0]);
         assert_eq!((s.min, s.max), (1.0, 100.0));
         assert!((s.mean - 50.5).abs() < 1e-12);
-        assert_eq!(s.percentiles, vec![(1.0, 1.0), (50.0, 50.0), (99.0, 99.0), (100.0, 100.0)]);
+        assert_eq!(
+            s.percentiles,
+            vec![(1.0, 1.0), (50.0, 50.0), (99.0, 99.0), (100.0, 100.0)]
+        );
     }
 
     #[test]

@@ -10,10 +10,9 @@ pub fn parse_length_m(s: &str) -> Result<f64> {
         .find(|c: char| c.is_alphabetic() || c == 'µ')
         .unwrap_or(t.len());
     let (num, unit) = t.split_at(split);
-    let v: f64 = num
-        .trim()
-        .parse()
-        .map_err(|_| VolumeError::Argument(format!("`{s}` is not a length (try 20um, 0.02mm or 2e-5)")))?;
+    let v: f64 = num.trim().parse().map_err(|_| {
+        VolumeError::Argument(format!("`{s}` is not a length (try 20um, 0.02mm or 2e-5)"))
+    })?;
     let f = match unit.trim() {
         "" | "m" => 1.0,
         "mm" => 1e-3,
@@ -27,7 +26,9 @@ pub fn parse_length_m(s: &str) -> Result<f64> {
     };
     let m = v * f;
     if !m.is_finite() || m <= 0.0 {
-        return Err(VolumeError::Argument(format!("length `{s}` must be positive and finite")));
+        return Err(VolumeError::Argument(format!(
+            "length `{s}` must be positive and finite"
+        )));
     }
     if m > 1.0 {
         return Err(VolumeError::Argument(format!(
@@ -60,16 +61,19 @@ pub fn parse_voxel_size(s: &str) -> Result<[f64; 3]> {
 pub fn parse_shape(s: &str) -> Result<[usize; 3]> {
     let parts: Vec<&str> = s.split(['x', 'X']).collect();
     if parts.len() != 3 {
-        return Err(VolumeError::Argument(format!("shape `{s}` must be ZxYxX, e.g. 96x256x256")));
+        return Err(VolumeError::Argument(format!(
+            "shape `{s}` must be ZxYxX, e.g. 96x256x256"
+        )));
     }
     let mut out = [0usize; 3];
     for (o, p) in out.iter_mut().zip(&parts) {
-        *o = p
-            .trim()
-            .parse()
-            .map_err(|_| VolumeError::Argument(format!("shape `{s}`: `{p}` is not a whole number")))?;
+        *o = p.trim().parse().map_err(|_| {
+            VolumeError::Argument(format!("shape `{s}`: `{p}` is not a whole number"))
+        })?;
         if *o == 0 {
-            return Err(VolumeError::Argument(format!("shape `{s}` has a zero dimension")));
+            return Err(VolumeError::Argument(format!(
+                "shape `{s}` has a zero dimension"
+            )));
         }
     }
     Ok(out)

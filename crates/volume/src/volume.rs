@@ -9,7 +9,11 @@ use std::sync::Arc;
 #[derive(Clone)]
 enum Storage<T> {
     Owned(Vec<T>),
-    Mapped { map: Arc<memmap2::Mmap>, offset: usize, len: usize },
+    Mapped {
+        map: Arc<memmap2::Mmap>,
+        offset: usize,
+        len: usize,
+    },
 }
 
 /// A 3D image with shape `(z, y, x)`, C order (x fastest), voxel spacing and origin in metres.
@@ -34,7 +38,9 @@ impl<T: Voxel> std::fmt::Debug for Volume<T> {
 
 pub(crate) fn check_geometry(shape: [usize; 3], spacing_m: [f64; 3]) -> Result<usize> {
     if shape.iter().any(|&n| n == 0) {
-        return Err(VolumeError::Invalid(format!("zero-size volume (shape {shape:?})")));
+        return Err(VolumeError::Invalid(format!(
+            "zero-size volume (shape {shape:?})"
+        )));
     }
     if spacing_m.iter().any(|s| !s.is_finite() || *s <= 0.0) {
         return Err(VolumeError::Invalid(format!(
@@ -58,7 +64,12 @@ impl<T: Voxel> Volume<T> {
                 data.len()
             )));
         }
-        Ok(Self { shape, spacing_m, origin_m: [0.0; 3], data: Storage::Owned(data) })
+        Ok(Self {
+            shape,
+            spacing_m,
+            origin_m: [0.0; 3],
+            data: Storage::Owned(data),
+        })
     }
 
     /// A volume filled with one value.
@@ -77,9 +88,20 @@ impl<T: Voxel> Volume<T> {
         let n = check_geometry(shape, spacing_m)?;
         let need = n * std::mem::size_of::<T>();
         if offset + need > map.len() || offset % std::mem::align_of::<T>() != 0 {
-            return Err(VolumeError::Invalid("memory map too short or misaligned".into()));
+            return Err(VolumeError::Invalid(
+                "memory map too short or misaligned".into(),
+            ));
         }
-        Ok(Self { shape, spacing_m, origin_m: [0.0; 3], data: Storage::Mapped { map, offset, len: n } })
+        Ok(Self {
+            shape,
+            spacing_m,
+            origin_m: [0.0; 3],
+            data: Storage::Mapped {
+                map,
+                offset,
+                len: n,
+            },
+        })
     }
 
     pub fn with_origin(mut self, origin_m: [f64; 3]) -> Self {
@@ -162,7 +184,12 @@ impl<T: Voxel> Volume<T> {
     pub fn map<U: Voxel>(&self, f: impl Fn(T) -> U + Sync) -> Volume<U> {
         use rayon::prelude::*;
         let data: Vec<U> = self.data().par_iter().map(|&v| f(v)).collect();
-        Volume { shape: self.shape, spacing_m: self.spacing_m, origin_m: self.origin_m, data: Storage::Owned(data) }
+        Volume {
+            shape: self.shape,
+            spacing_m: self.spacing_m,
+            origin_m: self.origin_m,
+            data: Storage::Owned(data),
+        }
     }
 
     /// Physical extent (z, y, x) in metres.

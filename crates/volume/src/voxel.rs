@@ -46,7 +46,9 @@ impl fmt::Display for DType {
 }
 
 /// A voxel element: plain old data that converts to and from f64.
-pub trait Voxel: bytemuck::Pod + Copy + Send + Sync + PartialOrd + Default + fmt::Debug + 'static {
+pub trait Voxel:
+    bytemuck::Pod + Copy + Send + Sync + PartialOrd + Default + fmt::Debug + 'static
+{
     const DTYPE: DType;
     fn to_f64(self) -> f64;
     /// Saturating, rounding conversion (NaN maps to 0 for integer types).

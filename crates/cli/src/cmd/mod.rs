@@ -1,1 +1,8 @@
+pub mod common;
+pub mod convert;
+pub mod demo;
+pub mod info;
+pub mod phantom;
 
+pub mod fit;
+pub mod weibull;

@@ -80,11 +80,16 @@ pub enum SpacingSource {
 pub const MISSING_SPACING_M: [f64; 3] = [1.0; 3];
 
 fn ext_lower(path: &Path) -> String {
-    let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
     if name.ends_with(".nii.gz") {
         return "nii.gz".into();
     }
-    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default()
+    path.extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default()
 }
 
 /// Detect the format of `path` from its magic bytes, then its extension.
@@ -113,7 +118,11 @@ pub fn detect_format(path: &Path, raw: bool) -> Result<Format> {
     if n == 0 {
         return Err(VolumeError::format(path, "file is empty"));
     }
-    if h.starts_with(b"II*\0") || h.starts_with(b"MM\0*") || h.starts_with(b"II+\0") || h.starts_with(b"MM\0+") {
+    if h.starts_with(b"II*\0")
+        || h.starts_with(b"MM\0*")
+        || h.starts_with(b"II+\0")
+        || h.starts_with(b"MM\0+")
+    {
         return Ok(Format::Tiff);
     }
     if h.starts_with(b"NRRD000") {
@@ -130,7 +139,10 @@ pub fn detect_format(path: &Path, raw: bool) -> Result<Format> {
         if e == "nii.gz" || e == "gz" {
             return Ok(Format::NiftiGz);
         }
-        return Err(VolumeError::unsupported(path, "gzip file that is not .nii.gz"));
+        return Err(VolumeError::unsupported(
+            path,
+            "gzip file that is not .nii.gz",
+        ));
     }
     match ext_lower(path).as_str() {
         "raw" | "bin" | "vol" => Err(VolumeError::Argument(format!(
@@ -149,7 +161,10 @@ pub fn detect_format(path: &Path, raw: bool) -> Result<Format> {
 }
 
 /// Read a volume and report where its spacing came from.
-pub fn read_volume_with_source(path: &Path, opts: &ReadOptions) -> Result<(AnyVolume, SpacingSource)> {
+pub fn read_volume_with_source(
+    path: &Path,
+    opts: &ReadOptions,
+) -> Result<(AnyVolume, SpacingSource)> {
     let fmt = detect_format(path, opts.raw.is_some())?;
     let (mut v, spacing) = match fmt {
         Format::Tiff => tiff_io::read_tiff(path)?,
@@ -160,7 +175,10 @@ pub fn read_volume_with_source(path: &Path, opts: &ReadOptions) -> Result<(AnyVo
         Format::NiftiGz => nifti::read_nifti(path, true)?,
         Format::Raw => {
             let spec = opts.raw.as_ref().expect("raw spec checked");
-            (raw::read_raw(path, spec, opts.voxel_size_m.unwrap_or(MISSING_SPACING_M))?, None)
+            (
+                raw::read_raw(path, spec, opts.voxel_size_m.unwrap_or(MISSING_SPACING_M))?,
+                None,
+            )
         }
     };
     let source = if let Some(s) = opts.voxel_size_m {
@@ -223,7 +241,10 @@ pub fn write_volume_with(path: &Path, v: &AnyVolume, o: &WriteOptions) -> Result
         Format::NiftiGz => write_atomic(path, |w| nifti::write_nifti(w, v, true)),
         Format::Raw => {
             let e = o.raw_endian.unwrap_or(Endian::Little);
-            write_atomic(path, |w| crate::volume::each!(v, x => raw::write_raw_data(w, x, e)))
+            write_atomic(
+                path,
+                |w| crate::volume::each!(v, x => raw::write_raw_data(w, x, e)),
+            )
         }
         Format::SliceDir | Format::Png => unreachable!("not an output format"),
     }
@@ -234,7 +255,10 @@ pub fn write_labels(path: &Path, labels: &Volume<u32>) -> Result<()> {
     write_volume_with(
         path,
         &AnyVolume::U32(labels.clone()),
-        &WriteOptions { tiff_compression: TiffCompression::Deflate, ..Default::default() },
+        &WriteOptions {
+            tiff_compression: TiffCompression::Deflate,
+            ..Default::default()
+        },
     )
 }
 

@@ -12,11 +12,19 @@ use std::path::Path;
 
 fn rd_i16(b: &[u8], o: usize, be: bool) -> i16 {
     let a = [b[o], b[o + 1]];
-    if be { i16::from_be_bytes(a) } else { i16::from_le_bytes(a) }
+    if be {
+        i16::from_be_bytes(a)
+    } else {
+        i16::from_le_bytes(a)
+    }
 }
 fn rd_i32(b: &[u8], o: usize, be: bool) -> i32 {
     let a = [b[o], b[o + 1], b[o + 2], b[o + 3]];
-    if be { i32::from_be_bytes(a) } else { i32::from_le_bytes(a) }
+    if be {
+        i32::from_be_bytes(a)
+    } else {
+        i32::from_le_bytes(a)
+    }
 }
 fn rd_f32(b: &[u8], o: usize, be: bool) -> f32 {
     f32::from_bits(rd_i32(b, o, be) as u32)
@@ -25,7 +33,9 @@ fn rd_f32(b: &[u8], o: usize, be: bool) -> f32 {
 pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f64; 3]>)> {
     let f = std::fs::File::open(path).map_err(|e| VolumeError::io(path, e))?;
     let mut r: Box<dyn Read> = if gz {
-        Box::new(flate2::read::MultiGzDecoder::new(std::io::BufReader::new(f)))
+        Box::new(flate2::read::MultiGzDecoder::new(std::io::BufReader::new(
+            f,
+        )))
     } else {
         Box::new(std::io::BufReader::new(f))
     };
@@ -38,30 +48,58 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
     };
     let mut h = [0u8; 348];
     r.read_exact(&mut h).map_err(trunc)?;
-    let be = match (i32::from_le_bytes([h[0], h[1], h[2], h[3]]), i32::from_be_bytes([h[0], h[1], h[2], h[3]])) {
+    let be = match (
+        i32::from_le_bytes([h[0], h[1], h[2], h[3]]),
+        i32::from_be_bytes([h[0], h[1], h[2], h[3]]),
+    ) {
         (348, _) => false,
         (_, 348) => true,
-        _ => return Err(VolumeError::format(path, "not a NIfTI-1 file (sizeof_hdr is not 348)")),
+        _ => {
+            return Err(VolumeError::format(
+                path,
+                "not a NIfTI-1 file (sizeof_hdr is not 348)",
+            ))
+        }
     };
     if &h[344..347] != b"n+1" {
-        return Err(VolumeError::unsupported(path, "NIfTI header/image pairs (.hdr/.img); only single-file .nii"));
+        return Err(VolumeError::unsupported(
+            path,
+            "NIfTI header/image pairs (.hdr/.img); only single-file .nii",
+        ));
     }
     let ndim = rd_i16(&h, 40, be);
     if !(2..=4).contains(&ndim) {
-        return Err(VolumeError::unsupported(path, format!("NIfTI with {ndim} dimensions")));
+        return Err(VolumeError::unsupported(
+            path,
+            format!("NIfTI with {ndim} dimensions"),
+        ));
     }
-    let dims: Vec<i64> = (1..=ndim as usize).map(|i| rd_i16(&h, 40 + 2 * i, be) as i64).collect();
+    let dims: Vec<i64> = (1..=ndim as usize)
+        .map(|i| rd_i16(&h, 40 + 2 * i, be) as i64)
+        .collect();
     if dims.iter().any(|&d| d < 1) || (ndim == 4 && dims[3] != 1) {
-        return Err(VolumeError::unsupported(path, format!("NIfTI dims {dims:?}: only one 3D volume")));
+        return Err(VolumeError::unsupported(
+            path,
+            format!("NIfTI dims {dims:?}: only one 3D volume"),
+        ));
     }
-    let (nx, ny, nz) = (dims[0] as usize, dims[1] as usize, if ndim >= 3 { dims[2] as usize } else { 1 });
+    let (nx, ny, nz) = (
+        dims[0] as usize,
+        dims[1] as usize,
+        if ndim >= 3 { dims[2] as usize } else { 1 },
+    );
     let datatype = rd_i16(&h, 70, be);
     let dtype = match datatype {
         2 => DType::U8,
         512 => DType::U16,
         768 => DType::U32,
         16 => DType::F32,
-        t => return Err(VolumeError::unsupported(path, format!("NIfTI datatype code {t} (supported: 2 uint8, 512 uint16, 768 uint32, 16 float32)"))),
+        t => return Err(VolumeError::unsupported(
+            path,
+            format!(
+                "NIfTI datatype code {t} (supported: 2 uint8, 512 uint16, 768 uint32, 16 float32)"
+            ),
+        )),
     };
     let pix = [rd_f32(&h, 80, be), rd_f32(&h, 84, be), rd_f32(&h, 88, be)];
     let unit = match h[123] & 7 {
@@ -71,13 +109,20 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
         _ => 1e-3,
     };
     let spacing = if pix.iter().all(|p| p.is_finite() && *p > 0.0) {
-        Some([pix[2] as f64 * unit, pix[1] as f64 * unit, pix[0] as f64 * unit])
+        Some([
+            pix[2] as f64 * unit,
+            pix[1] as f64 * unit,
+            pix[0] as f64 * unit,
+        ])
     } else {
         None
     };
     let vox_offset = rd_f32(&h, 108, be);
     if !(vox_offset >= 348.0) || vox_offset.fract() != 0.0 {
-        return Err(VolumeError::format(path, format!("bad vox_offset {vox_offset}")));
+        return Err(VolumeError::format(
+            path,
+            format!("bad vox_offset {vox_offset}"),
+        ));
     }
     let mut skip = vec![0u8; vox_offset as usize - 348];
     r.read_exact(&mut skip).map_err(trunc)?;
@@ -86,7 +131,12 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
     let scaled = slope.is_finite() && slope != 0.0 && (slope != 1.0 || inter != 0.0);
     let shape = [nz, ny, nx];
     let sp = spacing.unwrap_or([1.0; 3]);
-    fn load<T: Voxel>(r: &mut dyn Read, shape: [usize; 3], sp: [f64; 3], be: bool) -> std::io::Result<Volume<T>> {
+    fn load<T: Voxel>(
+        r: &mut dyn Read,
+        shape: [usize; 3],
+        sp: [f64; 3],
+        be: bool,
+    ) -> std::io::Result<Volume<T>> {
         let n: usize = shape.iter().product();
         let mut data = vec![T::default(); n];
         r.read_exact(bytemuck::cast_slice_mut(&mut data))?;
@@ -120,7 +170,10 @@ pub(crate) fn write_nifti(w: &mut dyn Write, v: &AnyVolume, gz: bool) -> std::io
     h[0..4].copy_from_slice(&348i32.to_le_bytes());
     let dims: [i16; 8] = [3, nx as i16, ny as i16, nz as i16, 1, 1, 1, 1];
     if [nx, ny, nz].iter().any(|&n| n > i16::MAX as usize) {
-        return Err(std::io::Error::new(std::io::ErrorKind::InvalidInput, "NIfTI-1 dimensions are limited to 32767"));
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "NIfTI-1 dimensions are limited to 32767",
+        ));
     }
     for (i, d) in dims.iter().enumerate() {
         h[40 + 2 * i..42 + 2 * i].copy_from_slice(&d.to_le_bytes());
@@ -134,7 +187,16 @@ pub(crate) fn write_nifti(w: &mut dyn Write, v: &AnyVolume, gz: bool) -> std::io
     h[70..72].copy_from_slice(&code.to_le_bytes());
     h[72..74].copy_from_slice(&bits.to_le_bytes());
     // pixdim in micrometres (xyzt_units = 3).
-    let pixdim = [1.0f32, (sp[2] * 1e6) as f32, (sp[1] * 1e6) as f32, (sp[0] * 1e6) as f32, 1.0, 0.0, 0.0, 0.0];
+    let pixdim = [
+        1.0f32,
+        (sp[2] * 1e6) as f32,
+        (sp[1] * 1e6) as f32,
+        (sp[0] * 1e6) as f32,
+        1.0,
+        0.0,
+        0.0,
+        0.0,
+    ];
     for (i, p) in pixdim.iter().enumerate() {
         h[76 + 4 * i..80 + 4 * i].copy_from_slice(&p.to_le_bytes());
     }

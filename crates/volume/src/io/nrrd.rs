@@ -36,14 +36,20 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
     let f = std::fs::File::open(path).map_err(|e| VolumeError::io(path, e))?;
     let mut r = BufReader::new(f);
     let mut line = String::new();
-    r.read_line(&mut line).map_err(|e| VolumeError::io(path, e))?;
+    r.read_line(&mut line)
+        .map_err(|e| VolumeError::io(path, e))?;
     if !line.starts_with("NRRD000") {
-        return Err(VolumeError::format(path, "not a NRRD file (missing NRRD000x magic)"));
+        return Err(VolumeError::format(
+            path,
+            "not a NRRD file (missing NRRD000x magic)",
+        ));
     }
     let mut fields = std::collections::HashMap::new();
     loop {
         line.clear();
-        let n = r.read_line(&mut line).map_err(|e| VolumeError::io(path, e))?;
+        let n = r
+            .read_line(&mut line)
+            .map_err(|e| VolumeError::io(path, e))?;
         if n == 0 {
             break; // detached header files may end here
         }
@@ -59,7 +65,10 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
         } else if let Some((k, v)) = l.split_once(":=") {
             fields.insert(k.trim().to_ascii_lowercase(), v.trim().to_string());
         } else {
-            return Err(VolumeError::format(path, format!("malformed NRRD header line `{l}`")));
+            return Err(VolumeError::format(
+                path,
+                format!("malformed NRRD header line `{l}`"),
+            ));
         }
     }
     let get = |k: &str| {
@@ -73,18 +82,35 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
         "ushort" | "unsigned short" | "unsigned short int" | "uint16" | "uint16_t" => DType::U16,
         "uint" | "unsigned int" | "uint32" | "uint32_t" => DType::U32,
         "float" => DType::F32,
-        t => return Err(VolumeError::unsupported(path, format!("NRRD type `{t}` (supported: uint8, uint16, uint32, float)"))),
+        t => {
+            return Err(VolumeError::unsupported(
+                path,
+                format!("NRRD type `{t}` (supported: uint8, uint16, uint32, float)"),
+            ))
+        }
     };
-    let dim: usize = get("dimension")?.parse().map_err(|_| VolumeError::format(path, "bad `dimension`"))?;
+    let dim: usize = get("dimension")?
+        .parse()
+        .map_err(|_| VolumeError::format(path, "bad `dimension`"))?;
     let sizes: Vec<usize> = get("sizes")?
         .split_whitespace()
-        .map(|s| s.parse().map_err(|_| VolumeError::format(path, format!("bad size `{s}`"))))
+        .map(|s| {
+            s.parse()
+                .map_err(|_| VolumeError::format(path, format!("bad size `{s}`")))
+        })
         .collect::<Result<_>>()?;
     if sizes.len() != dim || !(2..=3).contains(&dim) {
-        return Err(VolumeError::unsupported(path, format!("NRRD with dimension {dim} and sizes {sizes:?}: only 2D and 3D scalar volumes")));
+        return Err(VolumeError::unsupported(
+            path,
+            format!("NRRD with dimension {dim} and sizes {sizes:?}: only 2D and 3D scalar volumes"),
+        ));
     }
     // NRRD lists the fastest axis first.
-    let shape = if dim == 3 { [sizes[2], sizes[1], sizes[0]] } else { [1, sizes[1], sizes[0]] };
+    let shape = if dim == 3 {
+        [sizes[2], sizes[1], sizes[0]]
+    } else {
+        [1, sizes[1], sizes[0]]
+    };
     let endian = match fields.get("endian").map(String::as_str) {
         Some("big") => Endian::Big,
         Some("little") | None => Endian::Little,
@@ -96,7 +122,11 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
         .unwrap_or(1e-3);
     let mut sp_xyz: Option<Vec<f64>> = None;
     if let Some(s) = fields.get("spacings") {
-        sp_xyz = Some(s.split_whitespace().map(|t| t.parse::<f64>().unwrap_or(f64::NAN)).collect());
+        sp_xyz = Some(
+            s.split_whitespace()
+                .map(|t| t.parse::<f64>().unwrap_or(f64::NAN))
+                .collect(),
+        );
     } else if let Some(s) = fields.get("space directions") {
         let mut v = Vec::new();
         for (i, d) in s.split_whitespace().enumerate() {
@@ -122,32 +152,53 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
         _ => None,
     };
     let encoding = get("encoding")?.to_string();
-    let mut payload: Box<dyn Read> = if let Some(df) = fields.get("data file").or(fields.get("datafile")) {
-        let p = path.parent().unwrap_or(Path::new(".")).join(df);
-        Box::new(BufReader::new(std::fs::File::open(&p).map_err(|e| VolumeError::io(&p, e))?))
-    } else {
-        Box::new(r)
-    };
+    let mut payload: Box<dyn Read> =
+        if let Some(df) = fields.get("data file").or(fields.get("datafile")) {
+            let p = path.parent().unwrap_or(Path::new(".")).join(df);
+            Box::new(BufReader::new(
+                std::fs::File::open(&p).map_err(|e| VolumeError::io(&p, e))?,
+            ))
+        } else {
+            Box::new(r)
+        };
     if let Some(skip) = fields.get("byte skip") {
-        let n: u64 = skip.parse().map_err(|_| VolumeError::unsupported(path, format!("byte skip `{skip}`")))?;
-        std::io::copy(&mut (&mut payload).take(n), &mut std::io::sink()).map_err(|e| VolumeError::io(path, e))?;
+        let n: u64 = skip
+            .parse()
+            .map_err(|_| VolumeError::unsupported(path, format!("byte skip `{skip}`")))?;
+        std::io::copy(&mut (&mut payload).take(n), &mut std::io::sink())
+            .map_err(|e| VolumeError::io(path, e))?;
     }
     let mut payload: Box<dyn Read> = match encoding.as_str() {
         "raw" => payload,
         "gzip" | "gz" => Box::new(flate2::read::MultiGzDecoder::new(payload)),
-        e => return Err(VolumeError::unsupported(path, format!("NRRD encoding `{e}` (supported: raw, gzip)"))),
+        e => {
+            return Err(VolumeError::unsupported(
+                path,
+                format!("NRRD encoding `{e}` (supported: raw, gzip)"),
+            ))
+        }
     };
     let sp = spacing.unwrap_or([1.0; 3]);
-    fn load<T: Voxel>(path: &Path, r: &mut dyn Read, shape: [usize; 3], sp: [f64; 3], endian: Endian) -> Result<Volume<T>> {
+    fn load<T: Voxel>(
+        path: &Path,
+        r: &mut dyn Read,
+        shape: [usize; 3],
+        sp: [f64; 3],
+        endian: Endian,
+    ) -> Result<Volume<T>> {
         let n = crate::volume::check_geometry(shape, sp)?;
         let mut data = vec![T::default(); n];
-        r.read_exact(bytemuck::cast_slice_mut(&mut data)).map_err(|e| {
-            if e.kind() == std::io::ErrorKind::UnexpectedEof {
-                VolumeError::format(path, format!("NRRD data is truncated: expected {n} voxels"))
-            } else {
-                VolumeError::format(path, format!("NRRD data unreadable: {e}"))
-            }
-        })?;
+        r.read_exact(bytemuck::cast_slice_mut(&mut data))
+            .map_err(|e| {
+                if e.kind() == std::io::ErrorKind::UnexpectedEof {
+                    VolumeError::format(
+                        path,
+                        format!("NRRD data is truncated: expected {n} voxels"),
+                    )
+                } else {
+                    VolumeError::format(path, format!("NRRD data unreadable: {e}"))
+                }
+            })?;
         if (endian == Endian::Big) == cfg!(target_endian = "little") {
             data.iter_mut().for_each(|v| *v = v.swap_bytes());
         }

@@ -27,9 +27,11 @@ fn typed<T: Voxel>(path: &Path, spec: &RawSpec, spacing: [f64; 3]) -> Result<Vol
     }
     let mut r = std::io::BufReader::new(f);
     let mut skip = vec![0u8; spec.offset];
-    r.read_exact(&mut skip).map_err(|e| VolumeError::io(path, e))?;
+    r.read_exact(&mut skip)
+        .map_err(|e| VolumeError::io(path, e))?;
     let mut data = vec![T::default(); n];
-    r.read_exact(bytemuck::cast_slice_mut(&mut data)).map_err(|e| VolumeError::io(path, e))?;
+    r.read_exact(bytemuck::cast_slice_mut(&mut data))
+        .map_err(|e| VolumeError::io(path, e))?;
     if spec.endian != native() {
         data.iter_mut().for_each(|v| *v = v.swap_bytes());
     }
@@ -41,7 +43,9 @@ fn typed<T: Voxel>(path: &Path, spec: &RawSpec, spacing: [f64; 3]) -> Result<Vol
 /// garbled volume.
 pub(crate) fn read_raw(path: &Path, spec: &RawSpec, spacing: [f64; 3]) -> Result<AnyVolume> {
     crate::volume::check_geometry(spec.shape, spacing)?;
-    let len = std::fs::metadata(path).map_err(|e| VolumeError::io(path, e))?.len() as usize;
+    let len = std::fs::metadata(path)
+        .map_err(|e| VolumeError::io(path, e))?
+        .len() as usize;
     let n: usize = spec.shape.iter().product();
     let need = spec.offset + n * spec.dtype.size();
     if len != need {
@@ -53,7 +57,11 @@ pub(crate) fn read_raw(path: &Path, spec: &RawSpec, spacing: [f64; 3]) -> Result
                 spec.shape[1],
                 spec.shape[2],
                 spec.dtype,
-                if spec.offset > 0 { format!(" (with a {}-byte header)", spec.offset) } else { String::new() }
+                if spec.offset > 0 {
+                    format!(" (with a {}-byte header)", spec.offset)
+                } else {
+                    String::new()
+                }
             ),
         ));
     }
@@ -66,7 +74,11 @@ pub(crate) fn read_raw(path: &Path, spec: &RawSpec, spacing: [f64; 3]) -> Result
 }
 
 /// Write the voxels of `v` in the given byte order, no header.
-pub(crate) fn write_raw_data<T: Voxel>(w: &mut dyn Write, v: &Volume<T>, endian: Endian) -> std::io::Result<()> {
+pub(crate) fn write_raw_data<T: Voxel>(
+    w: &mut dyn Write,
+    v: &Volume<T>,
+    endian: Endian,
+) -> std::io::Result<()> {
     if endian == native() {
         for z in 0..v.shape()[0] {
             w.write_all(bytemuck::cast_slice(v.slice_z(z)))?;

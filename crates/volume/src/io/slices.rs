@@ -26,7 +26,11 @@ pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
                 }
                 let ta = na.trim_start_matches('0');
                 let tb = nb.trim_start_matches('0');
-                let o = ta.len().cmp(&tb.len()).then_with(|| ta.cmp(tb)).then_with(|| na.len().cmp(&nb.len()));
+                let o = ta
+                    .len()
+                    .cmp(&tb.len())
+                    .then_with(|| ta.cmp(tb))
+                    .then_with(|| na.len().cmp(&nb.len()));
                 if o != std::cmp::Ordering::Equal {
                     return o;
                 }
@@ -49,35 +53,56 @@ pub fn list_slices(dir: &Path) -> Result<Vec<PathBuf>> {
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             p.is_file()
-                && p.extension()
-                    .and_then(|e| e.to_str())
-                    .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "tif" | "tiff" | "png"))
+                && p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                    matches!(e.to_ascii_lowercase().as_str(), "tif" | "tiff" | "png")
+                })
         })
         .collect();
-    files.sort_by(|a, b| natural_cmp(&a.file_name().unwrap().to_string_lossy(), &b.file_name().unwrap().to_string_lossy()));
+    files.sort_by(|a, b| {
+        natural_cmp(
+            &a.file_name().unwrap().to_string_lossy(),
+            &b.file_name().unwrap().to_string_lossy(),
+        )
+    });
     if files.is_empty() {
-        return Err(VolumeError::format(dir, "directory holds no .tif/.tiff/.png slices"));
+        return Err(VolumeError::format(
+            dir,
+            "directory holds no .tif/.tiff/.png slices",
+        ));
     }
     Ok(files)
 }
 
 pub(crate) fn read_png(path: &Path) -> Result<AnyVolume> {
-    let img = image::open(path).map_err(|e| VolumeError::format(path, format!("unreadable PNG: {e}")))?;
+    let img =
+        image::open(path).map_err(|e| VolumeError::format(path, format!("unreadable PNG: {e}")))?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     Ok(match img {
-        image::DynamicImage::ImageLuma8(b) => AnyVolume::U8(Volume::new([1, h, w], [1.0; 3], b.into_raw())?),
-        image::DynamicImage::ImageLuma16(b) => AnyVolume::U16(Volume::new([1, h, w], [1.0; 3], b.into_raw())?),
+        image::DynamicImage::ImageLuma8(b) => {
+            AnyVolume::U8(Volume::new([1, h, w], [1.0; 3], b.into_raw())?)
+        }
+        image::DynamicImage::ImageLuma16(b) => {
+            AnyVolume::U16(Volume::new([1, h, w], [1.0; 3], b.into_raw())?)
+        }
         other => {
             return Err(VolumeError::unsupported(
                 path,
-                format!("PNG colour type {:?}: slices must be 8- or 16-bit greyscale", other.color()),
+                format!(
+                    "PNG colour type {:?}: slices must be 8- or 16-bit greyscale",
+                    other.color()
+                ),
             ))
         }
     })
 }
 
 fn read_one(p: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
-    match p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
+    match p
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .as_deref()
+    {
         Some("png") => Ok((read_png(p)?, None)),
         _ => super::tiff_io::read_tiff(p),
     }
@@ -134,8 +159,23 @@ mod tests {
 
     #[test]
     fn natural_order() {
-        let mut v = vec!["slice10.tif", "slice2.tif", "slice1.tif", "slice02b.tif", "a.tif"];
+        let mut v = vec![
+            "slice10.tif",
+            "slice2.tif",
+            "slice1.tif",
+            "slice02b.tif",
+            "a.tif",
+        ];
         v.sort_by(|a, b| natural_cmp(a, b));
-        assert_eq!(v, ["a.tif", "slice1.tif", "slice2.tif", "slice02b.tif", "slice10.tif"]);
+        assert_eq!(
+            v,
+            [
+                "a.tif",
+                "slice1.tif",
+                "slice2.tif",
+                "slice02b.tif",
+                "slice10.tif"
+            ]
+        );
     }
 }

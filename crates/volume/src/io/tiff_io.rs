@@ -28,7 +28,9 @@ fn tiff_err(path: &Path, e: tiff::TiffError) -> VolumeError {
         tiff::TiffError::IoError(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
             VolumeError::format(path, "TIFF file is truncated (unexpected end of file)")
         }
-        tiff::TiffError::UnsupportedError(u) => VolumeError::unsupported(path, format!("TIFF: {u}")),
+        tiff::TiffError::UnsupportedError(u) => {
+            VolumeError::unsupported(path, format!("TIFF: {u}"))
+        }
         e => VolumeError::format(path, format!("corrupt or unreadable TIFF: {e}")),
     }
 }
@@ -47,7 +49,9 @@ fn page_info<R: Read + Seek>(path: &Path, d: &mut Decoder<R>, page: usize) -> Re
         other => {
             return Err(VolumeError::unsupported(
                 path,
-                format!("page {page}: colour type {other:?}; CT stacks must be single-channel grey"),
+                format!(
+                    "page {page}: colour type {other:?}; CT stacks must be single-channel grey"
+                ),
             ))
         }
     };
@@ -73,12 +77,18 @@ fn page_info<R: Read + Seek>(path: &Path, d: &mut Decoder<R>, page: usize) -> Re
             ));
         }
     };
-    Ok(PageInfo { width, height, dtype })
+    Ok(PageInfo {
+        width,
+        height,
+        dtype,
+    })
 }
 
 fn unit_to_m(unit: &str) -> Option<f64> {
     match unit.trim().trim_matches('"').to_ascii_lowercase().as_str() {
-        "micron" | "microns" | "um" | "µm" | "\\u00b5m" | "micrometer" | "micrometre" => Some(1e-6),
+        "micron" | "microns" | "um" | "µm" | "\\u00b5m" | "micrometer" | "micrometre" => {
+            Some(1e-6)
+        }
         "mm" | "millimeter" | "millimetre" => Some(1e-3),
         "nm" | "nanometer" | "nanometre" => Some(1e-9),
         "cm" => Some(1e-2),
@@ -100,9 +110,21 @@ fn rational(v: Value) -> Option<f64> {
 /// Spacing (z, y, x) in metres from the first page's tags, if the file carries it.
 fn read_spacing<R: Read + Seek>(d: &mut Decoder<R>) -> Option<[f64; 3]> {
     let desc = d.get_tag_ascii_string(Tag::ImageDescription).ok();
-    let xres = d.find_tag(Tag::XResolution).ok().flatten().and_then(rational);
-    let yres = d.find_tag(Tag::YResolution).ok().flatten().and_then(rational);
-    let res_unit = d.find_tag_unsigned::<u16>(Tag::ResolutionUnit).ok().flatten().unwrap_or(2);
+    let xres = d
+        .find_tag(Tag::XResolution)
+        .ok()
+        .flatten()
+        .and_then(rational);
+    let yres = d
+        .find_tag(Tag::YResolution)
+        .ok()
+        .flatten()
+        .and_then(rational);
+    let res_unit = d
+        .find_tag_unsigned::<u16>(Tag::ResolutionUnit)
+        .ok()
+        .flatten()
+        .unwrap_or(2);
     let mut unit_m = None;
     let mut z_spacing = None;
     if let Some(desc) = desc.as_deref().filter(|s| s.starts_with("ImageJ=")) {
@@ -122,7 +144,9 @@ fn read_spacing<R: Read + Seek>(d: &mut Decoder<R>) -> Option<[f64; 3]> {
         (None, 2) => {
             // An inch resolution on a CT stack is usually a default 72 dpi from an image editor,
             // which would make voxels 0.35 mm: do not trust it.
-            if xres.is_some_and(|r| (r - 72.0).abs() < 1e-9 || (r - 96.0).abs() < 1e-9 || (r - 300.0).abs() < 1e-9) {
+            if xres.is_some_and(|r| {
+                (r - 72.0).abs() < 1e-9 || (r - 96.0).abs() < 1e-9 || (r - 300.0).abs() < 1e-9
+            }) {
                 return None;
             }
             0.0254
@@ -156,8 +180,13 @@ fn decode_into<T: Voxel, R: Read + Seek>(
 }
 
 /// Read a multi-page TIFF stack from a reader (used for single files and slice directories).
-pub(crate) fn read_tiff_from<R: Read + Seek>(path: &Path, r: R) -> Result<(AnyVolume, Option<[f64; 3]>)> {
-    let mut d = Decoder::new(r).map_err(|e| tiff_err(path, e))?.with_limits(Limits::unlimited());
+pub(crate) fn read_tiff_from<R: Read + Seek>(
+    path: &Path,
+    r: R,
+) -> Result<(AnyVolume, Option<[f64; 3]>)> {
+    let mut d = Decoder::new(r)
+        .map_err(|e| tiff_err(path, e))?
+        .with_limits(Limits::unlimited());
     let first = page_info(path, &mut d, 0)?;
     let spacing = read_spacing(&mut d);
     let mut pages = 1usize;
@@ -180,10 +209,26 @@ pub(crate) fn read_tiff_from<R: Read + Seek>(path: &Path, r: R) -> Result<(AnyVo
     let shape = [pages, h, w];
     let sp = spacing.unwrap_or([1.0; 3]);
     let vol = match first.dtype {
-        DType::U8 => AnyVolume::U8(Volume::new(shape, sp, decode_into(path, &mut d, pages, w, h)?)?),
-        DType::U16 => AnyVolume::U16(Volume::new(shape, sp, decode_into(path, &mut d, pages, w, h)?)?),
-        DType::U32 => AnyVolume::U32(Volume::new(shape, sp, decode_into(path, &mut d, pages, w, h)?)?),
-        DType::F32 => AnyVolume::F32(Volume::new(shape, sp, decode_into(path, &mut d, pages, w, h)?)?),
+        DType::U8 => AnyVolume::U8(Volume::new(
+            shape,
+            sp,
+            decode_into(path, &mut d, pages, w, h)?,
+        )?),
+        DType::U16 => AnyVolume::U16(Volume::new(
+            shape,
+            sp,
+            decode_into(path, &mut d, pages, w, h)?,
+        )?),
+        DType::U32 => AnyVolume::U32(Volume::new(
+            shape,
+            sp,
+            decode_into(path, &mut d, pages, w, h)?,
+        )?),
+        DType::F32 => AnyVolume::F32(Volume::new(
+            shape,
+            sp,
+            decode_into(path, &mut d, pages, w, h)?,
+        )?),
     };
     Ok((vol, spacing))
 }
@@ -193,7 +238,10 @@ pub(crate) fn read_tiff(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
     read_tiff_from(path, BufReader::with_capacity(1 << 20, f))
 }
 
-pub(crate) fn read_tiff_bytes(path: &Path, bytes: Vec<u8>) -> Result<(AnyVolume, Option<[f64; 3]>)> {
+pub(crate) fn read_tiff_bytes(
+    path: &Path,
+    bytes: Vec<u8>,
+) -> Result<(AnyVolume, Option<[f64; 3]>)> {
     read_tiff_from(path, Cursor::new(bytes))
 }
 
@@ -213,7 +261,9 @@ fn imagej_description(shape: [usize; 3], spacing_m: [f64; 3], dtype: DType) -> S
 fn to_rational(pixels_per_um: f64) -> tiff::encoder::Rational {
     // 1e6 denominator keeps six significant digits for voxels from nm to mm.
     let d = 1_000_000u32;
-    let n = (pixels_per_um * d as f64).round().clamp(1.0, u32::MAX as f64) as u32;
+    let n = (pixels_per_um * d as f64)
+        .round()
+        .clamp(1.0, u32::MAX as f64) as u32;
     tiff::encoder::Rational { n, d }
 }
 
@@ -237,7 +287,8 @@ where
         img.x_resolution(to_rational(1e-6 / sp[2]));
         img.y_resolution(to_rational(1e-6 / sp[1]));
         if z == 0 {
-            img.encoder().write_tag(Tag::ImageDescription, desc.as_str())?;
+            img.encoder()
+                .write_tag(Tag::ImageDescription, desc.as_str())?;
         }
         img.write_data(v.slice_z(z))?;
     }

@@ -1,0 +1,90 @@
+//! Options and helpers shared by the subcommands that read volumes.
+
+use anyhow::{bail, Context, Result};
+use grainbreak_volume::io::{read_volume_with_source, SpacingSource};
+use grainbreak_volume::{units, AnyVolume, DType, Endian, RawSpec, ReadOptions};
+use std::path::Path;
+
+/// How to read an input volume: needed only for raw files (shape, type, byte order) or to
+/// override the voxel size a file carries.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct InputArgs {
+    /// Raw files: shape as ZxYxX voxels, e.g. 90x1400x1400.
+    #[arg(long, value_name = "ZxYxX")]
+    pub shape: Option<String>,
+    /// Raw files: element type.
+    #[arg(long, value_name = "u8|u16|u32|f32")]
+    pub dtype: Option<String>,
+    /// Raw files: byte order.
+    #[arg(long, value_name = "little|big", default_value = "little")]
+    pub endian: String,
+    /// Raw files: bytes to skip before the voxels.
+    #[arg(long, value_name = "BYTES", default_value_t = 0)]
+    pub header_bytes: usize,
+    /// Voxel size overriding the file's: metres or with a unit (20um, 0.02mm); one value or Z,Y,X.
+    #[arg(long, value_name = "SIZE")]
+    pub voxel_size: Option<String>,
+}
+
+impl InputArgs {
+    pub fn read_options(&self) -> Result<ReadOptions> {
+        let voxel_size_m = self
+            .voxel_size
+            .as_deref()
+            .map(units::parse_voxel_size)
+            .transpose()?;
+        let raw = match (&self.shape, &self.dtype) {
+            (Some(s), Some(d)) => Some(RawSpec {
+                shape: units::parse_shape(s)?,
+                dtype: DType::parse(d)
+                    .with_context(|| format!("--dtype `{d}`: use u8, u16, u32 or f32"))?,
+                endian: Endian::parse(&self.endian)
+                    .with_context(|| format!("--endian `{}`: use little or big", self.endian))?,
+                offset: self.header_bytes,
+            }),
+            (None, None) => None,
+            _ => bail!("raw input needs both --shape ZxYxX and --dtype"),
+        };
+        Ok(ReadOptions { raw, voxel_size_m })
+    }
+}
+
+/// Read a volume, warning on stderr when the file carried no voxel size.
+pub fn load(path: &Path, args: &InputArgs) -> Result<(AnyVolume, SpacingSource)> {
+    let opts = args.read_options()?;
+    let (v, src) = read_volume_with_source(path, &opts)?;
+    if src == SpacingSource::Missing {
+        eprintln!(
+            "warning: {} carries no voxel size; using 1 m per voxel. Pass --voxel-size (e.g. 20um) for physical results.",
+            path.display()
+        );
+    }
+    Ok((v, src))
+}
+
+/// Physical spacing printed for people, in micrometres.
+pub fn spacing_um(s: [f64; 3]) -> String {
+    format!(
+        "{:.4} x {:.4} x {:.4} um (z, y, x)",
+        s[0] * 1e6,
+        s[1] * 1e6,
+        s[2] * 1e6
+    )
+}
+
+/// A progress bar on stderr (hidden when stderr is not a terminal or in --json mode).
+pub fn progress(len: u64, msg: &str, quiet: bool) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new(len);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg:>12} [{bar:40}] {pos}/{len} {elapsed_precise} (eta {eta})",
+        )
+        .unwrap()
+        .progress_chars("=> "),
+    );
+    pb.set_message(msg.to_string());
+    pb
+}
