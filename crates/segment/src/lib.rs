@@ -20,7 +20,9 @@ pub mod markers;
 pub mod maxfilter;
 pub mod score;
 pub mod median;
+pub mod postprocess;
 pub mod normalize;
+pub mod pipeline;
 
 
 

@@ -1,0 +1,486 @@
+//! The whole classical pipeline, grey volume -> grain labels, with per-step timings.
+//!
+//! Defaults reproduce the scikit-image/spam chain of `shared/design/reconstruction.md`: median
+//! 3^3, Otsu, fill holes, exact EDT, h-maxima (h = 1 voxel) markers, 26-connected watershed of
+//! -EDT masked to the solid. Memory (bytes per voxel, N voxels, solid fraction phi, input of
+//! b bytes/voxel held by the caller): b (input) + b (median) -> 1 (mask; median freed) + 4 (EDT)
+//! + 8 phi (h-maxima sort keys) + 4 (h-maxima forest) + 1 (marker flags) at the peak, then
+//! 4 (labels) + 4 (EDT) + 1. For u16 input and phi = 0.6 the peak is about
+//! 2 + 1 + 4 + 4.8 + 4 + 1 = 16.8 bytes/voxel: 3.0 GB for the paper's 1400 x 1400 x 90 scan
+//! and 16.8 GB for a 1000^3 volume, inside a 24 GB machine. The percentile normalisation adds
+//! 4 bytes/voxel (an f32 copy) while the denoising runs.
+
+use crate::binary::{binary_opening, fill_holes, remove_small_objects};
+use crate::edt::distance_transform_edt;
+use crate::error::{Result, SegmentError};
+use crate::grey::{check_finite, Grey};
+use crate::grid::{check_shape, check_spacing, relative_spacing, Connectivity, Shape};
+use crate::label::{label, relabel_sequential};
+use crate::markers::{h_maxima, label_markers, peak_local_max, peaks_to_labels, PeakOptions};
+use crate::median::median_filter;
+use crate::normalize::normalize_percentile;
+use crate::postprocess::{merge_over_segmented, remove_border_labels, remove_small_labels, resplit_under_segmented};
+use crate::smooth::{bilateral_filter, gaussian_filter, Sigma};
+use crate::threshold::{binarize, threshold_multiotsu, threshold_otsu};
+use crate::watershed::{watershed_in_place, WatershedOptions};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// Denoising step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Denoise {
+    /// No filtering.
+    None,
+    /// Median over a cube of this odd edge (3 = the usual 3^3).
+    Median(usize),
+    /// Separable Gaussian.
+    Gaussian(Sigma),
+    /// Edge-preserving bilateral filter (spatial sigma in voxels, range sigma in grey units
+    /// of the data the filter sees, i.e. 0..1 after normalisation).
+    Bilateral { sigma_spatial: f64, sigma_range: f64 },
+}
+
+/// How the solid is separated from the pore.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Threshold {
+    /// Otsu's threshold; solid = brighter class.
+    Otsu,
+    /// Multi-level Otsu with `classes` classes; solid = classes `solid_from..` (0-based, so
+    /// with 3 classes `solid_from = 2` keeps only the brightest phase, 1 the two brightest).
+    MultiOtsu { classes: usize, solid_from: usize },
+    /// Fixed threshold in the grey units the step sees (after normalisation, if any).
+    Manual(f64),
+}
+
+/// How watershed seeds are found on the distance map.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Markers {
+    /// spam: h-maxima of the EDT, `h` in voxels of the finest spacing (1 = spam's default).
+    HMaxima { h: f64 },
+    /// scikit-image: `peak_local_max(edt, min_distance)`.
+    PeakLocalMax { min_distance: usize, exclude_border: bool },
+}
+
+/// All parameters of [`segment`].
+#[derive(Clone, Debug)]
+pub struct SegmentParams {
+    /// Percentile window (low, high) mapped to 0..1 before denoising; `None` keeps the raw
+    /// grey values (Otsu is window-invariant, so this matters for the filters only).
+    pub normalize: Option<(f64, f64)>,
+    /// Denoising filter.
+    pub denoise: Denoise,
+    /// Threshold rule.
+    pub threshold: Threshold,
+    /// Solid is darker than pore (e.g. inverted reconstructions).
+    pub dark_solid: bool,
+    /// Fill enclosed pores (intra-grain voids) in the binary solid.
+    pub fill_holes: bool,
+    /// Remove solid objects smaller than this many voxels before the EDT (noise specks).
+    pub min_object_voxels: u64,
+    /// Binary opening radius in voxels of the finest spacing (`None` = no opening).
+    pub opening_radius: Option<f64>,
+    /// Gaussian smoothing of the EDT before the marker search, in voxels (PoreSpy SNOW uses
+    /// 0.4); `None` = none.
+    pub edt_sigma: Option<f64>,
+    /// Marker rule.
+    pub markers: Markers,
+    /// Watershed connectivity (and of the h-maxima plateaus).
+    pub connectivity: Connectivity,
+    /// Compact-watershed weight (0 = classic).
+    pub compactness: f64,
+    /// Drop grains touching the volume faces.
+    pub remove_border: bool,
+    /// Drop grains with fewer voxels than this after the watershed.
+    pub min_grain_voxels: u64,
+    /// Merge grains whose spam over-segmentation coefficient exceeds this.
+    pub merge_over: Option<f64>,
+    /// Re-split grains whose spam under-segmentation coefficient exceeds this.
+    pub resplit_under: Option<f64>,
+    /// h (voxels) of the re-split markers.
+    pub resplit_h: f64,
+}
+
+impl Default for SegmentParams {
+    fn default() -> Self {
+        Self {
+            normalize: None,
+            denoise: Denoise::Median(3),
+            threshold: Threshold::Otsu,
+            dark_solid: false,
+            fill_holes: true,
+            min_object_voxels: 0,
+            opening_radius: None,
+            edt_sigma: None,
+            markers: Markers::HMaxima { h: 1.0 },
+            connectivity: Connectivity::TwentySix,
+            compactness: 0.0,
+            remove_border: false,
+            min_grain_voxels: 0,
+            merge_over: None,
+            resplit_under: None,
+            resplit_h: 0.5,
+        }
+    }
+}
+
+/// Wall time of one step.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct StepTime {
+    /// Step name.
+    pub step: String,
+    /// Seconds.
+    pub seconds: f64,
+}
+
+/// What [`segment`] did.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct SegmentSummary {
+    /// Grains in the output.
+    pub n_grains: u32,
+    /// Solid voxels / all voxels after the binary clean-up.
+    pub solid_fraction: f64,
+    /// Threshold(s) in the grey units of the input (un-normalised).
+    pub thresholds: Vec<f64>,
+    /// Percentile window used, in input grey units.
+    pub window: Option<(f64, f64)>,
+    /// Watershed seeds.
+    pub n_markers: u32,
+    /// Voxels filled as holes.
+    pub holes_filled: usize,
+    /// Small solid objects removed before the EDT.
+    pub small_objects_removed: usize,
+    /// Grains removed because they touch the border.
+    pub border_grains_removed: usize,
+    /// Grains removed for being under `min_grain_voxels`.
+    pub small_grains_removed: usize,
+    /// Over-segmented pairs merged.
+    pub merged: usize,
+    /// Under-segmented grains re-split.
+    pub resplit: usize,
+    /// Notes on degenerate input (no solid, no pore, ...).
+    pub warnings: Vec<String>,
+    /// Wall time per step.
+    pub timings: Vec<StepTime>,
+}
+
+struct Clock<'a> {
+    t: Instant,
+    timings: Vec<StepTime>,
+    progress: &'a (dyn Fn(&str) + Sync),
+}
+
+impl Clock<'_> {
+    fn start(&mut self, step: &str) {
+        (self.progress)(step);
+        self.t = Instant::now();
+    }
+    fn stop(&mut self, step: &str) {
+        self.timings.push(StepTime { step: step.to_string(), seconds: self.t.elapsed().as_secs_f64() });
+    }
+}
+
+/// Segments a grey volume into grains. `progress` is called with the name of each step as it
+/// starts (for a CLI progress display). Returns the u32 label volume (0 = pore) and a summary.
+pub fn segment<T: Grey>(
+    grey: &[T],
+    shape: Shape,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    progress: &(dyn Fn(&str) + Sync),
+) -> Result<(Vec<u32>, SegmentSummary)> {
+    check_shape(grey.len(), shape)?;
+    check_spacing(spacing)?;
+    check_finite(grey)?;
+    let mut clock = Clock { t: Instant::now(), timings: Vec::new(), progress };
+    let mut summary = SegmentSummary::default();
+    let mask = if let Some((lo, hi)) = params.normalize {
+        clock.start("normalize");
+        let (f, win) = normalize_percentile(grey, lo, hi)?;
+        clock.stop("normalize");
+        summary.window = Some(win);
+        let m = denoise_and_threshold(&f, shape, spacing, params, &mut clock, &mut summary)?;
+        // Report thresholds in input units.
+        summary.thresholds = summary.thresholds.iter().map(|t| win.0 + t * (win.1 - win.0)).collect();
+        m
+    } else {
+        denoise_and_threshold(grey, shape, spacing, params, &mut clock, &mut summary)?
+    };
+    let labels = segment_mask_inner(mask, shape, spacing, params, &mut clock, &mut summary)?;
+    summary.timings = clock.timings;
+    Ok((labels, summary))
+}
+
+/// The pipeline from a binary solid mask on (spam's `watershed(binary)`): clean-up, EDT,
+/// markers, watershed, post-processing.
+pub fn segment_mask(mask: Vec<bool>, shape: Shape, spacing: [f64; 3], params: &SegmentParams) -> Result<(Vec<u32>, SegmentSummary)> {
+    check_shape(mask.len(), shape)?;
+    check_spacing(spacing)?;
+    let noop = |_: &str| {};
+    let mut clock = Clock { t: Instant::now(), timings: Vec::new(), progress: &noop };
+    let mut summary = SegmentSummary::default();
+    let labels = segment_mask_inner(mask, shape, spacing, params, &mut clock, &mut summary)?;
+    summary.timings = clock.timings;
+    Ok((labels, summary))
+}
+
+fn denoise_and_threshold<U: Grey>(
+    data: &[U],
+    shape: Shape,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    clock: &mut Clock,
+    summary: &mut SegmentSummary,
+) -> Result<Vec<bool>> {
+    match params.denoise {
+        Denoise::None => threshold_step(data, params, clock, summary),
+        Denoise::Median(size) => {
+            clock.start("median");
+            let d = median_filter(data, shape, size)?;
+            clock.stop("median");
+            threshold_step(&d, params, clock, summary)
+        }
+        Denoise::Gaussian(sigma) => {
+            clock.start("gaussian");
+            let d = gaussian_filter(data, shape, spacing, sigma)?;
+            clock.stop("gaussian");
+            threshold_step(&d, params, clock, summary)
+        }
+        Denoise::Bilateral { sigma_spatial, sigma_range } => {
+            clock.start("bilateral");
+            let d = bilateral_filter(data, shape, spacing, sigma_spatial, sigma_range)?;
+            clock.stop("bilateral");
+            threshold_step(&d, params, clock, summary)
+        }
+    }
+}
+
+fn threshold_step<U: Grey>(data: &[U], params: &SegmentParams, clock: &mut Clock, summary: &mut SegmentSummary) -> Result<Vec<bool>> {
+    clock.start("threshold");
+    let t = match params.threshold {
+        Threshold::Otsu => {
+            let t = threshold_otsu(data)?;
+            summary.thresholds = vec![t];
+            t
+        }
+        Threshold::MultiOtsu { classes, solid_from } => {
+            if solid_from == 0 || solid_from >= classes {
+                return Err(SegmentError::BadParam {
+                    name: "solid class",
+                    reason: format!("{solid_from} must be in 1..{classes} (class 0 is the darkest phase)"),
+                });
+            }
+            let ts = threshold_multiotsu(data, classes, 256)?;
+            let t = ts[solid_from - 1];
+            summary.thresholds = ts;
+            t
+        }
+        Threshold::Manual(t) => {
+            if !t.is_finite() {
+                return Err(SegmentError::BadParam { name: "threshold", reason: format!("{t} is not finite") });
+            }
+            summary.thresholds = vec![t];
+            t
+        }
+    };
+    let mut mask = binarize(data, t);
+    if params.dark_solid {
+        mask.par_iter_mut().for_each(|m| *m = !*m);
+    }
+    clock.stop("threshold");
+    Ok(mask)
+}
+
+fn segment_mask_inner(
+    mut mask: Vec<bool>,
+    shape: Shape,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    clock: &mut Clock,
+    summary: &mut SegmentSummary,
+) -> Result<Vec<u32>> {
+    let (rel, _) = relative_spacing(spacing);
+    if params.fill_holes {
+        clock.start("fill_holes");
+        summary.holes_filled = fill_holes(&mut mask, shape, Connectivity::Six)?;
+        clock.stop("fill_holes");
+    }
+    if params.min_object_voxels > 1 {
+        clock.start("remove_small_objects");
+        summary.small_objects_removed = remove_small_objects(&mut mask, shape, params.min_object_voxels, params.connectivity)?;
+        clock.stop("remove_small_objects");
+    }
+    if let Some(r) = params.opening_radius {
+        clock.start("opening");
+        binary_opening(&mut mask, shape, rel, r)?;
+        clock.stop("opening");
+    }
+    let n_solid = mask.par_iter().filter(|&&m| m).count();
+    summary.solid_fraction = n_solid as f64 / mask.len() as f64;
+    if n_solid == 0 {
+        summary.warnings.push("no solid voxel after thresholding: the output has no grain".into());
+        return Ok(vec![0u32; mask.len()]);
+    }
+    if n_solid == mask.len() {
+        summary.warnings.push("no pore voxel: the distance map is undefined, the whole volume is one grain".into());
+        let (lab, n) = label(&mask, shape, params.connectivity)?;
+        summary.n_grains = n;
+        summary.n_markers = n;
+        return Ok(lab);
+    }
+    clock.start("edt");
+    let mut dist = distance_transform_edt(&mask, shape, rel)?;
+    clock.stop("edt");
+    if let Some(s) = params.edt_sigma {
+        clock.start("edt_smooth");
+        dist = gaussian_filter(&dist, shape, rel, Sigma::Voxels([s / rel[0], s / rel[1], s / rel[2]]))?;
+        dist.par_iter_mut().zip(mask.par_iter()).for_each(|(d, &m)| if !m { *d = 0.0 });
+        clock.stop("edt_smooth");
+    }
+    clock.start("markers");
+    let (mut labels, n_markers) = match params.markers {
+        Markers::HMaxima { h } => {
+            let mk = h_maxima(&dist, Some(&mask), shape, h, params.connectivity)?;
+            label_markers(&mk, shape, params.connectivity)?
+        }
+        Markers::PeakLocalMax { min_distance, exclude_border } => {
+            let peaks = peak_local_max(&dist, Some(&mask), shape, PeakOptions { min_distance, threshold_abs: 0.0, exclude_border })?;
+            peaks_to_labels(&peaks, mask.len())?
+        }
+    };
+    summary.n_markers = n_markers;
+    clock.stop("markers");
+    clock.start("watershed");
+    dist.par_iter_mut().for_each(|d| *d = -*d);
+    watershed_in_place(
+        &dist,
+        &mut labels,
+        Some(&mask),
+        shape,
+        WatershedOptions { connectivity: params.connectivity, compactness: params.compactness, rel_spacing: rel },
+    )?;
+    drop(dist);
+    clock.stop("watershed");
+    // Solid components without a marker (possible with peak_local_max and exclude_border)
+    // stay 0 in the flood; give each its own label rather than losing solid.
+    let orphan = labels.par_iter().zip(mask.par_iter()).any(|(&l, &m)| m && l == 0);
+    if orphan {
+        let rest: Vec<bool> = labels.par_iter().zip(mask.par_iter()).map(|(&l, &m)| m && l == 0).collect();
+        let (extra, k) = label(&rest, shape, params.connectivity)?;
+        if n_markers as u64 + k as u64 >= u32::MAX as u64 {
+            return Err(SegmentError::LabelOverflow { max: u32::MAX as u64 - 1 });
+        }
+        labels.par_iter_mut().zip(extra.par_iter()).for_each(|(l, &e)| if e != 0 { *l = n_markers + e });
+        summary.warnings.push(format!("{k} solid regions had no marker and became grains of their own"));
+    }
+    drop(mask);
+    if let Some(t) = params.merge_over {
+        clock.start("merge_over_segmented");
+        summary.merged = merge_over_segmented(&mut labels, shape, spacing, t)?;
+        clock.stop("merge_over_segmented");
+    }
+    if let Some(t) = params.resplit_under {
+        clock.start("resplit_under_segmented");
+        summary.resplit = resplit_under_segmented(&mut labels, shape, spacing, t, params.resplit_h, params.min_grain_voxels)?;
+        clock.stop("resplit_under_segmented");
+    }
+    clock.start("postprocess");
+    if params.remove_border {
+        summary.border_grains_removed = remove_border_labels(&mut labels, shape)?;
+    }
+    summary.small_grains_removed = remove_small_labels(&mut labels, params.min_grain_voxels);
+    summary.n_grains = relabel_sequential(&mut labels);
+    clock.stop("postprocess");
+    Ok(labels)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Grey volume of `k` touching balls on a line (grey 200 in the balls, 50 outside) with
+    /// deterministic noise, and its ground-truth labels.
+    fn balls(shape: Shape, centres: &[[f64; 3]], r: f64) -> (Vec<u16>, Vec<u32>) {
+        let [nz, ny, nx] = shape;
+        let mut grey = vec![0u16; nz * ny * nx];
+        let mut gt = vec![0u32; nz * ny * nx];
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let i = (z * ny + y) * nx + x;
+                    let mut best = (f64::INFINITY, 0);
+                    for (k, c) in centres.iter().enumerate() {
+                        let d = ((z as f64 - c[0]).powi(2) + (y as f64 - c[1]).powi(2) + (x as f64 - c[2]).powi(2)).sqrt();
+                        if d < best.0 {
+                            best = (d, k as u32 + 1);
+                        }
+                    }
+                    let noise = ((i as u64 * 2654435761) % 41) as i32 - 20;
+                    if best.0 <= r {
+                        gt[i] = best.1;
+                        grey[i] = (200 + noise) as u16;
+                    } else {
+                        grey[i] = (50 + noise) as u16;
+                    }
+                }
+            }
+        }
+        (grey, gt)
+    }
+
+    #[test]
+    fn touching_balls_are_recovered() {
+        let shape = [24, 24, 64];
+        let centres = [[12.0, 12.0, 11.0], [12.0, 12.0, 27.0], [12.0, 12.0, 43.0], [11.0, 12.0, 56.0]];
+        let (grey, gt) = balls(shape, &centres, 8.5);
+        for markers in [Markers::HMaxima { h: 1.0 }, Markers::PeakLocalMax { min_distance: 5, exclude_border: false }] {
+            let p = SegmentParams { markers, ..Default::default() };
+            let (lab, s) = segment(&grey, shape, [1e-5; 3], &p, &|_| {}).unwrap();
+            assert_eq!(s.n_grains, 4, "{markers:?} {s:?}");
+            let sc = crate::score::score(&lab, &gt, shape, Default::default()).unwrap();
+            assert!(sc.ari > 0.95 && sc.frac_iou_gt_09.unwrap() == 1.0, "{markers:?} {sc:?}");
+            assert!(s.thresholds[0] > 60.0 && s.thresholds[0] < 190.0);
+        }
+    }
+
+    #[test]
+    fn degenerate_volumes_give_clear_results() {
+        let shape = [4, 4, 4];
+        // Constant: Otsu cannot work.
+        let e = segment(&[7u16; 64], shape, [1.0; 3], &SegmentParams::default(), &|_| {});
+        assert!(matches!(e, Err(SegmentError::Constant(_))));
+        // Manual threshold above everything: no solid, no grain, a warning.
+        let p = SegmentParams { threshold: Threshold::Manual(100.0), ..Default::default() };
+        let (lab, s) = segment(&[7u16; 64], shape, [1.0; 3], &p, &|_| {}).unwrap();
+        assert!(lab.iter().all(|&l| l == 0) && s.n_grains == 0 && !s.warnings.is_empty());
+        // Everything solid: one grain.
+        let p = SegmentParams { threshold: Threshold::Manual(1.0), ..Default::default() };
+        let (lab, s) = segment(&[7u16; 64], shape, [1.0; 3], &p, &|_| {}).unwrap();
+        assert!(lab.iter().all(|&l| l == 1) && s.n_grains == 1);
+        // NaN is rejected.
+        let mut f = vec![1.0f32; 64];
+        f[9] = f32::NAN;
+        assert!(matches!(segment(&f, shape, [1.0; 3], &SegmentParams::default(), &|_| {}), Err(SegmentError::NonFinite { index: 9, .. })));
+        // Empty volume.
+        assert!(segment::<u8>(&[], [0, 4, 4], [1.0; 3], &SegmentParams::default(), &|_| {}).is_err());
+    }
+
+    #[test]
+    fn multiotsu_keeps_the_brightest_phase() {
+        // Three phases: pore 20, binder 100, grain 220 (a ball).
+        let shape = [16, 16, 16];
+        let mut g = vec![20u8; 4096];
+        for (i, v) in g.iter_mut().enumerate() {
+            let (z, y, x) = crate::grid::unravel(i, shape);
+            let d = ((z as f64 - 8.0).powi(2) + (y as f64 - 8.0).powi(2) + (x as f64 - 8.0).powi(2)).sqrt();
+            if d < 5.0 {
+                *v = 220;
+            } else if x < 4 {
+                *v = 100;
+            }
+        }
+        let p = SegmentParams { threshold: Threshold::MultiOtsu { classes: 3, solid_from: 2 }, denoise: Denoise::None, ..Default::default() };
+        let (lab, s) = segment(&g, shape, [1.0; 3], &p, &|_| {}).unwrap();
+        assert_eq!(s.n_grains, 1);
+        assert!(lab.iter().zip(&g).all(|(&l, &v)| (l != 0) == (v == 220)));
+    }
+}
