@@ -1,0 +1,4 @@
+//! Contact detection for unbonded pairs: broad phase and narrow phase.
+
+pub mod broad;
+pub mod narrow;

@@ -1,0 +1,190 @@
+//! Narrow phase for convex blocks and platens.
+//!
+//! GJK/EPA is known to fail on face-to-face configurations (parry #378, #157; FCL #493), the
+//! normal case between Voronoi blocks, so the contact is computed from the exact overlap:
+//!
+//! 1. separating axes on the face normals of both blocks: a positive gap on any of them means
+//!    no contact (and is a lower bound of the distance, used by the Verlet list);
+//! 2. otherwise the overlap polyhedron `P = A ∩ B` is computed exactly by clipping B with A's
+//!    planes (empty: separated along an edge-edge axis);
+//! 3. the contact normal is the face normal of least penetration (the reference face of
+//!    polygon-clipping contact), the contact area the projection on the contact plane of the
+//!    faces of P lying on A's boundary, the overlap depth `V(P) / area` and the contact point
+//!    the centroid of P.
+//!
+//! For two faces in contact P is a thin slab, so `n` is the face normal, the point is the
+//! centroid of the overlap polygon and the depth is the interpenetration: the polygon-clipping
+//! answer, and edge-face or vertex-face contacts need no special case (the depth is the mean depth
+//! of the overlap volume, as in volume-based polyhedral contact, Feng 2021).
+
+use crate::geometry::polyhedron::{polygon_area_centroid, polygon_area_vector, ConvexPolyhedron, FaceTag};
+use glam::DVec3;
+
+/// Contact geometry between two bodies or a body and a platen.
+#[derive(Clone, Copy, Debug)]
+pub struct ContactGeom {
+    /// Unit normal from A to B (for a platen: from the platen into the block, i.e. the
+    /// direction of the force on the block).
+    pub normal: DVec3,
+    pub point: DVec3,
+    /// Overlap depth (m), > 0.
+    pub overlap_m: f64,
+    pub area_m2: f64,
+    pub volume_m3: f64,
+}
+
+/// Largest gap along the face normals of `a` and `b` (positive: separated at least by it).
+pub fn sat_separation(a: &ConvexPolyhedron, b: &ConvexPolyhedron) -> f64 {
+    sat_axis(a, b).0
+}
+
+/// Separating-axis test on the face normals: the largest gap and its axis oriented from A to
+/// B. With a negative gap (overlap) the axis is the face normal of least penetration, the
+/// reference face of polygon-clipping contact.
+pub fn sat_axis(a: &ConvexPolyhedron, b: &ConvexPolyhedron) -> (f64, DVec3) {
+    let mut best = (f64::NEG_INFINITY, DVec3::Z);
+    for (x, y, sign) in [(a, b, 1.0), (b, a, -1.0)] {
+        for f in &x.faces {
+            let mut m = f64::INFINITY;
+            for g in &y.faces {
+                for v in &g.verts {
+                    m = m.min(f.normal.dot(*v));
+                }
+            }
+            if m - f.offset > best.0 {
+                best = (m - f.offset, f.normal * sign);
+            }
+        }
+    }
+    best
+}
+
+/// Contact between convex polyhedra `a` and `b` in world coordinates (see module docs).
+pub fn convex_convex(a: &ConvexPolyhedron, b: &ConvexPolyhedron) -> Option<ContactGeom> {
+    let (gap, axis) = sat_axis(a, b);
+    if gap >= 0.0 {
+        return None;
+    }
+    let tol = 1e-12 * a.extent().max(b.extent());
+    let mut p = b.clone();
+    for f in &a.faces {
+        p = p.clip(f.normal, f.offset, FaceTag::Probe, tol)?;
+    }
+    let mp = p.mass_props();
+    // Projected area of the overlap on the contact plane: the A-side faces seen along n.
+    let mut s = 0.0;
+    for f in &p.faces {
+        if f.tag == FaceTag::Probe {
+            s += polygon_area_vector(&f.verts).dot(axis).max(0.0);
+        }
+    }
+    if !(s > 0.0) || !(mp.volume_m3 > 0.0) {
+        return None;
+    }
+    Some(ContactGeom {
+        normal: axis,
+        point: mp.centroid_m,
+        overlap_m: mp.volume_m3 / s,
+        area_m2: s,
+        volume_m3: mp.volume_m3,
+    })
+}
+
+/// Contact of a block with a rigid half-space `{x : n . x >= d}` (n unit, pointing into the
+/// platen). The normal returned is `-n` (the force direction on the block); the point is the
+/// centroid of the cross-section of the block with the platen plane.
+pub fn half_space(poly: &ConvexPolyhedron, n: DVec3, d: f64) -> Option<ContactGeom> {
+    let mut maxv = f64::NEG_INFINITY;
+    for f in &poly.faces {
+        for v in &f.verts {
+            maxv = maxv.max(n.dot(*v));
+        }
+    }
+    if maxv <= d {
+        return None;
+    }
+    let tol = 1e-12 * poly.extent();
+    let p = poly.clip(-n, -d, FaceTag::Probe, tol)?;
+    let cap = p.faces.iter().find(|f| f.tag == FaceTag::Probe)?;
+    let (area, c) = polygon_area_centroid(&cap.verts);
+    let mp = p.mass_props();
+    if !(area > 0.0) {
+        return None;
+    }
+    Some(ContactGeom { normal: -n, point: c, overlap_m: mp.volume_m3 / area, area_m2: area, volume_m3: mp.volume_m3 })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DMat3;
+
+    fn cube(c: DVec3, h: f64) -> ConvexPolyhedron {
+        ConvexPolyhedron::from_box(c - DVec3::splat(h), c + DVec3::splat(h), FaceTag::Other)
+    }
+
+    #[test]
+    fn face_to_face_contact() {
+        // Two unit cubes overlapping by 0.01 along x, offset by 0.3 in y: overlap polygon
+        // 0.7 x 1 centred at y = 0.15.
+        let a = cube(DVec3::ZERO, 0.5);
+        let b = cube(DVec3::new(0.99, 0.3, 0.0), 0.5);
+        let c = convex_convex(&a, &b).unwrap();
+        assert!((c.normal - DVec3::X).length() < 1e-12, "{:?}", c.normal);
+        assert!((c.overlap_m - 0.01).abs() < 1e-12);
+        assert!((c.area_m2 - 0.7).abs() < 1e-12);
+        assert!((c.point - DVec3::new(0.495, 0.15, 0.0)).length() < 1e-12);
+        // Reversed roles flip the normal.
+        let c2 = convex_convex(&b, &a).unwrap();
+        assert!((c2.normal + DVec3::X).length() < 1e-12);
+        // Exactly touching and separated: no contact.
+        assert!(convex_convex(&a, &cube(DVec3::new(1.0, 0.3, 0.0), 0.5)).is_none());
+        assert!(convex_convex(&a, &cube(DVec3::new(1.2, 0.0, 0.0), 0.5)).is_none());
+    }
+
+    #[test]
+    fn tilted_face_contact_and_edge_separation() {
+        // B rotated about the contact normal: still a face-face contact along x.
+        let a = cube(DVec3::ZERO, 0.5);
+        let rot = DMat3::from_axis_angle(DVec3::X, 0.4);
+        let b = cube(DVec3::ZERO, 0.5).transformed(rot, DVec3::new(0.98, 0.0, 0.0));
+        let c = convex_convex(&a, &b).unwrap();
+        assert!((c.normal - DVec3::X).length() < 1e-9);
+        assert!((c.overlap_m - 0.02).abs() < 1e-9);
+        // Edge-edge: a's vertical edge (cube turned 45 deg about z) faces b's horizontal edge
+        // (cube turned 45 deg about y) across a gap g along x. No face normal separates them
+        // but the exact intersection is empty; with g < 0 they overlap.
+        let r1 = DMat3::from_axis_angle(DVec3::Z, std::f64::consts::FRAC_PI_4);
+        let r2 = DMat3::from_axis_angle(DVec3::Y, std::f64::consts::FRAC_PI_4);
+        let h = 0.5 * 2f64.sqrt();
+        let a = cube(DVec3::ZERO, 0.5).transformed(r1, DVec3::ZERO);
+        let b = cube(DVec3::ZERO, 0.5).transformed(r2, DVec3::new(2.0 * h + 0.01, 0.0, 0.0));
+        assert!(sat_separation(&a, &b) < 0.0, "face normals must not separate this case");
+        assert!(convex_convex(&a, &b).is_none());
+        let b = cube(DVec3::ZERO, 0.5).transformed(r2, DVec3::new(2.0 * h - 0.01, 0.0, 0.0));
+        let c = convex_convex(&a, &b).unwrap();
+        // Face-normal SAT gives the least-penetrating face normal (45 deg off the true
+        // edge-edge axis here); the overlap is tiny in such contacts.
+        assert!(c.normal.x > 0.7, "{:?}", c.normal);
+        assert!(c.overlap_m > 0.0 && c.overlap_m < 0.01);
+    }
+
+    #[test]
+    fn platen_contact() {
+        let a = cube(DVec3::ZERO, 0.5);
+        // Platen above z = 0.49 pressing down.
+        let c = half_space(&a, DVec3::Z, 0.49).unwrap();
+        assert!((c.normal + DVec3::Z).length() < 1e-15);
+        assert!((c.overlap_m - 0.01).abs() < 1e-12);
+        assert!((c.area_m2 - 1.0).abs() < 1e-12);
+        assert!((c.point - DVec3::new(0.0, 0.0, 0.49)).length() < 1e-12);
+        assert!(half_space(&a, DVec3::Z, 0.5).is_none());
+        // A vertex poking into the platen: corner tetrahedron of a rotated cube.
+        let r = DMat3::from_axis_angle(DVec3::new(1.0, -1.0, 0.0).normalize(), (1.0f64 / 3f64.sqrt()).acos());
+        let b = cube(DVec3::ZERO, 0.5).transformed(r, DVec3::ZERO);
+        let top = b.aabb().1.z;
+        let c = half_space(&b, DVec3::Z, top - 0.01).unwrap();
+        // Tetrahedral corner of height h: V = A h / 3, so depth V / A = h / 3.
+        assert!((c.overlap_m - 0.01 / 3.0).abs() < 1e-9, "{}", c.overlap_m);
+    }
+}

@@ -1,0 +1,260 @@
+//! The block model: blocks, bonds, platens, parameters, and its construction from a grain.
+
+pub mod block;
+pub mod bond;
+pub mod params;
+
+use crate::error::DemError;
+use crate::fragments::UnionFind;
+use crate::geometry::cut::{cut_cells, CutReport, Piece};
+use crate::geometry::inside::InsideTester;
+use crate::geometry::polyhedron::{intersect_coplanar, polygon_area_vector, FaceTag};
+use crate::geometry::pose::{solid_mass_props, validate_mesh};
+use crate::geometry::seeds::generate_seeds;
+use crate::geometry::voronoi::voronoi_cells;
+use block::Block;
+use bond::{make_bond, Bond};
+use glam::DVec3;
+use grainbreak_morph::TriMesh;
+use params::Params;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Consistency figures of a block model (reported with every run).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ModelReport {
+    pub grain_volume_m3: f64,
+    pub block_volume_m3: f64,
+    /// (block volume - grain volume) / grain volume.
+    pub volume_error_rel: f64,
+    pub n_cells: usize,
+    pub n_blocks: usize,
+    pub n_bonds: usize,
+    pub cut: CutReport,
+    /// Blocks dropped because no bond tied them to the main body, and their volume.
+    pub disconnected_blocks: usize,
+    pub disconnected_volume_m3: f64,
+    /// Fraction of the bisector/split face area of the blocks not covered by a bond (zero
+    /// inside the grain; non-zero only where a neighbour was cut away by the surface).
+    pub unmatched_face_area_ratio: f64,
+    /// Largest relative area difference between the two faces of a bond, among faces that were
+    /// not touched by the surface cut on either side (must be ~1e-12: shared faces match).
+    pub max_interior_face_mismatch: f64,
+    /// Mean number of faces of blocks that were not cut by the surface.
+    pub mean_faces_interior: f64,
+    pub min_block_volume_m3: f64,
+    pub max_block_volume_m3: f64,
+}
+
+/// The assembly of blocks and bonds ready to be crushed (blocks in the posed frame).
+#[derive(Clone, Debug)]
+pub struct BlockModel {
+    pub blocks: Vec<Block>,
+    pub bonds: Vec<Bond>,
+    pub report: ModelReport,
+}
+
+/// Axis-aligned bounds of a mesh.
+pub fn mesh_bounds(mesh: &TriMesh) -> (DVec3, DVec3) {
+    let mut lo = DVec3::splat(f64::INFINITY);
+    let mut hi = DVec3::splat(f64::NEG_INFINITY);
+    for v in &mesh.vertices {
+        lo = lo.min(DVec3::from(*v));
+        hi = hi.max(DVec3::from(*v));
+    }
+    (lo, hi)
+}
+
+/// Build the bonded-block model of a (posed) grain: seeds, Voronoi cells, surface cut, blocks
+/// with exact mass properties, bonds on shared faces; then enforce the checks (volume sum
+/// within 2 % of the grain volume, shared faces match).
+pub fn build_block_model(mesh: &TriMesh, p: &Params) -> Result<BlockModel, DemError> {
+    p.validate()?;
+    validate_mesh(mesh)?;
+    let grain = solid_mass_props(mesh);
+    let (lo, hi) = mesh_bounds(mesh);
+    let tester = InsideTester::new(mesh);
+    let seeds = generate_seeds(&tester, lo, hi, grain.volume_m3, p.n_blocks, p.lloyd_iterations, p.seed)?;
+    let pad = 0.05 * (hi - lo);
+    let cells = voronoi_cells(&seeds, lo - pad, hi + pad);
+    let (pieces, cut_rep) = cut_cells(&cells, &tester, &p.cut, grain.volume_m3);
+    if pieces.len() < 2 {
+        return Err(DemError::Model(format!("only {} block(s) after the surface cut", pieces.len())));
+    }
+    let mut blocks: Vec<Block> =
+        pieces.iter().map(|pc| Block::from_world(&pc.poly, p.density_kg_m3, pc.cell)).collect();
+    let (mut bonds, match_stats) = bonds_on_shared_faces(&pieces, &blocks, p);
+
+    // Keep the largest bond-connected set of blocks; any other is loose material (a piece cut
+    // off by a thin surface feature) that cannot take part in the test.
+    let mut uf = UnionFind::new(blocks.len());
+    for b in &bonds {
+        uf.union(b.a as usize, b.b as usize);
+    }
+    let mut comp_vol: BTreeMap<usize, f64> = BTreeMap::new();
+    for (i, b) in blocks.iter().enumerate() {
+        *comp_vol.entry(uf.find(i)).or_insert(0.0) += b.volume_m3;
+    }
+    let main = comp_vol.iter().max_by(|a, b| a.1.total_cmp(b.1).then(b.0.cmp(a.0))).map(|(k, _)| *k).unwrap();
+    let keep: Vec<bool> = (0..blocks.len()).map(|i| uf.find(i) == main).collect();
+    let mut remap = vec![u32::MAX; blocks.len()];
+    let mut nb = Vec::new();
+    let mut dropped = 0usize;
+    let mut dropped_vol = 0.0;
+    for (i, b) in blocks.into_iter().enumerate() {
+        if keep[i] {
+            remap[i] = nb.len() as u32;
+            nb.push(b);
+        } else {
+            dropped += 1;
+            dropped_vol += b.volume_m3;
+        }
+    }
+    blocks = nb;
+    bonds.retain(|b| keep[b.a as usize]);
+    for b in &mut bonds {
+        b.a = remap[b.a as usize];
+        b.b = remap[b.b as usize];
+    }
+
+    let block_volume: f64 = blocks.iter().map(|b| b.volume_m3).sum();
+    let rel = (block_volume - grain.volume_m3) / grain.volume_m3;
+    let interior: Vec<&Piece> = pieces
+        .iter()
+        .zip(&keep)
+        .filter(|(pc, k)| **k && pc.poly.faces.iter().all(|f| f.tag != FaceTag::Surface))
+        .map(|(pc, _)| pc)
+        .collect();
+    let report = ModelReport {
+        grain_volume_m3: grain.volume_m3,
+        block_volume_m3: block_volume,
+        volume_error_rel: rel,
+        n_cells: cells.len(),
+        n_blocks: blocks.len(),
+        n_bonds: bonds.len(),
+        cut: cut_rep,
+        disconnected_blocks: dropped,
+        disconnected_volume_m3: dropped_vol,
+        unmatched_face_area_ratio: match_stats.0,
+        max_interior_face_mismatch: match_stats.1,
+        mean_faces_interior: if interior.is_empty() {
+            0.0
+        } else {
+            interior.iter().map(|pc| pc.poly.faces.len()).sum::<usize>() as f64 / interior.len() as f64
+        },
+        min_block_volume_m3: blocks.iter().map(|b| b.volume_m3).fold(f64::INFINITY, f64::min),
+        max_block_volume_m3: blocks.iter().map(|b| b.volume_m3).fold(0.0, f64::max),
+    };
+    if rel.abs() > 0.02 {
+        return Err(DemError::Model(format!(
+            "block volume {:.4e} m^3 differs from the grain volume {:.4e} m^3 by {:.2} % (> 2 %); \
+             cut report: {:?}",
+            block_volume,
+            grain.volume_m3,
+            100.0 * rel,
+            report.cut
+        )));
+    }
+    if report.max_interior_face_mismatch > 1e-6 {
+        return Err(DemError::Model(format!(
+            "shared faces do not match: relative area mismatch {:.3e}",
+            report.max_interior_face_mismatch
+        )));
+    }
+    Ok(BlockModel { blocks, bonds, report })
+}
+
+/// Bonds between blocks whose faces lie on the same bisector or split plane with opposite
+/// normals; the bond face is the intersection of the two face polygons. Returns the bonds and
+/// (unmatched face area ratio, max interior face mismatch).
+fn bonds_on_shared_faces(pieces: &[Piece], blocks: &[Block], p: &Params) -> (Vec<Bond>, (f64, f64)) {
+    // plane tag -> (piece, face index); BTreeMap keeps the bond order deterministic.
+    let mut by_tag: BTreeMap<FaceTag, Vec<(usize, usize)>> = BTreeMap::new();
+    let mut internal_area = 0.0;
+    for (i, pc) in pieces.iter().enumerate() {
+        for (k, f) in pc.poly.faces.iter().enumerate() {
+            if matches!(f.tag, FaceTag::Bisector { .. } | FaceTag::Split(_)) {
+                by_tag.entry(f.tag).or_default().push((i, k));
+                internal_area += polygon_area_vector(&f.verts).length();
+            }
+        }
+    }
+    let mut cands: Vec<(usize, usize, Vec<DVec3>, f64, f64, (u32, u32))> = Vec::new();
+    for list in by_tag.values() {
+        for (x, &(i, fi)) in list.iter().enumerate() {
+            for &(j, fj) in &list[x + 1..] {
+                if i == j {
+                    continue;
+                }
+                let (fa, fb) = (&pieces[i].poly.faces[fi], &pieces[j].poly.faces[fj]);
+                if fa.normal.dot(fb.normal) > -0.999_999 {
+                    continue;
+                }
+                let (a, b, fa, fb, fids) =
+                    if i < j { (i, j, fa, fb, (fi as u32, fj as u32)) } else { (j, i, fb, fa, (fj as u32, fi as u32)) };
+                let tol = 1e-10 * pieces[a].poly.extent();
+                let mut rev: Vec<DVec3> = fb.verts.clone();
+                rev.reverse();
+                let inter = intersect_coplanar(&fa.verts, &rev, fa.normal, tol);
+                if inter.len() < 3 {
+                    continue;
+                }
+                let area = polygon_area_vector(&inter).length();
+                let a_fa = polygon_area_vector(&fa.verts).length();
+                let a_fb = polygon_area_vector(&fb.verts).length();
+                cands.push((a, b, inter, area, (a_fa - a_fb).abs() / a_fa.max(a_fb), fids));
+            }
+        }
+    }
+    let mean_area = cands.iter().map(|c| c.3).sum::<f64>() / cands.len().max(1) as f64;
+    let mut bonds = Vec::with_capacity(cands.len());
+    let mut bonded_area = 0.0;
+    let mut max_mismatch: f64 = 0.0;
+    let surface_touched = |i: usize| pieces[i].poly.faces.iter().any(|f| f.tag == FaceTag::Surface);
+    for (a, b, poly, area, mism, fids) in cands {
+        if area < p.min_bond_area_ratio * mean_area {
+            continue;
+        }
+        if let Some(bd) = make_bond(a as u32, b as u32, fids, &blocks[a], &blocks[b], &poly, p) {
+            bonded_area += 2.0 * area;
+            if !surface_touched(a) && !surface_touched(b) {
+                max_mismatch = max_mismatch.max(mism);
+            }
+            bonds.push(bd);
+        }
+    }
+    let unmatched = if internal_area > 0.0 { 1.0 - bonded_area / internal_area } else { 0.0 };
+    (bonds, (unmatched, max_mismatch))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::pose::tests::box_mesh;
+    use glam::DMat3;
+
+    #[test]
+    fn box_grain_model_checks() {
+        let m = box_mesh(DVec3::new(1e-3, 0.7e-3, 0.5e-3), DMat3::IDENTITY, DVec3::ZERO);
+        let p = Params { n_blocks: 40, ..Params::default() };
+        let bm = build_block_model(&m, &p).unwrap();
+        let r = &bm.report;
+        assert!(r.volume_error_rel.abs() < 0.02, "{r:?}");
+        assert!(r.max_interior_face_mismatch < 1e-9, "{r:?}");
+        // Inside a convex grain every internal face is bonded in full.
+        assert!(r.unmatched_face_area_ratio.abs() < 1e-4, "{r:?}");
+        assert!(bm.bonds.len() > 3 * bm.blocks.len(), "{} bonds", bm.bonds.len());
+        // Mass: sum of block masses = rho V.
+        let m_sum: f64 = bm.blocks.iter().map(|b| b.mass_kg).sum();
+        assert!((m_sum - 2650.0 * r.block_volume_m3).abs() < 1e-9 * m_sum);
+        // Bond normal points from a to b.
+        for b in &bm.bonds {
+            let d = bm.blocks[b.b as usize].x0_m - bm.blocks[b.a as usize].x0_m;
+            assert!(d.dot(b.normal0) > 0.0);
+        }
+        // Deterministic.
+        let bm2 = build_block_model(&m, &p).unwrap();
+        assert_eq!(bm2.bonds.len(), bm.bonds.len());
+        assert_eq!(bm2.blocks[7].x0_m, bm.blocks[7].x0_m);
+    }
+}

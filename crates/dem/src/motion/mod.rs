@@ -1,0 +1,5 @@
+//! Equations of motion: leapfrog integration with quaternions, local damping, time step.
+
+pub mod damping;
+pub mod integrate;
+pub mod timestep;

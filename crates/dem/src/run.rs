@@ -1,0 +1,770 @@
+//! The crusher: two platens close on the bonded-block grain until it fails.
+//!
+//! One [`Crusher::step`] is the algorithm of a PFC cycle:
+//!
+//! 1. bonds (parallel): total-form kinematics of each bond in block A's frame, linear parallel
+//!    bond + linear part; breakage is *decided* here, nothing shared is written;
+//! 2. unbonded contacts (parallel): exact-overlap narrow phase on the Verlet list, linear law;
+//! 3. platens (parallel): half-space contacts with the blocks near them;
+//! 4. forces summed per block in a fixed order (bonds, contacts, platens, each in index order),
+//!    so the result does not depend on the number of threads;
+//! 5. breakage applied (bond order), break events logged;
+//! 6. local damping and leapfrog update of every block; platens moved; Verlet list refreshed
+//!    when some block has moved more than half the margin.
+//!
+//! Platens: each platen moves at `platen_velocity_m_s` towards the other (the paper's 0.04 m/s
+//! is taken per platen, so the gap closes at twice that), after a half-cosine velocity ramp of
+//! `ramp_time_s`. The platen force reported is the compressive force on each platen.
+//!
+//! A broken bond keeps its contact frame glued to both blocks and acts as a linear frictional
+//! contact there (PFC: the contact continues with its linear part), until the blocks have moved
+//! apart or slid/rotated by more than 5 % of the bond length / 0.05 rad; it is then handed to
+//! the geometric contact detection like any never-bonded pair.
+
+use crate::contact::broad::sweep_and_prune;
+use crate::contact::narrow::{convex_convex, half_space, sat_separation};
+use crate::error::DemError;
+use crate::geometry::polyhedron::ConvexPolyhedron;
+use crate::law::linear::linear_contact;
+use crate::law::parallel_bond::{parallel_bond, BondKinematics, BreakMode};
+use crate::model::bond::{linear_stiffness, Bond};
+use crate::model::params::Params;
+use crate::model::BlockModel;
+use crate::motion::integrate::{rot_log, Body};
+use crate::motion::timestep::{critical_timestep, BodyStiffness};
+use glam::{DMat3, DQuat, DVec3};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::collections::HashSet;
+
+/// Mutable state of one bond.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct BondState {
+    pub intact: bool,
+    /// Broken and handed over to geometric contact detection.
+    pub released: bool,
+    /// Linear-part shear force on B (components along e1, e2; the frame turns with A).
+    pub fs_lin: [f64; 2],
+    pub ds_prev: [f64; 2],
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct BondEval {
+    fa: DVec3,
+    ta: DVec3,
+    fb: DVec3,
+    tb: DVec3,
+    energy: f64,
+    brk: Option<BreakMode>,
+    release: bool,
+    sigma: f64,
+    tau: f64,
+    point: DVec3,
+    f_n: f64,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct NearPair {
+    a: u32,
+    b: u32,
+    kn: f64,
+    ks: f64,
+    fs: DVec3,
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct PairEval {
+    fa: DVec3,
+    ta: DVec3,
+    fb: DVec3,
+    tb: DVec3,
+    energy: f64,
+}
+
+/// One row of the force-displacement table.
+#[derive(Clone, Debug, Serialize)]
+pub struct FdRow {
+    pub step: u64,
+    pub time_s: f64,
+    pub gap_m: f64,
+    pub displacement_m: f64,
+    pub force_top_n: f64,
+    pub force_bottom_n: f64,
+    pub kinetic_j: f64,
+    pub strain_j: f64,
+    pub broken_tension: usize,
+    pub broken_shear: usize,
+}
+
+/// One bond failure.
+#[derive(Clone, Debug, Serialize)]
+pub struct BreakEvent {
+    pub step: u64,
+    pub time_s: f64,
+    pub bond: usize,
+    pub block_a: u32,
+    pub block_b: u32,
+    pub mode: BreakMode,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub z_m: f64,
+    pub sigma_pa: f64,
+    pub tau_pa: f64,
+}
+
+/// Why a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// Force fell below `drop_fraction` of the peak (catastrophic failure), then the extra
+    /// closure was applied.
+    Failure,
+    /// The maximum platen closure was reached without the drop.
+    MaxClosure,
+    MaxSteps,
+    /// Stopped by the caller (test drivers).
+    Caller,
+}
+
+/// What the progress callback sees.
+#[derive(Clone, Copy, Debug)]
+pub struct Progress {
+    pub step: u64,
+    pub closure_ratio: f64,
+    pub force_n: f64,
+    pub peak_n: f64,
+    pub broken: usize,
+}
+
+/// The crusher state (see module docs).
+pub struct Crusher {
+    pub model: BlockModel,
+    pub p: Params,
+    pub bodies: Vec<Body>,
+    pub bond_state: Vec<BondState>,
+    bond_eval: Vec<BondEval>,
+    near: Vec<NearPair>,
+    near_eval: Vec<PairEval>,
+    bond_pairs: HashSet<(u32, u32)>,
+    verlet_x: Vec<DVec3>,
+    verlet_q: Vec<DQuat>,
+    pub margin_m: f64,
+    fs_top: Vec<DVec3>,
+    fs_bot: Vec<DVec3>,
+    kn_wall: Vec<f64>,
+    pub z_top_m: f64,
+    pub z_bot_m: f64,
+    pub z_top0_m: f64,
+    pub z_bot0_m: f64,
+    pub gap0_m: f64,
+    pub time_s: f64,
+    pub step_count: u64,
+    pub dt_s: f64,
+    pub dt_crit_s: f64,
+    forces: Vec<DVec3>,
+    torques: Vec<DVec3>,
+    pub force_top_n: f64,
+    pub force_bottom_n: f64,
+    pub strain_j: f64,
+    pub work_j: f64,
+    pub rows: Vec<FdRow>,
+    pub breaks: Vec<BreakEvent>,
+    pub n_tension: usize,
+    pub n_shear: usize,
+    pub peak_force_n: f64,
+    pub peak_closure_m: f64,
+    pub peak_step: u64,
+    drop_closure_m: Option<f64>,
+    pub rebuilds: u64,
+    /// Interaction evaluations so far (bonds + contacts + platen contacts), for speed figures.
+    pub interaction_updates: u64,
+    /// Platens move and act (off in analytic tests of the bonds alone).
+    pub platens_enabled: bool,
+}
+
+fn ramp_position(t: f64, v: f64, t_ramp: f64) -> f64 {
+    if t_ramp <= 0.0 {
+        return v * t;
+    }
+    if t < t_ramp {
+        v * (0.5 * t - t_ramp / (2.0 * std::f64::consts::PI) * (std::f64::consts::PI * t / t_ramp).sin())
+    } else {
+        v * (0.5 * t_ramp + (t - t_ramp))
+    }
+}
+
+fn ramp_velocity(t: f64, v: f64, t_ramp: f64) -> f64 {
+    if t_ramp <= 0.0 || t >= t_ramp {
+        v
+    } else {
+        v * 0.5 * (1.0 - (std::f64::consts::PI * t / t_ramp).cos())
+    }
+}
+
+/// Evaluate one bond (pure: reads the bodies, updates only its own state).
+#[inline]
+fn eval_bond(b: &Bond, st: &mut BondState, ba: &Body, bb: &Body, mu: f64) -> BondEval {
+    let ra = DMat3::from_quat(ba.q);
+    let rb = DMat3::from_quat(bb.q);
+    let pa = ba.x + ra * b.p_a;
+    let pb = bb.x + rb * b.p_b;
+    let d = ra.transpose() * (pb - pa);
+    let dn = d.dot(b.n_a);
+    let ds = [d.dot(b.e1_a), d.dot(b.e2_a)];
+    let dq = ba.q.inverse() * bb.q * b.q_rel0.inverse();
+    let th = rot_log(dq);
+    let mut out = BondEval { point: 0.5 * (pa + pb), ..Default::default() };
+    let mut f_loc = DVec3::ZERO;
+    let mut m_loc = DVec3::ZERO;
+    if st.intact {
+        let k = BondKinematics {
+            delta_n: dn,
+            delta_s: ds,
+            theta_t: th.dot(b.n_a),
+            theta_b: [th.dot(b.e1_a), th.dot(b.e2_a)],
+        };
+        let o = parallel_bond(&k, &b.section, &b.strength);
+        f_loc += -o.f_n * b.n_a + o.f_s[0] * b.e1_a + o.f_s[1] * b.e2_a;
+        m_loc += o.m_t * b.n_a + o.m_b[0] * b.e1_a + o.m_b[1] * b.e2_a;
+        out.energy += o.energy_j;
+        out.brk = o.broken;
+        out.sigma = o.sigma_pa;
+        out.tau = o.tau_pa;
+        out.f_n = o.f_n;
+    } else {
+        let lim = 0.05 * b.length_m;
+        if dn > lim || (ds[0] * ds[0] + ds[1] * ds[1]).sqrt() > lim || th.length() > 0.05 {
+            out.release = true;
+        }
+    }
+    // Linear part (present bonded or not): compression and Coulomb-capped shear.
+    let overlap = -dn;
+    let dus = DVec3::new(ds[0] - st.ds_prev[0], ds[1] - st.ds_prev[1], 0.0);
+    st.ds_prev = ds;
+    let lin = linear_contact(overlap, dus, DVec3::new(st.fs_lin[0], st.fs_lin[1], 0.0), b.kn_lin, b.ks_lin, mu);
+    st.fs_lin = [lin.f_s.x, lin.f_s.y];
+    if lin.f_n > 0.0 {
+        f_loc += lin.f_n * b.n_a;
+    }
+    f_loc += lin.f_s.x * b.e1_a + lin.f_s.y * b.e2_a;
+    out.energy += lin.energy_j;
+    let fw = ra * f_loc;
+    let mw = ra * m_loc;
+    out.fb = fw;
+    out.tb = (out.point - bb.x).cross(fw) + mw;
+    out.fa = -fw;
+    out.ta = -(out.point - ba.x).cross(fw) - mw;
+    out
+}
+
+impl Crusher {
+    /// Set up a crush of `model`: bodies at rest in the posed frame, platens touching the
+    /// highest and lowest block vertices, the time step from the stiffness sums.
+    pub fn new(model: BlockModel, p: Params) -> Result<Crusher, DemError> {
+        p.validate()?;
+        let n = model.blocks.len();
+        if n == 0 {
+            return Err(DemError::Model("no blocks".into()));
+        }
+        let bodies: Vec<Body> =
+            model.blocks.iter().map(|b| Body::new(b.x0_m, b.q0, b.mass_kg, b.inertia_kg_m2)).collect();
+        let mut z_top = f64::NEG_INFINITY;
+        let mut z_bot = f64::INFINITY;
+        for b in &model.blocks {
+            let r = DMat3::from_quat(b.q0);
+            for v in &b.verts {
+                let z = (r * *v + b.x0_m).z;
+                z_top = z_top.max(z);
+                z_bot = z_bot.min(z);
+            }
+        }
+        let kn_wall: Vec<f64> =
+            model.blocks.iter().map(|b| std::f64::consts::PI * p.wall_modulus_pa * b.r_eq_m).collect();
+        // Time step from stiffness sums (bonds with their linear part, platens everywhere).
+        let mut k = vec![BodyStiffness::default(); n];
+        for b in &model.bonds {
+            let kn = b.section.kn_pa_m * b.section.area_m2 + b.kn_lin;
+            let kb = b.section.kn_pa_m * b.section.i1_m4.max(b.section.i2_m4).max(b.section.j_m4 / p.bond_stiffness_ratio);
+            for (i, arm) in [(b.a as usize, b.p_a), (b.b as usize, b.p_b)] {
+                k[i].k_trans += kn;
+                k[i].k_rot += kb + kn * arm.length_squared();
+            }
+        }
+        for (i, blk) in model.blocks.iter().enumerate() {
+            k[i].k_trans += kn_wall[i];
+            k[i].k_rot += kn_wall[i] * blk.r_enclosing_m * blk.r_enclosing_m;
+        }
+        let mass: Vec<f64> = model.blocks.iter().map(|b| b.mass_kg).collect();
+        let imin: Vec<f64> = model.blocks.iter().map(|b| b.inertia_kg_m2.min_element()).collect();
+        let dt_crit = critical_timestep(&mass, &imin, &k);
+        if !(dt_crit.is_finite() && dt_crit > 0.0) {
+            return Err(DemError::Model(format!("critical time step {dt_crit} is not usable")));
+        }
+        let dt = match p.dt_s {
+            Some(dt) if dt > dt_crit => {
+                return Err(DemError::param(
+                    "dt_s",
+                    format!("{dt:.3e} s exceeds the critical time step {dt_crit:.3e} s: the run would be unstable"),
+                ))
+            }
+            Some(dt) => dt,
+            None => p.timestep_safety * dt_crit,
+        };
+        let bond_pairs: HashSet<(u32, u32)> = model.bonds.iter().map(|b| (b.a.min(b.b), b.a.max(b.b))).collect();
+        let mean_r = model.blocks.iter().map(|b| b.r_eq_m).sum::<f64>() / n as f64;
+        let nb = model.bonds.len();
+        let mut c = Crusher {
+            bond_state: vec![BondState { intact: true, ..Default::default() }; nb],
+            bond_eval: vec![BondEval::default(); nb],
+            near: Vec::new(),
+            near_eval: Vec::new(),
+            bond_pairs,
+            verlet_x: Vec::new(),
+            verlet_q: Vec::new(),
+            margin_m: p.contact_margin_ratio * mean_r,
+            fs_top: vec![DVec3::ZERO; n],
+            fs_bot: vec![DVec3::ZERO; n],
+            kn_wall,
+            z_top_m: z_top,
+            z_bot_m: z_bot,
+            z_top0_m: z_top,
+            z_bot0_m: z_bot,
+            gap0_m: z_top - z_bot,
+            time_s: 0.0,
+            step_count: 0,
+            dt_s: dt,
+            dt_crit_s: dt_crit,
+            forces: vec![DVec3::ZERO; n],
+            torques: vec![DVec3::ZERO; n],
+            force_top_n: 0.0,
+            force_bottom_n: 0.0,
+            strain_j: 0.0,
+            work_j: 0.0,
+            rows: Vec::new(),
+            breaks: Vec::new(),
+            n_tension: 0,
+            n_shear: 0,
+            peak_force_n: 0.0,
+            peak_closure_m: 0.0,
+            peak_step: 0,
+            drop_closure_m: None,
+            rebuilds: 0,
+            interaction_updates: 0,
+            platens_enabled: true,
+            bodies,
+            model,
+            p,
+        };
+        c.rebuild_near();
+        Ok(c)
+    }
+
+    fn world_shape(&self, i: usize) -> ConvexPolyhedron {
+        self.model.blocks[i].world_shape(self.bodies[i].x, self.bodies[i].q)
+    }
+
+    /// Rebuild the Verlet list: sweep and prune on the world boxes, then drop pairs handled by
+    /// a bond and pairs whose face-normal gap exceeds the margin. Shear histories carry over.
+    fn rebuild_near(&mut self) {
+        let n = self.bodies.len();
+        let shapes: Vec<ConvexPolyhedron> = (0..n).into_par_iter().map(|i| self.world_shape(i)).collect();
+        let (lo, hi): (Vec<DVec3>, Vec<DVec3>) = shapes.iter().map(|s| s.aabb()).unzip();
+        let cand = sweep_and_prune(&lo, &hi, self.margin_m);
+        let margin = self.margin_m;
+        let keep: Vec<(u32, u32)> = cand
+            .par_iter()
+            .filter(|&&(a, b)| !self.bond_pairs.contains(&(a, b)))
+            .filter(|&&(a, b)| sat_separation(&shapes[a as usize], &shapes[b as usize]) <= margin)
+            .copied()
+            .collect();
+        let old = std::mem::take(&mut self.near);
+        let mut near = Vec::with_capacity(keep.len());
+        for (a, b) in keep {
+            let fs = old
+                .binary_search_by(|q| (q.a, q.b).cmp(&(a, b)))
+                .map(|k| old[k].fs)
+                .unwrap_or(DVec3::ZERO);
+            let (kn, ks) = linear_stiffness(&self.model.blocks[a as usize], &self.model.blocks[b as usize], &self.p);
+            near.push(NearPair { a, b, kn, ks, fs });
+        }
+        self.near = near;
+        self.near_eval = vec![PairEval::default(); self.near.len()];
+        self.verlet_x = self.bodies.iter().map(|b| b.x).collect();
+        self.verlet_q = self.bodies.iter().map(|b| b.q).collect();
+        self.rebuilds += 1;
+    }
+
+    fn verlet_stale(&self) -> bool {
+        let half = 0.5 * self.margin_m;
+        self.bodies.iter().enumerate().any(|(i, b)| {
+            let ang = rot_log(b.q * self.verlet_q[i].inverse()).length();
+            (b.x - self.verlet_x[i]).length() + ang * self.model.blocks[i].r_enclosing_m > half
+        })
+    }
+
+    /// Platen closure so far (m).
+    pub fn closure_m(&self) -> f64 {
+        self.gap0_m - (self.z_top_m - self.z_bot_m)
+    }
+
+    /// Mean of the two platen forces (N).
+    pub fn platen_force_n(&self) -> f64 {
+        0.5 * (self.force_top_n + self.force_bottom_n)
+    }
+
+    pub fn kinetic_j(&self) -> f64 {
+        self.bodies.iter().map(|b| b.kinetic()).sum()
+    }
+
+    /// One cycle (see module docs).
+    pub fn step(&mut self) -> Result<(), DemError> {
+        let mu = self.p.friction;
+        let dt = self.dt_s;
+        // 1. Bonds.
+        {
+            let bodies = &self.bodies;
+            let bonds = &self.model.bonds;
+            self.bond_eval
+                .par_iter_mut()
+                .with_min_len(512)
+                .zip(self.bond_state.par_iter_mut())
+                .enumerate()
+                .for_each(|(k, (ev, st))| {
+                    let b = &bonds[k];
+                    *ev = if st.released {
+                        BondEval::default()
+                    } else {
+                        eval_bond(b, st, &bodies[b.a as usize], &bodies[b.b as usize], mu)
+                    };
+                });
+        }
+        // 2-3. Unbonded contacts and platens need world shapes of the blocks involved.
+        let n = self.bodies.len();
+        let mut involved = vec![false; n];
+        for q in &self.near {
+            involved[q.a as usize] = true;
+            involved[q.b as usize] = true;
+        }
+        let mut near_top = Vec::new();
+        let mut near_bot = Vec::new();
+        if self.platens_enabled {
+            for i in 0..n {
+                let r = self.model.blocks[i].r_enclosing_m;
+                let z = self.bodies[i].x.z;
+                if z + r > self.z_top_m {
+                    near_top.push(i);
+                    involved[i] = true;
+                }
+                if z - r < self.z_bot_m {
+                    near_bot.push(i);
+                    involved[i] = true;
+                }
+            }
+        }
+        let ids: Vec<usize> = (0..n).filter(|&i| involved[i]).collect();
+        let shapes_v: Vec<ConvexPolyhedron> = ids.par_iter().map(|&i| self.world_shape(i)).collect();
+        let mut slot = vec![usize::MAX; n];
+        for (k, &i) in ids.iter().enumerate() {
+            slot[i] = k;
+        }
+        {
+            let bodies = &self.bodies;
+            let shapes = &shapes_v;
+            let slot = &slot;
+            self.near_eval.par_iter_mut().zip(self.near.par_iter_mut()).for_each(|(ev, q)| {
+                *ev = PairEval::default();
+                let (a, b) = (q.a as usize, q.b as usize);
+                let Some(g) = convex_convex(&shapes[slot[a]], &shapes[slot[b]]) else {
+                    q.fs = DVec3::ZERO;
+                    return;
+                };
+                let (ba, bb) = (&bodies[a], &bodies[b]);
+                let vrel = (bb.v + bb.w.cross(g.point - bb.x)) - (ba.v + ba.w.cross(g.point - ba.x));
+                let vt = vrel - g.normal * vrel.dot(g.normal);
+                let mag = q.fs.length();
+                let mut fs = q.fs - g.normal * q.fs.dot(g.normal);
+                let l = fs.length();
+                if l > 0.0 {
+                    fs *= mag / l;
+                }
+                let o = linear_contact(g.overlap_m, vt * dt, fs, q.kn, q.ks, mu);
+                q.fs = o.f_s;
+                let f = g.normal * o.f_n + o.f_s;
+                ev.fb = f;
+                ev.tb = (g.point - bb.x).cross(f);
+                ev.fa = -f;
+                ev.ta = -(g.point - ba.x).cross(f);
+                ev.energy = o.energy_j;
+            });
+        }
+        let platen = |list: &[usize], top: bool, fs_hist: &[DVec3]| -> Vec<(usize, DVec3, DVec3, f64, f64, DVec3)> {
+            list.par_iter()
+                .filter_map(|&i| {
+                    let (nrm, d) = if top { (DVec3::Z, self.z_top_m) } else { (-DVec3::Z, -self.z_bot_m) };
+                    let g = half_space(&shapes_v[slot[i]], nrm, d)?;
+                    let b = &self.bodies[i];
+                    let v = b.v + b.w.cross(g.point - b.x);
+                    let vt = v - g.normal * v.dot(g.normal);
+                    let kn = self.kn_wall[i];
+                    let ks = kn / self.p.wall_stiffness_ratio;
+                    let o = linear_contact(g.overlap_m, vt * dt, fs_hist[i], kn, ks, mu);
+                    let f = g.normal * o.f_n + o.f_s;
+                    Some((i, f, (g.point - b.x).cross(f), o.f_n, o.energy_j, o.f_s))
+                })
+                .collect()
+        };
+        let top = platen(&near_top, true, &self.fs_top);
+        let bot = platen(&near_bot, false, &self.fs_bot);
+
+        // 4. Fixed-order accumulation.
+        for f in self.forces.iter_mut() {
+            *f = DVec3::ZERO;
+        }
+        for t in self.torques.iter_mut() {
+            *t = DVec3::ZERO;
+        }
+        let mut strain = 0.0;
+        for (k, ev) in self.bond_eval.iter().enumerate() {
+            let b = &self.model.bonds[k];
+            self.forces[b.a as usize] += ev.fa;
+            self.torques[b.a as usize] += ev.ta;
+            self.forces[b.b as usize] += ev.fb;
+            self.torques[b.b as usize] += ev.tb;
+            strain += ev.energy;
+        }
+        for (ev, q) in self.near_eval.iter().zip(&self.near) {
+            self.forces[q.a as usize] += ev.fa;
+            self.torques[q.a as usize] += ev.ta;
+            self.forces[q.b as usize] += ev.fb;
+            self.torques[q.b as usize] += ev.tb;
+            strain += ev.energy;
+        }
+        for v in self.fs_top.iter_mut() {
+            *v = DVec3::ZERO;
+        }
+        for v in self.fs_bot.iter_mut() {
+            *v = DVec3::ZERO;
+        }
+        let (mut ft, mut fb) = (0.0, 0.0);
+        for &(i, f, t, fnorm, e, fs) in &top {
+            self.forces[i] += f;
+            self.torques[i] += t;
+            self.fs_top[i] = fs;
+            ft += fnorm;
+            strain += e;
+        }
+        for &(i, f, t, fnorm, e, fs) in &bot {
+            self.forces[i] += f;
+            self.torques[i] += t;
+            self.fs_bot[i] = fs;
+            fb += fnorm;
+            strain += e;
+        }
+        if self.p.gravity_m_s2 > 0.0 {
+            for (i, b) in self.bodies.iter().enumerate() {
+                self.forces[i].z -= b.mass_kg * self.p.gravity_m_s2;
+            }
+        }
+        self.force_top_n = ft;
+        self.force_bottom_n = fb;
+        self.strain_j = strain;
+        self.interaction_updates += (self.model.bonds.len() + self.near.len() + top.len() + bot.len()) as u64;
+
+        // 5. Apply breakage and releases in bond order.
+        let mut released = false;
+        for k in 0..self.bond_eval.len() {
+            let ev = self.bond_eval[k];
+            let b = &self.model.bonds[k];
+            if let Some(mode) = ev.brk {
+                if self.bond_state[k].intact {
+                    self.bond_state[k].intact = false;
+                    match mode {
+                        BreakMode::Tension => self.n_tension += 1,
+                        BreakMode::Shear => self.n_shear += 1,
+                    }
+                    self.breaks.push(BreakEvent {
+                        step: self.step_count,
+                        time_s: self.time_s,
+                        bond: k,
+                        block_a: b.a,
+                        block_b: b.b,
+                        mode,
+                        x_m: ev.point.x,
+                        y_m: ev.point.y,
+                        z_m: ev.point.z,
+                        sigma_pa: ev.sigma,
+                        tau_pa: ev.tau,
+                    });
+                }
+            }
+            if ev.release && !self.bond_state[k].released {
+                self.bond_state[k].released = true;
+                self.bond_pairs.remove(&(b.a.min(b.b), b.a.max(b.b)));
+                released = true;
+            }
+        }
+
+        // 6. Integrate, move platens, refresh the Verlet list.
+        let alpha = self.p.local_damping;
+        self.bodies
+            .par_iter_mut()
+            .with_min_len(64)
+            .zip(self.forces.par_iter().zip(self.torques.par_iter()))
+            .for_each(|(b, (f, t))| b.step(*f, *t, dt, alpha));
+        let v_now = if self.platens_enabled {
+            ramp_velocity(self.time_s, self.p.platen_velocity_m_s, self.p.ramp_time_s)
+        } else {
+            0.0
+        };
+        self.work_j += (ft + fb) * v_now * dt;
+        self.time_s += dt;
+        self.step_count += 1;
+        if self.platens_enabled {
+            let s = ramp_position(self.time_s, self.p.platen_velocity_m_s, self.p.ramp_time_s);
+            self.z_top_m = self.z_top0_m - s;
+            self.z_bot_m = self.z_bot0_m + s;
+        }
+        if released || self.verlet_stale() {
+            self.rebuild_near();
+        }
+        Ok(())
+    }
+}
+
+/// Quasi-static figures of a run before its peak.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct QuasiStatic {
+    /// Largest |F_top - F_bottom| / mean over the rows before the peak with force > 20 % of it.
+    pub max_force_mismatch: f64,
+    /// Largest kinetic / strain energy ratio over the same rows.
+    pub max_kinetic_strain_ratio: f64,
+}
+
+impl Crusher {
+    fn record(&mut self) -> Result<(), DemError> {
+        let ke = self.kinetic_j();
+        if !ke.is_finite() || self.bodies.iter().any(|b| !b.x.is_finite() || !b.v.is_finite()) {
+            return Err(DemError::Unstable { step: self.step_count, reason: "non-finite block state".into() });
+        }
+        if self.platens_enabled && ke > 2.0 * self.work_j + 1e-12 {
+            return Err(DemError::Unstable {
+                step: self.step_count,
+                reason: format!(
+                    "kinetic energy {ke:.3e} J exceeds twice the work done by the platens ({:.3e} J): \
+                     energy blow-up (time step too large?)",
+                    self.work_j
+                ),
+            });
+        }
+        self.rows.push(FdRow {
+            step: self.step_count,
+            time_s: self.time_s,
+            gap_m: self.z_top_m - self.z_bot_m,
+            displacement_m: self.closure_m(),
+            force_top_n: self.force_top_n,
+            force_bottom_n: self.force_bottom_n,
+            kinetic_j: ke,
+            strain_j: self.strain_j,
+            broken_tension: self.n_tension,
+            broken_shear: self.n_shear,
+        });
+        Ok(())
+    }
+
+    /// Run until failure, the closure limit or the step limit; `progress` is called at every
+    /// recorded row.
+    pub fn run(&mut self, mut progress: impl FnMut(&Progress)) -> Result<StopReason, DemError> {
+        self.record()?;
+        loop {
+            self.step()?;
+            let f = self.platen_force_n();
+            let closure = self.closure_m();
+            if f > self.peak_force_n {
+                self.peak_force_n = f;
+                self.peak_closure_m = closure;
+                self.peak_step = self.step_count;
+            }
+            if self.step_count % self.p.record_every == 0 {
+                self.record()?;
+                progress(&Progress {
+                    step: self.step_count,
+                    closure_ratio: closure / self.gap0_m,
+                    force_n: f,
+                    peak_n: self.peak_force_n,
+                    broken: self.n_tension + self.n_shear,
+                });
+            }
+            if self.drop_closure_m.is_none()
+                && self.n_tension + self.n_shear > 0
+                && f < self.p.drop_fraction * self.peak_force_n
+                && closure > self.peak_closure_m
+            {
+                self.drop_closure_m = Some(closure);
+            }
+            let reason = if self.drop_closure_m.is_some_and(|c| closure >= c + self.p.post_drop_closure_ratio * self.gap0_m) {
+                Some(StopReason::Failure)
+            } else if closure >= self.p.max_closure_ratio * self.gap0_m {
+                Some(StopReason::MaxClosure)
+            } else if self.step_count >= self.p.max_steps {
+                Some(StopReason::MaxSteps)
+            } else {
+                None
+            };
+            if let Some(r) = reason {
+                if self.step_count % self.p.record_every != 0 {
+                    self.record()?;
+                }
+                return Ok(r);
+            }
+        }
+    }
+
+    /// Closure at which the drop below `drop_fraction` of the peak was seen.
+    pub fn drop_closure_m(&self) -> Option<f64> {
+        self.drop_closure_m
+    }
+
+    /// Quasi-static figures before the peak (see [`QuasiStatic`]).
+    pub fn quasi_static(&self) -> QuasiStatic {
+        let mut q = QuasiStatic::default();
+        for r in self.rows.iter().filter(|r| r.step <= self.peak_step) {
+            let mean = 0.5 * (r.force_top_n + r.force_bottom_n);
+            if mean < 0.2 * self.peak_force_n || mean <= 0.0 {
+                continue;
+            }
+            q.max_force_mismatch = q.max_force_mismatch.max((r.force_top_n - r.force_bottom_n).abs() / mean);
+            if r.strain_j > 0.0 {
+                q.max_kinetic_strain_ratio = q.max_kinetic_strain_ratio.max(r.kinetic_j / r.strain_j);
+            }
+        }
+        q
+    }
+
+    /// Intact bonds as block pairs; with `loose`, bonds carrying less than `loose_bond_ratio`
+    /// of their strengths are left out (fragments that only hang together by unloaded bonds
+    /// after the split count as separate).
+    pub fn intact_edges(&self, loose: bool) -> Vec<(usize, usize)> {
+        let r = self.p.loose_bond_ratio;
+        self.model
+            .bonds
+            .iter()
+            .zip(&self.bond_state)
+            .zip(&self.bond_eval)
+            .filter(|((_, s), _)| s.intact)
+            .filter(|((b, _), e)| {
+                !loose || e.sigma.abs() >= r * b.strength.tensile_pa || e.tau >= r * b.strength.cohesion_pa
+            })
+            .map(|((b, _), _)| (b.a as usize, b.b as usize))
+            .collect()
+    }
+
+    /// Current block positions and orientations.
+    pub fn poses(&self) -> (Vec<DVec3>, Vec<DQuat>) {
+        (self.bodies.iter().map(|b| b.x).collect(), self.bodies.iter().map(|b| b.q).collect())
+    }
+
+    /// Number of unbonded contact pairs in the Verlet list.
+    pub fn n_near_pairs(&self) -> usize {
+        self.near.len()
+    }
+}
