@@ -1,0 +1,301 @@
+//! `grainbreak weibull`: two-parameter Weibull fit of grain strengths from a CSV file.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use grainbreak_stats::lab::peak_table_from;
+use grainbreak_stats::units::{unit_from_column, Quantity, Unit};
+use grainbreak_stats::{
+    jaeger_strengths_pa, survival_probabilities, weibull_fit, CiMethod, SurvivalEstimator, Table,
+    WeibullMethod, WeibullOptions,
+};
+
+const INPUT_HELP: &str = "\
+Input: FILE is a CSV with a header row, either
+ (a) a column of strengths. Unit rule: the unit is the column-name suffix after the last
+     '_': _pa, _kpa, _mpa or _gpa (e.g. strength_mpa). A column without one of these
+     suffixes is used as it stands and reported as 'unit not given'. Column used: --column,
+     else the first column with a stress unit, else (b), else the first numeric column;
+ (b) diameters and peak forces (d_mm / d_m / d_um / diameter_mm and force_n / force_kn):
+     Jaeger strengths sigma_f = F_f / d^2 are computed (paper Eq. 2).
+Output: text in MPa (or in the file's own unit when the column names none). With --json:
+m, sigma0 and their intervals, sigma0 in the unit of the input column (`unit` key), MPa
+for Jaeger strengths computed from (b), `unit` null when the column names none; plus the
+sorted strengths and their P_s under --ps (`points`) for plotting.";
+
+/// Fit a two-parameter Weibull distribution P_s = exp(-(sigma/sigma0)^m) to strengths
+/// (`--help` describes the input columns and the unit rule).
+#[derive(clap::Args, Debug)]
+#[command(after_long_help = INPUT_HELP)]
+pub struct Args {
+    /// CSV file of strengths, or of diameters and peak forces.
+    pub file: PathBuf,
+    /// Strength column (default: see above).
+    #[arg(long)]
+    pub column: Option<String>,
+    /// Fit: maximum likelihood (mle) or least squares on the Weibull plot (lsq).
+    #[arg(long, default_value = "mle", value_parser = parse_method)]
+    pub method: WeibullMethod,
+    /// Survival-probability estimator for lsq and for the plotted points: paper (Eq. 3,
+    /// P_s = #(sigma >= sigma_c)/N, the P_s = 1 point left out of the fit), paper-rank,
+    /// mean-rank (1 - i/(N+1)), hazen (1 - (i-0.5)/N, least biased m at N = 30),
+    /// bernard (1 - (i-0.3)/(N+0.4)).
+    #[arg(long = "ps", default_value = "hazen", value_parser = parse_estimator)]
+    pub estimator: SurvivalEstimator,
+    /// Multiply the MLE modulus by the small-sample factor (N-2)/(N-0.68) (Ross 1996;
+    /// ASTM C1239's 0.955 at N = 30).
+    #[arg(long)]
+    pub unbiased: bool,
+    /// Confidence level of the intervals of m and sigma0.
+    #[arg(long, default_value_t = 0.95)]
+    pub ci: f64,
+    /// Do not compute confidence intervals.
+    #[arg(long, conflicts_with = "ci")]
+    pub no_ci: bool,
+    /// Interval method: likelihood-ratio (default for mle) or bootstrap (default for lsq).
+    #[arg(long, value_parser = parse_ci_method)]
+    pub ci_method: Option<CiMethod>,
+    /// Bootstrap replicates.
+    #[arg(long, default_value_t = 2000)]
+    pub bootstrap: usize,
+    /// Bootstrap seed (same seed, same interval).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_method(s: &str) -> std::result::Result<WeibullMethod, String> {
+    s.parse()
+        .map_err(|e: grainbreak_stats::StatsError| e.to_string())
+}
+fn parse_estimator(s: &str) -> std::result::Result<SurvivalEstimator, String> {
+    s.parse()
+        .map_err(|e: grainbreak_stats::StatsError| e.to_string())
+}
+fn parse_ci_method(s: &str) -> std::result::Result<CiMethod, String> {
+    s.parse()
+        .map_err(|e: grainbreak_stats::StatsError| e.to_string())
+}
+
+/// Strengths read from the file, in the unit reported to the user.
+struct Strengths {
+    values: Vec<f64>,
+    /// Unit of `values`, `None` when the column names none.
+    unit: Option<Unit>,
+    /// How they were obtained, for the report.
+    origin: String,
+}
+
+fn stress_column(table: &Table, idx: usize) -> Result<Strengths> {
+    let name = &table.headers[idx];
+    let unit = unit_from_column(name);
+    if let Some(u) = unit {
+        if u.quantity != Quantity::Stress {
+            bail!(
+                "{}: column {name:?} holds a {} ({}), not a strength; give a strength column \
+                 (e.g. strength_mpa) or the d_mm and force_n columns",
+                table.source_name,
+                if u.quantity == Quantity::Length {
+                    "length"
+                } else {
+                    "force"
+                },
+                u.name
+            );
+        }
+    }
+    let values = table.numeric_column_at(idx)?;
+    for (v, line) in values.iter().zip(&table.lines) {
+        if *v <= 0.0 {
+            bail!(
+                "{}: line {line}, column {name:?}: strength {v} must be > 0",
+                table.source_name
+            );
+        }
+    }
+    Ok(Strengths {
+        values,
+        unit,
+        origin: format!("column {name:?}"),
+    })
+}
+
+fn read_strengths(args: &Args) -> Result<Strengths> {
+    let table = Table::read(&args.file)?;
+    if let Some(col) = &args.column {
+        let idx =
+            table
+                .column_index(col)
+                .ok_or_else(|| grainbreak_stats::StatsError::MissingColumn {
+                    source_name: table.source_name.clone(),
+                    column: col.clone(),
+                    available: table.headers.join(", "),
+                })?;
+        return stress_column(&table, idx);
+    }
+    let stress = table
+        .headers
+        .iter()
+        .position(|h| unit_from_column(h).is_some_and(|u| u.quantity == Quantity::Stress));
+    if let Some(idx) = stress {
+        return stress_column(&table, idx);
+    }
+    let has = |q: Quantity| {
+        table
+            .headers
+            .iter()
+            .any(|h| unit_from_column(h).is_some_and(|u| u.quantity == q))
+    };
+    if has(Quantity::Length) && has(Quantity::Force) {
+        let recs = peak_table_from(&table)?;
+        let f: Vec<f64> = recs.iter().map(|r| r.force_n).collect();
+        let d: Vec<f64> = recs.iter().map(|r| r.d_m).collect();
+        let pa = jaeger_strengths_pa(&f, &d)?;
+        return Ok(Strengths {
+            values: pa.iter().map(|s| s / 1e6).collect(),
+            unit: unit_from_column("x_mpa"),
+            origin: "Jaeger strength F/d^2 from the diameter and force columns".into(),
+        });
+    }
+    let idx = table.first_numeric_column().ok_or_else(|| {
+        anyhow::anyhow!(
+            "{}: no numeric column found (columns: {})",
+            table.source_name,
+            table.headers.join(", ")
+        )
+    })?;
+    stress_column(&table, idx)
+}
+
+/// Runs the command.
+pub fn run(args: Args) -> Result<()> {
+    if !(args.no_ci || (args.ci > 0.0 && args.ci < 1.0)) {
+        bail!(
+            "--ci must be strictly between 0 and 1 (e.g. 0.95), got {}",
+            args.ci
+        );
+    }
+    let s = read_strengths(&args)
+        .with_context(|| format!("reading strengths from {}", args.file.display()))?;
+    if s.values.len() < 2 {
+        bail!(
+            "{}: {} strength value(s) in {}; a Weibull fit needs at least 2",
+            args.file.display(),
+            s.values.len(),
+            s.origin
+        );
+    }
+    let ci_method = args.ci_method.unwrap_or(match args.method {
+        WeibullMethod::Mle => CiMethod::LikelihoodRatio,
+        WeibullMethod::Lsq => CiMethod::Bootstrap,
+    });
+    let opts = WeibullOptions {
+        method: args.method,
+        estimator: args.estimator,
+        unbiased: args.unbiased,
+        confidence: (!args.no_ci).then_some(args.ci),
+        ci_method,
+        bootstrap_replicates: args.bootstrap,
+        seed: args.seed,
+    };
+    let fit = weibull_fit(&s.values, &opts).context("Weibull fit")?;
+    let text = if args.json {
+        let (sorted, ps) = survival_probabilities(&s.values, args.estimator)?;
+        let mut v = serde_json::to_value(&fit)?;
+        let o = v.as_object_mut().expect("a struct serialises to an object");
+        o.insert("unit".into(), s.unit.map(|u| u.name).into());
+        o.insert("source".into(), args.file.display().to_string().into());
+        o.insert("input".into(), s.origin.clone().into());
+        o.insert("points_estimator".into(), args.estimator.name().into());
+        o.insert(
+            "points".into(),
+            serde_json::json!({ "strength": sorted, "ps": ps }),
+        );
+        serde_json::to_string_pretty(&v)? + "\n"
+    } else {
+        human(&args, &s, &fit)
+    };
+    // Written in one go, so a closed pipe is an error message, not a panic.
+    std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes())
+        .context("writing to stdout")
+}
+
+fn human(args: &Args, s: &Strengths, fit: &grainbreak_stats::WeibullFit) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    // MPa when the unit is known; the file's own numbers otherwise.
+    let (scale, unit) = match s.unit {
+        Some(u) => (u.to_si / 1e6, " MPa"),
+        None => (1.0, ""),
+    };
+    let method = match fit.method {
+        WeibullMethod::Mle => "maximum likelihood".to_string(),
+        WeibullMethod::Lsq => format!(
+            "least squares on the Weibull plot, P_s estimator {}",
+            args.estimator
+        ),
+    };
+    let _ = writeln!(
+        out,
+        "Weibull fit ({method}) of {} strengths from {}, {}",
+        fit.n,
+        args.file.display(),
+        s.origin
+    );
+    if s.unit.is_none() {
+        let _ = writeln!(
+            out,
+            "  (unit not given in the column name: sigma0 is in the file's own unit)"
+        );
+    }
+    if fit.n_used != fit.n {
+        let _ = writeln!(
+            out,
+            "  {} points used (P_s = 1 left out of the linearised fit)",
+            fit.n_used
+        );
+    }
+    let ci = |c: Option<[f64; 2]>, k: f64, u: &str| {
+        c.map_or(String::new(), |c| {
+            format!(
+                "   {:.0} % CI [{:.4}, {:.4}]{u}",
+                fit.confidence.unwrap_or(0.0) * 100.0,
+                c[0] * k,
+                c[1] * k
+            )
+        })
+    };
+    let _ = writeln!(out, "  m      = {:.4}{}", fit.m, ci(fit.m_ci, 1.0, ""));
+    if fit.unbiased {
+        let _ = writeln!(
+            out,
+            "           (unbiased: raw MLE {:.4} x factor {:.4}; the interval is that of the raw fit)",
+            fit.m_raw, fit.unbiasing_factor
+        );
+    }
+    let _ = writeln!(
+        out,
+        "  sigma0 = {:.4}{unit}{}",
+        fit.sigma0 * scale,
+        ci(fit.sigma0_ci, scale, unit)
+    );
+    match fit.ci_method {
+        Some(CiMethod::Bootstrap) => {
+            let _ = writeln!(
+                out,
+                "  intervals: percentile bootstrap, {} resamples, seed {}",
+                args.bootstrap, args.seed
+            );
+        }
+        Some(CiMethod::LikelihoodRatio) => {
+            let _ = writeln!(out, "  intervals: profile likelihood ratio");
+        }
+        None => {}
+    }
+    if let Some(r2) = fit.r2 {
+        let _ = writeln!(out, "  R^2 of the Weibull-plot line = {r2:.4}");
+    }
+    out
+}
