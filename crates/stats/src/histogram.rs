@@ -94,7 +94,7 @@ fn check_range(min: f64, max: f64, n_bins: usize) -> Result<()> {
 pub fn histogram(values: &[f64], edges: &[f64]) -> Result<Histogram> {
     check_finite(values, "histogram value")?;
     if edges.len() < 2
-        || edges.windows(2).any(|w| !(w[0] < w[1]))
+        || edges.windows(2).any(|w| w[0] >= w[1])
         || !edges.iter().all(|e| e.is_finite())
     {
         return Err(StatsError::InvalidParameter {

@@ -191,15 +191,16 @@ fn solve(mut a: Vec<Vec<f64>>, mut r: Vec<f64>) -> Option<Vec<f64>> {
     let k = r.len();
     for col in 0..k {
         let piv = (col..k).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        if !(a[piv][col].abs() > 0.0) || !a[piv][col].is_finite() {
+        if a[piv][col] == 0.0 || !a[piv][col].is_finite() {
             return None;
         }
         a.swap(col, piv);
         r.swap(col, piv);
         for row in col + 1..k {
             let f = a[row][col] / a[col][col];
-            for c in col..k {
-                a[row][c] -= f * a[col][c];
+            let (upper, lower) = a.split_at_mut(row);
+            for (dst, src) in lower[0][col..k].iter_mut().zip(&upper[col][col..k]) {
+                *dst -= f * src;
             }
             r[row] -= f * r[col];
         }

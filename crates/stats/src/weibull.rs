@@ -406,7 +406,7 @@ pub fn weibull_lsq(
         });
     }
     let m = sxy / sxx;
-    if !(m > 0.0) {
+    if m.is_nan() || m <= 0.0 {
         return Err(StatsError::NoConvergence {
             what: "Weibull least squares",
             detail: format!("slope {m} is not positive"),
