@@ -6,9 +6,13 @@ use crate::error::{Result, VolumeError};
 /// `m`, `mm`, `um` (also `µm`, `micron`), `nm`. Examples: `20um`, `0.02mm`, `2e-5`.
 pub fn parse_length_m(s: &str) -> Result<f64> {
     let t = s.trim();
+    // The unit is the trailing run of letters, so exponents such as 2e-5 stay in the number.
     let split = t
-        .find(|c: char| c.is_alphabetic() || c == 'µ')
-        .unwrap_or(t.len());
+        .char_indices()
+        .rev()
+        .take_while(|(_, c)| c.is_alphabetic())
+        .last()
+        .map_or(t.len(), |(i, _)| i);
     let (num, unit) = t.split_at(split);
     let v: f64 = num.trim().parse().map_err(|_| {
         VolumeError::Argument(format!("`{s}` is not a length (try 20um, 0.02mm or 2e-5)"))
