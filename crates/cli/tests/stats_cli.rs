@@ -166,7 +166,11 @@ fn weibull_lsq_unbiased_and_bootstrap() {
 
 #[test]
 fn weibull_glass_fibre_quality_bar() {
-    let path = "/work/shared/data/glass-fibre-strength/smith_naylor_1987_glass_fibre_strength.csv";
+    // The shared data folder sits beside the repository (`../shared`).
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../../shared/data/glass-fibre-strength/smith_naylor_1987_glass_fibre_strength.csv"
+    );
     if !Path::new(path).exists() {
         eprintln!("note: {path} not present; glass-fibre CLI test skipped");
         return;
@@ -226,6 +230,89 @@ fn weibull_bad_input() {
     );
     let f = write(d, "dneg.csv", "d_mm,force_n\n1.5,10\n-1.5,12\n");
     fails_with(&run(&["weibull", f.to_str().unwrap()]), "diameter");
+}
+
+#[test]
+fn weibull_from_lab_curves() {
+    // 12 curves whose splitting peak is F = sigma * d^2 (sigma from SMALL in MPa, d = 1.5 mm)
+    // with an asperity drop of 15 % before it; the Jaeger strengths are SMALL again, so the
+    // fit must give the exact MLE of SMALL. Plus a curve without a split and a broken file.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut sizes = "test_id,d_mm\n".to_string();
+    let mut curves = vec![];
+    let mut long = "test_id,displacement_mm,force_n\n".to_string();
+    for (i, s) in SMALL.iter().enumerate() {
+        let f = s * 1e6 * 1.5e-3 * 1.5e-3;
+        let pts = [
+            0.0,
+            0.3 * f,
+            0.5 * f,
+            0.425 * f,
+            0.8 * f,
+            f,
+            0.05 * f,
+            0.1 * f,
+        ];
+        sizes.push_str(&format!("t{i},1.5\n"));
+        if i < 6 {
+            let mut text = "displacement_mm,force_n\n".to_string();
+            for (k, p) in pts.iter().enumerate() {
+                text.push_str(&format!("{},{p}\n", k as f64 * 0.01));
+            }
+            curves.push(write(d, &format!("t{i}.csv"), &text));
+        } else {
+            for (k, p) in pts.iter().enumerate() {
+                long.push_str(&format!("t{i},{},{p}\n", k as f64 * 0.01));
+            }
+        }
+    }
+    sizes.push_str("t_stop,1.5\n");
+    for k in 0..5 {
+        long.push_str(&format!("t_stop,{},{}\n", k as f64 * 0.01, k as f64 * 3.0));
+    }
+    curves.push(write(d, "long.csv", &long));
+    curves.push(write(
+        d,
+        "broken.csv",
+        "displacement_mm,force_n\n0,0\n0.01,x\n",
+    ));
+    let sizes = write(d, "sizes.csv", &sizes);
+    let mut args = vec![
+        "weibull".to_string(),
+        sizes.display().to_string(),
+        "--json".into(),
+        "--curves".into(),
+    ];
+    args.extend(curves.iter().map(|c| c.display().to_string()));
+    let out = bin().args(&args).output().unwrap();
+    let v = json(&out);
+    assert_eq!(v["n"], 12);
+    assert!(close(v["m"].as_f64().unwrap(), SMALL_M, 1e-9));
+    assert!(close(v["sigma0"].as_f64().unwrap(), SMALL_S0, 1e-9));
+    assert_eq!(v["unit"], "MPa");
+    let tests = v["lab"]["tests"].as_array().unwrap();
+    assert_eq!(tests.len(), 12);
+    assert_eq!(tests[0]["peak_index"], 5);
+    assert_eq!(v["lab"]["issues"].as_array().unwrap().len(), 2);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("t_stop") && err.contains("no splitting peak"),
+        "{err}"
+    );
+    assert!(
+        err.contains("broken.csv") && err.contains("line 3"),
+        "{err}"
+    );
+    // Sizes table without an id column: a clear error.
+    let bad = write(d, "nosize.csv", "d_mm\n1.5\n");
+    let out = run(&[
+        "weibull",
+        bad.to_str().unwrap(),
+        "--curves",
+        curves[0].to_str().unwrap(),
+    ]);
+    fails_with(&out, "test_id");
 }
 
 const X: [f64; 12] = [

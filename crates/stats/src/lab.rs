@@ -238,6 +238,35 @@ pub fn peak_table_from(table: &Table) -> Result<Vec<PeakRecord>> {
         .collect())
 }
 
+/// Reads a table of test id and grain size (for curves whose file carries no size): an id
+/// column (see the module docs) and a diameter column with a length unit. Returns
+/// test id -> d in m. A repeated id or a size <= 0 is an error naming the line.
+pub fn diameters_from(table: &Table) -> Result<BTreeMap<String, f64>> {
+    let idc = id_column(table)
+        .ok_or_else(|| missing(table, "test_id (or test / id / specimen / grain)"))?;
+    let (di, du) = find_quantity_column(&table.headers, &D_STEMS, Quantity::Length)
+        .ok_or_else(|| missing(table, "d_mm (or d_m / d_um / diameter_mm)"))?;
+    let d = table.numeric_column_at(di)?;
+    let mut out = BTreeMap::new();
+    for ((row, &line), &dv) in table.rows.iter().zip(&table.lines).zip(&d) {
+        if dv <= 0.0 {
+            return Err(StatsError::InvalidParameter {
+                name: "diameter",
+                value: dv.to_string(),
+                reason: format!("{}: line {line}: a size must be > 0", table.source_name),
+            });
+        }
+        if out.insert(row[idc].clone(), dv * du.to_si).is_some() {
+            return Err(StatsError::InvalidParameter {
+                name: "test id",
+                value: row[idc].clone(),
+                reason: format!("{}: line {line}: repeated test id", table.source_name),
+            });
+        }
+    }
+    Ok(out)
+}
+
 /// A problem with one file or one test, reported without stopping the import.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LabIssue {

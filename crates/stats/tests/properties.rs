@@ -2,8 +2,8 @@
 //! and regressions on random inputs.
 
 use grainbreak_stats::{
-    fit_model, histogram, linear_edges, survival_probabilities, weibull_log_likelihood, weibull_lr_ci,
-    weibull_mle, Model, SurvivalEstimator,
+    fit_model, histogram, linear_edges, survival_probabilities, weibull_log_likelihood,
+    weibull_lr_ci, weibull_mle, Model, SurvivalEstimator,
 };
 use proptest::prelude::*;
 

@@ -201,8 +201,11 @@ fn bad_input() {
     assert!(weibull_lr_ci(&SMALL, 1.5).is_err());
 }
 
-const GLASS: &str =
-    "/work/shared/data/glass-fibre-strength/smith_naylor_1987_glass_fibre_strength.csv";
+/// The shared data folder sits beside the repository (`../shared`).
+const GLASS: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../../shared/data/glass-fibre-strength/smith_naylor_1987_glass_fibre_strength.csv"
+);
 
 fn glass() -> Option<Vec<f64>> {
     let path = std::path::Path::new(GLASS);

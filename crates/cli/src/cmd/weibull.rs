@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use grainbreak_stats::lab::peak_table_from;
+use grainbreak_stats::lab::{
+    diameters_from, import_lab_curves, lab_strengths_pa, peak_table_from, LabIssue, PeakRule,
+};
 use grainbreak_stats::units::{unit_from_column, Quantity, Unit};
 use grainbreak_stats::{
     jaeger_strengths_pa, survival_probabilities, weibull_fit, CiMethod, SurvivalEstimator, Table,
@@ -17,7 +19,13 @@ Input: FILE is a CSV with a header row, either
      suffixes is used as it stands and reported as 'unit not given'. Column used: --column,
      else the first column with a stress unit, else (b), else the first numeric column;
  (b) diameters and peak forces (d_mm / d_m / d_um / diameter_mm and force_n / force_kn):
-     Jaeger strengths sigma_f = F_f / d^2 are computed (paper Eq. 2).
+     Jaeger strengths sigma_f = F_f / d^2 are computed (paper Eq. 2);
+ (c) with --curves: FILE is a table of test id and size (test_id, d_mm) and each curve CSV
+     holds displacement_mm (or _m/_um) and force_n (or force_kn), one test per file (id =
+     file stem) or several with a test_id column. F_f is the catastrophic splitting peak:
+     the largest force before the last drop of at least --drop-fraction of the running
+     maximum (asperity drops are smaller). Files or tests that cannot be used are listed as
+     warnings on stderr (and under `lab.issues` in JSON) and the others are fitted.
 Output: text in MPa (or in the file's own unit when the column names none). With --json:
 m, sigma0 and their intervals, sigma0 in the unit of the input column (`unit` key), MPa
 for Jaeger strengths computed from (b), `unit` null when the column names none; plus the
@@ -61,6 +69,13 @@ pub struct Args {
     /// Bootstrap seed (same seed, same interval).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Force-displacement curve CSV files (FILE is then the test-id / size table).
+    #[arg(long, num_args = 1.., value_name = "CURVE_CSV")]
+    pub curves: Vec<PathBuf>,
+    /// Splitting-peak rule: a major drop falls by at least this fraction of the running
+    /// maximum force.
+    #[arg(long, default_value_t = 0.5)]
+    pub drop_fraction: f64,
     /// Print one JSON object on stdout instead of text.
     #[arg(long)]
     pub json: bool,
@@ -86,6 +101,8 @@ struct Strengths {
     unit: Option<Unit>,
     /// How they were obtained, for the report.
     origin: String,
+    /// Per-test details and issues of lab curves (--curves).
+    lab: Option<serde_json::Value>,
 }
 
 fn stress_column(table: &Table, idx: usize) -> Result<Strengths> {
@@ -119,11 +136,78 @@ fn stress_column(table: &Table, idx: usize) -> Result<Strengths> {
         values,
         unit,
         origin: format!("column {name:?}"),
+        lab: None,
+    })
+}
+
+fn issue_json(i: &LabIssue) -> serde_json::Value {
+    serde_json::json!({ "source": i.source, "test_id": i.test_id, "message": i.message })
+}
+
+/// Strengths (MPa) from lab curves: splitting peak of each curve / d^2 from the size table.
+fn lab_strengths(args: &Args, table: &Table) -> Result<Strengths> {
+    if !(args.drop_fraction > 0.0 && args.drop_fraction < 1.0) {
+        bail!(
+            "--drop-fraction must be strictly between 0 and 1, got {}",
+            args.drop_fraction
+        );
+    }
+    let diameters = diameters_from(table)?;
+    let rule = PeakRule {
+        drop_fraction: args.drop_fraction,
+    };
+    let import = import_lab_curves(&args.curves, rule);
+    let (strengths, join_issues) = lab_strengths_pa(&import.tests, &diameters);
+    let issues: Vec<&LabIssue> = import.issues.iter().chain(&join_issues).collect();
+    for i in &issues {
+        let test = i
+            .test_id
+            .as_deref()
+            .map_or(String::new(), |t| format!(" test {t}:"));
+        eprintln!("warning: {}:{test} {} (skipped)", i.source, i.message);
+    }
+    let by_id: std::collections::BTreeMap<&str, f64> =
+        strengths.iter().map(|(id, s)| (id.as_str(), *s)).collect();
+    let tests: Vec<serde_json::Value> = import
+        .tests
+        .iter()
+        .filter_map(|t| {
+            let id = t.curve.test_id.as_str();
+            by_id.get(id).map(|s| {
+                serde_json::json!({
+                    "test_id": id,
+                    "source": t.curve.source,
+                    "peak_index": t.peak.index,
+                    "peak_force_n": t.peak.force,
+                    "peak_displacement_mm": t.curve.displacement_m[t.peak.index] * 1e3,
+                    "major_drops": t.peak.major_drops,
+                    "d_mm": diameters[id] * 1e3,
+                    "strength_mpa": s / 1e6,
+                })
+            })
+        })
+        .collect();
+    Ok(Strengths {
+        values: strengths.iter().map(|(_, s)| s / 1e6).collect(),
+        unit: unit_from_column("x_mpa"),
+        origin: format!(
+            "splitting peaks of {} curve file(s) / d^2 from the size table ({} test(s) skipped)",
+            args.curves.len(),
+            issues.len()
+        ),
+        lab: Some(serde_json::json!({
+            "drop_fraction": args.drop_fraction,
+            "tests": tests,
+            "issues": issues.iter().map(|i| issue_json(i)).collect::<Vec<_>>(),
+        })),
     })
 }
 
 fn read_strengths(args: &Args) -> Result<Strengths> {
     let table = Table::read(&args.file)?;
+    if !args.curves.is_empty() {
+        return lab_strengths(args, &table);
+    }
     if let Some(col) = &args.column {
         let idx =
             table
@@ -157,6 +241,7 @@ fn read_strengths(args: &Args) -> Result<Strengths> {
             values: pa.iter().map(|s| s / 1e6).collect(),
             unit: unit_from_column("x_mpa"),
             origin: "Jaeger strength F/d^2 from the diameter and force columns".into(),
+            lab: None,
         });
     }
     let idx = table.first_numeric_column().ok_or_else(|| {
@@ -209,6 +294,9 @@ pub fn run(args: Args) -> Result<()> {
         o.insert("source".into(), args.file.display().to_string().into());
         o.insert("input".into(), s.origin.clone().into());
         o.insert("points_estimator".into(), args.estimator.name().into());
+        if let Some(lab) = &s.lab {
+            o.insert("lab".into(), lab.clone());
+        }
         o.insert(
             "points".into(),
             serde_json::json!({ "strength": sorted, "ps": ps }),
