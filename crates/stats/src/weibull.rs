@@ -458,35 +458,46 @@ fn profile_ll_sigma0(strengths: &[f64], sigma0: f64) -> f64 {
     weibull_log_likelihood(strengths, (lo * hi).sqrt(), sigma0)
 }
 
-/// Finds t in the direction `factor` (< 1 below, > 1 above) from `t_hat` where the
-/// deviance 2 (l_max - l(t)) crosses `q`, by geometric bracketing then bisection.
-fn lr_bound(dev: impl Fn(f64) -> f64, t_hat: f64, factor: f64, q: f64) -> Result<f64> {
-    let mut inner = t_hat;
-    let mut outer = t_hat * factor;
-    let mut k = 0;
-    while dev(outer) < q {
-        inner = outer;
-        outer *= factor;
-        k += 1;
-        if k > 2000 || !outer.is_finite() || outer == 0.0 {
+/// Finds the end of the likelihood-ratio interval above (`up`) or below `t_hat`: where the
+/// deviance 2 (l_max - l(t)) crosses `q`. Brackets in log space with doubling steps (the
+/// profile of sigma0 falls off only like -n ln ln sigma0 for small, widely spread samples,
+/// so fixed steps can fail to reach it), then bisects. When t leaves the floating-point
+/// range before the deviance reaches `q`, the interval is open on that side: 0 or infinity.
+fn lr_bound(dev: impl Fn(f64) -> f64, t_hat: f64, up: bool, q: f64) -> Result<f64> {
+    let lt = t_hat.ln();
+    let sign = if up { 1.0 } else { -1.0 };
+    let at = |off: f64| (lt + sign * off).exp();
+    let (mut inner, mut outer) = (0.0f64, 0.01f64);
+    loop {
+        let t = at(outer);
+        if !t.is_finite() || t == 0.0 {
+            return Ok(if up { f64::INFINITY } else { 0.0 });
+        }
+        let d = dev(t);
+        if d.is_nan() {
             return Err(StatsError::NoConvergence {
                 what: "likelihood-ratio interval",
-                detail: "the likelihood does not fall off (too few or degenerate data)".into(),
+                detail: format!("the profile likelihood is not finite at {t}"),
             });
         }
+        if d >= q {
+            break;
+        }
+        inner = outer;
+        outer *= 2.0;
     }
     for _ in 0..200 {
         let mid = 0.5 * (inner + outer);
-        if dev(mid) < q {
+        if dev(at(mid)) < q {
             inner = mid;
         } else {
             outer = mid;
         }
-        if (outer - inner).abs() <= 1e-12 * t_hat {
+        if outer - inner <= 1e-13 {
             break;
         }
     }
-    Ok(0.5 * (inner + outer))
+    Ok(at(0.5 * (inner + outer)))
 }
 
 fn check_confidence(level: f64) -> Result<()> {
@@ -504,6 +515,10 @@ fn check_confidence(level: f64) -> Result<()> {
 /// {theta : 2 (l(m_hat, s_hat) - l_profile(theta)) <= chi2_1^-1(level)} (Meeker & Escobar
 /// 1998, Statistical Methods for Reliability Data, section 8.3). Better coverage than the
 /// Wald interval at small N because it follows the skewed likelihood. Returns (m_ci, sigma0_ci).
+/// An end beyond the floating-point range (a few widely spread values) is 0 or infinity,
+/// which JSON writes as null: the data do not bound the parameter on that side.
+/// An end beyond the floating-point range (a few widely spread values) is 0 or infinity,
+/// which JSON writes as null: the data do not bound the parameter on that side.
 pub fn weibull_lr_ci(strengths: &[f64], level: f64) -> Result<([f64; 2], [f64; 2])> {
     check_confidence(level)?;
     let (m_hat, s_hat) = weibull_mle(strengths)?;
@@ -519,12 +534,12 @@ pub fn weibull_lr_ci(strengths: &[f64], level: f64) -> Result<([f64; 2], [f64; 2
     let dev_m = |m: f64| 2.0 * (l_max - profile_ll_m(&u, mean_ln, m));
     let dev_s = |s: f64| 2.0 * (l_max - profile_ll_sigma0(strengths, s));
     let m_ci = [
-        lr_bound(dev_m, m_hat, 0.9, q)?,
-        lr_bound(dev_m, m_hat, 1.1, q)?,
+        lr_bound(dev_m, m_hat, false, q)?,
+        lr_bound(dev_m, m_hat, true, q)?,
     ];
     let s_ci = [
-        lr_bound(dev_s, s_hat, 0.99, q)?,
-        lr_bound(dev_s, s_hat, 1.01, q)?,
+        lr_bound(dev_s, s_hat, false, q)?,
+        lr_bound(dev_s, s_hat, true, q)?,
     ];
     Ok((m_ci, s_ci))
 }

@@ -272,3 +272,18 @@ fn glass_fibre_lsq_matches_readme() {
         assert!(close(s, s_ref, 1e-10), "{est}: sigma0 = {s}");
     }
 }
+
+#[test]
+fn lr_interval_of_two_widely_spread_values() {
+    // Found by proptest: the sigma0 profile of two values 4 decades apart falls off only like
+    // -n ln ln sigma0, so the interval end is far away; it must still be found (or reported
+    // open), never an error. m has a finite interval around the MLE.
+    let x = [0.004441152705098711, 76.3591631500073];
+    let (m, s) = weibull_mle(&x).unwrap();
+    let (mci, sci) = weibull_lr_ci(&x, 0.95).unwrap();
+    assert!(
+        mci[0] < m && m < mci[1] && mci[1].is_finite(),
+        "{mci:?} {m}"
+    );
+    assert!(sci[0] < s && s < sci[1], "{sci:?} {s}");
+}
