@@ -1,0 +1,139 @@
+//! The study's results as plain data: what the runner produces and what the tables, figures
+//! and report consume. SI units throughout (m, m^2, m^3, N, Pa, s).
+
+use serde::{Deserialize, Serialize};
+
+/// One force–displacement curve: platen closure (m) against platen force (N).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct Curve {
+    pub displacement_m: Vec<f64>,
+    pub force_n: Vec<f64>,
+    /// Index of the catastrophic splitting peak (the failure), if one was detected.
+    pub peak_index: Option<usize>,
+    /// Free text: what the curve is (grain label, loading rate, lab test name).
+    pub name: String,
+}
+
+/// Shape and size of one grain or fragment.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct Morphology {
+    pub volume_m3: f64,
+    pub area_m2: f64,
+    /// Volume-equivalent diameter (6V/pi)^(1/3).
+    pub d_eq_m: f64,
+    pub a_m: f64,
+    pub b_m: f64,
+    pub c_m: f64,
+    pub ei: f64,
+    pub fi: f64,
+    pub si: f64,
+    pub convexity: f64,
+    /// 3D box-counting fractal dimension and the R^2 of its log-log fit.
+    pub fd: f64,
+    pub fd_r2: f64,
+}
+
+/// Result of crushing one grain.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct CrushOutcome {
+    /// Peak force at the catastrophic failure, N.
+    pub peak_force_n: f64,
+    /// Diameter used for the Jaeger strength (the platen gap at first contact by default, as
+    /// in the paper's simulations), m.
+    pub d_strength_m: f64,
+    /// sigma_f = F_f / d^2, Pa.
+    pub sigma_f_pa: f64,
+    pub n_blocks: usize,
+    pub n_bonds: usize,
+    pub n_bonds_broken: usize,
+    /// Fragments holding more than a few blocks ("primary fragments").
+    pub n_primary_fragments: usize,
+    pub n_fragments: usize,
+    pub curve: Curve,
+    pub wall_seconds: f64,
+    /// Quasi-static check: peak kinetic energy over peak strain energy (small = quasi-static).
+    pub kinetic_ratio: f64,
+}
+
+/// One grain of the study.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct GrainRecord {
+    pub label: u32,
+    pub morphology: Morphology,
+    pub touches_border: bool,
+    /// Whether the grain passed the selection for crushing.
+    pub selected: bool,
+    pub crush: Option<CrushOutcome>,
+    /// Why crushing failed, if it did (the study goes on).
+    pub error: Option<String>,
+}
+
+/// One fragment of a crushed grain.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct FragmentRecord {
+    pub parent_label: u32,
+    pub fragment_id: usize,
+    pub n_blocks: usize,
+    pub morphology: Morphology,
+}
+
+/// A regression of y on x (e.g. F_D against d before breakage).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FitRecord {
+    /// Which relation: e.g. "fd_vs_d_before", "fd_vs_d_after", "strength_vs_fd", "ei_vs_fd_before".
+    pub relation: String,
+    pub x: String,
+    pub y: String,
+    /// Model name as in grainbreak-stats (linear, exp, exp-loglin, exp-offset, power).
+    pub model: String,
+    /// Model parameters in the model's order (e.g. [A, B] for A e^(Bx)).
+    pub params: Vec<f64>,
+    pub r2: f64,
+    pub mse: f64,
+    pub n: usize,
+}
+
+/// Weibull statistics of the strengths.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct WeibullSummary {
+    /// Which data: "simulation" or "lab".
+    pub source: String,
+    pub m: f64,
+    pub sigma0_pa: f64,
+    pub m_ci: [f64; 2],
+    pub sigma0_ci_pa: [f64; 2],
+    pub n: usize,
+    pub method: String,
+    /// Sorted strengths and their survival probabilities (estimator in `estimator`).
+    pub strengths_pa: Vec<f64>,
+    pub survival: Vec<f64>,
+    pub estimator: String,
+}
+
+/// Everything a study produced.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct StudyResults {
+    pub grains: Vec<GrainRecord>,
+    pub fragments: Vec<FragmentRecord>,
+    pub weibull: Vec<WeibullSummary>,
+    pub fits: Vec<FitRecord>,
+    /// Lab force–displacement curves, when given.
+    pub lab_curves: Vec<Curve>,
+    /// Optional loading-rate sweep on one grain: (platen velocity m/s, curve).
+    pub rate_sweep: Vec<(f64, Curve)>,
+    /// Voxel size of the scan, m (z, y, x).
+    pub spacing_m: [f64; 3],
+    /// One grain's blocks before and after breakage, for the Fig. 10 rendering.
+    pub rendering: Option<BreakageRendering>,
+}
+
+/// Block geometry of one crushed grain: every block as a list of planar faces (polygons of
+/// (x, y, z) points in metres, grain frame, loading along z) before loading and at the end,
+/// and the fragment each block ended in.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct BreakageRendering {
+    pub label: u32,
+    pub blocks_before: Vec<Vec<Vec<[f64; 3]>>>,
+    pub blocks_after: Vec<Vec<Vec<[f64; 3]>>>,
+    pub fragment_of_block: Vec<usize>,
+}
