@@ -95,12 +95,19 @@ def report(name, f, p, x=X, y=Y):
     sse = (r ** 2).sum()
     r2 = 1 - sse / ((y - y.mean()) ** 2).sum()
     print(f"{name}: params={list(map(float, p))!r} r2={r2!r} mse={sse / len(y)!r}")
+    if name != "exp-loglin":
+        # Standard errors as curve_fit reports them (pcov, absolute_sigma=False), started at
+        # the solution so that pcov is evaluated there.
+        _, pcov = optimize.curve_fit(f, x, y, p0=p, xtol=1e-15, ftol=1e-15, gtol=1e-15, maxfev=100000)
+        print(f"  se={list(map(float, np.sqrt(np.diag(pcov))))!r}")
 
 
 lin = np.polyfit(X, Y, 1)
 report("linear", lambda x, a, b: a + b * x, [lin[1], lin[0]])
 ll_b, ll_a = np.polyfit(X, np.log(Y), 1)
 report("exp-loglin", lambda x, a, b: a * np.exp(b * x), [np.exp(ll_a), ll_b])
+_, cov = np.polyfit(X, np.log(Y), 1, cov=True)  # cov scaled by SS_res / (n - 2)
+print(f"  se (ln-space, delta method for a)={[float(np.exp(ll_a) * np.sqrt(cov[1, 1])), float(np.sqrt(cov[0, 0]))]!r}")
 fexp = lambda x, a, b: a * np.exp(b * x)
 p, _ = optimize.curve_fit(fexp, X, Y, p0=[np.exp(ll_a), ll_b], xtol=1e-14, ftol=1e-14, gtol=1e-14, maxfev=100000)
 report("exp", fexp, p)
@@ -111,3 +118,28 @@ fpow = lambda x, a, b: a * x ** b
 pb, pa = np.polyfit(np.log(X), np.log(Y), 1)
 p, _ = optimize.curve_fit(fpow, X, Y, p0=[np.exp(pa), pb], xtol=1e-14, ftol=1e-14, gtol=1e-14, maxfev=100000)
 report("power", fpow, p)
+
+# Two groups (before / after breakage style) for Chow's F test.
+X2 = np.array([0.9, 1.0, 1.1, 1.25, 1.3, 1.45, 1.5, 1.6, 1.7, 1.8])
+Y2 = np.array([2.62, 2.60, 2.71, 2.69, 2.80, 2.78, 2.90, 2.86, 2.99, 3.01])
+
+
+def chow(f, p0, k):
+    def fitsse(x, y):
+        p, _ = optimize.curve_fit(f, x, y, p0=p0, xtol=1e-15, ftol=1e-15, gtol=1e-15, maxfev=100000)
+        return ((y - f(x, *p)) ** 2).sum()
+    s1, s2 = fitsse(X, Y), fitsse(X2, Y2)
+    sp = fitsse(np.concatenate([X, X2]), np.concatenate([Y, Y2]))
+    dfd = len(X) + len(X2) - 2 * k
+    F = ((sp - s1 - s2) / k) / ((s1 + s2) / dfd)
+    return F, stats.f.sf(F, k, dfd), dfd
+
+
+print("chow linear (F, p, df_den) =", chow(lambda x, a, b: a + b * x, [0, 1], 2))
+print("chow exp (F, p, df_den) =", chow(lambda x, a, b: a * np.exp(b * x), [1.2, 0.5], 2))
+# A second group close to the first group's line: a moderate p-value.
+X3 = np.array([1.22, 1.33, 1.47, 1.60, 1.75, 1.90])
+Y3 = 0.45 + 1.49 * X3 + np.array([0.03, -0.04, 0.05, -0.02, 0.06, -0.03])
+X2, Y2 = X3, Y3
+print("Y3 =", list(map(float, Y3)))
+print("chow linear, close groups (F, p, df_den) =", chow(lambda x, a, b: a + b * x, [0, 1], 2))

@@ -23,7 +23,9 @@ pub use lab::{
     import_lab_curves, read_curve_file, read_peak_table, splitting_peak, LabImport, PeakRule,
     SplittingPeak,
 };
-pub use regression::{fit_all, fit_model, Model, RegressionFit};
+pub use regression::{
+    compare_two_groups, fit_all, fit_model, GroupComparison, Model, RegressionFit,
+};
 pub use strength::{jaeger_strength_pa, jaeger_strengths_pa};
 pub use survival::{linearised_points, survival_probabilities, SurvivalEstimator};
 pub use table::Table;

@@ -151,6 +151,11 @@ pub struct RegressionFit {
     pub iterations: usize,
     /// False when the iteration limit was hit before the relative change fell below 1e-12.
     pub converged: bool,
+    /// Standard errors of (a, b[, c]): square roots of the diagonal of s^2 (J^T J)^-1 with
+    /// s^2 = SS_res / (n - p) at the solution (the asymptotic covariance scipy's `curve_fit`
+    /// returns with `absolute_sigma=False`). For `exp-loglin` they come from the fit of ln y,
+    /// with se(a) = a se(ln a) (delta method). `None` when J^T J is singular.
+    pub se: Option<Vec<f64>>,
 }
 
 impl RegressionFit {
@@ -306,6 +311,31 @@ fn check_xy(model: Model, x: &[f64], y: &[f64]) -> Result<()> {
     Ok(())
 }
 
+/// sqrt(diag(s^2 (J^T J)^-1)) of `model` at `p` on data (x, y), s^2 = SS_res / (n - k).
+fn standard_errors(model: Model, x: &[f64], y: &[f64], p: &[f64]) -> Option<Vec<f64>> {
+    let k = p.len();
+    let dof = x.len().checked_sub(k).filter(|&d| d > 0)? as f64;
+    let s2 = sse(model, x, y, p) / dof;
+    let mut jtj = vec![vec![0.0; k]; k];
+    let mut g = vec![0.0; k];
+    for &xi in x {
+        model.gradient(xi, p, &mut g);
+        for i in 0..k {
+            for j in 0..k {
+                jtj[i][j] += g[i] * g[j];
+            }
+        }
+    }
+    (0..k)
+        .map(|i| {
+            let mut e = vec![0.0; k];
+            e[i] = 1.0;
+            let col = solve(jtj.clone(), e)?;
+            (col[i] >= 0.0).then(|| (col[i] * s2).sqrt())
+        })
+        .collect()
+}
+
 fn finish(
     model: Model,
     x: &[f64],
@@ -314,6 +344,14 @@ fn finish(
     iterations: usize,
     converged: bool,
 ) -> RegressionFit {
+    let se = match model {
+        Model::ExpLoglin => {
+            let ly: Vec<f64> = y.iter().map(|v| v.ln()).collect();
+            standard_errors(Model::Linear, x, &ly, &[p[0].ln(), p[1]])
+                .map(|se| vec![p[0] * se[0], se[1]])
+        }
+        _ => standard_errors(model, x, y, p),
+    };
     let n = y.len() as f64;
     let ss_res = sse(model, x, y, p);
     let my = y.iter().sum::<f64>() / n;
@@ -330,6 +368,7 @@ fn finish(
         sse: ss_res,
         iterations,
         converged,
+        se,
     }
 }
 
@@ -434,4 +473,82 @@ pub fn fit_all(x: &[f64], y: &[f64]) -> Vec<(Model, Result<RegressionFit>)> {
         .into_iter()
         .map(|m| (m, fit_model(m, x, y)))
         .collect()
+}
+
+/// One model fitted to two groups (e.g. grains before and after breakage, paper Fig. 12)
+/// and the F test of whether one curve fits both.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GroupComparison {
+    /// The model.
+    pub model: Model,
+    /// Fit to the first group.
+    pub first: RegressionFit,
+    /// Fit to the second group.
+    pub second: RegressionFit,
+    /// Fit to both groups pooled.
+    pub pooled: RegressionFit,
+    /// F = ((S_pooled - S_1 - S_2) / p) / ((S_1 + S_2) / (n_1 + n_2 - 2p)).
+    pub f_statistic: f64,
+    /// Numerator degrees of freedom p (number of parameters).
+    pub df_num: usize,
+    /// Denominator degrees of freedom n_1 + n_2 - 2p.
+    pub df_den: usize,
+    /// P(F_{p, n1+n2-2p} >= f_statistic): small means the groups need different curves.
+    pub p_value: f64,
+}
+
+/// Fits `model` to each group and to both pooled, and computes Chow's (1960) F test of
+/// equal parameters in the two groups ("Tests of equality between sets of coefficients in
+/// two linear regressions", Econometrica 28). Exact for `linear` under normal errors;
+/// for the nonlinear models it is the usual asymptotic extra-sum-of-squares F test (Bates &
+/// Watts 1988, section 3.10). `exp-loglin` is refused: it does not minimise SS_res on y, so
+/// the sums of squares do not compare. Each group needs one more point than parameters.
+pub fn compare_two_groups(
+    model: Model,
+    first: (&[f64], &[f64]),
+    second: (&[f64], &[f64]),
+) -> Result<GroupComparison> {
+    if model == Model::ExpLoglin {
+        return Err(StatsError::InvalidParameter {
+            name: "comparison model",
+            value: model.name().into(),
+            reason: "the F test needs a least-squares fit on y; use exp".into(),
+        });
+    }
+    let f1 = fit_model(model, first.0, first.1)?;
+    let f2 = fit_model(model, second.0, second.1)?;
+    let x: Vec<f64> = first.0.iter().chain(second.0).copied().collect();
+    let y: Vec<f64> = first.1.iter().chain(second.1).copied().collect();
+    let pooled = fit_model(model, &x, &y)?;
+    let k = model.n_params();
+    let df_den = x.len() - 2 * k; // >= 2 since each group has >= k + 1 points
+    let separate = f1.sse + f2.sse;
+    // A nonlinear pooled fit can land a hair above the separate sum; never negative.
+    let extra = (pooled.sse - separate).max(0.0);
+    let (f_statistic, p_value) = if separate > 0.0 {
+        let f = (extra / k as f64) / (separate / df_den as f64);
+        let dist =
+            statrs::distribution::FisherSnedecor::new(k as f64, df_den as f64).map_err(|e| {
+                StatsError::InvalidParameter {
+                    name: "F distribution",
+                    value: format!("({k}, {df_den})"),
+                    reason: e.to_string(),
+                }
+            })?;
+        (f, statrs::distribution::ContinuousCDF::sf(&dist, f))
+    } else if extra > 0.0 {
+        (f64::INFINITY, 0.0)
+    } else {
+        (0.0, 1.0)
+    };
+    Ok(GroupComparison {
+        model,
+        first: f1,
+        second: f2,
+        pooled,
+        f_statistic,
+        df_num: k,
+        df_den,
+        p_value,
+    })
 }

@@ -89,6 +89,52 @@ fn model_eval(model: Model, a: f64, b: f64, c: Option<f64>, x: f64) -> f64 {
 }
 
 #[test]
+fn standard_errors_match_scipy() {
+    // sqrt(diag(pcov)) of curve_fit (absolute_sigma=False) at the solution; exp-loglin from
+    // numpy.polyfit(cov=True) on ln y, se(a) = a se(ln a). curve_fit differentiates
+    // numerically, hence the 1e-6 tolerance even for the linear model.
+    let cases: [(Model, &[f64], f64); 5] = [
+        (
+            Model::Linear,
+            &[0.10065653146906564, 0.06183660644085841],
+            1e-6,
+        ),
+        (
+            Model::ExpLoglin,
+            &[0.028522662364788794, 0.014282448548188352],
+            1e-8,
+        ),
+        (
+            Model::Exp,
+            &[0.029310016175763367, 0.01427976712764875],
+            1e-4,
+        ),
+        (
+            Model::ExpOffset,
+            &[
+                0.10743897242084345,
+                0.18643944043694863,
+                0.22798097885102003,
+            ],
+            1e-3,
+        ),
+        (
+            Model::Power,
+            &[0.03893889325568224, 0.03868921608498794],
+            1e-4,
+        ),
+    ];
+    for (model, se_ref, tol) in cases {
+        let f = fit_model(model, &X, &Y).unwrap();
+        let se = f.se.unwrap();
+        assert_eq!(se.len(), se_ref.len());
+        for (a, b) in se.iter().zip(se_ref) {
+            assert!(close(*a, *b, tol), "{model}: se {se:?} vs {se_ref:?}");
+        }
+    }
+}
+
+#[test]
 fn exact_models_are_recovered() {
     // Noise-free data of each model: the fit must return the generating parameters and R^2 = 1.
     let x: Vec<f64> = (0..15).map(|i| 0.5 + 0.2 * i as f64).collect();
@@ -127,4 +173,56 @@ fn bad_input_is_reported_per_model() {
     // Constant y: R^2 undefined (None), MSE 0.
     let f = fit_model(Model::Linear, &[1.0, 2.0, 3.0], &[5.0, 5.0, 5.0]).unwrap();
     assert!(f.r2.is_none() && f.mse == 0.0);
+}
+
+#[test]
+fn chow_test_matches_scipy() {
+    use grainbreak_stats::compare_two_groups;
+    // reference_values.py: curve_fit on each group and pooled, F from the sums of squares,
+    // p = scipy.stats.f.sf(F, 2, df_den).
+    let x2 = [0.9, 1.0, 1.1, 1.25, 1.3, 1.45, 1.5, 1.6, 1.7, 1.8];
+    let y2 = [2.62, 2.60, 2.71, 2.69, 2.80, 2.78, 2.90, 2.86, 2.99, 3.01];
+    let c = compare_two_groups(Model::Linear, (&X, &Y), (&x2, &y2)).unwrap();
+    assert_eq!((c.df_num, c.df_den), (2, 18));
+    assert!(
+        close(c.f_statistic, 114.74274702000183, 1e-8),
+        "{}",
+        c.f_statistic
+    );
+    assert!(
+        close(c.p_value, 5.695145303714669e-11, 1e-5),
+        "{}",
+        c.p_value
+    );
+    let c = compare_two_groups(Model::Exp, (&X, &Y), (&x2, &y2)).unwrap();
+    assert!(
+        close(c.f_statistic, 176.04568969124412, 1e-5),
+        "{}",
+        c.f_statistic
+    );
+    assert!(
+        close(c.p_value, 1.5229015336667923e-12, 1e-3),
+        "{}",
+        c.p_value
+    );
+    // Groups on nearly the same line: no evidence of a difference.
+    let x3 = [1.22, 1.33, 1.47, 1.60, 1.75, 1.90];
+    let y3 = [
+        2.2977999999999996,
+        2.3917,
+        2.6903,
+        2.814,
+        3.1175,
+        3.2510000000000003,
+    ];
+    let c = compare_two_groups(Model::Linear, (&X, &Y), (&x3, &y3)).unwrap();
+    assert_eq!(c.df_den, 14);
+    assert!(
+        close(c.f_statistic, 0.3227977605820952, 1e-8),
+        "{}",
+        c.f_statistic
+    );
+    assert!(close(c.p_value, 0.7293684944174127, 1e-8), "{}", c.p_value);
+    assert!(compare_two_groups(Model::ExpLoglin, (&X, &Y), (&x3, &y3)).is_err());
+    assert!(compare_two_groups(Model::Linear, (&X, &Y), (&x3[..2], &y3[..2])).is_err());
 }
