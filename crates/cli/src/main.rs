@@ -31,6 +31,10 @@ enum Command {
     Weibull(cmd::weibull::Args),
     /// Regressions y = f(x) (linear, exponential, power) with R^2 and MSE.
     Fit(cmd::fit::Args),
+    /// Size, shape indexes (EI, FI, SI, convexity) and F_D of every grain, with meshes.
+    Measure(cmd::measure::Args),
+    /// 3D box-counting fractal dimension of a binary volume, each label, or a mesh.
+    Fractal(cmd::fractal::Args),
 }
 
 fn main() {
@@ -42,6 +46,8 @@ fn main() {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Weibull(a) => cmd::weibull::run(a),
         Command::Fit(a) => cmd::fit::run(a),
+        Command::Measure(a) => cmd::measure::run(a),
+        Command::Fractal(a) => cmd::fractal::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -85,6 +85,49 @@ impl Default for BoxCountOptions {
     }
 }
 
+impl BoxCountOptions {
+    /// Checks the parameters that do not depend on the object: offsets in 1..=4096, a
+    /// geometric factor > 1, no zero size in a list, a non-empty fit range, a max size >= 1.
+    pub fn validate(&self) -> Result<(), MorphError> {
+        if self.offsets == 0 || self.offsets > 4096 {
+            return Err(MorphError::BadParameter {
+                name: "offsets",
+                msg: format!("{} (expected 1 to 4096)", self.offsets),
+            });
+        }
+        match &self.sizes {
+            SizeLadder::Geometric(f) if !(f.is_finite() && *f > 1.0) => {
+                return Err(MorphError::BadParameter {
+                    name: "sizes",
+                    msg: format!("geometric factor {f} must be > 1"),
+                });
+            }
+            SizeLadder::List(l) if l.contains(&0) || l.is_empty() => {
+                return Err(MorphError::BadParameter {
+                    name: "sizes",
+                    msg: format!("{l:?}: sizes must be >= 1 voxel"),
+                });
+            }
+            _ => {}
+        }
+        if let MaxSize::Voxels(0) = self.max_size {
+            return Err(MorphError::BadParameter {
+                name: "max_size",
+                msg: "0 voxels".into(),
+            });
+        }
+        if let Some((a, b)) = self.fit_range {
+            if a > b || b == 0 {
+                return Err(MorphError::BadParameter {
+                    name: "fit_range",
+                    msg: format!("{a}:{b} is empty"),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Result of [`box_count`].
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct BoxCountResult {

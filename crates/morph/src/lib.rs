@@ -7,6 +7,7 @@
 
 pub mod boxcount;
 pub mod error;
+pub mod fractal;
 pub mod label_mesh;
 pub mod marching_cubes;
 pub mod mass;
@@ -23,6 +24,7 @@ pub use boxcount::{
     box_count, Anchor, BoxCountOptions, BoxCountResult, CountMode, MaxSize, SizeLadder,
 };
 pub use error::{MeshError, MorphError};
+pub use fractal::{box_count_labels, label_grey_stats, LabelBoxCount};
 pub use label_mesh::{label_boxes, label_to_mesh, LabelBox};
 pub use marching_cubes::marching_cubes;
 pub use mass::{mass_properties, principal_axes, MassProperties, PrincipalAxes};

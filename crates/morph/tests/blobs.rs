@@ -45,9 +45,10 @@ proptest! {
         let (v, a) = (m.signed_volume(), m.area());
         prop_assert!(v > 0.0);
         if sigma == 0.0 {
-            // Unsmoothed marching cubes loses the chamfers along voxel edges: a deficit
-            // bounded by a fraction of the area (sphere r = 20: 0.9 % of V, 0.01 A).
-            prop_assert!(v <= nvox + 1e-9 && nvox - v < 0.15 * a, "V {} voxels {} A {}", v, nvox, a);
+            // Unsmoothed marching cubes never exceeds the voxel count and loses only the
+            // chamfers along voxel edges and corners: at most half a voxel layer of the area
+            // (single voxel: octahedron, V = 1/6, A = 1.73; sphere r = 20: 0.009 A).
+            prop_assert!(v <= nvox + 1e-9 && nvox - v < 0.5 * a, "V {} voxels {} A {}", v, nvox, a);
             // Voxels -> mesh -> voxels on the original grid is the identity.
             let g = mesh_to_voxels_on(&m, 1.0, [0.0; 3], [n; 3]).unwrap();
             let orig: Vec<u8> = l.iter().map(|&v| (v == 3) as u8).collect();

@@ -5,4 +5,6 @@ pub mod info;
 pub mod phantom;
 
 pub mod fit;
+pub mod fractal;
+pub mod measure;
 pub mod weibull;

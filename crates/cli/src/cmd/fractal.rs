@@ -1,0 +1,216 @@
+//! `grainbreak fractal`: 3D box-counting dimension of a binary volume, of every label of a
+//! label volume, or of a closed mesh.
+
+use super::common::{load, InputArgs};
+use anyhow::{bail, Context, Result};
+use grainbreak_morph::{
+    box_count, box_count_labels, box_count_mesh, read_closed_mesh, Anchor, BoxCountOptions,
+    BoxCountResult, CountMode, MaxSize, MeshFormat, SizeLadder,
+};
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Binary volume (non-zero = object), label volume (one result per label) or mesh file.
+    pub input: PathBuf,
+    /// Count boxes holding object voxels (mass), both phases (boundary) or outline voxels.
+    #[arg(long, default_value = "mass", value_parser = ["mass", "boundary", "outline"])]
+    pub mode: String,
+    /// Box sizes in voxels: pow2 (1, 2, 4, ...), geom:F (round(F^k)) or a list like 1,3,9,27.
+    #[arg(long, default_value = "pow2")]
+    pub sizes: String,
+    /// Largest box: half the object's largest extent, or N voxels.
+    #[arg(long, default_value = "half")]
+    pub max_size: String,
+    /// Grid offsets per axis and size; the smallest count is kept (1 = aligned grid only).
+    #[arg(long, default_value_t = 1)]
+    pub offsets: usize,
+    /// Fit only box sizes A..=B voxels, e.g. 2:16.
+    #[arg(long, value_name = "A:B")]
+    pub fit_range: Option<String>,
+    /// Re-voxelise each object to N voxels across first (size-normalised F_D). Meshes use 64
+    /// when not given.
+    #[arg(long, value_name = "N")]
+    pub normalise: Option<usize>,
+    /// Grid anchored at each object's bounding box (default) or at the array's first voxel.
+    #[arg(long, default_value = "bbox", value_parser = ["bbox", "array"])]
+    pub anchor: String,
+    /// Treat an integer volume as binary (all non-zero voxels one object) even if it has
+    /// several labels.
+    #[arg(long)]
+    pub binary: bool,
+    #[command(flatten)]
+    pub volume: InputArgs,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn options(a: &Args) -> Result<BoxCountOptions> {
+    let mode = match a.mode.as_str() {
+        "boundary" => CountMode::Boundary,
+        "outline" => CountMode::Outline,
+        _ => CountMode::Mass,
+    };
+    let sizes = if a.sizes == "pow2" {
+        SizeLadder::Pow2
+    } else if let Some(f) = a.sizes.strip_prefix("geom:") {
+        SizeLadder::Geometric(
+            f.parse()
+                .with_context(|| format!("--sizes `{}`: geom:F needs a number F > 1", a.sizes))?,
+        )
+    } else {
+        let v: Result<Vec<usize>, _> = a
+            .sizes
+            .split(',')
+            .map(|s| s.trim().parse::<usize>())
+            .collect();
+        SizeLadder::List(v.with_context(|| {
+            format!(
+                "--sizes `{}`: use pow2, geom:F or a list like 1,3,9,27",
+                a.sizes
+            )
+        })?)
+    };
+    let max_size =
+        if a.max_size == "half" {
+            MaxSize::Half
+        } else {
+            MaxSize::Voxels(a.max_size.parse().with_context(|| {
+                format!("--max-size `{}`: use half or a voxel count", a.max_size)
+            })?)
+        };
+    let fit_range = match &a.fit_range {
+        None => None,
+        Some(s) => {
+            let (lo, hi) = s
+                .split_once(':')
+                .with_context(|| format!("--fit-range `{s}`: use A:B in voxels"))?;
+            Some((
+                lo.trim()
+                    .parse()
+                    .with_context(|| format!("--fit-range `{s}`"))?,
+                hi.trim()
+                    .parse()
+                    .with_context(|| format!("--fit-range `{s}`"))?,
+            ))
+        }
+    };
+    Ok(BoxCountOptions {
+        mode,
+        sizes,
+        max_size,
+        anchor: if a.anchor == "array" {
+            Anchor::Array
+        } else {
+            Anchor::BoundingBox
+        },
+        offsets: a.offsets,
+        fit_range,
+    })
+}
+
+fn to_json(
+    label: Option<u32>,
+    n_voxels: Option<usize>,
+    r: &Result<BoxCountResult, String>,
+) -> serde_json::Value {
+    match r {
+        Ok(r) => serde_json::json!({
+            "label": label, "n_voxels": n_voxels, "fd": r.fd, "r2": r.r2, "n_fit": r.n_fit,
+            "sizes_vox": r.sizes_vox, "counts": r.counts, "local_slopes": r.local_slopes,
+        }),
+        Err(e) => serde_json::json!({ "label": label, "n_voxels": n_voxels, "error": e }),
+    }
+}
+
+fn print_one(name: &str, r: &Result<BoxCountResult, String>) {
+    match r {
+        Ok(r) => {
+            println!(
+                "{name}: F_D = {:.4}, R^2 = {:.4} ({} sizes fitted)",
+                r.fd, r.r2, r.n_fit
+            );
+            println!("  {:>8} {:>12} {:>12}", "r (vox)", "N(r)", "local slope");
+            for (i, (s, n)) in r.sizes_vox.iter().zip(&r.counts).enumerate() {
+                let slope = if i == 0 {
+                    String::new()
+                } else {
+                    format!("{:.4}", r.local_slopes[i - 1])
+                };
+                println!("  {s:>8} {n:>12} {slope:>12}");
+            }
+        }
+        Err(e) => println!("{name}: not counted: {e}"),
+    }
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let opts = options(&a)?;
+    let mut objects: Vec<(Option<u32>, Option<usize>, Result<BoxCountResult, String>)> = Vec::new();
+    let kind;
+    if MeshFormat::from_path(&a.input).is_some() {
+        kind = "mesh";
+        let mesh = read_closed_mesh(&a.input)
+            .with_context(|| format!("{}: cannot box-count this mesh", a.input.display()))?;
+        let r = box_count_mesh(&mesh, a.normalise.unwrap_or(64), &opts)?;
+        objects.push((None, None, Ok(r)));
+    } else {
+        let (v, _) = load(&a.input, &a.volume)?;
+        let labels = v
+            .into_labels()
+            .context("fractal needs an integer volume (binary mask or labels), or a mesh file")?;
+        let (shape, sp) = (labels.shape(), labels.spacing_m());
+        let max = labels.data().iter().copied().max().unwrap_or(0);
+        if max == 0 {
+            bail!("{}: empty volume (every voxel is 0)", a.input.display());
+        }
+        let aniso = sp.iter().any(|s| (s / sp[0] - 1.0).abs() > 1e-6);
+        if aniso && a.normalise.is_none() && !a.json {
+            eprintln!("warning: anisotropic voxels {sp:?} m: box sizes are in voxels; --normalise N resamples to cubic voxels");
+        }
+        if max == 1 || a.binary {
+            kind = "binary";
+            let mask: Vec<u32> = labels.data().iter().map(|&l| (l != 0) as u32).collect();
+            // A single object that cannot be counted is an error, not a row.
+            let r = if a.normalise.is_some() {
+                let mut all = box_count_labels(&mask, shape, sp, &opts, a.normalise)?;
+                all.remove(0).result.map_err(anyhow::Error::msg)?
+            } else {
+                let m8: Vec<u8> = mask.iter().map(|&l| l as u8).collect();
+                box_count(&m8, shape, &opts)?
+            };
+            let n = mask.iter().filter(|&&m| m != 0).count();
+            objects.push((None, Some(n), Ok(r)));
+        } else {
+            kind = "labels";
+            for o in box_count_labels(labels.data(), shape, sp, &opts, a.normalise)? {
+                objects.push((Some(o.label), Some(o.n_voxels), o.result));
+            }
+        }
+    }
+    if a.json {
+        let objs: Vec<serde_json::Value> =
+            objects.iter().map(|(l, n, r)| to_json(*l, *n, r)).collect();
+        let j = serde_json::json!({
+            "input": a.input, "input_kind": kind, "mode": a.mode, "sizes": a.sizes, "max_size": a.max_size,
+            "offsets": a.offsets, "fit_range": a.fit_range, "normalise_vox": a.normalise, "anchor": a.anchor,
+            "objects": objs,
+        });
+        println!("{}", serde_json::to_string(&j)?);
+        return Ok(());
+    }
+    println!(
+        "box counting: mode {}, sizes {}, max {}, offsets {}, anchor {} (sizes in voxels)",
+        a.mode, a.sizes, a.max_size, a.offsets, a.anchor
+    );
+    for (l, n, r) in &objects {
+        let name = match (l, n) {
+            (Some(l), Some(n)) => format!("label {l} ({n} voxels)"),
+            (None, Some(n)) => format!("object ({n} voxels)"),
+            _ => "mesh".to_string(),
+        };
+        print_one(&name, r);
+    }
+    Ok(())
+}

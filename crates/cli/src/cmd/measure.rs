@@ -1,0 +1,308 @@
+//! `grainbreak measure`: size, shape indexes and fractal dimension of every grain.
+
+use super::common::{load, progress, InputArgs};
+use anyhow::{bail, Context, Result};
+use grainbreak_morph::{
+    label_grey_stats, measure_labels_meshes, measure_mesh, read_closed_mesh, write_mesh, AxesMode,
+    BoxCountOptions, MeasureOptions, MeshFormat, ParticleMeasures,
+};
+use grainbreak_volume::units;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Label volume (0 = pore) or one closed mesh file (.stl, .ply, .obj).
+    pub labels: PathBuf,
+    /// Output table, one row per grain (CSV, lengths in m).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Grey volume of the same shape: adds mean_grey and std_grey columns.
+    #[arg(long)]
+    pub grey: Option<PathBuf>,
+    /// Write each grain's mesh to this directory (grain_<label>.<mesh-format>).
+    #[arg(long)]
+    pub meshes: Option<PathBuf>,
+    #[arg(long, default_value = "stl", value_parser = ["stl", "ply", "obj"])]
+    pub mesh_format: String,
+    /// Gaussian pre-smoothing of each grain before marching cubes, voxels (0 = none).
+    #[arg(long, default_value_t = 0.75)]
+    pub smooth: f64,
+    /// Taubin lambda|mu smoothing iterations on each mesh (0 = none).
+    #[arg(long, default_value_t = 0)]
+    pub taubin: usize,
+    /// a, b, c as extents along the principal axes or as equivalent-ellipsoid axes.
+    #[arg(long, default_value = "extents", value_parser = ["extents", "ellipsoid"])]
+    pub axes: String,
+    /// Box counting on each grain re-voxelised to N voxels across (size-normalised F_D).
+    #[arg(long, value_name = "N")]
+    pub normalise: Option<usize>,
+    /// Skip box counting (fd, fd_r2 empty).
+    #[arg(long)]
+    pub no_fd: bool,
+    /// Length unit of a mesh input (STL has none), e.g. 1mm or 1um.
+    #[arg(long, default_value = "1m")]
+    pub mesh_unit: String,
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+const COLUMNS: [&str; 16] = [
+    "label",
+    "n_voxels",
+    "volume_m3",
+    "mesh_volume_m3",
+    "area_m2",
+    "d_eq_m",
+    "a_m",
+    "b_m",
+    "c_m",
+    "ei",
+    "fi",
+    "si",
+    "convexity",
+    "fd",
+    "fd_r2",
+    "touches_border",
+];
+const EXTRA: [&str; 13] = [
+    "extent_a_m",
+    "extent_b_m",
+    "extent_c_m",
+    "ellipsoid_a_m",
+    "ellipsoid_b_m",
+    "ellipsoid_c_m",
+    "centroid_x_m",
+    "centroid_y_m",
+    "centroid_z_m",
+    "euler",
+    "smoothed",
+    "mean_grey",
+    "std_grey",
+];
+
+pub fn run(a: Args) -> Result<()> {
+    let opts = MeasureOptions {
+        smooth_sigma_vox: a.smooth,
+        taubin_iterations: a.taubin,
+        axes: if a.axes == "ellipsoid" {
+            AxesMode::Ellipsoid
+        } else {
+            AxesMode::Extents
+        },
+        boxcount: (!a.no_fd).then(BoxCountOptions::default),
+        normalise_vox: a.normalise,
+        convexity: true,
+    };
+    let is_mesh = MeshFormat::from_path(&a.labels).is_some();
+    let mut grey_stats: Option<Vec<(u32, usize, f64, f64)>> = None;
+    let (rows, spacing, source): (Vec<ParticleMeasures>, Option<[f64; 3]>, &str) = if is_mesh {
+        if a.grey.is_some() {
+            bail!("--grey needs a label volume, not a mesh");
+        }
+        let unit = units::parse_length_m(&a.mesh_unit)
+            .with_context(|| format!("--mesh-unit `{}`", a.mesh_unit))?;
+        let mesh = read_closed_mesh(&a.labels)
+            .with_context(|| format!("{}: cannot measure this mesh", a.labels.display()))?
+            .scaled(unit);
+        let m = measure_mesh(&mesh, &opts)?;
+        if let Some(dir) = &a.meshes {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            write_mesh(dir.join(format!("grain_1.{}", a.mesh_format)), &mesh)?;
+        }
+        (vec![m], None, "mesh")
+    } else {
+        let (v, _) = load(&a.labels, &a.input)?;
+        let origin = v.origin_m();
+        let labels = v
+            .into_labels()
+            .context("LABELS must be an integer label volume (or a mesh file)")?;
+        let (shape, sp) = (labels.shape(), labels.spacing_m());
+        if let Some(g) = &a.grey {
+            let (gv, _) = load(g, &a.input)?;
+            if gv.shape() != shape {
+                bail!(
+                    "--grey shape {:?} differs from the labels' {:?}",
+                    gv.shape(),
+                    shape
+                );
+            }
+            grey_stats = Some(label_grey_stats(labels.data(), gv.to_f32().data())?);
+        }
+        let n_labels = {
+            let mut seen: Vec<u32> = labels.data().iter().copied().filter(|&l| l != 0).collect();
+            seen.sort_unstable();
+            seen.dedup();
+            seen.len()
+        };
+        if n_labels == 0 {
+            bail!("{}: no grains (every voxel is 0)", a.labels.display());
+        }
+        let pb = progress(n_labels as u64, "measure", a.json);
+        let tick = || pb.inc(1);
+        let out = measure_labels_meshes(
+            labels.data(),
+            shape,
+            sp,
+            &opts,
+            a.meshes.is_some(),
+            Some(&tick),
+        )?;
+        pb.finish_and_clear();
+        // Vertices are relative to voxel (0, 0, 0); the volume's origin (z, y, x) moves them
+        // into scanner coordinates.
+        let shift = [origin[2], origin[1], origin[0]];
+        if let Some(dir) = &a.meshes {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            for (m, mesh) in &out {
+                let mesh = mesh.as_ref().expect("meshes kept");
+                let moved = mesh.transformed(
+                    &[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                    [0.0; 3],
+                    shift,
+                );
+                write_mesh(
+                    dir.join(format!("grain_{}.{}", m.label, a.mesh_format)),
+                    &moved,
+                )?;
+            }
+        }
+        let rows = out
+            .into_iter()
+            .map(|(mut m, _)| {
+                for k in 0..3 {
+                    m.centroid_m[k] += shift[k];
+                }
+                m
+            })
+            .collect();
+        (rows, Some(sp), "labels")
+    };
+    write_table(&a.out, &rows, grey_stats.as_deref())?;
+
+    let med = |f: &dyn Fn(&ParticleMeasures) -> f64| -> f64 {
+        let mut v: Vec<f64> = rows.iter().map(f).filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return f64::NAN;
+        }
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let n_border = rows.iter().filter(|m| m.touches_border).count();
+    if a.json {
+        let j = serde_json::json!({
+            "input": a.labels,
+            "input_kind": source,
+            "out": a.out,
+            "n_grains": rows.len(),
+            "n_touching_border": n_border,
+            "spacing_m": spacing,
+            "smooth_sigma_vox": a.smooth,
+            "taubin_iterations": a.taubin,
+            "axes": a.axes,
+            "normalise_vox": a.normalise,
+            "median": {
+                "d_eq_m": med(&|m| m.d_eq_m), "ei": med(&|m| m.ei), "fi": med(&|m| m.fi),
+                "si": med(&|m| m.si), "fd": med(&|m| m.fd),
+            },
+            "particles": rows,
+        });
+        println!("{}", serde_json::to_string(&j)?);
+        return Ok(());
+    }
+    println!(
+        "grains    {} ({} touching the volume border)",
+        rows.len(),
+        n_border
+    );
+    if is_mesh {
+        println!("input     closed mesh (V, A and axes from the polyhedron; F_D on {} voxels across), axes {}", a.normalise.unwrap_or(64), a.axes);
+    } else {
+        println!(
+            "smoothing sigma {} voxels, Taubin {} iterations, axes {}",
+            a.smooth, a.taubin, a.axes
+        );
+    }
+    println!(
+        "median    d_eq {:.4} mm, EI {:.3}, FI {:.3}, SI {:.3}, F_D {:.3}",
+        med(&|m| m.d_eq_m) * 1e3,
+        med(&|m| m.ei),
+        med(&|m| m.fi),
+        med(&|m| m.si),
+        med(&|m| m.fd)
+    );
+    println!(
+        "wrote     {} (lengths in m, areas m^2, volumes m^3)",
+        a.out.display()
+    );
+    if let Some(d) = &a.meshes {
+        println!("meshes    {}", d.display());
+    }
+    Ok(())
+}
+
+fn write_table(
+    path: &Path,
+    rows: &[ParticleMeasures],
+    grey: Option<&[(u32, usize, f64, f64)]>,
+) -> Result<()> {
+    let num = |x: f64| {
+        if x.is_finite() {
+            format!("{x:e}")
+        } else {
+            String::new()
+        }
+    };
+    let ratio = |x: f64| {
+        if x.is_finite() {
+            format!("{x:.6}")
+        } else {
+            String::new()
+        }
+    };
+    grainbreak_volume::atomic::write_atomic(path, |w| {
+        let mut c = csv::Writer::from_writer(w);
+        let header: Vec<&str> = COLUMNS.iter().chain(EXTRA.iter()).copied().collect();
+        c.write_record(&header)?;
+        for m in rows {
+            let g = grey.and_then(|g| g.binary_search_by_key(&m.label, |r| r.0).ok().map(|i| g[i]));
+            let rec = vec![
+                m.label.to_string(),
+                m.n_voxels.to_string(),
+                num(m.volume_m3),
+                num(m.mesh_volume_m3),
+                num(m.area_m2),
+                num(m.d_eq_m),
+                num(m.a_m),
+                num(m.b_m),
+                num(m.c_m),
+                ratio(m.ei),
+                ratio(m.fi),
+                ratio(m.si),
+                ratio(m.convexity),
+                ratio(m.fd),
+                ratio(m.fd_r2),
+                m.touches_border.to_string(),
+                num(m.extent_a_m),
+                num(m.extent_b_m),
+                num(m.extent_c_m),
+                num(m.ellipsoid_a_m),
+                num(m.ellipsoid_b_m),
+                num(m.ellipsoid_c_m),
+                num(m.centroid_m[0]),
+                num(m.centroid_m[1]),
+                num(m.centroid_m[2]),
+                m.euler.to_string(),
+                m.smoothed.to_string(),
+                g.map(|g| format!("{:.6}", g.2)).unwrap_or_default(),
+                g.map(|g| format!("{:.6}", g.3)).unwrap_or_default(),
+            ];
+            c.write_record(&rec)?;
+        }
+        c.flush()?;
+        Ok(())
+    })
+    .with_context(|| format!("writing {}", path.display()))
+}
