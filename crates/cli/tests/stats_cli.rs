@@ -457,3 +457,73 @@ fn fit_bad_input() {
     assert!(power["error"].as_str().unwrap().contains("> 0"));
     assert!(fits.iter().find(|f| f["model"] == "linear").unwrap()["r2"].is_number());
 }
+
+#[test]
+fn fit_groups_and_f_test() {
+    // Two groups; F test numbers from reference_values.py (scipy.stats.f.sf).
+    let x2 = [0.9, 1.0, 1.1, 1.25, 1.3, 1.45, 1.5, 1.6, 1.7, 1.8];
+    let y2 = [2.62, 2.60, 2.71, 2.69, 2.80, 2.78, 2.90, 2.86, 2.99, 3.01];
+    let mut text = "state,fd,d_mm\n".to_string();
+    for (x, y) in X.iter().zip(Y) {
+        text.push_str(&format!("before,{x},{y}\n"));
+    }
+    for (x, y) in x2.iter().zip(y2) {
+        text.push_str(&format!("after,{x},{y}\n"));
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let f = write(dir.path(), "g.csv", &text);
+    let p = f.to_str().unwrap();
+    let v = json(&run(&[
+        "fit", p, "--x", "fd", "--y", "d_mm", "--group", "state", "--json",
+    ]));
+    let groups = v["groups"].as_array().unwrap();
+    assert_eq!(groups.len(), 2);
+    assert_eq!(groups[0]["group"], "before");
+    let lin = groups[0]["fits"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["model"] == "linear")
+        .unwrap()
+        .clone();
+    assert!(close(lin["b"].as_f64().unwrap(), 1.4623932438009963, 1e-10));
+    assert!(close(
+        lin["se"][1].as_f64().unwrap(),
+        0.06183660644085841,
+        1e-6
+    ));
+    let cmp = v["comparisons"].as_array().unwrap();
+    assert_eq!(cmp.len(), 4, "exp-loglin is not compared");
+    let c = cmp.iter().find(|c| c["model"] == "linear").unwrap();
+    assert!(close(
+        c["f_statistic"].as_f64().unwrap(),
+        114.74274702000183,
+        1e-8
+    ));
+    assert_eq!(c["df_den"], 18);
+    let out = run(&["fit", p, "--x", "fd", "--y", "d_mm", "--group", "state"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("F(2, 18) = 114.7427"), "{text}");
+    fails_with(
+        &run(&["fit", p, "--x", "fd", "--y", "d_mm", "--group", "phase"]),
+        "no column \"phase\"",
+    );
+    let small = write(
+        dir.path(),
+        "s.csv",
+        "g,x,y\na,1,2\na,2,3\na,3,5\nb,1,1\nb,2,2\n",
+    );
+    fails_with(
+        &run(&[
+            "fit",
+            small.to_str().unwrap(),
+            "--x",
+            "x",
+            "--y",
+            "y",
+            "--group",
+            "g",
+        ]),
+        "group \"b\"",
+    );
+}
