@@ -143,3 +143,19 @@ Y3 = 0.45 + 1.49 * X3 + np.array([0.03, -0.04, 0.05, -0.02, 0.06, -0.03])
 X2, Y2 = X3, Y3
 print("Y3 =", list(map(float, Y3)))
 print("chow linear, close groups (F, p, df_den) =", chow(lambda x, a, b: a + b * x, [0, 1], 2))
+
+# Monte Carlo unbiasing factor of the MLE modulus, 1 / E[m_hat / m] (m_hat / m is pivotal,
+# so Weibull(1, 1) samples suffice), against Ross (1996): (n - 2) / (n - 0.68).
+from scipy.optimize import brentq  # noqa: E402
+
+
+def mle_m(x):
+    u = np.log(x) - np.log(x).mean()
+    g = lambda m: (np.exp(m * (u - u.max())) * u).sum() / np.exp(m * (u - u.max())).sum() - 1 / m
+    return brentq(g, 1e-3, 1e4)
+
+
+rng = np.random.default_rng(3)
+for n in [5, 10, 20, 30, 60]:
+    ms = [mle_m(rng.weibull(1.0, n)) for _ in range(20000)]
+    print(f"unbiasing n={n}: Monte Carlo {1 / np.mean(ms):.4f}, Ross {(n - 2) / (n - 0.68):.4f}")

@@ -359,10 +359,13 @@ fn no_conv(detail: &str) -> StatsError {
 
 /// Small-sample unbiasing factor of the MLE modulus: m_unbiased = m_MLE * (N - 2) / (N - 0.68)
 /// (Ross 1996, "Bias and standard deviation due to Weibull parameter estimation for small
-/// data sets", J. Test. Eval. 24(6); the closed form of the ASTM C1239 Table 2 factors:
-/// 0.955 at N = 30, within 0.01 of the table from N = 5 up). The MLE m is biased high
-/// (+4.7 % at N = 30) because m_hat / m has a pivotal, right-skewed distribution; the
-/// factor makes it mean-unbiased. Defined for N >= 3.
+/// data sets", J. Test. Eval. 24(6); a closed form of the tabulated unbiasing factors of
+/// ASTM C1239, which gives 0.955 at N = 30). The MLE m is biased high (+4.7 % at N = 30)
+/// because m_hat / m has a pivotal, right-skewed distribution; the factor makes it about
+/// mean-unbiased. Checked against a Monte Carlo estimate of 1/E[m_hat/m] (20000 samples per
+/// N, bench/weibull/reference_values.py): 0.692 / 0.848 / 0.929 / 0.953 / 0.976 at
+/// N = 5 / 10 / 20 / 30 / 60, against 0.694 / 0.858 / 0.932 / 0.955 / 0.978 here.
+/// Defined for N >= 3.
 pub fn mle_unbiasing_factor(n: usize) -> Result<f64> {
     if n < 3 {
         return Err(StatsError::TooFewValues {
