@@ -25,6 +25,10 @@ enum Command {
     Convert(cmd::convert::Args),
     /// Synthetic micro-CT sand with exact ground truth.
     Phantom(cmd::phantom::Args),
+    /// Classical 3D grain segmentation: denoise, threshold, distance map, markers, watershed.
+    Segment(cmd::segment::Args),
+    /// Compare a label volume with ground truth (ARI, IoU, SA, VI, split/merge counts).
+    Score(cmd::score::Args),
     /// The whole chain on the built-in phantom.
     Demo(cmd::demo::Args),
     /// Weibull fit of grain strengths (MLE or least squares) with confidence intervals.
@@ -43,6 +47,8 @@ fn main() {
         Command::Info(a) => cmd::info::run(a),
         Command::Convert(a) => cmd::convert::run(a),
         Command::Phantom(a) => cmd::phantom::run(a),
+        Command::Segment(a) => cmd::segment::run(a),
+        Command::Score(a) => cmd::score::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Weibull(a) => cmd::weibull::run(a),
         Command::Fit(a) => cmd::fit::run(a),

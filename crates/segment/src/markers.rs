@@ -16,26 +16,20 @@ pub(crate) fn f32_key(v: f32) -> u32 {
     }
 }
 
-#[inline]
-fn find(parent: &mut [u32], mut a: u32) -> u32 {
-    while parent[a as usize] != a {
-        let g = parent[parent[a as usize] as usize];
-        parent[a as usize] = g;
-        a = g;
-    }
-    a
-}
-
 /// Marker voxels of the h-maxima transform: `skimage.morphology.h_maxima(image, h)` (and the
 /// markers of spam's ITK watershed with `level = h`). A voxel `x` is marked when no voxel with
 /// a strictly larger value can be reached from `x` along a path (with `conn` connectivity,
 /// inside `mask`) whose values all stay above `image[x] - h`; i.e. `x` lies on the top plateau
 /// of a maximum whose dynamic is at least `h`. This is the same set as
-/// `image - reconstruction_by_dilation(image - h, image) >= h`, but computed by one sweep over
-/// the voxels sorted by decreasing value with a union–find whose roots hold each component's
-/// maximum (the max-tree idea of Salembier et al. 1998 / Najman & Couprie 2006), in
-/// O(N log N) instead of the iterative reconstruction. Memory: 8 bytes per masked voxel for
-/// the sort keys plus 4 bytes per voxel for the forest. Requires fewer than 2^32 voxels.
+/// `image - reconstruction_by_dilation(image - h, image) >= h`.
+///
+/// Algorithm: only voxels without a strictly higher neighbour can qualify; from each such
+/// candidate a breadth-first search explores `{image > image[x] - h}` and stops at the first
+/// strictly higher voxel. Every voxel of the candidate's value met on the way shares its
+/// answer (same component, same level), so a plateau is searched once. On a distance map the
+/// searches stay inside the small caps of depth h around the maxima, which makes this much
+/// faster than an iterative reconstruction or a sort of all voxels. Memory: 4 bytes per voxel
+/// (search stamps) plus 1 byte (decisions). Sequential, hence deterministic.
 pub fn h_maxima(image: &[f32], mask: Option<&[bool]>, shape: Shape, h: f64, conn: Connectivity) -> Result<Vec<bool>> {
     let n = check_shape(image.len(), shape)?;
     if let Some(m) = mask {
@@ -51,51 +45,80 @@ pub fn h_maxima(image: &[f32], mask: Option<&[bool]>, shape: Shape, h: f64, conn
         return Err(SegmentError::NonFinite { index: i, value: image[i] as f64 });
     }
     let inside = |i: usize| mask.is_none_or(|m| m[i]);
-    // Sort keys: value descending, then index ascending (deterministic tie order).
-    let mut order: Vec<u64> = (0..n)
-        .into_par_iter()
-        .filter(|&i| inside(i))
-        .map(|i| ((!f32_key(image[i]) as u64) << 32) | i as u64)
-        .collect();
-    order.par_sort_unstable();
-    const NONE: u32 = u32::MAX;
-    let mut parent = vec![NONE; n];
     let nb = Neighbours::new(shape, conn);
-    let mut marker = vec![false; n];
-    let mut add = 0usize;
-    let m = order.len();
-    let val = |k: u64| image[(k & 0xffff_ffff) as usize];
-    for q in 0..m {
-        let xi = (order[q] & 0xffff_ffff) as usize;
-        let vx = image[xi];
-        let t = vx as f64 - h;
-        // Add every voxel with value > t (in sorted order), merging with added neighbours.
-        while add < m && (val(order[add]) as f64) > t {
-            let i = (order[add] & 0xffff_ffff) as usize;
-            parent[i] = i as u32;
+    // Candidates: no strictly higher neighbour inside the mask.
+    let cand: Vec<u32> = (0..n)
+        .into_par_iter()
+        .filter(|&i| {
+            if !inside(i) {
+                return false;
+            }
+            let v = image[i];
             let (z, y, x) = unravel(i, shape);
+            let mut top = true;
             nb.for_each(i, z, y, x, |j| {
-                if parent[j] == NONE {
-                    return;
-                }
-                let ri = find(&mut parent, i as u32);
-                let rj = find(&mut parent, j as u32);
-                if ri != rj {
-                    // The root keeps the component maximum: higher value (earlier in sort) wins.
-                    let (ki, kj) = (image[ri as usize], image[rj as usize]);
-                    if ki > kj || (ki == kj && ri < rj) {
-                        parent[rj as usize] = ri;
-                    } else {
-                        parent[ri as usize] = rj;
-                    }
+                if image[j] > v && inside(j) {
+                    top = false;
                 }
             });
-            add += 1;
+            top
+        })
+        .map(|i| i as u32)
+        .collect();
+    // 0 = undecided, 1 = marker, 2 = not a marker.
+    let mut state = vec![0u8; n];
+    let mut stamp = vec![0u32; n];
+    let mut gen = 0u32;
+    let mut queue: std::collections::VecDeque<u32> = std::collections::VecDeque::new();
+    let mut level: Vec<u32> = Vec::new();
+    for &c in &cand {
+        let c = c as usize;
+        if state[c] != 0 {
+            continue;
         }
-        let r = find(&mut parent, xi as u32);
-        marker[xi] = image[r as usize] <= vx;
+        gen += 1;
+        let v = image[c];
+        let t = v as f64 - h;
+        queue.clear();
+        level.clear();
+        queue.push_back(c as u32);
+        level.push(c as u32);
+        stamp[c] = gen;
+        let mut higher = false;
+        'bfs: while let Some(i) = queue.pop_front() {
+            let i = i as usize;
+            let (z, y, x) = unravel(i, shape);
+            let mut found = false;
+            nb.for_each(i, z, y, x, |j| {
+                if found || stamp[j] == gen || !inside(j) {
+                    return;
+                }
+                let w = image[j];
+                if (w as f64) <= t {
+                    return;
+                }
+                if w > v {
+                    found = true;
+                    return;
+                }
+                stamp[j] = gen;
+                queue.push_back(j as u32);
+                if w == v {
+                    level.push(j as u32);
+                }
+            });
+            if found {
+                higher = true;
+                break 'bfs;
+            }
+        }
+        let s = if higher { 2 } else { 1 };
+        for &l in &level {
+            state[l as usize] = s;
+        }
     }
-    Ok(marker)
+    drop(stamp);
+    Ok(state.into_par_iter().map(|s| s == 1).collect())
 }
 
 /// Options of [`peak_local_max`], named as in scikit-image.

@@ -188,26 +188,55 @@ pub fn segment<T: Grey>(
     params: &SegmentParams,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<(Vec<u32>, SegmentSummary)> {
+    let mut clock = Clock { t: Instant::now(), timings: Vec::new(), progress };
+    let mut summary = SegmentSummary::default();
+    let mask = solid_inner(grey, shape, spacing, params, &mut clock, &mut summary)?;
+    let labels = mask_to_labels(mask, shape, spacing, params, &mut clock, &mut summary)?;
+    summary.timings = clock.timings;
+    Ok((labels, summary))
+}
+
+/// The solid phase only: normalisation, denoising, threshold and binary clean-up (fill holes,
+/// small objects, opening) — the first half of [`segment`]. Connected components of this mask
+/// are the "no splitting" baseline.
+pub fn solid<T: Grey>(
+    grey: &[T],
+    shape: Shape,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    progress: &(dyn Fn(&str) + Sync),
+) -> Result<(Vec<bool>, SegmentSummary)> {
+    let mut clock = Clock { t: Instant::now(), timings: Vec::new(), progress };
+    let mut summary = SegmentSummary::default();
+    let mask = solid_inner(grey, shape, spacing, params, &mut clock, &mut summary)?;
+    summary.timings = clock.timings;
+    Ok((mask, summary))
+}
+
+fn solid_inner<T: Grey>(
+    grey: &[T],
+    shape: Shape,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    clock: &mut Clock,
+    summary: &mut SegmentSummary,
+) -> Result<Vec<bool>> {
     check_shape(grey.len(), shape)?;
     check_spacing(spacing)?;
     check_finite(grey)?;
-    let mut clock = Clock { t: Instant::now(), timings: Vec::new(), progress };
-    let mut summary = SegmentSummary::default();
     let mask = if let Some((lo, hi)) = params.normalize {
         clock.start("normalize");
         let (f, win) = normalize_percentile(grey, lo, hi)?;
         clock.stop("normalize");
         summary.window = Some(win);
-        let m = denoise_and_threshold(&f, shape, spacing, params, &mut clock, &mut summary)?;
+        let m = denoise_and_threshold(&f, shape, spacing, params, clock, summary)?;
         // Report thresholds in input units.
         summary.thresholds = summary.thresholds.iter().map(|t| win.0 + t * (win.1 - win.0)).collect();
         m
     } else {
-        denoise_and_threshold(grey, shape, spacing, params, &mut clock, &mut summary)?
+        denoise_and_threshold(grey, shape, spacing, params, clock, summary)?
     };
-    let labels = segment_mask_inner(mask, shape, spacing, params, &mut clock, &mut summary)?;
-    summary.timings = clock.timings;
-    Ok((labels, summary))
+    clean_mask(mask, shape, spacing, params, clock, summary)
 }
 
 /// The pipeline from a binary solid mask on (spam's `watershed(binary)`): clean-up, EDT,
@@ -218,7 +247,8 @@ pub fn segment_mask(mask: Vec<bool>, shape: Shape, spacing: [f64; 3], params: &S
     let noop = |_: &str| {};
     let mut clock = Clock { t: Instant::now(), timings: Vec::new(), progress: &noop };
     let mut summary = SegmentSummary::default();
-    let labels = segment_mask_inner(mask, shape, spacing, params, &mut clock, &mut summary)?;
+    let mask = clean_mask(mask, shape, spacing, params, &mut clock, &mut summary)?;
+    let labels = mask_to_labels(mask, shape, spacing, params, &mut clock, &mut summary)?;
     summary.timings = clock.timings;
     Ok((labels, summary))
 }
@@ -290,14 +320,14 @@ fn threshold_step<U: Grey>(data: &[U], params: &SegmentParams, clock: &mut Clock
     Ok(mask)
 }
 
-fn segment_mask_inner(
+fn clean_mask(
     mut mask: Vec<bool>,
     shape: Shape,
     spacing: [f64; 3],
     params: &SegmentParams,
     clock: &mut Clock,
     summary: &mut SegmentSummary,
-) -> Result<Vec<u32>> {
+) -> Result<Vec<bool>> {
     let (rel, _) = relative_spacing(spacing);
     if params.fill_holes {
         clock.start("fill_holes");
@@ -316,6 +346,19 @@ fn segment_mask_inner(
     }
     let n_solid = mask.par_iter().filter(|&&m| m).count();
     summary.solid_fraction = n_solid as f64 / mask.len() as f64;
+    Ok(mask)
+}
+
+fn mask_to_labels(
+    mask: Vec<bool>,
+    shape: Shape,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    clock: &mut Clock,
+    summary: &mut SegmentSummary,
+) -> Result<Vec<u32>> {
+    let (rel, _) = relative_spacing(spacing);
+    let n_solid = mask.par_iter().filter(|&&m| m).count();
     if n_solid == 0 {
         summary.warnings.push("no solid voxel after thresholding: the output has no grain".into());
         return Ok(vec![0u32; mask.len()]);

@@ -57,6 +57,11 @@ pub fn watershed_in_place(image: &[f32], labels: &mut [u32], mask: Option<&[bool
     let inside = |i: usize| mask.is_none_or(|m| m[i]);
     let nb = Neighbours::new(shape, opts.connectivity);
     let compact = opts.compactness > 0.0;
+    if !compact && n < u32::MAX as usize {
+        if let Some(levels) = distinct_levels(image, mask)? {
+            return Ok(flood_buckets(image, labels, mask, shape, &nb, &levels));
+        }
+    }
     // Entry: (priority key << 64 | age, voxel, seed voxel).
     let mut heap: BinaryHeap<Reverse<(u128, u64, u64)>> = BinaryHeap::new();
     let mut age: u64 = 0;
@@ -123,6 +128,98 @@ pub fn watershed_in_place(image: &[f32], labels: &mut [u32], mask: Option<&[bool
     Ok(flooded)
 }
 
+/// Most distinct grey levels for which the bucket queue is used (a distance map of
+/// isotropic voxels has only as many levels as distinct squared integer distances).
+const MAX_LEVELS: usize = 1 << 20;
+
+/// Sorted order-preserving keys of the distinct values inside the mask, or `None` when there
+/// are more than [`MAX_LEVELS`]. Fails on non-finite values.
+fn distinct_levels(image: &[f32], mask: Option<&[bool]>) -> Result<Option<Vec<u32>>> {
+    use rayon::prelude::*;
+    use std::collections::HashSet;
+    if let Some(i) = image.par_iter().position_first(|v| !v.is_finite()) {
+        return Err(SegmentError::NonFinite { index: i, value: image[i] as f64 });
+    }
+    let set = image
+        .par_chunks(1 << 16)
+        .enumerate()
+        .try_fold(HashSet::<u32>::new, |mut s, (k, c)| {
+            let base = k << 16;
+            let mut last = None;
+            for (o, &v) in c.iter().enumerate() {
+                if mask.is_some_and(|m| !m[base + o]) {
+                    continue;
+                }
+                let key = crate::markers::f32_key(v);
+                if last != Some(key) {
+                    s.insert(key);
+                    last = Some(key);
+                }
+            }
+            if s.len() > MAX_LEVELS { None } else { Some(s) }
+        })
+        .try_reduce(HashSet::new, |mut a, b| {
+            a.extend(b);
+            if a.len() > MAX_LEVELS { None } else { Some(a) }
+        });
+    Ok(set.map(|s| {
+        let mut v: Vec<u32> = s.into_iter().collect();
+        v.sort_unstable();
+        v
+    }))
+}
+
+/// The same flood as the heap, with one FIFO queue per grey level (a hierarchical queue,
+/// Meyer 1991; Beucher & Meyer 1993). Popping the lowest non-empty level and FIFO order inside
+/// a level is exactly the heap's (value, age) order, including for entries pushed below the
+/// current level, so the result is identical; it costs O(1) per voxel instead of O(log F).
+fn flood_buckets(image: &[f32], labels: &mut [u32], mask: Option<&[bool]>, shape: Shape, nb: &Neighbours, levels: &[u32]) -> usize {
+    use std::collections::VecDeque;
+    let rank = |v: f32| levels.binary_search(&crate::markers::f32_key(v)).unwrap_or_else(|e| e.min(levels.len() - 1));
+    let inside = |i: usize| mask.is_none_or(|m| m[i]);
+    let mut buckets: Vec<VecDeque<u32>> = (0..levels.len().max(1)).map(|_| VecDeque::new()).collect();
+    let mut cur = usize::MAX;
+    for i in 0..labels.len() {
+        if labels[i] != 0 {
+            if !inside(i) {
+                labels[i] = 0;
+                continue;
+            }
+            let r = rank(image[i]);
+            buckets[r].push_back(i as u32);
+            cur = cur.min(r);
+        }
+    }
+    let mut flooded = 0usize;
+    if cur == usize::MAX {
+        return 0;
+    }
+    loop {
+        while cur < buckets.len() && buckets[cur].is_empty() {
+            cur += 1;
+        }
+        if cur >= buckets.len() {
+            break;
+        }
+        let i = buckets[cur].pop_front().unwrap() as usize;
+        let lab = labels[i];
+        let (z, y, x) = unravel(i, shape);
+        let mut lowest = cur;
+        nb.for_each(i, z, y, x, |j| {
+            if labels[j] != 0 || !inside(j) {
+                return;
+            }
+            labels[j] = lab;
+            flooded += 1;
+            let r = rank(image[j]);
+            buckets[r].push_back(j as u32);
+            lowest = lowest.min(r);
+        });
+        cur = lowest;
+    }
+    flooded
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -171,6 +268,65 @@ mod tests {
         }
         assert_ne!(lab[(10 * 21 + 10) * 37 + 10], lab[(10 * 21 + 10) * 37 + 22]);
         assert_eq!(wrong, 0, "{wrong} of {total} voxels on the wrong side of the neck");
+    }
+
+    #[test]
+    fn bucket_queue_equals_heap_on_random_images() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        for _ in 0..20 {
+            let shape = [rng.random_range(1..6), rng.random_range(1..9), rng.random_range(1..9)];
+            let n: usize = shape.iter().product();
+            let img: Vec<f32> = (0..n).map(|_| rng.random_range(0..6) as f32 - 2.5).collect();
+            let mask: Vec<bool> = (0..n).map(|_| rng.random_bool(0.8)).collect();
+            let mut seeds = vec![0u32; n];
+            for k in 0..rng.random_range(1..5u32) {
+                seeds[rng.random_range(0..n)] = k + 1;
+            }
+            for conn in [Connectivity::Six, Connectivity::TwentySix] {
+                let nb = Neighbours::new(shape, conn);
+                let mut a = seeds.clone();
+                let levels = distinct_levels(&img, Some(&mask)).unwrap().unwrap();
+                flood_buckets(&img, &mut a, Some(&mask), shape, &nb, &levels);
+                // Heap path: compactness 0 but forced through the heap by a huge level count is
+                // not possible here, so run the heap loop via a tiny compactness of exactly 0
+                // on a copy with the bucket path disabled.
+                let mut b = seeds.clone();
+                heap_flood_for_test(&img, &mut b, Some(&mask), shape, conn);
+                assert_eq!(a, b, "{shape:?} {conn:?}");
+            }
+        }
+    }
+
+    /// The heap flood of `watershed_in_place` without the bucket shortcut.
+    fn heap_flood_for_test(image: &[f32], labels: &mut [u32], mask: Option<&[bool]>, shape: Shape, conn: Connectivity) {
+        let nb = Neighbours::new(shape, conn);
+        let inside = |i: usize| mask.is_none_or(|m| m[i]);
+        let mut heap: BinaryHeap<Reverse<(u128, u64)>> = BinaryHeap::new();
+        let mut age = 0u64;
+        for i in 0..labels.len() {
+            if labels[i] != 0 {
+                if !inside(i) {
+                    labels[i] = 0;
+                    continue;
+                }
+                heap.push(Reverse((((f64_key(image[i] as f64) as u128) << 64) | age as u128, i as u64)));
+                age += 1;
+            }
+        }
+        while let Some(Reverse((_, i))) = heap.pop() {
+            let i = i as usize;
+            let (z, y, x) = unravel(i, shape);
+            let lab = labels[i];
+            nb.for_each(i, z, y, x, |j| {
+                if labels[j] != 0 || !inside(j) {
+                    return;
+                }
+                labels[j] = lab;
+                heap.push(Reverse((((f64_key(image[j] as f64) as u128) << 64) | age as u128, j as u64)));
+                age += 1;
+            });
+        }
     }
 
     #[test]

@@ -3,6 +3,8 @@ pub mod convert;
 pub mod demo;
 pub mod info;
 pub mod phantom;
+pub mod score;
+pub mod segment;
 
 pub mod fit;
 pub mod fractal;

@@ -1,0 +1,256 @@
+//! `grainbreak segment`: classical 3D grain segmentation of a CT volume (no model weights).
+
+use super::common::{self, InputArgs};
+use anyhow::{bail, Context, Result};
+use grainbreak_segment::grey::Grey;
+use grainbreak_segment::pipeline::{segment, solid, Denoise, Markers, SegmentParams, SegmentSummary, StepTime, Threshold};
+use grainbreak_segment::smooth::Sigma;
+use grainbreak_segment::Connectivity;
+use grainbreak_volume::{units, AnyVolume, Volume};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct Args {
+    /// Input grey volume (TIFF stack, slice directory, NRRD, NIfTI, raw with --shape/--dtype).
+    pub volume: PathBuf,
+    /// Output label volume (u32, 0 = pore; .tif or .nrrd), written with the input's voxel size.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Segmentation method: `watershed` (EDT + markers + watershed) or `components` (connected
+    /// components of the solid, the no-splitting baseline).
+    #[arg(long, default_value = "watershed", value_parser = ["watershed", "components"])]
+    pub method: String,
+    /// Percentile window LOW:HIGH mapped to 0..1 before denoising (e.g. 0.5:99.5); off by default.
+    #[arg(long, value_name = "LOW:HIGH")]
+    pub normalize: Option<String>,
+    /// Denoising filter.
+    #[arg(long, default_value = "median", value_parser = ["median", "gaussian", "bilateral", "none"])]
+    pub denoise: String,
+    /// Median window edge in voxels (odd).
+    #[arg(long, default_value_t = 3)]
+    pub median_size: usize,
+    /// Gaussian / bilateral spatial sigma: voxels (1.0) or a length with unit (20um).
+    #[arg(long, default_value = "1.0")]
+    pub sigma: String,
+    /// Bilateral range sigma in grey units of the filtered data (0..1 after --normalize).
+    #[arg(long)]
+    pub range_sigma: Option<f64>,
+    /// Threshold: `otsu`, `multiotsu`, or a number (grey units after --normalize, if given).
+    #[arg(long, default_value = "otsu")]
+    pub threshold: String,
+    /// Multi-Otsu: number of classes.
+    #[arg(long, default_value_t = 3)]
+    pub classes: usize,
+    /// Multi-Otsu: first class counted as solid (0 = darkest).
+    #[arg(long)]
+    pub solid_class: Option<usize>,
+    /// Solid is darker than pore.
+    #[arg(long)]
+    pub dark_solid: bool,
+    /// Do not fill enclosed pores inside grains.
+    #[arg(long)]
+    pub no_fill_holes: bool,
+    /// Remove solid specks smaller than this many voxels before the distance map.
+    #[arg(long, default_value_t = 0)]
+    pub min_object: u64,
+    /// Binary opening radius (voxels of the finest axis).
+    #[arg(long)]
+    pub opening: Option<f64>,
+    /// Gaussian smoothing of the distance map before the marker search (voxels; SNOW uses 0.4).
+    #[arg(long)]
+    pub edt_sigma: Option<f64>,
+    /// Marker rule: `hmaxima` (spam) or `peaks` (scikit-image peak_local_max).
+    #[arg(long, default_value = "hmaxima", value_parser = ["hmaxima", "peaks"])]
+    pub markers: String,
+    /// h-maxima height in voxels of the finest axis.
+    #[arg(long, default_value_t = 1.0)]
+    pub h: f64,
+    /// peak_local_max minimum distance between peaks, voxels.
+    #[arg(long, default_value_t = 10)]
+    pub min_distance: usize,
+    /// peak_local_max: ignore peaks closer than min_distance to the volume faces.
+    #[arg(long)]
+    pub exclude_border: bool,
+    /// Watershed connectivity: 6, 18 or 26.
+    #[arg(long, default_value_t = 26)]
+    pub connectivity: u32,
+    /// Compact watershed weight (0 = classic).
+    #[arg(long, default_value_t = 0.0)]
+    pub compactness: f64,
+    /// Drop grains touching the volume faces.
+    #[arg(long)]
+    pub remove_border: bool,
+    /// Drop grains smaller than this many voxels.
+    #[arg(long, default_value_t = 0)]
+    pub min_grain: u64,
+    /// Merge grains whose spam over-segmentation coefficient exceeds this (e.g. 0.9).
+    #[arg(long)]
+    pub merge_over: Option<f64>,
+    /// Re-split grains whose spam under-segmentation coefficient (convex / actual volume) exceeds this (e.g. 1.15).
+    #[arg(long)]
+    pub resplit_under: Option<f64>,
+    /// h-maxima height used when re-splitting.
+    #[arg(long, default_value_t = 0.5)]
+    pub resplit_h: f64,
+    /// Also write the JSON summary to this file.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Print the summary as one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
+    let normalize = match &a.normalize {
+        None => None,
+        Some(s) => {
+            let (lo, hi) = s.split_once(':').with_context(|| format!("--normalize `{s}`: give LOW:HIGH percentiles, e.g. 0.5:99.5"))?;
+            Some((lo.trim().parse::<f64>().context("--normalize low")?, hi.trim().parse::<f64>().context("--normalize high")?))
+        }
+    };
+    let sigma_vox = |s: &str| -> Result<Sigma> {
+        if let Ok(v) = s.trim().parse::<f64>() {
+            Ok(Sigma::Voxels([v, v, v]))
+        } else {
+            Ok(Sigma::Metres(units::parse_length_m(s)?))
+        }
+    };
+    let denoise = match a.denoise.as_str() {
+        "none" => Denoise::None,
+        "median" => Denoise::Median(a.median_size),
+        "gaussian" => Denoise::Gaussian(sigma_vox(&a.sigma)?),
+        "bilateral" => {
+            let ss = match sigma_vox(&a.sigma)? {
+                Sigma::Voxels(v) => v[2],
+                Sigma::Metres(m) => m / spacing.iter().cloned().fold(f64::INFINITY, f64::min),
+            };
+            let Some(r) = a.range_sigma else { bail!("--denoise bilateral needs --range-sigma (grey units, e.g. 0.1 after --normalize)") };
+            Denoise::Bilateral { sigma_spatial: ss, sigma_range: r }
+        }
+        _ => unreachable!(),
+    };
+    let threshold = match a.threshold.as_str() {
+        "otsu" => Threshold::Otsu,
+        "multiotsu" => Threshold::MultiOtsu { classes: a.classes, solid_from: a.solid_class.unwrap_or(a.classes.saturating_sub(1)) },
+        t => Threshold::Manual(t.parse::<f64>().with_context(|| format!("--threshold `{t}`: use otsu, multiotsu or a number"))?),
+    };
+    let markers = match a.markers.as_str() {
+        "hmaxima" => Markers::HMaxima { h: a.h },
+        _ => Markers::PeakLocalMax { min_distance: a.min_distance, exclude_border: a.exclude_border },
+    };
+    Ok(SegmentParams {
+        normalize,
+        denoise,
+        threshold,
+        dark_solid: a.dark_solid,
+        fill_holes: !a.no_fill_holes,
+        min_object_voxels: a.min_object,
+        opening_radius: a.opening,
+        edt_sigma: a.edt_sigma,
+        markers,
+        connectivity: Connectivity::from_number(a.connectivity)?,
+        compactness: a.compactness,
+        remove_border: a.remove_border,
+        min_grain_voxels: a.min_grain,
+        merge_over: a.merge_over,
+        resplit_under: a.resplit_under,
+        resplit_h: a.resplit_h,
+    })
+}
+
+fn run_typed<T: Grey + grainbreak_volume::Voxel>(
+    v: &Volume<T>,
+    p: &SegmentParams,
+    components: bool,
+    quiet: bool,
+) -> Result<(Vec<u32>, SegmentSummary)> {
+    let pb = common::progress(12, "segment", quiet);
+    let cb = |step: &str| {
+        pb.set_message(step.to_string());
+        pb.inc(1);
+    };
+    let r = if components {
+        // The no-splitting baseline: one label per connected component of the solid.
+        let (mask, mut s) = solid(v.data(), v.shape(), v.spacing_m(), p, &cb)?;
+        cb("components");
+        let t = Instant::now();
+        let (cc, n) = grainbreak_segment::label::label(&mask, v.shape(), p.connectivity)?;
+        s.n_grains = n;
+        s.n_markers = n;
+        s.timings.push(StepTime { step: "components".into(), seconds: t.elapsed().as_secs_f64() });
+        Ok((cc, s))
+    } else {
+        segment(v.data(), v.shape(), v.spacing_m(), p, &cb).map_err(anyhow::Error::from)
+    };
+    pb.finish_and_clear();
+    r
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let t0 = Instant::now();
+    let (vol, _) = common::load(&a.volume, &a.input)?;
+    let t_read = t0.elapsed().as_secs_f64();
+    let shape = vol.shape();
+    let spacing = vol.spacing_m();
+    let origin = vol.origin_m();
+    let p = params(&a, spacing)?;
+    let components = a.method == "components";
+    let quiet = a.json;
+    let (labels, mut summary) = match &vol {
+        AnyVolume::U8(v) => run_typed(v, &p, components, quiet)?,
+        AnyVolume::U16(v) => run_typed(v, &p, components, quiet)?,
+        AnyVolume::U32(v) => run_typed(v, &p, components, quiet)?,
+        AnyVolume::F32(v) => run_typed(v, &p, components, quiet)?,
+    };
+    drop(vol);
+    let tw = Instant::now();
+    let out = Volume::new(shape, spacing, labels)?.with_origin(origin);
+    grainbreak_volume::write_labels(&a.out, &out).with_context(|| format!("writing {}", a.out.display()))?;
+    summary.timings.insert(0, StepTime { step: "read".into(), seconds: t_read });
+    summary.timings.push(StepTime { step: "write".into(), seconds: tw.elapsed().as_secs_f64() });
+    let total = t0.elapsed().as_secs_f64();
+    let json = serde_json::json!({
+        "input": a.volume.display().to_string(),
+        "output": a.out.display().to_string(),
+        "method": a.method,
+        "shape": shape,
+        "voxel_size_um": spacing.map(|s| s * 1e6),
+        "n_grains": summary.n_grains,
+        "solid_fraction": summary.solid_fraction,
+        "threshold": summary.thresholds.first(),
+        "thresholds": summary.thresholds,
+        "window": summary.window,
+        "n_markers": summary.n_markers,
+        "holes_filled": summary.holes_filled,
+        "small_objects_removed": summary.small_objects_removed,
+        "border_grains_removed": summary.border_grains_removed,
+        "small_grains_removed": summary.small_grains_removed,
+        "merged": summary.merged,
+        "resplit": summary.resplit,
+        "warnings": summary.warnings,
+        "timings_s": summary.timings.iter().map(|t| serde_json::json!({"step": t.step, "seconds": t.seconds})).collect::<Vec<_>>(),
+        "total_s": total,
+        "threads": rayon::current_num_threads(),
+    });
+    if let Some(path) = &a.summary {
+        let text = serde_json::to_string_pretty(&json)?;
+        grainbreak_volume::atomic::write_atomic_bytes(path, text.as_bytes())?;
+    }
+    for w in &summary.warnings {
+        eprintln!("warning: {w}");
+    }
+    if a.json {
+        println!("{json}");
+    } else {
+        println!("{} grains in {} ({}x{}x{} voxels, {})", summary.n_grains, a.out.display(), shape[0], shape[1], shape[2], common::spacing_um(spacing));
+        println!("solid fraction {:.2} %, threshold(s) {:?} (input grey units), {} markers", summary.solid_fraction * 100.0, summary.thresholds, summary.n_markers);
+        for t in &summary.timings {
+            println!("  {:<26} {:>8.3} s", t.step, t.seconds);
+        }
+        println!("  {:<26} {:>8.3} s ({} threads)", "total", total, rayon::current_num_threads());
+    }
+    Ok(())
+}
