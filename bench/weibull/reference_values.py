@@ -159,3 +159,8 @@ rng = np.random.default_rng(3)
 for n in [5, 10, 20, 30, 60]:
     ms = [mle_m(rng.weibull(1.0, n)) for _ in range(20000)]
     print(f"unbiasing n={n}: Monte Carlo {1 / np.mean(ms):.4f}, Ross {(n - 2) / (n - 0.68):.4f}")
+
+# Size effect: log-log least squares of strength on size, against -3/m of the pooled MLE.
+D = np.array([1.2, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8, 1.9, 2.0, 1.25, 1.55, 1.85])
+slope, icpt = np.polyfit(np.log(D), np.log(SMALL), 1)
+print(f"size effect: exponent={slope!r} prefactor={np.exp(icpt)!r} predicted={-3 / exact_mle(SMALL)[0]!r}")

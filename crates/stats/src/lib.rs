@@ -30,7 +30,7 @@ pub use strength::{jaeger_strength_pa, jaeger_strengths_pa};
 pub use survival::{linearised_points, survival_probabilities, SurvivalEstimator};
 pub use table::Table;
 pub use weibull::{
-    mle_unbiasing_factor, weibull_bootstrap_ci, weibull_cdf, weibull_fit, weibull_log_likelihood,
-    weibull_lr_ci, weibull_lsq, weibull_mle, weibull_pdf, weibull_survival, weibull_survival_curve,
-    CiMethod, WeibullFit, WeibullMethod, WeibullOptions,
+    mle_unbiasing_factor, size_effect, weibull_bootstrap_ci, weibull_cdf, weibull_fit,
+    weibull_log_likelihood, weibull_lr_ci, weibull_lsq, weibull_mle, weibull_pdf, weibull_survival,
+    weibull_survival_curve, CiMethod, SizeEffect, WeibullFit, WeibullMethod, WeibullOptions,
 };

@@ -697,3 +697,51 @@ pub fn weibull_fit(strengths: &[f64], opts: &WeibullOptions) -> Result<WeibullFi
         r2,
     })
 }
+
+/// Size effect on strength compared with the Weibull prediction.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SizeEffect {
+    /// Slope b of ln sigma_f = ln a + b ln d (least squares in log space, because Weibull
+    /// scatter is multiplicative).
+    pub exponent: f64,
+    /// Its standard error.
+    pub exponent_se: Option<f64>,
+    /// Prefactor a (strength at d = 1 in the unit of d).
+    pub prefactor: f64,
+    /// R^2 of the power law on the original strength scale.
+    pub r2: Option<f64>,
+    /// Weibull modulus of all strengths pooled (MLE).
+    pub weibull_m: f64,
+    /// -3 / m: the exponent weakest-link statistics predict for sigma_0 ~ d^(-3/m)
+    /// (McDowell & Bolton 1998, Geotechnique 48(5), for grains failing in tension with
+    /// the flaw population scaling with volume).
+    pub predicted_exponent: f64,
+}
+
+/// Fits sigma_f = a d^b to strengths of grains of several sizes and sets b beside the
+/// weakest-link prediction -3/m (see [`SizeEffect`]). A bonded-block model with fixed bond
+/// parameters and block count is scale invariant, so on simulated strengths b near 0
+/// rather than -3/m is the expected result (analysis.md). Needs >= 3 grains of at least
+/// two different sizes.
+pub fn size_effect(d: &[f64], strengths: &[f64]) -> Result<SizeEffect> {
+    if d.len() != strengths.len() {
+        return Err(StatsError::LengthMismatch {
+            what: "sizes and strengths",
+            left: d.len(),
+            right: strengths.len(),
+        });
+    }
+    check_positive(d, "grain size")?;
+    check_positive(strengths, "strength")?;
+    let ln_d: Vec<f64> = d.iter().map(|v| v.ln()).collect();
+    let fit = crate::regression::fit_model(crate::regression::Model::ExpLoglin, &ln_d, strengths)?;
+    let (m, _) = weibull_mle(strengths)?;
+    Ok(SizeEffect {
+        exponent: fit.b,
+        exponent_se: fit.se.as_ref().map(|s| s[1]),
+        prefactor: fit.a,
+        r2: fit.r2,
+        weibull_m: m,
+        predicted_exponent: -3.0 / m,
+    })
+}

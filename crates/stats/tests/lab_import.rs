@@ -67,3 +67,62 @@ fn per_file_errors_do_not_stop_the_rest() {
     assert!(read_peak_table(&w("neg.csv", "d_mm,force_n\n1.5,-3\n")).is_err());
     assert!(read_peak_table(&w("nod.csv", "x,force_n\n1.5,3\n")).is_err());
 }
+
+mod peak_properties {
+    use grainbreak_stats::lab::{splitting_peak, PeakRule};
+    use proptest::prelude::*;
+
+    /// A synthetic crushing curve: linear loading segments separated by asperity drops of
+    /// 5-35 % of the current force, 1 % noise, then a split that unloads to <= 20 % of the
+    /// peak and a low fragment tail. Returns the curve and the index of its peak.
+    fn curve() -> impl Strategy<Value = (Vec<f64>, usize)> {
+        (
+            prop::collection::vec((5usize..30, 0.05f64..0.35, 1.0f64..3.0), 1..6),
+            prop::collection::vec(-0.01f64..0.01, 400),
+            0.0f64..0.2,
+            50.0f64..500.0,
+        )
+            .prop_map(|(segments, noise, residual, scale)| {
+                let mut f = vec![0.0];
+                let mut level = 0.0f64;
+                let mut k = 0;
+                let mut next_noise = || {
+                    k += 1;
+                    noise[k % noise.len()]
+                };
+                for (len, drop, rise) in &segments {
+                    let target = level + rise * scale / segments.len() as f64;
+                    for i in 1..=*len {
+                        let v = level + (target - level) * i as f64 / *len as f64;
+                        f.push(v * (1.0 + next_noise()));
+                    }
+                    level = target * (1.0 - drop);
+                    f.push(level);
+                }
+                // Final loading to the peak and the split.
+                let peak = level + scale;
+                for i in 1..=20 {
+                    f.push((level + (peak - level) * i as f64 / 20.0) * (1.0 + 0.5 * next_noise()));
+                }
+                let top = f.len() - 1;
+                let fmax = f.iter().cloned().fold(f64::MIN, f64::max);
+                f.push(fmax * residual);
+                for i in 0..10 {
+                    f.push(fmax * residual * (1.0 + 0.1 * (i % 3) as f64));
+                }
+                let idx = f[..=top].iter().position(|&v| v == fmax).unwrap();
+                (f, idx)
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+        #[test]
+        fn finds_the_split_not_the_asperities((f, idx) in curve()) {
+            let p = splitting_peak(&f, PeakRule::default()).unwrap();
+            prop_assert_eq!(p.index, idx);
+            prop_assert_eq!(p.force, f[idx]);
+            prop_assert!(p.drop_index > idx);
+        }
+    }
+}

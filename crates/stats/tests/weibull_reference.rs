@@ -287,3 +287,26 @@ fn lr_interval_of_two_widely_spread_values() {
     );
     assert!(sci[0] < s && s < sci[1], "{sci:?} {s}");
 }
+
+#[test]
+fn size_effect_matches_numpy_and_recovers_an_exact_power_law() {
+    use grainbreak_stats::size_effect;
+    // numpy.polyfit(ln D, ln SMALL, 1) (reference_values.py); prediction -3 / m_MLE.
+    let d = [
+        1.2, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8, 1.9, 2.0, 1.25, 1.55, 1.85,
+    ];
+    let s = size_effect(&d, &SMALL).unwrap();
+    assert!(
+        close(s.exponent, 0.10066360754754768, 1e-10),
+        "{}",
+        s.exponent
+    );
+    assert!(close(s.prefactor, 13.972018880779212, 1e-10));
+    assert!(close(s.predicted_exponent, -0.6327134651727072, 1e-10));
+    // Strengths exactly proportional to d^(-3/5): the fitted exponent is -0.6.
+    let exact: Vec<f64> = d.iter().map(|v| 20.0 * v.powf(-0.6)).collect();
+    let s = size_effect(&d, &exact).unwrap();
+    assert!((s.exponent + 0.6).abs() < 1e-12 && close(s.prefactor, 20.0, 1e-12));
+    assert!(size_effect(&[1.0, 1.0, 1.0], &[1.0, 2.0, 3.0]).is_err());
+    assert!(size_effect(&[1.0, 2.0], &[1.0, 2.0, 3.0]).is_err());
+}
