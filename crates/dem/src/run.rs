@@ -22,7 +22,7 @@
 //! the geometric contact detection like any never-bonded pair.
 
 use crate::contact::broad::sweep_and_prune;
-use crate::contact::narrow::{convex_convex, half_space, sat_separation};
+use crate::contact::narrow::{contact_or_gap, half_space, sat_separation};
 use crate::error::DemError;
 use crate::geometry::polyhedron::ConvexPolyhedron;
 use crate::law::linear::linear_contact;
@@ -31,7 +31,7 @@ use crate::model::bond::{linear_stiffness, Bond};
 use crate::model::params::Params;
 use crate::model::BlockModel;
 use crate::motion::integrate::{rot_log, Body};
-use crate::motion::timestep::{critical_timestep, BodyStiffness};
+use crate::motion::timestep::{body_limits, critical_timestep, BodyStiffness};
 use glam::{DMat3, DQuat, DVec3};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -70,6 +70,8 @@ struct NearPair {
     kn: f64,
     ks: f64,
     fs: DVec3,
+    /// The pair cannot touch before `path[a] + path[b]` exceeds this (set from the last gap).
+    wake_path: f64,
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -110,6 +112,15 @@ pub struct BreakEvent {
     pub z_m: f64,
     pub sigma_pa: f64,
     pub tau_pa: f64,
+}
+
+/// Block poses at one recorded instant (ParaView time series).
+#[derive(Clone, Debug)]
+pub struct Frame {
+    pub step: u64,
+    pub time_s: f64,
+    pub pos: Vec<DVec3>,
+    pub rot: Vec<DQuat>,
 }
 
 /// Why a run ended.
@@ -161,8 +172,12 @@ pub struct Crusher {
     pub step_count: u64,
     pub dt_s: f64,
     pub dt_crit_s: f64,
+    /// Per-block translational and rotational time-step limits sqrt(m/k), sqrt(I/k) (s).
+    pub dt_block_s: Vec<[f64; 2]>,
     forces: Vec<DVec3>,
     torques: Vec<DVec3>,
+    /// Cumulative bound on how far any point of each block has moved (m).
+    path_m: Vec<f64>,
     pub force_top_n: f64,
     pub force_bottom_n: f64,
     pub strain_j: f64,
@@ -176,10 +191,15 @@ pub struct Crusher {
     pub peak_step: u64,
     drop_closure_m: Option<f64>,
     pub rebuilds: u64,
+    /// Narrow-phase evaluations of unbonded pairs and of platen contacts so far.
+    pub pair_evals: u64,
+    pub platen_evals: u64,
     /// Interaction evaluations so far (bonds + contacts + platen contacts), for speed figures.
     pub interaction_updates: u64,
     /// Platens move and act (off in analytic tests of the bonds alone).
     pub platens_enabled: bool,
+    /// Recorded poses every `vtk_every` steps.
+    pub frames: Vec<Frame>,
 }
 
 fn ramp_position(t: f64, v: f64, t_ramp: f64) -> f64 {
@@ -280,23 +300,37 @@ impl Crusher {
         }
         let kn_wall: Vec<f64> =
             model.blocks.iter().map(|b| std::f64::consts::PI * p.wall_modulus_pa * b.r_eq_m).collect();
-        // Time step from stiffness sums (bonds with their linear part, platens everywhere).
+        // Time step from the stiffness matrices (bonds with their linear part, platens
+        // anywhere on the block's enclosing ball).
         let mut k = vec![BodyStiffness::default(); n];
         for b in &model.bonds {
             let kn = b.section.kn_pa_m * b.section.area_m2 + b.kn_lin;
-            let kb = b.section.kn_pa_m * b.section.i1_m4.max(b.section.i2_m4).max(b.section.j_m4 / p.bond_stiffness_ratio);
-            for (i, arm) in [(b.a as usize, b.p_a), (b.b as usize, b.p_b)] {
-                k[i].k_trans += kn;
-                k[i].k_rot += kb + kn * arm.length_squared();
+            let ks = b.section.ks_pa_m * b.section.area_m2 + b.ks_lin;
+            let ra = DMat3::from_quat(model.blocks[b.a as usize].q0);
+            let (e1, e2) = (ra * b.e1_a, ra * b.e2_a);
+            for i in [b.a as usize, b.b as usize] {
+                let arm = b.centroid0_m - model.blocks[i].x0_m;
+                k[i].add_spring(b.normal0, kn, ks, arm);
+                k[i].add_rot(e1, b.section.kn_pa_m * b.section.i1_m4);
+                k[i].add_rot(e2, b.section.kn_pa_m * b.section.i2_m4);
+                k[i].add_rot(b.normal0, b.section.ks_pa_m * b.section.j_m4);
             }
         }
         for (i, blk) in model.blocks.iter().enumerate() {
-            k[i].k_trans += kn_wall[i];
-            k[i].k_rot += kn_wall[i] * blk.r_enclosing_m * blk.r_enclosing_m;
+            let kw = kn_wall[i];
+            let r = blk.r_enclosing_m;
+            k[i].add_spring(DVec3::Z, kw, kw / p.wall_stiffness_ratio, DVec3::ZERO);
+            for e in [DVec3::X, DVec3::Y, DVec3::Z] {
+                k[i].add_rot(e, kw.max(kw / p.wall_stiffness_ratio) * r * r);
+            }
         }
-        let mass: Vec<f64> = model.blocks.iter().map(|b| b.mass_kg).collect();
-        let imin: Vec<f64> = model.blocks.iter().map(|b| b.inertia_kg_m2.min_element()).collect();
-        let dt_crit = critical_timestep(&mass, &imin, &k);
+        let dt_block: Vec<[f64; 2]> = model
+            .blocks
+            .iter()
+            .zip(&k)
+            .map(|(b, kk)| body_limits(b.mass_kg, b.inertia_kg_m2, DMat3::from_quat(b.q0), kk))
+            .collect();
+        let dt_crit = critical_timestep(&dt_block);
         if !(dt_crit.is_finite() && dt_crit > 0.0) {
             return Err(DemError::Model(format!("critical time step {dt_crit} is not usable")));
         }
@@ -334,8 +368,10 @@ impl Crusher {
             step_count: 0,
             dt_s: dt,
             dt_crit_s: dt_crit,
+            dt_block_s: dt_block,
             forces: vec![DVec3::ZERO; n],
             torques: vec![DVec3::ZERO; n],
+            path_m: vec![0.0; n],
             force_top_n: 0.0,
             force_bottom_n: 0.0,
             strain_j: 0.0,
@@ -349,8 +385,11 @@ impl Crusher {
             peak_step: 0,
             drop_closure_m: None,
             rebuilds: 0,
+            pair_evals: 0,
+            platen_evals: 0,
             interaction_updates: 0,
             platens_enabled: true,
+            frames: Vec::new(),
             bodies,
             model,
             p,
@@ -385,7 +424,7 @@ impl Crusher {
                 .map(|k| old[k].fs)
                 .unwrap_or(DVec3::ZERO);
             let (kn, ks) = linear_stiffness(&self.model.blocks[a as usize], &self.model.blocks[b as usize], &self.p);
-            near.push(NearPair { a, b, kn, ks, fs });
+            near.push(NearPair { a, b, kn, ks, fs, wake_path: 0.0 });
         }
         self.near = near;
         self.near_eval = vec![PairEval::default(); self.near.len()];
@@ -438,70 +477,113 @@ impl Crusher {
                     };
                 });
         }
-        // 2-3. Unbonded contacts and platens need world shapes of the blocks involved.
+        // 2-3. Unbonded contacts and platens need world shapes of the blocks involved. A pair
+        // last seen apart by a gap g sleeps until its blocks may have moved by g in total.
         let n = self.bodies.len();
         let mut involved = vec![false; n];
-        for q in &self.near {
-            involved[q.a as usize] = true;
-            involved[q.b as usize] = true;
+        let mut awake = Vec::with_capacity(self.near.len());
+        for (k, q) in self.near.iter_mut().enumerate() {
+            let path = self.path_m[q.a as usize] + self.path_m[q.b as usize];
+            self.near_eval[k] = PairEval::default();
+            if path >= q.wake_path {
+                awake.push(k);
+                involved[q.a as usize] = true;
+                involved[q.b as usize] = true;
+            } else {
+                q.fs = DVec3::ZERO;
+            }
         }
         let mut near_top = Vec::new();
         let mut near_bot = Vec::new();
         if self.platens_enabled {
             for i in 0..n {
-                let r = self.model.blocks[i].r_enclosing_m;
-                let z = self.bodies[i].x.z;
-                if z + r > self.z_top_m {
+                let blk = &self.model.blocks[i];
+                let b = &self.bodies[i];
+                let r = blk.r_enclosing_m;
+                if b.x.z + r <= self.z_top_m && b.x.z - r >= self.z_bot_m {
+                    continue;
+                }
+                // Exact vertex extent along z: third row of the rotation.
+                let rz = DMat3::from_quat(b.q).row(2);
+                let (mut zmin, mut zmax) = (f64::INFINITY, f64::NEG_INFINITY);
+                for v in &blk.verts {
+                    let z = rz.dot(*v);
+                    zmin = zmin.min(z);
+                    zmax = zmax.max(z);
+                }
+                if b.x.z + zmax > self.z_top_m {
                     near_top.push(i);
                     involved[i] = true;
                 }
-                if z - r < self.z_bot_m {
+                if b.x.z + zmin < self.z_bot_m {
                     near_bot.push(i);
                     involved[i] = true;
                 }
             }
         }
+        self.pair_evals += awake.len() as u64;
+        self.platen_evals += (near_top.len() + near_bot.len()) as u64;
         let ids: Vec<usize> = (0..n).filter(|&i| involved[i]).collect();
-        let shapes_v: Vec<ConvexPolyhedron> = ids.par_iter().map(|&i| self.world_shape(i)).collect();
+        let shapes_v: Vec<(ConvexPolyhedron, Vec<DVec3>)> = ids
+            .par_iter()
+            .map(|&i| {
+                let b = &self.bodies[i];
+                let r = DMat3::from_quat(b.q);
+                let verts = self.model.blocks[i].verts.iter().map(|v| r * *v + b.x).collect();
+                (self.world_shape(i), verts)
+            })
+            .collect();
         let mut slot = vec![usize::MAX; n];
         for (k, &i) in ids.iter().enumerate() {
             slot[i] = k;
         }
-        {
+        let pair_out: Vec<(usize, PairEval, DVec3, f64)> = {
             let bodies = &self.bodies;
             let shapes = &shapes_v;
             let slot = &slot;
-            self.near_eval.par_iter_mut().zip(self.near.par_iter_mut()).for_each(|(ev, q)| {
-                *ev = PairEval::default();
-                let (a, b) = (q.a as usize, q.b as usize);
-                let Some(g) = convex_convex(&shapes[slot[a]], &shapes[slot[b]]) else {
-                    q.fs = DVec3::ZERO;
-                    return;
-                };
-                let (ba, bb) = (&bodies[a], &bodies[b]);
-                let vrel = (bb.v + bb.w.cross(g.point - bb.x)) - (ba.v + ba.w.cross(g.point - ba.x));
-                let vt = vrel - g.normal * vrel.dot(g.normal);
-                let mag = q.fs.length();
-                let mut fs = q.fs - g.normal * q.fs.dot(g.normal);
-                let l = fs.length();
-                if l > 0.0 {
-                    fs *= mag / l;
-                }
-                let o = linear_contact(g.overlap_m, vt * dt, fs, q.kn, q.ks, mu);
-                q.fs = o.f_s;
-                let f = g.normal * o.f_n + o.f_s;
-                ev.fb = f;
-                ev.tb = (g.point - bb.x).cross(f);
-                ev.fa = -f;
-                ev.ta = -(g.point - ba.x).cross(f);
-                ev.energy = o.energy_j;
-            });
+            let near = &self.near;
+            let path = &self.path_m;
+            awake
+                .par_iter()
+                .map(|&k| {
+                    let q = &near[k];
+                    let (a, b) = (q.a as usize, q.b as usize);
+                    let mut ev = PairEval::default();
+                    let (sa, sb) = (&shapes[slot[a]], &shapes[slot[b]]);
+                    let g = match contact_or_gap(&sa.0, &sa.1, &sb.0, &sb.1) {
+                        Ok(g) => g,
+                        Err(gap) => return (k, ev, DVec3::ZERO, path[a] + path[b] + gap),
+                    };
+                    let (ba, bb) = (&bodies[a], &bodies[b]);
+                    let vrel = (bb.v + bb.w.cross(g.point - bb.x)) - (ba.v + ba.w.cross(g.point - ba.x));
+                    let vt = vrel - g.normal * vrel.dot(g.normal);
+                    let mag = q.fs.length();
+                    let mut fs = q.fs - g.normal * q.fs.dot(g.normal);
+                    let l = fs.length();
+                    if l > 0.0 {
+                        fs *= mag / l;
+                    }
+                    let o = linear_contact(g.overlap_m, vt * dt, fs, q.kn, q.ks, mu);
+                    let f = g.normal * o.f_n + o.f_s;
+                    ev.fb = f;
+                    ev.tb = (g.point - bb.x).cross(f);
+                    ev.fa = -f;
+                    ev.ta = -(g.point - ba.x).cross(f);
+                    ev.energy = o.energy_j;
+                    (k, ev, o.f_s, 0.0)
+                })
+                .collect()
+        };
+        for (k, ev, fs, wake) in pair_out {
+            self.near_eval[k] = ev;
+            self.near[k].fs = fs;
+            self.near[k].wake_path = wake;
         }
         let platen = |list: &[usize], top: bool, fs_hist: &[DVec3]| -> Vec<(usize, DVec3, DVec3, f64, f64, DVec3)> {
             list.par_iter()
                 .filter_map(|&i| {
                     let (nrm, d) = if top { (DVec3::Z, self.z_top_m) } else { (-DVec3::Z, -self.z_bot_m) };
-                    let g = half_space(&shapes_v[slot[i]], nrm, d)?;
+                    let g = half_space(&shapes_v[slot[i]].0, nrm, d)?;
                     let b = &self.bodies[i];
                     let v = b.v + b.w.cross(g.point - b.x);
                     let vt = v - g.normal * v.dot(g.normal);
@@ -611,6 +693,9 @@ impl Crusher {
             .with_min_len(64)
             .zip(self.forces.par_iter().zip(self.torques.par_iter()))
             .for_each(|(b, (f, t))| b.step(*f, *t, dt, alpha));
+        for (i, b) in self.bodies.iter().enumerate() {
+            self.path_m[i] += (b.v.length() + b.w.length() * self.model.blocks[i].r_enclosing_m) * dt;
+        }
         let v_now = if self.platens_enabled {
             ramp_velocity(self.time_s, self.p.platen_velocity_m_s, self.p.ramp_time_s)
         } else {
@@ -676,6 +761,10 @@ impl Crusher {
     pub fn run(&mut self, mut progress: impl FnMut(&Progress)) -> Result<StopReason, DemError> {
         self.record()?;
         loop {
+            if self.p.vtk_every > 0 && self.step_count % self.p.vtk_every == 0 {
+                let (pos, rot) = self.poses();
+                self.frames.push(Frame { step: self.step_count, time_s: self.time_s, pos, rot });
+            }
             self.step()?;
             let f = self.platen_force_n();
             let closure = self.closure_m();
@@ -755,6 +844,18 @@ impl Crusher {
                 !loose || e.sigma.abs() >= r * b.strength.tensile_pa || e.tau >= r * b.strength.cohesion_pa
             })
             .map(|((b, _), _)| (b.a as usize, b.b as usize))
+            .collect()
+    }
+
+    /// Intact bonds as `(block a, block b, bond index)`.
+    pub fn intact_bond_indices(&self) -> Vec<(usize, usize, usize)> {
+        self.model
+            .bonds
+            .iter()
+            .zip(&self.bond_state)
+            .enumerate()
+            .filter(|(_, (_, s))| s.intact)
+            .map(|(k, (b, _))| (b.a as usize, b.b as usize, k))
             .collect()
     }
 

@@ -35,21 +35,19 @@ pub struct ContactGeom {
 
 /// Largest gap along the face normals of `a` and `b` (positive: separated at least by it).
 pub fn sat_separation(a: &ConvexPolyhedron, b: &ConvexPolyhedron) -> f64 {
-    sat_axis(a, b).0
+    sat_axis(a, &a.vertices(), b, &b.vertices()).0
 }
 
 /// Separating-axis test on the face normals: the largest gap and its axis oriented from A to
 /// B. With a negative gap (overlap) the axis is the face normal of least penetration, the
-/// reference face of polygon-clipping contact.
-pub fn sat_axis(a: &ConvexPolyhedron, b: &ConvexPolyhedron) -> (f64, DVec3) {
+/// reference face of polygon-clipping contact. `av`, `bv` are the distinct vertices.
+pub fn sat_axis(a: &ConvexPolyhedron, av: &[DVec3], b: &ConvexPolyhedron, bv: &[DVec3]) -> (f64, DVec3) {
     let mut best = (f64::NEG_INFINITY, DVec3::Z);
-    for (x, y, sign) in [(a, b, 1.0), (b, a, -1.0)] {
+    for (x, yv, sign) in [(a, bv, 1.0), (b, av, -1.0)] {
         for f in &x.faces {
             let mut m = f64::INFINITY;
-            for g in &y.faces {
-                for v in &g.verts {
-                    m = m.min(f.normal.dot(*v));
-                }
+            for v in yv {
+                m = m.min(f.normal.dot(*v));
             }
             if m - f.offset > best.0 {
                 best = (m - f.offset, f.normal * sign);
@@ -61,14 +59,28 @@ pub fn sat_axis(a: &ConvexPolyhedron, b: &ConvexPolyhedron) -> (f64, DVec3) {
 
 /// Contact between convex polyhedra `a` and `b` in world coordinates (see module docs).
 pub fn convex_convex(a: &ConvexPolyhedron, b: &ConvexPolyhedron) -> Option<ContactGeom> {
-    let (gap, axis) = sat_axis(a, b);
+    contact_or_gap(a, &a.vertices(), b, &b.vertices()).ok()
+}
+
+/// Like [`convex_convex`] with the distinct vertices given; when there is no contact returns a
+/// lower bound of the gap (0 when only the exact intersection proved separation, or when the
+/// bodies merely touch: overlaps below 1e-9 of the body size carry no force worth computing).
+pub fn contact_or_gap(a: &ConvexPolyhedron, av: &[DVec3], b: &ConvexPolyhedron, bv: &[DVec3]) -> Result<ContactGeom, f64> {
+    let (gap, axis) = sat_axis(a, av, b, bv);
     if gap >= 0.0 {
-        return None;
+        return Err(gap);
     }
-    let tol = 1e-12 * a.extent().max(b.extent());
+    let size = a.extent().max(b.extent());
+    if gap > -1e-9 * size {
+        return Err(0.0);
+    }
+    let tol = 1e-12 * size;
     let mut p = b.clone();
     for f in &a.faces {
-        p = p.clip(f.normal, f.offset, FaceTag::Probe, tol)?;
+        let out = p.faces.iter().flat_map(|g| g.verts.iter()).any(|v| f.normal.dot(*v) - f.offset > tol);
+        if out {
+            p = p.clip(f.normal, f.offset, FaceTag::Probe, tol).ok_or(0.0)?;
+        }
     }
     let mp = p.mass_props();
     // Projected area of the overlap on the contact plane: the A-side faces seen along n.
@@ -79,9 +91,9 @@ pub fn convex_convex(a: &ConvexPolyhedron, b: &ConvexPolyhedron) -> Option<Conta
         }
     }
     if !(s > 0.0) || !(mp.volume_m3 > 0.0) {
-        return None;
+        return Err(0.0);
     }
-    Some(ContactGeom {
+    Ok(ContactGeom {
         normal: axis,
         point: mp.centroid_m,
         overlap_m: mp.volume_m3 / s,

@@ -44,7 +44,7 @@ pub struct CutParams {
 
 impl Default for CutParams {
     fn default() -> Self {
-        CutParams { max_depth: 3, convex_tol_rel: 0.01, sliver_volume_ratio: 0.05, sliver_aspect: 100.0 }
+        CutParams { max_depth: 3, convex_tol_rel: 0.05, sliver_volume_ratio: 0.15, sliver_aspect: 100.0 }
     }
 }
 

@@ -37,8 +37,8 @@ pub struct ModelReport {
     /// Fraction of the bisector/split face area of the blocks not covered by a bond (zero
     /// inside the grain; non-zero only where a neighbour was cut away by the surface).
     pub unmatched_face_area_ratio: f64,
-    /// Largest relative area difference between the two faces of a bond, among faces that were
-    /// not touched by the surface cut on either side (must be ~1e-12: shared faces match).
+    /// Largest relative area difference between the two faces of a bond, among blocks that are
+    /// whole Voronoi cells on both sides (must be ~1e-12: shared faces match).
     pub max_interior_face_mismatch: f64,
     /// Mean number of faces of blocks that were not cut by the surface.
     pub mean_faces_interior: f64,
@@ -164,6 +164,26 @@ pub fn build_block_model(mesh: &TriMesh, p: &Params) -> Result<BlockModel, DemEr
     Ok(BlockModel { blocks, bonds, report })
 }
 
+/// Blocks and bonds from given convex pieces, without the grain checks: for hand-built
+/// assemblies (tests, analytic benchmarks). Faces to be bonded must carry the same
+/// `Bisector`/`Split` tag on both sides with opposite normals.
+pub fn assemble(pieces: &[Piece], p: &Params) -> BlockModel {
+    let blocks: Vec<Block> = pieces.iter().map(|pc| Block::from_world(&pc.poly, p.density_kg_m3, pc.cell)).collect();
+    let (bonds, stats) = bonds_on_shared_faces(pieces, &blocks, p);
+    let v: f64 = blocks.iter().map(|b| b.volume_m3).sum();
+    let report = ModelReport {
+        grain_volume_m3: v,
+        block_volume_m3: v,
+        n_cells: pieces.len(),
+        n_blocks: blocks.len(),
+        n_bonds: bonds.len(),
+        unmatched_face_area_ratio: stats.0,
+        max_interior_face_mismatch: stats.1,
+        ..Default::default()
+    };
+    BlockModel { blocks, bonds, report }
+}
+
 /// Bonds between blocks whose faces lie on the same bisector or split plane with opposite
 /// normals; the bond face is the intersection of the two face polygons. Returns the bonds and
 /// (unmatched face area ratio, max interior face mismatch).
@@ -210,7 +230,9 @@ fn bonds_on_shared_faces(pieces: &[Piece], blocks: &[Block], p: &Params) -> (Vec
     let mut bonds = Vec::with_capacity(cands.len());
     let mut bonded_area = 0.0;
     let mut max_mismatch: f64 = 0.0;
-    let surface_touched = |i: usize| pieces[i].poly.faces.iter().any(|f| f.tag == FaceTag::Surface);
+    // Whole Voronoi cells on both sides must have identical faces; cut or split cells need not.
+    let surface_touched =
+        |i: usize| pieces[i].poly.faces.iter().any(|f| matches!(f.tag, FaceTag::Surface | FaceTag::Split(_)));
     for (a, b, poly, area, mism, fids) in cands {
         if area < p.min_bond_area_ratio * mean_area {
             continue;

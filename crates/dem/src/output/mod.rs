@@ -1,1 +1,368 @@
-//! Output files of a crush.
+//! Output files of a crush, all written atomically (temporary file in the same directory, then
+//! rename), so an interrupted run never leaves a complete-looking partial file.
+//!
+//! * `force_displacement.csv`: step, time_s, gap_m, displacement_m, force_top_n,
+//!   force_bottom_n, kinetic_j, strain_j, broken_tension, broken_shear
+//! * `summary.json`: peak force, displacement at peak, d (platen gap and volume-equivalent),
+//!   sigma_f = F_peak / d_platen^2, counts, checks, timings, every parameter and the seed
+//! * `bond_breaks.csv`, `fragments.csv` (strict bond graph) and `fragments_loose.csv`
+//! * `fragments/fragment_NNN.ply`: each fragment's surface
+//! * `blocks_before.vtk`, `blocks_after.vtk` (block faces as polygons with block and fragment
+//!   id and displacement), `bonds_after.vtk` (bonds as lines with state), and with
+//!   `vtk_every > 0` a `blocks.pvd` time series of `frames/blocks_NNNNNN.vtk`.
+
+use crate::error::DemError;
+use crate::fragments::{fragment_mesh, fragments, Fragment};
+use crate::geometry::polyhedron::polygon_area_vector;
+use crate::model::params::Params;
+use crate::model::ModelReport;
+use crate::run::{Crusher, QuasiStatic, StopReason};
+use glam::{DMat3, DQuat, DVec3};
+use grainbreak_morph::TriMesh;
+use serde::Serialize;
+use std::io::Write;
+use std::path::Path;
+
+/// Write `path` atomically through `f`.
+pub fn write_atomic(path: &Path, f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<(), DemError> {
+    let io = |e: std::io::Error| DemError::Io { path: path.display().to_string(), source: e };
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let file = std::fs::File::create(&tmp).map_err(io)?;
+    let mut w = std::io::BufWriter::new(file);
+    let res = f(&mut w).and_then(|_| w.flush()).and_then(|_| w.get_ref().sync_all());
+    if let Err(e) = res {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io(e));
+    }
+    drop(w);
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+/// Fragment counts of one definition.
+#[derive(Clone, Debug, Serialize)]
+pub struct FragmentCounts {
+    pub n_fragments: usize,
+    pub n_primary_fragments: usize,
+    /// Fragments of a single block with no intact bond.
+    pub n_isolated_blocks: usize,
+    /// Volumes of the primary fragments, largest first (m^3).
+    pub primary_volumes_m3: Vec<f64>,
+}
+
+/// `summary.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct CrushSummary {
+    pub peak_force_n: f64,
+    pub displacement_at_peak_m: f64,
+    /// Initial platen gap (the d of sigma_f, as in the paper).
+    pub d_platen_m: f64,
+    /// Volume-equivalent diameter of the block assembly.
+    pub d_eq_m: f64,
+    /// F_peak / d_platen^2.
+    pub sigma_f_pa: f64,
+    pub n_blocks: usize,
+    pub n_bonds: usize,
+    pub n_broken: usize,
+    pub n_broken_tension: usize,
+    pub n_broken_shear: usize,
+    /// Fragments by the strict intact-bond graph (PFC's definition).
+    pub n_fragments: usize,
+    pub n_primary_fragments: usize,
+    pub fragments_strict: FragmentCounts,
+    /// Fragments ignoring intact bonds that carry negligible stress.
+    pub fragments_loose: FragmentCounts,
+    pub stop_reason: StopReason,
+    pub dt_s: f64,
+    pub dt_crit_s: f64,
+    pub steps: u64,
+    pub simulated_time_s: f64,
+    pub wall_s: f64,
+    pub steps_per_s: f64,
+    pub interaction_updates_per_s: f64,
+    pub threads: usize,
+    pub verlet_rebuilds: u64,
+    pub quasi_static: QuasiStatic,
+    pub model: ModelReport,
+    pub seed: u64,
+    pub params: Params,
+}
+
+/// Everything a finished crush produced.
+pub struct CrushOutcome {
+    pub summary: CrushSummary,
+    pub fragments: Vec<Fragment>,
+    pub block_fragment: Vec<usize>,
+    pub fragments_loose: Vec<Fragment>,
+}
+
+fn counts(fr: &[Fragment]) -> FragmentCounts {
+    FragmentCounts {
+        n_fragments: fr.len(),
+        n_primary_fragments: fr.iter().filter(|f| f.primary).count(),
+        n_isolated_blocks: fr.iter().filter(|f| f.blocks.len() == 1).count(),
+        primary_volumes_m3: fr.iter().filter(|f| f.primary).map(|f| f.volume_m3).collect(),
+    }
+}
+
+/// Assemble the summary and fragments of a finished run.
+pub fn finish(c: &Crusher, stop: StopReason, wall_s: f64, threads: usize) -> CrushOutcome {
+    let (pos, rot) = c.poses();
+    let gv = c.model.report.block_volume_m3;
+    let pr = c.p.primary_fragment_ratio;
+    let (frs, bf) = fragments(&c.model.blocks, &pos, &rot, &c.intact_edges(false), gv, pr);
+    let (frl, _) = fragments(&c.model.blocks, &pos, &rot, &c.intact_edges(true), gv, pr);
+    let strict = counts(&frs);
+    let summary = CrushSummary {
+        peak_force_n: c.peak_force_n,
+        displacement_at_peak_m: c.peak_closure_m,
+        d_platen_m: c.gap0_m,
+        d_eq_m: crate::geometry::pose::d_eq(gv),
+        sigma_f_pa: c.peak_force_n / (c.gap0_m * c.gap0_m),
+        n_blocks: c.model.blocks.len(),
+        n_bonds: c.model.bonds.len(),
+        n_broken: c.n_tension + c.n_shear,
+        n_broken_tension: c.n_tension,
+        n_broken_shear: c.n_shear,
+        n_fragments: strict.n_fragments,
+        n_primary_fragments: strict.n_primary_fragments,
+        fragments_strict: strict,
+        fragments_loose: counts(&frl),
+        stop_reason: stop,
+        dt_s: c.dt_s,
+        dt_crit_s: c.dt_crit_s,
+        steps: c.step_count,
+        simulated_time_s: c.time_s,
+        wall_s,
+        steps_per_s: c.step_count as f64 / wall_s.max(1e-9),
+        interaction_updates_per_s: c.interaction_updates as f64 / wall_s.max(1e-9),
+        threads,
+        verlet_rebuilds: c.rebuilds,
+        quasi_static: c.quasi_static(),
+        model: c.model.report.clone(),
+        seed: c.p.seed,
+        params: c.p.clone(),
+    };
+    CrushOutcome { summary, fragments: frs, block_fragment: bf, fragments_loose: frl }
+}
+
+fn csv_err(path: &Path) -> impl Fn(csv::Error) -> DemError + '_ {
+    move |e| DemError::Io { path: path.display().to_string(), source: std::io::Error::other(e.to_string()) }
+}
+
+fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<(), DemError> {
+    let mut buf = Vec::new();
+    {
+        let mut w = csv::Writer::from_writer(&mut buf);
+        for r in rows {
+            w.serialize(r).map_err(csv_err(path))?;
+        }
+        w.flush().map_err(|e| DemError::Io { path: path.display().to_string(), source: e })?;
+    }
+    write_atomic(path, |w| w.write_all(&buf))
+}
+
+#[derive(Serialize)]
+struct FragmentRow {
+    id: usize,
+    blocks: usize,
+    volume_m3: f64,
+    d_eq_m: f64,
+    centroid_x_m: f64,
+    centroid_y_m: f64,
+    centroid_z_m: f64,
+    a_m: f64,
+    b_m: f64,
+    c_m: f64,
+    primary: bool,
+}
+
+fn fragment_rows(fr: &[Fragment]) -> Vec<FragmentRow> {
+    fr.iter()
+        .map(|f| FragmentRow {
+            id: f.id,
+            blocks: f.blocks.len(),
+            volume_m3: f.volume_m3,
+            d_eq_m: f.d_eq_m,
+            centroid_x_m: f.centroid_m[0],
+            centroid_y_m: f.centroid_m[1],
+            centroid_z_m: f.centroid_m[2],
+            a_m: f.a_m,
+            b_m: f.b_m,
+            c_m: f.c_m,
+            primary: f.primary,
+        })
+        .collect()
+}
+
+/// ASCII PLY of a triangle mesh.
+pub fn write_ply(path: &Path, m: &TriMesh) -> Result<(), DemError> {
+    write_atomic(path, |w| {
+        writeln!(w, "ply\nformat ascii 1.0\ncomment grainbreak fragment surface (m)")?;
+        writeln!(w, "element vertex {}\nproperty double x\nproperty double y\nproperty double z", m.vertices.len())?;
+        writeln!(w, "element face {}\nproperty list uchar int vertex_indices\nend_header", m.triangles.len())?;
+        for v in &m.vertices {
+            writeln!(w, "{:.9e} {:.9e} {:.9e}", v[0], v[1], v[2])?;
+        }
+        for t in &m.triangles {
+            writeln!(w, "3 {} {} {}", t[0], t[1], t[2])?;
+        }
+        Ok(())
+    })
+}
+
+/// Blocks as VTK legacy polydata: every face a polygon, cell data block id, fragment id and
+/// block displacement magnitude (m).
+pub fn write_blocks_vtk(path: &Path, c: &Crusher, pos: &[DVec3], rot: &[DQuat], frag: &[usize]) -> Result<(), DemError> {
+    let blocks = &c.model.blocks;
+    write_atomic(path, |w| {
+        let mut npts = 0usize;
+        let mut nfaces = 0usize;
+        let mut nidx = 0usize;
+        for b in blocks {
+            for f in &b.shape.faces {
+                npts += f.verts.len();
+                nfaces += 1;
+                nidx += f.verts.len() + 1;
+            }
+        }
+        writeln!(w, "# vtk DataFile Version 3.0\ngrainbreak blocks\nASCII\nDATASET POLYDATA")?;
+        writeln!(w, "POINTS {npts} double")?;
+        for (i, b) in blocks.iter().enumerate() {
+            let r = DMat3::from_quat(rot[i]);
+            for f in &b.shape.faces {
+                for v in &f.verts {
+                    let p = r * *v + pos[i];
+                    writeln!(w, "{:.9e} {:.9e} {:.9e}", p.x, p.y, p.z)?;
+                }
+            }
+        }
+        writeln!(w, "POLYGONS {nfaces} {nidx}")?;
+        let mut k = 0usize;
+        for b in blocks {
+            for f in &b.shape.faces {
+                write!(w, "{}", f.verts.len())?;
+                for _ in &f.verts {
+                    write!(w, " {k}")?;
+                    k += 1;
+                }
+                writeln!(w)?;
+            }
+        }
+        writeln!(w, "CELL_DATA {nfaces}\nSCALARS block_id int 1\nLOOKUP_TABLE default")?;
+        for (i, b) in blocks.iter().enumerate() {
+            for _ in &b.shape.faces {
+                writeln!(w, "{i}")?;
+            }
+        }
+        writeln!(w, "SCALARS fragment_id int 1\nLOOKUP_TABLE default")?;
+        for (i, b) in blocks.iter().enumerate() {
+            for _ in &b.shape.faces {
+                writeln!(w, "{}", frag.get(i).copied().unwrap_or(0))?;
+            }
+        }
+        writeln!(w, "SCALARS displacement_m double 1\nLOOKUP_TABLE default")?;
+        for (i, b) in blocks.iter().enumerate() {
+            let d = (pos[i] - b.x0_m).length();
+            for _ in &b.shape.faces {
+                writeln!(w, "{d:.6e}")?;
+            }
+        }
+        Ok(())
+    })
+}
+
+/// Bonds as VTK lines between the block centroids; cell data state 0 intact, 1 broken in
+/// tension, 2 broken in shear.
+pub fn write_bonds_vtk(path: &Path, c: &Crusher) -> Result<(), DemError> {
+    let (pos, _) = c.poses();
+    let mut state = vec![0u8; c.model.bonds.len()];
+    for e in &c.breaks {
+        state[e.bond] = match e.mode {
+            crate::law::parallel_bond::BreakMode::Tension => 1,
+            crate::law::parallel_bond::BreakMode::Shear => 2,
+        };
+    }
+    write_atomic(path, |w| {
+        let nb = c.model.bonds.len();
+        writeln!(w, "# vtk DataFile Version 3.0\ngrainbreak bonds\nASCII\nDATASET POLYDATA")?;
+        writeln!(w, "POINTS {} double", 2 * nb)?;
+        for b in &c.model.bonds {
+            for i in [b.a as usize, b.b as usize] {
+                writeln!(w, "{:.9e} {:.9e} {:.9e}", pos[i].x, pos[i].y, pos[i].z)?;
+            }
+        }
+        writeln!(w, "LINES {nb} {}", 3 * nb)?;
+        for k in 0..nb {
+            writeln!(w, "2 {} {}", 2 * k, 2 * k + 1)?;
+        }
+        writeln!(w, "CELL_DATA {nb}\nSCALARS state int 1\nLOOKUP_TABLE default")?;
+        for s in &state {
+            writeln!(w, "{s}")?;
+        }
+        writeln!(w, "SCALARS area_m2 double 1\nLOOKUP_TABLE default")?;
+        for b in &c.model.bonds {
+            writeln!(w, "{:.6e}", b.section.area_m2)?;
+        }
+        Ok(())
+    })
+}
+
+/// Write every output of a finished crush into `dir` (created if missing).
+pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), DemError> {
+    let io = |e: std::io::Error| DemError::Io { path: dir.display().to_string(), source: e };
+    std::fs::create_dir_all(dir).map_err(io)?;
+    write_csv(&dir.join("force_displacement.csv"), &c.rows)?;
+    write_csv(&dir.join("bond_breaks.csv"), &c.breaks)?;
+    write_csv(&dir.join("fragments.csv"), &fragment_rows(&out.fragments))?;
+    write_csv(&dir.join("fragments_loose.csv"), &fragment_rows(&out.fragments_loose))?;
+    let json = serde_json::to_string_pretty(&out.summary).map_err(|e| DemError::Config(e.to_string()))?;
+    write_atomic(&dir.join("summary.json"), |w| w.write_all(json.as_bytes()))?;
+    // Fragment surfaces: faces fully covered by intact bonds inside the fragment are interior.
+    let (pos, rot) = c.poses();
+    let fdir = dir.join("fragments");
+    std::fs::create_dir_all(&fdir).map_err(io)?;
+    let mut covered: Vec<Vec<f64>> = c.model.blocks.iter().map(|b| vec![0.0; b.shape.faces.len()]).collect();
+    for (a, b, k) in c.intact_bond_indices() {
+        if out.block_fragment[a] == out.block_fragment[b] {
+            let bd = &c.model.bonds[k];
+            covered[a][bd.face_a as usize] += bd.face_area_m2;
+            covered[b][bd.face_b as usize] += bd.face_area_m2;
+        }
+    }
+    for f in &out.fragments {
+        let m = fragment_mesh(&c.model.blocks, &pos, &rot, &f.blocks, &covered);
+        write_ply(&fdir.join(format!("fragment_{:03}.ply", f.id)), &m)?;
+    }
+    // ParaView: before and after, then the time series if recorded.
+    let (p0, q0): (Vec<DVec3>, Vec<DQuat>) = c.model.blocks.iter().map(|b| (b.x0_m, b.q0)).unzip();
+    let zeros = vec![0usize; c.model.blocks.len()];
+    write_blocks_vtk(&dir.join("blocks_before.vtk"), c, &p0, &q0, &zeros)?;
+    write_blocks_vtk(&dir.join("blocks_after.vtk"), c, &pos, &rot, &out.block_fragment)?;
+    write_bonds_vtk(&dir.join("bonds_after.vtk"), c)?;
+    if !c.frames.is_empty() {
+        let vdir = dir.join("frames");
+        std::fs::create_dir_all(&vdir).map_err(io)?;
+        let mut pvd = String::from("<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n<Collection>\n");
+        for fr in &c.frames {
+            let name = format!("blocks_{:08}.vtk", fr.step);
+            write_blocks_vtk(&vdir.join(&name), c, &fr.pos, &fr.rot, &zeros)?;
+            pvd.push_str(&format!("<DataSet timestep=\"{:.9e}\" file=\"frames/{name}\"/>\n", fr.time_s));
+        }
+        pvd.push_str("</Collection>\n</VTKFile>\n");
+        write_atomic(&dir.join("blocks.pvd"), |w| w.write_all(pvd.as_bytes()))?;
+    }
+    Ok(())
+}
+
+/// Sum of face areas of a mesh soup (used by tests of fragment surfaces).
+pub fn soup_area(m: &TriMesh) -> f64 {
+    m.triangles
+        .iter()
+        .map(|t| {
+            let p: Vec<DVec3> = t.iter().map(|&i| DVec3::from(m.vertices[i as usize])).collect();
+            polygon_area_vector(&p).length()
+        })
+        .sum()
+}
