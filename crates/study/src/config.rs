@@ -1,0 +1,400 @@
+//! The study configuration (TOML). Every field has a default from the paper, so an empty file
+//! is a valid study of the built-in phantom; `grainbreak study --print-config` prints
+//! [`DEFAULT_CONFIG_TOML`], the same defaults with a comment on every field.
+
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("configuration: {0}")]
+    Parse(String),
+    #[error("configuration field `{field}`: {msg}")]
+    Field { field: String, msg: String },
+}
+
+fn field(f: &str, m: impl Into<String>) -> ConfigError {
+    ConfigError::Field { field: f.into(), msg: m.into() }
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StudyConfig {
+    pub input: InputConfig,
+    pub segment: SegmentConfig,
+    pub select: SelectConfig,
+    pub measure: MeasureConfig,
+    pub fractal: FractalConfig,
+    /// Crusher parameters: Table 1 of the paper by default (see `grainbreak crush`).
+    pub crush: grainbreak_dem::Params,
+    pub strength: StrengthConfig,
+    pub lab: LabConfig,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct InputConfig {
+    /// Grey CT volume (TIFF, slice folder, NRRD, NIfTI, raw). Empty = the built-in phantom.
+    pub volume: Option<PathBuf>,
+    /// A label volume to use instead of segmenting (segment.method = "labels").
+    pub labels: Option<PathBuf>,
+    /// A folder of closed grain meshes (STL/PLY/OBJ) instead of a volume.
+    pub meshes: Option<PathBuf>,
+    /// Voxel size overriding the file's ("20um", "0.02mm", metres).
+    pub voxel_size: Option<String>,
+    /// Raw files only.
+    pub raw_shape: Option<String>,
+    pub raw_dtype: Option<String>,
+    pub raw_endian: String,
+    /// Built-in phantom used when no input is given.
+    pub phantom_shape: String,
+    pub phantom_grains: usize,
+    pub phantom_voxel_size: String,
+    pub phantom_seed: u64,
+}
+
+impl Default for InputConfig {
+    fn default() -> Self {
+        InputConfig {
+            volume: None,
+            labels: None,
+            meshes: None,
+            voxel_size: None,
+            raw_shape: None,
+            raw_dtype: None,
+            raw_endian: "little".into(),
+            phantom_shape: "96x256x256".into(),
+            phantom_grains: 100,
+            phantom_voxel_size: "20um".into(),
+            phantom_seed: 1,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct SegmentConfig {
+    /// "watershed" (default), or "labels" to use input.labels as they are.
+    pub method: String,
+    /// Median filter edge in voxels (0 or 1 = none).
+    pub median: usize,
+    /// "otsu" or a number (manual threshold in grey units).
+    pub threshold: String,
+    /// "h-maxima" (spam) or "peak-local-max" (scikit-image).
+    pub markers: String,
+    /// h of the h-maxima, voxels.
+    pub h: f64,
+    /// min_distance of peak-local-max, voxels.
+    pub min_distance: usize,
+    /// Drop grains smaller than this many voxels.
+    pub min_grain_voxels: u64,
+}
+
+impl Default for SegmentConfig {
+    fn default() -> Self {
+        SegmentConfig {
+            method: "watershed".into(),
+            median: 3,
+            threshold: "otsu".into(),
+            markers: "h-maxima".into(),
+            h: 1.0,
+            min_distance: 5,
+            min_grain_voxels: 27,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct SelectConfig {
+    /// Volume-equivalent diameter range of grains to crush, mm (paper: 1.2-2.0 mm). Use
+    /// "scaled" to take the phantom's scaled range.
+    pub d_min_mm: f64,
+    pub d_max_mm: f64,
+    /// Only crush grains not cut by the volume border.
+    pub drop_border: bool,
+    /// At most this many grains are crushed (0 = all selected), taken in label order.
+    pub max_grains: usize,
+}
+
+impl Default for SelectConfig {
+    fn default() -> Self {
+        SelectConfig { d_min_mm: 1.2, d_max_mm: 2.0, drop_border: true, max_grains: 0 }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct MeasureConfig {
+    /// Gaussian pre-smoothing before marching cubes, voxels (spam: 0.75; 0 = none).
+    pub smooth_sigma_vox: f64,
+}
+
+impl Default for MeasureConfig {
+    fn default() -> Self {
+        MeasureConfig { smooth_sigma_vox: 0.75 }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct FractalConfig {
+    /// "mass" (paper), "boundary" or "outline".
+    pub mode: String,
+    /// Fragments and grains are voxelised at this pitch, as a fraction of the scan voxel size
+    /// (1 = same resolution as the scan).
+    pub pitch_ratio: f64,
+}
+
+impl Default for FractalConfig {
+    fn default() -> Self {
+        FractalConfig { mode: "mass".into(), pitch_ratio: 1.0 }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct StrengthConfig {
+    /// Diameter in sigma_f = F_f / d^2: "platen-gap" (the gap at first contact, as the
+    /// paper's simulations) or "d-eq" (volume-equivalent diameter).
+    pub diameter: String,
+    /// Weibull fit: "mle" or "lsq".
+    pub weibull_method: String,
+    /// Survival estimator: "paper", "mean-rank", "hazen" or "bernard".
+    pub estimator: String,
+    /// Confidence level of the intervals.
+    pub confidence: f64,
+}
+
+impl Default for StrengthConfig {
+    fn default() -> Self {
+        StrengthConfig {
+            diameter: "platen-gap".into(),
+            weibull_method: "mle".into(),
+            estimator: "paper".into(),
+            confidence: 0.95,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct LabConfig {
+    /// Optional table of lab tests with diameter and peak force columns (d_mm, force_n).
+    pub peaks: Option<PathBuf>,
+    /// Optional folder of lab force-displacement curve CSVs.
+    pub curves: Option<PathBuf>,
+}
+
+impl StudyConfig {
+    pub fn from_toml(text: &str) -> Result<StudyConfig, ConfigError> {
+        let c: StudyConfig = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Check values that the types cannot, naming the field and the allowed values.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let one_of = |f: &str, v: &str, allowed: &[&str]| {
+            if allowed.contains(&v) {
+                Ok(())
+            } else {
+                Err(field(f, format!("`{v}` is not one of {}", allowed.join(", "))))
+            }
+        };
+        one_of("segment.method", &self.segment.method, &["watershed", "labels"])?;
+        one_of("segment.markers", &self.segment.markers, &["h-maxima", "peak-local-max"])?;
+        if self.segment.threshold != "otsu" && self.segment.threshold.parse::<f64>().is_err() {
+            return Err(field("segment.threshold", format!("`{}` is not `otsu` or a number", self.segment.threshold)));
+        }
+        if !(self.segment.h > 0.0 && self.segment.h.is_finite()) {
+            return Err(field("segment.h", "must be positive"));
+        }
+        if self.segment.method == "labels" && self.input.labels.is_none() {
+            return Err(field("input.labels", "segment.method = \"labels\" needs input.labels"));
+        }
+        if !(self.select.d_min_mm >= 0.0 && self.select.d_max_mm > self.select.d_min_mm) {
+            return Err(field("select.d_max_mm", "the size range must have 0 <= d_min_mm < d_max_mm"));
+        }
+        if !(0.0..=5.0).contains(&self.measure.smooth_sigma_vox) {
+            return Err(field("measure.smooth_sigma_vox", "must be in [0, 5] voxels"));
+        }
+        one_of("fractal.mode", &self.fractal.mode, &["mass", "boundary", "outline"])?;
+        if !(self.fractal.pitch_ratio > 0.05 && self.fractal.pitch_ratio <= 4.0) {
+            return Err(field("fractal.pitch_ratio", "must be in (0.05, 4]"));
+        }
+        one_of("strength.diameter", &self.strength.diameter, &["platen-gap", "d-eq"])?;
+        one_of("strength.weibull_method", &self.strength.weibull_method, &["mle", "lsq"])?;
+        one_of("strength.estimator", &self.strength.estimator, &["paper", "mean-rank", "hazen", "bernard"])?;
+        if !(self.strength.confidence > 0.0 && self.strength.confidence < 1.0) {
+            return Err(field("strength.confidence", "must be in (0, 1)"));
+        }
+        self.crush.validate().map_err(|e| field("crush", e.to_string()))?;
+        let inputs = [&self.input.volume, &self.input.meshes].iter().filter(|p| p.is_some()).count();
+        if inputs > 1 {
+            return Err(field("input", "give input.volume or input.meshes, not both"));
+        }
+        Ok(())
+    }
+}
+
+/// The default configuration with every field explained (what `--print-config` prints).
+pub fn default_config_toml() -> String {
+    let crush = grainbreak_dem::Params::default().to_toml();
+    let crush: String = crush
+        .lines()
+        .map(|l| {
+            let key = l.split('=').next().unwrap_or("").trim();
+            match crush_comment(key) {
+                Some(c) => format!("# {c}\n{l}\n"),
+                None => format!("{l}\n"),
+            }
+        })
+        .collect();
+    format!("{DEFAULT_CONFIG_TOML}\n# Crusher (bonded-block DEM). Defaults: Table 1 of the paper; SI units.\n[crush]\n{}", strip_tables(&crush))
+}
+
+fn strip_tables(s: &str) -> String {
+    // `to_toml` of the crusher puts nested tables (e.g. [cut]) after the plain keys; prefix them.
+    s.lines()
+        .map(|l| if l.starts_with('[') && !l.starts_with("[crush") { format!("[crush.{}\n", &l[1..]) } else { format!("{l}\n") })
+        .collect()
+}
+
+fn crush_comment(key: &str) -> Option<&'static str> {
+    Some(match key {
+        "n_blocks" => "Number of Voronoi blocks N_c (paper: 500)",
+        "seed" => "Seed of the block seeds",
+        "lloyd_iterations" => "Lloyd iterations spreading the seeds",
+        "min_bond_area_ratio" => "Faces below this fraction of the mean bond area are not bonded",
+        "density_kg_m3" => "Particle density, kg/m^3 (Table 1: 2650)",
+        "local_damping" => "Local damping (Table 1: 0.5)",
+        "friction" => "Friction coefficient (Table 1: 0.5)",
+        "bond_modulus_pa" => "Bond effective modulus, Pa (Table 1: 1.9 GPa)",
+        "bond_stiffness_ratio" => "Bond normal to shear stiffness ratio (Table 1: 2.5)",
+        "bond_tensile_strength_pa" => "Bond tensile strength, Pa (Table 1: 29 MPa)",
+        "bond_cohesion_pa" => "Bond cohesive strength, Pa (Table 1: 28.5 MPa)",
+        "bond_friction_angle_deg" => "Bond friction angle, degrees (PFC default 0)",
+        "moment_factor" => "Moment contribution factor beta (PFC default 1)",
+        "bond_radius_multiplier" => "Bond radius multiplier lambda, pfc section only",
+        "bond_section" => "Bond cross-section: \"face\" (shared face) or \"pfc\" (enclosing disc)",
+        "block_modulus_pa" => "Rblock effective modulus, Pa (Table 1: 1.9 GPa)",
+        "block_stiffness_ratio" => "Rblock normal to shear stiffness ratio (Table 1: 2.5)",
+        "wall_modulus_pa" => "Wall elastic modulus, Pa (Table 1: 1.9 GPa)",
+        "wall_stiffness_ratio" => "Wall normal to shear stiffness ratio (Table 1: 1)",
+        "platen_velocity_m_s" => "Speed of each platen, m/s (paper: 0.04; they close at twice this)",
+        "ramp_time_s" => "Smooth velocity ramp from rest, s",
+        "timestep_safety" => "Safety factor on the critical time step",
+        "gravity_m_s2" => "Gravity along -z, m/s^2 (off)",
+        "drop_fraction" => "Failure: force below this fraction of the peak after the peak",
+        "post_drop_closure_ratio" => "Extra closure after failure (fraction of the gap) so fragments separate",
+        "max_closure_ratio" => "Stop at this closure (fraction of the initial gap)",
+        "max_steps" => "Hard limit on steps",
+        "record_every" => "Force-displacement row every N steps",
+        "vtk_every" => "ParaView frame every N steps (0 = before and after only)",
+        "primary_fragment_ratio" => "Primary fragment: at least this fraction of the grain volume",
+        "loose_bond_ratio" => "Loose fragment count ignores bonds below this load fraction",
+        "contact_margin_ratio" => "Contact search margin, fraction of the mean block radius",
+        _ => return None,
+    })
+}
+
+/// The documented defaults of every section but `[crush]` (appended by [`default_config_toml`]).
+pub const DEFAULT_CONFIG_TOML: &str = r#"# grainbreak study configuration. Every field is optional; these are the defaults.
+# Units: SI unless a name says otherwise (_mm, _vox).
+
+[input]
+# Grey CT volume (TIFF stack, slice folder, NRRD, NIfTI, raw). Leave out for the built-in phantom.
+# volume = "scan.tif"
+# A label volume to use instead of segmenting (with segment.method = "labels").
+# labels = "labels.tif"
+# A folder of closed grain meshes (STL/PLY/OBJ) to crush directly, instead of a volume.
+# meshes = "grains/"
+# Voxel size overriding the file's: metres, or with a unit ("20um", "0.02mm").
+# voxel_size = "20um"
+# Raw files only: shape ZxYxX and element type u8|u16|u32|f32.
+# raw_shape = "90x1400x1400"
+# raw_dtype = "u16"
+raw_endian = "little"
+# The built-in phantom (used when no volume, labels or meshes are given).
+phantom_shape = "96x256x256"
+phantom_grains = 100
+phantom_voxel_size = "20um"
+phantom_seed = 1
+
+[segment]
+# "watershed": the classical 3D pipeline (no model weights); "labels": use input.labels.
+method = "watershed"
+# Median filter edge, voxels (0 = none).
+median = 3
+# "otsu" or a manual threshold in grey units.
+threshold = "otsu"
+# Watershed seeds: "h-maxima" of the distance map (spam) or "peak-local-max" (scikit-image).
+markers = "h-maxima"
+# h of the h-maxima, voxels.
+h = 1.0
+# min_distance of peak-local-max, voxels.
+min_distance = 5
+# Grains smaller than this many voxels are dropped.
+min_grain_voxels = 27
+
+[select]
+# Grains crushed: volume-equivalent diameter range, mm (paper: 1.2-2.0 mm). The phantom's
+# grains are scaled to fit its box; the study then uses the phantom's scaled range.
+d_min_mm = 1.2
+d_max_mm = 2.0
+# Skip grains cut by the volume border (their shape is incomplete).
+drop_border = true
+# Crush at most this many grains (0 = all selected), in label order.
+max_grains = 0
+
+[measure]
+# Gaussian pre-smoothing of each grain before marching cubes, voxels (spam 0.75; 0 = none).
+smooth_sigma_vox = 0.75
+
+[fractal]
+# Box counting: "mass" (the paper's count of boxes holding the object), "boundary", "outline".
+mode = "mass"
+# Voxelisation pitch of grains and fragments, as a fraction of the scan voxel size.
+pitch_ratio = 1.0
+
+[strength]
+# d in sigma_f = F_f / d^2: "platen-gap" (gap at first contact, the paper's simulations) or "d-eq".
+diameter = "platen-gap"
+# Weibull fit: "mle" (maximum likelihood) or "lsq" (least squares on the Weibull plot).
+weibull_method = "mle"
+# Survival probability estimator: "paper" (Eq. 3), "mean-rank", "hazen", "bernard".
+estimator = "paper"
+# Confidence level of the intervals on m and sigma_0.
+confidence = 0.95
+
+[lab]
+# Lab single-particle tests, to compare with the simulation (optional).
+# peaks = "lab_peaks.csv"    # columns d_mm, force_n
+# curves = "lab_curves/"     # one force-displacement CSV per test
+"#;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn printed_default_parses_to_the_default() {
+        let j = |c: &StudyConfig| serde_json::to_value(c).unwrap();
+        let c = StudyConfig::from_toml(&default_config_toml()).unwrap();
+        assert_eq!(j(&c), j(&StudyConfig::default()));
+        assert_eq!(j(&StudyConfig::from_toml("").unwrap()), j(&StudyConfig::default()));
+    }
+
+    #[test]
+    fn errors_name_the_field_and_allowed_values() {
+        let e = StudyConfig::from_toml("[strength]\nestimator = \"median\"\n").unwrap_err().to_string();
+        assert!(e.contains("strength.estimator") && e.contains("hazen"), "{e}");
+        let e = StudyConfig::from_toml("[select]\nd_min_mm = 3.0\nd_max_mm = 2.0\n").unwrap_err().to_string();
+        assert!(e.contains("select.d_max_mm"), "{e}");
+        let e = StudyConfig::from_toml("[segment]\ncolour = 1\n").unwrap_err().to_string();
+        assert!(e.contains("colour"), "{e}");
+        let e = StudyConfig::from_toml("[crush]\nn_blocks = 0\n").unwrap_err().to_string();
+        assert!(e.contains("crush"), "{e}");
+    }
+}
