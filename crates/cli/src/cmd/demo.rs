@@ -1,7 +1,10 @@
-//! `grainbreak demo`: the whole chain on the built-in phantom. For now it builds the phantom
-//! and summarises it; the study pipeline extends it as its stages land.
+//! `grainbreak demo`: the whole study on the built-in phantom, sized to finish in minutes on a
+//! laptop: a few dozen grains, of which those in the (scaled) size range and clear of the
+//! border are crushed with a reduced block count.
 
 use anyhow::Result;
+use grainbreak_study::config::StudyConfig;
+use grainbreak_study::runner::{run_study, RunOptions};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -11,15 +14,33 @@ pub struct Args {
     pub out: PathBuf,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Blocks per grain (the paper uses 500; the demo uses fewer to stay fast).
+    #[arg(long, default_value_t = 120)]
+    pub blocks: usize,
+    /// At most this many grains are crushed.
+    #[arg(long, default_value_t = 24)]
+    pub max_grains: usize,
+    /// Keep grains finished by an earlier demo run.
+    #[arg(long)]
+    pub resume: bool,
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The demo's configuration, written into the output as config.toml.
+pub fn demo_config(a: &Args) -> String {
+    format!(
+        "# grainbreak demo: the built-in phantom through the whole study.\n\
+         [input]\nphantom_shape = \"96x256x256\"\nphantom_grains = 100\nphantom_seed = {}\n\n\
+         [select]\nmax_grains = {}\n\n[crush]\nn_blocks = {}\nseed = {}\n",
+        a.seed, a.max_grains, a.blocks, a.seed
+    )
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let p = grainbreak_volume::phantom::PhantomParams {
-        seed: a.seed,
-        ..Default::default()
-    };
-    let dir = a.out.join("phantom");
-    let (_, j) = super::phantom::make(&dir, &p)?;
-    super::phantom::print_summary(&j);
+    let text = demo_config(&a);
+    let cfg = StudyConfig::from_toml(&text)?;
+    let o = run_study(&cfg, &text, &RunOptions { out: a.out.clone(), resume: a.resume, quiet: a.quiet })?;
+    super::study::print_outcome(&o, &a.out);
     Ok(())
 }

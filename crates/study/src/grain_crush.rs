@@ -1,0 +1,186 @@
+//! Crushing one grain of a study and describing its fragments: the per-grain job the runner
+//! runs in parallel. Each job is a plain function of the grain's mesh and the parameters.
+
+use crate::results::{BreakageRendering, CrushOutcome, Curve, FragmentRecord, Morphology};
+use glam::{DQuat, DVec3};
+use grainbreak_dem::geometry::pose::pose_grain;
+use grainbreak_dem::model::build_block_model;
+use grainbreak_dem::output::{finish, write_outputs};
+use grainbreak_dem::run::Crusher;
+use grainbreak_dem::Params;
+use grainbreak_morph::{box_count, BoxCountOptions, TriMesh};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// What one grain's job leaves in `grains/label_NNNNN/result.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct GrainJobResult {
+    pub label: u32,
+    /// Fingerprint of everything that determines the result; `--resume` redoes a grain whose
+    /// fingerprint changed.
+    pub fingerprint: String,
+    pub crush: CrushOutcome,
+    pub fragments: Vec<FragmentRecord>,
+    pub rendering: Option<BreakageRendering>,
+}
+
+fn world_planes(shape: &grainbreak_dem::geometry::polyhedron::ConvexPolyhedron, x: DVec3, q: DQuat) -> Vec<(DVec3, f64)> {
+    shape
+        .faces
+        .iter()
+        .map(|f| {
+            let n = q * f.normal;
+            (n, f.offset + n.dot(x))
+        })
+        .collect()
+}
+
+/// Voxelise a union of posed convex blocks at `pitch` (voxel centres inside any block) and
+/// box-count it. Exact inside/outside tests on the blocks' planes; no surface meshing needed.
+fn fragment_fd(c: &Crusher, pos: &[DVec3], rot: &[DQuat], members: &[usize], pitch: f64, bc: &BoxCountOptions) -> (f64, f64) {
+    let mut lo = DVec3::splat(f64::INFINITY);
+    let mut hi = DVec3::splat(f64::NEG_INFINITY);
+    let planes: Vec<Vec<(DVec3, f64)>> = members
+        .iter()
+        .map(|&b| {
+            let blk = &c.model.blocks[b];
+            for v in &blk.verts {
+                let w = pos[b] + rot[b] * *v;
+                lo = lo.min(w);
+                hi = hi.max(w);
+            }
+            world_planes(&blk.shape, pos[b], rot[b])
+        })
+        .collect();
+    let n = ((hi - lo) / pitch).ceil().max(DVec3::ONE);
+    let shape = [n.z as usize + 1, n.y as usize + 1, n.x as usize + 1];
+    if shape.iter().product::<usize>() > 64_000_000 {
+        return (f64::NAN, f64::NAN);
+    }
+    let mut mask = vec![0u8; shape.iter().product()];
+    for pl in &planes {
+        for z in 0..shape[0] {
+            for y in 0..shape[1] {
+                for x in 0..shape[2] {
+                    let p = lo + DVec3::new(x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5) * pitch;
+                    if pl.iter().all(|(nn, d)| nn.dot(p) <= *d) {
+                        mask[(z * shape[1] + y) * shape[2] + x] = 1;
+                    }
+                }
+            }
+        }
+    }
+    match box_count(&mask, shape, bc) {
+        Ok(r) => (r.fd, r.r2),
+        Err(_) => (f64::NAN, f64::NAN),
+    }
+}
+
+fn block_faces(c: &Crusher, pos: &[DVec3], rot: &[DQuat]) -> Vec<Vec<Vec<[f64; 3]>>> {
+    c.model
+        .blocks
+        .iter()
+        .enumerate()
+        .map(|(i, b)| {
+            b.shape
+                .faces
+                .iter()
+                .map(|f| f.verts.iter().map(|v| (pos[i] + rot[i] * *v).to_array()).collect())
+                .collect()
+        })
+        .collect()
+}
+
+/// Crush `mesh` (metres, any pose) with `params`, write the crusher's own outputs into
+/// `dir/crush/`, and return the outcome with every fragment measured. `pitch_m` is the
+/// voxelisation pitch of the fragments' box counting.
+pub fn crush_grain(
+    label: u32,
+    mesh: &TriMesh,
+    params: &Params,
+    pitch_m: f64,
+    bc: &BoxCountOptions,
+    render: bool,
+    dir: &Path,
+) -> Result<(CrushOutcome, Vec<FragmentRecord>, Option<BreakageRendering>), String> {
+    let (posed, _) = pose_grain(mesh);
+    let t = std::time::Instant::now();
+    let model = build_block_model(&posed, params).map_err(|e| format!("block model: {e}"))?;
+    let mut c = Crusher::new(model, params.clone()).map_err(|e| format!("crusher: {e}"))?;
+    let stop = c.run(|_| {}).map_err(|e| format!("crush: {e}"))?;
+    let wall = t.elapsed().as_secs_f64();
+    let out = finish(&c, stop, wall, rayon::current_num_threads());
+    write_outputs(&dir.join("crush"), &c, &out).map_err(|e| format!("writing crush outputs: {e}"))?;
+    let s = &out.summary;
+    let curve = Curve {
+        displacement_m: c.rows.iter().map(|r| r.displacement_m).collect(),
+        force_n: c.rows.iter().map(|r| 0.5 * (r.force_top_n + r.force_bottom_n)).collect(),
+        peak_index: {
+            let f: Vec<f64> = c.rows.iter().map(|r| 0.5 * (r.force_top_n + r.force_bottom_n)).collect();
+            f.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i)
+        },
+        name: format!("grain {label}"),
+    };
+    let kinetic_ratio = s.quasi_static.max_kinetic_strain_ratio;
+    let outcome = CrushOutcome {
+        peak_force_n: s.peak_force_n,
+        d_strength_m: s.d_platen_m,
+        sigma_f_pa: s.sigma_f_pa,
+        n_blocks: s.n_blocks,
+        n_bonds: s.n_bonds,
+        n_bonds_broken: s.n_broken,
+        n_primary_fragments: s.n_primary_fragments,
+        n_fragments: s.n_fragments,
+        curve,
+        wall_seconds: wall,
+        kinetic_ratio,
+    };
+    let (pos, rot) = c.poses();
+    let mut covered: Vec<Vec<f64>> = c.model.blocks.iter().map(|b| vec![0.0; b.shape.faces.len()]).collect();
+    for (a, b, k) in c.intact_bond_indices() {
+        if out.block_fragment[a] == out.block_fragment[b] {
+            let bd = &c.model.bonds[k];
+            covered[a][bd.face_a as usize] += bd.face_area_m2;
+            covered[b][bd.face_b as usize] += bd.face_area_m2;
+        }
+    }
+    let fragments = out
+        .fragments
+        .iter()
+        .map(|f| {
+            let m = grainbreak_dem::fragments::fragment_mesh(&c.model.blocks, &pos, &rot, &f.blocks, &covered);
+            let area = grainbreak_dem::output::soup_area(&m);
+            let (fd, fd_r2) = fragment_fd(&c, &pos, &rot, &f.blocks, pitch_m, bc);
+            let v = f.volume_m3;
+            FragmentRecord {
+                parent_label: label,
+                fragment_id: f.id,
+                n_blocks: f.blocks.len(),
+                morphology: Morphology {
+                    volume_m3: v,
+                    area_m2: area,
+                    d_eq_m: f.d_eq_m,
+                    a_m: f.a_m,
+                    b_m: f.b_m,
+                    c_m: f.c_m,
+                    ei: f.b_m / f.a_m,
+                    fi: f.c_m / f.b_m,
+                    si: (36.0 * std::f64::consts::PI * v * v).cbrt() / area,
+                    convexity: f64::NAN,
+                    fd,
+                    fd_r2,
+                },
+            }
+        })
+        .collect();
+    let rendering = render.then(|| {
+        let (p0, q0): (Vec<DVec3>, Vec<DQuat>) = c.model.blocks.iter().map(|b| (b.x0_m, b.q0)).unzip();
+        BreakageRendering {
+            label,
+            blocks_before: block_faces(&c, &p0, &q0),
+            blocks_after: block_faces(&c, &pos, &rot),
+            fragment_of_block: out.block_fragment.clone(),
+        }
+    });
+    Ok((outcome, fragments, rendering))
+}
