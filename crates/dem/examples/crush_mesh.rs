@@ -37,12 +37,13 @@ fn main() {
     println!("median block dt limit {:.3e}", lim[lim.len() / 2].0);
     let t = Instant::now();
     let mut last = Instant::now();
-    let r = c.run(|pr| {
+    let pool = rayon::ThreadPoolBuilder::new().build().unwrap();
+    let r = pool.install(|| c.run(|pr| {
         if last.elapsed().as_secs_f64() > 5.0 {
             last = Instant::now();
             eprintln!("step {} closure {:.3} % F {:.2} N peak {:.2} broken {}", pr.step, pr.closure_ratio * 100.0, pr.force_n, pr.peak_n, pr.broken);
         }
-    });
+    }));
     let wall = t.elapsed().as_secs_f64();
     println!("stop {:?} after {} steps in {:.1} s: {:.0} steps/s, {:.2e} interaction updates/s", r, c.step_count, wall, c.step_count as f64 / wall, c.interaction_updates as f64 / wall);
     println!("peak {:.2} N at closure {:.4} mm; sigma_f {:.2} MPa; broken t {} s {}; rebuilds {}", c.peak_force_n, c.peak_closure_m * 1e3, c.peak_force_n / c.gap0_m.powi(2) / 1e6, c.n_tension, c.n_shear, c.rebuilds);

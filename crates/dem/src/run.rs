@@ -22,7 +22,7 @@
 //! the geometric contact detection like any never-bonded pair.
 
 use crate::contact::broad::sweep_and_prune;
-use crate::contact::narrow::{contact_or_gap, half_space, sat_separation};
+use crate::contact::narrow::{contact_or_gap, half_space, sat_separation, ContactGeom};
 use crate::error::DemError;
 use crate::geometry::polyhedron::ConvexPolyhedron;
 use crate::law::linear::linear_contact;
@@ -72,6 +72,11 @@ struct NearPair {
     fs: DVec3,
     /// The pair cannot touch before `path[a] + path[b]` exceeds this (set from the last gap).
     wake_path: f64,
+    /// Last exact contact geometry and the path sum when it was computed: between refreshes
+    /// the overlap is advanced with the relative normal velocity (PFC-style incremental
+    /// update), the normal and point are kept.
+    geom: Option<ContactGeom>,
+    geom_path: f64,
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -178,6 +183,8 @@ pub struct Crusher {
     torques: Vec<DVec3>,
     /// Cumulative bound on how far any point of each block has moved (m).
     path_m: Vec<f64>,
+    /// Rotation matrices of the blocks at the current step.
+    rot: Vec<DMat3>,
     pub force_top_n: f64,
     pub force_bottom_n: f64,
     pub strain_j: f64,
@@ -223,9 +230,8 @@ fn ramp_velocity(t: f64, v: f64, t_ramp: f64) -> f64 {
 
 /// Evaluate one bond (pure: reads the bodies, updates only its own state).
 #[inline]
-fn eval_bond(b: &Bond, st: &mut BondState, ba: &Body, bb: &Body, mu: f64) -> BondEval {
-    let ra = DMat3::from_quat(ba.q);
-    let rb = DMat3::from_quat(bb.q);
+fn eval_bond(b: &Bond, st: &mut BondState, ba: &Body, bb: &Body, ra: &DMat3, rb: &DMat3, mu: f64) -> BondEval {
+    let (ra, rb) = (*ra, *rb);
     let pa = ba.x + ra * b.p_a;
     let pb = bb.x + rb * b.p_b;
     let d = ra.transpose() * (pb - pa);
@@ -372,6 +378,7 @@ impl Crusher {
             forces: vec![DVec3::ZERO; n],
             torques: vec![DVec3::ZERO; n],
             path_m: vec![0.0; n],
+            rot: vec![DMat3::IDENTITY; n],
             force_top_n: 0.0,
             force_bottom_n: 0.0,
             strain_j: 0.0,
@@ -424,7 +431,7 @@ impl Crusher {
                 .map(|k| old[k].fs)
                 .unwrap_or(DVec3::ZERO);
             let (kn, ks) = linear_stiffness(&self.model.blocks[a as usize], &self.model.blocks[b as usize], &self.p);
-            near.push(NearPair { a, b, kn, ks, fs, wake_path: 0.0 });
+            near.push(NearPair { a, b, kn, ks, fs, wake_path: 0.0, geom: None, geom_path: 0.0 });
         }
         self.near = near;
         self.near_eval = vec![PairEval::default(); self.near.len()];
@@ -463,6 +470,8 @@ impl Crusher {
         {
             let bodies = &self.bodies;
             let bonds = &self.model.bonds;
+            self.rot.par_iter_mut().with_min_len(256).zip(bodies.par_iter()).for_each(|(r, b)| *r = DMat3::from_quat(b.q));
+            let rot = &self.rot;
             self.bond_eval
                 .par_iter_mut()
                 .with_min_len(512)
@@ -473,7 +482,8 @@ impl Crusher {
                     *ev = if st.released {
                         BondEval::default()
                     } else {
-                        eval_bond(b, st, &bodies[b.a as usize], &bodies[b.b as usize], mu)
+                        let (ia, ib) = (b.a as usize, b.b as usize);
+                        eval_bond(b, st, &bodies[ia], &bodies[ib], &rot[ia], &rot[ib], mu)
                     };
                 });
         }
@@ -482,13 +492,16 @@ impl Crusher {
         let n = self.bodies.len();
         let mut involved = vec![false; n];
         let mut awake = Vec::with_capacity(self.near.len());
+        let refresh = 0.01 * self.margin_m;
         for (k, q) in self.near.iter_mut().enumerate() {
             let path = self.path_m[q.a as usize] + self.path_m[q.b as usize];
             self.near_eval[k] = PairEval::default();
             if path >= q.wake_path {
                 awake.push(k);
-                involved[q.a as usize] = true;
-                involved[q.b as usize] = true;
+                if q.geom.is_none() || path - q.geom_path > refresh {
+                    involved[q.a as usize] = true;
+                    involved[q.b as usize] = true;
+                }
             } else {
                 q.fs = DVec3::ZERO;
             }
@@ -537,7 +550,7 @@ impl Crusher {
         for (k, &i) in ids.iter().enumerate() {
             slot[i] = k;
         }
-        let pair_out: Vec<(usize, PairEval, DVec3, f64)> = {
+        let pair_out: Vec<(usize, PairEval, DVec3, f64, Option<ContactGeom>, f64)> = {
             let bodies = &self.bodies;
             let shapes = &shapes_v;
             let slot = &slot;
@@ -548,13 +561,26 @@ impl Crusher {
                 .map(|&k| {
                     let q = &near[k];
                     let (a, b) = (q.a as usize, q.b as usize);
-                    let mut ev = PairEval::default();
-                    let (sa, sb) = (&shapes[slot[a]], &shapes[slot[b]]);
-                    let g = match contact_or_gap(&sa.0, &sa.1, &sb.0, &sb.1) {
-                        Ok(g) => g,
-                        Err(gap) => return (k, ev, DVec3::ZERO, path[a] + path[b] + gap),
-                    };
                     let (ba, bb) = (&bodies[a], &bodies[b]);
+                    let mut ev = PairEval::default();
+                    let psum = path[a] + path[b];
+                    let (g, gpath) = match q.geom {
+                        Some(mut g) if psum - q.geom_path <= refresh => {
+                            let vrel = (bb.v + bb.w.cross(g.point - bb.x)) - (ba.v + ba.w.cross(g.point - ba.x));
+                            g.overlap_m -= vrel.dot(g.normal) * dt;
+                            (g, q.geom_path)
+                        }
+                        _ => {
+                            let (sa, sb) = (&shapes[slot[a]], &shapes[slot[b]]);
+                            match contact_or_gap(&sa.0, &sa.1, &sb.0, &sb.1) {
+                                Ok(g) => (g, psum),
+                                Err(gap) => return (k, ev, DVec3::ZERO, psum + gap, None, 0.0),
+                            }
+                        }
+                    };
+                    if g.overlap_m <= 0.0 {
+                        return (k, ev, DVec3::ZERO, 0.0, Some(g), gpath);
+                    }
                     let vrel = (bb.v + bb.w.cross(g.point - bb.x)) - (ba.v + ba.w.cross(g.point - ba.x));
                     let vt = vrel - g.normal * vrel.dot(g.normal);
                     let mag = q.fs.length();
@@ -570,14 +596,16 @@ impl Crusher {
                     ev.fa = -f;
                     ev.ta = -(g.point - ba.x).cross(f);
                     ev.energy = o.energy_j;
-                    (k, ev, o.f_s, 0.0)
+                    (k, ev, o.f_s, 0.0, Some(g), gpath)
                 })
                 .collect()
         };
-        for (k, ev, fs, wake) in pair_out {
+        for (k, ev, fs, wake, geom, gpath) in pair_out {
             self.near_eval[k] = ev;
             self.near[k].fs = fs;
             self.near[k].wake_path = wake;
+            self.near[k].geom = geom;
+            self.near[k].geom_path = gpath;
         }
         let platen = |list: &[usize], top: bool, fs_hist: &[DVec3]| -> Vec<(usize, DVec3, DVec3, f64, f64, DVec3)> {
             list.par_iter()
@@ -681,8 +709,15 @@ impl Crusher {
             }
             if ev.release && !self.bond_state[k].released {
                 self.bond_state[k].released = true;
-                self.bond_pairs.remove(&(b.a.min(b.b), b.a.max(b.b)));
-                released = true;
+                let key = (b.a.min(b.b), b.a.max(b.b));
+                self.bond_pairs.remove(&key);
+                // Hand the pair to the Verlet list directly (no rebuild needed: the blocks were
+                // touching a moment ago).
+                if self.near.binary_search_by(|q| (q.a, q.b).cmp(&key)).is_err() {
+                    let (kn, ks) = (b.kn_lin, b.ks_lin);
+                    self.near.push(NearPair { a: key.0, b: key.1, kn, ks, fs: DVec3::ZERO, wake_path: 0.0, geom: None, geom_path: 0.0 });
+                    released = true;
+                }
             }
         }
 
@@ -709,7 +744,11 @@ impl Crusher {
             self.z_top_m = self.z_top0_m - s;
             self.z_bot_m = self.z_bot0_m + s;
         }
-        if released || self.verlet_stale() {
+        if released {
+            self.near.sort_by_key(|q| (q.a, q.b));
+            self.near_eval.resize(self.near.len(), PairEval::default());
+        }
+        if self.verlet_stale() {
             self.rebuild_near();
         }
         Ok(())

@@ -70,8 +70,12 @@ pub fn rot_log(q: DQuat) -> DVec3 {
     let q = if q.w < 0.0 { -q } else { q };
     let v = DVec3::new(q.x, q.y, q.z);
     let s = v.length();
-    if s < 1e-300 {
-        return 2.0 * v;
+    let x = s / q.w;
+    if x < 1e-2 {
+        // 2 atan(x) / s by its series: bond rotations are tiny and atan2 dominated the bond
+        // loop; the truncation error x^6 / 7 is below 1e-12 relative.
+        let x2 = x * x;
+        return v * (2.0 / q.w * (1.0 - x2 / 3.0 + x2 * x2 / 5.0));
     }
     v * (2.0 * s.atan2(q.w) / s)
 }
@@ -102,5 +106,8 @@ mod tests {
     fn exp_log_roundtrip() {
         let r = DVec3::new(0.3, -0.2, 0.9);
         assert!((rot_log(rot_exp(r)) - r).length() < 1e-14);
+        for r in [DVec3::new(1e-4, 2e-5, -3e-4), DVec3::new(0.012, 0.0, 0.011), DVec3::ZERO] {
+            assert!((rot_log(rot_exp(r)) - r).length() <= 1e-13 * r.length(), "{r:?}");
+        }
     }
 }
