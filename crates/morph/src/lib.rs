@@ -4,6 +4,13 @@
 //! `spacing_m` in the same (z, y, x) order. Mesh vertices are (x, y, z) in metres, voxel
 //! (z, y, x) having its centre at (x·sx, y·sy, z·sz). Lengths are in metres unless a name
 //! says otherwise (`_vox` = voxel units).
+//!
+//! Entry points: [`label_to_mesh`] / [`marching_cubes`] (closed, welded, outward meshes),
+//! [`read_mesh`] / [`read_closed_mesh`] / [`write_mesh`] (STL, PLY, OBJ),
+//! [`TriMesh::check_closed`], [`mass_properties`], [`principal_axes`],
+//! [`align_to_principal_axes`], [`measure_labels`] / [`measure_mesh`] (shape indexes),
+//! [`box_count`] / [`box_count_labels`] / [`box_count_mesh`] (fractal dimension),
+//! [`mesh_to_voxels`] (solid fill).
 
 pub mod boxcount;
 pub mod error;
@@ -27,7 +34,9 @@ pub use error::{MeshError, MorphError};
 pub use fractal::{box_count_labels, label_grey_stats, LabelBoxCount};
 pub use label_mesh::{label_boxes, label_to_mesh, LabelBox};
 pub use marching_cubes::marching_cubes;
-pub use mass::{mass_properties, principal_axes, MassProperties, PrincipalAxes};
+pub use mass::{
+    align_to_principal_axes, mass_properties, principal_axes, MassProperties, PrincipalAxes,
+};
 pub use meshio::{read_closed_mesh, read_mesh, write_mesh, MeshFormat};
 pub use shape::{
     measure_labels, measure_labels_meshes, measure_mesh, sphericity, AxesMode, MeasureOptions,

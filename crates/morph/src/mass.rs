@@ -116,6 +116,22 @@ pub fn principal_axes(props: &MassProperties) -> PrincipalAxes {
     principal_axes_of_covariance(&props.covariance_m2, props.volume_m3)
 }
 
+/// The mesh moved to its principal frame: centroid at the origin, major axis on x,
+/// intermediate on y, minor on z (the grain lying on its flat face, as the crusher loads it),
+/// with the mass properties and axes of the original mesh. Rejects meshes that are not
+/// closed and outward oriented.
+pub fn align_to_principal_axes(
+    mesh: &TriMesh,
+) -> Result<(TriMesh, MassProperties, PrincipalAxes), MeshError> {
+    let props = mass_properties(mesh)?;
+    let axes = principal_axes(&props);
+    Ok((
+        mesh.transformed(&axes.rotation(), props.centroid_m, [0.0; 3]),
+        props,
+        axes,
+    ))
+}
+
 pub(crate) fn principal_axes_of_covariance(cov: &[[f64; 3]; 3], volume: f64) -> PrincipalAxes {
     let m = nalgebra::Matrix3::from_fn(|i, j| cov[i][j]);
     let eig = nalgebra::SymmetricEigen::new(m);
@@ -202,6 +218,18 @@ mod tests {
             for (k, e) in [4.0, 2.5, 1.0].iter().enumerate() {
                 assert!((hi[k] - lo[k] - e).abs() < 1e-9);
             }
+            let (al, _, _) = align_to_principal_axes(&m).unwrap();
+            let pa = mass_properties(&al).unwrap();
+            assert!(pa.centroid_m.iter().all(|c| c.abs() < 1e-9));
+            assert!(
+                pa.covariance_m2[0][0] > pa.covariance_m2[1][1]
+                    && pa.covariance_m2[1][1] > pa.covariance_m2[2][2]
+            );
+            assert!(pa.covariance_m2[0][1].abs() < 1e-9 && pa.covariance_m2[1][2].abs() < 1e-9);
+            assert!(
+                (al.signed_volume() - m.signed_volume()).abs() < 1e-9,
+                "a proper rotation keeps orientation"
+            );
             let det = crate::testutil::det3(&ax.rotation());
             assert!((det - 1.0).abs() < 1e-12);
             assert!(
