@@ -22,7 +22,7 @@
 //! the geometric contact detection like any never-bonded pair.
 
 use crate::contact::broad::sweep_and_prune;
-use crate::contact::narrow::{contact_or_gap, half_space, sat_separation, ContactGeom};
+use crate::contact::narrow::{contact_or_gap, half_space, sat_axis, ContactGeom};
 use crate::error::DemError;
 use crate::geometry::polyhedron::ConvexPolyhedron;
 use crate::law::linear::linear_contact;
@@ -165,8 +165,12 @@ pub struct Crusher {
     verlet_x: Vec<DVec3>,
     verlet_q: Vec<DQuat>,
     pub margin_m: f64,
+    max_margin_m: f64,
+    last_rebuild_step: u64,
     fs_top: Vec<DVec3>,
     fs_bot: Vec<DVec3>,
+    geom_top: Vec<Option<(ContactGeom, f64)>>,
+    geom_bot: Vec<Option<(ContactGeom, f64)>>,
     kn_wall: Vec<f64>,
     pub z_top_m: f64,
     pub z_bot_m: f64,
@@ -362,8 +366,12 @@ impl Crusher {
             verlet_x: Vec::new(),
             verlet_q: Vec::new(),
             margin_m: p.contact_margin_ratio * mean_r,
+            max_margin_m: mean_r,
+            last_rebuild_step: 0,
             fs_top: vec![DVec3::ZERO; n],
             fs_bot: vec![DVec3::ZERO; n],
+            geom_top: vec![None; n],
+            geom_bot: vec![None; n],
             kn_wall,
             z_top_m: z_top,
             z_bot_m: z_bot,
@@ -405,22 +413,32 @@ impl Crusher {
         Ok(c)
     }
 
-    fn world_shape(&self, i: usize) -> ConvexPolyhedron {
-        self.model.blocks[i].world_shape(self.bodies[i].x, self.bodies[i].q)
+    /// World shape and world distinct vertices of block i.
+    fn world_shape_verts(&self, i: usize) -> (ConvexPolyhedron, Vec<DVec3>) {
+        let b = &self.bodies[i];
+        let r = DMat3::from_quat(b.q);
+        let verts = self.model.blocks[i].verts.iter().map(|v| r * *v + b.x).collect();
+        (self.model.blocks[i].shape.transformed(r, b.x), verts)
     }
 
     /// Rebuild the Verlet list: sweep and prune on the world boxes, then drop pairs handled by
     /// a bond and pairs whose face-normal gap exceeds the margin. Shear histories carry over.
     fn rebuild_near(&mut self) {
         let n = self.bodies.len();
-        let shapes: Vec<ConvexPolyhedron> = (0..n).into_par_iter().map(|i| self.world_shape(i)).collect();
-        let (lo, hi): (Vec<DVec3>, Vec<DVec3>) = shapes.iter().map(|s| s.aabb()).unzip();
+        let shapes: Vec<(ConvexPolyhedron, Vec<DVec3>)> = (0..n).into_par_iter().map(|i| self.world_shape_verts(i)).collect();
+        let (lo, hi): (Vec<DVec3>, Vec<DVec3>) = shapes
+            .iter()
+            .map(|s| s.1.iter().fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(l, h), v| (l.min(*v), h.max(*v))))
+            .unzip();
         let cand = sweep_and_prune(&lo, &hi, self.margin_m);
         let margin = self.margin_m;
         let keep: Vec<(u32, u32)> = cand
             .par_iter()
             .filter(|&&(a, b)| !self.bond_pairs.contains(&(a, b)))
-            .filter(|&&(a, b)| sat_separation(&shapes[a as usize], &shapes[b as usize]) <= margin)
+            .filter(|&&(a, b)| {
+                let (sa, sb) = (&shapes[a as usize], &shapes[b as usize]);
+                sat_axis(&sa.0, &sa.1, &sb.0, &sb.1).0 <= margin
+            })
             .copied()
             .collect();
         let old = std::mem::take(&mut self.near);
@@ -493,6 +511,7 @@ impl Crusher {
         let mut involved = vec![false; n];
         let mut awake = Vec::with_capacity(self.near.len());
         let refresh = 0.01 * self.margin_m;
+        let travel = ramp_position(self.time_s, self.p.platen_velocity_m_s, self.p.ramp_time_s);
         for (k, q) in self.near.iter_mut().enumerate() {
             let path = self.path_m[q.a as usize] + self.path_m[q.b as usize];
             self.near_eval[k] = PairEval::default();
@@ -524,28 +543,21 @@ impl Crusher {
                     zmin = zmin.min(z);
                     zmax = zmax.max(z);
                 }
+                let stale = |c: &Option<(ContactGeom, f64)>| c.is_none_or(|(_, gp)| self.path_m[i] + travel - gp > refresh);
                 if b.x.z + zmax > self.z_top_m {
                     near_top.push(i);
-                    involved[i] = true;
+                    involved[i] |= stale(&self.geom_top[i]);
                 }
                 if b.x.z + zmin < self.z_bot_m {
                     near_bot.push(i);
-                    involved[i] = true;
+                    involved[i] |= stale(&self.geom_bot[i]);
                 }
             }
         }
         self.pair_evals += awake.len() as u64;
         self.platen_evals += (near_top.len() + near_bot.len()) as u64;
         let ids: Vec<usize> = (0..n).filter(|&i| involved[i]).collect();
-        let shapes_v: Vec<(ConvexPolyhedron, Vec<DVec3>)> = ids
-            .par_iter()
-            .map(|&i| {
-                let b = &self.bodies[i];
-                let r = DMat3::from_quat(b.q);
-                let verts = self.model.blocks[i].verts.iter().map(|v| r * *v + b.x).collect();
-                (self.world_shape(i), verts)
-            })
-            .collect();
+        let shapes_v: Vec<(ConvexPolyhedron, Vec<DVec3>)> = ids.par_iter().map(|&i| self.world_shape_verts(i)).collect();
         let mut slot = vec![usize::MAX; n];
         for (k, &i) in ids.iter().enumerate() {
             slot[i] = k;
@@ -607,24 +619,51 @@ impl Crusher {
             self.near[k].geom = geom;
             self.near[k].geom_path = gpath;
         }
-        let platen = |list: &[usize], top: bool, fs_hist: &[DVec3]| -> Vec<(usize, DVec3, DVec3, f64, f64, DVec3)> {
+        // Platen contacts: exact half-space overlap, refreshed like the block pairs; in between
+        // the overlap advances with the approach speed of block point and platen.
+        let v_pl = if self.platens_enabled {
+            ramp_velocity(self.time_s, self.p.platen_velocity_m_s, self.p.ramp_time_s)
+        } else {
+            0.0
+        };
+        let platen = |list: &[usize], top: bool, fs_hist: &[DVec3], cache: &[Option<(ContactGeom, f64)>]| -> Vec<(usize, DVec3, DVec3, f64, f64, DVec3, Option<(ContactGeom, f64)>)> {
             list.par_iter()
                 .filter_map(|&i| {
                     let (nrm, d) = if top { (DVec3::Z, self.z_top_m) } else { (-DVec3::Z, -self.z_bot_m) };
-                    let g = half_space(&shapes_v[slot[i]].0, nrm, d)?;
                     let b = &self.bodies[i];
+                    let psum = self.path_m[i] + travel;
+                    let (g, gp) = match cache[i] {
+                        Some((mut g, gp)) if psum - gp <= refresh => {
+                            let v = b.v + b.w.cross(g.point - b.x);
+                            g.overlap_m += (v.dot(nrm) + v_pl) * dt;
+                            (g, gp)
+                        }
+                        _ => (half_space(&shapes_v[slot[i]].0, nrm, d)?, psum),
+                    };
+                    if g.overlap_m <= 0.0 {
+                        return None;
+                    }
                     let v = b.v + b.w.cross(g.point - b.x);
                     let vt = v - g.normal * v.dot(g.normal);
                     let kn = self.kn_wall[i];
                     let ks = kn / self.p.wall_stiffness_ratio;
                     let o = linear_contact(g.overlap_m, vt * dt, fs_hist[i], kn, ks, mu);
                     let f = g.normal * o.f_n + o.f_s;
-                    Some((i, f, (g.point - b.x).cross(f), o.f_n, o.energy_j, o.f_s))
+                    Some((i, f, (g.point - b.x).cross(f), o.f_n, o.energy_j, o.f_s, Some((g, gp))))
                 })
                 .collect()
         };
-        let top = platen(&near_top, true, &self.fs_top);
-        let bot = platen(&near_bot, false, &self.fs_bot);
+        let top = platen(&near_top, true, &self.fs_top, &self.geom_top);
+        let bot = platen(&near_bot, false, &self.fs_bot, &self.geom_bot);
+        for g in self.geom_top.iter_mut().chain(self.geom_bot.iter_mut()) {
+            *g = None;
+        }
+        for t in &top {
+            self.geom_top[t.0] = t.6;
+        }
+        for t in &bot {
+            self.geom_bot[t.0] = t.6;
+        }
 
         // 4. Fixed-order accumulation.
         for f in self.forces.iter_mut() {
@@ -656,14 +695,14 @@ impl Crusher {
             *v = DVec3::ZERO;
         }
         let (mut ft, mut fb) = (0.0, 0.0);
-        for &(i, f, t, fnorm, e, fs) in &top {
+        for &(i, f, t, fnorm, e, fs, _) in &top {
             self.forces[i] += f;
             self.torques[i] += t;
             self.fs_top[i] = fs;
             ft += fnorm;
             strain += e;
         }
-        for &(i, f, t, fnorm, e, fs) in &bot {
+        for &(i, f, t, fnorm, e, fs, _) in &bot {
             self.forces[i] += f;
             self.torques[i] += t;
             self.fs_bot[i] = fs;
@@ -749,6 +788,12 @@ impl Crusher {
             self.near_eval.resize(self.near.len(), PairEval::default());
         }
         if self.verlet_stale() {
+            // Fast-moving fragments after failure would trigger a rebuild every few steps:
+            // widen the margin instead (pairs inside it sleep until they can touch).
+            if self.step_count - self.last_rebuild_step < 20 {
+                self.margin_m = (2.0 * self.margin_m).min(self.max_margin_m);
+            }
+            self.last_rebuild_step = self.step_count;
             self.rebuild_near();
         }
         Ok(())

@@ -300,11 +300,12 @@ impl ConvexPolyhedron {
                 }
             }
         }
-        let p = ConvexPolyhedron { faces };
-        if p.faces.len() < 4 || p.mass_props().volume_m3 <= 0.0 {
+        // No volume test here (it would cost a full mass-properties pass per clip in the
+        // contact loop); callers that need a positive volume check it once at the end.
+        if faces.len() < 4 {
             return None;
         }
-        Some(p)
+        Some(ConvexPolyhedron { faces })
     }
 
     /// Exact volume, centroid and covariance by a tetrahedral fan from an interior reference
