@@ -295,20 +295,23 @@ fn build_region(
     let mut r = vec![0u8; ext[0] * ext[1] * ext[2]];
     for dz in 0..ext[0] {
         for dy in 0..ext[1] {
-            for dx in 0..ext[2] {
-                let (z, y, x) = (origin[0] + dz, origin[1] + dy, origin[2] + dx);
-                let obj = at(z, y, x);
-                let v = match mode {
-                    CountMode::Mass => obj as u8,
-                    CountMode::Boundary => {
-                        if obj {
-                            1
-                        } else {
-                            2
-                        }
-                    }
-                    CountMode::Outline => {
-                        let surface = obj
+            let (z, y) = (origin[0] + dz, origin[1] + dy);
+            let src = &mask[(z * ny + y) * nx + origin[2]..(z * ny + y) * nx + origin[2] + ext[2]];
+            let dst = &mut r[(dz * ext[1] + dy) * ext[2]..(dz * ext[1] + dy + 1) * ext[2]];
+            match mode {
+                // Row-wise maps the compiler vectorises.
+                CountMode::Mass => dst
+                    .iter_mut()
+                    .zip(src)
+                    .for_each(|(d, &v)| *d = (v != 0) as u8),
+                CountMode::Boundary => dst
+                    .iter_mut()
+                    .zip(src)
+                    .for_each(|(d, &v)| *d = if v != 0 { 1 } else { 2 }),
+                CountMode::Outline => {
+                    for (dx, d) in dst.iter_mut().enumerate() {
+                        let x = origin[2] + dx;
+                        let surface = src[dx] != 0
                             && (z == 0
                                 || y == 0
                                 || x == 0
@@ -321,10 +324,9 @@ fn build_region(
                                 || !at(z, y + 1, x)
                                 || !at(z, y, x - 1)
                                 || !at(z, y, x + 1));
-                        surface as u8
+                        *d = surface as u8;
                     }
-                };
-                r[(dz * ext[1] + dy) * ext[2] + dx] = v;
+                }
             }
         }
     }
@@ -343,8 +345,11 @@ fn min_count(region: &[u8], ext: [usize; 3], s: usize, offs: &[usize], mode: Cou
         for row in 0..ez * ey {
             let src = &region[row * ex..(row + 1) * ex];
             let dst = &mut sx[row * bx..(row + 1) * bx];
-            for (i, &v) in src.iter().enumerate() {
-                dst[(i + ox) / s] |= v;
+            // Box 0 holds the first s - ox voxels, then whole chunks of s: no per-voxel division.
+            let first = (s - ox).min(ex);
+            dst[0] = src[..first].iter().fold(0, |a, &v| a | v);
+            for (b, chunk) in src[first..].chunks(s).enumerate() {
+                dst[b + 1] = chunk.iter().fold(0, |a, &v| a | v);
             }
         }
         if mode == CountMode::Boundary {

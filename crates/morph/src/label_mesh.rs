@@ -16,40 +16,54 @@ pub struct LabelBox {
 }
 
 /// Bounding boxes of every non-zero label, sorted by label: one pass over the volume.
+/// Labels up to 2^24 are indexed densely (one slot per label value); larger label values fall
+/// back to an ordered map, so sparse huge labels cost no memory.
 pub fn label_boxes(labels: &[u32], shape: [usize; 3]) -> Vec<LabelBox> {
-    let mut map: std::collections::BTreeMap<u32, LabelBox> = Default::default();
     let [_, ny, nx] = shape;
-    let mut last: Option<u32> = None;
-    let mut cur: Option<LabelBox> = None;
-    for (i, &l) in labels.iter().enumerate() {
-        if l == 0 {
-            continue;
-        }
-        let p = [i / (ny * nx), (i / nx) % ny, i % nx];
-        // Runs of the same label are common: keep the current box out of the map.
-        if last != Some(l) {
-            if let Some(b) = cur.take() {
-                map.insert(b.label, b);
+    let max = labels.iter().copied().max().unwrap_or(0);
+    let grow = |b: &mut LabelBox, z: usize, y: usize, x0: usize, x1: usize, n: usize| {
+        b.lo = [b.lo[0].min(z), b.lo[1].min(y), b.lo[2].min(x0)];
+        b.hi = [b.hi[0].max(z), b.hi[1].max(y), b.hi[2].max(x1)];
+        b.n_voxels += n;
+    };
+    // Runs of equal labels along x are handled at once.
+    let mut visit = |f: &mut dyn FnMut(u32, usize, usize, usize, usize)| {
+        for (row, line) in labels.chunks(nx).enumerate() {
+            let (z, y) = (row / ny, row % ny);
+            let mut x = 0;
+            while x < nx {
+                let l = line[x];
+                let start = x;
+                while x < nx && line[x] == l {
+                    x += 1;
+                }
+                if l != 0 {
+                    f(l, z, y, start, x - 1);
+                }
             }
-            cur = Some(map.remove(&l).unwrap_or(LabelBox {
-                label: l,
-                lo: p,
-                hi: p,
-                n_voxels: 0,
-            }));
-            last = Some(l);
         }
-        let b = cur.as_mut().unwrap();
-        for k in 0..3 {
-            b.lo[k] = b.lo[k].min(p[k]);
-            b.hi[k] = b.hi[k].max(p[k]);
-        }
-        b.n_voxels += 1;
+    };
+    let new_box = |l: u32, z: usize, y: usize, x0: usize| LabelBox {
+        label: l,
+        lo: [z, y, x0],
+        hi: [z, y, x0],
+        n_voxels: 0,
+    };
+    if max as usize <= 1 << 24 {
+        let mut slots: Vec<Option<LabelBox>> = vec![None; max as usize + 1];
+        visit(&mut |l, z, y, x0, x1| {
+            let b = slots[l as usize].get_or_insert_with(|| new_box(l, z, y, x0));
+            grow(b, z, y, x0, x1, x1 - x0 + 1);
+        });
+        slots.into_iter().flatten().collect()
+    } else {
+        let mut map: std::collections::BTreeMap<u32, LabelBox> = Default::default();
+        visit(&mut |l, z, y, x0, x1| {
+            let b = map.entry(l).or_insert_with(|| new_box(l, z, y, x0));
+            grow(b, z, y, x0, x1, x1 - x0 + 1);
+        });
+        map.into_values().collect()
     }
-    if let Some(b) = cur {
-        map.insert(b.label, b);
-    }
-    map.into_values().collect()
 }
 
 /// Margin (voxels) around a crop: the Gaussian kernel radius plus one layer of background,
@@ -146,7 +160,7 @@ pub fn label_to_mesh(
             msg: "0 is the background".into(),
         });
     }
-    let bbox = label_boxes_single(labels, shape, label).ok_or(MorphError::EmptyLabel(label))?;
+    let bbox = label_box(labels, shape, label).ok_or(MorphError::EmptyLabel(label))?;
     Ok(mesh_label_box(labels, shape, spacing_m, &bbox, smooth_sigma_vox).0)
 }
 
@@ -160,7 +174,8 @@ pub(crate) fn check_sigma(s: f64) -> Result<(), MorphError> {
     Ok(())
 }
 
-fn label_boxes_single(labels: &[u32], shape: [usize; 3], label: u32) -> Option<LabelBox> {
+/// Bounding box of one label (None when absent).
+pub fn label_box(labels: &[u32], shape: [usize; 3], label: u32) -> Option<LabelBox> {
     let [_, ny, nx] = shape;
     let mut b: Option<LabelBox> = None;
     for (i, _) in labels.iter().enumerate().filter(|(_, &l)| l == label) {

@@ -32,7 +32,7 @@ pub use boxcount::{
 };
 pub use error::{MeshError, MorphError};
 pub use fractal::{box_count_labels, label_grey_stats, LabelBoxCount};
-pub use label_mesh::{label_boxes, label_to_mesh, LabelBox};
+pub use label_mesh::{label_box, label_boxes, label_to_mesh, LabelBox};
 pub use marching_cubes::marching_cubes;
 pub use mass::{
     align_to_principal_axes, mass_properties, principal_axes, MassProperties, PrincipalAxes,

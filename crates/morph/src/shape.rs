@@ -5,9 +5,7 @@
 
 use crate::boxcount::{box_count, BoxCountOptions};
 use crate::error::{check_grid, MeshError, MorphError};
-use crate::label_mesh::{
-    check_sigma, crop_margin, crop_mask, label_boxes, mesh_label_box, LabelBox,
-};
+use crate::label_mesh::{check_sigma, crop_mask, label_boxes, mesh_label_box, LabelBox};
 use crate::mass::{mass_properties_unchecked, principal_axes, MassProperties, PrincipalAxes};
 use crate::smooth::taubin_smooth;
 use crate::TriMesh;
@@ -190,7 +188,6 @@ fn measure_box(
         }
     };
     let touches = (0..3).any(|k| b.lo[k] == 0 || b.hi[k] + 1 == shape[k]);
-    let _ = crop_margin;
     let m = measures_from_mesh(
         &mesh,
         b.label,
@@ -286,7 +283,9 @@ fn measures_from_mesh(
         fd_r2,
         touches_border,
         smoothed,
-        euler: mesh.euler_characteristic(),
+        // Closed 2-manifold (guaranteed by our marching cubes, checked for mesh inputs):
+        // E = 3F/2, so V - E + F = V - F/2 without sorting the edges.
+        euler: mesh.vertices.len() as i64 - mesh.triangles.len() as i64 / 2,
         centroid_m: mp.centroid_m,
         rotation: ax.rotation(),
         inertia_m5: mp.inertia_m5,

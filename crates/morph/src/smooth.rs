@@ -97,3 +97,41 @@ pub fn taubin_smooth(mesh: &mut TriMesh, iterations: usize, lambda: f64, mu: f64
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::ball_mask;
+
+    #[test]
+    fn taubin_reduces_staircase_area_keeps_volume() {
+        let l: Vec<u32> = ball_mask(48, 20.0).into_iter().map(u32::from).collect();
+        let mut m = crate::label_to_mesh(&l, [48; 3], [1.0; 3], 1, 0.0).unwrap();
+        let (a0, v0) = (m.area(), m.signed_volume());
+        taubin_smooth(&mut m, 20, 0.5, -0.53);
+        let (a1, v1) = (m.area(), m.signed_volume());
+        let exact = 4.0 * std::f64::consts::PI * 400.0;
+        assert!(
+            a1 < a0 && (a1 / exact - 1.0).abs() < (a0 / exact - 1.0).abs() / 2.0,
+            "area {a0} -> {a1}"
+        );
+        assert!((v1 / v0 - 1.0).abs() < 0.01, "volume {v0} -> {v1}");
+        assert!(m.check_closed().is_ok());
+    }
+
+    #[test]
+    fn gaussian_preserves_mass_and_matches_1d_kernel() {
+        // A delta in the middle: the filtered field sums to 1 and is separable.
+        let n = 15;
+        let mut f = vec![0f32; n * n * n];
+        f[(7 * n + 7) * n + 7] = 1.0;
+        gaussian_filter(&mut f, [n; 3], 1.0);
+        let s: f64 = f.iter().map(|&v| v as f64).sum();
+        assert!((s - 1.0).abs() < 1e-5);
+        let w = |d: f64| (-0.5 * d * d).exp();
+        let norm: f64 = (-4..=4).map(|d| w(d as f64)).sum();
+        let expect = (w(1.0) / norm) * (w(0.0) / norm) * (w(2.0) / norm);
+        let got = f[(7 * n + 8) * n + 9] as f64;
+        assert!((got / expect - 1.0).abs() < 1e-5, "{got} vs {expect}");
+    }
+}

@@ -131,12 +131,7 @@ pub fn run(a: Args) -> Result<()> {
             }
             grey_stats = Some(label_grey_stats(labels.data(), gv.to_f32().data())?);
         }
-        let n_labels = {
-            let mut seen: Vec<u32> = labels.data().iter().copied().filter(|&l| l != 0).collect();
-            seen.sort_unstable();
-            seen.dedup();
-            seen.len()
-        };
+        let n_labels = grainbreak_morph::label_boxes(labels.data(), shape).len();
         if n_labels == 0 {
             bail!("{}: no grains (every voxel is 0)", a.labels.display());
         }

@@ -1,0 +1,45 @@
+"""Prints the side-by-side table of bench/morph/run.sh from the JSON/CSV outputs."""
+import csv
+import json
+import sys
+
+out = sys.argv[1]
+
+
+def load(name):
+    with open(f"{out}/{name}") as f:
+        return json.load(f)
+
+
+t = load("times.json")
+print("\n== measure: 300-grain label volume ==")
+for case in ["raw", "smooth"]:
+    peer = load(f"peer_measure_{case}.json")
+    gb1, gbn = t[f"gb_measure_{case}_1t"], t[f"gb_measure_{case}_nt"]
+    print(f"[{case}] scikit-image {peer['seconds']:.2f} s ({peer['n_labels']} labels) | "
+          f"grainbreak 1 thread {gb1:.2f} s (x{peer['seconds'] / gb1:.1f}) | "
+          f"{t['threads']} threads {gbn:.2f} s (x{peer['seconds'] / gbn:.1f})")
+    rows = list(csv.DictReader(open(f"{out}/gb_{case}.csv")))
+    sp = float(t["voxel_m"])
+    ratios = []
+    for r in rows:
+        p = peer["labels"].get(r["label"])
+        if p and "area_vox2" in p:
+            ratios.append(float(r["area_m2"]) / (sp * sp) / p["area_vox2"])
+    ratios.sort()
+    n = len(ratios)
+    print(f"    area grainbreak / scikit-image over {n} grains: median {ratios[n // 2]:.4f}, "
+          f"min {ratios[0]:.4f}, max {ratios[-1]:.4f}")
+    nv = sum(1 for r in rows if int(r["n_voxels"]) == peer["labels"][r["label"]]["n_voxels"])
+    print(f"    voxel counts identical for {nv}/{len(rows)} grains")
+print("    (grainbreak also computes convexity hulls; box counting off for equal work)")
+
+print("\n== box counting (boundary mode, PoreSpy's sizes and grid) ==")
+peer = load("peer_boxcount.json")
+gb = load("gb_boxcount.json")["objects"][0]
+same = peer["counts"] == gb["counts"]
+for name, sec in [("1 thread", t["gb_box_1t"]), (f"{t['threads']} threads", t["gb_box_nt"])]:
+    print(f"PoreSpy {peer['seconds']:.2f} s | grainbreak {name} {sec:.3f} s (x{peer['seconds'] / sec:.1f})")
+print(f"    sizes {peer['sizes']}\n    counts identical: {same}")
+if not same:
+    print(f"    porespy   {peer['counts']}\n    grainbreak {gb['counts']}")

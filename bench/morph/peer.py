@@ -1,0 +1,77 @@
+"""Peer side of bench/morph/run.sh: scikit-image and PoreSpy on the same inputs as grainbreak.
+
+  peer.py measure LABELS.tif [--smooth SIGMA]   -> JSON: seconds, per-label area/volume/axes
+  peer.py boxcount MASK.tif --sizes 10,14,...   -> JSON: seconds, sizes, counts
+
+measure: for every label (scipy.ndimage.find_objects crops), optional Gaussian pre-smoothing
+of the 0/1 crop (spam's recipe), skimage.measure.marching_cubes(level 0.5, padded by the
+kernel radius + 1) + mesh_surface_area, then skimage.measure.regionprops on the label volume
+(area, centroid, inertia tensor eigenvalues, axis lengths) - the work `grainbreak measure`
+does without box counting. Single process, as the libraries run.
+"""
+import json
+import sys
+import time
+
+import numpy as np
+import tifffile
+from scipy import ndimage
+from skimage import measure
+
+
+def cmd_measure(path, sigma):
+    labels = tifffile.imread(path)
+    t0 = time.perf_counter()
+    slices = ndimage.find_objects(labels)
+    out = {}
+    margin = int(4 * sigma + 0.5) + 2 if sigma > 0 else 1
+    for i, sl in enumerate(slices):
+        if sl is None:
+            continue
+        lab = i + 1
+        crop = (labels[sl] == lab).astype(np.float32)
+        crop = np.pad(crop, margin)
+        if sigma > 0:
+            crop = ndimage.gaussian_filter(crop, sigma)
+        if crop.max() <= 0.5:
+            crop = np.pad((labels[sl] == lab).astype(np.float32), margin)
+        verts, faces, _, _ = measure.marching_cubes(crop, 0.5)
+        area = measure.mesh_surface_area(verts, faces)
+        out[lab] = {"area_vox2": float(area)}
+    props = measure.regionprops(labels)
+    for p in props:
+        d = out.setdefault(p.label, {})
+        d["n_voxels"] = int(p.area)
+        d["centroid"] = [float(c) for c in p.centroid]
+        d["inertia_eigvals"] = [float(c) for c in p.inertia_tensor_eigvals]
+        d["major_axis_vox"] = float(p.axis_major_length)
+        d["minor_axis_vox"] = float(p.axis_minor_length)
+    t1 = time.perf_counter()
+    print(json.dumps({"seconds": t1 - t0, "n_labels": len(out), "labels": out}))
+
+
+def cmd_boxcount(path, sizes):
+    import porespy as ps
+
+    ps.settings.tqdm["disable"] = True
+    im = tifffile.imread(path) > 0
+    t0 = time.perf_counter()
+    r = ps.metrics.boxcount(im, bins=sizes)
+    t1 = time.perf_counter()
+    print(json.dumps({"seconds": t1 - t0, "sizes": [int(s) for s in r.size], "counts": [int(c) for c in r.count]}))
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "measure":
+        sigma = float(sys.argv[sys.argv.index("--smooth") + 1]) if "--smooth" in sys.argv else 0.0
+        cmd_measure(sys.argv[2], sigma)
+    elif sys.argv[1] == "boxcount":
+        sizes = [int(s) for s in sys.argv[sys.argv.index("--sizes") + 1].split(",")]
+        cmd_boxcount(sys.argv[2], sizes)
+    elif sys.argv[1] == "pad":
+        # pad MASK_IN MASK_OUT: binary of labels > 0 with one empty layer on the far faces, so
+        # PoreSpy's truncated edge boxes and grainbreak's see the same background.
+        im = tifffile.imread(sys.argv[2]) > 0
+        tifffile.imwrite(sys.argv[3], np.pad(im, ((0, 1), (0, 1), (0, 1))).astype(np.uint8))
+    else:
+        sys.exit("usage: peer.py measure|boxcount|pad ...")
