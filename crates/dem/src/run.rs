@@ -191,6 +191,12 @@ pub struct Crusher {
     rot: Vec<DMat3>,
     pub force_top_n: f64,
     pub force_bottom_n: f64,
+    sum_top_n: f64,
+    sum_bot_n: f64,
+    n_sum: u64,
+    /// Platen forces averaged over the last record interval (N).
+    pub avg_top_n: f64,
+    pub avg_bot_n: f64,
     pub strain_j: f64,
     pub work_j: f64,
     pub rows: Vec<FdRow>,
@@ -389,6 +395,11 @@ impl Crusher {
             rot: vec![DMat3::IDENTITY; n],
             force_top_n: 0.0,
             force_bottom_n: 0.0,
+            sum_top_n: 0.0,
+            sum_bot_n: 0.0,
+            n_sum: 0,
+            avg_top_n: 0.0,
+            avg_bot_n: 0.0,
             strain_j: 0.0,
             work_j: 0.0,
             rows: Vec::new(),
@@ -830,8 +841,8 @@ impl Crusher {
             time_s: self.time_s,
             gap_m: self.z_top_m - self.z_bot_m,
             displacement_m: self.closure_m(),
-            force_top_n: self.force_top_n,
-            force_bottom_n: self.force_bottom_n,
+            force_top_n: self.avg_top_n,
+            force_bottom_n: self.avg_bot_n,
             kinetic_j: ke,
             strain_j: self.strain_j,
             broken_tension: self.n_tension,
@@ -850,14 +861,26 @@ impl Crusher {
                 self.frames.push(Frame { step: self.step_count, time_s: self.time_s, pos, rot });
             }
             self.step()?;
-            let f = self.platen_force_n();
+            // Platen forces are averaged over each record interval: contact rattling at the
+            // platens is filtered without smoothing across the loading (an interval lasts
+            // ~1e-4 of the time to failure).
+            self.sum_top_n += self.force_top_n;
+            self.sum_bot_n += self.force_bottom_n;
+            self.n_sum += 1;
             let closure = self.closure_m();
-            if f > self.peak_force_n {
+            let at_record = self.step_count % self.p.record_every == 0;
+            if at_record {
+                self.avg_top_n = self.sum_top_n / self.n_sum as f64;
+                self.avg_bot_n = self.sum_bot_n / self.n_sum as f64;
+                (self.sum_top_n, self.sum_bot_n, self.n_sum) = (0.0, 0.0, 0);
+            }
+            let f = 0.5 * (self.avg_top_n + self.avg_bot_n);
+            if at_record && f > self.peak_force_n {
                 self.peak_force_n = f;
                 self.peak_closure_m = closure;
                 self.peak_step = self.step_count;
             }
-            if self.step_count % self.p.record_every == 0 {
+            if at_record {
                 self.record()?;
                 progress(&Progress {
                     step: self.step_count,
@@ -867,7 +890,8 @@ impl Crusher {
                     broken: self.n_tension + self.n_shear,
                 });
             }
-            if self.drop_closure_m.is_none()
+            if at_record
+                && self.drop_closure_m.is_none()
                 && self.n_tension + self.n_shear > 0
                 && f < self.p.drop_fraction * self.peak_force_n
                 && closure > self.peak_closure_m
@@ -884,7 +908,9 @@ impl Crusher {
                 None
             };
             if let Some(r) = reason {
-                if self.step_count % self.p.record_every != 0 {
+                if !at_record {
+                    self.avg_top_n = self.sum_top_n / self.n_sum.max(1) as f64;
+                    self.avg_bot_n = self.sum_bot_n / self.n_sum.max(1) as f64;
                     self.record()?;
                 }
                 return Ok(r);

@@ -174,3 +174,19 @@ fn bonded_column_stiffness_matches_e_a_over_l() {
     // Quasi-static: both platens carry the same force.
     assert!((last.force_top_n - last.force_bottom_n).abs() < 0.02 * last.force_top_n);
 }
+
+#[test]
+fn unstable_time_step_is_refused_or_diagnosed() {
+    let a = 1e-4;
+    // A requested time step above the critical one is refused up front.
+    let p = Params { dt_s: Some(1e-3), ..Params::default() };
+    let m = column(2, a, 2, &p);
+    assert!(matches!(Crusher::new(m, p), Err(grainbreak_dem::DemError::Param { name: "dt_s", .. })));
+    // Forcing one anyway: the run stops with a diagnostic instead of writing garbage.
+    let p = Params { record_every: 10, ramp_time_s: 0.0, ..Params::default() };
+    let m = column(3, a, 2, &p);
+    let mut c = Crusher::new(m, p).unwrap();
+    c.dt_s = 5.0 * c.dt_crit_s;
+    let r = c.run(|_| {});
+    assert!(matches!(r, Err(grainbreak_dem::DemError::Unstable { .. })), "{r:?}");
+}

@@ -90,7 +90,8 @@ pub struct Params {
     pub max_closure_ratio: f64,
     /// Hard limit on the number of steps.
     pub max_steps: u64,
-    /// Record a force-displacement row every this many steps.
+    /// Record a force-displacement row every this many steps; the platen forces of a row (and
+    /// the peak) are averaged over the steps since the previous row.
     pub record_every: u64,
     /// Write a ParaView frame every this many steps (0 = only before and after).
     pub vtk_every: u64,
