@@ -27,6 +27,7 @@ pub mod pipeline;
 
 
 pub mod smooth;
+pub mod stitch;
 pub mod threshold;
 pub mod watershed;
 

@@ -1,0 +1,44 @@
+//! Stitching independently labelled 2D slices into 3D grains (the paper's SAM reconstruction
+//! turns one mask map per z-slice into a 3D mask map; see `shared/design/reconstruction.md`).
+//!
+//! Algorithm, all decisions from slice-pair contingency tables (one pass over the pixels of
+//! each pair):
+//! 1. **Linking** of neighbouring slices z, z+1: candidate links are section pairs that share
+//!    pixels; they are accepted greedily by decreasing IoU (ties by section index) with a
+//!    one-to-one constraint (each section at most one predecessor and one successor) when
+//!    their weight (IoU or overlap fraction of the smaller section) reaches `min_overlap`.
+//!    One-to-one is what keeps a mask that bridges two grains in one slice from fusing them
+//!    (Cellpose's stitch3D links each mask to its best match; micro-sam resolves conflicts
+//!    with a multicut; greedy one-to-one is the simplest rule with the same guarantee per pair).
+//! 2. **Bridge cuts**: a chain p -> m -> s whose ends p (z-1) and s (z+1) share less than
+//!    half of the smaller one's pixels cannot be one grain (a grain moves far less than its own
+//!    width in one slice), so m is detached from both and gap closing links p's and s's grains
+//!    around it. This stops two grains from being chained through one bridging slice even when
+//!    each pairwise link was one-to-one.
+//! 3. **Gap closing**: a track ending at z is linked to a track starting at z + 1 + g
+//!    (1 <= g <= `max_gap` missing slices) by the same greedy one-to-one rule on the table of
+//!    slices z, z + 1 + g, smaller gaps first. With `fill_gaps` the missing sections are drawn
+//!    as the intersection of the two end sections, on unlabelled pixels only.
+//! 4. **Piece attachment** (optional): a track starting at z whose first section lies mostly
+//!    (>= `attach_fraction` of its area) inside one section of z-1 is a second branch of a
+//!    non-convex grain (Y-shaped in z) and joins that grain; mirrored for track ends. The same
+//!    geometry occurs where a grain rests on another, which is why it is a documented option:
+//!    the design notes measure ~4 % merged grains with it and +90 % count without it on dense
+//!    packings when linking uses IoU only.
+//! 5. **Minimum z-extent**: tracks spanning fewer than `min_z` slices are dropped (spurious
+//!    single-slice masks).
+//! 6. Optional [`refine::refine_watershed`]: 3D seeded watershed of the distance map of the
+//!    solid with the cores of the stitched grains as markers.
+//!
+//! Output grains are numbered 1..=n in order of their first section (z, then input label value).
+
+pub mod link;
+pub mod refine;
+pub mod slices;
+
+pub use link::{stitch, LinkWeight, StitchOptions, StitchReport};
+pub use refine::{refine_watershed, RefineOptions};
+pub use slices::label_slice_components;
+
+#[cfg(test)]
+mod tests;
