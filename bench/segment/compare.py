@@ -89,6 +89,8 @@ def main():
         "grainbreak default (h-maxima h=1, 26-conn)": [],
         "grainbreak peaks md=%d (26-conn)" % a.min_distance: ["--markers", "peaks", "--min-distance", str(a.min_distance)],
         "grainbreak peaks md=%d, 6-conn (skimage settings)" % a.min_distance: ["--markers", "peaks", "--min-distance", str(a.min_distance), "--connectivity", "6"],
+        "grainbreak peaks md=%d + spam merge > 0.7" % a.min_distance: ["--markers", "peaks", "--min-distance", str(a.min_distance), "--merge-over", "0.7"],
+        "grainbreak h-maxima h=1 + spam merge > 0.7": ["--merge-over", "0.7"],
     }
     for k, (name, extra) in enumerate(configs.items()):
         p = os.path.join(a.out, f"grainbreak_labels_{k}.tif")

@@ -26,6 +26,7 @@ if ! bench/.venv/bin/python -c "import skimage, scipy, tifffile" 2>/dev/null; th
 fi
 
 PH=$OUT/phantom-$SHAPE-$GRAINS-$SEED
+mkdir -p "$OUT"
 if [ ! -f "$PH/grey.tif" ]; then
   "$BIN" phantom --out "$PH" --shape "$SHAPE" --packing dense --grains "$GRAINS" --seed "$SEED" --json > "$PH.json"
 fi

@@ -95,7 +95,9 @@ fn real_furan_sand_crop_if_present() {
         let gt = data.join(format!("full_slices/masks_gt_CT00{}.png", z + 1));
         let sc = run_json(bin().arg("score").arg(&lab).arg(&gt).args(["--slice", &z.to_string(), "--gt-crop", "160:352,160:352", "--json"]));
         assert!(sc["gt_is_mask"].as_bool().unwrap());
-        // Otsu agrees with these masks on 92.3-92.6 % of the full slices.
-        assert!(sc["foreground_accuracy"].as_f64().unwrap() > 0.85, "slice {z}: {sc}");
+        // Measured: 0.902 / 0.899 / 0.909 with the defaults; the author's Otsu masks reach
+        // 0.917 / 0.911 / 0.908 on this crop (92.3-92.6 % on the full slices, whose outside
+        // of the sample cylinder is trivially pore).
+        assert!(sc["foreground_accuracy"].as_f64().unwrap() > 0.89, "slice {z}: {sc}");
     }
 }

@@ -376,7 +376,10 @@ fn mask_to_labels(
     if let Some(s) = params.edt_sigma {
         clock.start("edt_smooth");
         dist = gaussian_filter(&dist, shape, rel, Sigma::Voxels([s / rel[0], s / rel[1], s / rel[2]]))?;
-        dist.par_iter_mut().zip(mask.par_iter()).for_each(|(d, &m)| if !m { *d = 0.0 });
+        // Quantise to 1/64 voxel: a smoothed map has nearly as many distinct values as voxels,
+        // which would force the watershed from its per-level queues onto a binary heap (about
+        // 10x slower); 1/64 voxel is far below any marker or watershed decision that matters.
+        dist.par_iter_mut().zip(mask.par_iter()).for_each(|(d, &m)| *d = if m { (*d * 64.0).round() / 64.0 } else { 0.0 });
         clock.stop("edt_smooth");
     }
     clock.start("markers");
