@@ -12,13 +12,17 @@ def load(name):
 
 
 t = load("times.json")
+print(f"load average at the end: {t['load']} (a shared machine: CPU ratios are the steadier figure)")
 print("\n== measure: 300-grain label volume ==")
 for case in ["raw", "smooth"]:
     peer = load(f"peer_measure_{case}.json")
     gb1, gbn = t[f"gb_measure_{case}_1t"], t[f"gb_measure_{case}_nt"]
-    print(f"[{case}] scikit-image {peer['seconds']:.2f} s ({peer['n_labels']} labels) | "
-          f"grainbreak 1 thread {gb1:.2f} s (x{peer['seconds'] / gb1:.1f}) | "
-          f"{t['threads']} threads {gbn:.2f} s (x{peer['seconds'] / gbn:.1f})")
+    print(f"[{case}] scikit-image: wall {peer['seconds']:.2f} s, CPU {peer['cpu_seconds']:.2f} s "
+          f"({peer['n_labels']} labels)")
+    print(f"    grainbreak 1 thread: wall {gb1['wall']:.2f} s (x{peer['seconds'] / gb1['wall']:.1f}), "
+          f"CPU {gb1['cpu']:.2f} s (x{peer['cpu_seconds'] / gb1['cpu']:.1f})")
+    print(f"    grainbreak {t['threads']} threads: wall {gbn['wall']:.2f} s (x{peer['seconds'] / gbn['wall']:.1f}), "
+          f"CPU {gbn['cpu']:.2f} s")
     rows = list(csv.DictReader(open(f"{out}/gb_{case}.csv")))
     sp = float(t["voxel_m"])
     ratios = []
@@ -38,8 +42,19 @@ print("\n== box counting (boundary mode, PoreSpy's sizes and grid) ==")
 peer = load("peer_boxcount.json")
 gb = load("gb_boxcount.json")["objects"][0]
 same = peer["counts"] == gb["counts"]
-for name, sec in [("1 thread", t["gb_box_1t"]), (f"{t['threads']} threads", t["gb_box_nt"])]:
-    print(f"PoreSpy {peer['seconds']:.2f} s | grainbreak {name} {sec:.3f} s (x{peer['seconds'] / sec:.1f})")
+print(f"PoreSpy: wall {peer['seconds']:.2f} s, CPU {peer['cpu_seconds']:.2f} s")
+for name, r in [("1 thread", t["gb_box_1t"]), (f"{t['threads']} threads", t["gb_box_nt"])]:
+    print(f"    grainbreak {name}: wall {r['wall']:.3f} s (x{peer['seconds'] / r['wall']:.1f}), "
+          f"CPU {r['cpu']:.3f} s (x{peer['cpu_seconds'] / r['cpu']:.1f})")
 print(f"    sizes {peer['sizes']}\n    counts identical: {same}")
 if not same:
     print(f"    porespy   {peer['counts']}\n    grainbreak {gb['counts']}")
+
+print("\n== box counting one grain, sizes 1, 2, 4, ... (the paper's ladder), boundary mode ==")
+peer = load("peer_boxcount_grain.json")
+gb = load("gb_boxcount_grain.json")["objects"][0]
+r = t["gb_grain_1t"]
+print(f"PoreSpy: wall {peer['seconds']:.2f} s, CPU {peer['cpu_seconds']:.2f} s | grainbreak 1 thread: "
+      f"wall {r['wall']:.3f} s (x{peer['seconds'] / r['wall']:.0f}), CPU {r['cpu']:.3f} s "
+      f"(x{peer['cpu_seconds'] / r['cpu']:.0f})")
+print(f"    sizes {peer['sizes']}\n    counts identical: {peer['counts'] == gb['counts']}")

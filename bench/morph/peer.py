@@ -2,6 +2,7 @@
 
   peer.py measure LABELS.tif [--smooth SIGMA]   -> JSON: seconds, per-label area/volume/axes
   peer.py boxcount MASK.tif --sizes 10,14,...   -> JSON: seconds, sizes, counts
+  peer.py time CMD ...                          -> JSON: wall and CPU seconds of CMD
 
 measure: for every label (scipy.ndimage.find_objects crops), optional Gaussian pre-smoothing
 of the 0/1 crop (spam's recipe), skimage.measure.marching_cubes(level 0.5, padded by the
@@ -21,7 +22,7 @@ from skimage import measure
 
 def cmd_measure(path, sigma):
     labels = tifffile.imread(path)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     slices = ndimage.find_objects(labels)
     out = {}
     margin = int(4 * sigma + 0.5) + 2 if sigma > 0 else 1
@@ -47,7 +48,8 @@ def cmd_measure(path, sigma):
         d["major_axis_vox"] = float(p.axis_major_length)
         d["minor_axis_vox"] = float(p.axis_minor_length)
     t1 = time.perf_counter()
-    print(json.dumps({"seconds": t1 - t0, "n_labels": len(out), "labels": out}))
+    cpu = time.process_time() - c0
+    print(json.dumps({"seconds": t1 - t0, "cpu_seconds": cpu, "n_labels": len(out), "labels": out}))
 
 
 def cmd_boxcount(path, sizes):
@@ -55,10 +57,10 @@ def cmd_boxcount(path, sizes):
 
     ps.settings.tqdm["disable"] = True
     im = tifffile.imread(path) > 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     r = ps.metrics.boxcount(im, bins=sizes)
     t1 = time.perf_counter()
-    print(json.dumps({"seconds": t1 - t0, "sizes": [int(s) for s in r.size], "counts": [int(c) for c in r.count]}))
+    print(json.dumps({"seconds": t1 - t0, "cpu_seconds": time.process_time() - c0, "sizes": [int(s) for s in r.size], "counts": [int(c) for c in r.count]}))
 
 
 if __name__ == "__main__":
@@ -68,6 +70,23 @@ if __name__ == "__main__":
     elif sys.argv[1] == "boxcount":
         sizes = [int(s) for s in sys.argv[sys.argv.index("--sizes") + 1].split(",")]
         cmd_boxcount(sys.argv[2], sizes)
+    elif sys.argv[1] == "time":
+        # time CMD ...: wall and CPU seconds (user + system, all threads) of a command.
+        import resource
+        import subprocess
+
+        t0 = time.perf_counter()
+        subprocess.run(sys.argv[2:], stdout=subprocess.DEVNULL, check=True)
+        ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+        print(json.dumps({"wall": time.perf_counter() - t0, "cpu": ru.ru_utime + ru.ru_stime}))
+    elif sys.argv[1] == "grain":
+        # grain LABELS_IN MASK_OUT: the largest grain cropped to its bounding box, padded as
+        # in "pad" below.
+        labels = tifffile.imread(sys.argv[2])
+        lab = int(np.argmax(np.bincount(labels.ravel())[1:])) + 1
+        sl = ndimage.find_objects(labels == lab)[0]
+        im = labels[sl] == lab
+        tifffile.imwrite(sys.argv[3], np.pad(im, ((0, 1), (0, 1), (0, 1))).astype(np.uint8))
     elif sys.argv[1] == "pad":
         # pad MASK_IN MASK_OUT: binary of labels > 0 with one empty layer on the far faces, so
         # PoreSpy's truncated edge boxes and grainbreak's see the same background.

@@ -35,9 +35,9 @@ fi
 L=$PH/labels.tif
 VOX=$("$BIN" info "$L" --json | $PY -c "import json,sys; print(json.load(sys.stdin)['spacing_m'][0])")
 
-# Wall seconds of one command, process start and file reading included (the peer's timing
-# starts after its file is read, so the ratio is conservative for grainbreak).
-timed() { local t0=$EPOCHREALTIME; "$@" > /dev/null; local t1=$EPOCHREALTIME; $PY -c "print($t1 - $t0)"; }
+# Wall and CPU seconds of one command as JSON, process start and file reading included (the
+# peer's timing starts after its file is read, so the ratios are conservative for grainbreak).
+timed() { $PY bench/morph/peer.py time "$@"; }
 
 declare -A T
 for case in raw smooth; do
@@ -53,13 +53,25 @@ import numpy as np, tifffile
 s = tifffile.TiffFile('$OUT/mask.tif').series[0].shape
 print(','.join(str(x) for x in np.unique(np.logspace(1, np.log10(min(s)), 10).astype(int))))")
 $PY bench/morph/peer.py boxcount "$OUT/mask.tif" --sizes "$SIZES" > "$OUT/peer_boxcount.json"
-FR=(fractal "$OUT/mask.tif" --mode boundary --anchor array --sizes "$SIZES" --max-size 100000 --json)
+FR=(fractal "$OUT/mask.tif" --mode boundary --anchor array --sizes "$SIZES" --max-size 100000 --voxel-size 20um --json)
 "$BIN" "${FR[@]}" > "$OUT/gb_boxcount.json"
 T[gb_box_1t]=$(RAYON_NUM_THREADS=1 timed "$BIN" "${FR[@]}")
 T[gb_box_nt]=$(timed "$BIN" "${FR[@]}")
 
+# The paper's ladder (1, 2, 4, ... voxels) on one grain: small boxes are where a per-box
+# Python loop pays.
+$PY bench/morph/peer.py grain "$L" "$OUT/grain.tif"
+GS=$($PY -c "
+import tifffile
+s = tifffile.TiffFile('$OUT/grain.tif').series[0].shape
+print(','.join(str(2**k) for k in range(12) if 2**k <= max(s) // 2))")
+$PY bench/morph/peer.py boxcount "$OUT/grain.tif" --sizes "$GS" > "$OUT/peer_boxcount_grain.json"
+FG=(fractal "$OUT/grain.tif" --mode boundary --anchor array --sizes "$GS" --max-size 100000 --voxel-size 20um --json)
+"$BIN" "${FG[@]}" > "$OUT/gb_boxcount_grain.json"
+T[gb_grain_1t]=$(RAYON_NUM_THREADS=1 timed "$BIN" "${FG[@]}")
+
 {
-  echo "{\"threads\": $THREADS, \"voxel_m\": $VOX"
+  echo "{\"threads\": $THREADS, \"voxel_m\": $VOX, \"load\": \"$(cut -d' ' -f1-3 /proc/loadavg)\""
   for k in "${!T[@]}"; do echo ", \"$k\": ${T[$k]}"; done
   echo "}"
 } > "$OUT/times.json"

@@ -88,15 +88,16 @@ pub(crate) fn crop_mask(
     let cs: [usize; 3] = std::array::from_fn(|k| bbox.hi[k] - bbox.lo[k] + 1 + 2 * margin);
     let mut m = vec![0f32; cs[0] * cs[1] * cs[2]];
     let [_, ny, nx] = shape;
+    let w = bbox.hi[2] - bbox.lo[2] + 1;
     for z in bbox.lo[0]..=bbox.hi[0] {
         for y in bbox.lo[1]..=bbox.hi[1] {
-            let row = (z * ny + y) * nx;
-            let dst = (((z as i64 - lo[0]) as usize * cs[1] + (y as i64 - lo[1]) as usize) * cs[2])
-                as usize;
-            for x in bbox.lo[2]..=bbox.hi[2] {
-                if labels[row + x] == bbox.label {
-                    m[dst + (x as i64 - lo[2]) as usize] = 1.0;
-                }
+            let src = &labels[(z * ny + y) * nx + bbox.lo[2]..][..w];
+            let dz = (z as i64 - lo[0]) as usize;
+            let dy = (y as i64 - lo[1]) as usize;
+            let dst = &mut m[(dz * cs[1] + dy) * cs[2] + margin..][..w];
+            // Row-wise compare: vectorised, no per-voxel index arithmetic.
+            for (d, &l) in dst.iter_mut().zip(src) {
+                *d = (l == bbox.label) as u8 as f32;
             }
         }
     }

@@ -214,19 +214,31 @@ pub(crate) fn marching_cubes_padded(f: &[f32], shape: [usize; 3], level: f32) ->
             slots[..3 * layer].fill(u32::MAX);
         }
         for y in 0..ny - 1 {
+            // The four grid rows holding the cube corners (corner k = x + 2y + 4z bits).
+            let rows = [
+                idx(z, y, 0),
+                idx(z, y + 1, 0),
+                idx(z + 1, y, 0),
+                idx(z + 1, y + 1, 0),
+            ];
+            // Inside bits of the four corners at one x, placed at corner positions 0, 2, 4, 6;
+            // each cube reuses its left face from the previous one, so the scan reads each
+            // value once and skips empty or full cubes without touching the tables.
+            let face = |x: usize| -> usize {
+                ((f[rows[0] + x] > level) as usize)
+                    | ((f[rows[1] + x] > level) as usize) << 2
+                    | ((f[rows[2] + x] > level) as usize) << 4
+                    | ((f[rows[3] + x] > level) as usize) << 6
+            };
+            let mut left = face(0);
             for x in 0..nx - 1 {
-                let mut v = [0f32; 8];
-                let mut cfg = 0usize;
-                for (k, vk) in v.iter_mut().enumerate() {
-                    let c = corner(k);
-                    *vk = f[idx(z + c[2], y + c[1], x + c[0])];
-                    if *vk > level {
-                        cfg |= 1 << k;
-                    }
-                }
+                let right = face(x + 1);
+                let cfg = left | right << 1;
+                left = right;
                 if cfg == 0 || cfg == 255 {
                     continue;
                 }
+                let v: [f32; 8] = std::array::from_fn(|k| f[rows[k >> 1] + x + (k & 1)]);
                 let mut dec = 0usize;
                 let amb = t.ambiguous[cfg];
                 if amb != 0 {

@@ -312,18 +312,80 @@ pub fn extents_along(mesh: &TriMesh, axes: &[[f64; 3]; 3]) -> [f64; 3] {
 }
 
 /// Volume of the convex hull of the mesh vertices (parry3d's quickhull); None when the hull
-/// is degenerate or fails.
+/// is degenerate or fails. Points strictly inside the hull of the 26 extreme points along
+/// the axis, face- and body-diagonal directions are discarded first (Akl-Toussaint
+/// heuristic): they cannot be hull vertices, and a grain mesh loses most of its vertices
+/// this way, which makes the hull several times cheaper without changing it.
 pub fn convex_hull_volume(mesh: &TriMesh) -> Option<f64> {
     use parry3d_f64::math::Vector3;
-    // Hull in coordinates relative to the centre, for precision.
+    // Coordinates relative to the centre, for precision.
     let (lo, hi) = mesh.bounds();
     let c = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
-    let pts: Vec<Vector3> = mesh
+    let scale = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
+    let pts: Vec<[f64; 3]> = mesh
         .vertices
         .iter()
-        .map(|p| Vector3::new(p[0] - c[0], p[1] - c[1], p[2] - c[2]))
+        .map(|p| [p[0] - c[0], p[1] - c[1], p[2] - c[2]])
         .collect();
-    let (v, t) = parry3d_f64::transformation::try_convex_hull(&pts).ok()?;
+    // 13 directions (axes, face and body diagonals), both senses, in one pass.
+    let mut dirs = Vec::with_capacity(13);
+    for dx in -1i32..=1 {
+        for dy in -1i32..=1 {
+            for dz in -1i32..=1 {
+                if (dx, dy, dz) > (0, 0, 0) {
+                    dirs.push([dx as f64, dy as f64, dz as f64]);
+                }
+            }
+        }
+    }
+    let mut best = vec![(f64::INFINITY, 0usize, f64::NEG_INFINITY, 0usize); dirs.len()];
+    for (i, p) in pts.iter().enumerate() {
+        for (d, b) in dirs.iter().zip(best.iter_mut()) {
+            let s = d[0] * p[0] + d[1] * p[1] + d[2] * p[2];
+            if s < b.0 {
+                *b = (s, i, b.2, b.3);
+            }
+            if s > b.2 {
+                *b = (b.0, b.1, s, i);
+            }
+        }
+    }
+    let mut extreme: Vec<usize> = best.iter().flat_map(|b| [b.1, b.3]).collect();
+    extreme.sort_unstable();
+    extreme.dedup();
+    let to_v = |p: &[f64; 3]| Vector3::new(p[0], p[1], p[2]);
+    let mut kept: Vec<Vector3> = pts.iter().map(to_v).collect();
+    let inner: Vec<Vector3> = extreme.iter().map(|&i| to_v(&pts[i])).collect();
+    if let Ok((iv, it)) = parry3d_f64::transformation::try_convex_hull(&inner) {
+        let n = iv.len() as f64;
+        let cen = iv.iter().fold(Vector3::new(0.0, 0.0, 0.0), |a, p| a + *p) / n;
+        let planes: Vec<(Vector3, f64)> = it
+            .iter()
+            .filter_map(|t| {
+                let (a, b, cc) = (iv[t[0] as usize], iv[t[1] as usize], iv[t[2] as usize]);
+                let mut nrm = (b - a).cross(cc - a);
+                let len = nrm.length();
+                if len == 0.0 {
+                    return None;
+                }
+                nrm /= len;
+                if nrm.dot(cen - a) > 0.0 {
+                    nrm = -nrm;
+                }
+                Some((nrm, nrm.dot(a)))
+            })
+            .collect();
+        let eps = 1e-9 * scale.max(f64::MIN_POSITIVE);
+        if planes.len() >= 4 {
+            kept = pts
+                .iter()
+                .map(to_v)
+                .filter(|p| planes.iter().any(|(nrm, d)| nrm.dot(*p) - d > -eps))
+                .collect();
+            kept.extend(inner.iter().copied());
+        }
+    }
+    let (v, t) = parry3d_f64::transformation::try_convex_hull(&kept).ok()?;
     let hull = TriMesh::new(v.iter().map(|p| [p.x, p.y, p.z]).collect(), t);
     let vol = hull.signed_volume().abs();
     (vol > 0.0).then_some(vol)
@@ -389,6 +451,28 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn hull_prefilter_keeps_the_hull() {
+        use parry3d_f64::math::Vector3;
+        let l: Vec<u32> = ellipsoid_mask(40, [15.0, 9.0, 6.0], &random_rotation(2))
+            .into_iter()
+            .map(u32::from)
+            .collect();
+        let m = crate::label_to_mesh(&l, [40; 3], [1.0; 3], 1, 0.75).unwrap();
+        let all: Vec<Vector3> = m
+            .vertices
+            .iter()
+            .map(|p| Vector3::new(p[0], p[1], p[2]))
+            .collect();
+        let (v, t) = parry3d_f64::transformation::try_convex_hull(&all).unwrap();
+        let full = TriMesh::new(v.iter().map(|p| [p.x, p.y, p.z]).collect(), t)
+            .signed_volume()
+            .abs();
+        let fast = convex_hull_volume(&m).unwrap();
+        assert!((fast / full - 1.0).abs() < 1e-9, "{fast} vs {full}");
+        assert!(m.signed_volume() / fast > 0.97);
     }
 
     #[test]
