@@ -94,6 +94,8 @@ fn crush_rejects_bad_input() {
     write_ellipsoid_obj(&open, [1e-3, 1e-3, 1e-3], true);
     let o = bin().args(["crush", open.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]).output().unwrap();
     assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr).to_lowercase();
+    assert!(err.contains("mesh") && !err.contains("mesh-unit"), "{err}");
     let closed = dir.path().join("ok.obj");
     write_ellipsoid_obj(&closed, [1e-3, 1e-3, 1e-3], false);
     let o = bin()

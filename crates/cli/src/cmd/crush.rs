@@ -30,8 +30,8 @@ pub struct Args {
     /// Rescale the grain to this volume-equivalent diameter, e.g. 1.5mm.
     #[arg(long, value_name = "LENGTH")]
     pub scale_to_d: Option<String>,
-    /// Length unit of mesh coordinates (m, mm, um, ...); ignored with --scale-to-d.
-    #[arg(long, default_value = "m")]
+    /// Length of one mesh coordinate unit (1m, 1mm, 1um, ...); ignored with --scale-to-d.
+    #[arg(long, default_value = "1m")]
     pub mesh_unit: String,
     /// Number of Voronoi blocks N_c (overrides the configuration).
     #[arg(long)]
