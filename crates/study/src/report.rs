@@ -1,0 +1,649 @@
+//! The study report: `report.html`, one self-contained page (figures embedded as base64 PNG,
+//! styles and the one small script inline, nothing fetched) with the configuration, a summary
+//! of the tables, the Weibull statistics and regressions, every figure with its caption, the
+//! quasi-static checks and the failures; and `summary.json`, the same numbers for machines.
+//! Both written atomically. Numbers are shown in researcher units (mm, MPa, N) and say so.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use base64::Engine as _;
+use serde::Serialize;
+
+use crate::figures::{Figure, MIN_FRAGMENT_BLOCKS};
+use crate::results::{FitRecord, Morphology, StudyResults};
+
+/// Kinetic / strain energy ratio above which the report flags a grain as possibly not
+/// quasi-static. The paper checks quasi-staticity with its loading-rate sweep (Fig. 5) and
+/// gives no energy threshold; 1 % is this report's choice: at that level inertia changes the
+/// peak force by well under the grain-to-grain scatter.
+pub const KINETIC_RATIO_LIMIT: f64 = 0.01;
+
+/// Where the report was written.
+#[derive(Clone, Debug)]
+pub struct ReportFiles {
+    pub html: PathBuf,
+    pub summary_json: PathBuf,
+}
+
+/// Why the report could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyReportError {
+    #[error("report folder {path}: {source}")]
+    OutDir {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("reading figure {path} to embed it: {source}")]
+    ReadFigure {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("encoding summary.json: {0}")]
+    Json(#[from] serde_json::Error),
+    #[error("writing {path}: {source}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: grainbreak_volume::VolumeError,
+    },
+}
+
+/// min / max / mean of a set of values (finite ones only; `n` counts them).
+#[derive(Clone, Debug, Serialize)]
+pub struct Range3 {
+    pub n: usize,
+    pub min: f64,
+    pub max: f64,
+    pub mean: f64,
+}
+
+fn range3(v: impl IntoIterator<Item = f64>) -> Option<Range3> {
+    let v: Vec<f64> = v.into_iter().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return None;
+    }
+    Some(Range3 {
+        n: v.len(),
+        min: v.iter().copied().fold(f64::INFINITY, f64::min),
+        max: v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        mean: v.iter().sum::<f64>() / v.len() as f64,
+    })
+}
+
+/// Mean shape of a set of particles.
+#[derive(Clone, Debug, Serialize)]
+pub struct MeanShape {
+    pub n: usize,
+    pub ei: f64,
+    pub fi: f64,
+    pub si: f64,
+    pub fd: f64,
+    pub convexity: f64,
+}
+
+fn mean_shape(ms: &[&Morphology]) -> Option<MeanShape> {
+    if ms.is_empty() {
+        return None;
+    }
+    let mean = |f: fn(&Morphology) -> f64| {
+        let v: Vec<f64> = ms.iter().map(|m| f(m)).filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
+    Some(MeanShape {
+        n: ms.len(),
+        ei: mean(|m| m.ei),
+        fi: mean(|m| m.fi),
+        si: mean(|m| m.si),
+        fd: mean(|m| m.fd),
+        convexity: mean(|m| m.convexity),
+    })
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct WeibullJson {
+    pub source: String,
+    pub n: usize,
+    pub method: String,
+    pub estimator: String,
+    pub m: f64,
+    pub m_ci: [f64; 2],
+    pub sigma0_mpa: f64,
+    pub sigma0_ci_mpa: [f64; 2],
+    pub sigma0_pa: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct QuasiStaticJson {
+    pub limit: f64,
+    pub max_kinetic_ratio: Option<f64>,
+    /// Labels of crushed grains whose ratio exceeds `limit` (or is not finite).
+    pub flagged: Vec<u32>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct FailureJson {
+    pub label: u32,
+    pub error: String,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct FigureJson {
+    pub id: String,
+    pub title: String,
+    pub caption: String,
+    pub png: String,
+    pub svg: String,
+}
+
+/// `summary.json`: the study's headline numbers (researcher units where the key says so).
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub n_grains: usize,
+    pub n_selected: usize,
+    pub n_touching_border: usize,
+    pub n_crushed: usize,
+    pub n_failed: usize,
+    pub n_fragments: usize,
+    /// Fragments of at least `min_fragment_blocks` blocks (the "after breakage" set).
+    pub n_fragments_counted: usize,
+    pub min_fragment_blocks: usize,
+    pub d_selected_mm: Option<Range3>,
+    pub d_fragments_mm: Option<Range3>,
+    pub shape_before: Option<MeanShape>,
+    pub shape_after: Option<MeanShape>,
+    pub peak_force_n: Option<Range3>,
+    pub sigma_f_mpa: Option<Range3>,
+    pub primary_fragments: Option<Range3>,
+    pub weibull: Vec<WeibullJson>,
+    pub fits: Vec<FitRecord>,
+    pub quasi_static: QuasiStaticJson,
+    pub failures: Vec<FailureJson>,
+    pub figures: Vec<FigureJson>,
+}
+
+fn rel(p: &Path, base: &Path) -> String {
+    p.strip_prefix(base)
+        .unwrap_or(p)
+        .to_string_lossy()
+        .replace('\\', "/")
+}
+
+/// Computes the summary of `r` (and the figure list, paths relative to `out_dir`).
+pub fn summarise(r: &StudyResults, figures: &[Figure], out_dir: &Path) -> Summary {
+    let selected: Vec<&Morphology> = r
+        .grains
+        .iter()
+        .filter(|g| g.selected)
+        .map(|g| &g.morphology)
+        .collect();
+    let after: Vec<&Morphology> = r
+        .fragments
+        .iter()
+        .filter(|f| f.n_blocks >= MIN_FRAGMENT_BLOCKS)
+        .map(|f| &f.morphology)
+        .collect();
+    let crushed: Vec<(u32, &crate::results::CrushOutcome)> = r
+        .grains
+        .iter()
+        .filter_map(|g| g.crush.as_ref().map(|c| (g.label, c)))
+        .collect();
+    let flagged = crushed
+        .iter()
+        .filter(|(_, c)| !(c.kinetic_ratio <= KINETIC_RATIO_LIMIT))
+        .map(|(l, _)| *l)
+        .collect();
+    Summary {
+        n_grains: r.grains.len(),
+        n_selected: selected.len(),
+        n_touching_border: r.grains.iter().filter(|g| g.touches_border).count(),
+        n_crushed: crushed.len(),
+        n_failed: r.grains.iter().filter(|g| g.error.is_some()).count(),
+        n_fragments: r.fragments.len(),
+        n_fragments_counted: after.len(),
+        min_fragment_blocks: MIN_FRAGMENT_BLOCKS,
+        d_selected_mm: range3(selected.iter().map(|m| m.d_eq_m * 1e3)),
+        d_fragments_mm: range3(after.iter().map(|m| m.d_eq_m * 1e3)),
+        shape_before: mean_shape(&selected),
+        shape_after: mean_shape(&after),
+        peak_force_n: range3(crushed.iter().map(|c| c.1.peak_force_n)),
+        sigma_f_mpa: range3(crushed.iter().map(|c| c.1.sigma_f_pa / 1e6)),
+        primary_fragments: range3(crushed.iter().map(|c| c.1.n_primary_fragments as f64)),
+        weibull: r
+            .weibull
+            .iter()
+            .map(|w| WeibullJson {
+                source: w.source.clone(),
+                n: w.n,
+                method: w.method.clone(),
+                estimator: w.estimator.clone(),
+                m: w.m,
+                m_ci: w.m_ci,
+                sigma0_mpa: w.sigma0_pa / 1e6,
+                sigma0_ci_mpa: [w.sigma0_ci_pa[0] / 1e6, w.sigma0_ci_pa[1] / 1e6],
+                sigma0_pa: w.sigma0_pa,
+            })
+            .collect(),
+        fits: r.fits.clone(),
+        quasi_static: QuasiStaticJson {
+            limit: KINETIC_RATIO_LIMIT,
+            max_kinetic_ratio: crushed
+                .iter()
+                .map(|c| c.1.kinetic_ratio)
+                .filter(|x| x.is_finite())
+                .reduce(f64::max),
+            flagged,
+        },
+        failures: r
+            .grains
+            .iter()
+            .filter_map(|g| {
+                g.error.as_ref().map(|e| FailureJson {
+                    label: g.label,
+                    error: e.clone(),
+                })
+            })
+            .collect(),
+        figures: figures
+            .iter()
+            .map(|f| FigureJson {
+                id: f.id.clone(),
+                title: f.title.clone(),
+                caption: f.caption.clone(),
+                png: rel(&f.png, out_dir),
+                svg: rel(&f.svg, out_dir),
+            })
+            .collect(),
+    }
+}
+
+/// HTML-escapes text (element content and attribute values).
+pub fn escape(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            '\'' => o.push_str("&#39;"),
+            _ => o.push(c),
+        }
+    }
+    o
+}
+
+fn f(v: f64, decimals: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.decimals$}")
+    } else {
+        "n/a".into()
+    }
+}
+
+/// Significant-digit format for MSE and parameters, whose magnitudes vary widely.
+fn g(v: f64) -> String {
+    if !v.is_finite() {
+        return "n/a".into();
+    }
+    let a = v.abs();
+    if a != 0.0 && !(1e-3..1e5).contains(&a) {
+        format!("{v:.4e}")
+    } else {
+        format!("{v:.5}")
+    }
+}
+
+fn ci(c: [f64; 2], d: usize) -> String {
+    if c.iter().all(|x| x.is_finite()) {
+        format!("[{}, {}]", f(c[0], d), f(c[1], d))
+    } else {
+        "n/a".into()
+    }
+}
+
+fn row(h: &mut String, th: &str, td: &str) {
+    let _ = writeln!(h, "<tr><th>{}</th><td>{}</td></tr>", escape(th), td);
+}
+
+fn range_text(r: &Option<Range3>, d: usize, unit: &str) -> String {
+    match r {
+        Some(r) => format!(
+            "{} – {} (mean {}) {unit}, n = {}",
+            f(r.min, d),
+            f(r.max, d),
+            f(r.mean, d),
+            r.n
+        ),
+        None => "n/a".into(),
+    }
+}
+
+const STYLE: &str = "body{font-family:'DejaVu Sans',Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222;line-height:1.45}\
+h1{font-size:1.7em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}\
+table{border-collapse:collapse;margin:.6em 0 1.2em}th,td{border:1px solid #ccc;padding:.25em .6em;text-align:left;vertical-align:top}\
+th{background:#f3f3f3;font-weight:600}td.num{text-align:right;font-variant-numeric:tabular-nums}\
+tr.warn td,td.warn{background:#fde2dc}figure{margin:1.5em 0;page-break-inside:avoid}\
+figure img{width:100%;height:auto;border:1px solid #ddd}figcaption{font-size:.92em;margin-top:.4em}\
+pre{background:#f7f7f7;border:1px solid #ddd;padding:.8em;overflow-x:auto;font-size:.85em}\
+.note{color:#555;font-size:.92em}";
+
+/// After load, puts the number of decoded images into the title, which headless checks (and
+/// a curious reader) can read without a DevTools connection.
+const SCRIPT: &str = "window.addEventListener('load',function(){var im=document.images,ok=0;\
+for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0){ok++;}}\
+document.title='grainbreak study report \u{2014} images decoded: '+ok+' of '+im.length;});";
+
+/// Writes `out_dir/report.html` and `out_dir/summary.json` (atomically) for the study
+/// `results`, its rendered `figures` (PNG files embedded as base64 data URIs, so the page
+/// stands alone; the SVG files are linked by relative path) and the configuration text it ran
+/// with.
+pub fn write_report(
+    results: &StudyResults,
+    figures: &[Figure],
+    config_toml: &str,
+    out_dir: &Path,
+) -> Result<ReportFiles, StudyReportError> {
+    std::fs::create_dir_all(out_dir).map_err(|source| StudyReportError::OutDir {
+        path: out_dir.to_path_buf(),
+        source,
+    })?;
+    let s = summarise(results, figures, out_dir);
+    let mut h = String::with_capacity(1 << 20);
+    let _ = write!(
+        h,
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\
+         <meta name=\"viewport\" content=\"width=device-width,initial-scale=1\">\
+         <title>grainbreak study report</title><style>{STYLE}</style><script>{SCRIPT}</script></head><body>\n\
+         <h1>grainbreak study report</h1>\n<p class=\"note\">Single-particle crushing study: segmentation, \
+         shape and 3D fractal dimension, bonded-block DEM crushing, Weibull strength statistics and the \
+         regressions of the paper's section 4. Units in this report: sizes in mm, forces in N, strengths in \
+         MPa (the tables in the study folder are in SI units).</p>\n"
+    );
+
+    // Contents.
+    h.push_str("<h2>Contents</h2><ul><li><a href=\"#summary\">Summary</a></li><li><a href=\"#weibull\">Weibull statistics</a></li><li><a href=\"#fits\">Regressions</a></li><li><a href=\"#figures\">Figures</a><ul>");
+    for (i, fig) in figures.iter().enumerate() {
+        let _ = write!(
+            h,
+            "<li><a href=\"#{}\">Figure {}: {}</a></li>",
+            escape(&fig.id),
+            i + 1,
+            escape(&fig.title)
+        );
+    }
+    h.push_str("</ul></li><li><a href=\"#quasistatic\">Quasi-static checks</a></li><li><a href=\"#failures\">Failures</a></li><li><a href=\"#config\">Configuration</a></li></ul>\n");
+
+    // Summary of the tables.
+    h.push_str("<h2 id=\"summary\">Summary</h2>\n<table>\n");
+    row(&mut h, "grains found", &s.n_grains.to_string());
+    row(
+        &mut h,
+        "touching the border",
+        &s.n_touching_border.to_string(),
+    );
+    row(&mut h, "selected for crushing", &s.n_selected.to_string());
+    row(&mut h, "grains crushed", &s.n_crushed.to_string());
+    row(&mut h, "failed", &s.n_failed.to_string());
+    row(&mut h, "fragments (all)", &s.n_fragments.to_string());
+    row(
+        &mut h,
+        &format!("fragments of ≥ {MIN_FRAGMENT_BLOCKS} blocks"),
+        &s.n_fragments_counted.to_string(),
+    );
+    row(
+        &mut h,
+        "size d of selected grains",
+        &escape(&range_text(&s.d_selected_mm, 3, "mm")),
+    );
+    row(
+        &mut h,
+        "size d of fragments",
+        &escape(&range_text(&s.d_fragments_mm, 3, "mm")),
+    );
+    row(
+        &mut h,
+        "peak force F_f",
+        &escape(&range_text(&s.peak_force_n, 2, "N")),
+    );
+    row(
+        &mut h,
+        "strength σ_f",
+        &escape(&range_text(&s.sigma_f_mpa, 2, "MPa")),
+    );
+    row(
+        &mut h,
+        "primary fragments per grain",
+        &escape(&range_text(&s.primary_fragments, 1, "")),
+    );
+    h.push_str("</table>\n<table><tr><th>mean shape</th><th>n</th><th>EI</th><th>FI</th><th>SI</th><th>F_D</th><th>convexity</th></tr>\n");
+    for (name, m) in [
+        ("selected grains (before breakage)", &s.shape_before),
+        ("fragments (after breakage)", &s.shape_after),
+    ] {
+        if let Some(m) = m {
+            let _ = writeln!(
+                h,
+                "<tr><th>{}</th><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                escape(name), m.n, f(m.ei, 3), f(m.fi, 3), f(m.si, 3), f(m.fd, 3), f(m.convexity, 3)
+            );
+        }
+    }
+    h.push_str("</table>\n");
+
+    // Weibull.
+    h.push_str("<h2 id=\"weibull\">Weibull statistics</h2>\n");
+    if s.weibull.is_empty() {
+        h.push_str("<p>No Weibull fit (fewer than two strengths).</p>\n");
+    } else {
+        h.push_str("<table><tr><th>data</th><th>n</th><th>method</th><th>P_s estimator</th><th>m</th><th>m interval</th><th>σ₀ (MPa)</th><th>σ₀ interval (MPa)</th></tr>\n");
+        for w in &s.weibull {
+            let _ = writeln!(
+                h,
+                "<tr><td>{}</td><td class=\"num\">{}</td><td>{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                escape(&w.source), w.n, escape(&w.method), escape(&w.estimator), f(w.m, 3), ci(w.m_ci, 3), f(w.sigma0_mpa, 2), ci(w.sigma0_ci_mpa, 2)
+            );
+        }
+        h.push_str("</table>\n<p class=\"note\">P_s = exp(−(σ/σ₀)^m) (paper Eq. 4). The paper reports σ₀ = 50.65 MPa, m = 2.21 (experiment) and σ₀ = 51.38 MPa, m = 3.15 (simulation).</p>\n");
+    }
+
+    // Fits.
+    h.push_str("<h2 id=\"fits\">Regressions</h2>\n");
+    if s.fits.is_empty() {
+        h.push_str("<p>No regression (too few points).</p>\n");
+    } else {
+        h.push_str("<table><tr><th>relation</th><th>x</th><th>y</th><th>model</th><th>parameters</th><th>R²</th><th>MSE</th><th>n</th></tr>\n");
+        for fit in &s.fits {
+            let params: Vec<String> = fit.params.iter().map(|p| g(*p)).collect();
+            let _ = writeln!(
+                h,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                escape(&fit.relation), escape(&fit.x), escape(&fit.y), escape(&fit.model), escape(&params.join(", ")), f(fit.r2, 4), g(fit.mse), fit.n
+            );
+        }
+        h.push_str("</table>\n<p class=\"note\">R² = 1 − SS_res/SS_tot and MSE = SS_res/n on the original y scale, in the units of the column names (d_mm in mm, sigma_f_mpa in MPa). Models: linear y = a + b x; exp y = a e^(bx) by nonlinear least squares; exp-loglin the same by least squares of ln y; exp-offset y = a e^(bx) + c; power y = a x^b. The paper reports F_D vs d linear before breakage (R² = 0.625), exponential after (R² = 0.931), σ_f vs F_D linear (MSE = 73.091 MPa²).</p>\n");
+    }
+
+    // Figures.
+    h.push_str("<h2 id=\"figures\">Figures</h2>\n");
+    if figures.is_empty() {
+        h.push_str("<p>No figure (no data to plot).</p>\n");
+    }
+    for (i, fig) in figures.iter().enumerate() {
+        let png = std::fs::read(&fig.png).map_err(|source| StudyReportError::ReadFigure {
+            path: fig.png.clone(),
+            source,
+        })?;
+        let b64 = base64::engine::general_purpose::STANDARD.encode(&png);
+        let _ = writeln!(
+            h,
+            "<figure id=\"{id}\"><img alt=\"{title}\" src=\"data:image/png;base64,{b64}\">\
+             <figcaption><b>Figure {n}. {title}.</b> {caption} <span class=\"note\">(vector version: \
+             <a href=\"{svg}\">{svg}</a>)</span></figcaption></figure>",
+            id = escape(&fig.id),
+            title = escape(&fig.title),
+            n = i + 1,
+            caption = escape(&fig.caption),
+            svg = escape(&rel(&fig.svg, out_dir)),
+        );
+    }
+
+    // Quasi-static checks.
+    let _ = writeln!(
+        h,
+        "<h2 id=\"quasistatic\">Quasi-static checks</h2>\n<p class=\"note\">Peak kinetic energy over \
+         peak strain energy of each crushed grain; small means inertia did not carry the load. Ratios above \
+         {} % are marked (this report's threshold; the paper checks quasi-staticity with the loading-rate \
+         sweep of Fig. 5).</p>",
+        KINETIC_RATIO_LIMIT * 100.0
+    );
+    let crushed: Vec<&crate::results::GrainRecord> = results
+        .grains
+        .iter()
+        .filter(|g| g.crush.is_some())
+        .collect();
+    if crushed.is_empty() {
+        h.push_str("<p>No grain was crushed.</p>\n");
+    } else {
+        let _ = writeln!(
+            h,
+            "<p>{} of {} crushed grains above the threshold; largest ratio {}.</p>",
+            s.quasi_static.flagged.len(),
+            crushed.len(),
+            s.quasi_static
+                .max_kinetic_ratio
+                .map(g)
+                .unwrap_or_else(|| "n/a".into())
+        );
+        h.push_str("<table><tr><th>grain</th><th>kinetic / strain energy</th><th>peak force (N)</th><th>d for strength (mm)</th><th>σ_f (MPa)</th><th>blocks</th><th>bonds broken</th><th>primary fragments</th><th>wall time (s)</th></tr>\n");
+        for gr in &crushed {
+            let c = gr.crush.as_ref().expect("filtered on crush");
+            let warn = !(c.kinetic_ratio <= KINETIC_RATIO_LIMIT);
+            let _ = writeln!(
+                h,
+                "<tr{}><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{} / {}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                if warn { " class=\"warn\"" } else { "" },
+                gr.label, g(c.kinetic_ratio), f(c.peak_force_n, 2), f(c.d_strength_m * 1e3, 3), f(c.sigma_f_pa / 1e6, 2),
+                c.n_blocks, c.n_bonds_broken, c.n_bonds, c.n_primary_fragments, f(c.wall_seconds, 1)
+            );
+        }
+        h.push_str("</table>\n");
+    }
+    if !results.rate_sweep.is_empty() {
+        h.push_str("<h3>Loading-rate sweep</h3>\n<table><tr><th>platen velocity (m/s)</th><th>peak force (N)</th><th>change from the slowest</th></tr>\n");
+        let mut sweep: Vec<(f64, Option<f64>)> = results
+            .rate_sweep
+            .iter()
+            .map(|(v, c)| (*v, c.peak_index.and_then(|i| c.force_n.get(i).copied())))
+            .collect();
+        sweep.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let slow = sweep.last().and_then(|x| x.1);
+        for (v, p) in &sweep {
+            let change = match (p, slow) {
+                (Some(p), Some(s)) if s != 0.0 => format!("{} %", f(100.0 * (p - s) / s, 2)),
+                _ => "n/a".into(),
+            };
+            let _ = writeln!(
+                h,
+                "<tr><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                g(*v),
+                p.map(|p| f(p, 2)).unwrap_or_else(|| "no peak".into()),
+                change
+            );
+        }
+        h.push_str("</table>\n");
+    }
+
+    // Failures.
+    h.push_str("<h2 id=\"failures\">Failures</h2>\n");
+    if s.failures.is_empty() {
+        h.push_str("<p>None: every selected grain was crushed.</p>\n");
+    } else {
+        h.push_str("<table><tr><th>grain</th><th>error</th></tr>\n");
+        for fl in &s.failures {
+            let _ = writeln!(
+                h,
+                "<tr><td class=\"num\">{}</td><td>{}</td></tr>",
+                fl.label,
+                escape(&fl.error)
+            );
+        }
+        h.push_str("</table>\n");
+    }
+
+    // Configuration.
+    let _ = writeln!(
+        h,
+        "<h2 id=\"config\">Configuration</h2>\n<pre>{}</pre>\n</body></html>",
+        escape(config_toml)
+    );
+
+    let html_path = out_dir.join("report.html");
+    let json_path = out_dir.join("summary.json");
+    let json = serde_json::to_vec_pretty(&s)?;
+    for (p, bytes) in [(&json_path, json.as_slice()), (&html_path, h.as_bytes())] {
+        grainbreak_volume::atomic::write_atomic_bytes(p, bytes).map_err(|source| {
+            StudyReportError::Write {
+                path: p.clone(),
+                source,
+            }
+        })?;
+    }
+    Ok(ReportFiles {
+        html: html_path,
+        summary_json: json_path,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn escaping() {
+        assert_eq!(
+            escape("a<b & \"c\" 'd'>"),
+            "a&lt;b &amp; &quot;c&quot; &#39;d&#39;&gt;"
+        );
+    }
+
+    #[test]
+    fn ranges_skip_non_finite() {
+        let r = range3([1.0, f64::NAN, 3.0]).unwrap();
+        assert_eq!((r.n, r.min, r.max, r.mean), (2, 1.0, 3.0, 2.0));
+        assert!(range3([f64::NAN]).is_none());
+    }
+
+    #[test]
+    fn empty_study_report() {
+        let d = tempfile::tempdir().unwrap();
+        let files = write_report(&StudyResults::default(), &[], "", d.path()).unwrap();
+        let html = std::fs::read_to_string(files.html).unwrap();
+        assert!(html.contains("No grain was crushed") && html.contains("No figure"));
+        let js: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(files.summary_json).unwrap()).unwrap();
+        assert_eq!(js["n_grains"], 0);
+        assert!(js["weibull"].as_array().unwrap().is_empty());
+    }
+
+    #[test]
+    fn missing_figure_file_is_an_error() {
+        let d = tempfile::tempdir().unwrap();
+        let fig = Figure {
+            id: "x".into(),
+            title: "t".into(),
+            caption: "c".into(),
+            png: d.path().join("nope.png"),
+            svg: d.path().join("nope.svg"),
+        };
+        let e = write_report(&StudyResults::default(), &[fig], "", d.path()).unwrap_err();
+        assert!(e.to_string().contains("nope.png"), "{e}");
+        assert!(!d.path().join("report.html").exists());
+    }
+}
