@@ -5,17 +5,35 @@ use std::process::Command;
 
 /// Ellipsoid surface as an OBJ (octahedron subdivided twice, projected), semi-axes in m.
 fn write_ellipsoid_obj(path: &Path, r: [f64; 3], open: bool) {
-    let mut v: Vec<[f64; 3]> =
-        vec![[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]];
-    let mut t: Vec<[usize; 3]> =
-        vec![[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]];
+    let mut v: Vec<[f64; 3]> = vec![
+        [1.0, 0.0, 0.0],
+        [-1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, -1.0, 0.0],
+        [0.0, 0.0, 1.0],
+        [0.0, 0.0, -1.0],
+    ];
+    let mut t: Vec<[usize; 3]> = vec![
+        [0, 2, 4],
+        [2, 1, 4],
+        [1, 3, 4],
+        [3, 0, 4],
+        [2, 0, 5],
+        [1, 2, 5],
+        [3, 1, 5],
+        [0, 3, 5],
+    ];
     for _ in 0..3 {
         let mut mid = std::collections::HashMap::new();
         let mut nt = Vec::new();
         let mut m = |a: usize, b: usize, v: &mut Vec<[f64; 3]>| -> usize {
             *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
                 let (p, q) = (v[a], v[b]);
-                let s = [(p[0] + q[0]) / 2.0, (p[1] + q[1]) / 2.0, (p[2] + q[2]) / 2.0];
+                let s = [
+                    (p[0] + q[0]) / 2.0,
+                    (p[1] + q[1]) / 2.0,
+                    (p[2] + q[2]) / 2.0,
+                ];
                 let n = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
                 v.push([s[0] / n, s[1] / n, s[2] / n]);
                 v.len() - 1
@@ -25,7 +43,12 @@ fn write_ellipsoid_obj(path: &Path, r: [f64; 3], open: bool) {
             let ab = m(tr[0], tr[1], &mut v);
             let bc = m(tr[1], tr[2], &mut v);
             let ca = m(tr[2], tr[0], &mut v);
-            nt.extend_from_slice(&[[tr[0], ab, ca], [ab, tr[1], bc], [ca, bc, tr[2]], [ab, bc, ca]]);
+            nt.extend_from_slice(&[
+                [tr[0], ab, ca],
+                [ab, tr[1], bc],
+                [ca, bc, tr[2]],
+                [ab, bc, ca],
+            ]);
         }
         t = nt;
     }
@@ -34,7 +57,12 @@ fn write_ellipsoid_obj(path: &Path, r: [f64; 3], open: bool) {
     }
     let mut s = String::new();
     for p in &v {
-        s.push_str(&format!("v {} {} {}\n", p[0] * r[0], p[1] * r[1], p[2] * r[2]));
+        s.push_str(&format!(
+            "v {} {} {}\n",
+            p[0] * r[0],
+            p[1] * r[1],
+            p[2] * r[2]
+        ));
     }
     for tr in &t {
         s.push_str(&format!("f {} {} {}\n", tr[0] + 1, tr[1] + 1, tr[2] + 1));
@@ -53,16 +81,45 @@ fn crush_small_grain_end_to_end() {
     // Unit-less coordinates, rescaled to d_eq = 1.2 mm by --scale-to-d.
     write_ellipsoid_obj(&obj, [1.0, 0.85, 0.7], false);
     let cfg = dir.path().join("crush.toml");
-    std::fs::write(&cfg, "platen_velocity_m_s = 0.2\nramp_time_s = 1e-4\nrecord_every = 20\n").unwrap();
+    std::fs::write(
+        &cfg,
+        "platen_velocity_m_s = 0.2\nramp_time_s = 1e-4\nrecord_every = 20\n",
+    )
+    .unwrap();
     let out = dir.path().join("out");
     let o = bin()
-        .args(["crush", obj.to_str().unwrap(), "--out", out.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
-        .args(["--scale-to-d", "1.2mm", "--blocks", "25", "--seed", "4", "--threads", "2", "--json"])
+        .args([
+            "crush",
+            obj.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+        ])
+        .args([
+            "--scale-to-d",
+            "1.2mm",
+            "--blocks",
+            "25",
+            "--seed",
+            "4",
+            "--threads",
+            "2",
+            "--json",
+        ])
         .output()
         .unwrap();
-    assert!(o.status.success(), "stderr: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let stdout = String::from_utf8(o.stdout).unwrap();
-    assert_eq!(stdout.lines().count(), 1, "--json prints exactly one object");
+    assert_eq!(
+        stdout.lines().count(),
+        1,
+        "--json prints exactly one object"
+    );
     let j: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let peak = j["peak_force_n"].as_f64().unwrap();
     assert!(peak > 1.0, "peak {peak}");
@@ -71,14 +128,38 @@ fn crush_small_grain_end_to_end() {
     assert!((j["d_eq_m"].as_f64().unwrap() - 1.2e-3).abs() < 0.03 * 1.2e-3);
     assert_eq!(j["params"]["seed"].as_u64(), Some(4));
     assert_eq!(j["params"]["n_blocks"].as_u64(), Some(25));
-    for f in ["force_displacement.csv", "summary.json", "bond_breaks.csv", "fragments.csv", "blocks_before.vtk", "blocks_after.vtk"] {
+    for f in [
+        "force_displacement.csv",
+        "summary.json",
+        "bond_breaks.csv",
+        "fragments.csv",
+        "blocks_before.vtk",
+        "blocks_after.vtk",
+    ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
     // Same seed, one thread: identical summary numbers.
     let out2 = dir.path().join("out2");
     let o2 = bin()
-        .args(["crush", obj.to_str().unwrap(), "--out", out2.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
-        .args(["--scale-to-d", "1.2mm", "--blocks", "25", "--seed", "4", "--threads", "1", "--json"])
+        .args([
+            "crush",
+            obj.to_str().unwrap(),
+            "--out",
+            out2.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+        ])
+        .args([
+            "--scale-to-d",
+            "1.2mm",
+            "--blocks",
+            "25",
+            "--seed",
+            "4",
+            "--threads",
+            "1",
+            "--json",
+        ])
         .output()
         .unwrap();
     assert!(o2.status.success());
@@ -92,22 +173,48 @@ fn crush_rejects_bad_input() {
     let dir = tempfile::tempdir().unwrap();
     let open = dir.path().join("open.obj");
     write_ellipsoid_obj(&open, [1e-3, 1e-3, 1e-3], true);
-    let o = bin().args(["crush", open.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]).output().unwrap();
+    let o = bin()
+        .args([
+            "crush",
+            open.to_str().unwrap(),
+            "--out",
+            dir.path().join("o").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr).to_lowercase();
     assert!(err.contains("mesh") && !err.contains("mesh-unit"), "{err}");
     let closed = dir.path().join("ok.obj");
     write_ellipsoid_obj(&closed, [1e-3, 1e-3, 1e-3], false);
     let o = bin()
-        .args(["crush", closed.to_str().unwrap(), "--out", dir.path().join("o2").to_str().unwrap(), "--blocks", "5"])
+        .args([
+            "crush",
+            closed.to_str().unwrap(),
+            "--out",
+            dir.path().join("o2").to_str().unwrap(),
+            "--blocks",
+            "5",
+        ])
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("n_blocks"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("n_blocks"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let cfg = dir.path().join("bad.toml");
     std::fs::write(&cfg, "bond_modulus_pa = -1.0\n").unwrap();
     let o = bin()
-        .args(["crush", closed.to_str().unwrap(), "--out", dir.path().join("o3").to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+        .args([
+            "crush",
+            closed.to_str().unwrap(),
+            "--out",
+            dir.path().join("o3").to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert!(!o.status.success());

@@ -19,34 +19,88 @@ fn main() {
     };
     p.n_blocks = n;
     if let Ok(s) = std::env::var("SECTION") {
-        p.bond_section = if s == "pfc" { grainbreak_dem::model::params::BondSection::Pfc } else { grainbreak_dem::model::params::BondSection::Face };
+        p.bond_section = if s == "pfc" {
+            grainbreak_dem::model::params::BondSection::Pfc
+        } else {
+            grainbreak_dem::model::params::BondSection::Face
+        };
     }
     if let Ok(s) = std::env::var("MAX_STEPS") {
         p.max_steps = s.parse().unwrap();
     }
     let t = Instant::now();
     let model = build_block_model(&posed, &p).expect("model");
-    println!("model {:.2} s: {:#?}", t.elapsed().as_secs_f64(), model.report);
+    println!(
+        "model {:.2} s: {:#?}",
+        t.elapsed().as_secs_f64(),
+        model.report
+    );
     let mut c = Crusher::new(model, p).unwrap();
-    println!("dt {:.3e} s (crit {:.3e}), gap {:.4} mm, near pairs {}", c.dt_s, c.dt_crit_s, c.gap0_m * 1e3, c.n_near_pairs());
-    let mut lim: Vec<(f64, usize, usize)> = c.dt_block_s.iter().enumerate().map(|(i, d)| (d[0].min(d[1]), i, (d[1] < d[0]) as usize)).collect();
+    println!(
+        "dt {:.3e} s (crit {:.3e}), gap {:.4} mm, near pairs {}",
+        c.dt_s,
+        c.dt_crit_s,
+        c.gap0_m * 1e3,
+        c.n_near_pairs()
+    );
+    let mut lim: Vec<(f64, usize, usize)> = c
+        .dt_block_s
+        .iter()
+        .enumerate()
+        .map(|(i, d)| (d[0].min(d[1]), i, (d[1] < d[0]) as usize))
+        .collect();
     lim.sort_by(|a, b| a.0.total_cmp(&b.0));
     for &(d, i, rot) in lim.iter().take(8) {
-        println!("dt limit {:.3e} s block {} rot {} volume ratio {:.3}", d, i, rot, c.model.blocks[i].volume_m3 * c.model.blocks.len() as f64 / c.model.report.block_volume_m3);
+        println!(
+            "dt limit {:.3e} s block {} rot {} volume ratio {:.3}",
+            d,
+            i,
+            rot,
+            c.model.blocks[i].volume_m3 * c.model.blocks.len() as f64
+                / c.model.report.block_volume_m3
+        );
     }
     println!("median block dt limit {:.3e}", lim[lim.len() / 2].0);
     let t = Instant::now();
     let mut last = Instant::now();
     let pool = rayon::ThreadPoolBuilder::new().build().unwrap();
-    let r = pool.install(|| c.run(|pr| {
-        if last.elapsed().as_secs_f64() > 5.0 {
-            last = Instant::now();
-            eprintln!("step {} closure {:.3} % F {:.2} N peak {:.2} broken {}", pr.step, pr.closure_ratio * 100.0, pr.force_n, pr.peak_n, pr.broken);
-        }
-    }));
+    let r = pool.install(|| {
+        c.run(|pr| {
+            if last.elapsed().as_secs_f64() > 5.0 {
+                last = Instant::now();
+                eprintln!(
+                    "step {} closure {:.3} % F {:.2} N peak {:.2} broken {}",
+                    pr.step,
+                    pr.closure_ratio * 100.0,
+                    pr.force_n,
+                    pr.peak_n,
+                    pr.broken
+                );
+            }
+        })
+    });
     let wall = t.elapsed().as_secs_f64();
-    println!("stop {:?} after {} steps in {:.1} s: {:.0} steps/s, {:.2e} interaction updates/s", r, c.step_count, wall, c.step_count as f64 / wall, c.interaction_updates as f64 / wall);
-    println!("peak {:.2} N at closure {:.4} mm; sigma_f {:.2} MPa; broken t {} s {}; rebuilds {}", c.peak_force_n, c.peak_closure_m * 1e3, c.peak_force_n / c.gap0_m.powi(2) / 1e6, c.n_tension, c.n_shear, c.rebuilds);
+    println!(
+        "stop {:?} after {} steps in {:.1} s: {:.0} steps/s, {:.2e} interaction updates/s",
+        r,
+        c.step_count,
+        wall,
+        c.step_count as f64 / wall,
+        c.interaction_updates as f64 / wall
+    );
+    println!(
+        "peak {:.2} N at closure {:.4} mm; sigma_f {:.2} MPa; broken t {} s {}; rebuilds {}",
+        c.peak_force_n,
+        c.peak_closure_m * 1e3,
+        c.peak_force_n / c.gap0_m.powi(2) / 1e6,
+        c.n_tension,
+        c.n_shear,
+        c.rebuilds
+    );
     println!("{:?}", c.quasi_static());
-    println!("pair evals/step {:.1}, platen evals/step {:.1}", c.pair_evals as f64 / c.step_count as f64, c.platen_evals as f64 / c.step_count as f64);
+    println!(
+        "pair evals/step {:.1}, platen evals/step {:.1}",
+        c.pair_evals as f64 / c.step_count as f64,
+        c.platen_evals as f64 / c.step_count as f64
+    );
 }

@@ -32,6 +32,9 @@ pub enum DemError {
 
 impl DemError {
     pub(crate) fn param(name: &'static str, reason: impl Into<String>) -> Self {
-        DemError::Param { name, reason: reason.into() }
+        DemError::Param {
+            name,
+            reason: reason.into(),
+        }
     }
 }

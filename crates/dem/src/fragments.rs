@@ -17,7 +17,10 @@ pub struct UnionFind {
 
 impl UnionFind {
     pub fn new(n: usize) -> Self {
-        UnionFind { parent: (0..n).collect(), size: vec![1; n] }
+        UnionFind {
+            parent: (0..n).collect(),
+            size: vec![1; n],
+        }
     }
     pub fn find(&mut self, mut x: usize) -> usize {
         while self.parent[x] != x {
@@ -95,17 +98,23 @@ pub fn fragments(
         .into_iter()
         .map(|m| {
             let vol: f64 = m.iter().map(|&i| blocks[i].volume_m3).sum();
-            let c: DVec3 = m.iter().map(|&i| pos[i] * blocks[i].volume_m3).sum::<DVec3>() / vol;
+            let c: DVec3 = m
+                .iter()
+                .map(|&i| pos[i] * blocks[i].volume_m3)
+                .sum::<DVec3>()
+                / vol;
             // Covariance: each block's own (from its inertia) plus the parallel-axis term.
             let mut cov = DMat3::ZERO;
             for &i in &m {
                 let b = &blocks[i];
                 let rho = b.mass_kg / b.volume_m3;
-                let tr_c = (b.inertia_kg_m2.x + b.inertia_kg_m2.y + b.inertia_kg_m2.z) / (2.0 * rho);
+                let tr_c =
+                    (b.inertia_kg_m2.x + b.inertia_kg_m2.y + b.inertia_kg_m2.z) / (2.0 * rho);
                 let cb = DMat3::from_diagonal(DVec3::splat(tr_c) - b.inertia_kg_m2 / rho);
                 let r = DMat3::from_quat(rot[i]);
                 let d = pos[i] - c;
-                cov += r * cb * r.transpose() + DMat3::from_cols(d * d.x, d * d.y, d * d.z) * b.volume_m3;
+                cov += r * cb * r.transpose()
+                    + DMat3::from_cols(d * d.x, d * d.y, d * d.z) * b.volume_m3;
             }
             let (axes, _) = principal_rotation(cov);
             let mut lo = DVec3::splat(f64::INFINITY);
@@ -132,7 +141,11 @@ pub fn fragments(
             }
         })
         .collect();
-    frags.sort_by(|a, b| b.volume_m3.total_cmp(&a.volume_m3).then(a.blocks[0].cmp(&b.blocks[0])));
+    frags.sort_by(|a, b| {
+        b.volume_m3
+            .total_cmp(&a.volume_m3)
+            .then(a.blocks[0].cmp(&b.blocks[0]))
+    });
     let mut block_frag = vec![0usize; blocks.len()];
     for (k, f) in frags.iter_mut().enumerate() {
         f.id = k;
@@ -148,7 +161,13 @@ pub fn fragments(
 /// in part are kept on both sides, so the surface double-counts those patches (small) but the
 /// enclosed volume by the divergence theorem stays exact (matched internal faces cancel).
 /// `covered[i][k]` is the bonded area on face k of block i inside the fragment.
-pub fn fragment_mesh(blocks: &[Block], pos: &[DVec3], rot: &[DQuat], members: &[usize], covered: &[Vec<f64>]) -> TriMesh {
+pub fn fragment_mesh(
+    blocks: &[Block],
+    pos: &[DVec3],
+    rot: &[DQuat],
+    members: &[usize],
+    covered: &[Vec<f64>],
+) -> TriMesh {
     let mut v: Vec<[f64; 3]> = Vec::new();
     let mut t: Vec<[u32; 3]> = Vec::new();
     for &i in members {

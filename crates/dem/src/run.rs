@@ -224,7 +224,8 @@ fn ramp_position(t: f64, v: f64, t_ramp: f64) -> f64 {
         return v * t;
     }
     if t < t_ramp {
-        v * (0.5 * t - t_ramp / (2.0 * std::f64::consts::PI) * (std::f64::consts::PI * t / t_ramp).sin())
+        v * (0.5 * t
+            - t_ramp / (2.0 * std::f64::consts::PI) * (std::f64::consts::PI * t / t_ramp).sin())
     } else {
         v * (0.5 * t_ramp + (t - t_ramp))
     }
@@ -240,7 +241,15 @@ fn ramp_velocity(t: f64, v: f64, t_ramp: f64) -> f64 {
 
 /// Evaluate one bond (pure: reads the bodies, updates only its own state).
 #[inline]
-fn eval_bond(b: &Bond, st: &mut BondState, ba: &Body, bb: &Body, ra: &DMat3, rb: &DMat3, mu: f64) -> BondEval {
+fn eval_bond(
+    b: &Bond,
+    st: &mut BondState,
+    ba: &Body,
+    bb: &Body,
+    ra: &DMat3,
+    rb: &DMat3,
+    mu: f64,
+) -> BondEval {
     let (ra, rb) = (*ra, *rb);
     let pa = ba.x + ra * b.p_a;
     let pb = bb.x + rb * b.p_b;
@@ -249,7 +258,10 @@ fn eval_bond(b: &Bond, st: &mut BondState, ba: &Body, bb: &Body, ra: &DMat3, rb:
     let ds = [d.dot(b.e1_a), d.dot(b.e2_a)];
     let dq = ba.q.inverse() * bb.q * b.q_rel0.inverse();
     let th = rot_log(dq);
-    let mut out = BondEval { point: 0.5 * (pa + pb), ..Default::default() };
+    let mut out = BondEval {
+        point: 0.5 * (pa + pb),
+        ..Default::default()
+    };
     let mut f_loc = DVec3::ZERO;
     let mut m_loc = DVec3::ZERO;
     if st.intact {
@@ -277,7 +289,14 @@ fn eval_bond(b: &Bond, st: &mut BondState, ba: &Body, bb: &Body, ra: &DMat3, rb:
     let overlap = -dn;
     let dus = DVec3::new(ds[0] - st.ds_prev[0], ds[1] - st.ds_prev[1], 0.0);
     st.ds_prev = ds;
-    let lin = linear_contact(overlap, dus, DVec3::new(st.fs_lin[0], st.fs_lin[1], 0.0), b.kn_lin, b.ks_lin, mu);
+    let lin = linear_contact(
+        overlap,
+        dus,
+        DVec3::new(st.fs_lin[0], st.fs_lin[1], 0.0),
+        b.kn_lin,
+        b.ks_lin,
+        mu,
+    );
     st.fs_lin = [lin.f_s.x, lin.f_s.y];
     if lin.f_n > 0.0 {
         f_loc += lin.f_n * b.n_a;
@@ -302,8 +321,11 @@ impl Crusher {
         if n == 0 {
             return Err(DemError::Model("no blocks".into()));
         }
-        let bodies: Vec<Body> =
-            model.blocks.iter().map(|b| Body::new(b.x0_m, b.q0, b.mass_kg, b.inertia_kg_m2)).collect();
+        let bodies: Vec<Body> = model
+            .blocks
+            .iter()
+            .map(|b| Body::new(b.x0_m, b.q0, b.mass_kg, b.inertia_kg_m2))
+            .collect();
         let mut z_top = f64::NEG_INFINITY;
         let mut z_bot = f64::INFINITY;
         for b in &model.blocks {
@@ -314,8 +336,11 @@ impl Crusher {
                 z_bot = z_bot.min(z);
             }
         }
-        let kn_wall: Vec<f64> =
-            model.blocks.iter().map(|b| std::f64::consts::PI * p.wall_modulus_pa * b.r_eq_m).collect();
+        let kn_wall: Vec<f64> = model
+            .blocks
+            .iter()
+            .map(|b| std::f64::consts::PI * p.wall_modulus_pa * b.r_eq_m)
+            .collect();
         // Time step from the stiffness matrices (bonds with their linear part, platens
         // anywhere on the block's enclosing ball).
         let mut k = vec![BodyStiffness::default(); n];
@@ -348,7 +373,9 @@ impl Crusher {
             .collect();
         let dt_crit = critical_timestep(&dt_block);
         if !(dt_crit.is_finite() && dt_crit > 0.0) {
-            return Err(DemError::Model(format!("critical time step {dt_crit} is not usable")));
+            return Err(DemError::Model(format!(
+                "critical time step {dt_crit} is not usable"
+            )));
         }
         let dt = match p.dt_s {
             Some(dt) if dt > dt_crit => {
@@ -360,11 +387,21 @@ impl Crusher {
             Some(dt) => dt,
             None => p.timestep_safety * dt_crit,
         };
-        let bond_pairs: HashSet<(u32, u32)> = model.bonds.iter().map(|b| (b.a.min(b.b), b.a.max(b.b))).collect();
+        let bond_pairs: HashSet<(u32, u32)> = model
+            .bonds
+            .iter()
+            .map(|b| (b.a.min(b.b), b.a.max(b.b)))
+            .collect();
         let mean_r = model.blocks.iter().map(|b| b.r_eq_m).sum::<f64>() / n as f64;
         let nb = model.bonds.len();
         let mut c = Crusher {
-            bond_state: vec![BondState { intact: true, ..Default::default() }; nb],
+            bond_state: vec![
+                BondState {
+                    intact: true,
+                    ..Default::default()
+                };
+                nb
+            ],
             bond_eval: vec![BondEval::default(); nb],
             near: Vec::new(),
             near_eval: Vec::new(),
@@ -428,7 +465,11 @@ impl Crusher {
     fn world_shape_verts(&self, i: usize) -> (ConvexPolyhedron, Vec<DVec3>) {
         let b = &self.bodies[i];
         let r = DMat3::from_quat(b.q);
-        let verts = self.model.blocks[i].verts.iter().map(|v| r * *v + b.x).collect();
+        let verts = self.model.blocks[i]
+            .verts
+            .iter()
+            .map(|v| r * *v + b.x)
+            .collect();
         (self.model.blocks[i].shape.transformed(r, b.x), verts)
     }
 
@@ -436,10 +477,18 @@ impl Crusher {
     /// a bond and pairs whose face-normal gap exceeds the margin. Shear histories carry over.
     fn rebuild_near(&mut self) {
         let n = self.bodies.len();
-        let shapes: Vec<(ConvexPolyhedron, Vec<DVec3>)> = (0..n).into_par_iter().map(|i| self.world_shape_verts(i)).collect();
+        let shapes: Vec<(ConvexPolyhedron, Vec<DVec3>)> = (0..n)
+            .into_par_iter()
+            .map(|i| self.world_shape_verts(i))
+            .collect();
         let (lo, hi): (Vec<DVec3>, Vec<DVec3>) = shapes
             .iter()
-            .map(|s| s.1.iter().fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(l, h), v| (l.min(*v), h.max(*v))))
+            .map(|s| {
+                s.1.iter()
+                    .fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(l, h), v| {
+                        (l.min(*v), h.max(*v))
+                    })
+            })
             .unzip();
         let cand = sweep_and_prune(&lo, &hi, self.margin_m);
         let margin = self.margin_m;
@@ -459,8 +508,21 @@ impl Crusher {
                 .binary_search_by(|q| (q.a, q.b).cmp(&(a, b)))
                 .map(|k| old[k].fs)
                 .unwrap_or(DVec3::ZERO);
-            let (kn, ks) = linear_stiffness(&self.model.blocks[a as usize], &self.model.blocks[b as usize], &self.p);
-            near.push(NearPair { a, b, kn, ks, fs, wake_path: 0.0, geom: None, geom_path: 0.0 });
+            let (kn, ks) = linear_stiffness(
+                &self.model.blocks[a as usize],
+                &self.model.blocks[b as usize],
+                &self.p,
+            );
+            near.push(NearPair {
+                a,
+                b,
+                kn,
+                ks,
+                fs,
+                wake_path: 0.0,
+                geom: None,
+                geom_path: 0.0,
+            });
         }
         self.near = near;
         self.near_eval = vec![PairEval::default(); self.near.len()];
@@ -499,7 +561,11 @@ impl Crusher {
         {
             let bodies = &self.bodies;
             let bonds = &self.model.bonds;
-            self.rot.par_iter_mut().with_min_len(256).zip(bodies.par_iter()).for_each(|(r, b)| *r = DMat3::from_quat(b.q));
+            self.rot
+                .par_iter_mut()
+                .with_min_len(256)
+                .zip(bodies.par_iter())
+                .for_each(|(r, b)| *r = DMat3::from_quat(b.q));
             let rot = &self.rot;
             self.bond_eval
                 .par_iter_mut()
@@ -554,7 +620,9 @@ impl Crusher {
                     zmin = zmin.min(z);
                     zmax = zmax.max(z);
                 }
-                let stale = |c: &Option<(ContactGeom, f64)>| c.is_none_or(|(_, gp)| self.path_m[i] + travel - gp > refresh);
+                let stale = |c: &Option<(ContactGeom, f64)>| {
+                    c.is_none_or(|(_, gp)| self.path_m[i] + travel - gp > refresh)
+                };
                 if b.x.z + zmax > self.z_top_m {
                     near_top.push(i);
                     involved[i] |= stale(&self.geom_top[i]);
@@ -568,7 +636,8 @@ impl Crusher {
         self.pair_evals += awake.len() as u64;
         self.platen_evals += (near_top.len() + near_bot.len()) as u64;
         let ids: Vec<usize> = (0..n).filter(|&i| involved[i]).collect();
-        let shapes_v: Vec<(ConvexPolyhedron, Vec<DVec3>)> = ids.par_iter().map(|&i| self.world_shape_verts(i)).collect();
+        let shapes_v: Vec<(ConvexPolyhedron, Vec<DVec3>)> =
+            ids.par_iter().map(|&i| self.world_shape_verts(i)).collect();
         let mut slot = vec![usize::MAX; n];
         for (k, &i) in ids.iter().enumerate() {
             slot[i] = k;
@@ -589,7 +658,8 @@ impl Crusher {
                     let psum = path[a] + path[b];
                     let (g, gpath) = match q.geom {
                         Some(mut g) if psum - q.geom_path <= refresh => {
-                            let vrel = (bb.v + bb.w.cross(g.point - bb.x)) - (ba.v + ba.w.cross(g.point - ba.x));
+                            let vrel = (bb.v + bb.w.cross(g.point - bb.x))
+                                - (ba.v + ba.w.cross(g.point - ba.x));
                             g.overlap_m -= vrel.dot(g.normal) * dt;
                             (g, q.geom_path)
                         }
@@ -604,7 +674,8 @@ impl Crusher {
                     if g.overlap_m <= 0.0 {
                         return (k, ev, DVec3::ZERO, 0.0, Some(g), gpath);
                     }
-                    let vrel = (bb.v + bb.w.cross(g.point - bb.x)) - (ba.v + ba.w.cross(g.point - ba.x));
+                    let vrel =
+                        (bb.v + bb.w.cross(g.point - bb.x)) - (ba.v + ba.w.cross(g.point - ba.x));
                     let vt = vrel - g.normal * vrel.dot(g.normal);
                     let mag = q.fs.length();
                     let mut fs = q.fs - g.normal * q.fs.dot(g.normal);
@@ -637,10 +708,26 @@ impl Crusher {
         } else {
             0.0
         };
-        let platen = |list: &[usize], top: bool, fs_hist: &[DVec3], cache: &[Option<(ContactGeom, f64)>]| -> Vec<(usize, DVec3, DVec3, f64, f64, DVec3, Option<(ContactGeom, f64)>)> {
+        let platen = |list: &[usize],
+                      top: bool,
+                      fs_hist: &[DVec3],
+                      cache: &[Option<(ContactGeom, f64)>]|
+         -> Vec<(
+            usize,
+            DVec3,
+            DVec3,
+            f64,
+            f64,
+            DVec3,
+            Option<(ContactGeom, f64)>,
+        )> {
             list.par_iter()
                 .filter_map(|&i| {
-                    let (nrm, d) = if top { (DVec3::Z, self.z_top_m) } else { (-DVec3::Z, -self.z_bot_m) };
+                    let (nrm, d) = if top {
+                        (DVec3::Z, self.z_top_m)
+                    } else {
+                        (-DVec3::Z, -self.z_bot_m)
+                    };
                     let b = &self.bodies[i];
                     let psum = self.path_m[i] + travel;
                     let (g, gp) = match cache[i] {
@@ -660,7 +747,15 @@ impl Crusher {
                     let ks = kn / self.p.wall_stiffness_ratio;
                     let o = linear_contact(g.overlap_m, vt * dt, fs_hist[i], kn, ks, mu);
                     let f = g.normal * o.f_n + o.f_s;
-                    Some((i, f, (g.point - b.x).cross(f), o.f_n, o.energy_j, o.f_s, Some((g, gp))))
+                    Some((
+                        i,
+                        f,
+                        (g.point - b.x).cross(f),
+                        o.f_n,
+                        o.energy_j,
+                        o.f_s,
+                        Some((g, gp)),
+                    ))
                 })
                 .collect()
         };
@@ -728,7 +823,8 @@ impl Crusher {
         self.force_top_n = ft;
         self.force_bottom_n = fb;
         self.strain_j = strain;
-        self.interaction_updates += (self.model.bonds.len() + self.near.len() + top.len() + bot.len()) as u64;
+        self.interaction_updates +=
+            (self.model.bonds.len() + self.near.len() + top.len() + bot.len()) as u64;
 
         // 5. Apply breakage and releases in bond order.
         let mut released = false;
@@ -763,9 +859,22 @@ impl Crusher {
                 self.bond_pairs.remove(&key);
                 // Hand the pair to the Verlet list directly (no rebuild needed: the blocks were
                 // touching a moment ago).
-                if self.near.binary_search_by(|q| (q.a, q.b).cmp(&key)).is_err() {
+                if self
+                    .near
+                    .binary_search_by(|q| (q.a, q.b).cmp(&key))
+                    .is_err()
+                {
                     let (kn, ks) = (b.kn_lin, b.ks_lin);
-                    self.near.push(NearPair { a: key.0, b: key.1, kn, ks, fs: DVec3::ZERO, wake_path: 0.0, geom: None, geom_path: 0.0 });
+                    self.near.push(NearPair {
+                        a: key.0,
+                        b: key.1,
+                        kn,
+                        ks,
+                        fs: DVec3::ZERO,
+                        wake_path: 0.0,
+                        geom: None,
+                        geom_path: 0.0,
+                    });
                     released = true;
                 }
             }
@@ -779,7 +888,8 @@ impl Crusher {
             .zip(self.forces.par_iter().zip(self.torques.par_iter()))
             .for_each(|(b, (f, t))| b.step(*f, *t, dt, alpha));
         for (i, b) in self.bodies.iter().enumerate() {
-            self.path_m[i] += (b.v.length() + b.w.length() * self.model.blocks[i].r_enclosing_m) * dt;
+            self.path_m[i] +=
+                (b.v.length() + b.w.length() * self.model.blocks[i].r_enclosing_m) * dt;
         }
         let v_now = if self.platens_enabled {
             ramp_velocity(self.time_s, self.p.platen_velocity_m_s, self.p.ramp_time_s)
@@ -823,8 +933,16 @@ pub struct QuasiStatic {
 impl Crusher {
     fn record(&mut self) -> Result<(), DemError> {
         let ke = self.kinetic_j();
-        if !ke.is_finite() || self.bodies.iter().any(|b| !b.x.is_finite() || !b.v.is_finite()) {
-            return Err(DemError::Unstable { step: self.step_count, reason: "non-finite block state".into() });
+        if !ke.is_finite()
+            || self
+                .bodies
+                .iter()
+                .any(|b| !b.x.is_finite() || !b.v.is_finite())
+        {
+            return Err(DemError::Unstable {
+                step: self.step_count,
+                reason: "non-finite block state".into(),
+            });
         }
         if self.platens_enabled && ke > 2.0 * self.work_j + 1e-12 {
             return Err(DemError::Unstable {
@@ -858,7 +976,12 @@ impl Crusher {
         loop {
             if self.p.vtk_every > 0 && self.step_count % self.p.vtk_every == 0 {
                 let (pos, rot) = self.poses();
-                self.frames.push(Frame { step: self.step_count, time_s: self.time_s, pos, rot });
+                self.frames.push(Frame {
+                    step: self.step_count,
+                    time_s: self.time_s,
+                    pos,
+                    rot,
+                });
             }
             self.step()?;
             // Platen forces are averaged over each record interval: contact rattling at the
@@ -898,7 +1021,10 @@ impl Crusher {
             {
                 self.drop_closure_m = Some(closure);
             }
-            let reason = if self.drop_closure_m.is_some_and(|c| closure >= c + self.p.post_drop_closure_ratio * self.gap0_m) {
+            let reason = if self
+                .drop_closure_m
+                .is_some_and(|c| closure >= c + self.p.post_drop_closure_ratio * self.gap0_m)
+            {
                 Some(StopReason::Failure)
             } else if closure >= self.p.max_closure_ratio * self.gap0_m {
                 Some(StopReason::MaxClosure)
@@ -931,9 +1057,12 @@ impl Crusher {
             if mean < 0.2 * self.peak_force_n || mean <= 0.0 {
                 continue;
             }
-            q.max_force_mismatch = q.max_force_mismatch.max((r.force_top_n - r.force_bottom_n).abs() / mean);
+            q.max_force_mismatch = q
+                .max_force_mismatch
+                .max((r.force_top_n - r.force_bottom_n).abs() / mean);
             if r.strain_j > 0.0 {
-                q.max_kinetic_strain_ratio = q.max_kinetic_strain_ratio.max(r.kinetic_j / r.strain_j);
+                q.max_kinetic_strain_ratio =
+                    q.max_kinetic_strain_ratio.max(r.kinetic_j / r.strain_j);
             }
         }
         q
@@ -951,7 +1080,9 @@ impl Crusher {
             .zip(&self.bond_eval)
             .filter(|((_, s), _)| s.intact)
             .filter(|((b, _), e)| {
-                !loose || e.sigma.abs() >= r * b.strength.tensile_pa || e.tau >= r * b.strength.cohesion_pa
+                !loose
+                    || e.sigma.abs() >= r * b.strength.tensile_pa
+                    || e.tau >= r * b.strength.cohesion_pa
             })
             .map(|((b, _), _)| (b.a as usize, b.b as usize))
             .collect()
@@ -971,7 +1102,10 @@ impl Crusher {
 
     /// Current block positions and orientations.
     pub fn poses(&self) -> (Vec<DVec3>, Vec<DQuat>) {
-        (self.bodies.iter().map(|b| b.x).collect(), self.bodies.iter().map(|b| b.q).collect())
+        (
+            self.bodies.iter().map(|b| b.x).collect(),
+            self.bodies.iter().map(|b| b.q).collect(),
+        )
     }
 
     /// Number of unbonded contact pairs in the Verlet list.

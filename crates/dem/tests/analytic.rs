@@ -19,13 +19,22 @@ fn column(n: usize, a: f64, axis: usize, p: &Params) -> BlockModel {
         let mut poly = ConvexPolyhedron::from_box(lo, hi, FaceTag::Surface);
         for f in &mut poly.faces {
             if f.normal[axis] > 0.5 && i + 1 < n {
-                f.tag = FaceTag::Bisector { lo: i as u32, hi: i as u32 + 1 };
+                f.tag = FaceTag::Bisector {
+                    lo: i as u32,
+                    hi: i as u32 + 1,
+                };
             }
             if f.normal[axis] < -0.5 && i > 0 {
-                f.tag = FaceTag::Bisector { lo: i as u32 - 1, hi: i as u32 };
+                f.tag = FaceTag::Bisector {
+                    lo: i as u32 - 1,
+                    hi: i as u32,
+                };
             }
         }
-        pieces.push(Piece { poly, cell: i as u32 });
+        pieces.push(Piece {
+            poly,
+            cell: i as u32,
+        });
     }
     assemble(&pieces, p)
 }
@@ -63,12 +72,23 @@ fn two_blocks_in_tension_break_at_bond_strength() {
         c.step().unwrap();
         steps += 1;
     }
-    assert_eq!(c.breaks.len(), 1, "bond must break: x {:?} strain {} dt {}", c.bodies[1].x - c.bodies[0].x, c.strain_j, c.dt_s);
+    assert_eq!(
+        c.breaks.len(),
+        1,
+        "bond must break: x {:?} strain {} dt {}",
+        c.bodies[1].x - c.bodies[0].x,
+        c.strain_j,
+        c.dt_s
+    );
     let e = &c.breaks[0];
     assert_eq!(e.mode, BreakMode::Tension);
     // sigma at break = sigma_c within one step's load increment.
     let rel = (e.sigma_pa - 29e6) / 29e6;
-    assert!((0.0..1e-3).contains(&rel), "sigma at break {} Pa", e.sigma_pa);
+    assert!(
+        (0.0..1e-3).contains(&rel),
+        "sigma at break {} Pa",
+        e.sigma_pa
+    );
     // After the break there is no tensile force left: at the same opening the energy is 0.
     let s = v * c.time_s;
     c.bodies[0].x = x0[0] - DVec3::X * s;
@@ -85,7 +105,10 @@ fn two_block_oscillator_period_and_energy() {
     let m = column(2, a, 0, &p);
     let b = &m.bonds[0];
     let k = b.section.kn_pa_m * b.section.area_m2;
-    assert!((b.section.kn_pa_m - 1.9e9 / a).abs() < 1e-3, "face mode: kn_bar = E / L, L = a");
+    assert!(
+        (b.section.kn_pa_m - 1.9e9 / a).abs() < 1e-3,
+        "face mode: kn_bar = E / L, L = a"
+    );
     let mass = m.blocks[0].mass_kg;
     let t_exp = 2.0 * std::f64::consts::PI * (0.5 * mass / k).sqrt();
     let mut c = Crusher::new(m, p).unwrap();
@@ -111,7 +134,10 @@ fn two_block_oscillator_period_and_energy() {
     }
     assert!(crossings.len() >= 3, "{crossings:?}");
     let period = crossings[2] - crossings[1];
-    assert!((period - t_exp).abs() / t_exp < 1e-2, "period {period} vs {t_exp}");
+    assert!(
+        (period - t_exp).abs() / t_exp < 1e-2,
+        "period {period} vs {t_exp}"
+    );
     assert!(emax < 0.05, "energy error {emax}");
     assert!(c.breaks.is_empty());
 }
@@ -141,7 +167,10 @@ fn time_step_stability() {
     let stable = run(0.9);
     assert!(stable < 1.5, "0.9 dt_crit must stay bounded: {stable}");
     let unstable = run(4.0);
-    assert!(!unstable.is_finite() || unstable > 1e3, "4 dt_crit must diverge: {unstable}");
+    assert!(
+        !unstable.is_finite() || unstable > 1e3,
+        "4 dt_crit must diverge: {unstable}"
+    );
 }
 
 #[test]
@@ -168,9 +197,15 @@ fn bonded_column_stiffness_matches_e_a_over_l() {
     // Secant stiffness between 40 % and 100 % of the closure (past the ramp).
     let rows = &c.rows;
     let last = rows.last().unwrap();
-    let mid = rows.iter().find(|r| r.displacement_m > 0.4 * last.displacement_m).unwrap();
+    let mid = rows
+        .iter()
+        .find(|r| r.displacement_m > 0.4 * last.displacement_m)
+        .unwrap();
     let k = (last.force_top_n - mid.force_top_n) / (last.displacement_m - mid.displacement_m);
-    assert!((k - k_exp).abs() / k_exp < 0.02, "stiffness {k:.4e} vs {k_exp:.4e}");
+    assert!(
+        (k - k_exp).abs() / k_exp < 0.02,
+        "stiffness {k:.4e} vs {k_exp:.4e}"
+    );
     // Quasi-static: both platens carry the same force.
     assert!((last.force_top_n - last.force_bottom_n).abs() < 0.02 * last.force_top_n);
 }
@@ -179,14 +214,27 @@ fn bonded_column_stiffness_matches_e_a_over_l() {
 fn unstable_time_step_is_refused_or_diagnosed() {
     let a = 1e-4;
     // A requested time step above the critical one is refused up front.
-    let p = Params { dt_s: Some(1e-3), ..Params::default() };
+    let p = Params {
+        dt_s: Some(1e-3),
+        ..Params::default()
+    };
     let m = column(2, a, 2, &p);
-    assert!(matches!(Crusher::new(m, p), Err(grainbreak_dem::DemError::Param { name: "dt_s", .. })));
+    assert!(matches!(
+        Crusher::new(m, p),
+        Err(grainbreak_dem::DemError::Param { name: "dt_s", .. })
+    ));
     // Forcing one anyway: the run stops with a diagnostic instead of writing garbage.
-    let p = Params { record_every: 10, ramp_time_s: 0.0, ..Params::default() };
+    let p = Params {
+        record_every: 10,
+        ramp_time_s: 0.0,
+        ..Params::default()
+    };
     let m = column(3, a, 2, &p);
     let mut c = Crusher::new(m, p).unwrap();
     c.dt_s = 5.0 * c.dt_crit_s;
     let r = c.run(|_| {});
-    assert!(matches!(r, Err(grainbreak_dem::DemError::Unstable { .. })), "{r:?}");
+    assert!(
+        matches!(r, Err(grainbreak_dem::DemError::Unstable { .. })),
+        "{r:?}"
+    );
 }

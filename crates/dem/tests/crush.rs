@@ -10,17 +10,35 @@ use grainbreak_morph::TriMesh;
 
 /// Ellipsoid mesh with semi-axes `r` (octahedron subdivided `level` times, projected).
 fn ellipsoid(r: [f64; 3], level: usize) -> TriMesh {
-    let mut v: Vec<[f64; 3]> =
-        vec![[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]];
-    let mut t: Vec<[u32; 3]> =
-        vec![[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]];
+    let mut v: Vec<[f64; 3]> = vec![
+        [1.0, 0.0, 0.0],
+        [-1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, -1.0, 0.0],
+        [0.0, 0.0, 1.0],
+        [0.0, 0.0, -1.0],
+    ];
+    let mut t: Vec<[u32; 3]> = vec![
+        [0, 2, 4],
+        [2, 1, 4],
+        [1, 3, 4],
+        [3, 0, 4],
+        [2, 0, 5],
+        [1, 2, 5],
+        [3, 1, 5],
+        [0, 3, 5],
+    ];
     for _ in 0..level {
         let mut mid = std::collections::HashMap::new();
         let mut nt = Vec::new();
         let mut m = |a: u32, b: u32, v: &mut Vec<[f64; 3]>| -> u32 {
             *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
                 let (p, q) = (v[a as usize], v[b as usize]);
-                let s = [(p[0] + q[0]) / 2.0, (p[1] + q[1]) / 2.0, (p[2] + q[2]) / 2.0];
+                let s = [
+                    (p[0] + q[0]) / 2.0,
+                    (p[1] + q[1]) / 2.0,
+                    (p[2] + q[2]) / 2.0,
+                ];
                 let n = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
                 v.push([s[0] / n, s[1] / n, s[2] / n]);
                 v.len() as u32 - 1
@@ -30,11 +48,21 @@ fn ellipsoid(r: [f64; 3], level: usize) -> TriMesh {
             let ab = m(tr[0], tr[1], &mut v);
             let bc = m(tr[1], tr[2], &mut v);
             let ca = m(tr[2], tr[0], &mut v);
-            nt.extend_from_slice(&[[tr[0], ab, ca], [ab, tr[1], bc], [ca, bc, tr[2]], [ab, bc, ca]]);
+            nt.extend_from_slice(&[
+                [tr[0], ab, ca],
+                [ab, tr[1], bc],
+                [ca, bc, tr[2]],
+                [ab, bc, ca],
+            ]);
         }
         t = nt;
     }
-    TriMesh::new(v.iter().map(|p| [p[0] * r[0], p[1] * r[1], p[2] * r[2]]).collect(), t)
+    TriMesh::new(
+        v.iter()
+            .map(|p| [p[0] * r[0], p[1] * r[1], p[2] * r[2]])
+            .collect(),
+        t,
+    )
 }
 
 fn test_params(scale: f64) -> Params {
@@ -57,9 +85,17 @@ fn crush(scale: f64, threads: usize) -> Crusher {
     let p = test_params(scale);
     let model = build_block_model(&posed, &p).unwrap();
     let mut c = Crusher::new(model, p).unwrap();
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
     let stop = pool.install(|| c.run(|_| {})).unwrap();
-    assert_eq!(stop, StopReason::Failure, "the grain must fail (peak {} N)", c.peak_force_n);
+    assert_eq!(
+        stop,
+        StopReason::Failure,
+        "the grain must fail (peak {} N)",
+        c.peak_force_n
+    );
     c
 }
 
@@ -69,24 +105,44 @@ fn small_grain_fails_with_balanced_platens_and_fragments() {
     assert!(c.peak_force_n > 1.0, "peak {}", c.peak_force_n);
     assert!(c.n_tension + c.n_shear > 5);
     // A clear elastic rise: the force at half the peak closure is well below the peak.
-    let half = c.rows.iter().find(|r| r.displacement_m >= 0.5 * c.peak_closure_m).unwrap();
+    let half = c
+        .rows
+        .iter()
+        .find(|r| r.displacement_m >= 0.5 * c.peak_closure_m)
+        .unwrap();
     assert!(0.5 * (half.force_top_n + half.force_bottom_n) < 0.8 * c.peak_force_n);
     let qs = c.quasi_static();
-    eprintln!("steps {} peak {} rebuilds {} qs {qs:?}", c.step_count, c.peak_force_n, c.rebuilds);
+    eprintln!(
+        "steps {} peak {} rebuilds {} qs {qs:?}",
+        c.step_count, c.peak_force_n, c.rebuilds
+    );
     // A 30-block grain at 5x the paper's speed is coarse and fast; the 500-block figures at
     // 0.04 m/s are reported by the ignored full run. Still bounded here.
     assert!(qs.max_force_mismatch < 0.15, "{qs:?}");
     assert!(qs.max_kinetic_strain_ratio < 0.15, "{qs:?}");
     let out = finish(&c, StopReason::Failure, 1.0, 2);
-    assert!(out.summary.n_fragments >= 2, "{:?}", out.summary.fragments_strict);
+    assert!(
+        out.summary.n_fragments >= 2,
+        "{:?}",
+        out.summary.fragments_strict
+    );
     let vsum: f64 = out.fragments.iter().map(|f| f.volume_m3).sum();
     assert!((vsum - c.model.report.block_volume_m3).abs() < 1e-12 * vsum.max(1e-30) + 1e-24);
     let dir = tempfile::tempdir().unwrap();
     write_outputs(dir.path(), &c, &out).unwrap();
-    for f in ["force_displacement.csv", "summary.json", "bond_breaks.csv", "fragments.csv", "blocks_after.vtk", "bonds_after.vtk"] {
+    for f in [
+        "force_displacement.csv",
+        "summary.json",
+        "bond_breaks.csv",
+        "fragments.csv",
+        "blocks_after.vtk",
+        "bonds_after.vtk",
+    ] {
         assert!(dir.path().join(f).is_file(), "{f} missing");
     }
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
+            .unwrap();
     let sig = s["sigma_f_pa"].as_f64().unwrap();
     assert!((sig - c.peak_force_n / c.gap0_m.powi(2)).abs() < 1e-6 * sig);
     assert_eq!(s["params"]["seed"].as_u64(), Some(3));
@@ -108,7 +164,12 @@ fn results_do_not_depend_on_thread_count() {
     assert_eq!(a.peak_force_n.to_bits(), b.peak_force_n.to_bits());
     assert_eq!(a.breaks.len(), b.breaks.len());
     for (x, y) in a.rows.iter().zip(&b.rows) {
-        assert_eq!(x.force_top_n.to_bits(), y.force_top_n.to_bits(), "step {}", x.step);
+        assert_eq!(
+            x.force_top_n.to_bits(),
+            y.force_top_n.to_bits(),
+            "step {}",
+            x.step
+        );
     }
 }
 

@@ -8,7 +8,8 @@ use grainbreak_dem::Params;
 use std::path::Path;
 
 fn grain() -> Option<grainbreak_morph::TriMesh> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/sand-grain-mesh/sand_finer.stl");
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/sand-grain-mesh/sand_finer.stl");
     if !p.is_file() {
         eprintln!("note: {} not found; skipping", p.display());
         return None;
@@ -48,5 +49,8 @@ fn real_grain_crushes_into_fragments() {
     assert_eq!(stop, StopReason::Failure);
     assert!(out.summary.peak_force_n > 10.0);
     assert!(out.summary.quasi_static.max_force_mismatch < 0.1);
-    assert!(out.summary.fragments_loose.n_primary_fragments >= 2 || out.summary.n_primary_fragments >= 2);
+    assert!(
+        out.summary.fragments_loose.n_primary_fragments >= 2
+            || out.summary.n_primary_fragments >= 2
+    );
 }

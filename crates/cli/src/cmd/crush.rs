@@ -64,16 +64,28 @@ fn load_grain(a: &Args) -> Result<TriMesh> {
         if a.label.is_some() {
             bail!("--label applies to label volumes, not to a mesh");
         }
-        let unit = units::parse_length_m(&a.mesh_unit).with_context(|| format!("--mesh-unit `{}`", a.mesh_unit))?;
-        let m = read_closed_mesh(&a.geometry)
-            .with_context(|| format!("{}: cannot use this mesh as a grain", a.geometry.display()))?;
+        let unit = units::parse_length_m(&a.mesh_unit)
+            .with_context(|| format!("--mesh-unit `{}`", a.mesh_unit))?;
+        let m = read_closed_mesh(&a.geometry).with_context(|| {
+            format!("{}: cannot use this mesh as a grain", a.geometry.display())
+        })?;
         Ok(m.scaled(unit))
     } else {
-        let label = a.label.context("GEOMETRY is not a mesh file: pass --label N to crush one grain of a label volume")?;
+        let label = a.label.context(
+            "GEOMETRY is not a mesh file: pass --label N to crush one grain of a label volume",
+        )?;
         let (v, _) = load(&a.geometry, &a.input)?;
-        let labels = v.into_labels().context("GEOMETRY must be an integer label volume or a mesh")?;
-        let m = label_to_mesh(labels.data(), labels.shape(), labels.spacing_m(), label, a.smooth)
-            .with_context(|| format!("meshing label {label}"))?;
+        let labels = v
+            .into_labels()
+            .context("GEOMETRY must be an integer label volume or a mesh")?;
+        let m = label_to_mesh(
+            labels.data(),
+            labels.shape(),
+            labels.spacing_m(),
+            label,
+            a.smooth,
+        )
+        .with_context(|| format!("meshing label {label}"))?;
         Ok(m)
     }
 }
@@ -81,7 +93,8 @@ fn load_grain(a: &Args) -> Result<TriMesh> {
 fn params(a: &Args) -> Result<Params> {
     let mut p = match &a.config {
         Some(path) => {
-            let t = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            let t = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
             Params::from_toml(&t).with_context(|| format!("{}", path.display()))?
         }
         None => Params::default(),
@@ -103,33 +116,54 @@ fn params(a: &Args) -> Result<Params> {
     Ok(p)
 }
 
-fn crush_once(model: grainbreak_dem::model::BlockModel, p: Params, quiet: bool, label: &str) -> Result<(Crusher, grainbreak_dem::run::StopReason, f64)> {
+fn crush_once(
+    model: grainbreak_dem::model::BlockModel,
+    p: Params,
+    quiet: bool,
+    label: &str,
+) -> Result<(Crusher, grainbreak_dem::run::StopReason, f64)> {
     let mut c = Crusher::new(model, p)?;
     let max_closure = c.p.max_closure_ratio;
-    let pb = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(1000) };
+    let pb = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(1000)
+    };
     pb.set_style(
-        indicatif::ProgressStyle::with_template("{prefix:>8} [{bar:30}] closure {pos}/1000 of max  {msg}  {elapsed_precise}")
-            .unwrap()
-            .progress_chars("=> "),
+        indicatif::ProgressStyle::with_template(
+            "{prefix:>8} [{bar:30}] closure {pos}/1000 of max  {msg}  {elapsed_precise}",
+        )
+        .unwrap()
+        .progress_chars("=> "),
     );
     pb.set_prefix(label.to_string());
     let t = Instant::now();
     let stop = c.run(|pr| {
         pb.set_position(((pr.closure_ratio / max_closure) * 1000.0).clamp(0.0, 1000.0) as u64);
-        pb.set_message(format!("step {} F {:.2} N peak {:.2} N broken {}", pr.step, pr.force_n, pr.peak_n, pr.broken));
+        pb.set_message(format!(
+            "step {} F {:.2} N peak {:.2} N broken {}",
+            pr.step, pr.force_n, pr.peak_n, pr.broken
+        ));
     })?;
     pb.finish_and_clear();
     Ok((c, stop, t.elapsed().as_secs_f64()))
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let threads = a.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
     if threads == 0 {
         bail!("--threads must be at least 1");
     }
     // Running inside the pool keeps every per-step parallel loop on the pool's own workers
     // (no cross-thread hand-off per loop; that cost ~30 % at one thread).
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("starting worker threads")?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("starting worker threads")?;
     pool.install(|| run_in_pool(a, threads))
 }
 
@@ -156,7 +190,11 @@ fn run_in_pool(a: Args, threads: usize) -> Result<()> {
             100.0 * r.unmatched_face_area_ratio
         );
     }
-    let model2 = if a.check_rate { Some(model.clone()) } else { None };
+    let model2 = if a.check_rate {
+        Some(model.clone())
+    } else {
+        None
+    };
     let (c, stop, wall) = crush_once(model, p.clone(), a.json, "crush")?;
     let out = finish(&c, stop, wall, threads);
     write_outputs(&a.out, &c, &out)?;
@@ -177,7 +215,9 @@ fn run_in_pool(a: Args, threads: usize) -> Result<()> {
             "velocity_m_s": [p.platen_velocity_m_s, 0.5 * p.platen_velocity_m_s],
             "dt_s": [c.dt_s, 0.5 * c.dt_s],
         });
-        write_atomic(&a.out.join("rate_check.json"), |w| w.write_all(serde_json::to_string_pretty(&j).unwrap().as_bytes()))?;
+        write_atomic(&a.out.join("rate_check.json"), |w| {
+            w.write_all(serde_json::to_string_pretty(&j).unwrap().as_bytes())
+        })?;
         rate = Some(j);
     }
     let s = &out.summary;
@@ -189,11 +229,28 @@ fn run_in_pool(a: Args, threads: usize) -> Result<()> {
         println!("{}", serde_json::to_string(&v)?);
         return Ok(());
     }
-    println!("crush of {} ({} blocks, {} bonds), stopped by {:?}", a.geometry.display(), s.n_blocks, s.n_bonds, s.stop_reason);
-    println!("  platen gap d          {:.4} mm   (volume-equivalent d {:.4} mm)", s.d_platen_m * 1e3, s.d_eq_m * 1e3);
-    println!("  peak force            {:.3} N at {:.4} mm closure", s.peak_force_n, s.displacement_at_peak_m * 1e3);
+    println!(
+        "crush of {} ({} blocks, {} bonds), stopped by {:?}",
+        a.geometry.display(),
+        s.n_blocks,
+        s.n_bonds,
+        s.stop_reason
+    );
+    println!(
+        "  platen gap d          {:.4} mm   (volume-equivalent d {:.4} mm)",
+        s.d_platen_m * 1e3,
+        s.d_eq_m * 1e3
+    );
+    println!(
+        "  peak force            {:.3} N at {:.4} mm closure",
+        s.peak_force_n,
+        s.displacement_at_peak_m * 1e3
+    );
     println!("  sigma_f = F / d^2     {:.3} MPa", s.sigma_f_pa / 1e6);
-    println!("  broken bonds          {} ({} tension, {} shear)", s.n_broken, s.n_broken_tension, s.n_broken_shear);
+    println!(
+        "  broken bonds          {} ({} tension, {} shear)",
+        s.n_broken, s.n_broken_tension, s.n_broken_shear
+    );
     println!(
         "  fragments             {} ({} primary, {} isolated blocks); ignoring unloaded bonds: {} ({} primary)",
         s.n_fragments,
@@ -208,7 +265,11 @@ fn run_in_pool(a: Args, threads: usize) -> Result<()> {
         s.quasi_static.max_kinetic_strain_ratio
     );
     if let Some(r) = rate {
-        println!("  rate check            peak at half rate {:.3} N ({:+.2} %)", r["peak_force_half_rate_n"].as_f64().unwrap_or(0.0), 100.0 * r["relative_change"].as_f64().unwrap_or(0.0));
+        println!(
+            "  rate check            peak at half rate {:.3} N ({:+.2} %)",
+            r["peak_force_half_rate_n"].as_f64().unwrap_or(0.0),
+            100.0 * r["relative_change"].as_f64().unwrap_or(0.0)
+        );
     }
     println!(
         "  run                   {} steps of {:.3e} s in {:.1} s ({:.0} steps/s, {:.2e} interaction updates/s, {} threads)",

@@ -9,10 +9,18 @@ use glam::DVec3;
 pub fn sweep_and_prune(lo: &[DVec3], hi: &[DVec3], margin: f64) -> Vec<(u32, u32)> {
     let h = 0.5 * margin;
     let mut order: Vec<u32> = (0..lo.len() as u32).collect();
-    order.sort_by(|&a, &b| lo[a as usize].x.total_cmp(&lo[b as usize].x).then(a.cmp(&b)));
+    order.sort_by(|&a, &b| {
+        lo[a as usize]
+            .x
+            .total_cmp(&lo[b as usize].x)
+            .then(a.cmp(&b))
+    });
     let mut out = Vec::new();
     for (k, &i) in order.iter().enumerate() {
-        let (li, hi_i) = (lo[i as usize] - DVec3::splat(h), hi[i as usize] + DVec3::splat(h));
+        let (li, hi_i) = (
+            lo[i as usize] - DVec3::splat(h),
+            hi[i as usize] + DVec3::splat(h),
+        );
         for &j in &order[k + 1..] {
             let lj = lo[j as usize] - DVec3::splat(h);
             if lj.x > hi_i.x {
@@ -38,7 +46,9 @@ mod tests {
         let mut hi = Vec::new();
         let mut s = 12345u64;
         let mut r = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64
         };
         for _ in 0..200 {

@@ -17,7 +17,9 @@
 //! answer, and edge-face or vertex-face contacts need no special case (the depth is the mean depth
 //! of the overlap volume, as in volume-based polyhedral contact, Feng 2021).
 
-use crate::geometry::polyhedron::{polygon_area_centroid, polygon_area_vector, ConvexPolyhedron, FaceTag};
+use crate::geometry::polyhedron::{
+    polygon_area_centroid, polygon_area_vector, ConvexPolyhedron, FaceTag,
+};
 use glam::DVec3;
 
 /// Contact geometry between two bodies or a body and a platen.
@@ -41,7 +43,12 @@ pub fn sat_separation(a: &ConvexPolyhedron, b: &ConvexPolyhedron) -> f64 {
 /// Separating-axis test on the face normals: the largest gap and its axis oriented from A to
 /// B. With a negative gap (overlap) the axis is the face normal of least penetration, the
 /// reference face of polygon-clipping contact. `av`, `bv` are the distinct vertices.
-pub fn sat_axis(a: &ConvexPolyhedron, av: &[DVec3], b: &ConvexPolyhedron, bv: &[DVec3]) -> (f64, DVec3) {
+pub fn sat_axis(
+    a: &ConvexPolyhedron,
+    av: &[DVec3],
+    b: &ConvexPolyhedron,
+    bv: &[DVec3],
+) -> (f64, DVec3) {
     let mut best = (f64::NEG_INFINITY, DVec3::Z);
     for (x, yv, sign) in [(a, bv, 1.0), (b, av, -1.0)] {
         for f in &x.faces {
@@ -65,7 +72,12 @@ pub fn convex_convex(a: &ConvexPolyhedron, b: &ConvexPolyhedron) -> Option<Conta
 /// Like [`convex_convex`] with the distinct vertices given; when there is no contact returns a
 /// lower bound of the gap (0 when only the exact intersection proved separation, or when the
 /// bodies merely touch: overlaps below 1e-9 of the body size carry no force worth computing).
-pub fn contact_or_gap(a: &ConvexPolyhedron, av: &[DVec3], b: &ConvexPolyhedron, bv: &[DVec3]) -> Result<ContactGeom, f64> {
+pub fn contact_or_gap(
+    a: &ConvexPolyhedron,
+    av: &[DVec3],
+    b: &ConvexPolyhedron,
+    bv: &[DVec3],
+) -> Result<ContactGeom, f64> {
     let (gap, axis) = sat_axis(a, av, b, bv);
     if gap >= 0.0 {
         return Err(gap);
@@ -77,7 +89,11 @@ pub fn contact_or_gap(a: &ConvexPolyhedron, av: &[DVec3], b: &ConvexPolyhedron, 
     let tol = 1e-12 * size;
     let mut p = b.clone();
     for f in &a.faces {
-        let out = p.faces.iter().flat_map(|g| g.verts.iter()).any(|v| f.normal.dot(*v) - f.offset > tol);
+        let out = p
+            .faces
+            .iter()
+            .flat_map(|g| g.verts.iter())
+            .any(|v| f.normal.dot(*v) - f.offset > tol);
         if out {
             p = p.clip(f.normal, f.offset, FaceTag::Probe, tol).ok_or(0.0)?;
         }
@@ -123,7 +139,13 @@ pub fn half_space(poly: &ConvexPolyhedron, n: DVec3, d: f64) -> Option<ContactGe
     if !(area > 0.0) {
         return None;
     }
-    Some(ContactGeom { normal: -n, point: c, overlap_m: mp.volume_m3 / area, area_m2: area, volume_m3: mp.volume_m3 })
+    Some(ContactGeom {
+        normal: -n,
+        point: c,
+        overlap_m: mp.volume_m3 / area,
+        area_m2: area,
+        volume_m3: mp.volume_m3,
+    })
 }
 
 #[cfg(test)]
@@ -171,7 +193,10 @@ mod tests {
         let h = 0.5 * 2f64.sqrt();
         let a = cube(DVec3::ZERO, 0.5).transformed(r1, DVec3::ZERO);
         let b = cube(DVec3::ZERO, 0.5).transformed(r2, DVec3::new(2.0 * h + 0.01, 0.0, 0.0));
-        assert!(sat_separation(&a, &b) < 0.0, "face normals must not separate this case");
+        assert!(
+            sat_separation(&a, &b) < 0.0,
+            "face normals must not separate this case"
+        );
         assert!(convex_convex(&a, &b).is_none());
         let b = cube(DVec3::ZERO, 0.5).transformed(r2, DVec3::new(2.0 * h - 0.01, 0.0, 0.0));
         let c = convex_convex(&a, &b).unwrap();
@@ -192,7 +217,10 @@ mod tests {
         assert!((c.point - DVec3::new(0.0, 0.0, 0.49)).length() < 1e-12);
         assert!(half_space(&a, DVec3::Z, 0.5).is_none());
         // A vertex poking into the platen: corner tetrahedron of a rotated cube.
-        let r = DMat3::from_axis_angle(DVec3::new(1.0, -1.0, 0.0).normalize(), (1.0f64 / 3f64.sqrt()).acos());
+        let r = DMat3::from_axis_angle(
+            DVec3::new(1.0, -1.0, 0.0).normalize(),
+            (1.0f64 / 3f64.sqrt()).acos(),
+        );
         let b = cube(DVec3::ZERO, 0.5).transformed(r, DVec3::ZERO);
         let top = b.aabb().1.z;
         let c = half_space(&b, DVec3::Z, top - 0.01).unwrap();

@@ -23,7 +23,9 @@
 //! check.
 
 use crate::geometry::inside::InsideTester;
-use crate::geometry::polyhedron::{polygon_area_centroid, polygon_area_vector, ConvexPolyhedron, FaceTag};
+use crate::geometry::polyhedron::{
+    polygon_area_centroid, polygon_area_vector, ConvexPolyhedron, FaceTag,
+};
 use glam::DVec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -44,7 +46,12 @@ pub struct CutParams {
 
 impl Default for CutParams {
     fn default() -> Self {
-        CutParams { max_depth: 3, convex_tol_rel: 0.05, sliver_volume_ratio: 0.15, sliver_aspect: 100.0 }
+        CutParams {
+            max_depth: 3,
+            convex_tol_rel: 0.05,
+            sliver_volume_ratio: 0.15,
+            sliver_aspect: 100.0,
+        }
     }
 }
 
@@ -94,7 +101,12 @@ struct Crossing {
     part: Vec<DVec3>,
 }
 
-fn crossings(poly: &ConvexPolyhedron, tris: &[[DVec3; 3]], cand: &[u32], tol: f64) -> (Vec<u32>, Vec<Crossing>) {
+fn crossings(
+    poly: &ConvexPolyhedron,
+    tris: &[[DVec3; 3]],
+    cand: &[u32],
+    tol: f64,
+) -> (Vec<u32>, Vec<Crossing>) {
     let (lo, hi) = poly.aabb();
     let mut ids = Vec::new();
     let mut out = Vec::new();
@@ -122,20 +134,31 @@ fn crossings(poly: &ConvexPolyhedron, tris: &[[DVec3; 3]], cand: &[u32], tol: f6
         }
         let normal = av / len;
         ids.push(k);
-        out.push(Crossing { normal, offset: normal.dot(t[0]), part });
+        out.push(Crossing {
+            normal,
+            offset: normal.dot(t[0]),
+            part,
+        });
     }
     (ids, out)
 }
 
 fn locally_convex(cr: &[Crossing], tol: f64) -> bool {
-    cr.iter().all(|a| cr.iter().all(|b| b.part.iter().all(|v| a.normal.dot(*v) - a.offset <= tol)))
+    cr.iter().all(|a| {
+        cr.iter()
+            .all(|b| b.part.iter().all(|v| a.normal.dot(*v) - a.offset <= tol))
+    })
 }
 
 fn principal_axis(poly: &ConvexPolyhedron) -> (DVec3, DVec3, f64) {
     let mp = poly.mass_props();
     let (rot, vals) = crate::geometry::pose::principal_rotation(mp.covariance_m5);
     let axis = rot.row(0);
-    let aspect = if vals[2] > 0.0 { (vals[0] / vals[2]).sqrt() } else { f64::INFINITY };
+    let aspect = if vals[2] > 0.0 {
+        (vals[0] / vals[2]).sqrt()
+    } else {
+        f64::INFINITY
+    };
     (mp.centroid_m, axis, aspect)
 }
 
@@ -149,7 +172,13 @@ struct Ctx<'a> {
     fallbacks: usize,
 }
 
-fn process(ctx: &mut Ctx, poly: ConvexPolyhedron, cand: &[u32], depth: usize, out: &mut Vec<ConvexPolyhedron>) {
+fn process(
+    ctx: &mut Ctx,
+    poly: ConvexPolyhedron,
+    cand: &[u32],
+    depth: usize,
+    out: &mut Vec<ConvexPolyhedron>,
+) {
     let size = poly.extent();
     let tol = 1e-10 * size;
     let (ids, cr) = crossings(&poly, ctx.tris, cand, tol);
@@ -217,7 +246,15 @@ pub fn cut_cells(
         .par_iter()
         .enumerate()
         .map(|(i, cell)| {
-            let mut ctx = Ctx { tester, tris, params, cell: i as u32, next_split: 0, splits: 0, fallbacks: 0 };
+            let mut ctx = Ctx {
+                tester,
+                tris,
+                params,
+                cell: i as u32,
+                next_split: 0,
+                splits: 0,
+                fallbacks: 0,
+            };
             let mut out = Vec::new();
             let (ids, _) = crossings(cell, tris, &all, 1e-10 * cell.extent());
             let kind = if ids.is_empty() { 0u8 } else { 1 };
@@ -244,7 +281,10 @@ pub fn cut_cells(
                 rep.sliver_volume_m3 += v;
                 continue;
             }
-            pieces.push(Piece { poly: p, cell: i as u32 });
+            pieces.push(Piece {
+                poly: p,
+                cell: i as u32,
+            });
         }
     }
     (pieces, rep)
@@ -260,9 +300,23 @@ mod tests {
 
     /// Outward icosphere-like mesh: octahedron subdivided `level` times, projected on a sphere.
     pub fn sphere_mesh(r: f64, level: usize) -> TriMesh {
-        let mut v: Vec<DVec3> = vec![DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Y, DVec3::Z, -DVec3::Z];
+        let mut v: Vec<DVec3> = vec![
+            DVec3::X,
+            -DVec3::X,
+            DVec3::Y,
+            -DVec3::Y,
+            DVec3::Z,
+            -DVec3::Z,
+        ];
         let mut t: Vec<[u32; 3]> = vec![
-            [0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5],
+            [0, 2, 4],
+            [2, 1, 4],
+            [1, 3, 4],
+            [3, 0, 4],
+            [2, 0, 5],
+            [1, 2, 5],
+            [3, 1, 5],
+            [0, 3, 5],
         ];
         for _ in 0..level {
             let mut mid = std::collections::HashMap::new();
@@ -295,7 +349,8 @@ mod tests {
             lo = lo.min(DVec3::from(*v));
             hi = hi.max(DVec3::from(*v));
         }
-        let seeds = crate::geometry::seeds::generate_seeds(&tester, lo, hi, mp.volume_m3, n, 6, 1).unwrap();
+        let seeds =
+            crate::geometry::seeds::generate_seeds(&tester, lo, hi, mp.volume_m3, n, 6, 1).unwrap();
         let pad = 0.05 * (hi - lo);
         let cells = voronoi_cells(&seeds, lo - pad, hi + pad);
         let (p, r) = cut_cells(&cells, &tester, &CutParams::default(), mp.volume_m3);
@@ -309,7 +364,11 @@ mod tests {
         let m = box_mesh(DVec3::new(1.0, 0.7, 0.5), rot, DVec3::ZERO);
         let (pieces, rep, v) = run_cut(&m, 40);
         let sum: f64 = pieces.iter().map(|p| p.poly.mass_props().volume_m3).sum();
-        assert!(((sum + rep.sliver_volume_m3) - v).abs() < 1e-9 * v, "{sum} + {} vs {v}", rep.sliver_volume_m3);
+        assert!(
+            ((sum + rep.sliver_volume_m3) - v).abs() < 1e-9 * v,
+            "{sum} + {} vs {v}",
+            rep.sliver_volume_m3
+        );
         assert!((sum - v).abs() < 0.02 * v);
         assert_eq!(rep.splits, 0, "a convex grain needs no splits");
         assert!(rep.cells_cut > 0);
@@ -334,13 +393,23 @@ mod tests {
         let (pieces, rep, v) = run_cut(&l, 60);
         let sum: f64 = pieces.iter().map(|p| p.poly.mass_props().volume_m3).sum();
         assert!((sum - v).abs() < 0.02 * v, "{sum} vs {v} ({rep:?})");
-        assert!(rep.splits > 0, "the re-entrant corner must force splits: {rep:?}");
+        assert!(
+            rep.splits > 0,
+            "the re-entrant corner must force splits: {rep:?}"
+        );
     }
 
     /// An L-shaped prism (extruded along z from 0 to h): outer square of side 1 without the
     /// quadrant x > 0.5, y > 0.5.
     pub fn l_prism(s: f64, h: f64) -> TriMesh {
-        let poly2 = [(0.0, 0.0), (s, 0.0), (s, 0.5 * s), (0.5 * s, 0.5 * s), (0.5 * s, s), (0.0, s)];
+        let poly2 = [
+            (0.0, 0.0),
+            (s, 0.0),
+            (s, 0.5 * s),
+            (0.5 * s, 0.5 * s),
+            (0.5 * s, s),
+            (0.0, s),
+        ];
         let n = poly2.len() as u32;
         let mut v = Vec::new();
         for &(x, y) in &poly2 {

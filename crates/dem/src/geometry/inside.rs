@@ -68,7 +68,14 @@ impl InsideTester {
             }
         }
         let jitter = [cell[0] * 1.234_567e-7, cell[1] * 7.654_321e-8];
-        InsideTester { tris, lo, cell, n, bins, jitter }
+        InsideTester {
+            tris,
+            lo,
+            cell,
+            n,
+            bins,
+            jitter,
+        }
     }
 
     /// Sorted x coordinates where the ray `{(x, y, z): x in R}` crosses the surface.

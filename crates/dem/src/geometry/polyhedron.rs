@@ -73,7 +73,10 @@ pub fn polygon_area_vector(p: &[DVec3]) -> DVec3 {
 /// Area and centroid of a planar polygon.
 pub fn polygon_area_centroid(p: &[DVec3]) -> (f64, DVec3) {
     if p.len() < 3 {
-        return (0.0, p.iter().copied().sum::<DVec3>() / p.len().max(1) as f64);
+        return (
+            0.0,
+            p.iter().copied().sum::<DVec3>() / p.len().max(1) as f64,
+        );
     }
     let n = polygon_area_vector(p);
     let nn = n.length();
@@ -97,7 +100,13 @@ pub fn polygon_area_centroid(p: &[DVec3]) -> (f64, DVec3) {
 
 /// Two unit vectors spanning the plane orthogonal to unit `n` (right-handed with `n`).
 pub fn plane_basis(n: DVec3) -> (DVec3, DVec3) {
-    let a = if n.x.abs() < 0.6 { DVec3::X } else if n.y.abs() < 0.6 { DVec3::Y } else { DVec3::Z };
+    let a = if n.x.abs() < 0.6 {
+        DVec3::X
+    } else if n.y.abs() < 0.6 {
+        DVec3::Y
+    } else {
+        DVec3::Z
+    };
     let u = (a - n * a.dot(n)).normalize();
     let v = n.cross(u);
     (u, v)
@@ -107,8 +116,10 @@ pub fn plane_basis(n: DVec3) -> (DVec3, DVec3) {
 /// returns `(I_uu, I_vv, I_uv)` with `I_uu = ∫ v'^2 dA` (bending about `u`), `I_vv = ∫ u'^2 dA`,
 /// `I_uv = ∫ u' v' dA`, primes relative to `centroid`. Exact (triangle fan, Green's theorem).
 pub fn polygon_second_moments(p: &[DVec3], centroid: DVec3, u: DVec3, v: DVec3) -> (f64, f64, f64) {
-    let pts: Vec<(f64, f64)> =
-        p.iter().map(|q| ((*q - centroid).dot(u), (*q - centroid).dot(v))).collect();
+    let pts: Vec<(f64, f64)> = p
+        .iter()
+        .map(|q| ((*q - centroid).dot(u), (*q - centroid).dot(v)))
+        .collect();
     let (mut ixx, mut iyy, mut ixy) = (0.0, 0.0, 0.0); // ∫x², ∫y², ∫xy
     let n = pts.len();
     for i in 0..n {
@@ -119,7 +130,11 @@ pub fn polygon_second_moments(p: &[DVec3], centroid: DVec3, u: DVec3, v: DVec3) 
         iyy += c * (y0 * y0 + y0 * y1 + y1 * y1);
         ixy += c * (x0 * y1 + 2.0 * x0 * y0 + 2.0 * x1 * y1 + x1 * y0);
     }
-    let s = if polygon_area_vector(p).dot(u.cross(v)) >= 0.0 { 1.0 } else { -1.0 };
+    let s = if polygon_area_vector(p).dot(u.cross(v)) >= 0.0 {
+        1.0
+    } else {
+        -1.0
+    };
     (s * iyy / 12.0, s * ixx / 12.0, s * ixy / 24.0)
 }
 
@@ -159,15 +174,77 @@ impl ConvexPolyhedron {
         let c = |x: f64, y: f64, z: f64| DVec3::new(x, y, z);
         let (a, b) = (lo, hi);
         let faces = vec![
-            (vec![c(a.x, a.y, a.z), c(a.x, b.y, a.z), c(b.x, b.y, a.z), c(b.x, a.y, a.z)], -DVec3::Z, -a.z),
-            (vec![c(a.x, a.y, b.z), c(b.x, a.y, b.z), c(b.x, b.y, b.z), c(a.x, b.y, b.z)], DVec3::Z, b.z),
-            (vec![c(a.x, a.y, a.z), c(b.x, a.y, a.z), c(b.x, a.y, b.z), c(a.x, a.y, b.z)], -DVec3::Y, -a.y),
-            (vec![c(a.x, b.y, a.z), c(a.x, b.y, b.z), c(b.x, b.y, b.z), c(b.x, b.y, a.z)], DVec3::Y, b.y),
-            (vec![c(a.x, a.y, a.z), c(a.x, a.y, b.z), c(a.x, b.y, b.z), c(a.x, b.y, a.z)], -DVec3::X, -a.x),
-            (vec![c(b.x, a.y, a.z), c(b.x, b.y, a.z), c(b.x, b.y, b.z), c(b.x, a.y, b.z)], DVec3::X, b.x),
+            (
+                vec![
+                    c(a.x, a.y, a.z),
+                    c(a.x, b.y, a.z),
+                    c(b.x, b.y, a.z),
+                    c(b.x, a.y, a.z),
+                ],
+                -DVec3::Z,
+                -a.z,
+            ),
+            (
+                vec![
+                    c(a.x, a.y, b.z),
+                    c(b.x, a.y, b.z),
+                    c(b.x, b.y, b.z),
+                    c(a.x, b.y, b.z),
+                ],
+                DVec3::Z,
+                b.z,
+            ),
+            (
+                vec![
+                    c(a.x, a.y, a.z),
+                    c(b.x, a.y, a.z),
+                    c(b.x, a.y, b.z),
+                    c(a.x, a.y, b.z),
+                ],
+                -DVec3::Y,
+                -a.y,
+            ),
+            (
+                vec![
+                    c(a.x, b.y, a.z),
+                    c(a.x, b.y, b.z),
+                    c(b.x, b.y, b.z),
+                    c(b.x, b.y, a.z),
+                ],
+                DVec3::Y,
+                b.y,
+            ),
+            (
+                vec![
+                    c(a.x, a.y, a.z),
+                    c(a.x, a.y, b.z),
+                    c(a.x, b.y, b.z),
+                    c(a.x, b.y, a.z),
+                ],
+                -DVec3::X,
+                -a.x,
+            ),
+            (
+                vec![
+                    c(b.x, a.y, a.z),
+                    c(b.x, b.y, a.z),
+                    c(b.x, b.y, b.z),
+                    c(b.x, a.y, b.z),
+                ],
+                DVec3::X,
+                b.x,
+            ),
         ];
         ConvexPolyhedron {
-            faces: faces.into_iter().map(|(verts, normal, offset)| Face { verts, normal, offset, tag }).collect(),
+            faces: faces
+                .into_iter()
+                .map(|(verts, normal, offset)| Face {
+                    verts,
+                    normal,
+                    offset,
+                    tag,
+                })
+                .collect(),
         }
     }
 
@@ -180,7 +257,12 @@ impl ConvexPolyhedron {
                 let verts: Vec<DVec3> = f.iter().map(|&i| pts[i]).collect();
                 let normal = polygon_area_vector(&verts).normalize();
                 let offset = normal.dot(verts[0]);
-                Face { verts, normal, offset, tag: FaceTag::Other }
+                Face {
+                    verts,
+                    normal,
+                    offset,
+                    tag: FaceTag::Other,
+                }
             })
             .collect();
         ConvexPolyhedron { faces }
@@ -284,19 +366,32 @@ impl ConvexPolyhedron {
                 poly.pop();
             }
             if poly.len() >= 3 && polygon_area_vector(&poly).length() > tol * tol {
-                faces.push(Face { verts: poly, normal: f.normal, offset: f.offset, tag: f.tag });
+                faces.push(Face {
+                    verts: poly,
+                    normal: f.normal,
+                    offset: f.offset,
+                    tag: f.tag,
+                });
             }
         }
         if cap.len() >= 3 {
             let (u, v) = plane_basis(n);
-            let pts: Vec<(f64, f64, usize)> =
-                cap.iter().enumerate().map(|(i, p)| (p.dot(u), p.dot(v), i)).collect();
+            let pts: Vec<(f64, f64, usize)> = cap
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (p.dot(u), p.dot(v), i))
+                .collect();
             let hull = convex_hull_2d(pts, tol);
             if hull.len() >= 3 {
                 // The hull is CCW in (u, v), i.e. CCW around n = u x v: outward for the cap.
                 let verts: Vec<DVec3> = hull.iter().map(|&i| cap[i]).collect();
                 if polygon_area_vector(&verts).length() > tol * tol {
-                    faces.push(Face { verts, normal: n, offset: d, tag });
+                    faces.push(Face {
+                        verts,
+                        normal: n,
+                        offset: d,
+                        tag,
+                    });
                 }
             }
         }
@@ -321,7 +416,11 @@ impl ConvexPolyhedron {
             }
         }
         if cnt == 0.0 {
-            return MassProps { volume_m3: 0.0, centroid_m: DVec3::ZERO, covariance_m5: DMat3::ZERO };
+            return MassProps {
+                volume_m3: 0.0,
+                centroid_m: DVec3::ZERO,
+                covariance_m5: DMat3::ZERO,
+            };
         }
         r /= cnt;
         let mut vol = 0.0;
@@ -343,17 +442,28 @@ impl ConvexPolyhedron {
             }
         }
         if vol <= 0.0 {
-            return MassProps { volume_m3: vol, centroid_m: r, covariance_m5: DMat3::ZERO };
+            return MassProps {
+                volume_m3: vol,
+                centroid_m: r,
+                covariance_m5: DMat3::ZERO,
+            };
         }
         let cl = first / vol;
         let outer = |x: DVec3| DMat3::from_cols(x * x.x, x * x.y, x * x.z);
         let cov = second - outer(cl) * vol;
-        MassProps { volume_m3: vol, centroid_m: cl + r, covariance_m5: cov }
+        MassProps {
+            volume_m3: vol,
+            centroid_m: cl + r,
+            covariance_m5: cov,
+        }
     }
 
     /// Total surface area.
     pub fn area(&self) -> f64 {
-        self.faces.iter().map(|f| polygon_area_vector(&f.verts).length()).sum()
+        self.faces
+            .iter()
+            .map(|f| polygon_area_vector(&f.verts).length())
+            .sum()
     }
 
     /// Apply `x -> rot * x + t` to every vertex and plane.
@@ -366,7 +476,12 @@ impl ConvexPolyhedron {
                     let verts: Vec<DVec3> = f.verts.iter().map(|&v| rot * v + t).collect();
                     let normal = rot * f.normal;
                     let offset = normal.dot(verts[0]);
-                    Face { verts, normal, offset, tag: f.tag }
+                    Face {
+                        verts,
+                        normal,
+                        offset,
+                        tag: f.tag,
+                    }
                 })
                 .collect(),
         }
@@ -486,7 +601,10 @@ mod tests {
         assert_eq!(cap.verts.len(), 6);
         let area = polygon_area_vector(&cap.verts).length();
         assert!((area - 3.0 * 3f64.sqrt() / 4.0).abs() < 1e-12);
-        assert!(polygon_area_vector(&cap.verts).dot(n) > 0.0, "cap must face outward");
+        assert!(
+            polygon_area_vector(&cap.verts).dot(n) > 0.0,
+            "cap must face outward"
+        );
         // Corner cut: tetrahedron of volume 1/6 * (0.5)^3.
         let e = c.clip(n, 0.5 / 3f64.sqrt(), FaceTag::Other, 1e-12).unwrap();
         assert!((e.mass_props().volume_m3 - 0.125 / 6.0).abs() < 1e-14);
@@ -498,7 +616,9 @@ mod tests {
         let c = unit_cube();
         // Plane x + y = 1 passes through two edges exactly: prism halves.
         let n = DVec3::new(1.0, 1.0, 0.0).normalize();
-        let a = c.clip(n, n.dot(DVec3::new(1.0, 0.0, 0.0)), FaceTag::Other, 1e-12).unwrap();
+        let a = c
+            .clip(n, n.dot(DVec3::new(1.0, 0.0, 0.0)), FaceTag::Other, 1e-12)
+            .unwrap();
         assert!((a.mass_props().volume_m3 - 0.5).abs() < 1e-12);
         assert_eq!(a.faces.len(), 5);
         assert!(c.clip(DVec3::X, -0.1, FaceTag::Other, 1e-12).is_none());

@@ -51,7 +51,11 @@ pub fn validate_mesh(mesh: &TriMesh) -> Result<(), DemError> {
             mesh.triangles.len()
         ));
     }
-    if mesh.vertices.iter().any(|v| v.iter().any(|c| !c.is_finite())) {
+    if mesh
+        .vertices
+        .iter()
+        .any(|v| v.iter().any(|c| !c.is_finite()))
+    {
         return g("mesh has non-finite vertex coordinates".into());
     }
     let nv = mesh.vertices.len() as u32;
@@ -116,13 +120,27 @@ pub fn principal_rotation(cov: DMat3) -> (DMat3, [f64; 3]) {
     // Deterministic sign: the largest component of each axis positive.
     let fix = |v: DVec3| {
         let a = v.abs();
-        let s = if a.x >= a.y && a.x >= a.z { v.x } else if a.y >= a.z { v.y } else { v.z };
-        if s < 0.0 { -v } else { v }
+        let s = if a.x >= a.y && a.x >= a.z {
+            v.x
+        } else if a.y >= a.z {
+            v.y
+        } else {
+            v.z
+        };
+        if s < 0.0 {
+            -v
+        } else {
+            v
+        }
     };
     let e0 = fix(col(0));
     let e1 = fix(col(1));
     let e2 = e0.cross(e1);
-    let vals = [eig.eigenvalues[idx[0]], eig.eigenvalues[idx[1]], eig.eigenvalues[idx[2]]];
+    let vals = [
+        eig.eigenvalues[idx[0]],
+        eig.eigenvalues[idx[1]],
+        eig.eigenvalues[idx[2]],
+    ];
     (DMat3::from_cols(e0, e1, e2).transpose(), vals)
 }
 
@@ -160,7 +178,10 @@ pub fn pose_grain(mesh: &TriMesh) -> (TriMesh, Pose) {
         .collect();
     (
         TriMesh::new(vertices, mesh.triangles.clone()),
-        Pose { centroid_m: mp.centroid_m, rotation: rot },
+        Pose {
+            centroid_m: mp.centroid_m,
+            rotation: rot,
+        },
     )
 }
 
@@ -168,17 +189,25 @@ pub fn pose_grain(mesh: &TriMesh) -> (TriMesh, Pose) {
 /// `(6 V / pi)^(1/3)` becomes `d_eq_m`.
 pub fn scale_to_d_eq(mesh: &TriMesh, d_eq_m: f64) -> Result<TriMesh, DemError> {
     if !(d_eq_m.is_finite() && d_eq_m > 0.0) {
-        return Err(DemError::param("scale_to_d", format!("{d_eq_m} m is not a positive length")));
+        return Err(DemError::param(
+            "scale_to_d",
+            format!("{d_eq_m} m is not a positive length"),
+        ));
     }
     let mp = solid_mass_props(mesh);
     if mp.volume_m3 <= 0.0 {
-        return Err(DemError::Geometry("cannot scale a mesh with non-positive volume".into()));
+        return Err(DemError::Geometry(
+            "cannot scale a mesh with non-positive volume".into(),
+        ));
     }
     let d0 = (6.0 * mp.volume_m3 / std::f64::consts::PI).cbrt();
     let s = d_eq_m / d0;
     let c = mp.centroid_m;
     Ok(TriMesh::new(
-        mesh.vertices.iter().map(|v| (c + (DVec3::from(*v) - c) * s).to_array()).collect(),
+        mesh.vertices
+            .iter()
+            .map(|v| (c + (DVec3::from(*v) - c) * s).to_array())
+            .collect(),
         mesh.triangles.clone(),
     ))
 }

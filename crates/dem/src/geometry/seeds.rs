@@ -24,7 +24,11 @@ pub fn interior_samples(
     rng: &mut ChaCha8Rng,
 ) -> Vec<DVec3> {
     let n = ((hi - lo) / h).ceil();
-    let (nx, ny, nz) = (n.x.max(1.0) as usize, n.y.max(1.0) as usize, n.z.max(1.0) as usize);
+    let (nx, ny, nz) = (
+        n.x.max(1.0) as usize,
+        n.y.max(1.0) as usize,
+        n.z.max(1.0) as usize,
+    );
     let mut out = Vec::new();
     for k in 0..nz {
         for j in 0..ny {
@@ -113,7 +117,11 @@ struct BuiltGrid<'a> {
 impl SeedGrid {
     fn new(lo: DVec3, hi: DVec3, cell: f64) -> Self {
         let n = ((hi - lo) / cell).ceil().max(DVec3::ONE);
-        SeedGrid { lo, cell, n: [n.x as usize, n.y as usize, n.z as usize] }
+        SeedGrid {
+            lo,
+            cell,
+            n: [n.x as usize, n.y as usize, n.z as usize],
+        }
     }
     fn key(&self, p: DVec3) -> [usize; 3] {
         let f = (p - self.lo) / self.cell;
@@ -145,7 +153,11 @@ impl SeedGrid {
             items[fill[k] as usize] = i as u32;
             fill[k] += 1;
         }
-        BuiltGrid { g: self, start: count, items }
+        BuiltGrid {
+            g: self,
+            start: count,
+            items,
+        }
     }
 }
 
@@ -207,7 +219,9 @@ mod tests {
         assert_eq!(s.len(), 64);
         // All inside, roughly equal split between the x halves, and nearest-neighbour distances
         // far from zero (well spaced: CVT spacing ~ (V/N)^(1/3) = 0.31).
-        assert!(s.iter().all(|p| p.abs().cmple(DVec3::new(1.0, 0.5, 0.5)).all()));
+        assert!(s
+            .iter()
+            .all(|p| p.abs().cmple(DVec3::new(1.0, 0.5, 0.5)).all()));
         let left = s.iter().filter(|p| p.x < 0.0).count();
         assert!((left as i64 - 32).abs() <= 4, "left {left}");
         let mut dmin = f64::INFINITY;

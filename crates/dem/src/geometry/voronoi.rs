@@ -32,11 +32,13 @@ pub fn voronoi_cells(seeds: &[DVec3], lo: DVec3, hi: DVec3) -> Vec<ConvexPolyhed
                 }
                 let n = (seeds[j] - s).normalize();
                 let d = n.dot(0.5 * (seeds[j] + s));
-                let tag = FaceTag::Bisector { lo: i.min(j) as u32, hi: i.max(j) as u32 };
+                let tag = FaceTag::Bisector {
+                    lo: i.min(j) as u32,
+                    hi: i.max(j) as u32,
+                };
                 match cell.clip(n, d, tag, tol) {
                     Some(c) => {
-                        if c.faces.len() != cell.faces.len()
-                            || c.faces.iter().any(|f| f.tag == tag)
+                        if c.faces.len() != cell.faces.len() || c.faces.iter().any(|f| f.tag == tag)
                         {
                             radius = c.radius_about(s);
                         }
@@ -73,7 +75,11 @@ mod tests {
                 if let FaceTag::Bisector { lo, hi } = f.tag {
                     let j = if lo as usize == i { hi } else { lo } as usize;
                     let a = polygon_area_vector(&f.verts);
-                    let twin = cells[j].faces.iter().find(|g| g.tag == f.tag).expect("twin face");
+                    let twin = cells[j]
+                        .faces
+                        .iter()
+                        .find(|g| g.tag == f.tag)
+                        .expect("twin face");
                     let b = polygon_area_vector(&twin.verts);
                     assert!((a + b).length() < 1e-10 * (1.0 + a.length()));
                     checked += 1;

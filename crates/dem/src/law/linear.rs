@@ -25,7 +25,14 @@ pub struct LinearOut {
 /// Evaluate the linear law. `overlap_m` > 0 means interpenetration; `dus_m` is the shear
 /// displacement increment of B relative to A this step; `fs_prev` the previous shear force on
 /// B, projected onto the current plane.
-pub fn linear_contact(overlap_m: f64, dus_m: DVec3, fs_prev: DVec3, kn: f64, ks: f64, mu: f64) -> LinearOut {
+pub fn linear_contact(
+    overlap_m: f64,
+    dus_m: DVec3,
+    fs_prev: DVec3,
+    kn: f64,
+    ks: f64,
+    mu: f64,
+) -> LinearOut {
     if overlap_m <= 0.0 {
         return LinearOut::default();
     }
@@ -38,8 +45,18 @@ pub fn linear_contact(overlap_m: f64, dus_m: DVec3, fs_prev: DVec3, kn: f64, ks:
         f_s *= if mag > 0.0 { lim / mag } else { 0.0 };
         sliding = true;
     }
-    let energy_j = 0.5 * f_n * overlap_m + if ks > 0.0 { 0.5 * f_s.length_squared() / ks } else { 0.0 };
-    LinearOut { f_n, f_s, sliding, energy_j }
+    let energy_j = 0.5 * f_n * overlap_m
+        + if ks > 0.0 {
+            0.5 * f_s.length_squared() / ks
+        } else {
+            0.0
+        };
+    LinearOut {
+        f_n,
+        f_s,
+        sliding,
+        energy_j,
+    }
 }
 
 #[cfg(test)]

@@ -99,7 +99,10 @@ pub fn parallel_bond(k: &BondKinematics, s: &BondSection, st: &BondStrength) -> 
     let f_n = kn_a * k.delta_n;
     let f_s = [-ks_a * k.delta_s[0], -ks_a * k.delta_s[1]];
     let m_t = -s.ks_pa_m * s.j_m4 * k.theta_t;
-    let m_b = [-s.kn_pa_m * s.i1_m4 * k.theta_b[0], -s.kn_pa_m * s.i2_m4 * k.theta_b[1]];
+    let m_b = [
+        -s.kn_pa_m * s.i1_m4 * k.theta_b[0],
+        -s.kn_pa_m * s.i2_m4 * k.theta_b[1],
+    ];
     let (sigma_bend, tau_twist) = match &s.fibres {
         Fibres::Disc { radius_m } => {
             let mb = (m_b[0] * m_b[0] + m_b[1] * m_b[1]).sqrt();
@@ -125,14 +128,28 @@ pub fn parallel_bond(k: &BondKinematics, s: &BondSection, st: &BondStrength) -> 
     } else {
         let sigma_avg = (f_n / s.area_m2).min(st.tensile_pa);
         let tau_c = st.cohesion_pa - sigma_avg * st.tan_phi;
-        if tau >= tau_c { Some(BreakMode::Shear) } else { None }
+        if tau >= tau_c {
+            Some(BreakMode::Shear)
+        } else {
+            None
+        }
     };
     let energy_j = 0.5
         * (kn_a * k.delta_n * k.delta_n
             + ks_a * (k.delta_s[0] * k.delta_s[0] + k.delta_s[1] * k.delta_s[1])
             + s.ks_pa_m * s.j_m4 * k.theta_t * k.theta_t
-            + s.kn_pa_m * (s.i1_m4 * k.theta_b[0] * k.theta_b[0] + s.i2_m4 * k.theta_b[1] * k.theta_b[1]));
-    BondOut { f_n, f_s, m_t, m_b, sigma_pa: sigma, tau_pa: tau, broken, energy_j }
+            + s.kn_pa_m
+                * (s.i1_m4 * k.theta_b[0] * k.theta_b[0] + s.i2_m4 * k.theta_b[1] * k.theta_b[1]));
+    BondOut {
+        f_n,
+        f_s,
+        m_t,
+        m_b,
+        sigma_pa: sigma,
+        tau_pa: tau,
+        broken,
+        energy_j,
+    }
 }
 
 /// Disc section of radius `r` (pfc mode).
@@ -159,7 +176,12 @@ mod tests {
     use super::*;
 
     fn strength() -> BondStrength {
-        BondStrength { tensile_pa: 29e6, cohesion_pa: 28.5e6, tan_phi: 0.0, beta: 1.0 }
+        BondStrength {
+            tensile_pa: 29e6,
+            cohesion_pa: 28.5e6,
+            tan_phi: 0.0,
+            beta: 1.0,
+        }
     }
 
     /// Square face of side a: A = a^2, I = a^4 / 12, J = a^4 / 6, extreme fibres at the corners.
@@ -170,7 +192,10 @@ mod tests {
             i1_m4: a.powi(4) / 12.0,
             i2_m4: a.powi(4) / 12.0,
             j_m4: a.powi(4) / 6.0,
-            fibres: Fibres::Polygon { pts: vec![[h, h], [-h, h], [-h, -h], [h, -h]], r_max_m: h * 2f64.sqrt() },
+            fibres: Fibres::Polygon {
+                pts: vec![[h, h], [-h, h], [-h, -h], [h, -h]],
+                r_max_m: h * 2f64.sqrt(),
+            },
             kn_pa_m: 1.9e9 / 1e-4,
             ks_pa_m: 1.9e9 / 1e-4 / 2.5,
         }
@@ -184,7 +209,11 @@ mod tests {
         }
         for _ in 0..200 {
             let m = 0.5 * (lo + hi);
-            if parallel_bond(&f(m), s, &strength()).broken.is_some() { hi = m } else { lo = m }
+            if parallel_bond(&f(m), s, &strength()).broken.is_some() {
+                hi = m
+            } else {
+                lo = m
+            }
         }
         (hi, parallel_bond(&f(hi), s, &strength()))
     }
@@ -192,11 +221,20 @@ mod tests {
     #[test]
     fn pure_tension_breaks_at_sigma_c_a() {
         let s = square(1e-4);
-        let k = BondKinematics { delta_n: 1e-7, ..Default::default() };
+        let k = BondKinematics {
+            delta_n: 1e-7,
+            ..Default::default()
+        };
         let o = parallel_bond(&k, &s, &strength());
         // F = kn_bar A delta.
         assert!((o.f_n - 1.9e13 * 1e-8 * 1e-7).abs() < 1e-9);
-        let (_, o) = break_at(|x| BondKinematics { delta_n: x * 1e-9, ..Default::default() }, &s);
+        let (_, o) = break_at(
+            |x| BondKinematics {
+                delta_n: x * 1e-9,
+                ..Default::default()
+            },
+            &s,
+        );
         assert_eq!(o.broken, Some(BreakMode::Tension));
         assert!((o.f_n - 29e6 * 1e-8).abs() < 1e-9 * 29e6 * 1e-8);
     }
@@ -204,7 +242,13 @@ mod tests {
     #[test]
     fn pure_shear_breaks_at_c_a() {
         let s = square(1e-4);
-        let (_, o) = break_at(|x| BondKinematics { delta_s: [x * 1e-9, 0.0], ..Default::default() }, &s);
+        let (_, o) = break_at(
+            |x| BondKinematics {
+                delta_s: [x * 1e-9, 0.0],
+                ..Default::default()
+            },
+            &s,
+        );
         assert_eq!(o.broken, Some(BreakMode::Shear));
         assert!(((-o.f_s[0]) - 28.5e6 * 1e-8).abs() < 1e-9 * 28.5e6 * 1e-8);
     }
@@ -213,14 +257,26 @@ mod tests {
     fn pure_bending_breaks_at_sigma_c_i_over_r() {
         let a: f64 = 1e-4;
         let s = square(a);
-        let (_, o) = break_at(|x| BondKinematics { theta_b: [x * 1e-6, 0.0], ..Default::default() }, &s);
+        let (_, o) = break_at(
+            |x| BondKinematics {
+                theta_b: [x * 1e-6, 0.0],
+                ..Default::default()
+            },
+            &s,
+        );
         assert_eq!(o.broken, Some(BreakMode::Tension));
         let i = a.powi(4) / 12.0;
         let m_exp = 29e6 * i / (a / 2.0);
         assert!((o.m_b[0].abs() - m_exp).abs() < 1e-9 * m_exp);
         // Disc: M = sigma_c I / R.
         let d = disc_section(5e-5, 1.9e13, 1.9e13 / 2.5);
-        let (_, o) = break_at(|x| BondKinematics { theta_b: [0.6 * x * 1e-6, 0.8 * x * 1e-6], ..Default::default() }, &d);
+        let (_, o) = break_at(
+            |x| BondKinematics {
+                theta_b: [0.6 * x * 1e-6, 0.8 * x * 1e-6],
+                ..Default::default()
+            },
+            &d,
+        );
         let mb = (o.m_b[0].powi(2) + o.m_b[1].powi(2)).sqrt();
         let m_exp = 29e6 * d.i1_m4 / 5e-5;
         assert!((mb - m_exp).abs() < 1e-9 * m_exp);
@@ -229,7 +285,13 @@ mod tests {
     #[test]
     fn pure_twist_breaks_at_c_j_over_r() {
         let d = disc_section(5e-5, 1.9e13, 1.9e13 / 2.5);
-        let (_, o) = break_at(|x| BondKinematics { theta_t: x * 1e-6, ..Default::default() }, &d);
+        let (_, o) = break_at(
+            |x| BondKinematics {
+                theta_t: x * 1e-6,
+                ..Default::default()
+            },
+            &d,
+        );
         assert_eq!(o.broken, Some(BreakMode::Shear));
         let m_exp = 28.5e6 * d.j_m4 / 5e-5;
         assert!((o.m_t.abs() - m_exp).abs() < 1e-9 * m_exp);
@@ -238,15 +300,34 @@ mod tests {
     #[test]
     fn friction_angle_and_compression_raise_shear_strength() {
         let s = square(1e-4);
-        let st = BondStrength { tan_phi: 0.5, ..strength() };
+        let st = BondStrength {
+            tan_phi: 0.5,
+            ..strength()
+        };
         // Compression of 10 MPa raises the shear strength to 28.5 + 5 = 33.5 MPa.
         let dn = -10e6 / s.kn_pa_m;
         let ks_a = s.ks_pa_m * s.area_m2;
         let just_below = 33.4e6 * s.area_m2 / ks_a;
-        let o = parallel_bond(&BondKinematics { delta_n: dn, delta_s: [just_below, 0.0], ..Default::default() }, &s, &st);
+        let o = parallel_bond(
+            &BondKinematics {
+                delta_n: dn,
+                delta_s: [just_below, 0.0],
+                ..Default::default()
+            },
+            &s,
+            &st,
+        );
         assert_eq!(o.broken, None);
         let just_above = 33.6e6 * s.area_m2 / ks_a;
-        let o = parallel_bond(&BondKinematics { delta_n: dn, delta_s: [just_above, 0.0], ..Default::default() }, &s, &st);
+        let o = parallel_bond(
+            &BondKinematics {
+                delta_n: dn,
+                delta_s: [just_above, 0.0],
+                ..Default::default()
+            },
+            &s,
+            &st,
+        );
         assert_eq!(o.broken, Some(BreakMode::Shear));
     }
 }

@@ -66,8 +66,12 @@ mod tests {
     #[test]
     fn box_block_inertia_and_frame() {
         let rot = DMat3::from_axis_angle(DVec3::new(1.0, -2.0, 0.5).normalize(), 1.1);
-        let b = ConvexPolyhedron::from_box(DVec3::new(-1.0, -0.5, -0.25), DVec3::new(1.0, 0.5, 0.25), FaceTag::Other)
-            .transformed(rot, DVec3::new(3.0, 1.0, 2.0));
+        let b = ConvexPolyhedron::from_box(
+            DVec3::new(-1.0, -0.5, -0.25),
+            DVec3::new(1.0, 0.5, 0.25),
+            FaceTag::Other,
+        )
+        .transformed(rot, DVec3::new(3.0, 1.0, 2.0));
         let blk = Block::from_world(&b, 2.0, 0);
         assert!((blk.volume_m3 - 1.0).abs() < 1e-12);
         assert!((blk.mass_kg - 2.0).abs() < 1e-12);

@@ -48,7 +48,15 @@ pub fn linear_stiffness(a: &Block, b: &Block, p: &Params) -> (f64, f64) {
 
 /// Make the bond for the shared face `poly` (world coordinates, CCW around the normal from
 /// block `a` towards block `b`). Returns `None` for a degenerate face.
-pub fn make_bond(ia: u32, ib: u32, faces: (u32, u32), a: &Block, b: &Block, poly: &[DVec3], p: &Params) -> Option<Bond> {
+pub fn make_bond(
+    ia: u32,
+    ib: u32,
+    faces: (u32, u32),
+    a: &Block,
+    b: &Block,
+    poly: &[DVec3],
+    p: &Params,
+) -> Option<Bond> {
     let (area, c) = polygon_area_centroid(poly);
     if !(area > 0.0) {
         return None;
@@ -74,7 +82,10 @@ pub fn make_bond(ia: u32, ib: u32, faces: (u32, u32), a: &Block, b: &Block, poly
                 return None;
             }
             let kn = p.bond_modulus_pa / l;
-            let pts: Vec<[f64; 2]> = poly.iter().map(|q| [(*q - c).dot(e1), (*q - c).dot(e2)]).collect();
+            let pts: Vec<[f64; 2]> = poly
+                .iter()
+                .map(|q| [(*q - c).dot(e1), (*q - c).dot(e2)])
+                .collect();
             let r_max = poly.iter().map(|q| (*q - c).length()).fold(0.0, f64::max);
             (
                 BondSection {
@@ -82,7 +93,10 @@ pub fn make_bond(ia: u32, ib: u32, faces: (u32, u32), a: &Block, b: &Block, poly
                     i1_m4: i1,
                     i2_m4: i2,
                     j_m4: i1 + i2,
-                    fibres: Fibres::Polygon { pts, r_max_m: r_max },
+                    fibres: Fibres::Polygon {
+                        pts,
+                        r_max_m: r_max,
+                    },
                     kn_pa_m: kn,
                     ks_pa_m: kn / p.bond_stiffness_ratio,
                 },

@@ -74,15 +74,28 @@ pub fn build_block_model(mesh: &TriMesh, p: &Params) -> Result<BlockModel, DemEr
     let grain = solid_mass_props(mesh);
     let (lo, hi) = mesh_bounds(mesh);
     let tester = InsideTester::new(mesh);
-    let seeds = generate_seeds(&tester, lo, hi, grain.volume_m3, p.n_blocks, p.lloyd_iterations, p.seed)?;
+    let seeds = generate_seeds(
+        &tester,
+        lo,
+        hi,
+        grain.volume_m3,
+        p.n_blocks,
+        p.lloyd_iterations,
+        p.seed,
+    )?;
     let pad = 0.05 * (hi - lo);
     let cells = voronoi_cells(&seeds, lo - pad, hi + pad);
     let (pieces, cut_rep) = cut_cells(&cells, &tester, &p.cut, grain.volume_m3);
     if pieces.len() < 2 {
-        return Err(DemError::Model(format!("only {} block(s) after the surface cut", pieces.len())));
+        return Err(DemError::Model(format!(
+            "only {} block(s) after the surface cut",
+            pieces.len()
+        )));
     }
-    let mut blocks: Vec<Block> =
-        pieces.iter().map(|pc| Block::from_world(&pc.poly, p.density_kg_m3, pc.cell)).collect();
+    let mut blocks: Vec<Block> = pieces
+        .iter()
+        .map(|pc| Block::from_world(&pc.poly, p.density_kg_m3, pc.cell))
+        .collect();
     let (mut bonds, match_stats) = bonds_on_shared_faces(&pieces, &blocks, p);
 
     // Keep the largest bond-connected set of blocks; any other is loose material (a piece cut
@@ -95,7 +108,11 @@ pub fn build_block_model(mesh: &TriMesh, p: &Params) -> Result<BlockModel, DemEr
     for (i, b) in blocks.iter().enumerate() {
         *comp_vol.entry(uf.find(i)).or_insert(0.0) += b.volume_m3;
     }
-    let main = comp_vol.iter().max_by(|a, b| a.1.total_cmp(b.1).then(b.0.cmp(a.0))).map(|(k, _)| *k).unwrap();
+    let main = comp_vol
+        .iter()
+        .max_by(|a, b| a.1.total_cmp(b.1).then(b.0.cmp(a.0)))
+        .map(|(k, _)| *k)
+        .unwrap();
     let keep: Vec<bool> = (0..blocks.len()).map(|i| uf.find(i) == main).collect();
     let mut remap = vec![u32::MAX; blocks.len()];
     let mut nb = Vec::new();
@@ -140,9 +157,13 @@ pub fn build_block_model(mesh: &TriMesh, p: &Params) -> Result<BlockModel, DemEr
         mean_faces_interior: if interior.is_empty() {
             0.0
         } else {
-            interior.iter().map(|pc| pc.poly.faces.len()).sum::<usize>() as f64 / interior.len() as f64
+            interior.iter().map(|pc| pc.poly.faces.len()).sum::<usize>() as f64
+                / interior.len() as f64
         },
-        min_block_volume_m3: blocks.iter().map(|b| b.volume_m3).fold(f64::INFINITY, f64::min),
+        min_block_volume_m3: blocks
+            .iter()
+            .map(|b| b.volume_m3)
+            .fold(f64::INFINITY, f64::min),
         max_block_volume_m3: blocks.iter().map(|b| b.volume_m3).fold(0.0, f64::max),
     };
     if rel.abs() > 0.02 {
@@ -161,14 +182,21 @@ pub fn build_block_model(mesh: &TriMesh, p: &Params) -> Result<BlockModel, DemEr
             report.max_interior_face_mismatch
         )));
     }
-    Ok(BlockModel { blocks, bonds, report })
+    Ok(BlockModel {
+        blocks,
+        bonds,
+        report,
+    })
 }
 
 /// Blocks and bonds from given convex pieces, without the grain checks: for hand-built
 /// assemblies (tests, analytic benchmarks). Faces to be bonded must carry the same
 /// `Bisector`/`Split` tag on both sides with opposite normals.
 pub fn assemble(pieces: &[Piece], p: &Params) -> BlockModel {
-    let blocks: Vec<Block> = pieces.iter().map(|pc| Block::from_world(&pc.poly, p.density_kg_m3, pc.cell)).collect();
+    let blocks: Vec<Block> = pieces
+        .iter()
+        .map(|pc| Block::from_world(&pc.poly, p.density_kg_m3, pc.cell))
+        .collect();
     let (bonds, stats) = bonds_on_shared_faces(pieces, &blocks, p);
     let v: f64 = blocks.iter().map(|b| b.volume_m3).sum();
     let report = ModelReport {
@@ -181,13 +209,21 @@ pub fn assemble(pieces: &[Piece], p: &Params) -> BlockModel {
         max_interior_face_mismatch: stats.1,
         ..Default::default()
     };
-    BlockModel { blocks, bonds, report }
+    BlockModel {
+        blocks,
+        bonds,
+        report,
+    }
 }
 
 /// Bonds between blocks whose faces lie on the same bisector or split plane with opposite
 /// normals; the bond face is the intersection of the two face polygons. Returns the bonds and
 /// (unmatched face area ratio, max interior face mismatch).
-fn bonds_on_shared_faces(pieces: &[Piece], blocks: &[Block], p: &Params) -> (Vec<Bond>, (f64, f64)) {
+fn bonds_on_shared_faces(
+    pieces: &[Piece],
+    blocks: &[Block],
+    p: &Params,
+) -> (Vec<Bond>, (f64, f64)) {
     // plane tag -> (piece, face index); BTreeMap keeps the bond order deterministic.
     let mut by_tag: BTreeMap<FaceTag, Vec<(usize, usize)>> = BTreeMap::new();
     let mut internal_area = 0.0;
@@ -210,8 +246,11 @@ fn bonds_on_shared_faces(pieces: &[Piece], blocks: &[Block], p: &Params) -> (Vec
                 if fa.normal.dot(fb.normal) > -0.999_999 {
                     continue;
                 }
-                let (a, b, fa, fb, fids) =
-                    if i < j { (i, j, fa, fb, (fi as u32, fj as u32)) } else { (j, i, fb, fa, (fj as u32, fi as u32)) };
+                let (a, b, fa, fb, fids) = if i < j {
+                    (i, j, fa, fb, (fi as u32, fj as u32))
+                } else {
+                    (j, i, fb, fa, (fj as u32, fi as u32))
+                };
                 let tol = 1e-10 * pieces[a].poly.extent();
                 let mut rev: Vec<DVec3> = fb.verts.clone();
                 rev.reverse();
@@ -222,7 +261,14 @@ fn bonds_on_shared_faces(pieces: &[Piece], blocks: &[Block], p: &Params) -> (Vec
                 let area = polygon_area_vector(&inter).length();
                 let a_fa = polygon_area_vector(&fa.verts).length();
                 let a_fb = polygon_area_vector(&fb.verts).length();
-                cands.push((a, b, inter, area, (a_fa - a_fb).abs() / a_fa.max(a_fb), fids));
+                cands.push((
+                    a,
+                    b,
+                    inter,
+                    area,
+                    (a_fa - a_fb).abs() / a_fa.max(a_fb),
+                    fids,
+                ));
             }
         }
     }
@@ -231,8 +277,13 @@ fn bonds_on_shared_faces(pieces: &[Piece], blocks: &[Block], p: &Params) -> (Vec
     let mut bonded_area = 0.0;
     let mut max_mismatch: f64 = 0.0;
     // Whole Voronoi cells on both sides must have identical faces; cut or split cells need not.
-    let surface_touched =
-        |i: usize| pieces[i].poly.faces.iter().any(|f| matches!(f.tag, FaceTag::Surface | FaceTag::Split(_)));
+    let surface_touched = |i: usize| {
+        pieces[i]
+            .poly
+            .faces
+            .iter()
+            .any(|f| matches!(f.tag, FaceTag::Surface | FaceTag::Split(_)))
+    };
     for (a, b, poly, area, mism, fids) in cands {
         if area < p.min_bond_area_ratio * mean_area {
             continue;
@@ -245,7 +296,11 @@ fn bonds_on_shared_faces(pieces: &[Piece], blocks: &[Block], p: &Params) -> (Vec
             bonds.push(bd);
         }
     }
-    let unmatched = if internal_area > 0.0 { 1.0 - bonded_area / internal_area } else { 0.0 };
+    let unmatched = if internal_area > 0.0 {
+        1.0 - bonded_area / internal_area
+    } else {
+        0.0
+    };
     (bonds, (unmatched, max_mismatch))
 }
 
@@ -257,15 +312,26 @@ mod tests {
 
     #[test]
     fn box_grain_model_checks() {
-        let m = box_mesh(DVec3::new(1e-3, 0.7e-3, 0.5e-3), DMat3::IDENTITY, DVec3::ZERO);
-        let p = Params { n_blocks: 40, ..Params::default() };
+        let m = box_mesh(
+            DVec3::new(1e-3, 0.7e-3, 0.5e-3),
+            DMat3::IDENTITY,
+            DVec3::ZERO,
+        );
+        let p = Params {
+            n_blocks: 40,
+            ..Params::default()
+        };
         let bm = build_block_model(&m, &p).unwrap();
         let r = &bm.report;
         assert!(r.volume_error_rel.abs() < 0.02, "{r:?}");
         assert!(r.max_interior_face_mismatch < 1e-9, "{r:?}");
         // Inside a convex grain every internal face is bonded in full.
         assert!(r.unmatched_face_area_ratio.abs() < 1e-4, "{r:?}");
-        assert!(bm.bonds.len() > 3 * bm.blocks.len(), "{} bonds", bm.bonds.len());
+        assert!(
+            bm.bonds.len() > 3 * bm.blocks.len(),
+            "{} bonds",
+            bm.bonds.len()
+        );
         // Mass: sum of block masses = rho V.
         let m_sum: f64 = bm.blocks.iter().map(|b| b.mass_kg).sum();
         assert!((m_sum - 2650.0 * r.block_volume_m3).abs() < 1e-9 * m_sum);

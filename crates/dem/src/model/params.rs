@@ -164,18 +164,27 @@ impl Params {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(DemError::param(name, format!("{v} must be a positive finite number")))
+                Err(DemError::param(
+                    name,
+                    format!("{v} must be a positive finite number"),
+                ))
             }
         };
         let nonneg = |name: &'static str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(DemError::param(name, format!("{v} must be a non-negative finite number")))
+                Err(DemError::param(
+                    name,
+                    format!("{v} must be a non-negative finite number"),
+                ))
             }
         };
         if self.n_blocks < 10 || self.n_blocks > 100_000 {
-            return Err(DemError::param("n_blocks", format!("{} is outside 10..=100000", self.n_blocks)));
+            return Err(DemError::param(
+                "n_blocks",
+                format!("{} is outside 10..=100000", self.n_blocks),
+            ));
         }
         pos("density_kg_m3", self.density_kg_m3)?;
         pos("bond_modulus_pa", self.bond_modulus_pa)?;
@@ -199,19 +208,37 @@ impl Params {
         nonneg("min_bond_area_ratio", self.min_bond_area_ratio)?;
         nonneg("loose_bond_ratio", self.loose_bond_ratio)?;
         if !(0.0..1.0).contains(&self.local_damping) {
-            return Err(DemError::param("local_damping", format!("{} is outside [0, 1)", self.local_damping)));
+            return Err(DemError::param(
+                "local_damping",
+                format!("{} is outside [0, 1)", self.local_damping),
+            ));
         }
         if !(0.0..90.0).contains(&self.bond_friction_angle_deg) {
-            return Err(DemError::param("bond_friction_angle_deg", format!("{} is outside [0, 90)", self.bond_friction_angle_deg)));
+            return Err(DemError::param(
+                "bond_friction_angle_deg",
+                format!("{} is outside [0, 90)", self.bond_friction_angle_deg),
+            ));
         }
         if !(self.drop_fraction > 0.0 && self.drop_fraction < 1.0) {
-            return Err(DemError::param("drop_fraction", format!("{} is outside (0, 1)", self.drop_fraction)));
+            return Err(DemError::param(
+                "drop_fraction",
+                format!("{} is outside (0, 1)", self.drop_fraction),
+            ));
         }
         if !(self.primary_fragment_ratio > 0.0 && self.primary_fragment_ratio < 1.0) {
-            return Err(DemError::param("primary_fragment_ratio", format!("{} is outside (0, 1)", self.primary_fragment_ratio)));
+            return Err(DemError::param(
+                "primary_fragment_ratio",
+                format!("{} is outside (0, 1)", self.primary_fragment_ratio),
+            ));
         }
         if self.timestep_safety > 1.0 {
-            return Err(DemError::param("timestep_safety", format!("{} > 1 would exceed the critical time step", self.timestep_safety)));
+            return Err(DemError::param(
+                "timestep_safety",
+                format!(
+                    "{} > 1 would exceed the critical time step",
+                    self.timestep_safety
+                ),
+            ));
         }
         if let Some(dt) = self.dt_s {
             pos("dt_s", dt)?;
@@ -223,7 +250,10 @@ impl Params {
             return Err(DemError::param("max_steps", "must be at least 1"));
         }
         if self.cut.max_depth > 6 {
-            return Err(DemError::param("cut.max_depth", "at most 6 (64 pieces per cell)"));
+            return Err(DemError::param(
+                "cut.max_depth",
+                "at most 6 (64 pieces per cell)",
+            ));
         }
         Ok(())
     }

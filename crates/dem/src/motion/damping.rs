@@ -9,7 +9,15 @@ use glam::DVec3;
 /// Damped force for unbalanced force `f` and velocity `v` (componentwise).
 #[inline]
 pub fn local_damping(f: DVec3, v: DVec3, alpha: f64) -> DVec3 {
-    let s = |x: f64| if x > 0.0 { 1.0 } else if x < 0.0 { -1.0 } else { 0.0 };
+    let s = |x: f64| {
+        if x > 0.0 {
+            1.0
+        } else if x < 0.0 {
+            -1.0
+        } else {
+            0.0
+        }
+    };
     DVec3::new(
         f.x - alpha * f.x.abs() * s(v.x),
         f.y - alpha * f.y.abs() * s(v.y),

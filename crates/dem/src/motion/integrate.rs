@@ -23,7 +23,15 @@ pub struct Body {
 
 impl Body {
     pub fn new(x: DVec3, q: DQuat, mass_kg: f64, inertia: DVec3) -> Body {
-        Body { x, q, v: DVec3::ZERO, l: DVec3::ZERO, w: DVec3::ZERO, mass_kg, inv_inertia: inertia.recip() }
+        Body {
+            x,
+            q,
+            v: DVec3::ZERO,
+            l: DVec3::ZERO,
+            w: DVec3::ZERO,
+            mass_kg,
+            inv_inertia: inertia.recip(),
+        }
     }
 
     /// Angular velocity for angular momentum `l` at orientation `q`: R I^-1 R^T L.
@@ -106,8 +114,15 @@ mod tests {
     fn exp_log_roundtrip() {
         let r = DVec3::new(0.3, -0.2, 0.9);
         assert!((rot_log(rot_exp(r)) - r).length() < 1e-14);
-        for r in [DVec3::new(1e-4, 2e-5, -3e-4), DVec3::new(0.012, 0.0, 0.011), DVec3::ZERO] {
-            assert!((rot_log(rot_exp(r)) - r).length() <= 1e-13 * r.length(), "{r:?}");
+        for r in [
+            DVec3::new(1e-4, 2e-5, -3e-4),
+            DVec3::new(0.012, 0.0, 0.011),
+            DVec3::ZERO,
+        ] {
+            assert!(
+                (rot_log(rot_exp(r)) - r).length() <= 1e-13 * r.length(),
+                "{r:?}"
+            );
         }
     }
 }

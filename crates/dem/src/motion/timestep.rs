@@ -19,7 +19,10 @@ pub struct BodyStiffness {
 
 impl Default for BodyStiffness {
     fn default() -> Self {
-        BodyStiffness { k_trans: DMat3::ZERO, k_rot: DMat3::ZERO }
+        BodyStiffness {
+            k_trans: DMat3::ZERO,
+            k_rot: DMat3::ZERO,
+        }
     }
 }
 
@@ -28,7 +31,11 @@ fn outer(a: DVec3, b: DVec3) -> DMat3 {
 }
 
 fn skew(r: DVec3) -> DMat3 {
-    DMat3::from_cols(DVec3::new(0.0, r.z, -r.y), DVec3::new(-r.z, 0.0, r.x), DVec3::new(r.y, -r.x, 0.0))
+    DMat3::from_cols(
+        DVec3::new(0.0, r.z, -r.y),
+        DVec3::new(-r.z, 0.0, r.x),
+        DVec3::new(r.y, -r.x, 0.0),
+    )
 }
 
 impl BodyStiffness {
@@ -47,7 +54,10 @@ impl BodyStiffness {
 
 fn lambda_max(m: DMat3) -> f64 {
     let a = nalgebra::Matrix3::from_fn(|i, j| 0.5 * (m.col(j)[i] + m.col(i)[j]));
-    a.symmetric_eigenvalues().iter().copied().fold(0.0, f64::max)
+    a.symmetric_eigenvalues()
+        .iter()
+        .copied()
+        .fold(0.0, f64::max)
 }
 
 /// Time-step limit `1 / omega` of one body (s): `[translation, rotation]`. `rot` maps body to
@@ -57,12 +67,26 @@ pub fn body_limits(mass: f64, inertia: DVec3, rot: DMat3, k: &BodyStiffness) -> 
     let kb = rot.transpose() * k.k_rot * rot;
     let d = DMat3::from_diagonal(inertia.recip().map(f64::sqrt));
     let lr = lambda_max(d * kb * d);
-    [if lt > 0.0 { 1.0 / lt.sqrt() } else { f64::INFINITY }, if lr > 0.0 { 1.0 / lr.sqrt() } else { f64::INFINITY }]
+    [
+        if lt > 0.0 {
+            1.0 / lt.sqrt()
+        } else {
+            f64::INFINITY
+        },
+        if lr > 0.0 {
+            1.0 / lr.sqrt()
+        } else {
+            f64::INFINITY
+        },
+    ]
 }
 
 /// Critical time step estimate (s): the smallest per-body limit.
 pub fn critical_timestep(limits: &[[f64; 2]]) -> f64 {
-    limits.iter().map(|l| l[0].min(l[1])).fold(f64::INFINITY, f64::min)
+    limits
+        .iter()
+        .map(|l| l[0].min(l[1]))
+        .fold(f64::INFINITY, f64::min)
 }
 
 #[cfg(test)]
@@ -75,7 +99,7 @@ mod tests {
         k.add_spring(DVec3::X, 4.0, 1.0, DVec3::new(0.0, 2.0, 0.0));
         let l = body_limits(1.0, DVec3::ONE, DMat3::IDENTITY, &k);
         assert!((l[0] - 0.5).abs() < 1e-12); // sqrt(1 / 4)
-        // Normal spring along x at arm 2 along y: rotation about z has stiffness kn r^2 = 16.
+                                             // Normal spring along x at arm 2 along y: rotation about z has stiffness kn r^2 = 16.
         assert!((l[1] - 0.25).abs() < 1e-12, "{l:?}");
         // A spring whose normal passes through the centroid adds only ks r^2 about the others.
         let mut k2 = BodyStiffness::default();

@@ -24,14 +24,28 @@ use std::io::Write;
 use std::path::Path;
 
 /// Write `path` atomically through `f`.
-pub fn write_atomic(path: &Path, f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<(), DemError> {
-    let io = |e: std::io::Error| DemError::Io { path: path.display().to_string(), source: e };
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+pub fn write_atomic(
+    path: &Path,
+    f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> Result<(), DemError> {
+    let io = |e: std::io::Error| DemError::Io {
+        path: path.display().to_string(),
+        source: e,
+    };
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
     let file = std::fs::File::create(&tmp).map_err(io)?;
     let mut w = std::io::BufWriter::new(file);
-    let res = f(&mut w).and_then(|_| w.flush()).and_then(|_| w.get_ref().sync_all());
+    let res = f(&mut w)
+        .and_then(|_| w.flush())
+        .and_then(|_| w.get_ref().sync_all());
     if let Err(e) = res {
         let _ = std::fs::remove_file(&tmp);
         return Err(io(e));
@@ -102,7 +116,11 @@ fn counts(fr: &[Fragment]) -> FragmentCounts {
         n_fragments: fr.len(),
         n_primary_fragments: fr.iter().filter(|f| f.primary).count(),
         n_isolated_blocks: fr.iter().filter(|f| f.blocks.len() == 1).count(),
-        primary_volumes_m3: fr.iter().filter(|f| f.primary).map(|f| f.volume_m3).collect(),
+        primary_volumes_m3: fr
+            .iter()
+            .filter(|f| f.primary)
+            .map(|f| f.volume_m3)
+            .collect(),
     }
 }
 
@@ -144,11 +162,19 @@ pub fn finish(c: &Crusher, stop: StopReason, wall_s: f64, threads: usize) -> Cru
         seed: c.p.seed,
         params: c.p.clone(),
     };
-    CrushOutcome { summary, fragments: frs, block_fragment: bf, fragments_loose: frl }
+    CrushOutcome {
+        summary,
+        fragments: frs,
+        block_fragment: bf,
+        fragments_loose: frl,
+    }
 }
 
 fn csv_err(path: &Path) -> impl Fn(csv::Error) -> DemError + '_ {
-    move |e| DemError::Io { path: path.display().to_string(), source: std::io::Error::other(e.to_string()) }
+    move |e| DemError::Io {
+        path: path.display().to_string(),
+        source: std::io::Error::other(e.to_string()),
+    }
 }
 
 fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<(), DemError> {
@@ -158,7 +184,10 @@ fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<(), DemError> {
         for r in rows {
             w.serialize(r).map_err(csv_err(path))?;
         }
-        w.flush().map_err(|e| DemError::Io { path: path.display().to_string(), source: e })?;
+        w.flush().map_err(|e| DemError::Io {
+            path: path.display().to_string(),
+            source: e,
+        })?;
     }
     write_atomic(path, |w| w.write_all(&buf))
 }
@@ -199,9 +228,20 @@ fn fragment_rows(fr: &[Fragment]) -> Vec<FragmentRow> {
 /// ASCII PLY of a triangle mesh.
 pub fn write_ply(path: &Path, m: &TriMesh) -> Result<(), DemError> {
     write_atomic(path, |w| {
-        writeln!(w, "ply\nformat ascii 1.0\ncomment grainbreak fragment surface (m)")?;
-        writeln!(w, "element vertex {}\nproperty double x\nproperty double y\nproperty double z", m.vertices.len())?;
-        writeln!(w, "element face {}\nproperty list uchar int vertex_indices\nend_header", m.triangles.len())?;
+        writeln!(
+            w,
+            "ply\nformat ascii 1.0\ncomment grainbreak fragment surface (m)"
+        )?;
+        writeln!(
+            w,
+            "element vertex {}\nproperty double x\nproperty double y\nproperty double z",
+            m.vertices.len()
+        )?;
+        writeln!(
+            w,
+            "element face {}\nproperty list uchar int vertex_indices\nend_header",
+            m.triangles.len()
+        )?;
         for v in &m.vertices {
             writeln!(w, "{:.9e} {:.9e} {:.9e}", v[0], v[1], v[2])?;
         }
@@ -214,7 +254,13 @@ pub fn write_ply(path: &Path, m: &TriMesh) -> Result<(), DemError> {
 
 /// Blocks as VTK legacy polydata: every face a polygon, cell data block id, fragment id and
 /// block displacement magnitude (m).
-pub fn write_blocks_vtk(path: &Path, c: &Crusher, pos: &[DVec3], rot: &[DQuat], frag: &[usize]) -> Result<(), DemError> {
+pub fn write_blocks_vtk(
+    path: &Path,
+    c: &Crusher,
+    pos: &[DVec3],
+    rot: &[DQuat],
+    frag: &[usize],
+) -> Result<(), DemError> {
     let blocks = &c.model.blocks;
     write_atomic(path, |w| {
         let mut npts = 0usize;
@@ -227,7 +273,10 @@ pub fn write_blocks_vtk(path: &Path, c: &Crusher, pos: &[DVec3], rot: &[DQuat], 
                 nidx += f.verts.len() + 1;
             }
         }
-        writeln!(w, "# vtk DataFile Version 3.0\ngrainbreak blocks\nASCII\nDATASET POLYDATA")?;
+        writeln!(
+            w,
+            "# vtk DataFile Version 3.0\ngrainbreak blocks\nASCII\nDATASET POLYDATA"
+        )?;
         writeln!(w, "POINTS {npts} double")?;
         for (i, b) in blocks.iter().enumerate() {
             let r = DMat3::from_quat(rot[i]);
@@ -250,7 +299,10 @@ pub fn write_blocks_vtk(path: &Path, c: &Crusher, pos: &[DVec3], rot: &[DQuat], 
                 writeln!(w)?;
             }
         }
-        writeln!(w, "CELL_DATA {nfaces}\nSCALARS block_id int 1\nLOOKUP_TABLE default")?;
+        writeln!(
+            w,
+            "CELL_DATA {nfaces}\nSCALARS block_id int 1\nLOOKUP_TABLE default"
+        )?;
         for (i, b) in blocks.iter().enumerate() {
             for _ in &b.shape.faces {
                 writeln!(w, "{i}")?;
@@ -286,7 +338,10 @@ pub fn write_bonds_vtk(path: &Path, c: &Crusher) -> Result<(), DemError> {
     }
     write_atomic(path, |w| {
         let nb = c.model.bonds.len();
-        writeln!(w, "# vtk DataFile Version 3.0\ngrainbreak bonds\nASCII\nDATASET POLYDATA")?;
+        writeln!(
+            w,
+            "# vtk DataFile Version 3.0\ngrainbreak bonds\nASCII\nDATASET POLYDATA"
+        )?;
         writeln!(w, "POINTS {} double", 2 * nb)?;
         for b in &c.model.bonds {
             for i in [b.a as usize, b.b as usize] {
@@ -297,7 +352,10 @@ pub fn write_bonds_vtk(path: &Path, c: &Crusher) -> Result<(), DemError> {
         for k in 0..nb {
             writeln!(w, "2 {} {}", 2 * k, 2 * k + 1)?;
         }
-        writeln!(w, "CELL_DATA {nb}\nSCALARS state int 1\nLOOKUP_TABLE default")?;
+        writeln!(
+            w,
+            "CELL_DATA {nb}\nSCALARS state int 1\nLOOKUP_TABLE default"
+        )?;
         for s in &state {
             writeln!(w, "{s}")?;
         }
@@ -311,19 +369,31 @@ pub fn write_bonds_vtk(path: &Path, c: &Crusher) -> Result<(), DemError> {
 
 /// Write every output of a finished crush into `dir` (created if missing).
 pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), DemError> {
-    let io = |e: std::io::Error| DemError::Io { path: dir.display().to_string(), source: e };
+    let io = |e: std::io::Error| DemError::Io {
+        path: dir.display().to_string(),
+        source: e,
+    };
     std::fs::create_dir_all(dir).map_err(io)?;
     write_csv(&dir.join("force_displacement.csv"), &c.rows)?;
     write_csv(&dir.join("bond_breaks.csv"), &c.breaks)?;
     write_csv(&dir.join("fragments.csv"), &fragment_rows(&out.fragments))?;
-    write_csv(&dir.join("fragments_loose.csv"), &fragment_rows(&out.fragments_loose))?;
-    let json = serde_json::to_string_pretty(&out.summary).map_err(|e| DemError::Config(e.to_string()))?;
+    write_csv(
+        &dir.join("fragments_loose.csv"),
+        &fragment_rows(&out.fragments_loose),
+    )?;
+    let json =
+        serde_json::to_string_pretty(&out.summary).map_err(|e| DemError::Config(e.to_string()))?;
     write_atomic(&dir.join("summary.json"), |w| w.write_all(json.as_bytes()))?;
     // Fragment surfaces: faces fully covered by intact bonds inside the fragment are interior.
     let (pos, rot) = c.poses();
     let fdir = dir.join("fragments");
     std::fs::create_dir_all(&fdir).map_err(io)?;
-    let mut covered: Vec<Vec<f64>> = c.model.blocks.iter().map(|b| vec![0.0; b.shape.faces.len()]).collect();
+    let mut covered: Vec<Vec<f64>> = c
+        .model
+        .blocks
+        .iter()
+        .map(|b| vec![0.0; b.shape.faces.len()])
+        .collect();
     for (a, b, k) in c.intact_bond_indices() {
         if out.block_fragment[a] == out.block_fragment[b] {
             let bd = &c.model.bonds[k];
@@ -339,7 +409,13 @@ pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), 
     let (p0, q0): (Vec<DVec3>, Vec<DQuat>) = c.model.blocks.iter().map(|b| (b.x0_m, b.q0)).unzip();
     let zeros = vec![0usize; c.model.blocks.len()];
     write_blocks_vtk(&dir.join("blocks_before.vtk"), c, &p0, &q0, &zeros)?;
-    write_blocks_vtk(&dir.join("blocks_after.vtk"), c, &pos, &rot, &out.block_fragment)?;
+    write_blocks_vtk(
+        &dir.join("blocks_after.vtk"),
+        c,
+        &pos,
+        &rot,
+        &out.block_fragment,
+    )?;
     write_bonds_vtk(&dir.join("bonds_after.vtk"), c)?;
     if !c.frames.is_empty() {
         let vdir = dir.join("frames");
@@ -348,7 +424,10 @@ pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), 
         for fr in &c.frames {
             let name = format!("blocks_{:08}.vtk", fr.step);
             write_blocks_vtk(&vdir.join(&name), c, &fr.pos, &fr.rot, &zeros)?;
-            pvd.push_str(&format!("<DataSet timestep=\"{:.9e}\" file=\"frames/{name}\"/>\n", fr.time_s));
+            pvd.push_str(&format!(
+                "<DataSet timestep=\"{:.9e}\" file=\"frames/{name}\"/>\n",
+                fr.time_s
+            ));
         }
         pvd.push_str("</Collection>\n</VTKFile>\n");
         write_atomic(&dir.join("blocks.pvd"), |w| w.write_all(pvd.as_bytes()))?;
@@ -361,7 +440,10 @@ pub fn soup_area(m: &TriMesh) -> f64 {
     m.triangles
         .iter()
         .map(|t| {
-            let p: Vec<DVec3> = t.iter().map(|&i| DVec3::from(m.vertices[i as usize])).collect();
+            let p: Vec<DVec3> = t
+                .iter()
+                .map(|&i| DVec3::from(m.vertices[i as usize]))
+                .collect();
             polygon_area_vector(&p).length()
         })
         .sum()
