@@ -84,7 +84,7 @@ if __name__ == "__main__":
         # in "pad" below.
         labels = tifffile.imread(sys.argv[2])
         lab = int(np.argmax(np.bincount(labels.ravel())[1:])) + 1
-        sl = ndimage.find_objects(labels == lab)[0]
+        sl = ndimage.find_objects((labels == lab).astype(np.uint8))[0]
         im = labels[sl] == lab
         tifffile.imwrite(sys.argv[3], np.pad(im, ((0, 1), (0, 1), (0, 1))).astype(np.uint8))
     elif sys.argv[1] == "pad":

@@ -40,11 +40,17 @@ VOX=$("$BIN" info "$L" --json | $PY -c "import json,sys; print(json.load(sys.std
 timed() { $PY bench/morph/peer.py time "$@"; }
 
 declare -A T
-for case in raw smooth; do
-  s=0; [ $case = smooth ] && s=0.75
-  $PY bench/morph/peer.py measure "$L" --smooth $s > "$OUT/peer_measure_$case.json"
-  T[gb_measure_${case}_1t]=$(RAYON_NUM_THREADS=1 timed "$BIN" measure "$L" --out "$OUT/gb_$case.csv" --smooth $s --no-fd --json)
-  T[gb_measure_${case}_nt]=$(timed "$BIN" measure "$L" --out "$OUT/gb_$case.csv" --smooth $s --no-fd --json)
+# raw: unsmoothed, the same work as the peer; hull: plus convexity (grainbreak only);
+# smooth: Gaussian sigma 0.75 before marching cubes on both sides (spam's recipe).
+for case in raw hull smooth; do
+  s=0; extra=--no-convexity
+  [ $case = smooth ] && s=0.75
+  [ $case = hull ] && extra=
+  [ $case != hull ] && $PY bench/morph/peer.py measure "$L" --smooth $s > "$OUT/peer_measure_$case.json"
+  M=(measure "$L" --out "$OUT/gb_$case.csv" --smooth $s --no-fd $extra --json)
+  RAYON_NUM_THREADS=1 "$BIN" "${M[@]}" > "$OUT/gb_measure_$case.json"
+  T[gb_measure_${case}_1t]=$(RAYON_NUM_THREADS=1 timed "$BIN" "${M[@]}")
+  T[gb_measure_${case}_nt]=$(timed "$BIN" "${M[@]}")
 done
 
 $PY bench/morph/peer.py pad "$L" "$OUT/mask.tif"
@@ -54,7 +60,7 @@ s = tifffile.TiffFile('$OUT/mask.tif').series[0].shape
 print(','.join(str(x) for x in np.unique(np.logspace(1, np.log10(min(s)), 10).astype(int))))")
 $PY bench/morph/peer.py boxcount "$OUT/mask.tif" --sizes "$SIZES" > "$OUT/peer_boxcount.json"
 FR=(fractal "$OUT/mask.tif" --mode boundary --anchor array --sizes "$SIZES" --max-size 100000 --voxel-size 20um --json)
-"$BIN" "${FR[@]}" > "$OUT/gb_boxcount.json"
+RAYON_NUM_THREADS=1 "$BIN" "${FR[@]}" > "$OUT/gb_boxcount.json"
 T[gb_box_1t]=$(RAYON_NUM_THREADS=1 timed "$BIN" "${FR[@]}")
 T[gb_box_nt]=$(timed "$BIN" "${FR[@]}")
 
@@ -67,7 +73,7 @@ s = tifffile.TiffFile('$OUT/grain.tif').series[0].shape
 print(','.join(str(2**k) for k in range(12) if 2**k <= max(s) // 2))")
 $PY bench/morph/peer.py boxcount "$OUT/grain.tif" --sizes "$GS" > "$OUT/peer_boxcount_grain.json"
 FG=(fractal "$OUT/grain.tif" --mode boundary --anchor array --sizes "$GS" --max-size 100000 --voxel-size 20um --json)
-"$BIN" "${FG[@]}" > "$OUT/gb_boxcount_grain.json"
+RAYON_NUM_THREADS=1 "$BIN" "${FG[@]}" > "$OUT/gb_boxcount_grain.json"
 T[gb_grain_1t]=$(RAYON_NUM_THREADS=1 timed "$BIN" "${FG[@]}")
 
 {

@@ -27,7 +27,7 @@ pub fn label_boxes(labels: &[u32], shape: [usize; 3]) -> Vec<LabelBox> {
         b.n_voxels += n;
     };
     // Runs of equal labels along x are handled at once.
-    let mut visit = |f: &mut dyn FnMut(u32, usize, usize, usize, usize)| {
+    let visit = |f: &mut dyn FnMut(u32, usize, usize, usize, usize)| {
         for (row, line) in labels.chunks(nx).enumerate() {
             let (z, y) = (row / ny, row % ny);
             let mut x = 0;

@@ -22,32 +22,55 @@ pub fn gaussian_filter(field: &mut [f32], shape: [usize; 3], sigma_vox: f64) {
     let s: f64 = k.iter().sum();
     k.iter_mut().for_each(|w| *w /= s);
     let [nz, ny, nx] = shape;
-    let strides = [nx * ny, nx, 1];
-    let mut line = Vec::new();
+    let kf: Vec<f32> = k.iter().map(|&w| w as f32).collect();
+    let r = radius as isize;
+    let mut src = field.to_vec();
+    // Every pass is a sum of shifted, weighted copies of contiguous runs (planes for z, rows
+    // for y, the row itself for x), which the compiler vectorises; zeros beyond the array.
+    // Axis 0 (z): runs are whole planes; axis 1 (y): rows within a plane; axis 2 (x): voxels.
     for axis in 0..3 {
-        let n = shape[axis];
-        let stride = strides[axis];
-        // Every line along `axis`: iterate over the other two indices.
-        let (others, counts): ([usize; 2], [usize; 2]) = match axis {
-            0 => ([strides[1], 1], [ny, nx]),
-            1 => ([strides[0], 1], [nz, nx]),
-            _ => ([strides[0], strides[1]], [nz, ny]),
+        let (outer, n, inner) = match axis {
+            0 => (1, nz, ny * nx),
+            1 => (nz, ny, nx),
+            _ => (nz * ny, nx, 1),
         };
-        for a in 0..counts[0] {
-            for b in 0..counts[1] {
-                let base = a * others[0] + b * others[1];
-                line.clear();
-                line.extend((0..n).map(|i| field[base + i * stride] as f64));
-                for i in 0..n {
-                    let lo = i.saturating_sub(radius);
-                    let hi = (i + radius).min(n - 1);
-                    let mut acc = 0.0;
-                    for j in lo..=hi {
-                        acc += k[j + radius - i] * line[j];
+        field.fill(0.0);
+        for o in 0..outer {
+            let base = o * n * inner;
+            if inner == 1 {
+                let line = &src[base..base + n];
+                let out = &mut field[base..base + n];
+                for (j, &w) in kf.iter().enumerate() {
+                    let off = j as isize - r;
+                    let lo = (-off).max(0) as usize;
+                    let hi = (n as isize - off).min(n as isize).max(0) as usize;
+                    if lo >= hi {
+                        continue;
                     }
-                    field[base + i * stride] = acc as f32;
+                    let s0 = (lo as isize + off) as usize;
+                    for (d, &v) in out[lo..hi].iter_mut().zip(&line[s0..s0 + (hi - lo)]) {
+                        *d += w * v;
+                    }
+                }
+            } else {
+                for i in 0..n {
+                    let out = &mut field[base + i * inner..base + (i + 1) * inner];
+                    for (j, &w) in kf.iter().enumerate() {
+                        let si = i as isize + j as isize - r;
+                        if si < 0 || si >= n as isize {
+                            continue;
+                        }
+                        let run =
+                            &src[base + si as usize * inner..base + (si as usize + 1) * inner];
+                        for (d, &v) in out.iter_mut().zip(run) {
+                            *d += w * v;
+                        }
+                    }
                 }
             }
+        }
+        if axis < 2 {
+            src.copy_from_slice(field);
         }
     }
 }

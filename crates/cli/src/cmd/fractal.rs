@@ -149,6 +149,8 @@ pub fn run(a: Args) -> Result<()> {
     let opts = options(&a)?;
     let mut objects: Vec<(Option<u32>, Option<usize>, Result<BoxCountResult, String>)> = Vec::new();
     let kind;
+    let t0 = std::time::Instant::now();
+    let mut t_start = t0;
     if MeshFormat::from_path(&a.input).is_some() {
         kind = "mesh";
         let mesh = read_closed_mesh(&a.input)
@@ -157,6 +159,8 @@ pub fn run(a: Args) -> Result<()> {
         objects.push((None, None, Ok(r)));
     } else {
         let (v, _) = load(&a.input, &a.volume)?;
+        // Counting time excludes reading the file.
+        t_start = std::time::Instant::now();
         let labels = v
             .into_labels()
             .context("fractal needs an integer volume (binary mask or labels), or a mesh file")?;
@@ -189,13 +193,14 @@ pub fn run(a: Args) -> Result<()> {
             }
         }
     }
+    let compute_s = t_start.elapsed().as_secs_f64();
     if a.json {
         let objs: Vec<serde_json::Value> =
             objects.iter().map(|(l, n, r)| to_json(*l, *n, r)).collect();
         let j = serde_json::json!({
             "input": a.input, "input_kind": kind, "mode": a.mode, "sizes": a.sizes, "max_size": a.max_size,
             "offsets": a.offsets, "fit_range": a.fit_range, "normalise_vox": a.normalise, "anchor": a.anchor,
-            "objects": objs,
+            "compute_seconds": compute_s, "objects": objs,
         });
         println!("{}", serde_json::to_string(&j)?);
         return Ok(());

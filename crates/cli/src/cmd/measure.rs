@@ -39,6 +39,9 @@ pub struct Args {
     /// Skip box counting (fd, fd_r2 empty).
     #[arg(long)]
     pub no_fd: bool,
+    /// Skip the convex hull (convexity empty).
+    #[arg(long)]
+    pub no_convexity: bool,
     /// Length unit of a mesh input (STL has none), e.g. 1mm or 1um.
     #[arg(long, default_value = "1m")]
     pub mesh_unit: String,
@@ -94,10 +97,12 @@ pub fn run(a: Args) -> Result<()> {
         },
         boxcount: (!a.no_fd).then(BoxCountOptions::default),
         normalise_vox: a.normalise,
-        convexity: true,
+        convexity: !a.no_convexity,
     };
     let is_mesh = MeshFormat::from_path(&a.labels).is_some();
     let mut grey_stats: Option<Vec<(u32, usize, f64, f64)>> = None;
+    // Seconds spent measuring (reading and writing excluded), reported in --json.
+    let mut compute_s = f64::NAN;
     let (rows, spacing, source): (Vec<ParticleMeasures>, Option<[f64; 3]>, &str) = if is_mesh {
         if a.grey.is_some() {
             bail!("--grey needs a label volume, not a mesh");
@@ -137,6 +142,7 @@ pub fn run(a: Args) -> Result<()> {
         }
         let pb = progress(n_labels as u64, "measure", a.json);
         let tick = || pb.inc(1);
+        let t0 = std::time::Instant::now();
         let out = measure_labels_meshes(
             labels.data(),
             shape,
@@ -146,6 +152,7 @@ pub fn run(a: Args) -> Result<()> {
             Some(&tick),
         )?;
         pb.finish_and_clear();
+        compute_s = t0.elapsed().as_secs_f64();
         // Vertices are relative to voxel (0, 0, 0); the volume's origin (z, y, x) moves them
         // into scanner coordinates.
         let shift = [origin[2], origin[1], origin[0]];
@@ -193,6 +200,7 @@ pub fn run(a: Args) -> Result<()> {
             "out": a.out,
             "n_grains": rows.len(),
             "n_touching_border": n_border,
+            "compute_seconds": compute_s,
             "spacing_m": spacing,
             "smooth_sigma_vox": a.smooth,
             "taubin_iterations": a.taubin,
