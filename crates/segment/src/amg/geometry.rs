@@ -14,10 +14,15 @@ pub const LOW_RES: usize = 256;
 /// `stack([tile(x), tile(y)]).reshape(-1, 2)`).
 pub fn point_grid(n: usize) -> Result<Vec<[f64; 2]>> {
     if n == 0 || n > 1024 {
-        return Err(SegmentError::BadParam { name: "points_per_side", reason: format!("{n} must be in 1..=1024") });
+        return Err(SegmentError::BadParam {
+            name: "points_per_side",
+            reason: format!("{n} must be in 1..=1024"),
+        });
     }
     let off = 1.0 / (2.0 * n as f64);
-    let side: Vec<f64> = (0..n).map(|i| if n == 1 { off } else { off + (1.0 - 2.0 * off) * i as f64 / (n - 1) as f64 }).collect();
+    let side: Vec<f64> = (0..n)
+        .map(|i| if n == 1 { off } else { off + (1.0 - 2.0 * off) * i as f64 / (n - 1) as f64 })
+        .collect();
     let mut v = Vec::with_capacity(n * n);
     for &y in &side {
         for &x in &side {
@@ -37,7 +42,10 @@ pub fn scaled_grid(n: usize, h: usize, w: usize) -> Result<Vec<[f64; 2]>> {
 /// `long_side`, each rounded as `int(v + 0.5)`.
 pub fn preprocess_shape(h: usize, w: usize, long_side: usize) -> Result<(usize, usize)> {
     if h == 0 || w == 0 || long_side == 0 {
-        return Err(SegmentError::BadParam { name: "image size", reason: format!("{h} x {w} -> {long_side} is empty") });
+        return Err(SegmentError::BadParam {
+            name: "image size",
+            reason: format!("{h} x {w} -> {long_side} is empty"),
+        });
     }
     let scale = long_side as f64 / h.max(w) as f64;
     Ok(((h as f64 * scale + 0.5) as usize, (w as f64 * scale + 0.5) as usize))
@@ -57,7 +65,10 @@ pub fn apply_coords(points: &[[f64; 2]], h: usize, w: usize) -> Result<Vec<[f64;
 /// at the last row/column).
 pub fn resize_bilinear(src: &[f32], h: usize, w: usize, oh: usize, ow: usize) -> Result<Vec<f32>> {
     if src.len() != h * w || h == 0 || w == 0 || oh == 0 || ow == 0 {
-        return Err(SegmentError::BadParam { name: "resize", reason: format!("{} values for {h} x {w} -> {oh} x {ow}", src.len()) });
+        return Err(SegmentError::BadParam {
+            name: "resize",
+            reason: format!("{} values for {h} x {w} -> {oh} x {ow}", src.len()),
+        });
     }
     let axis = |n_in: usize, n_out: usize| -> Vec<(usize, usize, f32)> {
         let scale = n_in as f64 / n_out as f64;
@@ -88,7 +99,10 @@ pub fn resize_bilinear(src: &[f32], h: usize, w: usize, oh: usize, ow: usize) ->
 /// `h` x `w` (bilinear). All AMG filtering happens on these full-resolution logits.
 pub fn postprocess_logits(low_res: &[f32], input_h: usize, input_w: usize, h: usize, w: usize) -> Result<Vec<f32>> {
     if input_h == 0 || input_w == 0 || input_h > IMG_SIZE || input_w > IMG_SIZE {
-        return Err(SegmentError::BadParam { name: "input size", reason: format!("{input_h} x {input_w} outside 1..={IMG_SIZE}") });
+        return Err(SegmentError::BadParam {
+            name: "input size",
+            reason: format!("{input_h} x {input_w} outside 1..={IMG_SIZE}"),
+        });
     }
     let up = resize_bilinear(low_res, LOW_RES, LOW_RES, IMG_SIZE, IMG_SIZE)?;
     let mut crop = Vec::with_capacity(input_h * input_w);
@@ -109,7 +123,10 @@ pub const PIXEL_STD: [f32; 3] = [58.395, 57.12, 57.375];
 /// layout (3 x 1024 x 1024), as `Sam.preprocess`.
 pub fn normalize_and_pad(rgb: &[u8], h: usize, w: usize) -> Result<Vec<f32>> {
     if rgb.len() != h * w * 3 || h > IMG_SIZE || w > IMG_SIZE || h == 0 || w == 0 {
-        return Err(SegmentError::BadParam { name: "image", reason: format!("{} bytes for {h} x {w} x 3 (at most {IMG_SIZE} per side)", rgb.len()) });
+        return Err(SegmentError::BadParam {
+            name: "image",
+            reason: format!("{} bytes for {h} x {w} x 3 (at most {IMG_SIZE} per side)", rgb.len()),
+        });
     }
     let mut out = vec![0f32; 3 * IMG_SIZE * IMG_SIZE];
     for c in 0..3 {
@@ -127,7 +144,10 @@ pub fn normalize_and_pad(rgb: &[u8], h: usize, w: usize) -> Result<Vec<f32>> {
 /// SAM's masks, flicker from slice to slice. Values are clamped, rounded to nearest.
 pub fn window_to_u8(grey: &[f32], lo: f32, hi: f32) -> Result<Vec<u8>> {
     if !(lo.is_finite() && hi.is_finite() && hi > lo) {
-        return Err(SegmentError::BadParam { name: "window", reason: format!("[{lo}, {hi}] must be finite with hi > lo") });
+        return Err(SegmentError::BadParam {
+            name: "window",
+            reason: format!("[{lo}, {hi}] must be finite with hi > lo"),
+        });
     }
     grey.iter()
         .enumerate()

@@ -32,6 +32,8 @@
 //!
 //! Output grains are numbered 1..=n in order of their first section (z, then input label value).
 
+#[path = "../amg/mod.rs"]
+pub mod amg;
 pub mod link;
 pub mod refine;
 pub mod slices;
