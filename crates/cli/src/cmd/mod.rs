@@ -5,6 +5,7 @@ pub mod info;
 pub mod phantom;
 pub mod score;
 pub mod segment;
+pub mod stitch;
 
 pub mod fit;
 pub mod fractal;
