@@ -354,6 +354,30 @@ fn phantom_slices_stitch_back_to_the_truth() {
     );
     assert!(s3.sa50 > s4.sa50 && s3.ari > s4.ari);
 
+    // Spurious single-slice masks in the pore (3 x 3 px, every third slice) are dropped by the
+    // minimum z-extent and do not change the scores.
+    let mut spur = dam.clone();
+    let mut n_spur = 0;
+    for z in (0..shape[0]).step_by(3) {
+        let (y0, x0) = ((z * 37) % (shape[1] - 3), (z * 53) % (shape[2] - 3));
+        let ok = (0..9).all(|k| gt[(z * shape[1] + y0 + k / 3) * shape[2] + x0 + k % 3] == 0);
+        if ok {
+            n_spur += 1;
+            for k in 0..9 {
+                spur[(z * shape[1] + y0 + k / 3) * shape[2] + x0 + k % 3] = 0xFFFF_0000 + z as u32;
+            }
+        }
+    }
+    let (o6, r6) = stitch(&spur, shape, &StitchOptions::default()).unwrap();
+    let s6 = score(&o6, &gt, shape, so).unwrap();
+    eprintln!(
+        "   + {n_spur} spurious specks: grains {} (err {}), ARI {:.4}, SA50 {:.4}, dropped {}",
+        s6.n_pred, s6.count_error, s6.ari, s6.sa50, r6.objects_dropped
+    );
+    assert!(n_spur >= 3);
+    assert!(r6.objects_dropped >= n_spur as u64);
+    assert_eq!(s6.n_pred, s3.n_pred);
+
     // Refinement with the solid as mask gives back the removed voxels.
     let solid: Vec<bool> = gt.iter().map(|&g| g != 0).collect();
     let r = refine_watershed(&out, &solid, shape, sp, &RefineOptions::default()).unwrap();
