@@ -2,12 +2,12 @@
 //!
 //! Defaults reproduce the scikit-image/spam chain of `shared/design/reconstruction.md`: median
 //! 3^3, Otsu, fill holes, exact EDT, h-maxima (h = 1 voxel) markers, 26-connected watershed of
-//! -EDT masked to the solid. Memory (bytes per voxel, N voxels, solid fraction phi, input of
-//! b bytes/voxel held by the caller): b (input) + b (median) -> 1 (mask; median freed) + 4 (EDT)
-//! + 8 phi (h-maxima sort keys) + 4 (h-maxima forest) + 1 (marker flags) at the peak, then
-//! 4 (labels) + 4 (EDT) + 1. For u16 input and phi = 0.6 the peak is about
-//! 2 + 1 + 4 + 4.8 + 4 + 1 = 16.8 bytes/voxel: 3.0 GB for the paper's 1400 x 1400 x 90 scan
-//! and 16.8 GB for a 1000^3 volume, inside a 24 GB machine. The percentile normalisation adds
+//! -EDT masked to the solid. Memory (bytes per voxel; the input, b bytes/voxel, is held by the
+//! caller): b + b while the median runs; then mask 1 + EDT 4 + h-maxima search stamps 4 +
+//! decisions 1 + marker flags 1 at the peak; then mask 1 + EDT 4 + labels 4 plus the flood
+//! queues. For u16 input the peak is about 13 bytes/voxel (measured 12.9 on 90 x 700 x 700,
+//! whole process): about 2.3 GB for the paper's 1400 x 1400 x 90 scan and 13 GB for a 1000^3
+//! volume, inside a 24 GB machine. The percentile normalisation adds
 //! 4 bytes/voxel (an f32 copy) while the denoising runs.
 
 use crate::binary::{binary_opening, fill_holes, remove_small_objects};

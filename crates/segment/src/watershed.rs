@@ -175,23 +175,41 @@ fn distinct_levels(image: &[f32], mask: Option<&[bool]>) -> Result<Option<Vec<u3
 /// current level, so the result is identical; it costs O(1) per voxel instead of O(log F).
 fn flood_buckets(image: &[f32], labels: &mut [u32], mask: Option<&[bool]>, shape: Shape, nb: &Neighbours, levels: &[u32]) -> usize {
     use std::collections::VecDeque;
+    use rayon::prelude::*;
     let rank = |v: f32| levels.binary_search(&crate::markers::f32_key(v)).unwrap_or_else(|e| e.min(levels.len() - 1));
-    let inside = |i: usize| mask.is_none_or(|m| m[i]);
+    // Voxels outside the mask are marked in the label array itself with a sentinel, so the
+    // flood reads one array per neighbour instead of two: the flood is bound by memory
+    // latency, not arithmetic. Labels never reach u32::MAX (overflow is checked upstream).
+    const OUT: u32 = u32::MAX;
+    if let Some(m) = mask {
+        labels.par_iter_mut().zip(m.par_iter()).for_each(|(l, &inside)| {
+            if !inside {
+                *l = OUT;
+            }
+        });
+    }
     let mut buckets: Vec<VecDeque<u32>> = (0..levels.len().max(1)).map(|_| VecDeque::new()).collect();
     let mut cur = usize::MAX;
     for i in 0..labels.len() {
-        if labels[i] != 0 {
-            if !inside(i) {
-                labels[i] = 0;
-                continue;
-            }
+        let l = labels[i];
+        if l != 0 && l != OUT {
             let r = rank(image[i]);
             buckets[r].push_back(i as u32);
             cur = cur.min(r);
         }
     }
     let mut flooded = 0usize;
+    let restore = |labels: &mut [u32]| {
+        if mask.is_some() {
+            labels.par_iter_mut().for_each(|l| {
+                if *l == OUT {
+                    *l = 0;
+                }
+            });
+        }
+    };
     if cur == usize::MAX {
+        restore(labels);
         return 0;
     }
     loop {
@@ -206,7 +224,7 @@ fn flood_buckets(image: &[f32], labels: &mut [u32], mask: Option<&[bool]>, shape
         let (z, y, x) = unravel(i, shape);
         let mut lowest = cur;
         nb.for_each(i, z, y, x, |j| {
-            if labels[j] != 0 || !inside(j) {
+            if labels[j] != 0 {
                 return;
             }
             labels[j] = lab;
@@ -217,6 +235,7 @@ fn flood_buckets(image: &[f32], labels: &mut [u32], mask: Option<&[bool]>, shape
         });
         cur = lowest;
     }
+    restore(labels);
     flooded
 }
 

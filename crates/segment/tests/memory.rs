@@ -63,8 +63,9 @@ fn big_volume_fits_the_documented_budget() {
     }
     assert!(s.n_grains > 100);
     assert_eq!(labels.len(), n);
-    // Documented budget: about 17 bytes/voxel at solid fraction 0.6 (see pipeline.rs).
-    assert!(per_voxel < 20.0, "{per_voxel} bytes/voxel exceeds the documented budget");
+    // Documented budget: about 13 bytes/voxel (see pipeline.rs), with some slack for the
+    // flood queues and allocator overhead.
+    assert!(per_voxel < 16.0, "{per_voxel} bytes/voxel exceeds the documented budget");
     // 1000^3 at this rate must stay inside 24 GB.
     assert!(per_voxel * 1e9 < 24e9);
 }
