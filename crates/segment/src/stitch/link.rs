@@ -204,8 +204,8 @@ pub fn stitch(labels: &[u32], shape: Shape, o: &StitchOptions) -> Result<(Vec<u3
     rep.gaps_closed = gap_links.len() as u64;
 
     let mut parent: Vec<usize> = (0..ns).collect();
-    for a in 0..ns {
-        if let Some(b) = succ[a] {
+    for (a, b) in succ.iter().enumerate() {
+        if let Some(b) = *b {
             union(&mut parent, a, b);
         }
     }
@@ -241,8 +241,7 @@ pub fn stitch(labels: &[u32], shape: Shape, o: &StitchOptions) -> Result<(Vec<u3
     let mut zmin = vec![usize::MAX; ns];
     let mut zmax = vec![0usize; ns];
     for z in 0..nz {
-        for g in s.offset[z]..s.offset[z + 1] {
-            let r = roots[g];
+        for &r in &roots[s.offset[z]..s.offset[z + 1]] {
             zmin[r] = zmin[r].min(z);
             zmax[r] = zmax[r].max(z);
         }
@@ -260,11 +259,7 @@ pub fn stitch(labels: &[u32], shape: Shape, o: &StitchOptions) -> Result<(Vec<u3
         }
     }
     let sec_id: Vec<u32> = (0..ns).map(|g| id[roots[g]]).collect();
-    for g in 0..ns {
-        if sec_id[g] == 0 {
-            rep.voxels_dropped += s.area[g];
-        }
-    }
+    rep.voxels_dropped = sec_id.iter().zip(&s.area).filter(|(&l, _)| l == 0).map(|(_, &a)| a).sum();
 
     let mut out: Vec<u32> = vec![0u32; labels.len()];
     out.par_chunks_mut(plane).enumerate().for_each(|(z, o)| {
