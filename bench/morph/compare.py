@@ -14,8 +14,9 @@ def load(name):
 t = load("times.json")
 print(f"load average at the end: {t['load']} (a shared machine: CPU ratios are the steadier figure)")
 print("\n== measure: 300-grain label volume (box counting off) ==")
-print("   'compute' = in-process seconds without file I/O on both sides (grainbreak --json")
-print("   compute_seconds, 1 thread; the peer's own timer); 'process' = whole grainbreak process")
+print("   'compute' = wall seconds in-process without file I/O (grainbreak --json compute_seconds,")
+print("   1 thread; the peer's own timer); 'process' = the whole grainbreak process (start, TIFF")
+print("   read, CSV write included) against the peer's in-process time: conservative for grainbreak")
 for case, peer_case in [("raw", "raw"), ("hull", "raw"), ("smooth", "smooth")]:
     peer = load(f"peer_measure_{peer_case}.json")
     gbj = load(f"gb_measure_{case}.json")
@@ -24,8 +25,7 @@ for case, peer_case in [("raw", "raw"), ("hull", "raw"), ("smooth", "smooth")]:
              "smooth": "Gaussian sigma 0.75, same work"}[case]
     print(f"[{case}] {label}")
     print(f"    scikit-image: wall {peer['seconds']:.2f} s, CPU {peer['cpu_seconds']:.2f} s ({peer['n_labels']} labels)")
-    print(f"    grainbreak compute (1 thread): {gbj['compute_seconds']:.2f} s (x{peer['seconds'] / gbj['compute_seconds']:.1f} vs peer wall, "
-          f"x{peer['cpu_seconds'] / gbj['compute_seconds']:.1f} vs peer CPU)")
+    print(f"    grainbreak compute (1 thread): {gbj['compute_seconds']:.2f} s (x{peer['seconds'] / gbj['compute_seconds']:.1f} vs peer wall)")
     print(f"    grainbreak process 1 thread: wall {gb1['wall']:.2f} s, CPU {gb1['cpu']:.2f} s (x{peer['cpu_seconds'] / gb1['cpu']:.1f} CPU); "
           f"{t['threads']} threads: wall {gbn['wall']:.2f} s (x{peer['seconds'] / gbn['wall']:.1f} wall)")
     rows = list(csv.DictReader(open(f"{out}/gb_{case}.csv")))
@@ -43,8 +43,7 @@ gb = load("gb_boxcount.json")["objects"][0]
 same = peer["counts"] == gb["counts"]
 print(f"PoreSpy: wall {peer['seconds']:.2f} s, CPU {peer['cpu_seconds']:.2f} s")
 cs = load("gb_boxcount.json")["compute_seconds"]
-print(f"    grainbreak compute (1 thread): {cs:.3f} s (x{peer['seconds'] / cs:.1f} vs peer wall, "
-      f"x{peer['cpu_seconds'] / cs:.1f} vs peer CPU)")
+print(f"    grainbreak compute (1 thread): {cs:.3f} s (x{peer['seconds'] / cs:.1f} vs peer wall)")
 for name, r in [("1 thread", t["gb_box_1t"]), (f"{t['threads']} threads", t["gb_box_nt"])]:
     print(f"    grainbreak {name}: wall {r['wall']:.3f} s (x{peer['seconds'] / r['wall']:.1f}), "
           f"CPU {r['cpu']:.3f} s (x{peer['cpu_seconds'] / r['cpu']:.1f})")

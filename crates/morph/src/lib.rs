@@ -12,6 +12,9 @@
 //! [`box_count`] / [`box_count_labels`] / [`box_count_mesh`] (fractal dimension),
 //! [`mesh_to_voxels`] (solid fill).
 
+// `!(x > 0.0)` is used on purpose: it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod boxcount;
 pub mod error;
 pub mod fractal;
