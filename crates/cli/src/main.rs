@@ -31,7 +31,9 @@ enum Command {
     Stitch(cmd::stitch::Args),
     /// Compare a label volume with ground truth (ARI, IoU, SA, VI, split/merge counts).
     Score(cmd::score::Args),
-    /// The whole chain on the built-in phantom.
+    /// A whole study: segmentation, measurement, crushing, statistics, figures, report.
+    Study(cmd::study::Args),
+    /// The whole study on the built-in phantom.
     Demo(cmd::demo::Args),
     /// Weibull fit of grain strengths (MLE or least squares) with confidence intervals.
     Weibull(cmd::weibull::Args),
@@ -41,17 +43,21 @@ enum Command {
     Measure(cmd::measure::Args),
     /// 3D box-counting fractal dimension of a binary volume, each label, or a mesh.
     Fractal(cmd::fractal::Args),
+    /// Numerical single-particle crushing test (bonded-block DEM) of one grain.
+    Crush(cmd::crush::Args),
 }
 
 fn main() {
     let cli = Cli::parse();
     let result: anyhow::Result<()> = match cli.command {
         Command::Info(a) => cmd::info::run(a),
+        Command::Crush(a) => cmd::crush::run(a),
         Command::Convert(a) => cmd::convert::run(a),
         Command::Phantom(a) => cmd::phantom::run(a),
         Command::Segment(a) => cmd::segment::run(a),
         Command::Stitch(a) => cmd::stitch::run(a),
         Command::Score(a) => cmd::score::run(a),
+        Command::Study(a) => cmd::study::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Weibull(a) => cmd::weibull::run(a),
         Command::Fit(a) => cmd::fit::run(a),

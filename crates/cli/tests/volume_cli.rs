@@ -4,12 +4,19 @@ use std::path::Path;
 use std::process::Command;
 
 fn gb(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_grainbreak")).args(args).output().expect("run grainbreak")
+    Command::new(env!("CARGO_BIN_EXE_grainbreak"))
+        .args(args)
+        .output()
+        .expect("run grainbreak")
 }
 
 fn ok(args: &[&str]) -> String {
     let o = gb(args);
-    assert!(o.status.success(), "{args:?} failed: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{args:?} failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     String::from_utf8(o.stdout).unwrap()
 }
 
@@ -17,7 +24,10 @@ fn fails(args: &[&str], needle: &str) {
     let o = gb(args);
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "{args:?} should fail");
-    assert!(e.contains(needle), "{args:?}: stderr `{e}` lacks `{needle}`");
+    assert!(
+        e.contains(needle),
+        "{args:?}: stderr `{e}` lacks `{needle}`"
+    );
     assert!(!e.contains("panicked"), "{args:?} panicked: {e}");
 }
 
@@ -25,7 +35,18 @@ fn fails(args: &[&str], needle: &str) {
 fn phantom_info_convert_chain() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("ph");
-    let s = ok(&["phantom", "--out", out.to_str().unwrap(), "--shape", "32x64x64", "--grains", "12", "--seed", "5", "--json"]);
+    let s = ok(&[
+        "phantom",
+        "--out",
+        out.to_str().unwrap(),
+        "--shape",
+        "32x64x64",
+        "--grains",
+        "12",
+        "--seed",
+        "5",
+        "--json",
+    ]);
     let j: serde_json::Value = serde_json::from_str(s.trim()).unwrap();
     assert!(j["n_grains"].as_u64().unwrap() >= 8);
     for f in ["grey.tif", "labels.tif", "grains.csv"] {
@@ -35,7 +56,8 @@ fn phantom_info_convert_chain() {
     assert!(csv.starts_with("label,volume_m3,area_m2,d_eq_m,a_m,b_m,c_m,ei,fi,si"));
 
     let grey = out.join("grey.tif");
-    let info: serde_json::Value = serde_json::from_str(ok(&["info", grey.to_str().unwrap(), "--json"]).trim()).unwrap();
+    let info: serde_json::Value =
+        serde_json::from_str(ok(&["info", grey.to_str().unwrap(), "--json"]).trim()).unwrap();
     assert_eq!(info["shape"], serde_json::json!([32, 64, 64]));
     assert_eq!(info["dtype"], "u16");
     let sp = info["spacing_m"].as_array().unwrap();
@@ -49,15 +71,43 @@ fn phantom_info_convert_chain() {
     let raw = d.path().join("g.raw");
     let back = d.path().join("back.tif");
     ok(&["convert", grey.to_str().unwrap(), nrrd.to_str().unwrap()]);
-    ok(&["convert", nrrd.to_str().unwrap(), raw.to_str().unwrap(), "--out-endian", "big"]);
-    ok(&["convert", raw.to_str().unwrap(), back.to_str().unwrap(), "--shape", "32x64x64", "--dtype", "u16", "--endian", "big", "--voxel-size", "20um"]);
-    let a: serde_json::Value = serde_json::from_str(ok(&["info", back.to_str().unwrap(), "--json"]).trim()).unwrap();
+    ok(&[
+        "convert",
+        nrrd.to_str().unwrap(),
+        raw.to_str().unwrap(),
+        "--out-endian",
+        "big",
+    ]);
+    ok(&[
+        "convert",
+        raw.to_str().unwrap(),
+        back.to_str().unwrap(),
+        "--shape",
+        "32x64x64",
+        "--dtype",
+        "u16",
+        "--endian",
+        "big",
+        "--voxel-size",
+        "20um",
+    ]);
+    let a: serde_json::Value =
+        serde_json::from_str(ok(&["info", back.to_str().unwrap(), "--json"]).trim()).unwrap();
     assert_eq!(a["mean"], info["mean"]);
     assert_eq!(a["max"], info["max"]);
 
     // Override of the voxel size.
-    let o: serde_json::Value =
-        serde_json::from_str(ok(&["info", grey.to_str().unwrap(), "--json", "--voxel-size", "5um"]).trim()).unwrap();
+    let o: serde_json::Value = serde_json::from_str(
+        ok(&[
+            "info",
+            grey.to_str().unwrap(),
+            "--json",
+            "--voxel-size",
+            "5um",
+        ])
+        .trim(),
+    )
+    .unwrap();
     assert!((o["spacing_m"][2].as_f64().unwrap() - 5e-6).abs() < 1e-15);
     assert_eq!(o["spacing_source"], "override");
 }
@@ -67,18 +117,80 @@ fn bad_input_exits_nonzero_with_a_message() {
     let d = tempfile::tempdir().unwrap();
     let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
     std::fs::write(p("short.raw"), vec![0u8; 100]).unwrap();
-    fails(&["info", &p("short.raw"), "--shape", "10x10x10", "--dtype", "u8"], "needs 1000 bytes");
-    fails(&["info", &p("short.raw"), "--shape", "10x10", "--dtype", "u8"], "ZxYxX");
-    fails(&["info", &p("short.raw"), "--shape", "10x10x1", "--dtype", "i64"], "--dtype");
+    fails(
+        &[
+            "info",
+            &p("short.raw"),
+            "--shape",
+            "10x10x10",
+            "--dtype",
+            "u8",
+        ],
+        "needs 1000 bytes",
+    );
+    fails(
+        &["info", &p("short.raw"), "--shape", "10x10", "--dtype", "u8"],
+        "ZxYxX",
+    );
+    fails(
+        &[
+            "info",
+            &p("short.raw"),
+            "--shape",
+            "10x10x1",
+            "--dtype",
+            "i64",
+        ],
+        "--dtype",
+    );
     fails(&["info", &p("short.raw")], "--shape");
     fails(&["info", &p("nothere.tif")], "nothere.tif");
     std::fs::write(p("bad.tif"), b"II*\0\xff\xff\xff\x7f garbage").unwrap();
     fails(&["info", &p("bad.tif")], "bad.tif");
     std::fs::write(p("ok.raw"), vec![0u8; 8]).unwrap();
-    fails(&["info", &p("ok.raw"), "--shape", "2x2x2", "--dtype", "u8", "--voxel-size=-3um"], "positive");
-    fails(&["convert", &p("ok.raw"), "/nonexistent-dir/x.tif", "--shape", "2x2x2", "--dtype", "u8"], "does not exist");
-    fails(&["phantom", "--out", &p("ph"), "--grains", "0"], "grain count");
-    fails(&["phantom", "--out", &p("ph"), "--shape", "0x10x10"], "zero");
-    fails(&["phantom", "--out", "/proc/forbidden/ph", "--shape", "16x16x16", "--grains", "2"], "forbidden");
+    fails(
+        &[
+            "info",
+            &p("ok.raw"),
+            "--shape",
+            "2x2x2",
+            "--dtype",
+            "u8",
+            "--voxel-size=-3um",
+        ],
+        "positive",
+    );
+    fails(
+        &[
+            "convert",
+            &p("ok.raw"),
+            "/nonexistent-dir/x.tif",
+            "--shape",
+            "2x2x2",
+            "--dtype",
+            "u8",
+        ],
+        "does not exist",
+    );
+    fails(
+        &["phantom", "--out", &p("ph"), "--grains", "0"],
+        "grain count",
+    );
+    fails(
+        &["phantom", "--out", &p("ph"), "--shape", "0x10x10"],
+        "zero",
+    );
+    fails(
+        &[
+            "phantom",
+            "--out",
+            "/proc/forbidden/ph",
+            "--shape",
+            "16x16x16",
+            "--grains",
+            "2",
+        ],
+        "forbidden",
+    );
     assert!(!Path::new(&p("ph")).join("grey.tif").exists());
 }

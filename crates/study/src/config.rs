@@ -14,7 +14,10 @@ pub enum ConfigError {
 }
 
 fn field(f: &str, m: impl Into<String>) -> ConfigError {
-    ConfigError::Field { field: f.into(), msg: m.into() }
+    ConfigError::Field {
+        field: f.into(),
+        msg: m.into(),
+    }
 }
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -119,7 +122,12 @@ pub struct SelectConfig {
 
 impl Default for SelectConfig {
     fn default() -> Self {
-        SelectConfig { d_min_mm: 1.2, d_max_mm: 2.0, drop_border: true, max_grains: 0 }
+        SelectConfig {
+            d_min_mm: 1.2,
+            d_max_mm: 2.0,
+            drop_border: true,
+            max_grains: 0,
+        }
     }
 }
 
@@ -132,7 +140,9 @@ pub struct MeasureConfig {
 
 impl Default for MeasureConfig {
     fn default() -> Self {
-        MeasureConfig { smooth_sigma_vox: 0.75 }
+        MeasureConfig {
+            smooth_sigma_vox: 0.75,
+        }
     }
 }
 
@@ -148,7 +158,10 @@ pub struct FractalConfig {
 
 impl Default for FractalConfig {
     fn default() -> Self {
-        FractalConfig { mode: "mass".into(), pitch_ratio: 1.0 }
+        FractalConfig {
+            mode: "mass".into(),
+            pitch_ratio: 1.0,
+        }
     }
 }
 
@@ -199,40 +212,87 @@ impl StudyConfig {
             if allowed.contains(&v) {
                 Ok(())
             } else {
-                Err(field(f, format!("`{v}` is not one of {}", allowed.join(", "))))
+                Err(field(
+                    f,
+                    format!("`{v}` is not one of {}", allowed.join(", ")),
+                ))
             }
         };
-        one_of("segment.method", &self.segment.method, &["watershed", "labels"])?;
-        one_of("segment.markers", &self.segment.markers, &["h-maxima", "peak-local-max"])?;
+        one_of(
+            "segment.method",
+            &self.segment.method,
+            &["watershed", "labels"],
+        )?;
+        one_of(
+            "segment.markers",
+            &self.segment.markers,
+            &["h-maxima", "peak-local-max"],
+        )?;
         if self.segment.threshold != "otsu" && self.segment.threshold.parse::<f64>().is_err() {
-            return Err(field("segment.threshold", format!("`{}` is not `otsu` or a number", self.segment.threshold)));
+            return Err(field(
+                "segment.threshold",
+                format!("`{}` is not `otsu` or a number", self.segment.threshold),
+            ));
         }
         if !(self.segment.h > 0.0 && self.segment.h.is_finite()) {
             return Err(field("segment.h", "must be positive"));
         }
         if self.segment.method == "labels" && self.input.labels.is_none() {
-            return Err(field("input.labels", "segment.method = \"labels\" needs input.labels"));
+            return Err(field(
+                "input.labels",
+                "segment.method = \"labels\" needs input.labels",
+            ));
         }
         if !(self.select.d_min_mm >= 0.0 && self.select.d_max_mm > self.select.d_min_mm) {
-            return Err(field("select.d_max_mm", "the size range must have 0 <= d_min_mm < d_max_mm"));
+            return Err(field(
+                "select.d_max_mm",
+                "the size range must have 0 <= d_min_mm < d_max_mm",
+            ));
         }
         if !(0.0..=5.0).contains(&self.measure.smooth_sigma_vox) {
-            return Err(field("measure.smooth_sigma_vox", "must be in [0, 5] voxels"));
+            return Err(field(
+                "measure.smooth_sigma_vox",
+                "must be in [0, 5] voxels",
+            ));
         }
-        one_of("fractal.mode", &self.fractal.mode, &["mass", "boundary", "outline"])?;
+        one_of(
+            "fractal.mode",
+            &self.fractal.mode,
+            &["mass", "boundary", "outline"],
+        )?;
         if !(self.fractal.pitch_ratio > 0.05 && self.fractal.pitch_ratio <= 4.0) {
             return Err(field("fractal.pitch_ratio", "must be in (0.05, 4]"));
         }
-        one_of("strength.diameter", &self.strength.diameter, &["platen-gap", "d-eq"])?;
-        one_of("strength.weibull_method", &self.strength.weibull_method, &["mle", "lsq"])?;
-        one_of("strength.estimator", &self.strength.estimator, &["paper", "mean-rank", "hazen", "bernard"])?;
+        one_of(
+            "strength.diameter",
+            &self.strength.diameter,
+            &["platen-gap", "d-eq"],
+        )?;
+        one_of(
+            "strength.weibull_method",
+            &self.strength.weibull_method,
+            &["mle", "lsq"],
+        )?;
+        one_of(
+            "strength.estimator",
+            &self.strength.estimator,
+            &["paper", "mean-rank", "hazen", "bernard"],
+        )?;
         if !(self.strength.confidence > 0.0 && self.strength.confidence < 1.0) {
             return Err(field("strength.confidence", "must be in (0, 1)"));
         }
-        self.crush.validate().map_err(|e| field("crush", e.to_string()))?;
-        let inputs = [&self.input.volume, &self.input.meshes].iter().filter(|p| p.is_some()).count();
+        self.crush
+            .validate()
+            .map_err(|e| field("crush", e.to_string()))?;
+        let inputs = [&self.input.volume, &self.input.meshes]
+            .iter()
+            .filter(|p| p.is_some())
+            .count();
         if inputs > 1 {
-            return Err(field("input", "give input.volume or input.meshes, not both"));
+            return Err(field(
+                "input",
+                "give input.volume or input.meshes, not both",
+            ));
         }
         Ok(())
     }
@@ -257,7 +317,13 @@ pub fn default_config_toml() -> String {
 fn strip_tables(s: &str) -> String {
     // `to_toml` of the crusher puts nested tables (e.g. [cut]) after the plain keys; prefix them.
     s.lines()
-        .map(|l| if l.starts_with('[') && !l.starts_with("[crush") { format!("[crush.{}\n", &l[1..]) } else { format!("{l}\n") })
+        .map(|l| {
+            if l.starts_with('[') && !l.starts_with("[crush") {
+                format!("[crush.{}\n", &l[1..])
+            } else {
+                format!("{l}\n")
+            }
+        })
         .collect()
 }
 
@@ -282,12 +348,16 @@ fn crush_comment(key: &str) -> Option<&'static str> {
         "block_stiffness_ratio" => "Rblock normal to shear stiffness ratio (Table 1: 2.5)",
         "wall_modulus_pa" => "Wall elastic modulus, Pa (Table 1: 1.9 GPa)",
         "wall_stiffness_ratio" => "Wall normal to shear stiffness ratio (Table 1: 1)",
-        "platen_velocity_m_s" => "Speed of each platen, m/s (paper: 0.04; they close at twice this)",
+        "platen_velocity_m_s" => {
+            "Speed of each platen, m/s (paper: 0.04; they close at twice this)"
+        }
         "ramp_time_s" => "Smooth velocity ramp from rest, s",
         "timestep_safety" => "Safety factor on the critical time step",
         "gravity_m_s2" => "Gravity along -z, m/s^2 (off)",
         "drop_fraction" => "Failure: force below this fraction of the peak after the peak",
-        "post_drop_closure_ratio" => "Extra closure after failure (fraction of the gap) so fragments separate",
+        "post_drop_closure_ratio" => {
+            "Extra closure after failure (fraction of the gap) so fragments separate"
+        }
         "max_closure_ratio" => "Stop at this closure (fraction of the initial gap)",
         "max_steps" => "Hard limit on steps",
         "record_every" => "Force-displacement row every N steps",
@@ -383,18 +453,32 @@ mod tests {
         let j = |c: &StudyConfig| serde_json::to_value(c).unwrap();
         let c = StudyConfig::from_toml(&default_config_toml()).unwrap();
         assert_eq!(j(&c), j(&StudyConfig::default()));
-        assert_eq!(j(&StudyConfig::from_toml("").unwrap()), j(&StudyConfig::default()));
+        assert_eq!(
+            j(&StudyConfig::from_toml("").unwrap()),
+            j(&StudyConfig::default())
+        );
     }
 
     #[test]
     fn errors_name_the_field_and_allowed_values() {
-        let e = StudyConfig::from_toml("[strength]\nestimator = \"median\"\n").unwrap_err().to_string();
-        assert!(e.contains("strength.estimator") && e.contains("hazen"), "{e}");
-        let e = StudyConfig::from_toml("[select]\nd_min_mm = 3.0\nd_max_mm = 2.0\n").unwrap_err().to_string();
+        let e = StudyConfig::from_toml("[strength]\nestimator = \"median\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("strength.estimator") && e.contains("hazen"),
+            "{e}"
+        );
+        let e = StudyConfig::from_toml("[select]\nd_min_mm = 3.0\nd_max_mm = 2.0\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("select.d_max_mm"), "{e}");
-        let e = StudyConfig::from_toml("[segment]\ncolour = 1\n").unwrap_err().to_string();
+        let e = StudyConfig::from_toml("[segment]\ncolour = 1\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("colour"), "{e}");
-        let e = StudyConfig::from_toml("[crush]\nn_blocks = 0\n").unwrap_err().to_string();
+        let e = StudyConfig::from_toml("[crush]\nn_blocks = 0\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("crush"), "{e}");
     }
 }

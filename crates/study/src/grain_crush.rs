@@ -24,7 +24,11 @@ pub struct GrainJobResult {
     pub rendering: Option<BreakageRendering>,
 }
 
-fn world_planes(shape: &grainbreak_dem::geometry::polyhedron::ConvexPolyhedron, x: DVec3, q: DQuat) -> Vec<(DVec3, f64)> {
+fn world_planes(
+    shape: &grainbreak_dem::geometry::polyhedron::ConvexPolyhedron,
+    x: DVec3,
+    q: DQuat,
+) -> Vec<(DVec3, f64)> {
     shape
         .faces
         .iter()
@@ -37,7 +41,14 @@ fn world_planes(shape: &grainbreak_dem::geometry::polyhedron::ConvexPolyhedron, 
 
 /// Voxelise a union of posed convex blocks at `pitch` (voxel centres inside any block) and
 /// box-count it. Exact inside/outside tests on the blocks' planes; no surface meshing needed.
-fn fragment_fd(c: &Crusher, pos: &[DVec3], rot: &[DQuat], members: &[usize], pitch: f64, bc: &BoxCountOptions) -> (f64, f64) {
+fn fragment_fd(
+    c: &Crusher,
+    pos: &[DVec3],
+    rot: &[DQuat],
+    members: &[usize],
+    pitch: f64,
+    bc: &BoxCountOptions,
+) -> (f64, f64) {
     let mut lo = DVec3::splat(f64::INFINITY);
     let mut hi = DVec3::splat(f64::NEG_INFINITY);
     let planes: Vec<Vec<(DVec3, f64)>> = members
@@ -85,7 +96,12 @@ fn block_faces(c: &Crusher, pos: &[DVec3], rot: &[DQuat]) -> Vec<Vec<Vec<[f64; 3
             b.shape
                 .faces
                 .iter()
-                .map(|f| f.verts.iter().map(|v| (pos[i] + rot[i] * *v).to_array()).collect())
+                .map(|f| {
+                    f.verts
+                        .iter()
+                        .map(|v| (pos[i] + rot[i] * *v).to_array())
+                        .collect()
+                })
                 .collect()
         })
         .collect()
@@ -110,14 +126,26 @@ pub fn crush_grain(
     let stop = c.run(|_| {}).map_err(|e| format!("crush: {e}"))?;
     let wall = t.elapsed().as_secs_f64();
     let out = finish(&c, stop, wall, rayon::current_num_threads());
-    write_outputs(&dir.join("crush"), &c, &out).map_err(|e| format!("writing crush outputs: {e}"))?;
+    write_outputs(&dir.join("crush"), &c, &out)
+        .map_err(|e| format!("writing crush outputs: {e}"))?;
     let s = &out.summary;
     let curve = Curve {
         displacement_m: c.rows.iter().map(|r| r.displacement_m).collect(),
-        force_n: c.rows.iter().map(|r| 0.5 * (r.force_top_n + r.force_bottom_n)).collect(),
+        force_n: c
+            .rows
+            .iter()
+            .map(|r| 0.5 * (r.force_top_n + r.force_bottom_n))
+            .collect(),
         peak_index: {
-            let f: Vec<f64> = c.rows.iter().map(|r| 0.5 * (r.force_top_n + r.force_bottom_n)).collect();
-            f.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i)
+            let f: Vec<f64> = c
+                .rows
+                .iter()
+                .map(|r| 0.5 * (r.force_top_n + r.force_bottom_n))
+                .collect();
+            f.iter()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .map(|(i, _)| i)
         },
         name: format!("grain {label}"),
     };
@@ -136,7 +164,12 @@ pub fn crush_grain(
         kinetic_ratio,
     };
     let (pos, rot) = c.poses();
-    let mut covered: Vec<Vec<f64>> = c.model.blocks.iter().map(|b| vec![0.0; b.shape.faces.len()]).collect();
+    let mut covered: Vec<Vec<f64>> = c
+        .model
+        .blocks
+        .iter()
+        .map(|b| vec![0.0; b.shape.faces.len()])
+        .collect();
     for (a, b, k) in c.intact_bond_indices() {
         if out.block_fragment[a] == out.block_fragment[b] {
             let bd = &c.model.bonds[k];
@@ -148,7 +181,13 @@ pub fn crush_grain(
         .fragments
         .iter()
         .map(|f| {
-            let m = grainbreak_dem::fragments::fragment_mesh(&c.model.blocks, &pos, &rot, &f.blocks, &covered);
+            let m = grainbreak_dem::fragments::fragment_mesh(
+                &c.model.blocks,
+                &pos,
+                &rot,
+                &f.blocks,
+                &covered,
+            );
             let area = grainbreak_dem::output::soup_area(&m);
             let (fd, fd_r2) = fragment_fd(&c, &pos, &rot, &f.blocks, pitch_m, bc);
             let v = f.volume_m3;
@@ -174,7 +213,8 @@ pub fn crush_grain(
         })
         .collect();
     let rendering = render.then(|| {
-        let (p0, q0): (Vec<DVec3>, Vec<DQuat>) = c.model.blocks.iter().map(|b| (b.x0_m, b.q0)).unzip();
+        let (p0, q0): (Vec<DVec3>, Vec<DQuat>) =
+            c.model.blocks.iter().map(|b| (b.x0_m, b.q0)).unzip();
         BreakageRendering {
             label,
             blocks_before: block_faces(&c, &p0, &q0),

@@ -5,7 +5,9 @@
 use crate::config::StudyConfig;
 use crate::grain_crush::{crush_grain, GrainJobResult};
 use crate::results::{FitRecord, GrainRecord, Morphology, StudyResults, WeibullSummary};
-use grainbreak_morph::{measure_labels_meshes, BoxCountOptions, CountMode, MeasureOptions, TriMesh};
+use grainbreak_morph::{
+    measure_labels_meshes, BoxCountOptions, CountMode, MeasureOptions, TriMesh,
+};
 use grainbreak_volume::{units, AnyVolume, Volume};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -49,9 +51,11 @@ fn bar(quiet: bool, len: u64, msg: &str) -> indicatif::ProgressBar {
     }
     let pb = indicatif::ProgressBar::new(len);
     pb.set_style(
-        indicatif::ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise} (eta {eta})")
-            .unwrap()
-            .progress_chars("=> "),
+        indicatif::ProgressStyle::with_template(
+            "{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise} (eta {eta})",
+        )
+        .unwrap()
+        .progress_chars("=> "),
     );
     pb.set_message(msg.to_string());
     pb
@@ -59,10 +63,17 @@ fn bar(quiet: bool, len: u64, msg: &str) -> indicatif::ProgressBar {
 
 /// Check that the inputs exist before any work starts.
 pub fn check_inputs(cfg: &StudyConfig) -> Result<(), StudyError> {
-    for (name, p) in [("input.volume", &cfg.input.volume), ("input.labels", &cfg.input.labels), ("input.meshes", &cfg.input.meshes)] {
+    for (name, p) in [
+        ("input.volume", &cfg.input.volume),
+        ("input.labels", &cfg.input.labels),
+        ("input.meshes", &cfg.input.meshes),
+    ] {
         if let Some(p) = p {
             if std::fs::metadata(p).is_err() {
-                return Err(StudyError::Stage { stage: "input", msg: format!("{name} = {} does not exist or cannot be read", p.display()) });
+                return Err(StudyError::Stage {
+                    stage: "input",
+                    msg: format!("{name} = {} does not exist or cannot be read", p.display()),
+                });
             }
         }
     }
@@ -100,13 +111,20 @@ fn segment_params(cfg: &StudyConfig) -> grainbreak_segment::pipeline::SegmentPar
     use grainbreak_segment::pipeline::{Denoise, Markers, SegmentParams, Threshold};
     let s = &cfg.segment;
     SegmentParams {
-        denoise: if s.median >= 3 { Denoise::Median(s.median | 1) } else { Denoise::None },
+        denoise: if s.median >= 3 {
+            Denoise::Median(s.median | 1)
+        } else {
+            Denoise::None
+        },
         threshold: match s.threshold.parse::<f64>() {
             Ok(t) => Threshold::Manual(t),
             Err(_) => Threshold::Otsu,
         },
         markers: if s.markers == "peak-local-max" {
-            Markers::PeakLocalMax { min_distance: s.min_distance, exclude_border: false }
+            Markers::PeakLocalMax {
+                min_distance: s.min_distance,
+                exclude_border: false,
+            }
         } else {
             Markers::HMaxima { h: s.h }
         },
@@ -133,31 +151,51 @@ fn morph_of(m: &grainbreak_morph::ParticleMeasures) -> Morphology {
 }
 
 /// Stages 1-3: volume (or phantom), labels, measured grains with meshes.
-fn reconstruct(cfg: &StudyConfig, out: &Path, quiet: bool, log: &mut Vec<(String, f64)>) -> Result<Grains, StudyError> {
+fn reconstruct(
+    cfg: &StudyConfig,
+    out: &Path,
+    quiet: bool,
+    log: &mut Vec<(String, f64)>,
+) -> Result<Grains, StudyError> {
     let t = Instant::now();
     let mut size_scale = 1.0;
     let mut truth: Option<Volume<u32>> = None;
-    let (grey, labels): (Option<AnyVolume>, Option<Volume<u32>>) = if let Some(p) = &cfg.input.labels {
-        let opts = read_opts(cfg)?;
-        let l = grainbreak_volume::read_volume(p, &opts).map_err(|e| stage("input")(e.to_string()))?;
-        (None, Some(l.into_labels().map_err(|e| stage("input")(e.to_string()))?))
-    } else if let Some(p) = &cfg.input.volume {
-        let opts = read_opts(cfg)?;
-        (Some(grainbreak_volume::read_volume(p, &opts).map_err(|e| stage("input")(e.to_string()))?), None)
-    } else {
-        let p = grainbreak_volume::phantom::PhantomParams {
-            shape: units::parse_shape(&cfg.input.phantom_shape).map_err(|e| stage("input.phantom_shape")(e.to_string()))?,
-            voxel_size_m: units::parse_length_m(&cfg.input.phantom_voxel_size).map_err(|e| stage("input.phantom_voxel_size")(e.to_string()))?,
-            n_grains: cfg.input.phantom_grains,
-            seed: cfg.input.phantom_seed,
-            ..Default::default()
+    let (grey, labels): (Option<AnyVolume>, Option<Volume<u32>>) =
+        if let Some(p) = &cfg.input.labels {
+            let opts = read_opts(cfg)?;
+            let l = grainbreak_volume::read_volume(p, &opts)
+                .map_err(|e| stage("input")(e.to_string()))?;
+            (
+                None,
+                Some(l.into_labels().map_err(|e| stage("input")(e.to_string()))?),
+            )
+        } else if let Some(p) = &cfg.input.volume {
+            let opts = read_opts(cfg)?;
+            (
+                Some(
+                    grainbreak_volume::read_volume(p, &opts)
+                        .map_err(|e| stage("input")(e.to_string()))?,
+                ),
+                None,
+            )
+        } else {
+            let p = grainbreak_volume::phantom::PhantomParams {
+                shape: units::parse_shape(&cfg.input.phantom_shape)
+                    .map_err(|e| stage("input.phantom_shape")(e.to_string()))?,
+                voxel_size_m: units::parse_length_m(&cfg.input.phantom_voxel_size)
+                    .map_err(|e| stage("input.phantom_voxel_size")(e.to_string()))?,
+                n_grains: cfg.input.phantom_grains,
+                seed: cfg.input.phantom_seed,
+                ..Default::default()
+            };
+            let ph = grainbreak_volume::phantom::generate(&p)
+                .map_err(|e| stage("phantom")(e.to_string()))?;
+            grainbreak_volume::phantom::write_dir(&ph, &out.join("phantom"))
+                .map_err(|e| stage("phantom")(e.to_string()))?;
+            size_scale = ph.size_scale;
+            truth = Some(ph.labels.clone());
+            (Some(AnyVolume::U16(ph.grey)), None)
         };
-        let ph = grainbreak_volume::phantom::generate(&p).map_err(|e| stage("phantom")(e.to_string()))?;
-        grainbreak_volume::phantom::write_dir(&ph, &out.join("phantom")).map_err(|e| stage("phantom")(e.to_string()))?;
-        size_scale = ph.size_scale;
-        truth = Some(ph.labels.clone());
-        (Some(AnyVolume::U16(ph.grey)), None)
-    };
     log.push(("input".into(), t.elapsed().as_secs_f64()));
     let labels = match labels {
         Some(l) => l,
@@ -167,14 +205,27 @@ fn reconstruct(cfg: &StudyConfig, out: &Path, quiet: bool, log: &mut Vec<(String
             let f = g.to_f32();
             let sp = f.spacing_m();
             let pb = bar(quiet, 1, "segment");
-            let (lab, summary) = grainbreak_segment::pipeline::segment(f.data(), f.shape(), sp, &segment_params(cfg), &|s: &str| pb.set_message(s.to_string()))
-                .map_err(|e| stage("segment")(e.to_string()))?;
+            let (lab, summary) = grainbreak_segment::pipeline::segment(
+                f.data(),
+                f.shape(),
+                sp,
+                &segment_params(cfg),
+                &|s: &str| pb.set_message(s.to_string()),
+            )
+            .map_err(|e| stage("segment")(e.to_string()))?;
             pb.finish_and_clear();
-            let lv = Volume::new(f.shape(), sp, lab).map_err(|e| stage("segment")(e.to_string()))?;
-            grainbreak_volume::write_labels(&out.join("labels.tif"), &lv).map_err(|e| stage("segment")(e.to_string()))?;
+            let lv =
+                Volume::new(f.shape(), sp, lab).map_err(|e| stage("segment")(e.to_string()))?;
+            grainbreak_volume::write_labels(&out.join("labels.tif"), &lv)
+                .map_err(|e| stage("segment")(e.to_string()))?;
             let mut j = serde_json::to_value(&summary).unwrap_or_default();
             if let Some(tr) = &truth {
-                if let Ok(s) = grainbreak_segment::score::score(lv.data(), tr.data(), lv.shape(), Default::default()) {
+                if let Ok(s) = grainbreak_segment::score::score(
+                    lv.data(),
+                    tr.data(),
+                    lv.shape(),
+                    Default::default(),
+                ) {
                     j["score_vs_phantom_truth"] = serde_json::to_value(&s).unwrap_or_default();
                 }
             }
@@ -190,24 +241,44 @@ fn reconstruct(cfg: &StudyConfig, out: &Path, quiet: bool, log: &mut Vec<(String
     }
     let pb = bar(quiet, n, "measure");
     let tick = || pb.inc(1);
-    let measured = measure_labels_meshes(labels.data(), labels.shape(), labels.spacing_m(), &measure_opts(cfg), true, Some(&tick))
-        .map_err(|e| stage("measure")(e.to_string()))?;
+    let measured = measure_labels_meshes(
+        labels.data(),
+        labels.shape(),
+        labels.spacing_m(),
+        &measure_opts(cfg),
+        true,
+        Some(&tick),
+    )
+    .map_err(|e| stage("measure")(e.to_string()))?;
     pb.finish_and_clear();
     log.push(("measure".into(), t.elapsed().as_secs_f64()));
     let items = measured
         .into_iter()
         .filter_map(|(m, mesh)| mesh.map(|mesh| (m.label, morph_of(&m), m.touches_border, mesh)))
         .collect();
-    Ok(Grains { items, spacing_m: labels.spacing_m(), size_scale })
+    Ok(Grains {
+        items,
+        spacing_m: labels.spacing_m(),
+        size_scale,
+    })
 }
 
 fn read_opts(cfg: &StudyConfig) -> Result<grainbreak_volume::ReadOptions, StudyError> {
-    let voxel_size_m = cfg.input.voxel_size.as_deref().map(units::parse_voxel_size).transpose().map_err(|e| stage("input.voxel_size")(e.to_string()))?;
+    let voxel_size_m = cfg
+        .input
+        .voxel_size
+        .as_deref()
+        .map(units::parse_voxel_size)
+        .transpose()
+        .map_err(|e| stage("input.voxel_size")(e.to_string()))?;
     let raw = match (&cfg.input.raw_shape, &cfg.input.raw_dtype) {
         (Some(s), Some(d)) => Some(grainbreak_volume::RawSpec {
             shape: units::parse_shape(s).map_err(|e| stage("input.raw_shape")(e.to_string()))?,
-            dtype: grainbreak_volume::DType::parse(d).ok_or_else(|| stage("input.raw_dtype")(format!("`{d}`: use u8, u16, u32 or f32")))?,
-            endian: grainbreak_volume::Endian::parse(&cfg.input.raw_endian).ok_or_else(|| stage("input.raw_endian")("use little or big".into()))?,
+            dtype: grainbreak_volume::DType::parse(d).ok_or_else(|| {
+                stage("input.raw_dtype")(format!("`{d}`: use u8, u16, u32 or f32"))
+            })?,
+            endian: grainbreak_volume::Endian::parse(&cfg.input.raw_endian)
+                .ok_or_else(|| stage("input.raw_endian")("use little or big".into()))?,
             offset: 0,
         }),
         _ => None,
@@ -217,15 +288,20 @@ fn read_opts(cfg: &StudyConfig) -> Result<grainbreak_volume::ReadOptions, StudyE
 
 fn write_json(path: &Path, v: &serde_json::Value) -> Result<(), StudyError> {
     let s = serde_json::to_string_pretty(v).map_err(|e| stage("output")(e.to_string()))?;
-    grainbreak_volume::atomic::write_atomic_bytes(path, s.as_bytes()).map_err(|e| stage("output")(e.to_string()))
+    grainbreak_volume::atomic::write_atomic_bytes(path, s.as_bytes())
+        .map_err(|e| stage("output")(e.to_string()))
 }
 
 /// A stable fingerprint of what determines one grain's crush.
 fn fingerprint(cfg: &StudyConfig, mesh: &TriMesh, label: u32) -> String {
     use std::hash::{Hash, Hasher};
     let mut h = std::collections::hash_map::DefaultHasher::new();
-    serde_json::to_string(&cfg.crush).unwrap_or_default().hash(&mut h);
-    serde_json::to_string(&cfg.fractal).unwrap_or_default().hash(&mut h);
+    serde_json::to_string(&cfg.crush)
+        .unwrap_or_default()
+        .hash(&mut h);
+    serde_json::to_string(&cfg.fractal)
+        .unwrap_or_default()
+        .hash(&mut h);
     label.hash(&mut h);
     for v in &mesh.vertices {
         for c in v {
@@ -236,8 +312,20 @@ fn fingerprint(cfg: &StudyConfig, mesh: &TriMesh, label: u32) -> String {
     format!("{:016x}", h.finish())
 }
 
-fn fit(relation: &str, xname: &str, yname: &str, x: &[f64], y: &[f64], models: &[grainbreak_stats::Model]) -> Vec<FitRecord> {
-    let pts: Vec<(f64, f64)> = x.iter().zip(y).filter(|(a, b)| a.is_finite() && b.is_finite()).map(|(a, b)| (*a, *b)).collect();
+fn fit(
+    relation: &str,
+    xname: &str,
+    yname: &str,
+    x: &[f64],
+    y: &[f64],
+    models: &[grainbreak_stats::Model],
+) -> Vec<FitRecord> {
+    let pts: Vec<(f64, f64)> = x
+        .iter()
+        .zip(y)
+        .filter(|(a, b)| a.is_finite() && b.is_finite())
+        .map(|(a, b)| (*a, *b))
+        .collect();
     if pts.len() < 3 {
         return vec![];
     }
@@ -250,7 +338,10 @@ fn fit(relation: &str, xname: &str, yname: &str, x: &[f64], y: &[f64], models: &
             x: xname.into(),
             y: yname.into(),
             model: r.model.name().into(),
-            params: std::iter::once(r.a).chain(std::iter::once(r.b)).chain(r.c).collect(),
+            params: std::iter::once(r.a)
+                .chain(std::iter::once(r.b))
+                .chain(r.c)
+                .collect(),
             r2: r.r2.unwrap_or(f64::NAN),
             mse: r.mse,
             n: r.n,
@@ -261,7 +352,13 @@ fn fit(relation: &str, xname: &str, yname: &str, x: &[f64], y: &[f64], models: &
 /// Strength statistics and the paper's regressions.
 pub fn analyse(r: &mut StudyResults, cfg: &StudyConfig) {
     use grainbreak_stats::{Model, SurvivalEstimator, WeibullMethod, WeibullOptions};
-    let strengths: Vec<f64> = r.grains.iter().filter_map(|g| g.crush.as_ref()).map(|c| c.sigma_f_pa).filter(|s| s.is_finite() && *s > 0.0).collect();
+    let strengths: Vec<f64> = r
+        .grains
+        .iter()
+        .filter_map(|g| g.crush.as_ref())
+        .map(|c| c.sigma_f_pa)
+        .filter(|s| s.is_finite() && *s > 0.0)
+        .collect();
     let est = match cfg.strength.estimator.as_str() {
         "mean-rank" => SurvivalEstimator::MeanRank,
         "hazen" => SurvivalEstimator::Hazen,
@@ -269,7 +366,11 @@ pub fn analyse(r: &mut StudyResults, cfg: &StudyConfig) {
         _ => SurvivalEstimator::Paper,
     };
     let opts = WeibullOptions {
-        method: if cfg.strength.weibull_method == "lsq" { WeibullMethod::Lsq } else { WeibullMethod::Mle },
+        method: if cfg.strength.weibull_method == "lsq" {
+            WeibullMethod::Lsq
+        } else {
+            WeibullMethod::Mle
+        },
         estimator: est,
         confidence: Some(cfg.strength.confidence),
         ..WeibullOptions::default()
@@ -278,7 +379,10 @@ pub fn analyse(r: &mut StudyResults, cfg: &StudyConfig) {
         if s.len() < 2 {
             return;
         }
-        if let (Ok(w), Ok((sorted, ps))) = (grainbreak_stats::weibull_fit(s, &opts), grainbreak_stats::survival_probabilities(s, est)) {
+        if let (Ok(w), Ok((sorted, ps))) = (
+            grainbreak_stats::weibull_fit(s, &opts),
+            grainbreak_stats::survival_probabilities(s, est),
+        ) {
             r.weibull.push(WeibullSummary {
                 source: source.into(),
                 m: w.m,
@@ -296,55 +400,128 @@ pub fn analyse(r: &mut StudyResults, cfg: &StudyConfig) {
     add("simulation", &strengths);
     if let Some(p) = &cfg.lab.peaks {
         if let Ok(t) = grainbreak_stats::read_peak_table(p) {
-            let lab: Vec<f64> = t.iter().map(|r| grainbreak_stats::jaeger_strength_pa(r.force_n, r.d_m)).filter_map(|s| s.ok()).collect();
+            let lab: Vec<f64> = t
+                .iter()
+                .map(|r| grainbreak_stats::jaeger_strength_pa(r.force_n, r.d_m))
+                .filter_map(|s| s.ok())
+                .collect();
             add("lab", &lab);
         }
     }
     let crushed: Vec<&GrainRecord> = r.grains.iter().filter(|g| g.crush.is_some()).collect();
     let before: Vec<&GrainRecord> = r.grains.iter().filter(|g| g.selected).collect();
-    let col = |gs: &[&GrainRecord], f: fn(&Morphology) -> f64| gs.iter().map(|g| f(&g.morphology)).collect::<Vec<f64>>();
-    let fr_col = |f: fn(&Morphology) -> f64| r.fragments.iter().filter(|x| x.n_blocks >= 2).map(|x| f(&x.morphology)).collect::<Vec<f64>>();
+    let col = |gs: &[&GrainRecord], f: fn(&Morphology) -> f64| {
+        gs.iter().map(|g| f(&g.morphology)).collect::<Vec<f64>>()
+    };
+    let fr_col = |f: fn(&Morphology) -> f64| {
+        r.fragments
+            .iter()
+            .filter(|x| x.n_blocks >= 2)
+            .map(|x| f(&x.morphology))
+            .collect::<Vec<f64>>()
+    };
     let d_mm = |m: &Morphology| m.d_eq_m * 1e3;
     let fd = |m: &Morphology| m.fd;
     let lin_exp = [Model::Linear, Model::Exp, Model::ExpLoglin];
     let mut fits = Vec::new();
-    fits.extend(fit("fd_vs_d_before", "d_mm", "fd", &col(&before, d_mm), &col(&before, fd), &lin_exp));
-    fits.extend(fit("fd_vs_d_after", "d_mm", "fd", &fr_col(d_mm), &fr_col(fd), &lin_exp));
-    let sig: Vec<f64> = crushed.iter().map(|g| g.crush.as_ref().unwrap().sigma_f_pa / 1e6).collect();
-    fits.extend(fit("strength_vs_fd", "fd", "sigma_f_mpa", &col(&crushed, fd), &sig, &lin_exp));
-    for (name, f) in [("ei", (|m: &Morphology| m.ei) as fn(&Morphology) -> f64), ("fi", |m: &Morphology| m.fi), ("si", |m: &Morphology| m.si)] {
-        fits.extend(fit(&format!("{name}_vs_fd_before"), "fd", name, &col(&before, fd), &col(&before, f), &[Model::Linear, Model::Exp]));
-        fits.extend(fit(&format!("{name}_vs_fd_after"), "fd", name, &fr_col(fd), &fr_col(f), &[Model::Linear, Model::Exp]));
+    fits.extend(fit(
+        "fd_vs_d_before",
+        "d_mm",
+        "fd",
+        &col(&before, d_mm),
+        &col(&before, fd),
+        &lin_exp,
+    ));
+    fits.extend(fit(
+        "fd_vs_d_after",
+        "d_mm",
+        "fd",
+        &fr_col(d_mm),
+        &fr_col(fd),
+        &lin_exp,
+    ));
+    let sig: Vec<f64> = crushed
+        .iter()
+        .map(|g| g.crush.as_ref().unwrap().sigma_f_pa / 1e6)
+        .collect();
+    fits.extend(fit(
+        "strength_vs_fd",
+        "fd",
+        "sigma_f_mpa",
+        &col(&crushed, fd),
+        &sig,
+        &lin_exp,
+    ));
+    for (name, f) in [
+        ("ei", (|m: &Morphology| m.ei) as fn(&Morphology) -> f64),
+        ("fi", |m: &Morphology| m.fi),
+        ("si", |m: &Morphology| m.si),
+    ] {
+        fits.extend(fit(
+            &format!("{name}_vs_fd_before"),
+            "fd",
+            name,
+            &col(&before, fd),
+            &col(&before, f),
+            &[Model::Linear, Model::Exp],
+        ));
+        fits.extend(fit(
+            &format!("{name}_vs_fd_after"),
+            "fd",
+            name,
+            &fr_col(fd),
+            &fr_col(f),
+            &[Model::Linear, Model::Exp],
+        ));
     }
     r.fits = fits;
 }
 
 /// Run a whole study into `opts.out`.
-pub fn run_study(cfg: &StudyConfig, cfg_text: &str, opts: &RunOptions) -> Result<StudyOutput, StudyError> {
+pub fn run_study(
+    cfg: &StudyConfig,
+    cfg_text: &str,
+    opts: &RunOptions,
+) -> Result<StudyOutput, StudyError> {
     cfg.validate()?;
     check_inputs(cfg)?;
     if cfg.input.meshes.is_some() {
-        return Err(stage("input")("input.meshes is not supported by the runner yet; crush meshes with `grainbreak crush`".into()));
+        return Err(stage("input")(
+            "input.meshes is not supported by the runner yet; crush meshes with `grainbreak crush`"
+                .into(),
+        ));
     }
     let t0 = Instant::now();
     let out = &opts.out;
-    std::fs::create_dir_all(out.join("grains")).map_err(|e| stage("output")(format!("{}: {e}", out.display())))?;
-    grainbreak_volume::atomic::write_atomic_bytes(&out.join("config.toml"), cfg_text.as_bytes()).map_err(|e| stage("output")(e.to_string()))?;
+    std::fs::create_dir_all(out.join("grains"))
+        .map_err(|e| stage("output")(format!("{}: {e}", out.display())))?;
+    grainbreak_volume::atomic::write_atomic_bytes(&out.join("config.toml"), cfg_text.as_bytes())
+        .map_err(|e| stage("output")(e.to_string()))?;
     let mut log = Vec::new();
     let grains = reconstruct(cfg, out, opts.quiet, &mut log)?;
     // Selection.
-    let (lo, hi) = (cfg.select.d_min_mm * 1e-3 * grains.size_scale, cfg.select.d_max_mm * 1e-3 * grains.size_scale);
+    let (lo, hi) = (
+        cfg.select.d_min_mm * 1e-3 * grains.size_scale,
+        cfg.select.d_max_mm * 1e-3 * grains.size_scale,
+    );
     let mut selected: Vec<usize> = grains
         .items
         .iter()
         .enumerate()
-        .filter(|(_, (_, m, border, _))| m.d_eq_m >= lo && m.d_eq_m <= hi && !(cfg.select.drop_border && *border))
+        .filter(|(_, (_, m, border, _))| {
+            m.d_eq_m >= lo && m.d_eq_m <= hi && !(cfg.select.drop_border && *border)
+        })
         .map(|(i, _)| i)
         .collect();
     if cfg.select.max_grains > 0 {
         selected.truncate(cfg.select.max_grains);
     }
-    let pitch = grains.spacing_m.iter().cloned().fold(f64::INFINITY, f64::min) * cfg.fractal.pitch_ratio;
+    let pitch = grains
+        .spacing_m
+        .iter()
+        .cloned()
+        .fold(f64::INFINITY, f64::min)
+        * cfg.fractal.pitch_ratio;
     let bc = box_opts(cfg);
     // Crushing, in parallel over grains; each grain's folder is complete or absent.
     let t = Instant::now();
@@ -358,7 +535,10 @@ pub fn run_study(cfg: &StudyConfig, cfg_text: &str, opts: &RunOptions) -> Result
             let fp = fingerprint(cfg, mesh, *label);
             let result_path = dir.join("result.json");
             if opts.resume {
-                if let Some(prev) = std::fs::read_to_string(&result_path).ok().and_then(|s| serde_json::from_str::<GrainJobResult>(&s).ok()) {
+                if let Some(prev) = std::fs::read_to_string(&result_path)
+                    .ok()
+                    .and_then(|s| serde_json::from_str::<GrainJobResult>(&s).ok())
+                {
                     if prev.fingerprint == fp {
                         pb.inc(1);
                         return (i, Ok((prev, true)));
@@ -371,16 +551,28 @@ pub fn run_study(cfg: &StudyConfig, cfg_text: &str, opts: &RunOptions) -> Result
             params.seed = cfg.crush.seed.wrapping_add(*label as u64);
             let r = std::fs::create_dir_all(&dir)
                 .map_err(|e| e.to_string())
-                .and_then(|_| crush_grain(*label, mesh, &params, pitch, &bc, Some(i) == first, &dir))
+                .and_then(|_| {
+                    crush_grain(*label, mesh, &params, pitch, &bc, Some(i) == first, &dir)
+                })
                 .and_then(|(crush, fragments, rendering)| {
-                    let res = GrainJobResult { label: *label, fingerprint: fp, crush, fragments, rendering };
+                    let res = GrainJobResult {
+                        label: *label,
+                        fingerprint: fp,
+                        crush,
+                        fragments,
+                        rendering,
+                    };
                     let s = serde_json::to_string(&res).map_err(|e| e.to_string())?;
-                    grainbreak_volume::atomic::write_atomic_bytes(&result_path, s.as_bytes()).map_err(|e| e.to_string())?;
+                    grainbreak_volume::atomic::write_atomic_bytes(&result_path, s.as_bytes())
+                        .map_err(|e| e.to_string())?;
                     let _ = std::fs::remove_file(dir.join("error.txt"));
                     Ok((res, false))
                 });
             if let Err(e) = &r {
-                let _ = grainbreak_volume::atomic::write_atomic_bytes(&dir.join("error.txt"), e.as_bytes());
+                let _ = grainbreak_volume::atomic::write_atomic_bytes(
+                    &dir.join("error.txt"),
+                    e.as_bytes(),
+                );
             }
             pb.inc(1);
             (i, r)
@@ -388,11 +580,22 @@ pub fn run_study(cfg: &StudyConfig, cfg_text: &str, opts: &RunOptions) -> Result
         .collect();
     pb.finish_and_clear();
     log.push(("crush".into(), t.elapsed().as_secs_f64()));
-    let mut results = StudyResults { spacing_m: grains.spacing_m, ..Default::default() };
-    let mut by_index: std::collections::HashMap<usize, Result<(GrainJobResult, bool), String>> = jobs.into_iter().collect();
+    let mut results = StudyResults {
+        spacing_m: grains.spacing_m,
+        ..Default::default()
+    };
+    let mut by_index: std::collections::HashMap<usize, Result<(GrainJobResult, bool), String>> =
+        jobs.into_iter().collect();
     let (mut n_crushed, mut n_failed, mut n_resumed) = (0, 0, 0);
     for (i, (label, m, border, _)) in grains.items.iter().enumerate() {
-        let mut g = GrainRecord { label: *label, morphology: m.clone(), touches_border: *border, selected: selected.contains(&i), crush: None, error: None };
+        let mut g = GrainRecord {
+            label: *label,
+            morphology: m.clone(),
+            touches_border: *border,
+            selected: selected.contains(&i),
+            crush: None,
+            error: None,
+        };
         match by_index.remove(&i) {
             Some(Ok((job, resumed))) => {
                 n_crushed += 1;
@@ -414,8 +617,11 @@ pub fn run_study(cfg: &StudyConfig, cfg_text: &str, opts: &RunOptions) -> Result
     let t = Instant::now();
     analyse(&mut results, cfg);
     crate::tables::write_tables(&results, out).map_err(stage("tables"))?;
-    let figs = crate::figures::render_all(&results, &out.join("figures")).map_err(|e| stage("figures")(e.to_string()))?;
-    let report = crate::report::write_report(&results, &figs, cfg_text, out).map_err(|e| stage("report")(e.to_string())).map(|_| out.join("report.html"))?;
+    let figs = crate::figures::render_all(&results, &out.join("figures"))
+        .map_err(|e| stage("figures")(e.to_string()))?;
+    let report = crate::report::write_report(&results, &figs, cfg_text, out)
+        .map_err(|e| stage("report")(e.to_string()))
+        .map(|_| out.join("report.html"))?;
     log.push(("analyse+report".into(), t.elapsed().as_secs_f64()));
     let wall_s = t0.elapsed().as_secs_f64();
     let manifest = serde_json::json!({
@@ -435,5 +641,12 @@ pub fn run_study(cfg: &StudyConfig, cfg_text: &str, opts: &RunOptions) -> Result
         "wall_s": wall_s,
     });
     write_json(&out.join("manifest.json"), &manifest)?;
-    Ok(StudyOutput { results, n_crushed, n_failed, n_resumed, wall_s, report: Some(report) })
+    Ok(StudyOutput {
+        results,
+        n_crushed,
+        n_failed,
+        n_resumed,
+        wall_s,
+        report: Some(report),
+    })
 }

@@ -26,15 +26,53 @@ fn write(path: &Path, header: &[&str], rows: Vec<Vec<String>>) -> Result<(), Str
 }
 
 pub fn write_tables(r: &StudyResults, dir: &Path) -> Result<(), String> {
-    let morph_cols = ["volume_m3", "area_m2", "d_eq_m", "a_m", "b_m", "c_m", "ei", "fi", "si", "convexity", "fd", "fd_r2"];
+    let morph_cols = [
+        "volume_m3",
+        "area_m2",
+        "d_eq_m",
+        "a_m",
+        "b_m",
+        "c_m",
+        "ei",
+        "fi",
+        "si",
+        "convexity",
+        "fd",
+        "fd_r2",
+    ];
     let morph = |m: &crate::results::Morphology| {
-        vec![f(m.volume_m3), f(m.area_m2), f(m.d_eq_m), f(m.a_m), f(m.b_m), f(m.c_m), f(m.ei), f(m.fi), f(m.si), f(m.convexity), f(m.fd), f(m.fd_r2)]
+        vec![
+            f(m.volume_m3),
+            f(m.area_m2),
+            f(m.d_eq_m),
+            f(m.a_m),
+            f(m.b_m),
+            f(m.c_m),
+            f(m.ei),
+            f(m.fi),
+            f(m.si),
+            f(m.convexity),
+            f(m.fd),
+            f(m.fd_r2),
+        ]
     };
     let mut h: Vec<&str> = vec!["label"];
     h.extend(morph_cols);
     h.extend([
-        "touches_border", "selected", "crushed", "peak_force_n", "d_strength_m", "sigma_f_pa", "n_blocks", "n_bonds",
-        "n_bonds_broken", "n_fragments", "n_primary_fragments", "kinetic_ratio", "crush_wall_s", "error",
+        "touches_border",
+        "selected",
+        "crushed",
+        "peak_force_n",
+        "d_strength_m",
+        "sigma_f_pa",
+        "n_blocks",
+        "n_bonds",
+        "n_bonds_broken",
+        "n_fragments",
+        "n_primary_fragments",
+        "kinetic_ratio",
+        "crush_wall_s",
+        "error",
     ]);
     let rows = r
         .grains
@@ -72,7 +110,11 @@ pub fn write_tables(r: &StudyResults, dir: &Path) -> Result<(), String> {
         .fragments
         .iter()
         .map(|x| {
-            let mut row = vec![x.parent_label.to_string(), x.fragment_id.to_string(), x.n_blocks.to_string()];
+            let mut row = vec![
+                x.parent_label.to_string(),
+                x.fragment_id.to_string(),
+                x.n_blocks.to_string(),
+            ];
             row.extend(morph(&x.morphology));
             row
         })
@@ -84,13 +126,35 @@ pub fn write_tables(r: &StudyResults, dir: &Path) -> Result<(), String> {
         .iter()
         .filter_map(|g| g.crush.as_ref().map(|c| (g, c)))
         .map(|(g, c)| {
-            vec![g.label.to_string(), f(c.d_strength_m), f(g.morphology.d_eq_m), f(c.peak_force_n), f(c.sigma_f_pa), f(c.sigma_f_pa / 1e6)]
+            vec![
+                g.label.to_string(),
+                f(c.d_strength_m),
+                f(g.morphology.d_eq_m),
+                f(c.peak_force_n),
+                f(c.sigma_f_pa),
+                f(c.sigma_f_pa / 1e6),
+            ]
         })
         .collect();
-    write(&dir.join("strengths.csv"), &["label", "d_m", "d_eq_m", "force_n", "strength_pa", "strength_mpa"], rows)?;
+    write(
+        &dir.join("strengths.csv"),
+        &[
+            "label",
+            "d_m",
+            "d_eq_m",
+            "force_n",
+            "strength_pa",
+            "strength_mpa",
+        ],
+        rows,
+    )?;
 
     let rows = r.fits.iter().map(fit_row).collect();
-    write(&dir.join("fits.csv"), &["relation", "x", "y", "model", "params", "r2", "mse", "n"], rows)
+    write(
+        &dir.join("fits.csv"),
+        &["relation", "x", "y", "model", "params", "r2", "mse", "n"],
+        rows,
+    )
 }
 
 fn fit_row(x: &FitRecord) -> Vec<String> {
@@ -99,7 +163,11 @@ fn fit_row(x: &FitRecord) -> Vec<String> {
         x.x.clone(),
         x.y.clone(),
         x.model.clone(),
-        x.params.iter().map(|p| format!("{p:.9e}")).collect::<Vec<_>>().join(" "),
+        x.params
+            .iter()
+            .map(|p| format!("{p:.9e}"))
+            .collect::<Vec<_>>()
+            .join(" "),
         f(x.r2),
         f(x.mse),
         x.n.to_string(),

@@ -15,10 +15,10 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Blocks per grain (the paper uses 500; the demo uses fewer to stay fast).
-    #[arg(long, default_value_t = 120)]
+    #[arg(long, default_value_t = 80)]
     pub blocks: usize,
     /// At most this many grains are crushed.
-    #[arg(long, default_value_t = 24)]
+    #[arg(long, default_value_t = 8)]
     pub max_grains: usize,
     /// Keep grains finished by an earlier demo run.
     #[arg(long)]
@@ -32,7 +32,10 @@ pub fn demo_config(a: &Args) -> String {
     format!(
         "# grainbreak demo: the built-in phantom through the whole study.\n\
          [input]\nphantom_shape = \"96x256x256\"\nphantom_grains = 100\nphantom_seed = {}\n\n\
-         [select]\nmax_grains = {}\n\n[crush]\nn_blocks = {}\nseed = {}\n",
+         [select]\nmax_grains = {}\n\n[crush]\nn_blocks = {}\nseed = {}\n\n\
+         # Marching-cubes grains have many small concave facets: keep small cut pieces\n\
+         # (the crusher's default drops pieces under 15 % of the mean cell volume).\n\
+         [crush.cut]\nsliver_volume_ratio = 0.02\n",
         a.seed, a.max_grains, a.blocks, a.seed
     )
 }
@@ -40,7 +43,15 @@ pub fn demo_config(a: &Args) -> String {
 pub fn run(a: Args) -> Result<()> {
     let text = demo_config(&a);
     let cfg = StudyConfig::from_toml(&text)?;
-    let o = run_study(&cfg, &text, &RunOptions { out: a.out.clone(), resume: a.resume, quiet: a.quiet })?;
+    let o = run_study(
+        &cfg,
+        &text,
+        &RunOptions {
+            out: a.out.clone(),
+            resume: a.resume,
+            quiet: a.quiet,
+        },
+    )?;
     super::study::print_outcome(&o, &a.out);
     Ok(())
 }

@@ -1,11 +1,13 @@
 pub mod common;
 pub mod convert;
+pub mod crush;
 pub mod demo;
 pub mod info;
 pub mod phantom;
 pub mod score;
 pub mod segment;
 pub mod stitch;
+pub mod study;
 
 pub mod fit;
 pub mod fractal;

@@ -30,7 +30,9 @@ pub struct Args {
 pub fn set_threads(threads: Option<usize>) -> Result<()> {
     if let Some(t) = threads {
         anyhow::ensure!(t >= 1, "--threads must be at least 1");
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(t).build_global();
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global();
     }
     Ok(())
 }
@@ -74,7 +76,9 @@ pub fn run(a: Args) -> Result<()> {
     }
     set_threads(a.threads)?;
     let text = match &a.config {
-        Some(p) => std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+        Some(p) => {
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
+        }
         None => String::new(),
     };
     let cfg = StudyConfig::from_toml(&text).with_context(|| match &a.config {
@@ -82,7 +86,15 @@ pub fn run(a: Args) -> Result<()> {
         None => "default configuration".into(),
     })?;
     let out = a.out.expect("clap requires --out");
-    let o = run_study(&cfg, &text, &RunOptions { out: out.clone(), resume: a.resume, quiet: a.quiet })?;
+    let o = run_study(
+        &cfg,
+        &text,
+        &RunOptions {
+            out: out.clone(),
+            resume: a.resume,
+            quiet: a.quiet,
+        },
+    )?;
     print_outcome(&o, &out);
     Ok(())
 }
