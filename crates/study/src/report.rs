@@ -308,6 +308,15 @@ fn ci(c: [f64; 2], d: usize) -> String {
     }
 }
 
+/// The paper's figure number encoded in a figure id (`fig09b_...` -> "9b"), if any.
+fn paper_figure(id: &str) -> Option<String> {
+    let rest = id.strip_prefix("fig")?;
+    let code = rest.split('_').next()?;
+    let digits: String = code.chars().take_while(|c| c.is_ascii_digit()).collect();
+    let n: u32 = digits.parse().ok()?;
+    Some(format!("{n}{}", &code[digits.len()..]))
+}
+
 fn row(h: &mut String, th: &str, td: &str) {
     let _ = writeln!(h, "<tr><th>{}</th><td>{}</td></tr>", escape(th), td);
 }
@@ -315,10 +324,11 @@ fn row(h: &mut String, th: &str, td: &str) {
 fn range_text(r: &Option<Range3>, d: usize, unit: &str) -> String {
     match r {
         Some(r) => format!(
-            "{} – {} (mean {}) {unit}, n = {}",
+            "{} – {} (mean {}){}{unit}, n = {}",
             f(r.min, d),
             f(r.max, d),
             f(r.mean, d),
+            if unit.is_empty() { "" } else { " " },
             r.n
         ),
         None => "n/a".into(),
@@ -484,11 +494,14 @@ pub fn write_report(
         let _ = writeln!(
             h,
             "<figure id=\"{id}\"><img alt=\"{title}\" src=\"data:image/png;base64,{b64}\">\
-             <figcaption><b>Figure {n}. {title}.</b> {caption} <span class=\"note\">(vector version: \
+             <figcaption><b>Figure {n}{paper}. {title}.</b> {caption} <span class=\"note\">(vector version: \
              <a href=\"{svg}\">{svg}</a>)</span></figcaption></figure>",
             id = escape(&fig.id),
             title = escape(&fig.title),
             n = i + 1,
+            paper = paper_figure(&fig.id)
+                .map(|p| format!(" (cf. paper Fig. {p})"))
+                .unwrap_or_default(),
             caption = escape(&fig.caption),
             svg = escape(&rel(&fig.svg, out_dir)),
         );
@@ -604,6 +617,16 @@ pub fn write_report(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn paper_figure_numbers() {
+        assert_eq!(
+            paper_figure("fig09b_force_displacement").as_deref(),
+            Some("9b")
+        );
+        assert_eq!(paper_figure("fig12_fd_vs_size").as_deref(), Some("12"));
+        assert_eq!(paper_figure("custom"), None);
+    }
 
     #[test]
     fn escaping() {

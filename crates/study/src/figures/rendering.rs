@@ -208,12 +208,16 @@ pub struct RenderPlot {
     pub(crate) after: Vec<ScreenFace>,
     pub(crate) colours_after: Vec<RGBColor>,
     pub(crate) titles: [String; 2],
+    /// Screen-plane box framed in each panel (x0, y0, x1, y1), m.
+    pub(crate) frames: [[f64; 4]; 2],
+    /// Blocks (after breakage) left out because they lie beyond the frame.
+    pub(crate) hidden_after: std::collections::BTreeSet<usize>,
 }
 
 const RW: u32 = 900;
 const RH: u32 = 900;
 
-fn bbox(faces: &[ScreenFace]) -> [f64; 4] {
+fn bbox<'a>(faces: impl IntoIterator<Item = &'a ScreenFace>) -> [f64; 4] {
     let mut b = [
         f64::INFINITY,
         f64::INFINITY,
@@ -249,7 +253,7 @@ impl Plot for RenderPlot {
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         let (top, bottom, margin) = (80.0, 120.0, 50.0);
-        let bb = [bbox(&self.before), bbox(&self.after)];
+        let bb = self.frames;
         let span = |b: [f64; 4]| ((b[2] - b[0]).max(1e-12), (b[3] - b[1]).max(1e-12));
         let (wa, ha) = span(bb[0]);
         let (wb, hb) = span(bb[1]);
@@ -270,6 +274,9 @@ impl Plot for RenderPlot {
                 )
             };
             for f in faces.iter() {
+                if k == 1 && self.hidden_after.contains(&f.block) {
+                    continue;
+                }
                 let base = if k == 0 {
                     SAND
                 } else {
@@ -368,6 +375,50 @@ pub fn breakage_figure(r: &StudyResults) -> Result<Option<Planned<RenderPlot>>, 
         return Err(err("no visible face: every face is degenerate".into()));
     }
     let (colours_after, n_frag) = block_colours(&rd.fragment_of_block);
+    // Frame the after panel on the fragments of at least MIN_FRAGMENT_BLOCKS blocks: a single
+    // block thrown far from the platens would otherwise shrink the grain to a dot. Fines
+    // beyond that frame (plus a margin) are left out, and the caption says how many.
+    let mut frag_size = std::collections::BTreeMap::<usize, usize>::new();
+    for &f in &rd.fragment_of_block {
+        *frag_size.entry(f).or_default() += 1;
+    }
+    let big = |b: usize| frag_size[&rd.fragment_of_block[b]] >= super::MIN_FRAGMENT_BLOCKS;
+    let frame_after = if after.iter().any(|f| big(f.block)) {
+        let b = bbox(after.iter().filter(|f| big(f.block)));
+        // Keep a margin of 10 % so fines just beside the fragments stay in view.
+        let (mx, my) = (0.1 * (b[2] - b[0]), 0.1 * (b[3] - b[1]));
+        [b[0] - mx, b[1] - my, b[2] + mx, b[3] + my]
+    } else {
+        bbox(&after)
+    };
+    let full = bbox(&after);
+    let clipped: std::collections::BTreeSet<usize> = after
+        .iter()
+        .filter(|f| {
+            f.pts.iter().any(|p| {
+                p.0 < frame_after[0]
+                    || p.0 > frame_after[2]
+                    || p.1 < frame_after[1]
+                    || p.1 > frame_after[3]
+            })
+        })
+        .filter(|f| !big(f.block))
+        .map(|f| f.block)
+        .collect();
+    let frame_before = bbox(&before);
+    let frame_after = if clipped.is_empty() {
+        full
+    } else {
+        frame_after
+    };
+    let clip_note = if clipped.is_empty() {
+        String::new()
+    } else {
+        format!(
+            " {} block(s) of small fragments thrown beyond the frame are not shown.",
+            clipped.len()
+        )
+    };
     let primary = r
         .grains
         .iter()
@@ -385,13 +436,15 @@ pub fn breakage_figure(r: &StudyResults) -> Result<Option<Planned<RenderPlot>>, 
             "Grain {} as {nb} bonded blocks before loading (left) and at the end of the crushing test \
              (right), where each colour is one fragment ({n_frag} fragments{primary_text}; the largest \
              fragments have the most distinct colours). Orthographic view from azimuth −35°, elevation \
-             20°, loading axis z vertical; both sides at the same scale (paper Fig. 10).",
+             20°, loading axis z vertical; both sides at the same scale (paper Fig. 10).{clip_note}",
             rd.label
         ),
         plot: RenderPlot {
             before,
             after,
             colours_after,
+            frames: [frame_before, frame_after],
+            hidden_after: clipped,
             titles: [
                 format!("(a) before breakage: {nb} blocks"),
                 format!("(b) after breakage: {n_frag} fragments"),
@@ -479,6 +532,45 @@ mod tests {
                 assert_ne!(cols[i], cols[j], "{i} {j}");
             }
         }
+    }
+
+    #[test]
+    fn a_block_thrown_far_does_not_shrink_the_grain() {
+        let mut before = Vec::new();
+        let mut after = Vec::new();
+        let mut frag = Vec::new();
+        for i in 0..4 {
+            let o = [i as f64 * 1e-4, 0.0, 0.0];
+            before.push(cube(o, 1e-4));
+            let o2 = if i == 3 { [0.1, 0.0, 0.0] } else { o };
+            after.push(cube(o2, 1e-4));
+            frag.push(if i == 3 { 9 } else { 0 });
+        }
+        let r = StudyResults {
+            rendering: Some(BreakageRendering {
+                label: 1,
+                blocks_before: before,
+                blocks_after: after,
+                fragment_of_block: frag,
+            }),
+            ..Default::default()
+        };
+        let p = breakage_figure(&r).unwrap().unwrap();
+        let w = |b: [f64; 4]| b[2] - b[0];
+        assert!(
+            w(p.plot.frames[1]) < 2.0 * w(p.plot.frames[0]),
+            "{:?}",
+            p.plot.frames
+        );
+        assert_eq!(
+            p.plot.hidden_after.iter().copied().collect::<Vec<_>>(),
+            vec![3]
+        );
+        assert!(
+            p.caption.contains("1 block(s) of small fragments"),
+            "{}",
+            p.caption
+        );
     }
 
     #[test]
