@@ -20,7 +20,8 @@ pub fn fill_holes(mask: &mut [bool], shape: Shape, conn: Connectivity) -> Result
     for z in 0..nz {
         for y in 0..ny {
             for x in 0..nx {
-                let border = z == 0 || y == 0 || x == 0 || z + 1 == nz || y + 1 == ny || x + 1 == nx;
+                let border =
+                    z == 0 || y == 0 || x == 0 || z + 1 == nz || y + 1 == ny || x + 1 == nx;
                 if !border {
                     continue;
                 }
@@ -58,13 +59,22 @@ pub fn fill_holes(mask: &mut [bool], shape: Shape, conn: Connectivity) -> Result
 
 /// Removes connected objects (with `conn` connectivity) of fewer than `min_voxels` voxels —
 /// `skimage.morphology.remove_small_objects`. Returns the number of objects removed.
-pub fn remove_small_objects(mask: &mut [bool], shape: Shape, min_voxels: u64, conn: Connectivity) -> Result<usize> {
+pub fn remove_small_objects(
+    mask: &mut [bool],
+    shape: Shape,
+    min_voxels: u64,
+    conn: Connectivity,
+) -> Result<usize> {
     if min_voxels <= 1 {
         return Ok(0);
     }
     let (lab, _) = label(mask, shape, conn)?;
     let sizes = label_sizes(&lab);
-    let removed = sizes.iter().skip(1).filter(|&&s| s > 0 && s < min_voxels).count();
+    let removed = sizes
+        .iter()
+        .skip(1)
+        .filter(|&&s| s > 0 && s < min_voxels)
+        .count();
     mask.par_iter_mut().zip(lab.par_iter()).for_each(|(m, &l)| {
         if l != 0 && sizes[l as usize] < min_voxels {
             *m = false;
@@ -79,9 +89,17 @@ pub fn remove_small_objects(mask: &mut [bool], shape: Shape, min_voxels: u64, co
 /// anisotropic spacing and any radius costs the same. Removes bridges and spurs thinner than
 /// the ball. The outside of the volume counts as neither solid nor pore (grains cut by the
 /// border are not eroded from the border), unlike scipy's default `border_value=0`.
-pub fn binary_opening(mask: &mut [bool], shape: Shape, spacing: [f64; 3], radius: f64) -> Result<()> {
+pub fn binary_opening(
+    mask: &mut [bool],
+    shape: Shape,
+    spacing: [f64; 3],
+    radius: f64,
+) -> Result<()> {
     if !(radius.is_finite() && radius > 0.0) {
-        return Err(SegmentError::BadParam { name: "opening radius", reason: format!("{radius} must be finite and > 0") });
+        return Err(SegmentError::BadParam {
+            name: "opening radius",
+            reason: format!("{radius} must be finite and > 0"),
+        });
     }
     let d = distance_transform_edt(mask, shape, spacing)?;
     let r = radius as f32;
@@ -94,7 +112,9 @@ pub fn binary_opening(mask: &mut [bool], shape: Shape, spacing: [f64; 3], radius
     let inv: Vec<bool> = eroded.par_iter().map(|&e| !e).collect();
     drop(eroded);
     let d2 = distance_transform_edt(&inv, shape, spacing)?;
-    mask.par_iter_mut().zip(d2.par_iter()).for_each(|(m, &v)| *m = *m && v <= r);
+    mask.par_iter_mut()
+        .zip(d2.par_iter())
+        .for_each(|(m, &v)| *m = *m && v <= r);
     Ok(())
 }
 
@@ -133,7 +153,10 @@ mod tests {
         for x in 4..9 {
             m[2 * 9 + x] = true; // size 5
         }
-        assert_eq!(remove_small_objects(&mut m, shape, 3, Connectivity::Six).unwrap(), 1);
+        assert_eq!(
+            remove_small_objects(&mut m, shape, 3, Connectivity::Six).unwrap(),
+            1
+        );
         assert!(!m[0]);
         assert_eq!(m.iter().filter(|&&v| v).count(), 5);
     }

@@ -25,7 +25,10 @@ pub fn distance_transform_edt(mask: &[bool], shape: Shape, spacing: [f64; 3]) ->
     check_shape(mask.len(), shape)?;
     check_spacing(spacing)?;
     let (rel, smin) = relative_spacing(spacing);
-    let mut d2: Vec<f32> = mask.par_iter().map(|&m| if m { f32::INFINITY } else { 0.0 }).collect();
+    let mut d2: Vec<f32> = mask
+        .par_iter()
+        .map(|&m| if m { f32::INFINITY } else { 0.0 })
+        .collect();
     squared_edt_in_place(&mut d2, shape, rel);
     let scale = smin as f32;
     d2.par_iter_mut().for_each(|v| *v = v.sqrt() * scale);
@@ -149,11 +152,19 @@ mod tests {
     fn matches_brute_force_on_random_volumes() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         for trial in 0..40 {
-            let shape = [rng.random_range(1..9), rng.random_range(1..10), rng.random_range(1..11)];
+            let shape = [
+                rng.random_range(1..9),
+                rng.random_range(1..10),
+                rng.random_range(1..11),
+            ];
             let sp = if trial % 2 == 0 {
                 [1.0, 1.0, 1.0]
             } else {
-                [rng.random_range(0.3..3.0), rng.random_range(0.3..3.0), rng.random_range(0.3..3.0)]
+                [
+                    rng.random_range(0.3..3.0),
+                    rng.random_range(0.3..3.0),
+                    rng.random_range(0.3..3.0),
+                ]
             };
             let p_fg = rng.random_range(0.5..0.97);
             let n = shape.iter().product::<usize>();

@@ -6,7 +6,11 @@
 pub enum SegmentError {
     /// The data slice does not hold `shape[0] * shape[1] * shape[2]` values.
     #[error("data holds {len} values but shape {shape:?} needs {expected}")]
-    ShapeMismatch { len: usize, shape: [usize; 3], expected: usize },
+    ShapeMismatch {
+        len: usize,
+        shape: [usize; 3],
+        expected: usize,
+    },
     /// At least one dimension is zero.
     #[error("empty volume (shape {0:?})")]
     Empty([usize; 3]),

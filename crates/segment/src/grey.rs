@@ -69,7 +69,10 @@ pub fn check_finite<T: Grey>(data: &[T]) -> crate::Result<()> {
     }
     use rayon::prelude::*;
     if let Some(i) = data.par_iter().position_first(|v| !v.to_f64().is_finite()) {
-        return Err(crate::SegmentError::NonFinite { index: i, value: data[i].to_f64() });
+        return Err(crate::SegmentError::NonFinite {
+            index: i,
+            value: data[i].to_f64(),
+        });
     }
     Ok(())
 }
@@ -78,7 +81,11 @@ pub fn check_finite<T: Grey>(data: &[T]) -> crate::Result<()> {
 pub fn min_max<T: Grey>(data: &[T]) -> (T, T) {
     use rayon::prelude::*;
     data.par_chunks(1 << 16)
-        .map(|c| c.iter().fold((c[0], c[0]), |(lo, hi), &v| (T::min_g(lo, v), T::max_g(hi, v))))
+        .map(|c| {
+            c.iter().fold((c[0], c[0]), |(lo, hi), &v| {
+                (T::min_g(lo, v), T::max_g(hi, v))
+            })
+        })
         .reduce_with(|a, b| (T::min_g(a.0, b.0), T::max_g(a.1, b.1)))
         .unwrap_or((T::default(), T::default()))
 }

@@ -13,7 +13,10 @@ pub fn n_voxels(shape: Shape) -> Result<usize> {
     shape[0]
         .checked_mul(shape[1])
         .and_then(|v| v.checked_mul(shape[2]))
-        .ok_or(SegmentError::BadParam { name: "shape", reason: format!("{shape:?} overflows usize") })
+        .ok_or(SegmentError::BadParam {
+            name: "shape",
+            reason: format!("{shape:?} overflows usize"),
+        })
 }
 
 /// Checks that `len` values fill `shape` and that the shape is not empty.
@@ -23,7 +26,11 @@ pub fn check_shape(len: usize, shape: Shape) -> Result<usize> {
         return Err(SegmentError::Empty(shape));
     }
     if len != n {
-        return Err(SegmentError::ShapeMismatch { len, shape, expected: n });
+        return Err(SegmentError::ShapeMismatch {
+            len,
+            shape,
+            expected: n,
+        });
     }
     Ok(n)
 }
@@ -42,7 +49,10 @@ pub fn check_spacing(spacing: [f64; 3]) -> Result<()> {
 /// for isotropic data it is exactly the voxel, and squared distances stay exact integers in f32.
 pub fn relative_spacing(spacing: [f64; 3]) -> ([f64; 3], f64) {
     let smin = spacing.iter().cloned().fold(f64::INFINITY, f64::min);
-    ([spacing[0] / smin, spacing[1] / smin, spacing[2] / smin], smin)
+    (
+        [spacing[0] / smin, spacing[1] / smin, spacing[2] / smin],
+        smin,
+    )
 }
 
 /// Neighbourhood used for connectivity of voxels.
@@ -63,7 +73,10 @@ impl Connectivity {
             6 => Ok(Self::Six),
             18 => Ok(Self::Eighteen),
             26 => Ok(Self::TwentySix),
-            _ => Err(SegmentError::BadParam { name: "connectivity", reason: format!("{n} is not 6, 18 or 26") }),
+            _ => Err(SegmentError::BadParam {
+                name: "connectivity",
+                reason: format!("{n} is not 6, 18 or 26"),
+            }),
         }
     }
 
@@ -116,8 +129,15 @@ impl Neighbours {
     /// Builds the table from explicit offsets.
     pub fn from_offsets(shape: Shape, offsets: Vec<[isize; 3]>) -> Self {
         let (ny, nx) = (shape[1] as isize, shape[2] as isize);
-        let flat = offsets.iter().map(|o| o[0] * ny * nx + o[1] * nx + o[2]).collect();
-        Self { offsets, flat, shape }
+        let flat = offsets
+            .iter()
+            .map(|o| o[0] * ny * nx + o[1] * nx + o[2])
+            .collect();
+        Self {
+            offsets,
+            flat,
+            shape,
+        }
     }
 
     /// Calls `f(neighbour_index)` for every in-bounds neighbour of flat index `i` at `(z, y, x)`.
@@ -134,7 +154,13 @@ impl Neighbours {
                 let zz = z as isize + o[0];
                 let yy = y as isize + o[1];
                 let xx = x as isize + o[2];
-                if zz >= 0 && yy >= 0 && xx >= 0 && (zz as usize) < nz && (yy as usize) < ny && (xx as usize) < nx {
+                if zz >= 0
+                    && yy >= 0
+                    && xx >= 0
+                    && (zz as usize) < nz
+                    && (yy as usize) < ny
+                    && (xx as usize) < nx
+                {
                     f((i as isize + self.flat[k]) as usize);
                 }
             }
@@ -226,7 +252,13 @@ where
             // which are disjoint between tasks, so the raw writes never alias.
             let nblocks = nx.div_ceil(B);
             (0..ny * nblocks).into_par_iter().for_each_init(
-                || (vec![T::default(); nz * B], vec![T::default(); nz], vec![T::default(); nz]),
+                || {
+                    (
+                        vec![T::default(); nz * B],
+                        vec![T::default(); nz],
+                        vec![T::default(); nz],
+                    )
+                },
                 |(blk, a, b), t| {
                     let p = ptr.get();
                     let y = t / nblocks;

@@ -71,8 +71,10 @@ pub fn label(mask: &[bool], shape: Shape, conn: Connectivity) -> Result<(Vec<u32
                         }
                         let mut cur = 0u32;
                         for o in &back {
-                            let (zz, yy, xx) = (lz as isize + o[0], y as isize + o[1], x as isize + o[2]);
-                            if zz < 0 || yy < 0 || xx < 0 || yy >= ny as isize || xx >= nx as isize {
+                            let (zz, yy, xx) =
+                                (lz as isize + o[0], y as isize + o[1], x as isize + o[2]);
+                            if zz < 0 || yy < 0 || xx < 0 || yy >= ny as isize || xx >= nx as isize
+                            {
                                 continue;
                             }
                             let nl = lab[zz as usize * plane + yy as usize * nx + xx as usize];
@@ -87,7 +89,9 @@ pub fn label(mask: &[bool], shape: Shape, conn: Connectivity) -> Result<(Vec<u32
                         }
                         if cur == 0 {
                             if parent.len() >= u32::MAX as usize {
-                                return Err(SegmentError::LabelOverflow { max: u32::MAX as u64 - 1 });
+                                return Err(SegmentError::LabelOverflow {
+                                    max: u32::MAX as u64 - 1,
+                                });
                             }
                             cur = parent.len() as u32;
                             parent.push(cur);
@@ -108,7 +112,9 @@ pub fn label(mask: &[bool], shape: Shape, conn: Connectivity) -> Result<(Vec<u32
     }
     let total = offset[nslab];
     if total >= u32::MAX as u64 {
-        return Err(SegmentError::LabelOverflow { max: u32::MAX as u64 - 1 });
+        return Err(SegmentError::LabelOverflow {
+            max: u32::MAX as u64 - 1,
+        });
     }
     let mut parent: Vec<u32> = Vec::with_capacity(total as usize + 1);
     parent.push(0);
@@ -254,11 +260,19 @@ mod tests {
     fn matches_bfs_for_all_connectivities() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         for trial in 0..30 {
-            let shape = [rng.random_range(1..20), rng.random_range(1..12), rng.random_range(1..12)];
+            let shape = [
+                rng.random_range(1..20),
+                rng.random_range(1..12),
+                rng.random_range(1..12),
+            ];
             let n: usize = shape.iter().product();
             let p = rng.random_range(0.2..0.7);
             let mask: Vec<bool> = (0..n).map(|_| rng.random_bool(p)).collect();
-            for conn in [Connectivity::Six, Connectivity::Eighteen, Connectivity::TwentySix] {
+            for conn in [
+                Connectivity::Six,
+                Connectivity::Eighteen,
+                Connectivity::TwentySix,
+            ] {
                 let (got, k) = label(&mask, shape, conn).unwrap();
                 let want = bfs_label(&mask, shape, conn);
                 assert_eq!(got, want, "trial {trial} {conn:?}");
@@ -273,8 +287,14 @@ mod tests {
         mask[0] = true;
         mask[7] = true;
         assert_eq!(label(&mask, [2, 2, 2], Connectivity::Six).unwrap().1, 2);
-        assert_eq!(label(&mask, [2, 2, 2], Connectivity::Eighteen).unwrap().1, 2);
-        assert_eq!(label(&mask, [2, 2, 2], Connectivity::TwentySix).unwrap().1, 1);
+        assert_eq!(
+            label(&mask, [2, 2, 2], Connectivity::Eighteen).unwrap().1,
+            2
+        );
+        assert_eq!(
+            label(&mask, [2, 2, 2], Connectivity::TwentySix).unwrap().1,
+            1
+        );
     }
 
     #[test]

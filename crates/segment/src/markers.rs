@@ -30,19 +30,31 @@ pub(crate) fn f32_key(v: f32) -> u32 {
 /// searches stay inside the small caps of depth h around the maxima, which makes this much
 /// faster than an iterative reconstruction or a sort of all voxels. Memory: 4 bytes per voxel
 /// (search stamps) plus 1 byte (decisions). Sequential, hence deterministic.
-pub fn h_maxima(image: &[f32], mask: Option<&[bool]>, shape: Shape, h: f64, conn: Connectivity) -> Result<Vec<bool>> {
+pub fn h_maxima(
+    image: &[f32],
+    mask: Option<&[bool]>,
+    shape: Shape,
+    h: f64,
+    conn: Connectivity,
+) -> Result<Vec<bool>> {
     let n = check_shape(image.len(), shape)?;
     if let Some(m) = mask {
         check_shape(m.len(), shape)?;
     }
     if !(h.is_finite() && h > 0.0) {
-        return Err(SegmentError::BadParam { name: "h", reason: format!("{h} must be finite and > 0") });
+        return Err(SegmentError::BadParam {
+            name: "h",
+            reason: format!("{h} must be finite and > 0"),
+        });
     }
     if n >= u32::MAX as usize {
         return Err(SegmentError::TooLarge(n, "h_maxima"));
     }
     if let Some(i) = image.par_iter().position_first(|v| !v.is_finite()) {
-        return Err(SegmentError::NonFinite { index: i, value: image[i] as f64 });
+        return Err(SegmentError::NonFinite {
+            index: i,
+            value: image[i] as f64,
+        });
     }
     let inside = |i: usize| mask.is_none_or(|m| m[i]);
     let nb = Neighbours::new(shape, conn);
@@ -141,13 +153,21 @@ pub struct PeakOptions {
 /// unless within Chebyshev distance `< min_distance` of an already accepted peak. Returns the
 /// flat indices of the accepted peaks in acceptance order. The greedy spacing test uses a
 /// uniform grid of cells of edge `min_distance`, so it is O(peaks) instead of a k-d tree query.
-pub fn peak_local_max(image: &[f32], mask: Option<&[bool]>, shape: Shape, opts: PeakOptions) -> Result<Vec<usize>> {
+pub fn peak_local_max(
+    image: &[f32],
+    mask: Option<&[bool]>,
+    shape: Shape,
+    opts: PeakOptions,
+) -> Result<Vec<usize>> {
     let n = check_shape(image.len(), shape)?;
     if let Some(m) = mask {
         check_shape(m.len(), shape)?;
     }
     if opts.min_distance == 0 || opts.min_distance > 1000 {
-        return Err(SegmentError::BadParam { name: "min_distance", reason: format!("{} voxels must be in 1..=1000", opts.min_distance) });
+        return Err(SegmentError::BadParam {
+            name: "min_distance",
+            reason: format!("{} voxels must be in 1..=1000", opts.min_distance),
+        });
     }
     let md = opts.min_distance;
     let maxf = maximum_filter(image, shape, md)?;
@@ -174,7 +194,8 @@ pub fn peak_local_max(image: &[f32], mask: Option<&[bool]>, shape: Shape, opts: 
     cand.sort_by(|&a, &b| image[b].partial_cmp(&image[a]).unwrap());
     let cell = md;
     let (cz, cy, cx) = (nz.div_ceil(cell), ny.div_ceil(cell), nx.div_ceil(cell));
-    let mut grid: std::collections::HashMap<usize, Vec<(usize, usize, usize)>> = std::collections::HashMap::new();
+    let mut grid: std::collections::HashMap<usize, Vec<(usize, usize, usize)>> =
+        std::collections::HashMap::new();
     let mut accepted = Vec::new();
     for &i in &cand {
         let (z, y, x) = unravel(i, shape);
@@ -196,7 +217,9 @@ pub fn peak_local_max(image: &[f32], mask: Option<&[bool]>, shape: Shape, opts: 
             }
         }
         if ok {
-            grid.entry((gz * cy + gy) * cx + gx).or_default().push((z, y, x));
+            grid.entry((gz * cy + gy) * cx + gx)
+                .or_default()
+                .push((z, y, x));
             accepted.push(i);
         }
     }
@@ -212,7 +235,9 @@ pub fn label_markers(marker: &[bool], shape: Shape, conn: Connectivity) -> Resul
 /// Seed labels from point peaks: each peak its own label, numbered in raster order.
 pub fn peaks_to_labels(peaks: &[usize], n: usize) -> Result<(Vec<u32>, u32)> {
     if peaks.len() >= u32::MAX as usize {
-        return Err(SegmentError::LabelOverflow { max: u32::MAX as u64 - 1 });
+        return Err(SegmentError::LabelOverflow {
+            max: u32::MAX as u64 - 1,
+        });
     }
     let mut sorted = peaks.to_vec();
     sorted.sort_unstable();
@@ -256,7 +281,10 @@ mod tests {
         // peaks 5 (dynamic 5), 3.5 over saddle 3 (dynamic 0.5), 4 over saddle 2 (dynamic 2)
         let f = [0.0, 1.0, 5.0, 3.0, 3.5, 2.0, 4.0, 0.0f32];
         let m = h_maxima(&f, None, [1, 1, 8], 1.0, Connectivity::TwentySix).unwrap();
-        assert_eq!(m, vec![false, false, true, false, false, false, true, false]);
+        assert_eq!(
+            m,
+            vec![false, false, true, false, false, false, true, false]
+        );
         let m = h_maxima(&f, None, [1, 1, 8], 0.4, Connectivity::TwentySix).unwrap();
         assert_eq!(m, vec![false, false, true, false, true, false, true, false]);
         // h larger than every dynamic except the global maximum's
@@ -269,10 +297,16 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         for _ in 0..20 {
-            let shape = [rng.random_range(1..5), rng.random_range(1..7), rng.random_range(1..7)];
+            let shape = [
+                rng.random_range(1..5),
+                rng.random_range(1..7),
+                rng.random_range(1..7),
+            ];
             let n: usize = shape.iter().product();
             // Quarter-integer values so that "a - b >= h" has no rounding ambiguity.
-            let f: Vec<f32> = (0..n).map(|_| rng.random_range(0..24) as f32 * 0.25).collect();
+            let f: Vec<f32> = (0..n)
+                .map(|_| rng.random_range(0..24) as f32 * 0.25)
+                .collect();
             let got = h_maxima(&f, None, shape, 1.0, Connectivity::TwentySix).unwrap();
             assert_eq!(got, h_maxima_reference(&f, shape, 1.0), "{shape:?} {f:?}");
         }
@@ -281,15 +315,38 @@ mod tests {
     #[test]
     fn peak_local_max_min_distance() {
         // Two cones of height 10 and 8 at x = 5 and x = 12 along a line.
-        let f: Vec<f32> = (0..20).map(|x: i32| (10.0 - (x - 5).abs() as f32).max(8.0 - (x - 12).abs() as f32).max(0.0)).collect();
-        let opts = PeakOptions { min_distance: 3, threshold_abs: 0.0, exclude_border: false };
-        assert_eq!(peak_local_max(&f, None, [1, 1, 20], opts).unwrap(), vec![5, 12]);
-        let opts = PeakOptions { min_distance: 8, ..opts };
+        let f: Vec<f32> = (0..20)
+            .map(|x: i32| {
+                (10.0 - (x - 5).abs() as f32)
+                    .max(8.0 - (x - 12).abs() as f32)
+                    .max(0.0)
+            })
+            .collect();
+        let opts = PeakOptions {
+            min_distance: 3,
+            threshold_abs: 0.0,
+            exclude_border: false,
+        };
+        assert_eq!(
+            peak_local_max(&f, None, [1, 1, 20], opts).unwrap(),
+            vec![5, 12]
+        );
+        let opts = PeakOptions {
+            min_distance: 8,
+            ..opts
+        };
         assert_eq!(peak_local_max(&f, None, [1, 1, 20], opts).unwrap(), vec![5]);
         // A flat plateau of 4 equal maxima: the first in raster order wins, the others are closer
         // than min_distance.
         let g = [0.0, 3.0, 3.0, 3.0, 3.0, 0.0f32];
-        let opts = PeakOptions { min_distance: 2, threshold_abs: 0.0, exclude_border: false };
-        assert_eq!(peak_local_max(&g, None, [1, 1, 6], opts).unwrap(), vec![1, 3]);
+        let opts = PeakOptions {
+            min_distance: 2,
+            threshold_abs: 0.0,
+            exclude_border: false,
+        };
+        assert_eq!(
+            peak_local_max(&g, None, [1, 1, 6], opts).unwrap(),
+            vec![1, 3]
+        );
     }
 }

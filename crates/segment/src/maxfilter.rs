@@ -33,10 +33,18 @@ fn max_line(inp: &[f32], r: usize, out: &mut [f32]) {
     let mut g = vec![f32::NEG_INFINITY; m];
     let mut h = vec![f32::NEG_INFINITY; m];
     for i in 0..m {
-        g[i] = if i % w == 0 { at(i) } else { g[i - 1].max(at(i)) };
+        g[i] = if i % w == 0 {
+            at(i)
+        } else {
+            g[i - 1].max(at(i))
+        };
     }
     for i in (0..m).rev() {
-        h[i] = if i % w == w - 1 || i == m - 1 { at(i) } else { h[i + 1].max(at(i)) };
+        h[i] = if i % w == w - 1 || i == m - 1 {
+            at(i)
+        } else {
+            h[i + 1].max(at(i))
+        };
     }
     for (p, o) in out.iter_mut().enumerate() {
         // window [p, p + w - 1] in padded coordinates

@@ -54,7 +54,10 @@ fn network27() -> &'static [(u8, u8)] {
 pub fn median_filter<T: Grey>(data: &[T], shape: Shape, size: usize) -> Result<Vec<T>> {
     check_shape(data.len(), shape)?;
     if size == 0 || size % 2 == 0 || size > 63 {
-        return Err(SegmentError::BadParam { name: "median size", reason: format!("{size} must be odd and in 1..=63") });
+        return Err(SegmentError::BadParam {
+            name: "median size",
+            reason: format!("{size} must be odd and in 1..=63"),
+        });
     }
     check_finite(data)?;
     if size == 1 {
@@ -86,7 +89,8 @@ pub fn median_filter<T: Grey>(data: &[T], shape: Shape, size: usize) -> Result<V
                             }
                         }
                         let mid = buf.len() / 2;
-                        let (_, m, _) = buf.select_nth_unstable_by(mid, |a, b| a.partial_cmp(b).unwrap());
+                        let (_, m, _) =
+                            buf.select_nth_unstable_by(mid, |a, b| a.partial_cmp(b).unwrap());
                         plane[y * nx + x] = *m;
                     }
                 }
@@ -96,7 +100,14 @@ pub fn median_filter<T: Grey>(data: &[T], shape: Shape, size: usize) -> Result<V
     Ok(out)
 }
 
-fn median3_row<T: Grey>(data: &[T], shape: Shape, z: usize, y: usize, pad: &mut [T], out: &mut [T]) {
+fn median3_row<T: Grey>(
+    data: &[T],
+    shape: Shape,
+    z: usize,
+    y: usize,
+    pad: &mut [T],
+    out: &mut [T],
+) {
     let [nz, ny, nx] = shape;
     let w = nx + 2;
     // Nine source rows (dz, dy), each padded by one reflected voxel on both ends.
@@ -180,10 +191,18 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         for size in [3, 5] {
             for _ in 0..6 {
-                let shape = [rng.random_range(1..7), rng.random_range(1..8), rng.random_range(1..70)];
+                let shape = [
+                    rng.random_range(1..7),
+                    rng.random_range(1..8),
+                    rng.random_range(1..70),
+                ];
                 let n: usize = shape.iter().product();
                 let d: Vec<u16> = (0..n).map(|_| rng.random_range(0..50)).collect();
-                assert_eq!(median_filter(&d, shape, size).unwrap(), naive(&d, shape, size), "size {size} shape {shape:?}");
+                assert_eq!(
+                    median_filter(&d, shape, size).unwrap(),
+                    naive(&d, shape, size),
+                    "size {size} shape {shape:?}"
+                );
             }
         }
     }

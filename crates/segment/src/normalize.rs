@@ -13,7 +13,10 @@ pub fn percentile<T: Grey>(data: &[T], q: f64) -> Result<f64> {
         return Err(SegmentError::Empty([0, 0, 0]));
     }
     if !(0.0..=100.0).contains(&q) {
-        return Err(SegmentError::BadParam { name: "percentile", reason: format!("{q} is not in 0..=100") });
+        return Err(SegmentError::BadParam {
+            name: "percentile",
+            reason: format!("{q} is not in 0..=100"),
+        });
     }
     check_finite(data)?;
     let n = data.len();
@@ -66,8 +69,11 @@ fn order_stats<T: Grey>(data: &[T], k0: usize, k1: usize) -> (f64, f64) {
                 if T::INTEGER && hi - lo < NB as f64 {
                     return lo + bin as f64;
                 }
-                let mut vals: Vec<f64> =
-                    data.par_iter().map(|v| v.to_f64()).filter(|&v| bin_of(v) == bin).collect();
+                let mut vals: Vec<f64> = data
+                    .par_iter()
+                    .map(|v| v.to_f64())
+                    .filter(|&v| bin_of(v) == bin)
+                    .collect();
                 vals.select_nth_unstable_by(within, |a, b| a.partial_cmp(b).unwrap());
                 return vals[within];
             }
@@ -83,9 +89,16 @@ fn order_stats<T: Grey>(data: &[T], k0: usize, k1: usize) -> (f64, f64) {
 /// cannot stretch the scale). Returns the f32 volume and the window `(lo, hi)` in input units.
 /// Otsu on the result equals Otsu on the input up to the clipping, so this step matters for
 /// the grey-value filters and for SAM, not for the threshold.
-pub fn normalize_percentile<T: Grey>(data: &[T], p_lo: f64, p_hi: f64) -> Result<(Vec<f32>, (f64, f64))> {
+pub fn normalize_percentile<T: Grey>(
+    data: &[T],
+    p_lo: f64,
+    p_hi: f64,
+) -> Result<(Vec<f32>, (f64, f64))> {
     if !(p_lo < p_hi) {
-        return Err(SegmentError::BadParam { name: "percentile window", reason: format!("low {p_lo} must be < high {p_hi}") });
+        return Err(SegmentError::BadParam {
+            name: "percentile window",
+            reason: format!("low {p_lo} must be < high {p_hi}"),
+        });
     }
     let lo = percentile(data, p_lo)?;
     let hi = percentile(data, p_hi)?;
@@ -93,7 +106,10 @@ pub fn normalize_percentile<T: Grey>(data: &[T], p_lo: f64, p_hi: f64) -> Result
         return Err(SegmentError::Constant(lo));
     }
     let s = 1.0 / (hi - lo);
-    let out = data.par_iter().map(|v| (((v.to_f64() - lo) * s).clamp(0.0, 1.0)) as f32).collect();
+    let out = data
+        .par_iter()
+        .map(|v| (((v.to_f64() - lo) * s).clamp(0.0, 1.0)) as f32)
+        .collect();
     Ok((out, (lo, hi)))
 }
 
@@ -124,7 +140,13 @@ mod tests {
 
     #[test]
     fn constant_and_nan_are_errors() {
-        assert!(matches!(normalize_percentile(&[5u16; 10], 1.0, 99.0), Err(SegmentError::Constant(_))));
-        assert!(matches!(percentile(&[1.0f32, f32::NAN], 50.0), Err(SegmentError::NonFinite { .. })));
+        assert!(matches!(
+            normalize_percentile(&[5u16; 10], 1.0, 99.0),
+            Err(SegmentError::Constant(_))
+        ));
+        assert!(matches!(
+            percentile(&[1.0f32, f32::NAN], 50.0),
+            Err(SegmentError::NonFinite { .. })
+        ));
     }
 }

@@ -19,7 +19,9 @@ use crate::label::{label, relabel_sequential};
 use crate::markers::{h_maxima, label_markers, peak_local_max, peaks_to_labels, PeakOptions};
 use crate::median::median_filter;
 use crate::normalize::normalize_percentile;
-use crate::postprocess::{merge_over_segmented, remove_border_labels, remove_small_labels, resplit_under_segmented};
+use crate::postprocess::{
+    merge_over_segmented, remove_border_labels, remove_small_labels, resplit_under_segmented,
+};
 use crate::smooth::{bilateral_filter, gaussian_filter, Sigma};
 use crate::threshold::{binarize, threshold_multiotsu, threshold_otsu};
 use crate::watershed::{watershed_in_place, WatershedOptions};
@@ -37,7 +39,10 @@ pub enum Denoise {
     Gaussian(Sigma),
     /// Edge-preserving bilateral filter (spatial sigma in voxels, range sigma in grey units
     /// of the data the filter sees, i.e. 0..1 after normalisation).
-    Bilateral { sigma_spatial: f64, sigma_range: f64 },
+    Bilateral {
+        sigma_spatial: f64,
+        sigma_range: f64,
+    },
 }
 
 /// How the solid is separated from the pore.
@@ -58,7 +63,10 @@ pub enum Markers {
     /// spam: h-maxima of the EDT, `h` in voxels of the finest spacing (1 = spam's default).
     HMaxima { h: f64 },
     /// scikit-image: `peak_local_max(edt, min_distance)`.
-    PeakLocalMax { min_distance: usize, exclude_border: bool },
+    PeakLocalMax {
+        min_distance: usize,
+        exclude_border: bool,
+    },
 }
 
 /// All parameters of [`segment`].
@@ -175,7 +183,10 @@ impl Clock<'_> {
         self.t = Instant::now();
     }
     fn stop(&mut self, step: &str) {
-        self.timings.push(StepTime { step: step.to_string(), seconds: self.t.elapsed().as_secs_f64() });
+        self.timings.push(StepTime {
+            step: step.to_string(),
+            seconds: self.t.elapsed().as_secs_f64(),
+        });
     }
 }
 
@@ -188,7 +199,11 @@ pub fn segment<T: Grey>(
     params: &SegmentParams,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<(Vec<u32>, SegmentSummary)> {
-    let mut clock = Clock { t: Instant::now(), timings: Vec::new(), progress };
+    let mut clock = Clock {
+        t: Instant::now(),
+        timings: Vec::new(),
+        progress,
+    };
     let mut summary = SegmentSummary::default();
     let mask = solid_inner(grey, shape, spacing, params, &mut clock, &mut summary)?;
     let labels = mask_to_labels(mask, shape, spacing, params, &mut clock, &mut summary)?;
@@ -206,7 +221,11 @@ pub fn solid<T: Grey>(
     params: &SegmentParams,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<(Vec<bool>, SegmentSummary)> {
-    let mut clock = Clock { t: Instant::now(), timings: Vec::new(), progress };
+    let mut clock = Clock {
+        t: Instant::now(),
+        timings: Vec::new(),
+        progress,
+    };
     let mut summary = SegmentSummary::default();
     let mask = solid_inner(grey, shape, spacing, params, &mut clock, &mut summary)?;
     summary.timings = clock.timings;
@@ -231,7 +250,11 @@ fn solid_inner<T: Grey>(
         summary.window = Some(win);
         let m = denoise_and_threshold(&f, shape, spacing, params, clock, summary)?;
         // Report thresholds in input units.
-        summary.thresholds = summary.thresholds.iter().map(|t| win.0 + t * (win.1 - win.0)).collect();
+        summary.thresholds = summary
+            .thresholds
+            .iter()
+            .map(|t| win.0 + t * (win.1 - win.0))
+            .collect();
         m
     } else {
         denoise_and_threshold(grey, shape, spacing, params, clock, summary)?
@@ -241,11 +264,20 @@ fn solid_inner<T: Grey>(
 
 /// The pipeline from a binary solid mask on (spam's `watershed(binary)`): clean-up, EDT,
 /// markers, watershed, post-processing.
-pub fn segment_mask(mask: Vec<bool>, shape: Shape, spacing: [f64; 3], params: &SegmentParams) -> Result<(Vec<u32>, SegmentSummary)> {
+pub fn segment_mask(
+    mask: Vec<bool>,
+    shape: Shape,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+) -> Result<(Vec<u32>, SegmentSummary)> {
     check_shape(mask.len(), shape)?;
     check_spacing(spacing)?;
     let noop = |_: &str| {};
-    let mut clock = Clock { t: Instant::now(), timings: Vec::new(), progress: &noop };
+    let mut clock = Clock {
+        t: Instant::now(),
+        timings: Vec::new(),
+        progress: &noop,
+    };
     let mut summary = SegmentSummary::default();
     let mask = clean_mask(mask, shape, spacing, params, &mut clock, &mut summary)?;
     let labels = mask_to_labels(mask, shape, spacing, params, &mut clock, &mut summary)?;
@@ -275,7 +307,10 @@ fn denoise_and_threshold<U: Grey>(
             clock.stop("gaussian");
             threshold_step(&d, params, clock, summary)
         }
-        Denoise::Bilateral { sigma_spatial, sigma_range } => {
+        Denoise::Bilateral {
+            sigma_spatial,
+            sigma_range,
+        } => {
             clock.start("bilateral");
             let d = bilateral_filter(data, shape, spacing, sigma_spatial, sigma_range)?;
             clock.stop("bilateral");
@@ -284,7 +319,12 @@ fn denoise_and_threshold<U: Grey>(
     }
 }
 
-fn threshold_step<U: Grey>(data: &[U], params: &SegmentParams, clock: &mut Clock, summary: &mut SegmentSummary) -> Result<Vec<bool>> {
+fn threshold_step<U: Grey>(
+    data: &[U],
+    params: &SegmentParams,
+    clock: &mut Clock,
+    summary: &mut SegmentSummary,
+) -> Result<Vec<bool>> {
     clock.start("threshold");
     let t = match params.threshold {
         Threshold::Otsu => {
@@ -292,11 +332,16 @@ fn threshold_step<U: Grey>(data: &[U], params: &SegmentParams, clock: &mut Clock
             summary.thresholds = vec![t];
             t
         }
-        Threshold::MultiOtsu { classes, solid_from } => {
+        Threshold::MultiOtsu {
+            classes,
+            solid_from,
+        } => {
             if solid_from == 0 || solid_from >= classes {
                 return Err(SegmentError::BadParam {
                     name: "solid class",
-                    reason: format!("{solid_from} must be in 1..{classes} (class 0 is the darkest phase)"),
+                    reason: format!(
+                        "{solid_from} must be in 1..{classes} (class 0 is the darkest phase)"
+                    ),
                 });
             }
             let ts = threshold_multiotsu(data, classes, 256)?;
@@ -306,7 +351,10 @@ fn threshold_step<U: Grey>(data: &[U], params: &SegmentParams, clock: &mut Clock
         }
         Threshold::Manual(t) => {
             if !t.is_finite() {
-                return Err(SegmentError::BadParam { name: "threshold", reason: format!("{t} is not finite") });
+                return Err(SegmentError::BadParam {
+                    name: "threshold",
+                    reason: format!("{t} is not finite"),
+                });
             }
             summary.thresholds = vec![t];
             t
@@ -336,7 +384,12 @@ fn clean_mask(
     }
     if params.min_object_voxels > 1 {
         clock.start("remove_small_objects");
-        summary.small_objects_removed = remove_small_objects(&mut mask, shape, params.min_object_voxels, params.connectivity)?;
+        summary.small_objects_removed = remove_small_objects(
+            &mut mask,
+            shape,
+            params.min_object_voxels,
+            params.connectivity,
+        )?;
         clock.stop("remove_small_objects");
     }
     if let Some(r) = params.opening_radius {
@@ -360,11 +413,15 @@ fn mask_to_labels(
     let (rel, _) = relative_spacing(spacing);
     let n_solid = mask.par_iter().filter(|&&m| m).count();
     if n_solid == 0 {
-        summary.warnings.push("no solid voxel after thresholding: the output has no grain".into());
+        summary
+            .warnings
+            .push("no solid voxel after thresholding: the output has no grain".into());
         return Ok(vec![0u32; mask.len()]);
     }
     if n_solid == mask.len() {
-        summary.warnings.push("no pore voxel: the distance map is undefined, the whole volume is one grain".into());
+        summary.warnings.push(
+            "no pore voxel: the distance map is undefined, the whole volume is one grain".into(),
+        );
         let (lab, n) = label(&mask, shape, params.connectivity)?;
         summary.n_grains = n;
         summary.n_markers = n;
@@ -375,11 +432,18 @@ fn mask_to_labels(
     clock.stop("edt");
     if let Some(s) = params.edt_sigma {
         clock.start("edt_smooth");
-        dist = gaussian_filter(&dist, shape, rel, Sigma::Voxels([s / rel[0], s / rel[1], s / rel[2]]))?;
+        dist = gaussian_filter(
+            &dist,
+            shape,
+            rel,
+            Sigma::Voxels([s / rel[0], s / rel[1], s / rel[2]]),
+        )?;
         // Quantise to 1/64 voxel: a smoothed map has nearly as many distinct values as voxels,
         // which would force the watershed from its per-level queues onto a binary heap (about
         // 10x slower); 1/64 voxel is far below any marker or watershed decision that matters.
-        dist.par_iter_mut().zip(mask.par_iter()).for_each(|(d, &m)| *d = if m { (*d * 64.0).round() / 64.0 } else { 0.0 });
+        dist.par_iter_mut()
+            .zip(mask.par_iter())
+            .for_each(|(d, &m)| *d = if m { (*d * 64.0).round() / 64.0 } else { 0.0 });
         clock.stop("edt_smooth");
     }
     clock.start("markers");
@@ -388,8 +452,20 @@ fn mask_to_labels(
             let mk = h_maxima(&dist, Some(&mask), shape, h, params.connectivity)?;
             label_markers(&mk, shape, params.connectivity)?
         }
-        Markers::PeakLocalMax { min_distance, exclude_border } => {
-            let peaks = peak_local_max(&dist, Some(&mask), shape, PeakOptions { min_distance, threshold_abs: 0.0, exclude_border })?;
+        Markers::PeakLocalMax {
+            min_distance,
+            exclude_border,
+        } => {
+            let peaks = peak_local_max(
+                &dist,
+                Some(&mask),
+                shape,
+                PeakOptions {
+                    min_distance,
+                    threshold_abs: 0.0,
+                    exclude_border,
+                },
+            )?;
             peaks_to_labels(&peaks, mask.len())?
         }
     };
@@ -402,21 +478,43 @@ fn mask_to_labels(
         &mut labels,
         Some(&mask),
         shape,
-        WatershedOptions { connectivity: params.connectivity, compactness: params.compactness, rel_spacing: rel },
+        WatershedOptions {
+            connectivity: params.connectivity,
+            compactness: params.compactness,
+            rel_spacing: rel,
+        },
     )?;
     drop(dist);
     clock.stop("watershed");
     // Solid components without a marker (possible with peak_local_max and exclude_border)
     // stay 0 in the flood; give each its own label rather than losing solid.
-    let orphan = labels.par_iter().zip(mask.par_iter()).any(|(&l, &m)| m && l == 0);
+    let orphan = labels
+        .par_iter()
+        .zip(mask.par_iter())
+        .any(|(&l, &m)| m && l == 0);
     if orphan {
-        let rest: Vec<bool> = labels.par_iter().zip(mask.par_iter()).map(|(&l, &m)| m && l == 0).collect();
+        let rest: Vec<bool> = labels
+            .par_iter()
+            .zip(mask.par_iter())
+            .map(|(&l, &m)| m && l == 0)
+            .collect();
         let (extra, k) = label(&rest, shape, params.connectivity)?;
         if n_markers as u64 + k as u64 >= u32::MAX as u64 {
-            return Err(SegmentError::LabelOverflow { max: u32::MAX as u64 - 1 });
+            return Err(SegmentError::LabelOverflow {
+                max: u32::MAX as u64 - 1,
+            });
         }
-        labels.par_iter_mut().zip(extra.par_iter()).for_each(|(l, &e)| if e != 0 { *l = n_markers + e });
-        summary.warnings.push(format!("{k} solid regions had no marker and became grains of their own"));
+        labels
+            .par_iter_mut()
+            .zip(extra.par_iter())
+            .for_each(|(l, &e)| {
+                if e != 0 {
+                    *l = n_markers + e
+                }
+            });
+        summary.warnings.push(format!(
+            "{k} solid regions had no marker and became grains of their own"
+        ));
     }
     drop(mask);
     if let Some(t) = params.merge_over {
@@ -426,7 +524,14 @@ fn mask_to_labels(
     }
     if let Some(t) = params.resplit_under {
         clock.start("resplit_under_segmented");
-        summary.resplit = resplit_under_segmented(&mut labels, shape, spacing, t, params.resplit_h, params.min_grain_voxels)?;
+        summary.resplit = resplit_under_segmented(
+            &mut labels,
+            shape,
+            spacing,
+            t,
+            params.resplit_h,
+            params.min_grain_voxels,
+        )?;
         clock.stop("resplit_under_segmented");
     }
     clock.start("postprocess");
@@ -455,7 +560,10 @@ mod tests {
                     let i = (z * ny + y) * nx + x;
                     let mut best = (f64::INFINITY, 0);
                     for (k, c) in centres.iter().enumerate() {
-                        let d = ((z as f64 - c[0]).powi(2) + (y as f64 - c[1]).powi(2) + (x as f64 - c[2]).powi(2)).sqrt();
+                        let d = ((z as f64 - c[0]).powi(2)
+                            + (y as f64 - c[1]).powi(2)
+                            + (x as f64 - c[2]).powi(2))
+                        .sqrt();
                         if d < best.0 {
                             best = (d, k as u32 + 1);
                         }
@@ -476,14 +584,31 @@ mod tests {
     #[test]
     fn touching_balls_are_recovered() {
         let shape = [24, 24, 64];
-        let centres = [[12.0, 12.0, 11.0], [12.0, 12.0, 27.0], [12.0, 12.0, 43.0], [11.0, 12.0, 56.0]];
+        let centres = [
+            [12.0, 12.0, 11.0],
+            [12.0, 12.0, 27.0],
+            [12.0, 12.0, 43.0],
+            [11.0, 12.0, 56.0],
+        ];
         let (grey, gt) = balls(shape, &centres, 8.5);
-        for markers in [Markers::HMaxima { h: 1.0 }, Markers::PeakLocalMax { min_distance: 5, exclude_border: false }] {
-            let p = SegmentParams { markers, ..Default::default() };
+        for markers in [
+            Markers::HMaxima { h: 1.0 },
+            Markers::PeakLocalMax {
+                min_distance: 5,
+                exclude_border: false,
+            },
+        ] {
+            let p = SegmentParams {
+                markers,
+                ..Default::default()
+            };
             let (lab, s) = segment(&grey, shape, [1e-5; 3], &p, &|_| {}).unwrap();
             assert_eq!(s.n_grains, 4, "{markers:?} {s:?}");
             let sc = crate::score::score(&lab, &gt, shape, Default::default()).unwrap();
-            assert!(sc.ari > 0.95 && sc.frac_iou_gt_09.unwrap() == 1.0, "{markers:?} {sc:?}");
+            assert!(
+                sc.ari > 0.95 && sc.frac_iou_gt_09.unwrap() == 1.0,
+                "{markers:?} {sc:?}"
+            );
             assert!(s.thresholds[0] > 60.0 && s.thresholds[0] < 190.0);
         }
     }
@@ -492,22 +617,39 @@ mod tests {
     fn degenerate_volumes_give_clear_results() {
         let shape = [4, 4, 4];
         // Constant: Otsu cannot work.
-        let e = segment(&[7u16; 64], shape, [1.0; 3], &SegmentParams::default(), &|_| {});
+        let e = segment(
+            &[7u16; 64],
+            shape,
+            [1.0; 3],
+            &SegmentParams::default(),
+            &|_| {},
+        );
         assert!(matches!(e, Err(SegmentError::Constant(_))));
         // Manual threshold above everything: no solid, no grain, a warning.
-        let p = SegmentParams { threshold: Threshold::Manual(100.0), ..Default::default() };
+        let p = SegmentParams {
+            threshold: Threshold::Manual(100.0),
+            ..Default::default()
+        };
         let (lab, s) = segment(&[7u16; 64], shape, [1.0; 3], &p, &|_| {}).unwrap();
         assert!(lab.iter().all(|&l| l == 0) && s.n_grains == 0 && !s.warnings.is_empty());
         // Everything solid: one grain.
-        let p = SegmentParams { threshold: Threshold::Manual(1.0), ..Default::default() };
+        let p = SegmentParams {
+            threshold: Threshold::Manual(1.0),
+            ..Default::default()
+        };
         let (lab, s) = segment(&[7u16; 64], shape, [1.0; 3], &p, &|_| {}).unwrap();
         assert!(lab.iter().all(|&l| l == 1) && s.n_grains == 1);
         // NaN is rejected.
         let mut f = vec![1.0f32; 64];
         f[9] = f32::NAN;
-        assert!(matches!(segment(&f, shape, [1.0; 3], &SegmentParams::default(), &|_| {}), Err(SegmentError::NonFinite { index: 9, .. })));
+        assert!(matches!(
+            segment(&f, shape, [1.0; 3], &SegmentParams::default(), &|_| {}),
+            Err(SegmentError::NonFinite { index: 9, .. })
+        ));
         // Empty volume.
-        assert!(segment::<u8>(&[], [0, 4, 4], [1.0; 3], &SegmentParams::default(), &|_| {}).is_err());
+        assert!(
+            segment::<u8>(&[], [0, 4, 4], [1.0; 3], &SegmentParams::default(), &|_| {}).is_err()
+        );
     }
 
     #[test]
@@ -517,14 +659,23 @@ mod tests {
         let mut g = vec![20u8; 4096];
         for (i, v) in g.iter_mut().enumerate() {
             let (z, y, x) = crate::grid::unravel(i, shape);
-            let d = ((z as f64 - 8.0).powi(2) + (y as f64 - 8.0).powi(2) + (x as f64 - 8.0).powi(2)).sqrt();
+            let d =
+                ((z as f64 - 8.0).powi(2) + (y as f64 - 8.0).powi(2) + (x as f64 - 8.0).powi(2))
+                    .sqrt();
             if d < 5.0 {
                 *v = 220;
             } else if x < 4 {
                 *v = 100;
             }
         }
-        let p = SegmentParams { threshold: Threshold::MultiOtsu { classes: 3, solid_from: 2 }, denoise: Denoise::None, ..Default::default() };
+        let p = SegmentParams {
+            threshold: Threshold::MultiOtsu {
+                classes: 3,
+                solid_from: 2,
+            },
+            denoise: Denoise::None,
+            ..Default::default()
+        };
         let (lab, s) = segment(&g, shape, [1.0; 3], &p, &|_| {}).unwrap();
         assert_eq!(s.n_grains, 1);
         assert!(lab.iter().zip(&g).all(|(&l, &v)| (l != 0) == (v == 220)));

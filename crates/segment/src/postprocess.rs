@@ -50,7 +50,11 @@ pub fn remove_small_labels(labels: &mut [u32], min_voxels: u64) -> usize {
         return 0;
     }
     let sizes = label_sizes(labels);
-    let removed = sizes.iter().skip(1).filter(|&&s| s > 0 && s < min_voxels).count();
+    let removed = sizes
+        .iter()
+        .skip(1)
+        .filter(|&&s| s > 0 && s < min_voxels)
+        .count();
     labels.par_iter_mut().for_each(|l| {
         if *l != 0 && sizes[*l as usize] < min_voxels {
             *l = 0;
@@ -70,7 +74,14 @@ pub fn bounding_boxes(labels: &[u32], shape: Shape) -> Result<Vec<Option<[usize;
             if let Some(q) = y {
                 *x = Some(match *x {
                     None => q,
-                    Some(p) => [p[0].min(q[0]), p[1].max(q[1]), p[2].min(q[2]), p[3].max(q[3]), p[4].min(q[4]), p[5].max(q[5])],
+                    Some(p) => [
+                        p[0].min(q[0]),
+                        p[1].max(q[1]),
+                        p[2].min(q[2]),
+                        p[3].max(q[3]),
+                        p[4].min(q[4]),
+                        p[5].max(q[5]),
+                    ],
                 });
             }
         }
@@ -90,7 +101,14 @@ pub fn bounding_boxes(labels: &[u32], shape: Shape) -> Result<Vec<Option<[usize;
                         }
                         acc[l] = Some(match acc[l] {
                             None => [z, z, y, y, x, x],
-                            Some(p) => [p[0].min(z), p[1].max(z), p[2].min(y), p[3].max(y), p[4].min(x), p[5].max(x)],
+                            Some(p) => [
+                                p[0].min(z),
+                                p[1].max(z),
+                                p[2].min(y),
+                                p[3].max(y),
+                                p[4].min(x),
+                                p[5].max(x),
+                            ],
                         });
                     }
                 }
@@ -105,7 +123,11 @@ pub fn bounding_boxes(labels: &[u32], shape: Shape) -> Result<Vec<Option<[usize;
 /// with different non-zero labels) times the face area in m^2. Returns `((a, b), area_m2)`
 /// with `a < b`, sorted. (spam counts the neighbour's voxels inside a one-voxel dilation;
 /// faces are the closer estimate of an area and honour anisotropic spacing.)
-pub fn contact_areas(labels: &[u32], shape: Shape, spacing: [f64; 3]) -> Result<Vec<((u32, u32), f64)>> {
+pub fn contact_areas(
+    labels: &[u32],
+    shape: Shape,
+    spacing: [f64; 3],
+) -> Result<Vec<((u32, u32), f64)>> {
     check_shape(labels.len(), shape)?;
     let [nz, ny, nx] = shape;
     let plane = ny * nx;
@@ -147,16 +169,31 @@ pub fn contact_areas(labels: &[u32], shape: Shape, spacing: [f64; 3]) -> Result<
             a
         });
     // Face normal to axis k has the area of the other two spacings.
-    let fa = [spacing[1] * spacing[2], spacing[0] * spacing[2], spacing[0] * spacing[1]];
-    let mut out: Vec<((u32, u32), f64)> =
-        counts.into_iter().map(|(k, c)| (k, c[0] as f64 * fa[0] + c[1] as f64 * fa[1] + c[2] as f64 * fa[2])).collect();
+    let fa = [
+        spacing[1] * spacing[2],
+        spacing[0] * spacing[2],
+        spacing[0] * spacing[1],
+    ];
+    let mut out: Vec<((u32, u32), f64)> = counts
+        .into_iter()
+        .map(|(k, c)| {
+            (
+                k,
+                c[0] as f64 * fa[0] + c[1] as f64 * fa[1] + c[2] as f64 * fa[2],
+            )
+        })
+        .collect();
     out.sort_by(|a, b| a.0.cmp(&b.0));
     Ok(out)
 }
 
 /// spam's over-segmentation coefficient of every label (index = label): `(coefficient,
 /// neighbour sharing the largest contact)`; `(0, 0)` for labels without a neighbour.
-pub fn over_segmentation(labels: &[u32], shape: Shape, spacing: [f64; 3]) -> Result<Vec<(f64, u32)>> {
+pub fn over_segmentation(
+    labels: &[u32],
+    shape: Shape,
+    spacing: [f64; 3],
+) -> Result<Vec<(f64, u32)>> {
     let contacts = contact_areas(labels, shape, spacing)?;
     let sizes = label_sizes(labels);
     let vvox = spacing[0] * spacing[1] * spacing[2];
@@ -214,9 +251,18 @@ fn convex_voxels(labels: &[u32], shape: Shape, l: u32, b: [usize; 6]) -> u64 {
                     continue;
                 }
                 count += 1;
-                let surf = z == b[0] || z == b[1] || y == b[2] || y == b[3] || x == b[4] || x == b[5]
-                    || at(z - 1, y, x) != l || at(z + 1, y, x) != l || at(z, y - 1, x) != l
-                    || at(z, y + 1, x) != l || at(z, y, x - 1) != l || at(z, y, x + 1) != l;
+                let surf = z == b[0]
+                    || z == b[1]
+                    || y == b[2]
+                    || y == b[3]
+                    || x == b[4]
+                    || x == b[5]
+                    || at(z - 1, y, x) != l
+                    || at(z + 1, y, x) != l
+                    || at(z, y - 1, x) != l
+                    || at(z, y + 1, x) != l
+                    || at(z, y, x - 1) != l
+                    || at(z, y, x + 1) != l;
                 if surf {
                     pts.push(Vector3::new(z as f64, y as f64, x as f64));
                 }
@@ -224,17 +270,30 @@ fn convex_voxels(labels: &[u32], shape: Shape, l: u32, b: [usize; 6]) -> u64 {
         }
     }
     // Flat (coplanar) or tiny grains have no 3D hull: their convex volume is their own count.
-    let hull = if pts.len() >= 4 { parry3d_f64::transformation::try_convex_hull(&pts).ok() } else { None };
-    let Some((verts, faces)) = hull else { return count };
+    let hull = if pts.len() >= 4 {
+        parry3d_f64::transformation::try_convex_hull(&pts).ok()
+    } else {
+        None
+    };
+    let Some((verts, faces)) = hull else {
+        return count;
+    };
     if faces.len() < 4 {
         return count;
     }
-    let centroid = verts.iter().fold(Vector3::new(0.0, 0.0, 0.0), |a, v| a + *v) / verts.len() as f64;
+    let centroid = verts
+        .iter()
+        .fold(Vector3::new(0.0, 0.0, 0.0), |a, v| a + *v)
+        / verts.len() as f64;
     // Outward planes n . p <= d, with a tolerance so lattice points on facets count as inside.
     let planes: Vec<([f64; 3], f64)> = faces
         .iter()
         .filter_map(|f| {
-            let (a, b2, c) = (verts[f[0] as usize], verts[f[1] as usize], verts[f[2] as usize]);
+            let (a, b2, c) = (
+                verts[f[0] as usize],
+                verts[f[1] as usize],
+                verts[f[2] as usize],
+            );
             let mut nrm = (b2 - a).cross(c - a);
             let len = nrm.length();
             if len < 1e-12 {
@@ -281,9 +340,17 @@ fn convex_voxels(labels: &[u32], shape: Shape, l: u32, b: [usize; 6]) -> u64 {
 /// neighbour it shares the largest contact with (spam `fixOversegmentation`): flagged grains
 /// are visited in increasing label order and each grain takes part in at most one merge per
 /// call. Relabels sequentially; returns the number of merges.
-pub fn merge_over_segmented(labels: &mut [u32], shape: Shape, spacing: [f64; 3], threshold: f64) -> Result<usize> {
+pub fn merge_over_segmented(
+    labels: &mut [u32],
+    shape: Shape,
+    spacing: [f64; 3],
+    threshold: f64,
+) -> Result<usize> {
     if !(threshold.is_finite() && threshold > 0.0) {
-        return Err(SegmentError::BadParam { name: "merge threshold", reason: format!("{threshold} must be > 0") });
+        return Err(SegmentError::BadParam {
+            name: "merge threshold",
+            reason: format!("{threshold} must be > 0"),
+        });
     }
     let coef = over_segmentation(labels, shape, spacing)?;
     let mut map: Vec<u32> = (0..coef.len() as u32).collect();
@@ -321,7 +388,10 @@ pub fn resplit_under_segmented(
     min_voxels: u64,
 ) -> Result<usize> {
     if !(threshold.is_finite() && threshold >= 1.0) {
-        return Err(SegmentError::BadParam { name: "re-split threshold", reason: format!("{threshold} must be >= 1") });
+        return Err(SegmentError::BadParam {
+            name: "re-split threshold",
+            reason: format!("{threshold} must be >= 1"),
+        });
     }
     let coef = under_segmentation(labels, shape)?;
     let boxes = bounding_boxes(labels, shape)?;
@@ -354,7 +424,16 @@ pub fn resplit_under_segmented(
             continue;
         }
         let neg: Vec<f32> = dist.iter().map(|d| -d).collect();
-        watershed_in_place(&neg, &mut lab, Some(&mask), sub, WatershedOptions { rel_spacing: rel, ..Default::default() })?;
+        watershed_in_place(
+            &neg,
+            &mut lab,
+            Some(&mask),
+            sub,
+            WatershedOptions {
+                rel_spacing: rel,
+                ..Default::default()
+            },
+        )?;
         let sizes = label_sizes(&lab);
         if sizes.iter().skip(1).any(|&s| s < min_voxels.max(1)) {
             continue;
@@ -364,7 +443,9 @@ pub fn resplit_under_segmented(
             continue;
         }
         if next + nm as u64 >= u32::MAX as u64 {
-            return Err(SegmentError::LabelOverflow { max: u32::MAX as u64 - 1 });
+            return Err(SegmentError::LabelOverflow {
+                max: u32::MAX as u64 - 1,
+            });
         }
         for z in 0..sub[0] {
             for y in 0..sub[1] {
@@ -394,7 +475,9 @@ mod tests {
         for z in 0..nz {
             for y in 0..ny {
                 for x in 0..nx {
-                    let d2 = (z as f64 - c[0]).powi(2) + (y as f64 - c[1]).powi(2) + (x as f64 - c[2]).powi(2);
+                    let d2 = (z as f64 - c[0]).powi(2)
+                        + (y as f64 - c[1]).powi(2)
+                        + (x as f64 - c[2]).powi(2);
                     if d2 <= r * r {
                         out[(z * ny + y) * nx + x] = lab;
                     }
@@ -441,7 +524,10 @@ mod tests {
         let o = over_segmentation(&l, shape, [1.0; 3]).unwrap();
         assert!(o[1].0 > 1.0 && o[1].0 < 1.4, "{:?}", o[1]);
         assert_eq!(o[1].1, 2);
-        assert_eq!(merge_over_segmented(&mut l, shape, [1.0; 3], 0.8).unwrap(), 1);
+        assert_eq!(
+            merge_over_segmented(&mut l, shape, [1.0; 3], 0.8).unwrap(),
+            1
+        );
         assert_eq!(l.iter().cloned().max().unwrap(), 1);
         // One sphere is (nearly) convex; two overlapping spheres under one label are not.
         let u = under_segmentation(&l, shape).unwrap();
@@ -455,7 +541,10 @@ mod tests {
         }
         let u = under_segmentation(&two, shape).unwrap();
         assert!(u[1] > 1.2, "{}", u[1]);
-        assert_eq!(resplit_under_segmented(&mut two, shape, [1.0; 3], 1.1, 0.5, 50).unwrap(), 1);
+        assert_eq!(
+            resplit_under_segmented(&mut two, shape, [1.0; 3], 1.1, 0.5, 50).unwrap(),
+            1
+        );
         assert_eq!(two.iter().cloned().max().unwrap(), 2);
         assert_ne!(two[(12 * 25 + 12) * 45 + 11], two[(12 * 25 + 12) * 45 + 31]);
     }

@@ -42,7 +42,11 @@ pub struct Contingency {
 /// Builds the contingency table of `pred` vs `gt`.
 pub fn contingency(pred: &[u32], gt: &[u32]) -> Result<Contingency> {
     if pred.len() != gt.len() {
-        return Err(SegmentError::ShapeMismatch { len: pred.len(), shape: [1, 1, gt.len()], expected: gt.len() });
+        return Err(SegmentError::ShapeMismatch {
+            len: pred.len(),
+            shape: [1, 1, gt.len()],
+            expected: gt.len(),
+        });
     }
     let map = pred
         .par_chunks(1 << 18)
@@ -76,7 +80,12 @@ pub fn contingency(pred: &[u32], gt: &[u32]) -> Result<Contingency> {
         *pred_sizes.entry(p).or_default() += c;
         *gt_sizes.entry(g).or_default() += c;
     }
-    Ok(Contingency { pairs, pred_sizes, gt_sizes, n: pred.len() as u64 })
+    Ok(Contingency {
+        pairs,
+        pred_sizes,
+        gt_sizes,
+        n: pred.len() as u64,
+    })
 }
 
 /// All scores of a comparison; serialises to the JSON of `grainbreak score`.
@@ -133,7 +142,10 @@ pub struct ScoreOptions {
 
 impl Default for ScoreOptions {
     fn default() -> Self {
-        Self { gt_is_mask: None, mask_connectivity: Connectivity::Six }
+        Self {
+            gt_is_mask: None,
+            mask_connectivity: Connectivity::Six,
+        }
     }
 }
 
@@ -229,7 +241,10 @@ pub fn score_table(t: &Contingency, gt_is_mask: bool) -> Score {
     }
     let gt_labels: Vec<u32> = t.gt_sizes.keys().cloned().filter(|&k| k != 0).collect();
     let (mean_iou, f05, f09) = if n_gt > 0 {
-        let b: Vec<f64> = gt_labels.iter().map(|g| best.get(g).cloned().unwrap_or(0.0)).collect();
+        let b: Vec<f64> = gt_labels
+            .iter()
+            .map(|g| best.get(g).cloned().unwrap_or(0.0))
+            .collect();
         let k = b.len() as f64;
         (
             Some(b.iter().sum::<f64>() / k),
@@ -239,7 +254,12 @@ pub fn score_table(t: &Contingency, gt_is_mask: bool) -> Score {
     } else {
         (None, None, None)
     };
-    ious.sort_by(|a, b| b.0.partial_cmp(&a.0).unwrap().then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    ious.sort_by(|a, b| {
+        b.0.partial_cmp(&a.0)
+            .unwrap()
+            .then(a.1.cmp(&b.1))
+            .then(a.2.cmp(&b.2))
+    });
     let tp_at = |thr: f64| -> u64 {
         let mut used_g = std::collections::HashSet::new();
         let mut used_p = std::collections::HashSet::new();
@@ -267,16 +287,31 @@ pub fn score_table(t: &Contingency, gt_is_mask: bool) -> Score {
     let thresholds: Vec<f64> = (0..10).map(|k| 0.5 + 0.05 * k as f64).collect();
     let sas: Vec<f64> = thresholds.iter().map(|&th| sa(tp_at(th))).collect();
     let tp50 = tp_at(0.5);
-    let f1_50 = if n_pred + n_gt == 0 { 1.0 } else { 2.0 * tp50 as f64 / (n_pred + n_gt) as f64 };
+    let f1_50 = if n_pred + n_gt == 0 {
+        1.0
+    } else {
+        2.0 * tp50 as f64 / (n_pred + n_gt) as f64
+    };
     let merged_gt_per_pred = |p: &u32| merge_count.get(p).cloned().unwrap_or(0);
     // A predicted grain is a merge when >= 2 gt grains each put >= 10 % of their voxels in it.
-    let n_merged = t.pred_sizes.keys().filter(|&&p| p != 0 && merged_gt_per_pred(&p) >= 2).count() as u64;
-    let n_split = gt_labels.iter().filter(|g| split_count.get(g).cloned().unwrap_or(0) >= 2).count() as u64;
+    let n_merged = t
+        .pred_sizes
+        .keys()
+        .filter(|&&p| p != 0 && merged_gt_per_pred(&p) >= 2)
+        .count() as u64;
+    let n_split = gt_labels
+        .iter()
+        .filter(|g| split_count.get(g).cloned().unwrap_or(0) >= 2)
+        .count() as u64;
     Score {
         n_pred,
         n_gt,
         count_error: n_pred as i64 - n_gt as i64,
-        count_error_rel: if n_gt > 0 { Some((n_pred as f64 - n_gt as f64) / n_gt as f64) } else { None },
+        count_error_rel: if n_gt > 0 {
+            Some((n_pred as f64 - n_gt as f64) / n_gt as f64)
+        } else {
+            None
+        },
         ari,
         mean_iou,
         frac_iou_gt_05: f05,
@@ -298,10 +333,16 @@ pub fn score_table(t: &Contingency, gt_is_mask: bool) -> Score {
 pub fn slice_z<T: Copy>(data: &[T], shape: Shape, z: usize) -> Result<(Vec<T>, Shape)> {
     check_shape(data.len(), shape)?;
     if z >= shape[0] {
-        return Err(SegmentError::BadParam { name: "slice", reason: format!("z = {z} is outside 0..{}", shape[0]) });
+        return Err(SegmentError::BadParam {
+            name: "slice",
+            reason: format!("z = {z} is outside 0..{}", shape[0]),
+        });
     }
     let plane = shape[1] * shape[2];
-    Ok((data[z * plane..(z + 1) * plane].to_vec(), [1, shape[1], shape[2]]))
+    Ok((
+        data[z * plane..(z + 1) * plane].to_vec(),
+        [1, shape[1], shape[2]],
+    ))
 }
 
 #[cfg(test)]
@@ -309,7 +350,16 @@ mod tests {
     use super::*;
 
     fn s(pred: &[u32], gt: &[u32]) -> Score {
-        score(pred, gt, [1, 1, pred.len()], ScoreOptions { gt_is_mask: Some(false), ..Default::default() }).unwrap()
+        score(
+            pred,
+            gt,
+            [1, 1, pred.len()],
+            ScoreOptions {
+                gt_is_mask: Some(false),
+                ..Default::default()
+            },
+        )
+        .unwrap()
     }
 
     #[test]
@@ -322,7 +372,9 @@ mod tests {
         assert!((s(&[0, 0, 1, 2], &[0, 0, 1, 1]).ari - 0.5714285714285714).abs() < 1e-12);
         assert!((s(&[0, 1, 0, 1], &[0, 0, 1, 1]).ari + 0.5).abs() < 1e-12);
         assert!((s(&[0, 1, 2, 3], &[0, 0, 0, 0]).ari - 0.0).abs() < 1e-12);
-        assert!((s(&[0, 0, 1, 1, 2, 2], &[0, 0, 0, 1, 1, 1]).ari - 0.24242424242424243).abs() < 1e-12);
+        assert!(
+            (s(&[0, 0, 1, 1, 2, 2], &[0, 0, 0, 1, 1, 1]).ari - 0.24242424242424243).abs() < 1e-12
+        );
         // Label permutation does not matter.
         assert_eq!(s(&[5, 5, 9, 9], &[0, 0, 1, 1]).ari, 1.0);
     }

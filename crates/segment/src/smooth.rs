@@ -18,7 +18,9 @@ pub enum Sigma {
 /// 1D Gaussian kernel truncated at `truncate` sigmas (scipy default 4.0), normalised to 1.
 fn kernel(sigma: f64, truncate: f64) -> Vec<f64> {
     let r = (truncate * sigma + 0.5) as isize;
-    let k: Vec<f64> = (-r..=r).map(|i| (-0.5 * (i as f64 / sigma).powi(2)).exp()).collect();
+    let k: Vec<f64> = (-r..=r)
+        .map(|i| (-0.5 * (i as f64 / sigma).powi(2)).exp())
+        .collect();
     let s: f64 = k.iter().sum();
     k.into_iter().map(|v| v / s).collect()
 }
@@ -26,7 +28,12 @@ fn kernel(sigma: f64, truncate: f64) -> Vec<f64> {
 /// Gaussian smoothing, one 1D convolution per axis (the Gaussian is separable), each in
 /// parallel over lines; reflect boundary and 4-sigma truncation as `scipy.ndimage.gaussian_filter`.
 /// Output f32. A sigma of 0 on an axis skips that axis.
-pub fn gaussian_filter<T: Grey>(data: &[T], shape: Shape, spacing: [f64; 3], sigma: Sigma) -> Result<Vec<f32>> {
+pub fn gaussian_filter<T: Grey>(
+    data: &[T],
+    shape: Shape,
+    spacing: [f64; 3],
+    sigma: Sigma,
+) -> Result<Vec<f32>> {
     check_shape(data.len(), shape)?;
     check_spacing(spacing)?;
     check_finite(data)?;
@@ -35,7 +42,10 @@ pub fn gaussian_filter<T: Grey>(data: &[T], shape: Shape, spacing: [f64; 3], sig
         Sigma::Metres(m) => [m / spacing[0], m / spacing[1], m / spacing[2]],
     };
     if s.iter().any(|v| !v.is_finite() || *v < 0.0 || *v > 1e3) {
-        return Err(SegmentError::BadParam { name: "sigma", reason: format!("{s:?} voxels must be finite, >= 0 and <= 1000") });
+        return Err(SegmentError::BadParam {
+            name: "sigma",
+            reason: format!("{s:?} voxels must be finite, >= 0 and <= 1000"),
+        });
     }
     let mut out: Vec<f32> = data.par_iter().map(|v| v.to_f64() as f32).collect();
     for axis in [2usize, 1, 0] {
@@ -75,10 +85,14 @@ pub fn bilateral_filter<T: Grey>(
     check_shape(data.len(), shape)?;
     check_spacing(spacing)?;
     check_finite(data)?;
-    if !(sigma_spatial > 0.0 && sigma_spatial <= 10.0) || !(sigma_range > 0.0 && sigma_range.is_finite()) {
+    if !(sigma_spatial > 0.0 && sigma_spatial <= 10.0)
+        || !(sigma_range > 0.0 && sigma_range.is_finite())
+    {
         return Err(SegmentError::BadParam {
             name: "bilateral sigmas",
-            reason: format!("spatial {sigma_spatial} must be in (0, 10] voxels and range {sigma_range} > 0"),
+            reason: format!(
+                "spatial {sigma_spatial} must be in (0, 10] voxels and range {sigma_range} > 0"
+            ),
         });
     }
     let (rel, _) = crate::grid::relative_spacing(spacing);
@@ -91,33 +105,42 @@ pub fn bilateral_filter<T: Grey>(
     for dz in -rz..=rz {
         for dy in -ry..=ry {
             for dx in -rx..=rx {
-                let d2 = (dz as f64 * rel[0]).powi(2) + (dy as f64 * rel[1]).powi(2) + (dx as f64 * rel[2]).powi(2);
+                let d2 = (dz as f64 * rel[0]).powi(2)
+                    + (dy as f64 * rel[1]).powi(2)
+                    + (dx as f64 * rel[2]).powi(2);
                 if d2 <= reach * reach {
-                    taps.push((dz, dy, dx, (-0.5 * d2 / (sigma_spatial * sigma_spatial)).exp()));
+                    taps.push((
+                        dz,
+                        dy,
+                        dx,
+                        (-0.5 * d2 / (sigma_spatial * sigma_spatial)).exp(),
+                    ));
                 }
             }
         }
     }
     let inv2r = -0.5 / (sigma_range * sigma_range);
     let mut out = vec![0f32; data.len()];
-    out.par_chunks_mut(ny * nx).enumerate().for_each(|(z, plane)| {
-        for y in 0..ny {
-            for x in 0..nx {
-                let c = data[(z * ny + y) * nx + x].to_f64();
-                let (mut num, mut den) = (0.0, 0.0);
-                for &(dz, dy, dx, ws) in &taps {
-                    let zz = reflect(z as isize + dz, nz);
-                    let yy = reflect(y as isize + dy, ny);
-                    let xx = reflect(x as isize + dx, nx);
-                    let v = data[(zz * ny + yy) * nx + xx].to_f64();
-                    let w = ws * ((v - c) * (v - c) * inv2r).exp();
-                    num += w * v;
-                    den += w;
+    out.par_chunks_mut(ny * nx)
+        .enumerate()
+        .for_each(|(z, plane)| {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let c = data[(z * ny + y) * nx + x].to_f64();
+                    let (mut num, mut den) = (0.0, 0.0);
+                    for &(dz, dy, dx, ws) in &taps {
+                        let zz = reflect(z as isize + dz, nz);
+                        let yy = reflect(y as isize + dy, ny);
+                        let xx = reflect(x as isize + dx, nx);
+                        let v = data[(zz * ny + yy) * nx + xx].to_f64();
+                        let w = ws * ((v - c) * (v - c) * inv2r).exp();
+                        num += w * v;
+                        den += w;
+                    }
+                    plane[y * nx + x] = (num / den) as f32;
                 }
-                plane[y * nx + x] = (num / den) as f32;
             }
-        }
-    });
+        });
     Ok(out)
 }
 
@@ -138,7 +161,9 @@ mod tests {
         let e = g[7 * 225 + 7 * 15 + 9] as f64;
         assert!((e / c - (-0.5f64).exp()).abs() < 1e-3, "{}", e / c);
         // Variance along x equals sigma_x^2 = 4.
-        let var: f64 = (0..15).map(|x| g[7 * 225 + 7 * 15 + x] as f64 * ((x as f64 - 7.0).powi(2))).sum::<f64>()
+        let var: f64 = (0..15)
+            .map(|x| g[7 * 225 + 7 * 15 + x] as f64 * ((x as f64 - 7.0).powi(2)))
+            .sum::<f64>()
             / (0..15).map(|x| g[7 * 225 + 7 * 15 + x] as f64).sum::<f64>();
         assert!((var - 4.0).abs() < 0.1, "{var}");
     }
@@ -176,8 +201,14 @@ mod tests {
             let m = v.iter().sum::<f32>() / v.len() as f32;
             v.iter().map(|x| (x - m).powi(2)).sum::<f32>() / v.len() as f32
         };
-        let left_in: Vec<f32> = (0..20).flat_map(|y| (2..8).map(move |x| y * 20 + x)).map(|i| d[i]).collect();
-        let left_out: Vec<f32> = (0..20).flat_map(|y| (2..8).map(move |x| y * 20 + x)).map(|i| b[i]).collect();
+        let left_in: Vec<f32> = (0..20)
+            .flat_map(|y| (2..8).map(move |x| y * 20 + x))
+            .map(|i| d[i])
+            .collect();
+        let left_out: Vec<f32> = (0..20)
+            .flat_map(|y| (2..8).map(move |x| y * 20 + x))
+            .map(|i| b[i])
+            .collect();
         assert!(var(&left_out) < 0.3 * var(&left_in));
     }
 }

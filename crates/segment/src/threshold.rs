@@ -18,7 +18,11 @@ pub fn histogram<T: Grey>(data: &[T], nbins: usize) -> Result<(Vec<u64>, Vec<f64
         return Err(SegmentError::Constant(lo));
     }
     let per_int = T::INTEGER && (hi - lo) < (1 << 20) as f64 && nbins == 0;
-    let nb = if per_int { (hi - lo) as usize + 1 } else { nbins.max(2) };
+    let nb = if per_int {
+        (hi - lo) as usize + 1
+    } else {
+        nbins.max(2)
+    };
     let width = (hi - lo) / nb as f64;
     let bin = |v: f64| -> usize {
         if per_int {
@@ -45,7 +49,15 @@ pub fn histogram<T: Grey>(data: &[T], nbins: usize) -> Result<(Vec<u64>, Vec<f64
                 a
             },
         );
-    let centres = (0..nb).map(|i| if per_int { lo + i as f64 } else { lo + (i as f64 + 0.5) * width }).collect();
+    let centres = (0..nb)
+        .map(|i| {
+            if per_int {
+                lo + i as f64
+            } else {
+                lo + (i as f64 + 0.5) * width
+            }
+        })
+        .collect();
     Ok((counts, centres))
 }
 
@@ -95,7 +107,10 @@ pub fn otsu_from_histogram(counts: &[u64], centres: &[f64]) -> f64 {
 /// exceeds exactly k thresholds. Use for three-phase scans (pore / binder or water / grain).
 pub fn threshold_multiotsu<T: Grey>(data: &[T], classes: usize, nbins: usize) -> Result<Vec<f64>> {
     if !(2..=16).contains(&classes) {
-        return Err(SegmentError::BadParam { name: "classes", reason: format!("{classes} must be in 2..=16") });
+        return Err(SegmentError::BadParam {
+            name: "classes",
+            reason: format!("{classes} must be in 2..=16"),
+        });
     }
     let (lo, hi) = {
         check_finite(data)?;
@@ -106,7 +121,10 @@ pub fn threshold_multiotsu<T: Grey>(data: &[T], classes: usize, nbins: usize) ->
     let (counts, centres) = histogram(data, if use_int { 0 } else { nbins })?;
     let nb = counts.len();
     if nb < classes {
-        return Err(SegmentError::BadParam { name: "classes", reason: format!("{classes} classes need at least as many grey levels; data has {nb}") });
+        return Err(SegmentError::BadParam {
+            name: "classes",
+            reason: format!("{classes} classes need at least as many grey levels; data has {nb}"),
+        });
     }
     let mut pw = vec![0f64; nb + 1];
     let mut pm = vec![0f64; nb + 1];
@@ -169,7 +187,9 @@ mod tests {
         d.extend([200u8; 40]);
         assert_eq!(threshold_otsu(&d).unwrap(), 11.0);
         // Symmetric bimodal float data: threshold near the middle bin.
-        let f: Vec<f32> = (0..1000).map(|i| if i % 2 == 0 { 0.0 } else { 1.0 }).collect();
+        let f: Vec<f32> = (0..1000)
+            .map(|i| if i % 2 == 0 { 0.0 } else { 1.0 })
+            .collect();
         let t = threshold_otsu(&f).unwrap();
         assert!(t < 1.0 && t >= 0.0, "{t}");
         assert!(binarize(&f, t).iter().filter(|&&b| b).count() == 500);
@@ -177,10 +197,15 @@ mod tests {
 
     #[test]
     fn otsu_matches_brute_force_between_class_variance() {
-        let d: Vec<u16> = (0..2000u32).map(|i| ((i * i * 7 + 13 * i) % 997) as u16 / 3 + if i % 3 == 0 { 200 } else { 0 }).collect();
+        let d: Vec<u16> = (0..2000u32)
+            .map(|i| ((i * i * 7 + 13 * i) % 997) as u16 / 3 + if i % 3 == 0 { 200 } else { 0 })
+            .collect();
         let t = threshold_otsu(&d).unwrap();
         let var_at = |t: f64| {
-            let (a, b): (Vec<f64>, Vec<f64>) = (d.iter().map(|&v| v as f64).filter(|&v| v <= t).collect(), d.iter().map(|&v| v as f64).filter(|&v| v > t).collect());
+            let (a, b): (Vec<f64>, Vec<f64>) = (
+                d.iter().map(|&v| v as f64).filter(|&v| v <= t).collect(),
+                d.iter().map(|&v| v as f64).filter(|&v| v > t).collect(),
+            );
             if a.is_empty() || b.is_empty() {
                 return 0.0;
             }
@@ -209,6 +234,9 @@ mod tests {
 
     #[test]
     fn constant_volume_is_an_error() {
-        assert!(matches!(threshold_otsu(&[3u16; 100]), Err(SegmentError::Constant(_))));
+        assert!(matches!(
+            threshold_otsu(&[3u16; 100]),
+            Err(SegmentError::Constant(_))
+        ));
     }
 }

@@ -36,7 +36,11 @@ pub struct WatershedOptions {
 
 impl Default for WatershedOptions {
     fn default() -> Self {
-        Self { connectivity: Connectivity::TwentySix, compactness: 0.0, rel_spacing: [1.0; 3] }
+        Self {
+            connectivity: Connectivity::TwentySix,
+            compactness: 0.0,
+            rel_spacing: [1.0; 3],
+        }
     }
 }
 
@@ -45,14 +49,23 @@ impl Default for WatershedOptions {
 /// `labels` in place (no second label volume: 4 bytes per voxel in total). Voxels outside
 /// `mask` stay 0, as do masked voxels that no seed can reach. Seeds outside the mask are
 /// cleared. Returns the number of voxels labelled by the flood.
-pub fn watershed_in_place(image: &[f32], labels: &mut [u32], mask: Option<&[bool]>, shape: Shape, opts: WatershedOptions) -> Result<usize> {
+pub fn watershed_in_place(
+    image: &[f32],
+    labels: &mut [u32],
+    mask: Option<&[bool]>,
+    shape: Shape,
+    opts: WatershedOptions,
+) -> Result<usize> {
     let n = check_shape(image.len(), shape)?;
     check_shape(labels.len(), shape)?;
     if let Some(m) = mask {
         check_shape(m.len(), shape)?;
     }
     if !(opts.compactness.is_finite() && opts.compactness >= 0.0) {
-        return Err(SegmentError::BadParam { name: "compactness", reason: format!("{} must be finite and >= 0", opts.compactness) });
+        return Err(SegmentError::BadParam {
+            name: "compactness",
+            reason: format!("{} must be finite and >= 0", opts.compactness),
+        });
     }
     let inside = |i: usize| mask.is_none_or(|m| m[i]);
     let nb = Neighbours::new(shape, opts.connectivity);
@@ -75,7 +88,11 @@ pub fn watershed_in_place(image: &[f32], labels: &mut [u32], mask: Option<&[bool
             if !v.is_finite() {
                 return Err(SegmentError::NonFinite { index: i, value: v });
             }
-            heap.push(Reverse((((f64_key(v) as u128) << 64) | age as u128, i as u64, i as u64)));
+            heap.push(Reverse((
+                ((f64_key(v) as u128) << 64) | age as u128,
+                i as u64,
+                i as u64,
+            )));
             age += 1;
         }
     }
@@ -97,7 +114,11 @@ pub fn watershed_in_place(image: &[f32], labels: &mut [u32], mask: Option<&[bool
             labels[i]
         };
         let (z, y, x) = unravel(i, shape);
-        let (sz, sy, sx) = if compact { unravel(src as usize, shape) } else { (0, 0, 0) };
+        let (sz, sy, sx) = if compact {
+            unravel(src as usize, shape)
+        } else {
+            (0, 0, 0)
+        };
         let mut err = None;
         nb.for_each(i, z, y, x, |j| {
             if labels[j] != 0 || !inside(j) {
@@ -118,7 +139,11 @@ pub fn watershed_in_place(image: &[f32], labels: &mut [u32], mask: Option<&[bool
                 labels[j] = lab;
                 flooded += 1;
             }
-            heap.push(Reverse((((f64_key(v) as u128) << 64) | age as u128, j as u64, src)));
+            heap.push(Reverse((
+                ((f64_key(v) as u128) << 64) | age as u128,
+                j as u64,
+                src,
+            )));
             age += 1;
         });
         if let Some(e) = err {
@@ -138,7 +163,10 @@ fn distinct_levels(image: &[f32], mask: Option<&[bool]>) -> Result<Option<Vec<u3
     use rayon::prelude::*;
     use std::collections::HashSet;
     if let Some(i) = image.par_iter().position_first(|v| !v.is_finite()) {
-        return Err(SegmentError::NonFinite { index: i, value: image[i] as f64 });
+        return Err(SegmentError::NonFinite {
+            index: i,
+            value: image[i] as f64,
+        });
     }
     let set = image
         .par_chunks(1 << 16)
@@ -156,11 +184,19 @@ fn distinct_levels(image: &[f32], mask: Option<&[bool]>) -> Result<Option<Vec<u3
                     last = Some(key);
                 }
             }
-            if s.len() > MAX_LEVELS { None } else { Some(s) }
+            if s.len() > MAX_LEVELS {
+                None
+            } else {
+                Some(s)
+            }
         })
         .try_reduce(HashSet::new, |mut a, b| {
             a.extend(b);
-            if a.len() > MAX_LEVELS { None } else { Some(a) }
+            if a.len() > MAX_LEVELS {
+                None
+            } else {
+                Some(a)
+            }
         });
     Ok(set.map(|s| {
         let mut v: Vec<u32> = s.into_iter().collect();
@@ -173,22 +209,37 @@ fn distinct_levels(image: &[f32], mask: Option<&[bool]>) -> Result<Option<Vec<u3
 /// Meyer 1991; Beucher & Meyer 1993). Popping the lowest non-empty level and FIFO order inside
 /// a level is exactly the heap's (value, age) order, including for entries pushed below the
 /// current level, so the result is identical; it costs O(1) per voxel instead of O(log F).
-fn flood_buckets(image: &[f32], labels: &mut [u32], mask: Option<&[bool]>, shape: Shape, nb: &Neighbours, levels: &[u32]) -> usize {
-    use std::collections::VecDeque;
+fn flood_buckets(
+    image: &[f32],
+    labels: &mut [u32],
+    mask: Option<&[bool]>,
+    shape: Shape,
+    nb: &Neighbours,
+    levels: &[u32],
+) -> usize {
     use rayon::prelude::*;
-    let rank = |v: f32| levels.binary_search(&crate::markers::f32_key(v)).unwrap_or_else(|e| e.min(levels.len() - 1));
+    use std::collections::VecDeque;
+    let rank = |v: f32| {
+        levels
+            .binary_search(&crate::markers::f32_key(v))
+            .unwrap_or_else(|e| e.min(levels.len() - 1))
+    };
     // Voxels outside the mask are marked in the label array itself with a sentinel, so the
     // flood reads one array per neighbour instead of two: the flood is bound by memory
     // latency, not arithmetic. Labels never reach u32::MAX (overflow is checked upstream).
     const OUT: u32 = u32::MAX;
     if let Some(m) = mask {
-        labels.par_iter_mut().zip(m.par_iter()).for_each(|(l, &inside)| {
-            if !inside {
-                *l = OUT;
-            }
-        });
+        labels
+            .par_iter_mut()
+            .zip(m.par_iter())
+            .for_each(|(l, &inside)| {
+                if !inside {
+                    *l = OUT;
+                }
+            });
     }
-    let mut buckets: Vec<VecDeque<u32>> = (0..levels.len().max(1)).map(|_| VecDeque::new()).collect();
+    let mut buckets: Vec<VecDeque<u32>> =
+        (0..levels.len().max(1)).map(|_| VecDeque::new()).collect();
     let mut cur = usize::MAX;
     for i in 0..labels.len() {
         let l = labels[i];
@@ -255,7 +306,10 @@ mod tests {
             for y in 0..21 {
                 for x in 0..37 {
                     let p = [z as f64, y as f64, x as f64];
-                    let d = |c: [f64; 3]| ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
+                    let d = |c: [f64; 3]| {
+                        ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2))
+                            .sqrt()
+                    };
                     mask[(z * 21 + y) * 37 + x] = d(c1) <= 8.0 || d(c2) <= 8.0;
                 }
             }
@@ -265,7 +319,14 @@ mod tests {
         let (mut lab, nm) = label_markers(&mk, shape, Connectivity::TwentySix).unwrap();
         assert_eq!(nm, 2);
         let neg: Vec<f32> = dist.iter().map(|d| -d).collect();
-        watershed_in_place(&neg, &mut lab, Some(&mask), shape, WatershedOptions::default()).unwrap();
+        watershed_in_place(
+            &neg,
+            &mut lab,
+            Some(&mask),
+            shape,
+            WatershedOptions::default(),
+        )
+        .unwrap();
         let mut wrong = 0;
         let mut total = 0;
         for z in 0..21 {
@@ -278,7 +339,13 @@ mod tests {
                     }
                     assert_ne!(lab[i], 0);
                     total += 1;
-                    let want = if x < 16 { lab[(10 * 21 + 10) * 37 + 10] } else if x > 16 { lab[(10 * 21 + 10) * 37 + 22] } else { lab[i] };
+                    let want = if x < 16 {
+                        lab[(10 * 21 + 10) * 37 + 10]
+                    } else if x > 16 {
+                        lab[(10 * 21 + 10) * 37 + 22]
+                    } else {
+                        lab[i]
+                    };
                     if lab[i] != want {
                         wrong += 1;
                     }
@@ -286,7 +353,10 @@ mod tests {
             }
         }
         assert_ne!(lab[(10 * 21 + 10) * 37 + 10], lab[(10 * 21 + 10) * 37 + 22]);
-        assert_eq!(wrong, 0, "{wrong} of {total} voxels on the wrong side of the neck");
+        assert_eq!(
+            wrong, 0,
+            "{wrong} of {total} voxels on the wrong side of the neck"
+        );
     }
 
     #[test]
@@ -294,9 +364,15 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
         for _ in 0..20 {
-            let shape = [rng.random_range(1..6), rng.random_range(1..9), rng.random_range(1..9)];
+            let shape = [
+                rng.random_range(1..6),
+                rng.random_range(1..9),
+                rng.random_range(1..9),
+            ];
             let n: usize = shape.iter().product();
-            let img: Vec<f32> = (0..n).map(|_| rng.random_range(0..6) as f32 - 2.5).collect();
+            let img: Vec<f32> = (0..n)
+                .map(|_| rng.random_range(0..6) as f32 - 2.5)
+                .collect();
             let mask: Vec<bool> = (0..n).map(|_| rng.random_bool(0.8)).collect();
             let mut seeds = vec![0u32; n];
             for k in 0..rng.random_range(1..5u32) {
@@ -318,7 +394,13 @@ mod tests {
     }
 
     /// The heap flood of `watershed_in_place` without the bucket shortcut.
-    fn heap_flood_for_test(image: &[f32], labels: &mut [u32], mask: Option<&[bool]>, shape: Shape, conn: Connectivity) {
+    fn heap_flood_for_test(
+        image: &[f32],
+        labels: &mut [u32],
+        mask: Option<&[bool]>,
+        shape: Shape,
+        conn: Connectivity,
+    ) {
         let nb = Neighbours::new(shape, conn);
         let inside = |i: usize| mask.is_none_or(|m| m[i]);
         let mut heap: BinaryHeap<Reverse<(u128, u64)>> = BinaryHeap::new();
@@ -329,7 +411,10 @@ mod tests {
                     labels[i] = 0;
                     continue;
                 }
-                heap.push(Reverse((((f64_key(image[i] as f64) as u128) << 64) | age as u128, i as u64)));
+                heap.push(Reverse((
+                    ((f64_key(image[i] as f64) as u128) << 64) | age as u128,
+                    i as u64,
+                )));
                 age += 1;
             }
         }
@@ -342,7 +427,10 @@ mod tests {
                     return;
                 }
                 labels[j] = lab;
-                heap.push(Reverse((((f64_key(image[j] as f64) as u128) << 64) | age as u128, j as u64)));
+                heap.push(Reverse((
+                    ((f64_key(image[j] as f64) as u128) << 64) | age as u128,
+                    j as u64,
+                )));
                 age += 1;
             });
         }
@@ -357,7 +445,14 @@ mod tests {
         lab[7] = 2;
         let mut mask = vec![true; 10];
         mask[8] = false;
-        watershed_in_place(&img, &mut lab, Some(&mask), [1, 1, 10], WatershedOptions::default()).unwrap();
+        watershed_in_place(
+            &img,
+            &mut lab,
+            Some(&mask),
+            [1, 1, 10],
+            WatershedOptions::default(),
+        )
+        .unwrap();
         assert_eq!(lab, vec![1, 1, 1, 1, 2, 2, 2, 2, 0, 0]);
     }
 
@@ -373,7 +468,10 @@ mod tests {
         watershed_in_place(&img, &mut a, None, [1, 1, 21], WatershedOptions::default()).unwrap();
         // Classic: flooding from the low seed 2 proceeds first and takes everything down to x = 1.
         assert_eq!(a.iter().filter(|&&l| l == 1).count(), 1);
-        let o = WatershedOptions { compactness: 1.0, ..Default::default() };
+        let o = WatershedOptions {
+            compactness: 1.0,
+            ..Default::default()
+        };
         watershed_in_place(&img, &mut b, None, [1, 1, 21], o).unwrap();
         let n1 = b.iter().filter(|&&l| l == 1).count();
         assert!((10..=11).contains(&n1), "{b:?}");

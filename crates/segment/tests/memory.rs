@@ -47,7 +47,14 @@ fn big_volume_fits_the_documented_budget() {
         .collect();
     let before = vm_hwm_bytes().unwrap_or(0);
     let t = std::time::Instant::now();
-    let (labels, s) = segment(&grey, shape, [1e-5; 3], &SegmentParams::default(), &|step| eprintln!("  {step}")).unwrap();
+    let (labels, s) = segment(
+        &grey,
+        shape,
+        [1e-5; 3],
+        &SegmentParams::default(),
+        &|step| eprintln!("  {step}"),
+    )
+    .unwrap();
     let secs = t.elapsed().as_secs_f64();
     let peak = vm_hwm_bytes().unwrap_or(0);
     let per_voxel = peak as f64 / n as f64;
@@ -65,7 +72,10 @@ fn big_volume_fits_the_documented_budget() {
     assert_eq!(labels.len(), n);
     // Documented budget: about 13 bytes/voxel (see pipeline.rs), with some slack for the
     // flood queues and allocator overhead.
-    assert!(per_voxel < 16.0, "{per_voxel} bytes/voxel exceeds the documented budget");
+    assert!(
+        per_voxel < 16.0,
+        "{per_voxel} bytes/voxel exceeds the documented budget"
+    );
     // 1000^3 at this rate must stay inside 24 GB.
     assert!(per_voxel * 1e9 < 24e9);
 }

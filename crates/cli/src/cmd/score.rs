@@ -39,13 +39,16 @@ pub struct Args {
 
 fn load_labels(path: &Path, input: &InputArgs) -> Result<Volume<u32>> {
     let (v, _) = common::load(path, input)?;
-    v.into_labels().with_context(|| format!("{}: not an integer label volume", path.display()))
+    v.into_labels()
+        .with_context(|| format!("{}: not an integer label volume", path.display()))
 }
 
 fn parse_ranges(s: &str) -> Result<Vec<(usize, usize)>> {
     s.split(',')
         .map(|r| {
-            let (a, b) = r.split_once(':').with_context(|| format!("--gt-crop range `{r}`: use START:END"))?;
+            let (a, b) = r
+                .split_once(':')
+                .with_context(|| format!("--gt-crop range `{r}`: use START:END"))?;
             let (a, b) = (a.trim().parse::<usize>()?, b.trim().parse::<usize>()?);
             if b <= a {
                 bail!("--gt-crop range `{r}` is empty");
@@ -63,7 +66,11 @@ fn crop(data: &[u32], shape: [usize; 3], r: &[(usize, usize)]) -> Result<(Vec<u3
     };
     for (k, &(_, b)) in r3.iter().enumerate() {
         if b > shape[k] {
-            bail!("--gt-crop range {:?} exceeds axis {k} of size {}", r3[k], shape[k]);
+            bail!(
+                "--gt-crop range {:?} exceeds axis {k} of size {}",
+                r3[k],
+                shape[k]
+            );
         }
     }
     let s = [r3[0].1 - r3[0].0, r3[1].1 - r3[1].0, r3[2].1 - r3[2].0];
@@ -89,7 +96,11 @@ pub fn run(a: Args) -> Result<()> {
     let (p, ps, g, gs) = match a.slice {
         Some(z) => {
             let (p2, s2) = slice_z(p, ps, z)?;
-            let (g2, gs2) = if gs[0] == 1 { (g, gs) } else { slice_z(&g, gs, z)? };
+            let (g2, gs2) = if gs[0] == 1 {
+                (g, gs)
+            } else {
+                slice_z(&g, gs, z)?
+            };
             (p2, s2, g2, gs2)
         }
         None => (p.to_vec(), ps, g, gs),
@@ -98,7 +109,13 @@ pub fn run(a: Args) -> Result<()> {
         bail!("prediction {:?} and ground truth {:?} differ in shape (z, y, x); use --slice / --gt-crop", ps, gs);
     }
     let opts = ScoreOptions {
-        gt_is_mask: if a.gt_mask { Some(true) } else if a.gt_labels { Some(false) } else { None },
+        gt_is_mask: if a.gt_mask {
+            Some(true)
+        } else if a.gt_labels {
+            Some(false)
+        } else {
+            None
+        },
         mask_connectivity: Connectivity::from_number(a.mask_connectivity)?,
     };
     let s = score(&p, &g, ps, opts)?;
@@ -110,14 +127,37 @@ pub fn run(a: Args) -> Result<()> {
         println!("{v}");
     } else {
         let f = |o: Option<f64>| o.map(|v| format!("{v:.4}")).unwrap_or_else(|| "n/a".into());
-        println!("{} predicted vs {} ground-truth grains{} (count error {:+})", s.n_pred, s.n_gt, if s.gt_is_mask { " (components of a mask)" } else { "" }, s.count_error);
+        println!(
+            "{} predicted vs {} ground-truth grains{} (count error {:+})",
+            s.n_pred,
+            s.n_gt,
+            if s.gt_is_mask {
+                " (components of a mask)"
+            } else {
+                ""
+            },
+            s.count_error
+        );
         println!("  ARI                 {:.4}", s.ari);
         println!("  mean best IoU       {}", f(s.mean_iou));
-        println!("  IoU > 0.5 / > 0.9   {} / {}", f(s.frac_iou_gt_05), f(s.frac_iou_gt_09));
-        println!("  SA50 / mSA / F1@0.5 {:.4} / {:.4} / {:.4}", s.sa50, s.msa, s.f1_50);
-        println!("  VI split / merge    {:.4} / {:.4} bits", s.vi_split, s.vi_merge);
+        println!(
+            "  IoU > 0.5 / > 0.9   {} / {}",
+            f(s.frac_iou_gt_05),
+            f(s.frac_iou_gt_09)
+        );
+        println!(
+            "  SA50 / mSA / F1@0.5 {:.4} / {:.4} / {:.4}",
+            s.sa50, s.msa, s.f1_50
+        );
+        println!(
+            "  VI split / merge    {:.4} / {:.4} bits",
+            s.vi_split, s.vi_merge
+        );
         println!("  split / merged      {} / {}", s.n_split, s.n_merged);
-        println!("  foreground accuracy {:.2} %", s.foreground_accuracy * 100.0);
+        println!(
+            "  foreground accuracy {:.2} %",
+            s.foreground_accuracy * 100.0
+        );
     }
     Ok(())
 }

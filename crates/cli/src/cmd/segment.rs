@@ -3,7 +3,9 @@
 use super::common::{self, InputArgs};
 use anyhow::{bail, Context, Result};
 use grainbreak_segment::grey::Grey;
-use grainbreak_segment::pipeline::{segment, solid, Denoise, Markers, SegmentParams, SegmentSummary, StepTime, Threshold};
+use grainbreak_segment::pipeline::{
+    segment, solid, Denoise, Markers, SegmentParams, SegmentSummary, StepTime, Threshold,
+};
 use grainbreak_segment::smooth::Sigma;
 use grainbreak_segment::Connectivity;
 use grainbreak_volume::{units, AnyVolume, Volume};
@@ -107,8 +109,13 @@ fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
     let normalize = match &a.normalize {
         None => None,
         Some(s) => {
-            let (lo, hi) = s.split_once(':').with_context(|| format!("--normalize `{s}`: give LOW:HIGH percentiles, e.g. 0.5:99.5"))?;
-            Some((lo.trim().parse::<f64>().context("--normalize low")?, hi.trim().parse::<f64>().context("--normalize high")?))
+            let (lo, hi) = s.split_once(':').with_context(|| {
+                format!("--normalize `{s}`: give LOW:HIGH percentiles, e.g. 0.5:99.5")
+            })?;
+            Some((
+                lo.trim().parse::<f64>().context("--normalize low")?,
+                hi.trim().parse::<f64>().context("--normalize high")?,
+            ))
         }
     };
     let sigma_vox = |s: &str| -> Result<Sigma> {
@@ -127,19 +134,33 @@ fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
                 Sigma::Voxels(v) => v[2],
                 Sigma::Metres(m) => m / spacing.iter().cloned().fold(f64::INFINITY, f64::min),
             };
-            let Some(r) = a.range_sigma else { bail!("--denoise bilateral needs --range-sigma (grey units, e.g. 0.1 after --normalize)") };
-            Denoise::Bilateral { sigma_spatial: ss, sigma_range: r }
+            let Some(r) = a.range_sigma else {
+                bail!("--denoise bilateral needs --range-sigma (grey units, e.g. 0.1 after --normalize)")
+            };
+            Denoise::Bilateral {
+                sigma_spatial: ss,
+                sigma_range: r,
+            }
         }
         _ => unreachable!(),
     };
     let threshold = match a.threshold.as_str() {
         "otsu" => Threshold::Otsu,
-        "multiotsu" => Threshold::MultiOtsu { classes: a.classes, solid_from: a.solid_class.unwrap_or(a.classes.saturating_sub(1)) },
-        t => Threshold::Manual(t.parse::<f64>().with_context(|| format!("--threshold `{t}`: use otsu, multiotsu or a number"))?),
+        "multiotsu" => Threshold::MultiOtsu {
+            classes: a.classes,
+            solid_from: a.solid_class.unwrap_or(a.classes.saturating_sub(1)),
+        },
+        t => Threshold::Manual(
+            t.parse::<f64>()
+                .with_context(|| format!("--threshold `{t}`: use otsu, multiotsu or a number"))?,
+        ),
     };
     let markers = match a.markers.as_str() {
         "hmaxima" => Markers::HMaxima { h: a.h },
-        _ => Markers::PeakLocalMax { min_distance: a.min_distance, exclude_border: a.exclude_border },
+        _ => Markers::PeakLocalMax {
+            min_distance: a.min_distance,
+            exclude_border: a.exclude_border,
+        },
     };
     Ok(SegmentParams {
         normalize,
@@ -180,7 +201,10 @@ fn run_typed<T: Grey + grainbreak_volume::Voxel>(
         let (cc, n) = grainbreak_segment::label::label(&mask, v.shape(), p.connectivity)?;
         s.n_grains = n;
         s.n_markers = n;
-        s.timings.push(StepTime { step: "components".into(), seconds: t.elapsed().as_secs_f64() });
+        s.timings.push(StepTime {
+            step: "components".into(),
+            seconds: t.elapsed().as_secs_f64(),
+        });
         Ok((cc, s))
     } else {
         segment(v.data(), v.shape(), v.spacing_m(), p, &cb).map_err(anyhow::Error::from)
@@ -208,9 +232,19 @@ pub fn run(a: Args) -> Result<()> {
     drop(vol);
     let tw = Instant::now();
     let out = Volume::new(shape, spacing, labels)?.with_origin(origin);
-    grainbreak_volume::write_labels(&a.out, &out).with_context(|| format!("writing {}", a.out.display()))?;
-    summary.timings.insert(0, StepTime { step: "read".into(), seconds: t_read });
-    summary.timings.push(StepTime { step: "write".into(), seconds: tw.elapsed().as_secs_f64() });
+    grainbreak_volume::write_labels(&a.out, &out)
+        .with_context(|| format!("writing {}", a.out.display()))?;
+    summary.timings.insert(
+        0,
+        StepTime {
+            step: "read".into(),
+            seconds: t_read,
+        },
+    );
+    summary.timings.push(StepTime {
+        step: "write".into(),
+        seconds: tw.elapsed().as_secs_f64(),
+    });
     let total = t0.elapsed().as_secs_f64();
     let json = serde_json::json!({
         "input": a.volume.display().to_string(),
@@ -245,12 +279,30 @@ pub fn run(a: Args) -> Result<()> {
     if a.json {
         println!("{json}");
     } else {
-        println!("{} grains in {} ({}x{}x{} voxels, {})", summary.n_grains, a.out.display(), shape[0], shape[1], shape[2], common::spacing_um(spacing));
-        println!("solid fraction {:.2} %, threshold(s) {:?} (input grey units), {} markers", summary.solid_fraction * 100.0, summary.thresholds, summary.n_markers);
+        println!(
+            "{} grains in {} ({}x{}x{} voxels, {})",
+            summary.n_grains,
+            a.out.display(),
+            shape[0],
+            shape[1],
+            shape[2],
+            common::spacing_um(spacing)
+        );
+        println!(
+            "solid fraction {:.2} %, threshold(s) {:?} (input grey units), {} markers",
+            summary.solid_fraction * 100.0,
+            summary.thresholds,
+            summary.n_markers
+        );
         for t in &summary.timings {
             println!("  {:<26} {:>8.3} s", t.step, t.seconds);
         }
-        println!("  {:<26} {:>8.3} s ({} threads)", "total", total, rayon::current_num_threads());
+        println!(
+            "  {:<26} {:>8.3} s ({} threads)",
+            "total",
+            total,
+            rayon::current_num_threads()
+        );
     }
     Ok(())
 }
