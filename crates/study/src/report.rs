@@ -19,6 +19,12 @@ use crate::results::{FitRecord, Morphology, StudyResults};
 /// peak force by well under the grain-to-grain scatter.
 pub const KINETIC_RATIO_LIMIT: f64 = 0.01;
 
+/// Whether a kinetic ratio fails the check; a non-finite ratio fails too (it is no evidence
+/// of quasi-static loading).
+fn above_limit(ratio: f64) -> bool {
+    ratio.is_nan() || ratio > KINETIC_RATIO_LIMIT
+}
+
 /// Where the report was written.
 #[derive(Clone, Debug)]
 pub struct ReportFiles {
@@ -196,7 +202,7 @@ pub fn summarise(r: &StudyResults, figures: &[Figure], out_dir: &Path) -> Summar
         .collect();
     let flagged = crushed
         .iter()
-        .filter(|(_, c)| !(c.kinetic_ratio <= KINETIC_RATIO_LIMIT))
+        .filter(|(_, c)| above_limit(c.kinetic_ratio))
         .map(|(l, _)| *l)
         .collect();
     Summary {
@@ -537,7 +543,7 @@ pub fn write_report(
         h.push_str("<table><tr><th>grain</th><th>kinetic / strain energy</th><th>peak force (N)</th><th>d for strength (mm)</th><th>σ_f (MPa)</th><th>blocks</th><th>bonds broken</th><th>primary fragments</th><th>wall time (s)</th></tr>\n");
         for gr in &crushed {
             let c = gr.crush.as_ref().expect("filtered on crush");
-            let warn = !(c.kinetic_ratio <= KINETIC_RATIO_LIMIT);
+            let warn = above_limit(c.kinetic_ratio);
             let _ = writeln!(
                 h,
                 "<tr{}><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{} / {}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",

@@ -235,8 +235,7 @@ pub fn synthetic() -> StudyResults {
                     1e-4 * label as f64
                 },
             });
-            let mut id = 0;
-            for k in 0..n_primary + 8 {
+            for (id, k) in (0..n_primary + 8).enumerate() {
                 let (nb, dd) = if k < n_primary {
                     (40 + 20 * k, rng.range(0.5e-3, 0.95e-3))
                 } else if k < n_primary + 5 {
@@ -251,7 +250,6 @@ pub fn synthetic() -> StudyResults {
                     n_blocks: nb,
                     morphology: morph(&mut rng, dd, ffd),
                 });
-                id += 1;
             }
         }
         r.grains.push(g);

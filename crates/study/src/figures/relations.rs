@@ -230,7 +230,7 @@ fn fits_for(
     }
     let lo = points.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
     let hi = points.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
-    if !(hi > lo) {
+    if hi <= lo {
         return (lines, notes);
     }
     let fits: Vec<&FitRecord> = r.fits.iter().filter(|f| f.relation == relation).collect();

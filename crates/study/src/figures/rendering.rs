@@ -114,7 +114,7 @@ pub(crate) fn project(blocks: &[Vec<Vec<V3>>], view: View) -> Result<Vec<ScreenF
         for f in block.iter().filter(|f| f.len() >= 3) {
             let mut n = newell(f);
             let len = dot(n, n).sqrt();
-            if !(len > 0.0) {
+            if len.is_nan() || len <= 0.0 {
                 continue; // degenerate sliver
             }
             let fc = f
