@@ -18,13 +18,11 @@ pub mod grid;
 pub mod label;
 pub mod markers;
 pub mod maxfilter;
-pub mod score;
 pub mod median;
-pub mod postprocess;
 pub mod normalize;
 pub mod pipeline;
-
-
+pub mod postprocess;
+pub mod score;
 
 pub mod smooth;
 pub mod stitch;

@@ -1,7 +1,10 @@
 //! `grainbreak-study`: from a CT scan (or a folder of grain meshes) to the paper's results:
 //! configuration, the resumable parallel runner, the study tables, figures and the report.
 
-pub mod figures;
-pub mod report;
 pub mod config;
+pub mod figures;
+pub mod grain_crush;
+pub mod report;
 pub mod results;
+pub mod runner;
+pub mod tables;

@@ -1,7 +1,13 @@
 //! The study's results as plain data: what the runner produces and what the tables, figures
 //! and report consume. SI units throughout (m, m^2, m^3, N, Pa, s).
 
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
+
+/// JSON has no NaN: serde_json writes it as `null`. Read `null` back as NaN, so results with
+/// undefined values (no convex hull, a fit that failed) survive a save/load round trip (resume).
+fn nan_or_f64<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
 
 /// One force–displacement curve: platen closure (m) against platen force (N).
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -17,19 +23,31 @@ pub struct Curve {
 /// Shape and size of one grain or fragment.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct Morphology {
+    #[serde(deserialize_with = "nan_or_f64")]
     pub volume_m3: f64,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub area_m2: f64,
     /// Volume-equivalent diameter (6V/pi)^(1/3).
+    #[serde(deserialize_with = "nan_or_f64")]
     pub d_eq_m: f64,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub a_m: f64,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub b_m: f64,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub c_m: f64,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub ei: f64,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub fi: f64,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub si: f64,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub convexity: f64,
     /// 3D box-counting fractal dimension and the R^2 of its log-log fit.
+    #[serde(deserialize_with = "nan_or_f64")]
     pub fd: f64,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub fd_r2: f64,
 }
 
@@ -37,11 +55,14 @@ pub struct Morphology {
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct CrushOutcome {
     /// Peak force at the catastrophic failure, N.
+    #[serde(deserialize_with = "nan_or_f64")]
     pub peak_force_n: f64,
     /// Diameter used for the Jaeger strength (the platen gap at first contact by default, as
     /// in the paper's simulations), m.
+    #[serde(deserialize_with = "nan_or_f64")]
     pub d_strength_m: f64,
     /// sigma_f = F_f / d^2, Pa.
+    #[serde(deserialize_with = "nan_or_f64")]
     pub sigma_f_pa: f64,
     pub n_blocks: usize,
     pub n_bonds: usize,
@@ -50,8 +71,10 @@ pub struct CrushOutcome {
     pub n_primary_fragments: usize,
     pub n_fragments: usize,
     pub curve: Curve,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub wall_seconds: f64,
     /// Quasi-static check: peak kinetic energy over peak strain energy (small = quasi-static).
+    #[serde(deserialize_with = "nan_or_f64")]
     pub kinetic_ratio: f64,
 }
 
@@ -88,7 +111,9 @@ pub struct FitRecord {
     pub model: String,
     /// Model parameters in the model's order (e.g. [A, B] for A e^(Bx)).
     pub params: Vec<f64>,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub r2: f64,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub mse: f64,
     pub n: usize,
 }
@@ -98,7 +123,9 @@ pub struct FitRecord {
 pub struct WeibullSummary {
     /// Which data: "simulation" or "lab".
     pub source: String,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub m: f64,
+    #[serde(deserialize_with = "nan_or_f64")]
     pub sigma0_pa: f64,
     pub m_ci: [f64; 2],
     pub sigma0_ci_pa: [f64; 2],
@@ -136,4 +163,22 @@ pub struct BreakageRendering {
     pub blocks_before: Vec<Vec<Vec<[f64; 3]>>>,
     pub blocks_after: Vec<Vec<Vec<[f64; 3]>>>,
     pub fragment_of_block: Vec<usize>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nan_survives_a_json_round_trip() {
+        let m = Morphology {
+            convexity: f64::NAN,
+            d_eq_m: 1e-3,
+            ..Default::default()
+        };
+        let s = serde_json::to_string(&m).unwrap();
+        let back: Morphology = serde_json::from_str(&s).unwrap();
+        assert!(back.convexity.is_nan());
+        assert_eq!(back.d_eq_m, 1e-3);
+    }
 }

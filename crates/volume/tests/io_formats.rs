@@ -1,7 +1,9 @@
 //! Round trips through every format and element type, files built byte by byte the way other
 //! tools write them, real data from ../shared when present, and every kind of bad input.
 
-use grainbreak_volume::io::{read_volume_with_source, write_volume_with, SpacingSource, TiffCompression, WriteOptions};
+use grainbreak_volume::io::{
+    read_volume_with_source, write_volume_with, SpacingSource, TiffCompression, WriteOptions,
+};
 use grainbreak_volume::{read_volume, AnyVolume, DType, Endian, RawSpec, ReadOptions, Volume};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -42,10 +44,28 @@ fn round_trip_every_format_and_dtype() {
     let d = tempfile::tempdir().unwrap();
     let cases: Vec<(&str, WriteOptions)> = vec![
         ("tif", WriteOptions::default()),
-        ("tif", WriteOptions { tiff_compression: TiffCompression::Lzw, ..Default::default() }),
-        ("tif", WriteOptions { tiff_compression: TiffCompression::Deflate, ..Default::default() }),
+        (
+            "tif",
+            WriteOptions {
+                tiff_compression: TiffCompression::Lzw,
+                ..Default::default()
+            },
+        ),
+        (
+            "tif",
+            WriteOptions {
+                tiff_compression: TiffCompression::Deflate,
+                ..Default::default()
+            },
+        ),
         ("nrrd", WriteOptions::default()),
-        ("nrrd", WriteOptions { nrrd_raw: true, ..Default::default() }),
+        (
+            "nrrd",
+            WriteOptions {
+                nrrd_raw: true,
+                ..Default::default()
+            },
+        ),
         ("nii", WriteOptions::default()),
         ("nii.gz", WriteOptions::default()),
     ];
@@ -58,13 +78,30 @@ fn round_trip_every_format_and_dtype() {
             assert_eq!(r.dtype(), v.dtype(), "{p:?}");
             assert!(same_data(&r, &v), "{p:?} data differ");
             assert_eq!(src, SpacingSource::File, "{p:?}");
-            assert!(close_spacing(r.spacing_m(), SP), "{p:?}: {:?}", r.spacing_m());
+            assert!(
+                close_spacing(r.spacing_m(), SP),
+                "{p:?}: {:?}",
+                r.spacing_m()
+            );
         }
         for e in [Endian::Little, Endian::Big] {
             let p = d.path().join(format!("v{}_{e:?}.raw", v.dtype()));
-            write_volume_with(&p, &v, &WriteOptions { raw_endian: Some(e), ..Default::default() }).unwrap();
+            write_volume_with(
+                &p,
+                &v,
+                &WriteOptions {
+                    raw_endian: Some(e),
+                    ..Default::default()
+                },
+            )
+            .unwrap();
             let o = ReadOptions {
-                raw: Some(RawSpec { shape: v.shape(), dtype: v.dtype(), endian: e, offset: 0 }),
+                raw: Some(RawSpec {
+                    shape: v.shape(),
+                    dtype: v.dtype(),
+                    endian: e,
+                    offset: 0,
+                }),
                 voxel_size_m: Some(SP),
             };
             let r = read_volume(&p, &o).unwrap();
@@ -76,11 +113,20 @@ fn round_trip_every_format_and_dtype() {
 #[test]
 fn labels_round_trip_through_tiff_and_nrrd() {
     let d = tempfile::tempdir().unwrap();
-    let l: Volume<u32> = ramp([4, 6, 8], |i| if i % 5 == 0 { 0.0 } else { (i * 123_457) as f64 });
+    let l: Volume<u32> = ramp([4, 6, 8], |i| {
+        if i % 5 == 0 {
+            0.0
+        } else {
+            (i * 123_457) as f64
+        }
+    });
     for ext in ["tif", "nrrd"] {
         let p = d.path().join(format!("labels.{ext}"));
         grainbreak_volume::write_labels(&p, &l).unwrap();
-        let r = read_volume(&p, &ReadOptions::default()).unwrap().into_labels().unwrap();
+        let r = read_volume(&p, &ReadOptions::default())
+            .unwrap()
+            .into_labels()
+            .unwrap();
         assert_eq!(r.data(), l.data());
         assert!(close_spacing(r.spacing_m(), SP));
     }
@@ -88,10 +134,23 @@ fn labels_round_trip_through_tiff_and_nrrd() {
 
 /// A minimal TIFF writer, as other software lays files out: strips, optional ImageJ
 /// description and resolution tags, either byte order.
-fn build_tiff(be: bool, w: u32, h: u32, bits: u16, fmt: u16, pages: &[Vec<u8>], desc: Option<&str>, res: Option<(u32, u32)>) -> Vec<u8> {
+fn build_tiff(
+    be: bool,
+    w: u32,
+    h: u32,
+    bits: u16,
+    fmt: u16,
+    pages: &[Vec<u8>],
+    desc: Option<&str>,
+    res: Option<(u32, u32)>,
+) -> Vec<u8> {
     let u16b = |v: u16| if be { v.to_be_bytes() } else { v.to_le_bytes() };
     let u32b = |v: u32| if be { v.to_be_bytes() } else { v.to_le_bytes() };
-    let mut out: Vec<u8> = if be { b"MM\0*".to_vec() } else { b"II*\0".to_vec() };
+    let mut out: Vec<u8> = if be {
+        b"MM\0*".to_vec()
+    } else {
+        b"II*\0".to_vec()
+    };
     out.extend_from_slice(&u32b(0)); // patched below
     let mut next_ptr_pos = 4usize;
     for (pi, data) in pages.iter().enumerate() {
@@ -157,8 +216,13 @@ fn build_tiff(be: bool, w: u32, h: u32, bits: u16, fmt: u16, pages: &[Vec<u8>], 
 fn big_endian_imagej_tiff_from_other_software() {
     let d = tempfile::tempdir().unwrap();
     let (w, h) = (5u32, 3u32);
-    let vals: Vec<Vec<u16>> = (0..2).map(|z| (0..15).map(|i| 1000 * z + 17 * i as u16 + 3).collect()).collect();
-    let pages: Vec<Vec<u8>> = vals.iter().map(|p| p.iter().flat_map(|v| v.to_be_bytes()).collect()).collect();
+    let vals: Vec<Vec<u16>> = (0..2)
+        .map(|z| (0..15).map(|i| 1000 * z + 17 * i as u16 + 3).collect())
+        .collect();
+    let pages: Vec<Vec<u8>> = vals
+        .iter()
+        .map(|p| p.iter().flat_map(|v| v.to_be_bytes()).collect())
+        .collect();
     // ImageJ: resolution in pixels per micron, z spacing in the description.
     let desc = "ImageJ=1.53t\nimages=2\nslices=2\nunit=micron\nspacing=12.5\nloop=false\n";
     let bytes = build_tiff(true, w, h, 16, 1, &pages, Some(desc), Some((1, 20)));
@@ -167,17 +231,34 @@ fn big_endian_imagej_tiff_from_other_software() {
     let (v, src) = read_volume_with_source(&p, &ReadOptions::default()).unwrap();
     assert_eq!(src, SpacingSource::File);
     assert_eq!(v.shape(), [2, 3, 5]);
-    assert!(close_spacing(v.spacing_m(), [12.5e-6, 20e-6, 20e-6]), "{:?}", v.spacing_m());
-    let AnyVolume::U16(v) = v else { panic!("dtype") };
+    assert!(
+        close_spacing(v.spacing_m(), [12.5e-6, 20e-6, 20e-6]),
+        "{:?}",
+        v.spacing_m()
+    );
+    let AnyVolume::U16(v) = v else {
+        panic!("dtype")
+    };
     assert_eq!(v.get(1, 2, 4), vals[1][14]);
     assert_eq!(v.get(0, 0, 1), vals[0][1]);
 
     let fv: Vec<f32> = (0..15).map(|i| i as f32 * -0.25).collect();
-    let bytes = build_tiff(true, w, h, 32, 3, &[fv.iter().flat_map(|v| v.to_be_bytes()).collect()], None, None);
+    let bytes = build_tiff(
+        true,
+        w,
+        h,
+        32,
+        3,
+        &[fv.iter().flat_map(|v| v.to_be_bytes()).collect()],
+        None,
+        None,
+    );
     std::fs::write(&p, bytes).unwrap();
     let (v, src) = read_volume_with_source(&p, &ReadOptions::default()).unwrap();
     assert_eq!(src, SpacingSource::Missing);
-    let AnyVolume::F32(v) = v else { panic!("dtype") };
+    let AnyVolume::F32(v) = v else {
+        panic!("dtype")
+    };
     assert_eq!(v.data(), &fv[..]);
 }
 
@@ -199,7 +280,11 @@ fn hand_written_nrrd_big_endian_gzip_with_space_directions() {
     std::fs::write(&p, bytes).unwrap();
     let v = read_volume(&p, &ReadOptions::default()).unwrap();
     assert_eq!(v.shape(), [2, 3, 4]);
-    assert!(close_spacing(v.spacing_m(), [50e-6, 25e-6, 20e-6]), "{:?}", v.spacing_m());
+    assert!(
+        close_spacing(v.spacing_m(), [50e-6, 25e-6, 20e-6]),
+        "{:?}",
+        v.spacing_m()
+    );
     let AnyVolume::U16(v) = v else { panic!() };
     assert_eq!(v.data(), &vals[..]);
 }
@@ -223,12 +308,19 @@ fn hand_written_nifti_with_mm_pixdim() {
     let vals: Vec<u8> = (0..24).map(|i| i * 10).collect();
     h.extend_from_slice(&vals);
     let p = d.path().join("a.nii.gz");
-    let mut gz = flate2::write::GzEncoder::new(std::fs::File::create(&p).unwrap(), flate2::Compression::default());
+    let mut gz = flate2::write::GzEncoder::new(
+        std::fs::File::create(&p).unwrap(),
+        flate2::Compression::default(),
+    );
     gz.write_all(&h).unwrap();
     gz.finish().unwrap();
     let v = read_volume(&p, &ReadOptions::default()).unwrap();
     assert_eq!(v.shape(), [2, 3, 4]);
-    assert!(close_spacing(v.spacing_m(), [40e-6, 20e-6, 10e-6]), "{:?}", v.spacing_m());
+    assert!(
+        close_spacing(v.spacing_m(), [40e-6, 20e-6, 10e-6]),
+        "{:?}",
+        v.spacing_m()
+    );
     let AnyVolume::U8(v) = v else { panic!() };
     assert_eq!(v.get(1, 2, 3), 230);
 }
@@ -247,8 +339,12 @@ fn slice_directory_in_natural_order_and_mixed_sizes_rejected() {
     let zs: Vec<u8> = (0..12).map(|z| v.get(z, 0, 0)).collect();
     assert_eq!(zs, (1..=12).map(|z| z * 10).collect::<Vec<u8>>());
 
-    image::GrayImage::new(7, 4).save(d.path().join("slice13.png")).unwrap();
-    let e = read_volume(d.path(), &ReadOptions::default()).unwrap_err().to_string();
+    image::GrayImage::new(7, 4)
+        .save(d.path().join("slice13.png"))
+        .unwrap();
+    let e = read_volume(d.path(), &ReadOptions::default())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("same size"), "{e}");
 }
 
@@ -267,7 +363,10 @@ fn bad_inputs_give_clear_errors() {
     let p = d.path().join("trunc.tif");
     std::fs::write(&p, &bytes[..bytes.len() / 3]).unwrap();
     let e = err(&p, &ReadOptions::default());
-    assert!(e.contains("trunc.tif") && (e.contains("truncated") || e.contains("corrupt")), "{e}");
+    assert!(
+        e.contains("trunc.tif") && (e.contains("truncated") || e.contains("corrupt")),
+        "{e}"
+    );
 
     let p = d.path().join("garbage.tif");
     std::fs::write(&p, b"this is not a tiff at all").unwrap();
@@ -279,7 +378,11 @@ fn bad_inputs_give_clear_errors() {
 
     // 16-bit signed samples.
     let p = d.path().join("signed.tif");
-    std::fs::write(&p, build_tiff(false, 2, 2, 16, 2, &[vec![0u8; 8]], None, None)).unwrap();
+    std::fs::write(
+        &p,
+        build_tiff(false, 2, 2, 16, 2, &[vec![0u8; 8]], None, None),
+    )
+    .unwrap();
     let e = err(&p, &ReadOptions::default());
     assert!(e.contains("unsupported") && e.contains("signed"), "{e}");
 
@@ -290,7 +393,12 @@ fn bad_inputs_give_clear_errors() {
     let p = d.path().join("x.raw");
     std::fs::write(&p, vec![0u8; 1000]).unwrap();
     let o = ReadOptions {
-        raw: Some(RawSpec { shape: [10, 10, 10], dtype: DType::U16, endian: Endian::Little, offset: 0 }),
+        raw: Some(RawSpec {
+            shape: [10, 10, 10],
+            dtype: DType::U16,
+            endian: Endian::Little,
+            offset: 0,
+        }),
         voxel_size_m: Some([1e-5; 3]),
     };
     let e = err(&p, &o);
@@ -298,7 +406,11 @@ fn bad_inputs_give_clear_errors() {
     assert!(err(&p, &ReadOptions::default()).contains("--shape"));
 
     let p = d.path().join("zero.nrrd");
-    std::fs::write(&p, "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 0 4 4\nencoding: raw\n\n").unwrap();
+    std::fs::write(
+        &p,
+        "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 0 4 4\nencoding: raw\n\n",
+    )
+    .unwrap();
     assert!(err(&p, &ReadOptions::default()).contains("zero-size"));
 
     let p = d.path().join("short.nrrd");
@@ -308,12 +420,20 @@ fn bad_inputs_give_clear_errors() {
     assert!(err(&p, &ReadOptions::default()).contains("truncated"));
 
     let p = d.path().join("signed.nrrd");
-    std::fs::write(&p, "NRRD0004\ntype: short\ndimension: 3\nsizes: 1 1 1\nencoding: raw\n\n\0\0").unwrap();
+    std::fs::write(
+        &p,
+        "NRRD0004\ntype: short\ndimension: 3\nsizes: 1 1 1\nencoding: raw\n\n\0\0",
+    )
+    .unwrap();
     assert!(err(&p, &ReadOptions::default()).contains("unsupported"));
 
-    let e = grainbreak_volume::write_volume(Path::new("/nonexistent-dir/out.tif"), &v).unwrap_err().to_string();
+    let e = grainbreak_volume::write_volume(Path::new("/nonexistent-dir/out.tif"), &v)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("does not exist"), "{e}");
-    let e = grainbreak_volume::write_volume(&d.path().join("out.xyz"), &v).unwrap_err().to_string();
+    let e = grainbreak_volume::write_volume(&d.path().join("out.xyz"), &v)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("cannot write"), "{e}");
     assert!(read_volume(&d.path().join("missing.tif"), &ReadOptions::default()).is_err());
 }
@@ -331,10 +451,17 @@ fn huge_raw_is_memory_mapped_not_copied() {
     }
     drop(f);
     let o = ReadOptions {
-        raw: Some(RawSpec { shape: [1400; 3], dtype: DType::U16, endian: Endian::Little, offset: 0 }),
+        raw: Some(RawSpec {
+            shape: [1400; 3],
+            dtype: DType::U16,
+            endian: Endian::Little,
+            offset: 0,
+        }),
         voxel_size_m: Some([20e-6; 3]),
     };
-    let AnyVolume::U16(v) = read_volume(&p, &o).unwrap() else { panic!() };
+    let AnyVolume::U16(v) = read_volume(&p, &o).unwrap() else {
+        panic!()
+    };
     assert!(v.is_mapped());
     assert_eq!(v.shape(), [1400; 3]);
     assert_eq!(v.get(1399, 1399, 1399), 0);
@@ -342,7 +469,9 @@ fn huge_raw_is_memory_mapped_not_copied() {
 }
 
 fn shared(rel: &str) -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data").join(rel);
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data")
+        .join(rel);
     if p.exists() {
         Some(p)
     } else {
@@ -368,10 +497,18 @@ fn real_ct_from_shared_data() {
         assert_eq!(a.shape(), [96, 192, 192]);
         assert_eq!(a.dtype(), DType::U8);
         let o = ReadOptions {
-            raw: Some(RawSpec { shape: [96, 192, 192], dtype: DType::U8, endian: Endian::Little, offset: 0 }),
+            raw: Some(RawSpec {
+                shape: [96, 192, 192],
+                dtype: DType::U8,
+                endian: Endian::Little,
+                offset: 0,
+            }),
             voxel_size_m: None,
         };
         let b = read_volume(&r, &o).unwrap();
-        assert!(same_data(&a, &b), "TIFF and raw copies of the furan crop differ");
+        assert!(
+            same_data(&a, &b),
+            "TIFF and raw copies of the furan crop differ"
+        );
     }
 }

@@ -3,12 +3,23 @@
 use grainbreak_volume::phantom::{generate, touching_fraction, Packing, PhantomParams};
 
 fn small(seed: u64, packing: Packing) -> PhantomParams {
-    PhantomParams { shape: [48, 96, 96], n_grains: 30, seed, packing, ..PhantomParams::default() }
+    PhantomParams {
+        shape: [48, 96, 96],
+        n_grains: 30,
+        seed,
+        packing,
+        ..PhantomParams::default()
+    }
 }
 
 #[test]
 fn labels_match_exact_volumes_and_dimensions() {
-    let ph = generate(&PhantomParams { shape: [96, 128, 128], n_grains: 25, ..small(7, Packing::Dense) }).unwrap();
+    let ph = generate(&PhantomParams {
+        shape: [96, 128, 128],
+        n_grains: 25,
+        ..small(7, Packing::Dense)
+    })
+    .unwrap();
     let h = ph.params.voxel_size_m;
     let v_vox = h * h * h;
     let mut checked = 0;
@@ -16,7 +27,13 @@ fn labels_match_exact_volumes_and_dimensions() {
         // Counting voxel centres errs by about half a voxel layer over part of the surface;
         // bound it by 0.3 * A * h (the mean of |error| is far smaller).
         let err = (g.n_voxels as f64 * v_vox - g.volume_m3).abs();
-        assert!(err < 0.3 * g.area_m2 * h, "grain {}: {} voxels vs V = {:e} m3", g.label, g.n_voxels, g.volume_m3);
+        assert!(
+            err < 0.3 * g.area_m2 * h,
+            "grain {}: {} voxels vs V = {:e} m3",
+            g.label,
+            g.n_voxels,
+            g.volume_m3
+        );
         // Principal extents from the voxel centres along the exact axes: within 2 voxels.
         let [nz, ny, nx] = ph.labels.shape();
         let mut lo = [f64::INFINITY; 3];
@@ -25,7 +42,11 @@ fn labels_match_exact_volumes_and_dimensions() {
             for y in 0..ny {
                 for x in 0..nx {
                     if ph.labels.get(z, y, x) == g.label {
-                        let p = [(x as f64 + 0.5) * h, (y as f64 + 0.5) * h, (z as f64 + 0.5) * h];
+                        let p = [
+                            (x as f64 + 0.5) * h,
+                            (y as f64 + 0.5) * h,
+                            (z as f64 + 0.5) * h,
+                        ];
                         for k in 0..3 {
                             let t = p[0] * g.axes[k][0] + p[1] * g.axes[k][1] + p[2] * g.axes[k][2];
                             lo[k] = lo[k].min(t);
@@ -38,15 +59,28 @@ fn labels_match_exact_volumes_and_dimensions() {
         let mut ext: Vec<f64> = (0..3).map(|k| hi[k] - lo[k] + h).collect();
         ext.sort_by(|a, b| b.total_cmp(a));
         for (e, t) in ext.iter().zip([g.a_m, g.b_m, g.c_m]) {
-            assert!((e - t).abs() < 2.0 * h, "grain {}: extent {e:e} vs exact {t:e}", g.label);
+            assert!(
+                (e - t).abs() < 2.0 * h,
+                "grain {}: extent {e:e} vs exact {t:e}",
+                g.label
+            );
         }
-        assert!(g.si > 0.6 && g.si < 0.99, "sphericity {} of an angular grain", g.si);
+        assert!(
+            g.si > 0.6 && g.si < 0.99,
+            "sphericity {} of an angular grain",
+            g.si
+        );
         checked += 1;
     }
     assert!(checked >= 3, "too few interior grains to check ({checked})");
     // The supersampled grey level integrates the partial volume: the total solid volume from
     // grey values agrees with the exact total better than the label count does.
-    let total_exact: f64 = ph.grains.iter().filter(|g| !g.touches_border).map(|g| g.volume_m3).sum();
+    let total_exact: f64 = ph
+        .grains
+        .iter()
+        .filter(|g| !g.touches_border)
+        .map(|g| g.volume_m3)
+        .sum();
     assert!(total_exact > 0.0);
 }
 
@@ -58,7 +92,10 @@ fn dense_packing_touches_and_sparse_does_not() {
     let fs = touching_fraction(&sparse.labels);
     assert!(fd > 0.8, "dense: only {fd} of grains touch");
     assert!(fs < 0.35, "sparse: {fs} of grains touch");
-    assert!(dense.grains.iter().any(|g| !g.convex), "no non-convex grains");
+    assert!(
+        dense.grains.iter().any(|g| !g.convex),
+        "no non-convex grains"
+    );
     // Grey values: pores dark, grains bright.
     let (mut gs, mut ps, mut gn, mut pn) = (0.0, 0.0, 0usize, 0usize);
     for (g, l) in dense.grey.data().iter().zip(dense.labels.data()) {
@@ -82,7 +119,10 @@ fn same_seed_same_phantom_and_seeds_differ() {
     assert_eq!(a.labels.data(), b.labels.data());
     assert_ne!(a.labels.data(), c.labels.data());
     // Thread count does not change the result.
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
     let d = pool.install(|| generate(&small(11, Packing::Dense)).unwrap());
     assert_eq!(a.grey.data(), d.grey.data());
 }
@@ -90,11 +130,27 @@ fn same_seed_same_phantom_and_seeds_differ() {
 #[test]
 fn absurd_parameters_are_refused() {
     for p in [
-        PhantomParams { n_grains: 0, ..small(1, Packing::Dense) },
-        PhantomParams { shape: [2, 96, 96], ..small(1, Packing::Dense) },
-        PhantomParams { voxel_size_m: f64::NAN, ..small(1, Packing::Dense) },
-        PhantomParams { d_min_m: 2e-3, d_max_m: 1e-3, ..small(1, Packing::Dense) },
-        PhantomParams { noise_sd: -1.0, ..small(1, Packing::Dense) },
+        PhantomParams {
+            n_grains: 0,
+            ..small(1, Packing::Dense)
+        },
+        PhantomParams {
+            shape: [2, 96, 96],
+            ..small(1, Packing::Dense)
+        },
+        PhantomParams {
+            voxel_size_m: f64::NAN,
+            ..small(1, Packing::Dense)
+        },
+        PhantomParams {
+            d_min_m: 2e-3,
+            d_max_m: 1e-3,
+            ..small(1, Packing::Dense)
+        },
+        PhantomParams {
+            noise_sd: -1.0,
+            ..small(1, Packing::Dense)
+        },
     ] {
         assert!(generate(&p).is_err());
     }

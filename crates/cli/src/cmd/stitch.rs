@@ -3,7 +3,9 @@
 
 use super::common::{self, InputArgs};
 use anyhow::{bail, Context, Result};
-use grainbreak_segment::stitch::{label_slice_components, refine_watershed, stitch, LinkWeight, RefineOptions, StitchOptions};
+use grainbreak_segment::stitch::{
+    label_slice_components, refine_watershed, stitch, LinkWeight, RefineOptions, StitchOptions,
+};
 use grainbreak_volume::Volume;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -63,7 +65,11 @@ pub fn run(a: Args) -> Result<()> {
         .with_context(|| format!("{}: not an integer label volume", a.slice_labels.display()))?;
     let (shape, spacing, origin) = (v.shape(), v.spacing_m(), v.origin_m());
     if shape[0] < 2 {
-        bail!("{}: {} z-slice(s); stitching needs at least 2", a.slice_labels.display(), shape[0]);
+        bail!(
+            "{}: {} z-slice(s); stitching needs at least 2",
+            a.slice_labels.display(),
+            shape[0]
+        );
     }
     let weight = match a.weight.as_str() {
         "iou" => LinkWeight::Iou,
@@ -74,7 +80,11 @@ pub fn run(a: Args) -> Result<()> {
         min_overlap: a.min_overlap,
         max_gap: a.max_gap,
         fill_gaps: !a.no_fill_gaps,
-        attach_fraction: if a.no_attach { None } else { Some(a.attach_fraction) },
+        attach_fraction: if a.no_attach {
+            None
+        } else {
+            Some(a.attach_fraction)
+        },
         min_z: a.min_z,
     };
     let pb = common::progress(3, "stitch", a.json);
@@ -107,7 +117,8 @@ pub fn run(a: Args) -> Result<()> {
     pb.inc(1);
     pb.set_message("write");
     let out = Volume::new(shape, spacing, labels)?.with_origin(origin);
-    grainbreak_volume::write_labels(&a.out, &out).with_context(|| format!("writing {}", a.out.display()))?;
+    grainbreak_volume::write_labels(&a.out, &out)
+        .with_context(|| format!("writing {}", a.out.display()))?;
     pb.finish_and_clear();
     let n_grains = n_after_refine.unwrap_or(rep.n_grains);
     if a.json {

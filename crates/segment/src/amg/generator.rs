@@ -3,8 +3,13 @@
 //! paper's setting without crops, behind a [`MaskPredictor`] so that it runs with any model,
 //! or with a deterministic stand-in in tests.
 
-use super::geometry::{apply_coords, postprocess_logits, preprocess_shape, scaled_grid, IMG_SIZE, LOW_RES};
-use super::masks::{is_box_near_crop_edge, mask_to_box, nms, remove_small_regions, stability_score, BoxXyxy, RegionMode};
+use super::geometry::{
+    apply_coords, postprocess_logits, preprocess_shape, scaled_grid, IMG_SIZE, LOW_RES,
+};
+use super::masks::{
+    is_box_near_crop_edge, mask_to_box, nms, remove_small_regions, stability_score, BoxXyxy,
+    RegionMode,
+};
 use crate::error::{Result, SegmentError};
 
 /// One prompt's answer: the decoder's three multimask outputs.
@@ -93,10 +98,16 @@ fn check(o: &AmgOptions) -> Result<()> {
             return bad(name, format!("{v} must be in [0, 1]"));
         }
     }
-    if !(o.stability_score_offset.is_finite() && o.stability_score_offset >= 0.0 && o.mask_threshold.is_finite()) {
+    if !(o.stability_score_offset.is_finite()
+        && o.stability_score_offset >= 0.0
+        && o.mask_threshold.is_finite())
+    {
         return bad(
             "stability_score_offset",
-            format!("{} must be finite and >= 0 (mask threshold {})", o.stability_score_offset, o.mask_threshold),
+            format!(
+                "{} must be finite and >= 0 (mask threshold {})",
+                o.stability_score_offset, o.mask_threshold
+            ),
         );
     }
     Ok(())
@@ -110,7 +121,12 @@ fn check(o: &AmgOptions) -> Result<()> {
 /// and filtered at once: the result equals the reference's batch-wise tensors without holding
 /// 192 full-resolution logit maps. Returns the masks in the reference's output order
 /// (decreasing score of the last NMS).
-pub fn generate_masks(predictor: &mut dyn MaskPredictor, h: usize, w: usize, o: &AmgOptions) -> Result<(Vec<MaskRecord>, AmgStats)> {
+pub fn generate_masks(
+    predictor: &mut dyn MaskPredictor,
+    h: usize,
+    w: usize,
+    o: &AmgOptions,
+) -> Result<(Vec<MaskRecord>, AmgStats)> {
     check(o)?;
     let (ih, iw) = preprocess_shape(h, w, IMG_SIZE)?;
     let points = scaled_grid(o.points_per_side, h, w)?;
@@ -132,7 +148,11 @@ pub fn generate_masks(predictor: &mut dyn MaskPredictor, h: usize, w: usize, o: 
                 if p.low_res_logits[k].len() != LOW_RES * LOW_RES {
                     return Err(SegmentError::BadParam {
                         name: "predictor",
-                        reason: format!("low-res logits of {} values, expected {}", p.low_res_logits[k].len(), LOW_RES * LOW_RES),
+                        reason: format!(
+                            "low-res logits of {} values, expected {}",
+                            p.low_res_logits[k].len(),
+                            LOW_RES * LOW_RES
+                        ),
                     });
                 }
                 let piou = p.iou[k] as f64;
@@ -174,8 +194,10 @@ pub fn generate_masks(predictor: &mut dyn MaskPredictor, h: usize, w: usize, o: 
     if o.min_mask_region_area > 0 {
         let mut scores = Vec::with_capacity(recs.len());
         for r in recs.iter_mut() {
-            let (m, c1) = remove_small_regions(&r.mask, h, w, o.min_mask_region_area, RegionMode::Holes);
-            let (m, c2) = remove_small_regions(&m, h, w, o.min_mask_region_area, RegionMode::Islands);
+            let (m, c1) =
+                remove_small_regions(&r.mask, h, w, o.min_mask_region_area, RegionMode::Holes);
+            let (m, c2) =
+                remove_small_regions(&m, h, w, o.min_mask_region_area, RegionMode::Islands);
             if c1 || c2 {
                 r.bbox = mask_to_box(&m, h, w);
                 r.area = m.iter().filter(|&&v| v).count() as u64;

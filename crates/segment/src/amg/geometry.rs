@@ -21,7 +21,13 @@ pub fn point_grid(n: usize) -> Result<Vec<[f64; 2]>> {
     }
     let off = 1.0 / (2.0 * n as f64);
     let side: Vec<f64> = (0..n)
-        .map(|i| if n == 1 { off } else { off + (1.0 - 2.0 * off) * i as f64 / (n - 1) as f64 })
+        .map(|i| {
+            if n == 1 {
+                off
+            } else {
+                off + (1.0 - 2.0 * off) * i as f64 / (n - 1) as f64
+            }
+        })
         .collect();
     let mut v = Vec::with_capacity(n * n);
     for &y in &side {
@@ -35,7 +41,10 @@ pub fn point_grid(n: usize) -> Result<Vec<[f64; 2]>> {
 /// Grid points scaled to an image of `h` x `w` pixels: (x * w, y * h), as the reference
 /// `points_scale = array(cropped_im_size)[None, ::-1]`.
 pub fn scaled_grid(n: usize, h: usize, w: usize) -> Result<Vec<[f64; 2]>> {
-    Ok(point_grid(n)?.into_iter().map(|[x, y]| [x * w as f64, y * h as f64]).collect())
+    Ok(point_grid(n)?
+        .into_iter()
+        .map(|[x, y]| [x * w as f64, y * h as f64])
+        .collect())
 }
 
 /// `ResizeLongestSide.get_preprocess_shape`: the (h, w) after scaling the longest side to
@@ -48,7 +57,10 @@ pub fn preprocess_shape(h: usize, w: usize, long_side: usize) -> Result<(usize, 
         });
     }
     let scale = long_side as f64 / h.max(w) as f64;
-    Ok(((h as f64 * scale + 0.5) as usize, (w as f64 * scale + 0.5) as usize))
+    Ok((
+        (h as f64 * scale + 0.5) as usize,
+        (w as f64 * scale + 0.5) as usize,
+    ))
 }
 
 /// `ResizeLongestSide.apply_coords`: (x, y) in the original `h` x `w` image -> the resized
@@ -97,7 +109,13 @@ pub fn resize_bilinear(src: &[f32], h: usize, w: usize, oh: usize, ow: usize) ->
 /// `Sam.postprocess_masks` for one mask: 256 x 256 low-res logits -> 1024 x 1024 (bilinear),
 /// crop to the resized image (`input_h` x `input_w`, i.e. drop the padding), -> the original
 /// `h` x `w` (bilinear). All AMG filtering happens on these full-resolution logits.
-pub fn postprocess_logits(low_res: &[f32], input_h: usize, input_w: usize, h: usize, w: usize) -> Result<Vec<f32>> {
+pub fn postprocess_logits(
+    low_res: &[f32],
+    input_h: usize,
+    input_w: usize,
+    h: usize,
+    w: usize,
+) -> Result<Vec<f32>> {
     if input_h == 0 || input_w == 0 || input_h > IMG_SIZE || input_w > IMG_SIZE {
         return Err(SegmentError::BadParam {
             name: "input size",
@@ -125,14 +143,18 @@ pub fn normalize_and_pad(rgb: &[u8], h: usize, w: usize) -> Result<Vec<f32>> {
     if rgb.len() != h * w * 3 || h > IMG_SIZE || w > IMG_SIZE || h == 0 || w == 0 {
         return Err(SegmentError::BadParam {
             name: "image",
-            reason: format!("{} bytes for {h} x {w} x 3 (at most {IMG_SIZE} per side)", rgb.len()),
+            reason: format!(
+                "{} bytes for {h} x {w} x 3 (at most {IMG_SIZE} per side)",
+                rgb.len()
+            ),
         });
     }
     let mut out = vec![0f32; 3 * IMG_SIZE * IMG_SIZE];
     for c in 0..3 {
         for y in 0..h {
             for x in 0..w {
-                out[(c * IMG_SIZE + y) * IMG_SIZE + x] = (rgb[(y * w + x) * 3 + c] as f32 - PIXEL_MEAN[c]) / PIXEL_STD[c];
+                out[(c * IMG_SIZE + y) * IMG_SIZE + x] =
+                    (rgb[(y * w + x) * 3 + c] as f32 - PIXEL_MEAN[c]) / PIXEL_STD[c];
             }
         }
     }
@@ -153,7 +175,10 @@ pub fn window_to_u8(grey: &[f32], lo: f32, hi: f32) -> Result<Vec<u8>> {
         .enumerate()
         .map(|(i, &v)| {
             if !v.is_finite() {
-                return Err(SegmentError::NonFinite { index: i, value: v as f64 });
+                return Err(SegmentError::NonFinite {
+                    index: i,
+                    value: v as f64,
+                });
             }
             Ok(((v - lo) / (hi - lo) * 255.0).round().clamp(0.0, 255.0) as u8)
         })

@@ -75,13 +75,19 @@ pub fn nms(boxes: &[BoxXyxy], scores: &[f64], iou_threshold: f64) -> Result<Vec<
         });
     }
     if let Some(i) = scores.iter().position(|s| s.is_nan()) {
-        return Err(SegmentError::NonFinite { index: i, value: scores[i] });
+        return Err(SegmentError::NonFinite {
+            index: i,
+            value: scores[i],
+        });
     }
     let mut order: Vec<usize> = (0..boxes.len()).collect();
     order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
     let mut keep: Vec<usize> = Vec::new();
     for &i in &order {
-        if keep.iter().all(|&k| box_iou(&boxes[k], &boxes[i]) <= iou_threshold) {
+        if keep
+            .iter()
+            .all(|&k| box_iou(&boxes[k], &boxes[i]) <= iou_threshold)
+        {
             keep.push(i);
         }
     }
@@ -92,8 +98,18 @@ pub fn nms(boxes: &[BoxXyxy], scores: &[f64], iou_threshold: f64) -> Result<Vec<
 /// origin) lies within `atol` (20 px in the reference) of an edge of `crop_box` that is not
 /// an edge of the original image `orig_box`. With no crops (the paper's setting) it is always
 /// false.
-pub fn is_box_near_crop_edge(b: &BoxXyxy, crop_box: [f64; 4], orig_box: [f64; 4], atol: f64) -> bool {
-    let u = [b[0] + crop_box[0], b[1] + crop_box[1], b[2] + crop_box[0], b[3] + crop_box[1]];
+pub fn is_box_near_crop_edge(
+    b: &BoxXyxy,
+    crop_box: [f64; 4],
+    orig_box: [f64; 4],
+    atol: f64,
+) -> bool {
+    let u = [
+        b[0] + crop_box[0],
+        b[1] + crop_box[1],
+        b[2] + crop_box[0],
+        b[3] + crop_box[1],
+    ];
     (0..4).any(|k| (u[k] - crop_box[k]).abs() <= atol && (u[k] - orig_box[k]).abs() > atol)
 }
 
@@ -118,7 +134,12 @@ pub fn components8(mask: &[bool], h: usize, w: usize) -> (Vec<u32>, Vec<u64>) {
             for dy in -1..=1isize {
                 for dx in -1..=1isize {
                     let (yy, xx) = (y + dy, x + dx);
-                    if (dy, dx) == (0, 0) || yy < 0 || xx < 0 || yy >= h as isize || xx >= w as isize {
+                    if (dy, dx) == (0, 0)
+                        || yy < 0
+                        || xx < 0
+                        || yy >= h as isize
+                        || xx >= w as isize
+                    {
                         continue;
                     }
                     let j = yy as usize * w + xx as usize;
@@ -147,11 +168,21 @@ pub enum RegionMode {
 
 /// `remove_small_regions(mask, area_thresh, mode)`: returns the cleaned mask and whether it
 /// changed. Regions with area strictly below `area_thresh` count as small.
-pub fn remove_small_regions(mask: &[bool], h: usize, w: usize, area_thresh: u64, mode: RegionMode) -> (Vec<bool>, bool) {
+pub fn remove_small_regions(
+    mask: &[bool],
+    h: usize,
+    w: usize,
+    area_thresh: u64,
+    mode: RegionMode,
+) -> (Vec<bool>, bool) {
     let holes = mode == RegionMode::Holes;
     let working: Vec<bool> = mask.iter().map(|&m| m ^ holes).collect();
     let (lab, sizes) = components8(&working, h, w);
-    let small: Vec<bool> = sizes.iter().enumerate().map(|(i, &s)| i > 0 && s < area_thresh).collect();
+    let small: Vec<bool> = sizes
+        .iter()
+        .enumerate()
+        .map(|(i, &s)| i > 0 && s < area_thresh)
+        .collect();
     if !small.iter().any(|&s| s) {
         return (mask.to_vec(), false);
     }

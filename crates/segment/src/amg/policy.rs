@@ -46,7 +46,13 @@ pub struct PolicyStats {
 /// small mask nested in a large one (a grain inside a grain-cluster mask) wins, ties by input
 /// order; split every painted label into its 8-connected pieces; drop pieces below
 /// `min_area`; number the rest 1..=n in raster order of their first pixel.
-pub fn masks_to_labels(masks: &[MaskRecord], h: usize, w: usize, grey: Option<&[f32]>, p: &LabelPolicy) -> Result<(Vec<u32>, PolicyStats)> {
+pub fn masks_to_labels(
+    masks: &[MaskRecord],
+    h: usize,
+    w: usize,
+    grey: Option<&[f32]>,
+    p: &LabelPolicy,
+) -> Result<(Vec<u32>, PolicyStats)> {
     let n = h * w;
     if let Some(g) = grey {
         if g.len() != n {
@@ -56,7 +62,8 @@ pub fn masks_to_labels(masks: &[MaskRecord], h: usize, w: usize, grey: Option<&[
             });
         }
     }
-    if !(p.max_area_fraction.is_finite() && p.max_area_fraction > 0.0 && p.max_area_fraction <= 1.0) {
+    if !(p.max_area_fraction.is_finite() && p.max_area_fraction > 0.0 && p.max_area_fraction <= 1.0)
+    {
         return Err(SegmentError::BadParam {
             name: "max_area_fraction",
             reason: format!("{} must be in (0, 1]", p.max_area_fraction),
@@ -80,7 +87,13 @@ pub fn masks_to_labels(masks: &[MaskRecord], h: usize, w: usize, grey: Option<&[
             continue;
         }
         if let (Some(t), Some(g)) = (p.pore_grey, grey) {
-            let s: f64 = m.mask.iter().zip(g).filter(|(&v, _)| v).map(|(_, &x)| x as f64).sum();
+            let s: f64 = m
+                .mask
+                .iter()
+                .zip(g)
+                .filter(|(&v, _)| v)
+                .map(|(_, &x)| x as f64)
+                .sum();
             if area == 0 || s / (area as f64) < t as f64 {
                 st.dropped_pore += 1;
                 continue;

@@ -9,7 +9,10 @@ use crate::error::Result;
 
 #[test]
 fn point_grid_matches_build_point_grid() {
-    assert_eq!(point_grid(2).unwrap(), vec![[0.25, 0.25], [0.75, 0.25], [0.25, 0.75], [0.75, 0.75]]);
+    assert_eq!(
+        point_grid(2).unwrap(),
+        vec![[0.25, 0.25], [0.75, 0.25], [0.25, 0.75], [0.75, 0.75]]
+    );
     let g = point_grid(32).unwrap();
     assert_eq!(g.len(), 1024);
     assert_eq!(g[0], [1.0 / 64.0, 1.0 / 64.0]);
@@ -38,7 +41,9 @@ fn resize_longest_side_geometry() {
 fn bilinear_matches_torch_interpolate_align_corners_false() {
     // F.interpolate(tensor([[0., 1.], [2., 3.]])[None, None], (4, 4), mode="bilinear").
     let up = resize_bilinear(&[0.0, 1.0, 2.0, 3.0], 2, 2, 4, 4).unwrap();
-    let want = [0.0, 0.25, 0.75, 1.0, 0.5, 0.75, 1.25, 1.5, 1.5, 1.75, 2.25, 2.5, 2.0, 2.25, 2.75, 3.0];
+    let want = [
+        0.0, 0.25, 0.75, 1.0, 0.5, 0.75, 1.25, 1.5, 1.5, 1.75, 2.25, 2.5, 2.0, 2.25, 2.75, 3.0,
+    ];
     for (a, b) in up.iter().zip(want) {
         assert!((a - b).abs() < 1e-6, "{up:?}");
     }
@@ -61,7 +66,10 @@ fn normalisation_padding_and_window() {
     assert!((t[IMG_SIZE * IMG_SIZE] - (116.0 - 116.28) / 57.12).abs() < 1e-6);
     assert!((t[1] - (-123.675 / 58.395)).abs() < 1e-6);
     assert_eq!(t[2], 0.0, "padding is zero after normalisation");
-    assert_eq!(window_to_u8(&[0.0, 5.0, 10.0, 20.0, -1.0], 0.0, 10.0).unwrap(), vec![0, 128, 255, 255, 0]);
+    assert_eq!(
+        window_to_u8(&[0.0, 5.0, 10.0, 20.0, -1.0], 0.0, 10.0).unwrap(),
+        vec![0, 128, 255, 255, 0]
+    );
     assert!(window_to_u8(&[f32::NAN], 0.0, 1.0).is_err());
     assert!(window_to_u8(&[1.0], 1.0, 1.0).is_err());
 }
@@ -73,7 +81,11 @@ fn stability_score_values() {
     // Strict comparisons: 1.0 is not > 1, -1.0 is not > -1.
     assert_eq!(stability_score(&[1.0, -1.0], 0.0, 1.0), 0.0);
     assert_eq!(stability_score(&[1.0, 1.01], 0.0, 1.0), 0.5);
-    assert_eq!(stability_score(&[-5.0; 4], 0.0, 1.0), 0.0, "0/0 fails the filter");
+    assert_eq!(
+        stability_score(&[-5.0; 4], 0.0, 1.0),
+        0.0,
+        "0/0 fails the filter"
+    );
     assert_eq!(stability_score(&[4.0, 4.0, 0.5], 2.0, 1.0), 1.0);
 }
 
@@ -84,15 +96,36 @@ fn boxes_and_nms_order() {
     m[3 * 6 + 4] = true;
     assert_eq!(mask_to_box(&m, 5, 6), [2.0, 1.0, 4.0, 3.0]);
     assert_eq!(mask_to_box(&[false; 4], 2, 2), [0.0; 4]);
-    let b = [[0.0, 0.0, 10.0, 10.0], [0.0, 0.0, 10.0, 10.0], [1.0, 1.0, 11.0, 11.0], [20.0, 20.0, 30.0, 30.0]];
+    let b = [
+        [0.0, 0.0, 10.0, 10.0],
+        [0.0, 0.0, 10.0, 10.0],
+        [1.0, 1.0, 11.0, 11.0],
+        [20.0, 20.0, 30.0, 30.0],
+    ];
     assert!((box_iou(&b[0], &b[2]) - 81.0 / 119.0).abs() < 1e-12);
     let s = [0.9, 0.99, 0.95, 0.5];
     assert_eq!(nms(&b, &s, 0.7).unwrap(), vec![1, 2, 3]);
     assert_eq!(nms(&b, &s, 0.6).unwrap(), vec![1, 3]);
     // IoU exactly at the threshold is kept (strict >).
-    assert_eq!(nms(&[[0.0, 0.0, 10.0, 10.0], [0.0, 0.0, 10.0, 7.0]], &[1.0, 0.5], 0.7).unwrap(), vec![0, 1]);
+    assert_eq!(
+        nms(
+            &[[0.0, 0.0, 10.0, 10.0], [0.0, 0.0, 10.0, 7.0]],
+            &[1.0, 0.5],
+            0.7
+        )
+        .unwrap(),
+        vec![0, 1]
+    );
     // Ties keep input order.
-    assert_eq!(nms(&[[0.0, 0.0, 1.0, 1.0], [5.0, 5.0, 6.0, 6.0]], &[1.0, 1.0], 0.7).unwrap(), vec![0, 1]);
+    assert_eq!(
+        nms(
+            &[[0.0, 0.0, 1.0, 1.0], [5.0, 5.0, 6.0, 6.0]],
+            &[1.0, 1.0],
+            0.7
+        )
+        .unwrap(),
+        vec![0, 1]
+    );
     assert!(nms(&b, &s[..2], 0.7).is_err());
     assert!(nms(&b[..1], &[f64::NAN], 0.7).is_err());
 }
@@ -100,13 +133,21 @@ fn boxes_and_nms_order() {
 #[test]
 fn crop_edge_filter() {
     let full = [0.0, 0.0, 100.0, 80.0];
-    assert!(!is_box_near_crop_edge(&[0.0, 0.0, 10.0, 10.0], full, full, 20.0), "image edges never count");
+    assert!(
+        !is_box_near_crop_edge(&[0.0, 0.0, 10.0, 10.0], full, full, 20.0),
+        "image edges never count"
+    );
     let crop = [50.0, 0.0, 100.0, 80.0];
     assert!(
         is_box_near_crop_edge(&[5.0, 30.0, 20.0, 40.0], crop, full, 20.0),
         "near the inner crop edge x = 50"
     );
-    assert!(!is_box_near_crop_edge(&[25.0, 30.0, 30.0, 40.0], crop, full, 20.0));
+    assert!(!is_box_near_crop_edge(
+        &[25.0, 30.0, 30.0, 40.0],
+        crop,
+        full,
+        20.0
+    ));
 }
 
 #[test]
@@ -232,14 +273,25 @@ fn generation_loop_with_stand_in_predictor() {
     // Duplicates of the three regions (rect 1 + speck, rect 2, background) collapse in NMS.
     assert_eq!(masks.len(), 3, "{st:?}");
     assert_eq!(st.kept, 3);
-    let best = |l: u32| masks.iter().map(|m| iou_with(&m.mask, &lab, l)).fold(0.0, f64::max);
+    let best = |l: u32| {
+        masks
+            .iter()
+            .map(|m| iou_with(&m.mask, &lab, l))
+            .fold(0.0, f64::max)
+    };
     assert!(best(2) > 0.97, "{}", best(2));
     assert!(best(1) > 0.9, "{}", best(1));
     // With small-region removal the speck (16 px) goes away and rectangle 1 is exact-ish.
-    let o2 = AmgOptions { min_mask_region_area: 25, ..o };
+    let o2 = AmgOptions {
+        min_mask_region_area: 25,
+        ..o
+    };
     let (masks2, st2) = generate_masks(&mut p, h, w, &o2).unwrap();
     assert_eq!(masks2.len(), 3, "{st2:?}");
-    let m1 = masks2.iter().find(|m| iou_with(&m.mask, &lab, 1) > 0.5).unwrap();
+    let m1 = masks2
+        .iter()
+        .find(|m| iou_with(&m.mask, &lab, 1) > 0.5)
+        .unwrap();
     assert!(!m1.mask[w + 1], "speck removed");
     assert!(iou_with(&m1.mask, &lab, 1) > 0.97);
     assert_eq!(m1.bbox[0], 10.0);
@@ -249,7 +301,10 @@ fn generation_loop_with_stand_in_predictor() {
     assert_eq!((ps.dropped_too_large, ps.labels_out), (1, 2));
     assert_eq!(l[16 * w + 20], 1);
     assert_eq!(l[30 * w + 40], 2);
-    let grey: Vec<f32> = lab.iter().map(|&g| if g == 1 { 200.0 } else { 20.0 }).collect();
+    let grey: Vec<f32> = lab
+        .iter()
+        .map(|&g| if g == 1 { 200.0 } else { 20.0 })
+        .collect();
     let (l, ps) = masks_to_labels(
         &masks2,
         h,
@@ -263,7 +318,16 @@ fn generation_loop_with_stand_in_predictor() {
     .unwrap();
     assert_eq!((ps.dropped_pore, ps.labels_out), (1, 1));
     assert_eq!(l[30 * w + 40], 0);
-    assert!(generate_masks(&mut p, h, w, &AmgOptions { pred_iou_thresh: 2.0, ..o }).is_err());
+    assert!(generate_masks(
+        &mut p,
+        h,
+        w,
+        &AmgOptions {
+            pred_iou_thresh: 2.0,
+            ..o
+        }
+    )
+    .is_err());
 }
 
 #[test]

@@ -100,13 +100,22 @@ fn union(p: &mut [usize], a: usize, b: usize) -> bool {
 
 /// Greedy one-to-one acceptance of candidate links: by decreasing IoU, ties by (a, b).
 /// Returns the accepted pairs.
-fn greedy(cands: &[Overlap], s: &Sections, o: &StitchOptions, succ: &mut [Option<usize>], pred: &mut [Option<usize>]) -> Vec<(usize, usize)> {
+fn greedy(
+    cands: &[Overlap],
+    s: &Sections,
+    o: &StitchOptions,
+    succ: &mut [Option<usize>],
+    pred: &mut [Option<usize>],
+) -> Vec<(usize, usize)> {
     let mut c: Vec<(f64, &Overlap)> = cands
         .iter()
         .filter(|e| succ[e.a].is_none() && pred[e.b].is_none())
         .map(|e| (iou(s.area[e.a], s.area[e.b], e.pixels), e))
         .collect();
-    c.sort_by(|x, y| y.0.total_cmp(&x.0).then((x.1.a, x.1.b).cmp(&(y.1.a, y.1.b))));
+    c.sort_by(|x, y| {
+        y.0.total_cmp(&x.0)
+            .then((x.1.a, x.1.b).cmp(&(y.1.a, y.1.b)))
+    });
     let mut acc = Vec::new();
     for (w_iou, e) in c {
         let w = match o.weight {
@@ -125,12 +134,18 @@ fn greedy(cands: &[Overlap], s: &Sections, o: &StitchOptions, succ: &mut [Option
 fn check(o: &StitchOptions) -> Result<()> {
     let bad = |name, reason: String| Err(SegmentError::BadParam { name, reason });
     if !(o.min_overlap.is_finite() && o.min_overlap > 0.0 && o.min_overlap <= 1.0) {
-        return bad("min_overlap", format!("{} must be in (0, 1]", o.min_overlap));
+        return bad(
+            "min_overlap",
+            format!("{} must be in (0, 1]", o.min_overlap),
+        );
     }
     if o.max_gap > 8 {
         return bad(
             "max_gap",
-            format!("{} missing slices is not a gap but a hole in the data; use at most 8", o.max_gap),
+            format!(
+                "{} missing slices is not a gap but a hole in the data; use at most 8",
+                o.max_gap
+            ),
         );
     }
     if let Some(a) = o.attach_fraction {
@@ -165,7 +180,12 @@ pub fn stitch(labels: &[u32], shape: Shape, o: &StitchOptions) -> Result<(Vec<u3
     // serves the bridge test), computed in parallel, collected in slice order.
     let dmax = (o.max_gap + 1).max(2);
     let tables: Vec<Vec<Vec<Overlap>>> = (1..=dmax)
-        .map(|d| (0..nz.saturating_sub(d)).into_par_iter().map(|z| pair_table(&s, shape, z, z + d)).collect())
+        .map(|d| {
+            (0..nz.saturating_sub(d))
+                .into_par_iter()
+                .map(|z| pair_table(&s, shape, z, z + d))
+                .collect()
+        })
         .collect();
 
     let mut succ = vec![None; ns];
@@ -175,8 +195,16 @@ pub fn stitch(labels: &[u32], shape: Shape, o: &StitchOptions) -> Result<(Vec<u3
     }
 
     // Bridge cuts.
-    let skip: HashMap<(usize, usize), u64> = tables[1].iter().flatten().map(|e| ((e.a, e.b), e.pixels)).collect();
-    let mut adj: HashMap<(usize, usize), u64> = tables[0].iter().flatten().map(|e| ((e.a, e.b), e.pixels)).collect();
+    let skip: HashMap<(usize, usize), u64> = tables[1]
+        .iter()
+        .flatten()
+        .map(|e| ((e.a, e.b), e.pixels))
+        .collect();
+    let mut adj: HashMap<(usize, usize), u64> = tables[0]
+        .iter()
+        .flatten()
+        .map(|e| ((e.a, e.b), e.pixels))
+        .collect();
     for m in 0..ns {
         if let (Some(p), Some(q)) = (pred[m], succ[m]) {
             let shared = skip.get(&(p, q)).cloned().unwrap_or(0);
@@ -220,10 +248,18 @@ pub fn stitch(labels: &[u32], shape: Shape, o: &StitchOptions) -> Result<(Vec<u3
         let mut best_below: Vec<Option<(u64, usize)>> = vec![None; ns];
         let mut best_above: Vec<Option<(u64, usize)>> = vec![None; ns];
         for e in tables[0].iter().flatten() {
-            if pred[e.b].is_none() && best_below[e.b].is_none_or(|(c, a)| (e.pixels, std::cmp::Reverse(e.a)) > (c, std::cmp::Reverse(a))) {
+            if pred[e.b].is_none()
+                && best_below[e.b].is_none_or(|(c, a)| {
+                    (e.pixels, std::cmp::Reverse(e.a)) > (c, std::cmp::Reverse(a))
+                })
+            {
                 best_below[e.b] = Some((e.pixels, e.a));
             }
-            if succ[e.a].is_none() && best_above[e.a].is_none_or(|(c, b)| (e.pixels, std::cmp::Reverse(e.b)) > (c, std::cmp::Reverse(b))) {
+            if succ[e.a].is_none()
+                && best_above[e.a].is_none_or(|(c, b)| {
+                    (e.pixels, std::cmp::Reverse(e.b)) > (c, std::cmp::Reverse(b))
+                })
+            {
                 best_above[e.a] = Some((e.pixels, e.b));
             }
         }
@@ -259,7 +295,12 @@ pub fn stitch(labels: &[u32], shape: Shape, o: &StitchOptions) -> Result<(Vec<u3
         }
     }
     let sec_id: Vec<u32> = (0..ns).map(|g| id[roots[g]]).collect();
-    rep.voxels_dropped = sec_id.iter().zip(&s.area).filter(|(&l, _)| l == 0).map(|(_, &a)| a).sum();
+    rep.voxels_dropped = sec_id
+        .iter()
+        .zip(&s.area)
+        .filter(|(&l, _)| l == 0)
+        .map(|(_, &a)| a)
+        .sum();
 
     let mut out: Vec<u32> = vec![0u32; labels.len()];
     out.par_chunks_mut(plane).enumerate().for_each(|(z, o)| {

@@ -28,7 +28,13 @@ impl Default for RefineOptions {
 /// distance-map saddles, solid voxels left unlabelled by stitching (dropped objects touching a
 /// grain, jittered rims) join the nearest grain, and isolated unlabelled solid stays 0.
 /// Labels keep their numbers; a grain whose core is empty keeps its own voxels as markers.
-pub fn refine_watershed(labels: &[u32], solid: &[bool], shape: Shape, spacing_m: [f64; 3], o: &RefineOptions) -> Result<Vec<u32>> {
+pub fn refine_watershed(
+    labels: &[u32],
+    solid: &[bool],
+    shape: Shape,
+    spacing_m: [f64; 3],
+    o: &RefineOptions,
+) -> Result<Vec<u32>> {
     check_shape(labels.len(), shape)?;
     check_shape(solid.len(), shape)?;
     check_spacing(spacing_m)?;
@@ -38,7 +44,11 @@ pub fn refine_watershed(labels: &[u32], solid: &[bool], shape: Shape, spacing_m:
             reason: format!("{} must be in [0, 1]", o.core_fraction),
         });
     }
-    let mask: Vec<bool> = solid.par_iter().zip(labels).map(|(&s, &l)| s || l != 0).collect();
+    let mask: Vec<bool> = solid
+        .par_iter()
+        .zip(labels)
+        .map(|(&s, &l)| s || l != 0)
+        .collect();
     let dist = distance_transform_edt(&mask, shape, spacing_m)?;
     let nl = labels.par_iter().cloned().max().unwrap_or(0) as usize;
     let mut dmax = vec![0f32; nl + 1];
@@ -51,7 +61,13 @@ pub fn refine_watershed(labels: &[u32], solid: &[bool], shape: Shape, spacing_m:
     let mut markers: Vec<u32> = labels
         .par_iter()
         .zip(&dist)
-        .map(|(&l, &d)| if l != 0 && d >= f * dmax[l as usize] { l } else { 0 })
+        .map(|(&l, &d)| {
+            if l != 0 && d >= f * dmax[l as usize] {
+                l
+            } else {
+                0
+            }
+        })
         .collect();
     let neg: Vec<f32> = dist.par_iter().map(|&d| -d).collect();
     drop(dist);

@@ -48,7 +48,11 @@ pub fn sections(labels: &[u32], shape: Shape) -> Result<Sections> {
             let mut vals: Vec<u32> = sl.iter().cloned().filter(|&v| v != 0).collect();
             vals.sort_unstable();
             vals.dedup();
-            let map: HashMap<u32, u32> = vals.iter().enumerate().map(|(i, &v)| (v, i as u32 + 1)).collect();
+            let map: HashMap<u32, u32> = vals
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| (v, i as u32 + 1))
+                .collect();
             let mut area = vec![0u64; vals.len()];
             let loc: Vec<u32> = sl
                 .iter()
@@ -66,7 +70,8 @@ pub fn sections(labels: &[u32], shape: Shape) -> Result<Sections> {
         })
         .collect();
     let mut offset = Vec::with_capacity(shape[0] + 1);
-    let (mut local, mut area, mut value) = (Vec::with_capacity(labels.len()), Vec::new(), Vec::new());
+    let (mut local, mut area, mut value) =
+        (Vec::with_capacity(labels.len()), Vec::new(), Vec::new());
     offset.push(0);
     for (loc, vals, a) in per {
         local.extend_from_slice(&loc);
@@ -75,9 +80,16 @@ pub fn sections(labels: &[u32], shape: Shape) -> Result<Sections> {
         offset.push(area.len());
     }
     if area.len() > u32::MAX as usize {
-        return Err(SegmentError::LabelOverflow { max: u32::MAX as u64 });
+        return Err(SegmentError::LabelOverflow {
+            max: u32::MAX as u64,
+        });
     }
-    Ok(Sections { local, offset, area, value })
+    Ok(Sections {
+        local,
+        offset,
+        area,
+        value,
+    })
 }
 
 /// One non-zero entry of a slice-pair contingency table.
@@ -146,37 +158,39 @@ pub fn label_slice_components(labels: &[u32], shape: Shape, eight: bool) -> Resu
     let (ny, nx) = (shape[1], shape[2]);
     let plane = ny * nx;
     let mut out = vec![0u32; labels.len()];
-    out.par_chunks_mut(plane).zip(labels.par_chunks(plane)).for_each(|(o, l)| {
-        let mut next = 0u32;
-        let mut stack: Vec<usize> = Vec::new();
-        for start in 0..plane {
-            if l[start] == 0 || o[start] != 0 {
-                continue;
-            }
-            next += 1;
-            let v = l[start];
-            o[start] = next;
-            stack.push(start);
-            while let Some(i) = stack.pop() {
-                let (y, x) = ((i / nx) as isize, (i % nx) as isize);
-                for dy in -1isize..=1 {
-                    for dx in -1isize..=1 {
-                        if (dy == 0 && dx == 0) || (!eight && dy != 0 && dx != 0) {
-                            continue;
-                        }
-                        let (yy, xx) = (y + dy, x + dx);
-                        if yy < 0 || xx < 0 || yy >= ny as isize || xx >= nx as isize {
-                            continue;
-                        }
-                        let j = yy as usize * nx + xx as usize;
-                        if l[j] == v && o[j] == 0 {
-                            o[j] = next;
-                            stack.push(j);
+    out.par_chunks_mut(plane)
+        .zip(labels.par_chunks(plane))
+        .for_each(|(o, l)| {
+            let mut next = 0u32;
+            let mut stack: Vec<usize> = Vec::new();
+            for start in 0..plane {
+                if l[start] == 0 || o[start] != 0 {
+                    continue;
+                }
+                next += 1;
+                let v = l[start];
+                o[start] = next;
+                stack.push(start);
+                while let Some(i) = stack.pop() {
+                    let (y, x) = ((i / nx) as isize, (i % nx) as isize);
+                    for dy in -1isize..=1 {
+                        for dx in -1isize..=1 {
+                            if (dy == 0 && dx == 0) || (!eight && dy != 0 && dx != 0) {
+                                continue;
+                            }
+                            let (yy, xx) = (y + dy, x + dx);
+                            if yy < 0 || xx < 0 || yy >= ny as isize || xx >= nx as isize {
+                                continue;
+                            }
+                            let j = yy as usize * nx + xx as usize;
+                            if l[j] == v && o[j] == 0 {
+                                o[j] = next;
+                                stack.push(j);
+                            }
                         }
                     }
                 }
             }
-        }
-    });
+        });
     Ok(out)
 }

@@ -40,7 +40,11 @@ fn two_columns_with_arbitrary_numbering_give_two_grains() {
     let mut v = vec![0u32; 6 * 20 * 40];
     for z in 0..6 {
         // Labels swap and change value from slice to slice: numbering carries no meaning.
-        let (a, b) = if z % 2 == 0 { (7, 3) } else { (1000 + z as u32, 2) };
+        let (a, b) = if z % 2 == 0 {
+            (7, 3)
+        } else {
+            (1000 + z as u32, 2)
+        };
         disc(&mut v, shape, z, 10.0, 10.0, 6.0, a);
         disc(&mut v, shape, z, 10.0, 30.0, 6.0, b);
     }
@@ -49,7 +53,10 @@ fn two_columns_with_arbitrary_numbering_give_two_grains() {
     assert_eq!(rep.links, 10);
     // Grain 1 is the first section of slice 0 by input value: the right disc (3 < 7).
     for z in 0..6 {
-        assert_eq!((at(&out, shape, z, 10, 10), at(&out, shape, z, 10, 30)), (2, 1));
+        assert_eq!(
+            (at(&out, shape, z, 10, 10), at(&out, shape, z, 10, 30)),
+            (2, 1)
+        );
     }
     assert_eq!(rep.grains_per_slice, vec![2; 6]);
 }
@@ -109,7 +116,8 @@ fn bridge_slice_does_not_chain_two_grains() {
             assert_eq!((rep.objects_dropped, m), (1, 0));
             // The 3D refinement hands the bridge's pixels to the grain on either side.
             let solid: Vec<bool> = v.iter().map(|&x| x != 0).collect();
-            let r = refine_watershed(&out, &solid, shape, [1.0; 3], &RefineOptions::default()).unwrap();
+            let r =
+                refine_watershed(&out, &solid, shape, [1.0; 3], &RefineOptions::default()).unwrap();
             assert_eq!((at(&r, shape, 3, 10, 10), at(&r, shape, 3, 10, 30)), (a, b));
             assert!(r.iter().zip(&solid).all(|(&l, &s)| (l != 0) == s));
         }
@@ -133,7 +141,15 @@ fn one_and_two_slice_gaps_close_and_are_filled() {
         let disc_px = v[..400].iter().filter(|&&x| x != 0).count() as u64;
         assert_eq!(rep.gap_pixels_filled, disc_px * gap as u64);
         // max_gap below the gap leaves two grains.
-        let (_, rep) = stitch(&v, shape, &StitchOptions { max_gap: gap - 1, ..plain() }).unwrap();
+        let (_, rep) = stitch(
+            &v,
+            shape,
+            &StitchOptions {
+                max_gap: gap - 1,
+                ..plain()
+            },
+        )
+        .unwrap();
         assert_eq!(rep.n_grains, 2);
     }
     // A 3-slice gap is not closed with the default max_gap 2.

@@ -94,12 +94,14 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
         512 => DType::U16,
         768 => DType::U32,
         16 => DType::F32,
-        t => return Err(VolumeError::unsupported(
-            path,
-            format!(
+        t => {
+            return Err(VolumeError::unsupported(
+                path,
+                format!(
                 "NIfTI datatype code {t} (supported: 2 uint8, 512 uint16, 768 uint32, 16 float32)"
             ),
-        )),
+            ))
+        }
     };
     let pix = [rd_f32(&h, 80, be), rd_f32(&h, 84, be), rd_f32(&h, 88, be)];
     let unit = match h[123] & 7 {
