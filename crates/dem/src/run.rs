@@ -37,6 +37,12 @@ use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::HashSet;
 
+/// A force drop counts as the catastrophic failure only once this fraction of all bonds has
+/// broken. A drop after one or two bonds at the platen contact is an asperity fracture (the
+/// paper's Fig. 6 sawtooth), not the splitting failure: stopping there reported peaks of
+/// millinewtons for some demo grains.
+pub const MIN_BROKEN_FRACTION_FOR_FAILURE: f64 = 0.02;
+
 /// Mutable state of one bond.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct BondState {
@@ -1015,7 +1021,8 @@ impl Crusher {
             }
             if at_record
                 && self.drop_closure_m.is_none()
-                && self.n_tension + self.n_shear > 0
+                && (self.n_tension + self.n_shear) as f64
+                    >= (MIN_BROKEN_FRACTION_FOR_FAILURE * self.model.bonds.len() as f64).max(1.0)
                 && f < self.p.drop_fraction * self.peak_force_n
                 && closure > self.peak_closure_m
             {
