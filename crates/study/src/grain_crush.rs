@@ -129,24 +129,20 @@ pub fn crush_grain(
     write_outputs(&dir.join("crush"), &c, &out)
         .map_err(|e| format!("writing crush outputs: {e}"))?;
     let s = &out.summary;
+    let force_n: Vec<f64> = c
+        .rows
+        .iter()
+        .map(|r| 0.5 * (r.force_top_n + r.force_bottom_n))
+        .collect();
+    let peak_index = force_n
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map(|(i, _)| i);
     let curve = Curve {
         displacement_m: c.rows.iter().map(|r| r.displacement_m).collect(),
-        force_n: c
-            .rows
-            .iter()
-            .map(|r| 0.5 * (r.force_top_n + r.force_bottom_n))
-            .collect(),
-        peak_index: {
-            let f: Vec<f64> = c
-                .rows
-                .iter()
-                .map(|r| 0.5 * (r.force_top_n + r.force_bottom_n))
-                .collect();
-            f.iter()
-                .enumerate()
-                .max_by(|a, b| a.1.total_cmp(b.1))
-                .map(|(i, _)| i)
-        },
+        force_n,
+        peak_index,
         name: format!("grain {label}"),
     };
     let kinetic_ratio = s.quasi_static.max_kinetic_strain_ratio;

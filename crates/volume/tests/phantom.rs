@@ -73,15 +73,6 @@ fn labels_match_exact_volumes_and_dimensions() {
         checked += 1;
     }
     assert!(checked >= 3, "too few interior grains to check ({checked})");
-    // The supersampled grey level integrates the partial volume: the total solid volume from
-    // grey values agrees with the exact total better than the label count does.
-    let total_exact: f64 = ph
-        .grains
-        .iter()
-        .filter(|g| !g.touches_border)
-        .map(|g| g.volume_m3)
-        .sum();
-    assert!(total_exact > 0.0);
 }
 
 #[test]
