@@ -161,3 +161,178 @@ fn config_errors_name_the_field_and_missing_inputs_fail_early() {
             && text.contains("Table 1")
     );
 }
+
+/// A box of half-extents `h` (mm) centred at `c` as an outward-oriented ASCII STL.
+fn box_stl(path: &std::path::Path, c: [f64; 3], h: [f64; 3], drop_last_face: bool) {
+    let v = |sx: f64, sy: f64, sz: f64| [c[0] + sx * h[0], c[1] + sy * h[1], c[2] + sz * h[2]];
+    // Each face as two triangles, counter-clockwise seen from outside.
+    let quads = [
+        [
+            v(-1., -1., -1.),
+            v(-1., 1., -1.),
+            v(1., 1., -1.),
+            v(1., -1., -1.),
+        ], // z-
+        [
+            v(-1., -1., 1.),
+            v(1., -1., 1.),
+            v(1., 1., 1.),
+            v(-1., 1., 1.),
+        ], // z+
+        [
+            v(-1., -1., -1.),
+            v(1., -1., -1.),
+            v(1., -1., 1.),
+            v(-1., -1., 1.),
+        ], // y-
+        [
+            v(-1., 1., -1.),
+            v(-1., 1., 1.),
+            v(1., 1., 1.),
+            v(1., 1., -1.),
+        ], // y+
+        [
+            v(-1., -1., -1.),
+            v(-1., -1., 1.),
+            v(-1., 1., 1.),
+            v(-1., 1., -1.),
+        ], // x-
+        [
+            v(1., -1., -1.),
+            v(1., 1., -1.),
+            v(1., 1., 1.),
+            v(1., -1., 1.),
+        ], // x+
+    ];
+    let mut s = String::from("solid box\n");
+    let n = if drop_last_face { 5 } else { 6 };
+    for q in &quads[..n] {
+        for t in [[q[0], q[1], q[2]], [q[0], q[2], q[3]]] {
+            s.push_str("facet normal 0 0 0\nouter loop\n");
+            for p in t {
+                s.push_str(&format!("vertex {} {} {}\n", p[0], p[1], p[2]));
+            }
+            s.push_str("endloop\nendfacet\n");
+        }
+    }
+    s.push_str("endsolid box\n");
+    std::fs::write(path, s).unwrap();
+}
+
+#[test]
+fn mesh_folder_study_with_lab_data_and_a_rate_sweep() {
+    let d = tempfile::tempdir().unwrap();
+    let meshes = d.path().join("meshes");
+    std::fs::create_dir(&meshes).unwrap();
+    // Two closed box grains (mm) and one open mesh, which is reported and skipped.
+    box_stl(&meshes.join("g1.stl"), [0.0; 3], [0.34, 0.24, 0.2], false);
+    box_stl(
+        &meshes.join("g2.stl"),
+        [5.0, 0.0, 0.0],
+        [0.3, 0.26, 0.22],
+        false,
+    );
+    box_stl(&meshes.join("g3_open.stl"), [0.0; 3], [0.3, 0.3, 0.3], true);
+    let curves = d.path().join("lab");
+    std::fs::create_dir(&curves).unwrap();
+    std::fs::write(
+        curves.join("t1.csv"),
+        "displacement_mm,force_n\n0,0\n0.01,20\n0.02,40\n0.03,34\n0.04,50\n0.05,80\n0.06,5\n",
+    )
+    .unwrap();
+    std::fs::write(
+        curves.join("t2.csv"),
+        "displacement_mm,force_n\n0,0\n0.01,30\n0.02,60\n0.03,6\n",
+    )
+    .unwrap();
+    std::fs::write(
+        curves.join("t3.csv"),
+        "displacement_mm,force_n\n0,0\n0.01,abc\n",
+    )
+    .unwrap();
+    let peaks = d.path().join("lab_sizes.csv");
+    std::fs::write(
+        &peaks,
+        "test_id,d_mm,force_n\nt1,1.0,1\nt2,1.5,1\nt3,1.2,1\n",
+    )
+    .unwrap();
+    let cfg = d.path().join("study.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[input]\nmeshes = \"{}\"\nmesh_unit = \"1mm\"\nvoxel_size = \"20um\"\n\
+             [select]\nd_min_mm = 0.3\nd_max_mm = 2.0\n\
+             [lab]\ncurves = \"{}\"\npeaks = \"{}\"\n\
+             [rate_sweep]\nvelocities_m_s = [0.1, 0.4]\n\
+             [crush]\nn_blocks = 24\nseed = 3\n",
+            meshes.display(),
+            curves.display(),
+            peaks.display()
+        ),
+    )
+    .unwrap();
+    let out = d.path().join("out");
+    let o = gb(&[
+        "study",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["n_grains"].as_u64().unwrap(), 2, "{m}");
+    assert_eq!(m["n_crushed"].as_u64().unwrap(), 2, "{m}");
+    assert!((m["box_count_pitch_m"].as_f64().unwrap() - 20e-6).abs() < 1e-12);
+    let issues = m["input_issues"].as_array().unwrap();
+    assert_eq!(issues.len(), 1, "{m}");
+    assert!(issues[0].as_str().unwrap().contains("g3_open"), "{m}");
+    let lab_issues = m["lab_issues"].as_array().unwrap();
+    assert_eq!(lab_issues.len(), 1, "{m}");
+    assert!(lab_issues[0].as_str().unwrap().contains("t3.csv"), "{m}");
+
+    // Grain volumes from the meshes: 8 h_x h_y h_z.
+    let particles = std::fs::read_to_string(out.join("particles.csv")).unwrap();
+    let hdr: Vec<&str> = particles.lines().next().unwrap().split(',').collect();
+    let vcol = hdr.iter().position(|h| *h == "volume_m3").unwrap();
+    let v1: f64 = particles
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(vcol)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!((v1 - 8.0 * 0.34 * 0.24 * 0.2 * 1e-9).abs() < 1e-15, "{v1}");
+
+    // Lab strengths from the curves' splitting peaks and the sizes table:
+    // 80 N / (1 mm)^2 = 80 MPa, 60 N / (1.5 mm)^2 = 26.67 MPa.
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let w = s["weibull"].as_array().unwrap();
+    let lab = w
+        .iter()
+        .find(|x| x["source"] == "lab")
+        .expect("lab Weibull");
+    assert_eq!(lab["n"].as_u64().unwrap(), 2, "{lab}");
+    let sim = w.iter().find(|x| x["source"] == "simulation").unwrap();
+    assert_eq!(sim["n"].as_u64().unwrap(), 2);
+
+    // The sweep: the smallest grain (g1, 0.131 mm^3 against g2's 0.137 mm^3) crushed at both
+    // velocities; Figs. 5 and 6 drawn.
+    for v in ["v_0.1000_m_s", "v_0.4000_m_s"] {
+        let r: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join("rate_sweep").join(v).join("result.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(r["label"].as_u64().unwrap(), 1, "{v}");
+        assert!(r["crush"]["peak_force_n"].as_f64().unwrap() > 0.0, "{v}");
+    }
+    let figs = out.join("figures");
+    assert!(figs.join("fig05_loading_rates.png").exists());
+    assert!(figs.join("fig06_lab_force_displacement.svg").exists());
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("Loading-rate sweep") && html.contains("t3.csv"));
+}

@@ -20,7 +20,8 @@ pub mod weibull;
 pub use error::{Result, StatsError};
 pub use histogram::{histogram, linear_edges, log_edges, Histogram};
 pub use lab::{
-    import_lab_curves, read_curve_file, read_peak_table, splitting_peak, LabImport, PeakRule,
+    diameters_from, import_lab_curves, lab_strengths_pa, peak_table_from, read_curve_file,
+    read_peak_table, splitting_peak, LabImport, LabIssue, LabTest, PeakRecord, PeakRule,
     SplittingPeak,
 };
 pub use regression::{

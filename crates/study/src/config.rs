@@ -32,6 +32,7 @@ pub struct StudyConfig {
     pub crush: grainbreak_dem::Params,
     pub strength: StrengthConfig,
     pub lab: LabConfig,
+    pub rate_sweep: RateSweepConfig,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -43,6 +44,10 @@ pub struct InputConfig {
     pub labels: Option<PathBuf>,
     /// A folder of closed grain meshes (STL/PLY/OBJ) instead of a volume.
     pub meshes: Option<PathBuf>,
+    /// Length of one mesh coordinate unit ("1mm", "1um", "1m"; STL files carry no unit).
+    pub mesh_unit: String,
+    /// Rescale every mesh grain to this volume-equivalent diameter ("1.5mm"); none = as read.
+    pub mesh_scale_to_d: Option<String>,
     /// Voxel size overriding the file's ("20um", "0.02mm", metres).
     pub voxel_size: Option<String>,
     /// Raw files only.
@@ -62,6 +67,8 @@ impl Default for InputConfig {
             volume: None,
             labels: None,
             meshes: None,
+            mesh_unit: "1mm".into(),
+            mesh_scale_to_d: None,
             voxel_size: None,
             raw_shape: None,
             raw_dtype: None,
@@ -190,13 +197,39 @@ impl Default for StrengthConfig {
     }
 }
 
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct LabConfig {
-    /// Optional table of lab tests with diameter and peak force columns (d_mm, force_n).
+    /// Optional table of lab tests with diameter and peak force columns (d_mm, force_n) and
+    /// optionally a test id (test_id). With `curves`, it gives each curve's diameter (by test
+    /// id) and the strengths come from the curves' detected splitting peaks instead.
     pub peaks: Option<PathBuf>,
-    /// Optional folder of lab force-displacement curve CSVs.
+    /// Optional lab force-displacement curves: a folder of CSVs (one test per file, or long
+    /// format with a test id column) or one such file.
     pub curves: Option<PathBuf>,
+    /// Splitting-peak rule for the curves: a "major drop" falls by at least this fraction of
+    /// the running maximum force; the splitting peak is the peak before the last major drop.
+    pub peak_drop_fraction: f64,
+}
+
+impl Default for LabConfig {
+    fn default() -> Self {
+        LabConfig {
+            peaks: None,
+            curves: None,
+            peak_drop_fraction: grainbreak_stats::PeakRule::default().drop_fraction,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct RateSweepConfig {
+    /// Platen velocities, m/s (each platen), at which one grain is crushed again to show the
+    /// dynamic effect (paper Fig. 5 swept 0.01-0.5 m/s). Empty = no sweep.
+    pub velocities_m_s: Vec<f64>,
+    /// The grain swept: a label, or 0 for the smallest selected grain (the cheapest to crush).
+    pub label: u32,
 }
 
 impl StudyConfig {
@@ -281,9 +314,32 @@ impl StudyConfig {
         if !(self.strength.confidence > 0.0 && self.strength.confidence < 1.0) {
             return Err(field("strength.confidence", "must be in (0, 1)"));
         }
+        if !(self.lab.peak_drop_fraction > 0.0 && self.lab.peak_drop_fraction < 1.0) {
+            return Err(field("lab.peak_drop_fraction", "must be in (0, 1)"));
+        }
+        for &v in &self.rate_sweep.velocities_m_s {
+            if !(v > 0.0 && v <= 10.0) {
+                return Err(field(
+                    "rate_sweep.velocities_m_s",
+                    format!("{v} is not a platen velocity in (0, 10] m/s"),
+                ));
+            }
+        }
+        if self.rate_sweep.velocities_m_s.len() > 12 {
+            return Err(field(
+                "rate_sweep.velocities_m_s",
+                "at most 12 velocities (each is a full crush)",
+            ));
+        }
         self.crush
             .validate()
             .map_err(|e| field("crush", e.to_string()))?;
+        grainbreak_volume::units::parse_length_m(&self.input.mesh_unit)
+            .map_err(|e| field("input.mesh_unit", e.to_string()))?;
+        if let Some(d) = &self.input.mesh_scale_to_d {
+            grainbreak_volume::units::parse_length_m(d)
+                .map_err(|e| field("input.mesh_scale_to_d", e.to_string()))?;
+        }
         let inputs = [&self.input.volume, &self.input.meshes]
             .iter()
             .filter(|p| p.is_some())
@@ -380,6 +436,12 @@ pub const DEFAULT_CONFIG_TOML: &str = r#"# grainbreak study configuration. Every
 # labels = "labels.tif"
 # A folder of closed grain meshes (STL/PLY/OBJ) to crush directly, instead of a volume.
 # meshes = "grains/"
+# Length of one mesh coordinate unit (STL has none): "1mm", "1um", "1m".
+mesh_unit = "1mm"
+# Rescale every mesh grain to this volume-equivalent diameter (e.g. "1.5mm"); unset = as read.
+# mesh_scale_to_d = "1.5mm"
+# Box counting of mesh grains uses voxel_size as the pitch when given, else 1/40 of the
+# median grain diameter.
 # Voxel size overriding the file's: metres, or with a unit ("20um", "0.02mm").
 # voxel_size = "20um"
 # Raw files only: shape ZxYxX and element type u8|u16|u32|f32.
@@ -441,7 +503,19 @@ confidence = 0.95
 [lab]
 # Lab single-particle tests, to compare with the simulation (optional).
 # peaks = "lab_peaks.csv"    # columns d_mm, force_n
-# curves = "lab_curves/"     # one force-displacement CSV per test
+# curves = "lab_curves/"     # force-displacement CSVs (one test per file, or long format)
+# With both, each curve's diameter comes from peaks (matched by test_id) and the lab
+# strengths use the curves' detected catastrophic splitting peaks.
+# Splitting peak: the peak before the last drop of at least this fraction of the running
+# maximum force (asperity drops are smaller).
+peak_drop_fraction = 0.5
+
+[rate_sweep]
+# Crush one grain again at these platen velocities, m/s (paper Fig. 5: 0.01-0.5 m/s).
+# Empty = no sweep. Each velocity is a full crush: slow velocities take long.
+velocities_m_s = []
+# The grain swept: a label, or 0 for the smallest selected grain.
+label = 0
 "#;
 
 #[cfg(test)]

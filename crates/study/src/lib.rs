@@ -4,6 +4,9 @@
 pub mod config;
 pub mod figures;
 pub mod grain_crush;
+pub mod lab_input;
+pub mod mesh_input;
+pub mod rate_sweep;
 pub mod report;
 pub mod results;
 pub mod runner;

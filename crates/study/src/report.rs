@@ -171,6 +171,10 @@ pub struct Summary {
     pub fits: Vec<FitRecord>,
     pub quasi_static: QuasiStaticJson,
     pub failures: Vec<FailureJson>,
+    /// Input files, lab files/tests and rate-sweep runs that could not be used.
+    pub input_issues: Vec<String>,
+    pub lab_issues: Vec<String>,
+    pub rate_sweep_errors: Vec<String>,
     pub figures: Vec<FigureJson>,
 }
 
@@ -256,6 +260,9 @@ pub fn summarise(r: &StudyResults, figures: &[Figure], out_dir: &Path) -> Summar
                 })
             })
             .collect(),
+        input_issues: r.input_issues.clone(),
+        lab_issues: r.lab_issues.clone(),
+        rate_sweep_errors: r.rate_sweep_errors.clone(),
         figures: figures
             .iter()
             .map(|f| FigureJson {
@@ -594,6 +601,20 @@ pub fn write_report(
             );
         }
         h.push_str("</table>\n");
+    }
+    for (title, list) in [
+        ("Input files not used", &s.input_issues),
+        ("Lab data not used", &s.lab_issues),
+        ("Rate-sweep runs that failed", &s.rate_sweep_errors),
+    ] {
+        if list.is_empty() {
+            continue;
+        }
+        let _ = writeln!(h, "<h3>{title}</h3>\n<ul>");
+        for m in list {
+            let _ = writeln!(h, "<li>{}</li>", escape(m));
+        }
+        h.push_str("</ul>\n");
     }
 
     // Configuration.

@@ -146,6 +146,18 @@ pub struct StudyResults {
     pub fits: Vec<FitRecord>,
     /// Lab force–displacement curves, when given.
     pub lab_curves: Vec<Curve>,
+    /// Jaeger strengths of the lab tests (from the curves' splitting peaks, or the peak table).
+    #[serde(default)]
+    pub lab_strengths_pa: Vec<f64>,
+    /// Lab files or tests that could not be used, one message each (the others still count).
+    #[serde(default)]
+    pub lab_issues: Vec<String>,
+    /// Input files that could not be used (e.g. open meshes of `input.meshes`).
+    #[serde(default)]
+    pub input_issues: Vec<String>,
+    /// Rate-sweep runs that failed, one message each.
+    #[serde(default)]
+    pub rate_sweep_errors: Vec<String>,
     /// Optional loading-rate sweep on one grain: (platen velocity m/s, curve).
     pub rate_sweep: Vec<(f64, Curve)>,
     /// Voxel size of the scan, m (z, y, x).

@@ -86,6 +86,10 @@ struct Grains {
     spacing_m: [f64; 3],
     /// Factor by which the selection range is scaled (the phantom's size scale; 1 otherwise).
     size_scale: f64,
+    /// Box-counting pitch of fragments (and of mesh grains), m.
+    pitch_m: f64,
+    /// Input files that could not be used (mesh folders), one message each.
+    issues: Vec<String>,
 }
 
 fn measure_opts(cfg: &StudyConfig) -> MeasureOptions {
@@ -133,7 +137,7 @@ fn segment_params(cfg: &StudyConfig) -> grainbreak_segment::pipeline::SegmentPar
     }
 }
 
-fn morph_of(m: &grainbreak_morph::ParticleMeasures) -> Morphology {
+pub(crate) fn morph_of(m: &grainbreak_morph::ParticleMeasures) -> Morphology {
     Morphology {
         volume_m3: m.volume_m3,
         area_m2: m.area_m2,
@@ -158,6 +162,43 @@ fn reconstruct(
     log: &mut Vec<(String, f64)>,
 ) -> Result<Grains, StudyError> {
     let t = Instant::now();
+    if let Some(dir) = &cfg.input.meshes {
+        let unit = units::parse_length_m(&cfg.input.mesh_unit)
+            .map_err(|e| stage("input.mesh_unit")(e.to_string()))?;
+        let to_d = cfg
+            .input
+            .mesh_scale_to_d
+            .as_deref()
+            .map(units::parse_length_m)
+            .transpose()
+            .map_err(|e| stage("input.mesh_scale_to_d")(e.to_string()))?;
+        let voxel = cfg
+            .input
+            .voxel_size
+            .as_deref()
+            .map(units::parse_length_m)
+            .transpose()
+            .map_err(|e| stage("input.voxel_size")(e.to_string()))?;
+        let (grains, pitch, issues) = crate::mesh_input::load_meshes(
+            dir,
+            unit,
+            to_d,
+            voxel.map(|v| v * cfg.fractal.pitch_ratio),
+            &measure_opts(cfg),
+        )
+        .map_err(stage("input.meshes"))?;
+        log.push(("input+measure".into(), t.elapsed().as_secs_f64()));
+        return Ok(Grains {
+            items: grains
+                .into_iter()
+                .map(|g| (g.label, g.morphology, false, g.mesh))
+                .collect(),
+            spacing_m: [pitch; 3],
+            size_scale: 1.0,
+            pitch_m: pitch,
+            issues,
+        });
+    }
     let mut size_scale = 1.0;
     let mut truth: Option<Volume<u32>> = None;
     let (grey, labels): (Option<AnyVolume>, Option<Volume<u32>>) =
@@ -256,10 +297,18 @@ fn reconstruct(
         .into_iter()
         .filter_map(|(m, mesh)| mesh.map(|mesh| (m.label, morph_of(&m), m.touches_border, mesh)))
         .collect();
+    let pitch_m = labels
+        .spacing_m()
+        .iter()
+        .cloned()
+        .fold(f64::INFINITY, f64::min)
+        * cfg.fractal.pitch_ratio;
     Ok(Grains {
         items,
         spacing_m: labels.spacing_m(),
         size_scale,
+        pitch_m,
+        issues: Vec::new(),
     })
 }
 
@@ -294,9 +343,19 @@ fn write_json(path: &Path, v: &serde_json::Value) -> Result<(), StudyError> {
 
 /// A stable fingerprint of what determines one grain's crush.
 fn fingerprint(cfg: &StudyConfig, mesh: &TriMesh, label: u32) -> String {
+    fingerprint_of(&cfg.crush, cfg, mesh, label)
+}
+
+/// [`fingerprint`] with the crusher parameters given (a rate-sweep run changes the velocity).
+pub(crate) fn fingerprint_of(
+    params: &grainbreak_dem::Params,
+    cfg: &StudyConfig,
+    mesh: &TriMesh,
+    label: u32,
+) -> String {
     use std::hash::{Hash, Hasher};
     let mut h = std::collections::hash_map::DefaultHasher::new();
-    serde_json::to_string(&cfg.crush)
+    serde_json::to_string(params)
         .unwrap_or_default()
         .hash(&mut h);
     serde_json::to_string(&cfg.fractal)
@@ -398,16 +457,8 @@ pub fn analyse(r: &mut StudyResults, cfg: &StudyConfig) {
         }
     };
     add("simulation", &strengths);
-    if let Some(p) = &cfg.lab.peaks {
-        if let Ok(t) = grainbreak_stats::read_peak_table(p) {
-            let lab: Vec<f64> = t
-                .iter()
-                .map(|r| grainbreak_stats::jaeger_strength_pa(r.force_n, r.d_m))
-                .filter_map(|s| s.ok())
-                .collect();
-            add("lab", &lab);
-        }
-    }
+    let lab = r.lab_strengths_pa.clone();
+    add("lab", &lab);
     let crushed: Vec<&GrainRecord> = r.grains.iter().filter(|g| g.crush.is_some()).collect();
     let before: Vec<&GrainRecord> = r.grains.iter().filter(|g| g.selected).collect();
     let col = |gs: &[&GrainRecord], f: fn(&Morphology) -> f64| {
@@ -485,12 +536,6 @@ pub fn run_study(
 ) -> Result<StudyOutput, StudyError> {
     cfg.validate()?;
     check_inputs(cfg)?;
-    if cfg.input.meshes.is_some() {
-        return Err(stage("input")(
-            "input.meshes is not supported by the runner yet; crush meshes with `grainbreak crush`"
-                .into(),
-        ));
-    }
     let t0 = Instant::now();
     let out = &opts.out;
     std::fs::create_dir_all(out.join("grains"))
@@ -516,12 +561,7 @@ pub fn run_study(
     if cfg.select.max_grains > 0 {
         selected.truncate(cfg.select.max_grains);
     }
-    let pitch = grains
-        .spacing_m
-        .iter()
-        .cloned()
-        .fold(f64::INFINITY, f64::min)
-        * cfg.fractal.pitch_ratio;
+    let pitch = grains.pitch_m;
     let bc = box_opts(cfg);
     // Crushing, in parallel over grains; each grain's folder is complete or absent.
     let t = Instant::now();
@@ -580,8 +620,35 @@ pub fn run_study(
         .collect();
     pb.finish_and_clear();
     log.push(("crush".into(), t.elapsed().as_secs_f64()));
+    // The optional loading-rate sweep (Fig. 5) on one selected grain.
+    let t = Instant::now();
+    let sweep = crate::rate_sweep::run_rate_sweep(
+        cfg,
+        &selected
+            .iter()
+            .map(|&i| {
+                let (label, m, _, mesh) = &grains.items[i];
+                (*label, m.d_eq_m, mesh)
+            })
+            .collect::<Vec<_>>(),
+        pitch,
+        &bc,
+        out,
+        opts.resume,
+        opts.quiet,
+    );
+    if !cfg.rate_sweep.velocities_m_s.is_empty() {
+        log.push(("rate sweep".into(), t.elapsed().as_secs_f64()));
+    }
+    let lab = crate::lab_input::load_lab(&cfg.lab);
     let mut results = StudyResults {
         spacing_m: grains.spacing_m,
+        rate_sweep: sweep.curves,
+        lab_curves: lab.curves,
+        lab_strengths_pa: lab.strengths_pa,
+        lab_issues: lab.issues,
+        input_issues: grains.issues.clone(),
+        rate_sweep_errors: sweep.errors,
         ..Default::default()
     };
     let mut by_index: std::collections::HashMap<usize, Result<(GrainJobResult, bool), String>> =
@@ -626,7 +693,7 @@ pub fn run_study(
     let wall_s = t0.elapsed().as_secs_f64();
     let manifest = serde_json::json!({
         "grainbreak_version": env!("CARGO_PKG_VERSION"),
-        "inputs": {"volume": cfg.input.volume, "labels": cfg.input.labels, "phantom": cfg.input.volume.is_none() && cfg.input.labels.is_none()},
+        "inputs": {"volume": cfg.input.volume, "labels": cfg.input.labels, "meshes": cfg.input.meshes, "phantom": cfg.input.volume.is_none() && cfg.input.labels.is_none() && cfg.input.meshes.is_none()},
         "config": cfg,
         "seeds": {"phantom": cfg.input.phantom_seed, "crush_base": cfg.crush.seed, "per_grain": "crush.seed + label"},
         "threads": rayon::current_num_threads(),
@@ -637,6 +704,9 @@ pub fn run_study(
         "n_resumed": n_resumed,
         "selection_d_range_m": [lo, hi],
         "size_scale": grains.size_scale,
+        "box_count_pitch_m": pitch,
+        "input_issues": grains.issues,
+        "lab_issues": results.lab_issues,
         "stage_seconds": log,
         "wall_s": wall_s,
     });

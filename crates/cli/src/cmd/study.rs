@@ -63,6 +63,25 @@ pub fn print_outcome(o: &StudyOutput, out: &std::path::Path) {
             w.method
         );
     }
+    if let (Some((v0, c0)), Some((v1, c1))) = (r.rate_sweep.first(), r.rate_sweep.last()) {
+        let peak = |c: &grainbreak_study::results::Curve| {
+            c.peak_index
+                .and_then(|i| c.force_n.get(i).copied())
+                .unwrap_or(f64::NAN)
+        };
+        println!(
+            "rate      {} velocities: peak {:.3} N at {} m/s, {:.3} N at {} m/s",
+            r.rate_sweep.len(),
+            peak(c0),
+            v0,
+            peak(c1),
+            v1
+        );
+    }
+    let issues = r.input_issues.len() + r.lab_issues.len() + r.rate_sweep_errors.len();
+    if issues > 0 {
+        println!("issues    {issues} input/lab/sweep items not used (see the report)");
+    }
     println!("wall time {:.1} s", o.wall_s);
     if let Some(p) = &o.report {
         println!("report    {}", p.display());
