@@ -1,8 +1,12 @@
 //! The whole classical pipeline, grey volume -> grain labels, with per-step timings.
 //!
-//! Defaults reproduce the scikit-image/spam chain of `shared/design/reconstruction.md`: median
-//! 3^3, Otsu, fill holes, exact EDT, h-maxima (h = 1 voxel) markers, 26-connected watershed of
-//! -EDT masked to the solid. Memory (bytes per voxel; the input, b bytes/voxel, is held by the
+//! Defaults follow the spam chain of `shared/design/reconstruction.md`: median 3^3, Otsu, fill
+//! holes, exact EDT, h-maxima (h = 1 voxel) markers, 26-connected watershed of -EDT masked to
+//! the solid, then spam's over-segmentation fix (merge a grain into its largest-contact
+//! neighbour when the coefficient exceeds [`DEFAULT_MERGE_OVER`]). The plain spam watershed
+//! (no merge) is `merge_over: None`; the scikit-image chain is `Markers::PeakLocalMax` with
+//! `min_distance` 10, 6-connectivity and no merge. Why the merge is on by default: see
+//! [`DEFAULT_MERGE_OVER`]. Memory (bytes per voxel; the input, b bytes/voxel, is held by the
 //! caller): b + b while the median runs; then mask 1 + EDT 4 + h-maxima search stamps 4 +
 //! decisions 1 + marker flags 1 at the peak; then mask 1 + EDT 4 + labels 4 plus the flood
 //! queues. For u16 input the peak is about 13 bytes/voxel (measured 12.9 on 90 x 700 x 700,
@@ -69,6 +73,21 @@ pub enum Markers {
     },
 }
 
+/// Default over-segmentation merge threshold of [`SegmentParams`].
+///
+/// h-maxima with h = 1 voxel (spam's default) puts two seeds in a grain whose distance map has
+/// two maxima of dynamic >= 1 voxel — common in elongated and angular grains — so the bare
+/// watershed over-splits (368 grains for 300 on the 90 x 700 x 700 dense phantom, 57 grains
+/// split; mean IoU 0.916 and 79.7 % of grains at IoU > 0.9, below scikit-image's 0.936 /
+/// 84.7 %). The two halves of a split grain share a contact nearly as wide as the grain, so
+/// spam's coefficient `A_max r_eq / V` is large (1.19 for a sphere cut through its centre),
+/// whereas two real grains pressed together share a contact disc of radius `a` with
+/// coefficient about `3 a^2 / (4 r^2)`: 0.7 needs `a` of about 0.97 `r`, a contact as wide as
+/// the grain itself, which real packings rarely show. With the merge at 0.7 the default meets the
+/// scikit-image pipeline on every accuracy metric on two phantoms (seeds 1 and 2; figures in
+/// the crate README) and stays scale-free, unlike peak_local_max's `min_distance`.
+pub const DEFAULT_MERGE_OVER: f64 = 0.7;
+
 /// All parameters of [`segment`].
 #[derive(Clone, Debug)]
 pub struct SegmentParams {
@@ -100,7 +119,8 @@ pub struct SegmentParams {
     pub remove_border: bool,
     /// Drop grains with fewer voxels than this after the watershed.
     pub min_grain_voxels: u64,
-    /// Merge grains whose spam over-segmentation coefficient exceeds this.
+    /// Merge grains whose spam over-segmentation coefficient exceeds this (default
+    /// [`DEFAULT_MERGE_OVER`]; `None` = the bare spam watershed).
     pub merge_over: Option<f64>,
     /// Re-split grains whose spam under-segmentation coefficient exceeds this.
     pub resplit_under: Option<f64>,
@@ -124,7 +144,7 @@ impl Default for SegmentParams {
             compactness: 0.0,
             remove_border: false,
             min_grain_voxels: 0,
-            merge_over: None,
+            merge_over: Some(DEFAULT_MERGE_OVER),
             resplit_under: None,
             resplit_h: 0.5,
         }

@@ -88,9 +88,15 @@ pub struct Args {
     /// Drop grains smaller than this many voxels.
     #[arg(long, default_value_t = 0)]
     pub min_grain: u64,
-    /// Merge grains whose spam over-segmentation coefficient exceeds this (e.g. 0.9).
+    /// Merge a grain into its largest-contact neighbour when spam's over-segmentation
+    /// coefficient (largest contact area x equivalent radius / volume) exceeds this. On by
+    /// default: h-maxima h=1 over-splits elongated grains (see crates/segment/README.md).
+    #[arg(long, default_value_t = grainbreak_segment::pipeline::DEFAULT_MERGE_OVER)]
+    pub merge_over: f64,
+    /// Skip the over-segmentation merge (the bare spam watershed, or with `--markers peaks
+    /// --connectivity 6` the scikit-image pipeline).
     #[arg(long)]
-    pub merge_over: Option<f64>,
+    pub no_merge: bool,
     /// Re-split grains whose spam under-segmentation coefficient (convex / actual volume) exceeds this (e.g. 1.15).
     #[arg(long)]
     pub resplit_under: Option<f64>,
@@ -176,7 +182,7 @@ fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
         compactness: a.compactness,
         remove_border: a.remove_border,
         min_grain_voxels: a.min_grain,
-        merge_over: a.merge_over,
+        merge_over: (!a.no_merge).then_some(a.merge_over),
         resplit_under: a.resplit_under,
         resplit_h: a.resplit_h,
     })
@@ -262,6 +268,7 @@ pub fn run(a: Args) -> Result<()> {
         "small_objects_removed": summary.small_objects_removed,
         "border_grains_removed": summary.border_grains_removed,
         "small_grains_removed": summary.small_grains_removed,
+        "merge_over": p.merge_over,
         "merged": summary.merged,
         "resplit": summary.resplit,
         "warnings": summary.warnings,
