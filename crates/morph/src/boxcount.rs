@@ -7,10 +7,14 @@
 //! grid shifts. All of these are options here, and every result carries N(r), the local
 //! slopes and R² so that a dimension is never reported without its evidence.
 //!
-//! Counting is separable: the occupancy is OR-reduced in blocks of r along x, then y, then z,
-//! costing about one pass over the object per size and grid offset.
+//! Counting works on the object packed into bits with per-row prefix popcounts, so that the
+//! voxels of any box are summed separably in O(1) per row and box (see
+//! [`crate::box_occupancy`]): a size r costs about N/r operations rather than a pass over the
+//! N voxels of the object, for any r, powers of two or not.
 
+use crate::box_occupancy::{min_box_count, PackedRegion};
 use crate::error::{check_grid, MorphError};
+use rayon::prelude::*;
 
 /// What a box must contain to be counted.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -159,24 +163,9 @@ pub fn box_count(
             msg: format!("{} (expected 1 to 4096)", opts.offsets),
         });
     }
-    let [_, ny, nx] = shape;
-    // Bounding box of the object.
-    let mut lo = [usize::MAX; 3];
-    let mut hi = [0usize; 3];
-    let mut any = false;
-    for (i, &v) in mask.iter().enumerate() {
-        if v != 0 {
-            let p = [i / (ny * nx), (i / nx) % ny, i % nx];
-            for k in 0..3 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-            any = true;
-        }
-    }
-    if !any {
+    let Some((lo, hi)) = bounding_box(mask, shape) else {
         return Err(MorphError::EmptyObject);
-    }
+    };
     let origin = match opts.anchor {
         Anchor::BoundingBox => lo,
         Anchor::Array => [0; 3],
@@ -194,16 +183,12 @@ pub fn box_count(
         }
     };
     let sizes = ladder(&opts.sizes, max_size)?;
-    // Per-voxel state over the region [origin, hi]: bit 0 object, bit 1 background.
-    let region: Vec<u8> = build_region(mask, shape, origin, ext, opts.mode);
+    let packed = PackedRegion::pack(mask, shape, origin, ext, opts.mode)?;
     let mut counts = Vec::with_capacity(sizes.len());
     for &s in &sizes {
-        let offs: Vec<usize> = {
-            let mut o: Vec<usize> = (0..opts.offsets).map(|i| i * s / opts.offsets).collect();
-            o.dedup();
-            o
-        };
-        counts.push(min_count(&region, ext, s, &offs, opts.mode));
+        let mut offs: Vec<usize> = (0..opts.offsets).map(|i| i * s / opts.offsets).collect();
+        offs.dedup();
+        counts.push(min_box_count(&packed, s, &offs, opts.mode)?);
     }
     let local_slopes = (1..sizes.len())
         .map(|i| {
@@ -283,139 +268,41 @@ pub fn ladder(l: &SizeLadder, max: usize) -> Result<Vec<usize>, MorphError> {
     Ok(v)
 }
 
-fn build_region(
-    mask: &[u8],
-    shape: [usize; 3],
-    origin: [usize; 3],
-    ext: [usize; 3],
-    mode: CountMode,
-) -> Vec<u8> {
+/// Inclusive bounding box (z, y, x) of the non-zero voxels, None when there are none.
+/// Row-wise, slices in parallel: a row is skipped with one vectorised OR unless it holds
+/// object voxels, and only then searched from both ends.
+fn bounding_box(mask: &[u8], shape: [usize; 3]) -> Option<([usize; 3], [usize; 3])> {
     let [nz, ny, nx] = shape;
-    let at = |z: usize, y: usize, x: usize| mask[(z * ny + y) * nx + x] != 0;
-    let mut r = vec![0u8; ext[0] * ext[1] * ext[2]];
-    for dz in 0..ext[0] {
-        for dy in 0..ext[1] {
-            let (z, y) = (origin[0] + dz, origin[1] + dy);
-            let src = &mask[(z * ny + y) * nx + origin[2]..(z * ny + y) * nx + origin[2] + ext[2]];
-            let dst = &mut r[(dz * ext[1] + dy) * ext[2]..(dz * ext[1] + dy + 1) * ext[2]];
-            match mode {
-                // Row-wise maps the compiler vectorises.
-                CountMode::Mass => dst
-                    .iter_mut()
-                    .zip(src)
-                    .for_each(|(d, &v)| *d = (v != 0) as u8),
-                CountMode::Boundary => dst
-                    .iter_mut()
-                    .zip(src)
-                    .for_each(|(d, &v)| *d = if v != 0 { 1 } else { 2 }),
-                CountMode::Outline => {
-                    for (dx, d) in dst.iter_mut().enumerate() {
-                        let x = origin[2] + dx;
-                        let surface = src[dx] != 0
-                            && (z == 0
-                                || y == 0
-                                || x == 0
-                                || z + 1 == nz
-                                || y + 1 == ny
-                                || x + 1 == nx
-                                || !at(z - 1, y, x)
-                                || !at(z + 1, y, x)
-                                || !at(z, y - 1, x)
-                                || !at(z, y + 1, x)
-                                || !at(z, y, x - 1)
-                                || !at(z, y, x + 1));
-                        *d = surface as u8;
-                    }
-                }
-            }
-        }
+    if nz * ny * nx == 0 {
+        return None;
     }
-    r
-}
-
-/// Smallest count over all offset combinations for box size `s`.
-fn min_count(region: &[u8], ext: [usize; 3], s: usize, offs: &[usize], mode: CountMode) -> u64 {
-    let [ez, ey, ex] = ext;
-    let nb = |e: usize, o: usize| (e + o).div_ceil(s);
-    let mut best = u64::MAX;
-    for &ox in offs {
-        let bx = nb(ex, ox);
-        // Stage x: [ez][ey][bx].
-        let mut sx = vec![0u8; ez * ey * bx];
-        for row in 0..ez * ey {
-            let src = &region[row * ex..(row + 1) * ex];
-            let dst = &mut sx[row * bx..(row + 1) * bx];
-            // Box 0 holds the first s - ox voxels, then whole chunks of s: no per-voxel division.
-            let first = (s - ox).min(ex);
-            dst[0] = src[..first].iter().fold(0, |a, &v| a | v);
-            for (b, chunk) in src[first..].chunks(s).enumerate() {
-                dst[b + 1] = chunk.iter().fold(0, |a, &v| a | v);
+    let slice_box = |z: usize, slice: &[u8]| {
+        let mut b: Option<([usize; 3], [usize; 3])> = None;
+        for (y, row) in slice.chunks(nx).enumerate() {
+            if row.iter().fold(0u8, |a, &v| a | v) == 0 {
+                continue;
             }
+            let x0 = row.iter().position(|&v| v != 0).unwrap_or(0);
+            let x1 = row.iter().rposition(|&v| v != 0).unwrap_or(0);
+            b = Some(match b {
+                None => ([z, y, x0], [z, y, x1]),
+                Some((lo, hi)) => ([z, lo[1], lo[2].min(x0)], [z, y, hi[2].max(x1)]),
+            });
         }
-        if mode == CountMode::Boundary {
-            // Boxes reaching past the region hold background.
-            if ox > 0 || ex % s != 0 || (ex + ox) % s != 0 {
-                for row in 0..ez * ey {
-                    if ox > 0 {
-                        sx[row * bx] |= 2;
-                    }
-                    if (ex + ox) % s != 0 {
-                        sx[row * bx + bx - 1] |= 2;
-                    }
-                }
-            }
-        }
-        for &oy in offs {
-            let by = nb(ey, oy);
-            let mut sy = vec![0u8; ez * by * bx];
-            for z in 0..ez {
-                for y in 0..ey {
-                    let src = &sx[(z * ey + y) * bx..(z * ey + y + 1) * bx];
-                    let dst =
-                        &mut sy[(z * by + (y + oy) / s) * bx..(z * by + (y + oy) / s + 1) * bx];
-                    for (d, v) in dst.iter_mut().zip(src) {
-                        *d |= v;
-                    }
-                }
-                if mode == CountMode::Boundary {
-                    for x in 0..bx {
-                        if oy > 0 {
-                            sy[(z * by) * bx + x] |= 2;
-                        }
-                        if (ey + oy) % s != 0 {
-                            sy[(z * by + by - 1) * bx + x] |= 2;
-                        }
-                    }
-                }
-            }
-            for &oz in offs {
-                let bz = nb(ez, oz);
-                let mut sz = vec![0u8; bz * by * bx];
-                for z in 0..ez {
-                    let src = &sy[z * by * bx..(z + 1) * by * bx];
-                    let dst = &mut sz[((z + oz) / s) * by * bx..((z + oz) / s + 1) * by * bx];
-                    for (d, v) in dst.iter_mut().zip(src) {
-                        *d |= v;
-                    }
-                }
-                if mode == CountMode::Boundary {
-                    let plane = by * bx;
-                    for i in 0..plane {
-                        if oz > 0 {
-                            sz[i] |= 2;
-                        }
-                        if (ez + oz) % s != 0 {
-                            sz[(bz - 1) * plane + i] |= 2;
-                        }
-                    }
-                }
-                let want = if mode == CountMode::Boundary { 3 } else { 1 };
-                let n = sz.iter().filter(|&&v| v & want == want).count() as u64;
-                best = best.min(n);
-            }
-        }
-    }
-    best
+        b
+    };
+    let merge =
+        |a: Option<([usize; 3], [usize; 3])>, b: Option<([usize; 3], [usize; 3])>| match (a, b) {
+            (None, x) | (x, None) => x,
+            (Some((l1, h1)), Some((l2, h2))) => Some((
+                std::array::from_fn(|k| l1[k].min(l2[k])),
+                std::array::from_fn(|k| h1[k].max(h2[k])),
+            )),
+        };
+    mask.par_chunks(ny * nx)
+        .enumerate()
+        .map(|(z, sl)| slice_box(z, sl))
+        .reduce(|| None, merge)
 }
 
 /// Least-squares slope and R² of y on x (NaN slope with fewer than two points). A
@@ -562,6 +449,138 @@ mod tests {
             };
             let r = box_count(&padded, [66; 3], &o).unwrap();
             assert!((r.fd - 2.0).abs() < 0.1, "{mode:?} {} {:?}", r.fd, r.counts);
+        }
+    }
+
+    /// N(s) by definition: every box of every grid offset visited voxel by voxel, outline
+    /// voxels found on the whole array, voxels outside the region or the array background.
+    fn brute_force(mask: &[u8], shape: [usize; 3], opts: &BoxCountOptions, s: usize) -> u64 {
+        let [nz, ny, nx] = shape;
+        let at = |z: isize, y: isize, x: isize| {
+            z >= 0
+                && y >= 0
+                && x >= 0
+                && (z as usize) < nz
+                && (y as usize) < ny
+                && (x as usize) < nx
+                && mask[(z as usize * ny + y as usize) * nx + x as usize] != 0
+        };
+        let mut lo = [usize::MAX; 3];
+        let mut hi = [0; 3];
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    if at(z as isize, y as isize, x as isize) {
+                        for (k, c) in [z, y, x].into_iter().enumerate() {
+                            lo[k] = lo[k].min(c);
+                            hi[k] = hi[k].max(c);
+                        }
+                    }
+                }
+            }
+        }
+        let origin = match opts.anchor {
+            Anchor::BoundingBox => lo,
+            Anchor::Array => [0; 3],
+        };
+        let ext: [usize; 3] = std::array::from_fn(|k| hi[k] + 1 - origin[k]);
+        let counted = |z: isize, y: isize, x: isize| match opts.mode {
+            CountMode::Mass | CountMode::Boundary => at(z, y, x),
+            CountMode::Outline => {
+                at(z, y, x)
+                    && !(at(z - 1, y, x)
+                        && at(z + 1, y, x)
+                        && at(z, y - 1, x)
+                        && at(z, y + 1, x)
+                        && at(z, y, x - 1)
+                        && at(z, y, x + 1))
+            }
+        };
+        let mut offs: Vec<usize> = (0..opts.offsets).map(|i| i * s / opts.offsets).collect();
+        offs.dedup();
+        let mut best = u64::MAX;
+        for &oz in &offs {
+            for &oy in &offs {
+                for &ox in &offs {
+                    let o = [oz, oy, ox];
+                    let nb: [usize; 3] = std::array::from_fn(|k| (ext[k] + o[k]).div_ceil(s));
+                    let mut n = 0;
+                    for bz in 0..nb[0] {
+                        for by in 0..nb[1] {
+                            for bx in 0..nb[2] {
+                                let (mut obj, mut bg) = (false, false);
+                                for dz in 0..s {
+                                    for dy in 0..s {
+                                        for dx in 0..s {
+                                            let r = [bz * s + dz, by * s + dy, bx * s + dx];
+                                            let inside = (0..3)
+                                                .all(|k| r[k] >= o[k] && r[k] - o[k] < ext[k]);
+                                            let v = inside && {
+                                                let p: [isize; 3] = std::array::from_fn(|k| {
+                                                    (origin[k] + r[k] - o[k]) as isize
+                                                });
+                                                counted(p[0], p[1], p[2])
+                                            };
+                                            obj |= v;
+                                            bg |= !v;
+                                        }
+                                    }
+                                }
+                                let hit = match opts.mode {
+                                    CountMode::Boundary => obj && bg,
+                                    _ => obj,
+                                };
+                                n += hit as u64;
+                            }
+                        }
+                    }
+                    best = best.min(n);
+                }
+            }
+        }
+        best
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(200))]
+        /// The packed, separable counts equal the definition on random volumes, sizes and
+        /// grid offsets, in every mode and anchor, rows longer than one 64-bit word included.
+        #[test]
+        fn fast_counts_equal_brute_force(
+            nz in 1usize..9, ny in 1usize..9, nx in 1usize..140,
+            density in 0.05f64..0.95, seed in 0u64..u64::MAX,
+            sizes in proptest::collection::vec(1usize..9, 1..4),
+            offsets in 1usize..5, mode in 0usize..3, array in proptest::bool::ANY,
+        ) {
+            // splitmix64: any non-zero byte is object, as in real masks.
+            let mut state = seed;
+            let mut next = move || {
+                state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+                let mut z = state;
+                z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+                z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+                z ^ (z >> 31)
+            };
+            let n = nz * ny * nx;
+            let mut mask: Vec<u8> = (0..n)
+                .map(|_| {
+                    let r = next();
+                    if ((r >> 11) as f64) < density * (1u64 << 53) as f64 { (r as u8) | 1 } else { 0 }
+                })
+                .collect();
+            mask[(next() % n as u64) as usize] = 7;
+            let mut sizes = sizes;
+            sizes.push(sizes[0] + 1);
+            let opts = BoxCountOptions {
+                mode: [CountMode::Mass, CountMode::Boundary, CountMode::Outline][mode],
+                sizes: SizeLadder::List(sizes),
+                anchor: if array { Anchor::Array } else { Anchor::BoundingBox },
+                offsets,
+                ..Default::default()
+            };
+            let r = box_count(&mask, [nz, ny, nx], &opts).unwrap();
+            let want: Vec<u64> = r.sizes_vox.iter().map(|&s| brute_force(&mask, [nz, ny, nx], &opts, s)).collect();
+            proptest::prop_assert_eq!(r.counts, want);
         }
     }
 

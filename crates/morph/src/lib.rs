@@ -15,6 +15,7 @@
 // `!(x > 0.0)` is used on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod box_occupancy;
 pub mod boxcount;
 pub mod error;
 pub mod fractal;

@@ -161,35 +161,59 @@ pub fn run(a: Args) -> Result<()> {
         let (v, _) = load(&a.input, &a.volume)?;
         // Counting time excludes reading the file.
         t_start = std::time::Instant::now();
-        let labels = v
-            .into_labels()
-            .context("fractal needs an integer volume (binary mask or labels), or a mesh file")?;
-        let (shape, sp) = (labels.shape(), labels.spacing_m());
-        let max = labels.data().iter().copied().max().unwrap_or(0);
-        if max == 0 {
-            bail!("{}: empty volume (every voxel is 0)", a.input.display());
-        }
+        let (shape, sp) = (v.shape(), v.spacing_m());
         let aniso = sp.iter().any(|s| (s / sp[0] - 1.0).abs() > 1e-6);
         if aniso && a.normalise.is_none() && !a.json {
             eprintln!("warning: anisotropic voxels {sp:?} m: box sizes are in voxels; --normalise N resamples to cubic voxels");
         }
-        if max == 1 || a.binary {
+        // A binary u8 mask is counted in place: widening it to u32 labels first would cost
+        // more than the counting (4 bytes per voxel written, twice).
+        let binary_u8 = match &v {
+            grainbreak_volume::AnyVolume::U8(m) if a.normalise.is_none() => {
+                let max = m.data().iter().copied().max().unwrap_or(0);
+                if max == 0 {
+                    bail!("{}: empty volume (every voxel is 0)", a.input.display());
+                }
+                (max == 1 || a.binary).then_some(m)
+            }
+            _ => None,
+        };
+        if let Some(m) = binary_u8 {
             kind = "binary";
-            let mask: Vec<u32> = labels.data().iter().map(|&l| (l != 0) as u32).collect();
-            // A single object that cannot be counted is an error, not a row.
-            let r = if a.normalise.is_some() {
-                let mut all = box_count_labels(&mask, shape, sp, &opts, a.normalise)?;
-                all.remove(0).result.map_err(anyhow::Error::msg)?
-            } else {
-                let m8: Vec<u8> = mask.iter().map(|&l| l as u8).collect();
-                box_count(&m8, shape, &opts)?
-            };
-            let n = mask.iter().filter(|&&m| m != 0).count();
+            let r = box_count(m.data(), shape, &opts)?;
+            // Byte counters over runs of 255 voxels: a vectorised count, not a branch per voxel.
+            let n: usize = m
+                .data()
+                .chunks(255)
+                .map(|c| c.iter().fold(0u8, |a, &x| a + (x != 0) as u8) as usize)
+                .sum();
             objects.push((None, Some(n), Ok(r)));
         } else {
-            kind = "labels";
-            for o in box_count_labels(labels.data(), shape, sp, &opts, a.normalise)? {
-                objects.push((Some(o.label), Some(o.n_voxels), o.result));
+            let labels = v.into_labels().context(
+                "fractal needs an integer volume (binary mask or labels), or a mesh file",
+            )?;
+            let max = labels.data().iter().copied().max().unwrap_or(0);
+            if max == 0 {
+                bail!("{}: empty volume (every voxel is 0)", a.input.display());
+            }
+            if max == 1 || a.binary {
+                kind = "binary";
+                // A single object that cannot be counted is an error, not a row.
+                let r = if a.normalise.is_some() {
+                    let mask: Vec<u32> = labels.data().iter().map(|&l| (l != 0) as u32).collect();
+                    let mut all = box_count_labels(&mask, shape, sp, &opts, a.normalise)?;
+                    all.remove(0).result.map_err(anyhow::Error::msg)?
+                } else {
+                    let m8: Vec<u8> = labels.data().iter().map(|&l| (l != 0) as u8).collect();
+                    box_count(&m8, shape, &opts)?
+                };
+                let n = labels.data().iter().filter(|&&m| m != 0).count();
+                objects.push((None, Some(n), Ok(r)));
+            } else {
+                kind = "labels";
+                for o in box_count_labels(labels.data(), shape, sp, &opts, a.normalise)? {
+                    objects.push((Some(o.label), Some(o.n_voxels), o.result));
+                }
             }
         }
     }
