@@ -45,6 +45,8 @@ enum Command {
     Fractal(cmd::fractal::Args),
     /// Numerical single-particle crushing test (bonded-block DEM) of one grain.
     Crush(cmd::crush::Args),
+    /// Scale the bond strengths until the simulated Weibull sigma_0 matches a target.
+    Calibrate(cmd::calibrate::Args),
 }
 
 fn main() {
@@ -52,6 +54,7 @@ fn main() {
     let result: anyhow::Result<()> = match cli.command {
         Command::Info(a) => cmd::info::run(a),
         Command::Crush(a) => cmd::crush::run(a),
+        Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Convert(a) => cmd::convert::run(a),
         Command::Phantom(a) => cmd::phantom::run(a),
         Command::Segment(a) => cmd::segment::run(a),

@@ -3,6 +3,9 @@
 
 use std::process::Command;
 
+mod common;
+use common::box_stl;
+
 fn gb(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_grainbreak"))
         .args(args)
@@ -160,63 +163,6 @@ fn config_errors_name_the_field_and_missing_inputs_fail_early() {
             && text.contains("bond_tensile_strength_pa")
             && text.contains("Table 1")
     );
-}
-
-/// A box of half-extents `h` (mm) centred at `c` as an outward-oriented ASCII STL.
-fn box_stl(path: &std::path::Path, c: [f64; 3], h: [f64; 3], drop_last_face: bool) {
-    let v = |sx: f64, sy: f64, sz: f64| [c[0] + sx * h[0], c[1] + sy * h[1], c[2] + sz * h[2]];
-    // Each face as two triangles, counter-clockwise seen from outside.
-    let quads = [
-        [
-            v(-1., -1., -1.),
-            v(-1., 1., -1.),
-            v(1., 1., -1.),
-            v(1., -1., -1.),
-        ], // z-
-        [
-            v(-1., -1., 1.),
-            v(1., -1., 1.),
-            v(1., 1., 1.),
-            v(-1., 1., 1.),
-        ], // z+
-        [
-            v(-1., -1., -1.),
-            v(1., -1., -1.),
-            v(1., -1., 1.),
-            v(-1., -1., 1.),
-        ], // y-
-        [
-            v(-1., 1., -1.),
-            v(-1., 1., 1.),
-            v(1., 1., 1.),
-            v(1., 1., -1.),
-        ], // y+
-        [
-            v(-1., -1., -1.),
-            v(-1., -1., 1.),
-            v(-1., 1., 1.),
-            v(-1., 1., -1.),
-        ], // x-
-        [
-            v(1., -1., -1.),
-            v(1., 1., -1.),
-            v(1., 1., 1.),
-            v(1., -1., 1.),
-        ], // x+
-    ];
-    let mut s = String::from("solid box\n");
-    let n = if drop_last_face { 5 } else { 6 };
-    for q in &quads[..n] {
-        for t in [[q[0], q[1], q[2]], [q[0], q[2], q[3]]] {
-            s.push_str("facet normal 0 0 0\nouter loop\n");
-            for p in t {
-                s.push_str(&format!("vertex {} {} {}\n", p[0], p[1], p[2]));
-            }
-            s.push_str("endloop\nendfacet\n");
-        }
-    }
-    s.push_str("endsolid box\n");
-    std::fs::write(path, s).unwrap();
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! `grainbreak-study`: from a CT scan (or a folder of grain meshes) to the paper's results:
 //! configuration, the resumable parallel runner, the study tables, figures and the report.
 
+pub mod calibrate;
 pub mod config;
 pub mod figures;
 pub mod grain_crush;

@@ -1,5 +1,6 @@
 pub mod common;
 pub mod convert;
+pub mod calibrate;
 pub mod crush;
 pub mod demo;
 pub mod info;
