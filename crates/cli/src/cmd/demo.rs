@@ -18,8 +18,16 @@ pub struct Args {
     #[arg(long, default_value_t = 80)]
     pub blocks: usize,
     /// At most this many grains are crushed.
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 24)]
     pub max_grains: usize,
+    /// Platen velocity, m/s each (the paper's 0.04 m/s takes five times longer; the paper
+    /// found its peak forces rate-independent from 0.1 to 0.4 m/s, and the demo's own rate
+    /// sweep checks that on one grain).
+    #[arg(long, default_value_t = 0.2)]
+    pub velocity: f64,
+    /// Skip the loading-rate sweep (Fig. 5) at 0.1, 0.2 and 0.4 m/s.
+    #[arg(long)]
+    pub no_rate_sweep: bool,
     /// Keep grains finished by an earlier demo run.
     #[arg(long)]
     pub resume: bool,
@@ -32,11 +40,24 @@ pub fn demo_config(a: &Args) -> String {
     format!(
         "# grainbreak demo: the built-in phantom through the whole study.\n\
          [input]\nphantom_shape = \"96x256x256\"\nphantom_grains = 100\nphantom_seed = {}\n\n\
-         [select]\nmax_grains = {}\n\n[crush]\nn_blocks = {}\nseed = {}\n\n\
+         [select]\nmax_grains = {}\n\n[crush]\nn_blocks = {}\nseed = {}\n\
+         # Faster than the paper's 0.04 m/s so the demo takes minutes; the rate sweep below\n\
+         # checks that the peak force does not depend on it (paper: 0.2 % from 0.1 to 0.4 m/s).\n\
+         platen_velocity_m_s = {}\n\n\
          # Marching-cubes grains have many small concave facets: keep small cut pieces\n\
          # (the crusher's default drops pieces under 15 % of the mean cell volume).\n\
-         [crush.cut]\nsliver_volume_ratio = 0.02\n",
-        a.seed, a.max_grains, a.blocks, a.seed
+         [crush.cut]\nsliver_volume_ratio = 0.02\n\n\
+         [rate_sweep]\nvelocities_m_s = {}\n",
+        a.seed,
+        a.max_grains,
+        a.blocks,
+        a.seed,
+        a.velocity,
+        if a.no_rate_sweep {
+            "[]"
+        } else {
+            "[0.1, 0.2, 0.4]"
+        }
     )
 }
 
