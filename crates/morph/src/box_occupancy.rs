@@ -1,37 +1,34 @@
-//! Occupancy counts of grid boxes of any size, for [`crate::box_count`].
+//! Occupancy of grid boxes of any size, for [`crate::box_count`].
 //!
 //! The object (or its outline) is packed into bits, one row of 64-bit words per (z, y) line of
-//! the counting region, with the running popcount of each row kept at word granularity. The
-//! number of object voxels in any run [a, b) of a row is then P(b) - P(a), with
-//! P(x) = prefix[x / 64] + popcount(word[x / 64] below bit x % 64): two lookups whatever the
-//! box size. A box of side s is summed separably: rows into (z, box-y, box-x) partial sums
-//! (one O(1) run count per row and box column), then s of those planes per box layer. A size
-//! therefore costs about N/s + N/s² operations instead of a pass over all N voxels, which is
-//! what makes PoreSpy's ladder of large boxes (10 to 128 voxels) cheap, and the packed mask
-//! (N/8 bytes) stays in cache where the byte mask would not.
+//! the counting region. Whether a box holds an object voxel ("any") and whether it is all
+//! object ("all") are both separable reductions: OR (and AND) the rows of each box row along
+//! y, 64 voxels per operation, then the box rows of each box layer along z, and test each
+//! box's x run on the reduced words with one or two masked compares. A size s with one grid
+//! offset costs about N/64 + N/(64 s) word operations plus a few per box (N/s³), instead of a
+//! pass over all N voxels as a byte mask would: PoreSpy's ladder of large boxes (10 to 128
+//! voxels) and small ones alike become cheap, and the packed mask (N/8 bytes) stays in cache.
+//! Several grid offsets reuse the y reduction for every z and x offset, and the z reduction
+//! for every x offset.
 //!
-//! Exact sums (not only "any") are kept so that the boundary test "holds both phases",
-//! 0 < n < s³, is exact too; voxels outside the region are background, so a box reaching past
-//! the region never counts as full. Everything is integer arithmetic: the counts do not
-//! depend on the number of threads.
+//! Voxels outside the region are background, so a box reaching past the region is never "all
+//! object" (PoreSpy's boundary count; the region padded by background). Everything is
+//! integer and bit arithmetic: the counts do not depend on the number of threads.
 
 use crate::boxcount::CountMode;
-use crate::error::MorphError;
 use rayon::prelude::*;
 
 /// Rows of at least this many voxels per parallel task: smaller regions (single grains) are
 /// counted on the calling thread, where rayon's splitting would cost more than it saves.
 const MIN_VOXELS_PER_TASK: usize = 1 << 18;
 
-/// The counting region packed into bits, with per-row word prefix popcounts.
+/// The counting region packed into bits.
 pub(crate) struct PackedRegion {
     /// Region extent (z, y, x) in voxels.
     ext: [usize; 3],
-    /// Words per row: ceil(ex / 64) plus one zero word, so P(ex) reads inside the row.
+    /// Words per row, ceil(ex / 64); bits past ex are 0.
     wpr: usize,
     bits: Vec<u64>,
-    /// prefix[row * wpr + w] = object voxels of the row in words 0..w.
-    prefix: Vec<u32>,
 }
 
 impl PackedRegion {
@@ -47,16 +44,10 @@ impl PackedRegion {
         origin: [usize; 3],
         ext: [usize; 3],
         mode: CountMode,
-    ) -> Result<PackedRegion, MorphError> {
+    ) -> PackedRegion {
         let [_, ny, nx] = shape;
         let [ez, ey, ex] = ext;
-        if ex > u32::MAX as usize {
-            return Err(MorphError::BadParameter {
-                name: "shape",
-                msg: format!("{ex} voxels along x: rows longer than 2^32 - 1 are not supported"),
-            });
-        }
-        let wpr = ex / 64 + 1;
+        let wpr = ex.div_ceil(64);
         let mut bits = vec![0u64; ez * ey * wpr];
         let slab = ey * wpr;
         let min_len = (MIN_VOXELS_PER_TASK / (ey * ex).max(1)).max(1);
@@ -72,36 +63,12 @@ impl PackedRegion {
         if mode == CountMode::Outline {
             bits = outline_bits(&bits, ext, wpr);
         }
-        let mut prefix = vec![0u32; bits.len()];
-        prefix
-            .par_chunks_mut(slab.max(1))
-            .zip(bits.par_chunks(slab.max(1)))
-            .with_min_len(min_len)
-            .for_each(|(p, b)| {
-                for (pr, br) in p.chunks_mut(wpr).zip(b.chunks(wpr)) {
-                    let mut acc = 0u32;
-                    for (pw, bw) in pr.iter_mut().zip(br) {
-                        *pw = acc;
-                        acc += bw.count_ones();
-                    }
-                }
-            });
-        Ok(PackedRegion {
-            ext,
-            wpr,
-            bits,
-            prefix,
-        })
+        PackedRegion { ext, wpr, bits }
     }
 
     /// Number of packed (object or outline) voxels in the whole region.
     fn total(&self) -> u64 {
-        (0..self.ext[0] * self.ext[1])
-            .map(|row| {
-                let last = row * self.wpr + self.wpr - 1;
-                (self.prefix[last] + self.bits[last].count_ones()) as u64
-            })
-            .sum()
+        self.bits.iter().map(|w| w.count_ones() as u64).sum()
     }
 }
 
@@ -184,145 +151,183 @@ fn outline_bits(obj: &[u64], ext: [usize; 3], wpr: usize) -> Vec<u64> {
     out
 }
 
+/// The x run of one box on the packed words: words w0..=w1, the first and last masked.
+#[derive(Clone, Copy)]
+struct Run {
+    w0: usize,
+    w1: usize,
+    m0: u64,
+    m1: u64,
+    /// The run has all s voxels inside the region (else the box cannot be all object).
+    whole: bool,
+}
+
+/// The x runs of the boxes of side `s` with grid offset `ox` over `ex` voxels.
+fn runs(ex: usize, s: usize, ox: usize) -> Vec<Run> {
+    let n = (ex + ox).div_ceil(s);
+    (0..n)
+        .map(|j| {
+            let a = (j * s).saturating_sub(ox);
+            let b = ((j + 1) * s - ox).min(ex);
+            let (w0, w1) = (a / 64, (b - 1) / 64);
+            let lo = !0u64 << (a % 64);
+            let hi = !0u64 >> (63 - (b - 1) % 64);
+            let (m0, m1) = if w0 == w1 {
+                (lo & hi, lo & hi)
+            } else {
+                (lo, hi)
+            };
+            Run {
+                w0,
+                w1,
+                m0,
+                m1,
+                whole: b - a == s,
+            }
+        })
+        .collect()
+}
+
 /// Boxes of side `s` (voxels) counted by `mode`, minimised over every combination of the grid
 /// offsets `offs` (each < s) on the three axes. A grid with offset o along an axis has boxes
 /// [j s - o, (j + 1) s - o), j = 0, 1, ..., clipped to the region: box 0 holds the first
 /// s - o voxels.
-pub(crate) fn min_box_count(
-    p: &PackedRegion,
-    s: usize,
-    offs: &[usize],
-    mode: CountMode,
-) -> Result<u64, MorphError> {
+pub(crate) fn min_box_count(p: &PackedRegion, s: usize, offs: &[usize], mode: CountMode) -> u64 {
     let [ez, ey, ex] = p.ext;
+    let wpr = p.wpr;
     if s == 1 {
         // One-voxel boxes: every packed voxel is a box; none can hold both phases.
-        return Ok(match mode {
+        return match mode {
             CountMode::Boundary => 0,
             CountMode::Mass | CountMode::Outline => p.total(),
-        });
+        };
     }
-    // A (z, box-y, box-x) partial sum is at most min(s, ey) * min(s, ex) voxels.
-    if (s.min(ey) as u64) * (s.min(ex) as u64) > u32::MAX as u64 {
-        return Err(MorphError::BadParameter {
-            name: "sizes",
-            msg: format!("box size {s} over a {ey} x {ex} slice overflows the 32-bit sums"),
-        });
-    }
-    let full = (s as u128).pow(3);
+    // Only the boundary count needs to know whether a box is all object.
+    let need_all = mode == CountMode::Boundary;
     let nb = |e: usize, o: usize| (e + o).div_ceil(s);
+    let x_runs: Vec<Vec<Run>> = offs.iter().map(|&ox| runs(ex, s, ox)).collect();
+    let min_slices = (MIN_VOXELS_PER_TASK / (ey * ex).max(1)).max(1);
     let mut best = u64::MAX;
-    for &ox in offs {
-        let nbx = nb(ex, ox);
-        // Word index and low-bit mask of every box edge along x.
-        let edges: Vec<(usize, u64)> = (0..=nbx)
-            .map(|j| {
-                let x = (j * s).saturating_sub(ox).min(ex);
-                (x >> 6, (1u64 << (x & 63)) - 1)
-            })
-            .collect();
-        for &oy in offs {
-            let nby = nb(ey, oy);
-            let plane = nby * nbx;
-            let mut sums = vec![0u32; ez * plane];
-            let min_len = (MIN_VOXELS_PER_TASK / (ey * ex).max(1)).max(1);
-            sums.par_chunks_mut(plane)
-                .with_min_len(min_len)
-                .enumerate()
-                .for_each(|(z, out)| row_sums(p, z, s, oy, &edges, out));
-            for &oz in offs {
-                let nbz = nb(ez, oz);
-                let min_layers = (MIN_VOXELS_PER_TASK / (s * ey * ex).max(1)).max(1);
-                let n: u64 = (0..nbz)
-                    .into_par_iter()
-                    .with_min_len(min_layers)
-                    .map(|bz| {
-                        let z0 = (bz * s).saturating_sub(oz);
-                        let z1 = ((bz + 1) * s - oz).min(ez);
-                        layer_count(&sums[z0 * plane..z1 * plane], plane, full, mode)
-                    })
-                    .sum();
-                best = best.min(n);
+    for &oy in offs {
+        let nby = nb(ey, oy);
+        let plane = nby * wpr;
+        // Stage y: OR (and AND) of the rows of every box row of every slice. A box row with
+        // rows outside the region has AND 0: those voxels are background.
+        let mut y_or = vec![0u64; ez * plane];
+        let mut y_and = vec![0u64; if need_all { ez * plane } else { 0 }];
+        let reduce_y = |z: usize, or: &mut [u64], and: &mut [u64]| {
+            for by in 0..nby {
+                let y0 = (by * s).saturating_sub(oy);
+                let y1 = ((by + 1) * s - oy).min(ey);
+                let (o, a) = (&mut or[by * wpr..(by + 1) * wpr], by * wpr);
+                for y in y0..y1 {
+                    let r = (z * ey + y) * wpr;
+                    for (d, &v) in o.iter_mut().zip(&p.bits[r..r + wpr]) {
+                        *d |= v;
+                    }
+                }
+                if need_all && y1 - y0 == s {
+                    let a = &mut and[a..a + wpr];
+                    a.fill(!0);
+                    for y in y0..y1 {
+                        let r = (z * ey + y) * wpr;
+                        for (d, &v) in a.iter_mut().zip(&p.bits[r..r + wpr]) {
+                            *d &= v;
+                        }
+                    }
+                }
             }
+        };
+        if need_all {
+            y_or.par_chunks_mut(plane)
+                .zip(y_and.par_chunks_mut(plane))
+                .with_min_len(min_slices)
+                .enumerate()
+                .for_each(|(z, (o, a))| reduce_y(z, o, a));
+        } else {
+            y_or.par_chunks_mut(plane)
+                .with_min_len(min_slices)
+                .enumerate()
+                .for_each(|(z, o)| reduce_y(z, o, &mut []));
+        }
+        for &oz in offs {
+            let nbz = nb(ez, oz);
+            let min_layers = (MIN_VOXELS_PER_TASK / (s * ey * ex).max(1)).max(1);
+            // Per x offset, the boxes counted; summed over layers (integers: any order).
+            let counts: Vec<u64> = (0..nbz)
+                .into_par_iter()
+                .with_min_len(min_layers)
+                .map(|bz| {
+                    let z0 = (bz * s).saturating_sub(oz);
+                    let z1 = ((bz + 1) * s - oz).min(ez);
+                    let mut or = vec![0u64; plane];
+                    for z in z0..z1 {
+                        for (d, &v) in or.iter_mut().zip(&y_or[z * plane..(z + 1) * plane]) {
+                            *d |= v;
+                        }
+                    }
+                    let and = if need_all && z1 - z0 == s {
+                        let mut and = vec![!0u64; plane];
+                        for z in z0..z1 {
+                            for (d, &v) in and.iter_mut().zip(&y_and[z * plane..(z + 1) * plane]) {
+                                *d &= v;
+                            }
+                        }
+                        and
+                    } else {
+                        Vec::new()
+                    };
+                    x_runs
+                        .iter()
+                        .map(|rs| layer_count(&or, &and, nby, wpr, rs, mode))
+                        .collect::<Vec<u64>>()
+                })
+                .reduce(
+                    || vec![0; offs.len()],
+                    |a, b| a.iter().zip(&b).map(|(x, y)| x + y).collect(),
+                );
+            best = best.min(counts.into_iter().min().unwrap_or(u64::MAX));
         }
     }
-    Ok(best)
+    best
 }
 
-/// Partial sums of slice `z`: out[by * nbx + bx] = packed voxels of the slice inside box
-/// column (by, bx), for boxes of side `s` with y offset `oy` and the x edges `edges`.
-#[inline]
-fn row_sums(
-    p: &PackedRegion,
-    z: usize,
-    s: usize,
-    oy: usize,
-    edges: &[(usize, u64)],
-    out: &mut [u32],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("popcnt") {
-            // SAFETY: the CPU has been checked to support POPCNT, the only feature enabled.
-            unsafe { row_sums_popcnt(p, z, s, oy, edges, out) };
-            return;
+/// Boxes of one box layer counted by `mode`, from the layer's OR (and AND, empty when no box
+/// of the layer can be all object) per box row, for the x runs `rs`.
+fn layer_count(
+    or: &[u64],
+    and: &[u64],
+    nby: usize,
+    wpr: usize,
+    rs: &[Run],
+    mode: CountMode,
+) -> u64 {
+    let mut n = 0u64;
+    for by in 0..nby {
+        let o = &or[by * wpr..(by + 1) * wpr];
+        let a = if and.is_empty() {
+            None
+        } else {
+            Some(&and[by * wpr..(by + 1) * wpr])
+        };
+        for r in rs {
+            let any = o[r.w0] & r.m0 != 0
+                || o[r.w1] & r.m1 != 0
+                || o[r.w0 + 1..r.w1.max(r.w0 + 1)].iter().any(|&w| w != 0);
+            let hit = match mode {
+                CountMode::Mass | CountMode::Outline => any,
+                CountMode::Boundary => {
+                    let all = r.whole
+                        && a.is_some_and(|a| {
+                            a[r.w0] & r.m0 == r.m0
+                                && a[r.w1] & r.m1 == r.m1
+                                && a[r.w0 + 1..r.w1.max(r.w0 + 1)].iter().all(|&w| w == !0)
+                        });
+                    any && !all
+                }
+            };
+            n += hit as u64;
         }
     }
-    row_sums_generic(p, z, s, oy, edges, out)
-}
-
-/// [`row_sums_generic`] compiled with the POPCNT instruction: `count_ones` is otherwise a
-/// dozen bit operations on the baseline x86-64 target, and it is the inner loop.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "popcnt")]
-unsafe fn row_sums_popcnt(
-    p: &PackedRegion,
-    z: usize,
-    s: usize,
-    oy: usize,
-    edges: &[(usize, u64)],
-    out: &mut [u32],
-) {
-    row_sums_generic(p, z, s, oy, edges, out)
-}
-
-#[inline(always)]
-fn row_sums_generic(
-    p: &PackedRegion,
-    z: usize,
-    s: usize,
-    oy: usize,
-    edges: &[(usize, u64)],
-    out: &mut [u32],
-) {
-    let [_, ey, _] = p.ext;
-    let nbx = edges.len() - 1;
-    for y in 0..ey {
-        let by = (y + oy) / s;
-        let base = (z * ey + y) * p.wpr;
-        let bits = &p.bits[base..base + p.wpr];
-        let pre = &p.prefix[base..base + p.wpr];
-        let dst = &mut out[by * nbx..(by + 1) * nbx];
-        let at = |&(w, m): &(usize, u64)| pre[w] + (bits[w] & m).count_ones();
-        let mut prev = at(&edges[0]);
-        for (d, e) in dst.iter_mut().zip(&edges[1..]) {
-            let next = at(e);
-            *d += next - prev;
-            prev = next;
-        }
-    }
-}
-
-/// Boxes of one box layer that `mode` counts, from the partial sums of its slices.
-fn layer_count(slices: &[u32], plane: usize, full: u128, mode: CountMode) -> u64 {
-    let mut acc = vec![0u64; plane];
-    for sl in slices.chunks(plane) {
-        for (a, &v) in acc.iter_mut().zip(sl) {
-            *a += v as u64;
-        }
-    }
-    match mode {
-        CountMode::Mass | CountMode::Outline => acc.iter().filter(|&&n| n > 0).count() as u64,
-        CountMode::Boundary => acc.iter().filter(|&&n| n > 0 && (n as u128) < full).count() as u64,
-    }
+    n
 }

@@ -7,10 +7,10 @@
 //! grid shifts. All of these are options here, and every result carries N(r), the local
 //! slopes and R² so that a dimension is never reported without its evidence.
 //!
-//! Counting works on the object packed into bits with per-row prefix popcounts, so that the
-//! voxels of any box are summed separably in O(1) per row and box (see
-//! [`crate::box_occupancy`]): a size r costs about N/r operations rather than a pass over the
-//! N voxels of the object, for any r, powers of two or not.
+//! Counting works on the object packed into bits, 64 voxels a word, with the "holds object"
+//! and "all object" tests of every box reduced separably along y and z by word-wide OR and
+//! AND and then read at box origins (see [`crate::box_occupancy`]): a size r costs about
+//! N/64 word operations plus a few per box, for any r, powers of two or not.
 
 use crate::box_occupancy::{min_box_count, PackedRegion};
 use crate::error::{check_grid, MorphError};
@@ -183,12 +183,12 @@ pub fn box_count(
         }
     };
     let sizes = ladder(&opts.sizes, max_size)?;
-    let packed = PackedRegion::pack(mask, shape, origin, ext, opts.mode)?;
+    let packed = PackedRegion::pack(mask, shape, origin, ext, opts.mode);
     let mut counts = Vec::with_capacity(sizes.len());
     for &s in &sizes {
         let mut offs: Vec<usize> = (0..opts.offsets).map(|i| i * s / opts.offsets).collect();
         offs.dedup();
-        counts.push(min_box_count(&packed, s, &offs, opts.mode)?);
+        counts.push(min_box_count(&packed, s, &offs, opts.mode));
     }
     let local_slopes = (1..sizes.len())
         .map(|i| {
@@ -508,19 +508,21 @@ mod tests {
                     for bz in 0..nb[0] {
                         for by in 0..nb[1] {
                             for bx in 0..nb[2] {
-                                let (mut obj, mut bg) = (false, false);
-                                for dz in 0..s {
-                                    for dy in 0..s {
-                                        for dx in 0..s {
-                                            let r = [bz * s + dz, by * s + dy, bx * s + dx];
-                                            let inside = (0..3)
-                                                .all(|k| r[k] >= o[k] && r[k] - o[k] < ext[k]);
-                                            let v = inside && {
-                                                let p: [isize; 3] = std::array::from_fn(|k| {
-                                                    (origin[k] + r[k] - o[k]) as isize
-                                                });
-                                                counted(p[0], p[1], p[2])
-                                            };
+                                // The box's voxels inside the region; the rest is background.
+                                let b = [bz, by, bx];
+                                let lo: [usize; 3] =
+                                    std::array::from_fn(|k| (b[k] * s).saturating_sub(o[k]));
+                                let hi: [usize; 3] =
+                                    std::array::from_fn(|k| ((b[k] + 1) * s - o[k]).min(ext[k]));
+                                let (mut obj, mut bg) = (false, (0..3).any(|k| hi[k] - lo[k] < s));
+                                for z in lo[0]..hi[0] {
+                                    for y in lo[1]..hi[1] {
+                                        for x in lo[2]..hi[2] {
+                                            let v = counted(
+                                                (origin[0] + z) as isize,
+                                                (origin[1] + y) as isize,
+                                                (origin[2] + x) as isize,
+                                            );
                                             obj |= v;
                                             bg |= !v;
                                         }
@@ -575,6 +577,35 @@ mod tests {
                 mode: [CountMode::Mass, CountMode::Boundary, CountMode::Outline][mode],
                 sizes: SizeLadder::List(sizes),
                 anchor: if array { Anchor::Array } else { Anchor::BoundingBox },
+                offsets,
+                ..Default::default()
+            };
+            let r = box_count(&mask, [nz, ny, nx], &opts).unwrap();
+            let want: Vec<u64> = r.sizes_vox.iter().map(|&s| brute_force(&mask, [nz, ny, nx], &opts, s)).collect();
+            proptest::prop_assert_eq!(r.counts, want);
+        }
+
+        /// Long rows and boxes wider than a 64-bit word (runs with whole middle words), on
+        /// nearly full and nearly empty volumes where "all object" boxes occur.
+        #[test]
+        fn wide_boxes_equal_brute_force(
+            nz in 1usize..5, ny in 1usize..5, nx in 60usize..400,
+            full in proptest::bool::ANY, seed in 0u64..u64::MAX,
+            s0 in 2usize..200, offsets in 1usize..4, mode in 0usize..3,
+        ) {
+            let mut state = seed;
+            let n = nz * ny * nx;
+            let mask: Vec<u8> = (0..n)
+                .map(|i| {
+                    state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    let rare = (state >> 33) % 97 == 0;
+                    (i == n / 2 || (full != rare)) as u8
+                })
+                .collect();
+            let opts = BoxCountOptions {
+                mode: [CountMode::Mass, CountMode::Boundary, CountMode::Outline][mode],
+                sizes: SizeLadder::List(vec![1, s0.min(nx), 64, 65, 129]),
+                anchor: Anchor::Array,
                 offsets,
                 ..Default::default()
             };
