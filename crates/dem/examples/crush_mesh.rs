@@ -98,6 +98,14 @@ fn main() {
         c.rebuilds
     );
     println!("{:?}", c.quasi_static());
+    let out = grainbreak_dem::output::finish(&c, r.expect("crush"), wall, 1);
+    println!(
+        "fragments strict {:?}\nfragments loose {:?}",
+        out.summary.fragments_strict, out.summary.fragments_loose
+    );
+    if let Ok(dir) = std::env::var("OUT_DIR") {
+        grainbreak_dem::output::write_outputs(std::path::Path::new(&dir), &c, &out).unwrap();
+    }
     println!(
         "pair evals/step {:.1}, platen evals/step {:.1}",
         c.pair_evals as f64 / c.step_count as f64,

@@ -63,6 +63,57 @@ pub fn components(n: usize, edges: impl IntoIterator<Item = (usize, usize)>) -> 
     label
 }
 
+/// A block whose fraction of broken bonds reaches this lies on a fracture surface (a block on
+/// a planar crack loses the bonds crossing it, about a third of its ~14 faces).
+pub const LOOSE_DAMAGE_FRACTION: f64 = 0.2;
+
+/// Edges of the "loose" fragment graph: the intact bonds minus those that are both unloaded
+/// and damaged. `bonds[k] = (a, b)`; `intact`, `loaded` (the bond carries at least
+/// `loose_bond_ratio` of its strength) and `rigid` per bond; `n` blocks.
+///
+/// Why both conditions: after the splitting failure a few intact bonds may still join the two
+/// halves (dem.md: seen with YADE's bonded spheres), so the strict bond-graph count says 1.
+/// Such bridges carry no load once the halves are apart, but neither does any bond inside a
+/// fragment that has come to rest, so removing every unloaded bond dissolved relaxed
+/// fragments into single blocks. A bridge lies on the fracture surface: both its blocks have
+/// lost many of their bonds (broken fraction of each >= [`LOOSE_DAMAGE_FRACTION`]), while
+/// the bonds that tie a fragment's surface layer to its inside have an undamaged block.
+/// Rigid links are kept. A fragment one block thick may fall apart under this rule.
+pub fn loose_edges(
+    n: usize,
+    bonds: &[(usize, usize)],
+    intact: &[bool],
+    loaded: &[bool],
+    rigid: &[bool],
+) -> Vec<(usize, usize)> {
+    let mut total = vec![0usize; n];
+    let mut broken = vec![0usize; n];
+    for (k, &(a, b)) in bonds.iter().enumerate() {
+        if rigid[k] {
+            continue;
+        }
+        for i in [a, b] {
+            total[i] += 1;
+            broken[i] += (!intact[k]) as usize;
+        }
+    }
+    let frac = |i: usize| {
+        if total[i] == 0 {
+            0.0
+        } else {
+            broken[i] as f64 / total[i] as f64
+        }
+    };
+    bonds
+        .iter()
+        .enumerate()
+        .filter(|&(k, &(a, b))| {
+            intact[k] && (rigid[k] || loaded[k] || frac(a).min(frac(b)) < LOOSE_DAMAGE_FRACTION)
+        })
+        .map(|(_, &e)| e)
+        .collect()
+}
+
 /// One fragment.
 #[derive(Clone, Debug, Serialize)]
 pub struct Fragment {
@@ -192,6 +243,89 @@ pub fn fragment_mesh(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two 3 x 3 x 2 slabs of blocks on a lattice (slab A: z = 0, 1; slab B: z = 2, 3), bonds
+    /// between lattice neighbours inside a slab, and across the gap z = 1 | 2 from each block
+    /// to the five blocks facing it (itself and its in-plane neighbours), as between Voronoi
+    /// cells. Every bond across the gap is broken except the centre-to-centre one (a bridge).
+    /// Returns the bonds, their intact flags and the bridge's index.
+    fn two_slabs() -> (Vec<(usize, usize)>, Vec<bool>, usize) {
+        let id = |x: usize, y: usize, z: usize| 9 * z + 3 * y + x;
+        let mut bonds = Vec::new();
+        let mut intact = Vec::new();
+        let mut bridge = 0;
+        for z in 0..4 {
+            for y in 0..3 {
+                for x in 0..3 {
+                    if x < 2 {
+                        bonds.push((id(x, y, z), id(x + 1, y, z)));
+                        intact.push(true);
+                    }
+                    if y < 2 {
+                        bonds.push((id(x, y, z), id(x, y + 1, z)));
+                        intact.push(true);
+                    }
+                    if z == 0 || z == 2 {
+                        bonds.push((id(x, y, z), id(x, y, z + 1)));
+                        intact.push(true);
+                    }
+                }
+            }
+        }
+        for y in 0..3i32 {
+            for x in 0..3i32 {
+                for (dx, dy) in [(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)] {
+                    let (u, v) = (x + dx, y + dy);
+                    if (0..3).contains(&u) && (0..3).contains(&v) {
+                        let is_bridge = (x, y, u, v) == (1, 1, 1, 1);
+                        if is_bridge {
+                            bridge = bonds.len();
+                        }
+                        bonds.push((id(x as usize, y as usize, 1), id(u as usize, v as usize, 2)));
+                        intact.push(is_bridge);
+                    }
+                }
+            }
+        }
+        (bonds, intact, bridge)
+    }
+
+    #[test]
+    fn loose_fragments_split_at_unloaded_bridges_and_keep_relaxed_fragments() {
+        let (bonds, intact, bridge) = two_slabs();
+        let m = bonds.len();
+        let no = vec![false; m];
+        let strict: Vec<(usize, usize)> = bonds
+            .iter()
+            .zip(&intact)
+            .filter(|(_, &i)| i)
+            .map(|(e, _)| *e)
+            .collect();
+        // The bridge keeps the strict bond graph in one piece.
+        assert!(components(36, strict.iter().copied())
+            .iter()
+            .all(|&x| x == 0));
+        // Everything at rest (no bond loaded): the bridge joins two blocks that lost 4 of
+        // their 10 bonds and is dropped; bonds to the undamaged outer layers are kept, so each
+        // slab stays whole: exactly two fragments of 18 blocks.
+        let e = loose_edges(36, &bonds, &intact, &no, &no);
+        let l = components(36, e.iter().copied());
+        assert!(l[..18].iter().all(|&x| x == l[0]), "{l:?}");
+        assert!(l[18..].iter().all(|&x| x == l[18]), "{l:?}");
+        assert_ne!(l[0], l[18]);
+        // A loaded bridge still holds the slabs together, and so does a rigid link.
+        let mut loaded = no.clone();
+        loaded[bridge] = true;
+        let e = loose_edges(36, &bonds, &intact, &loaded, &no);
+        assert!(components(36, e.iter().copied()).iter().all(|&x| x == 0));
+        let e = loose_edges(36, &bonds, &intact, &no, &loaded);
+        assert!(components(36, e.iter().copied()).iter().all(|&x| x == 0));
+        // An intact grain at rest (no bond broken, none loaded) is one fragment, not 36: the
+        // rule of the last session (drop every unloaded bond) made every block a fragment.
+        let all = vec![true; m];
+        let e = loose_edges(36, &bonds, &all, &no, &no);
+        assert!(components(36, e.iter().copied()).iter().all(|&x| x == 0));
+    }
 
     #[test]
     fn union_find_components_on_hand_built_graphs() {

@@ -85,6 +85,17 @@ struct NearPair {
     geom_path: f64,
 }
 
+/// Several blocks glued into one rigid body (`model::merge`): integrated as one body, the
+/// members' poses and velocities follow from it.
+#[derive(Clone, Debug)]
+struct RigidGroup {
+    members: Vec<u32>,
+    body: Body,
+    /// Member centroids in the group's body frame and member orientations relative to it.
+    rel_x: Vec<DVec3>,
+    rel_q: Vec<DQuat>,
+}
+
 #[derive(Clone, Copy, Debug, Default)]
 struct PairEval {
     fa: DVec3,
@@ -162,8 +173,20 @@ pub struct Progress {
 pub struct Crusher {
     pub model: BlockModel,
     pub p: Params,
+    /// Pose and velocity of every block (members of a rigid group included, kept in step with
+    /// their group).
     pub bodies: Vec<Body>,
     pub bond_state: Vec<BondState>,
+    /// World shape and world distinct vertices of each block, refreshed in place for the
+    /// blocks whose contact geometry is recomputed.
+    world: Vec<(ConvexPolyhedron, Vec<DVec3>)>,
+    /// Rigid group of each block (`u32::MAX`: the block is a body of its own).
+    group_of: Vec<u32>,
+    groups: Vec<RigidGroup>,
+    /// Bonds that are not rigid links, and those of them still evaluated (not yet released
+    /// to the geometric contact detection).
+    n_deformable_bonds: usize,
+    n_live_bonds: usize,
     bond_eval: Vec<BondEval>,
     near: Vec<NearPair>,
     near_eval: Vec<PairEval>,
@@ -318,6 +341,59 @@ fn eval_bond(
     out
 }
 
+/// Rigid groups of blocks joined by rigid links: each block's group (`u32::MAX` for none) and
+/// the groups with their mass, centroid and principal inertia (exact: member inertias moved
+/// to the group centroid by the parallel-axis theorem).
+fn rigid_groups(model: &BlockModel) -> (Vec<u32>, Vec<RigidGroup>) {
+    let n = model.blocks.len();
+    let label = crate::fragments::components(
+        n,
+        model
+            .bonds
+            .iter()
+            .filter(|b| b.rigid)
+            .map(|b| (b.a as usize, b.b as usize)),
+    );
+    let n_comp = label.iter().copied().max().map_or(0, |m| m + 1);
+    let mut members: Vec<Vec<u32>> = vec![Vec::new(); n_comp];
+    for (i, &l) in label.iter().enumerate() {
+        members[l].push(i as u32);
+    }
+    let mut group_of = vec![u32::MAX; n];
+    let mut groups = Vec::new();
+    for m in members.into_iter().filter(|m| m.len() > 1) {
+        let blocks: Vec<&crate::model::block::Block> =
+            m.iter().map(|&i| &model.blocks[i as usize]).collect();
+        let mass: f64 = blocks.iter().map(|b| b.mass_kg).sum();
+        let x = blocks.iter().map(|b| b.x0_m * b.mass_kg).sum::<DVec3>() / mass;
+        let mut inertia = DMat3::ZERO;
+        for b in &blocks {
+            let r = DMat3::from_quat(b.q0);
+            let d = b.x0_m - x;
+            inertia += r * DMat3::from_diagonal(b.inertia_kg_m2) * r.transpose()
+                + (DMat3::IDENTITY * d.length_squared()
+                    - DMat3::from_cols(d * d.x, d * d.y, d * d.z))
+                    * b.mass_kg;
+        }
+        let (rot, vals) = crate::geometry::pose::principal_rotation(inertia);
+        let q = DQuat::from_mat3(&rot.transpose()).normalize();
+        let body = Body::new(x, q, mass, DVec3::from_array(vals));
+        for &i in &m {
+            group_of[i as usize] = groups.len() as u32;
+        }
+        groups.push(RigidGroup {
+            rel_x: blocks.iter().map(|b| rot * (b.x0_m - x)).collect(),
+            rel_q: blocks
+                .iter()
+                .map(|b| (q.inverse() * b.q0).normalize())
+                .collect(),
+            members: m,
+            body,
+        });
+    }
+    (group_of, groups)
+}
+
 impl Crusher {
     /// Set up a crush of `model`: bodies at rest in the posed frame, platens touching the
     /// highest and lowest block vertices, the time step from the stiffness sums.
@@ -347,35 +423,68 @@ impl Crusher {
             .iter()
             .map(|b| std::f64::consts::PI * p.wall_modulus_pa * b.r_eq_m)
             .collect();
-        // Time step from the stiffness matrices (bonds with their linear part, platens
-        // anywhere on the block's enclosing ball).
-        let mut k = vec![BodyStiffness::default(); n];
-        for b in &model.bonds {
+        let (group_of, groups) = rigid_groups(&model);
+        // Centroid of the rigid body each block moves with.
+        let body_x: Vec<DVec3> = (0..n)
+            .map(|i| match group_of[i] {
+                u32::MAX => model.blocks[i].x0_m,
+                g => groups[g as usize].body.x,
+            })
+            .collect();
+        // Time step from the stiffness matrices of each rigid body (bonds with their linear
+        // part, platens anywhere on the enclosing ball of each of its blocks).
+        let n_groups = groups.len();
+        let body_index = |i: usize| match group_of[i] {
+            u32::MAX => n_groups + i,
+            g => g as usize,
+        };
+        let mut k = vec![BodyStiffness::default(); n_groups + n];
+        for b in model.bonds.iter().filter(|b| !b.rigid) {
             let kn = b.section.kn_pa_m * b.section.area_m2 + b.kn_lin;
             let ks = b.section.ks_pa_m * b.section.area_m2 + b.ks_lin;
             let ra = DMat3::from_quat(model.blocks[b.a as usize].q0);
             let (e1, e2) = (ra * b.e1_a, ra * b.e2_a);
             for i in [b.a as usize, b.b as usize] {
-                let arm = b.centroid0_m - model.blocks[i].x0_m;
-                k[i].add_spring(b.normal0, kn, ks, arm);
-                k[i].add_rot(e1, b.section.kn_pa_m * b.section.i1_m4);
-                k[i].add_rot(e2, b.section.kn_pa_m * b.section.i2_m4);
-                k[i].add_rot(b.normal0, b.section.ks_pa_m * b.section.j_m4);
+                let arm = b.centroid0_m - body_x[i];
+                let kb = &mut k[body_index(i)];
+                kb.add_spring(b.normal0, kn, ks, arm);
+                kb.add_rot(e1, b.section.kn_pa_m * b.section.i1_m4);
+                kb.add_rot(e2, b.section.kn_pa_m * b.section.i2_m4);
+                kb.add_rot(b.normal0, b.section.ks_pa_m * b.section.j_m4);
             }
         }
         for (i, blk) in model.blocks.iter().enumerate() {
             let kw = kn_wall[i];
-            let r = blk.r_enclosing_m;
-            k[i].add_spring(DVec3::Z, kw, kw / p.wall_stiffness_ratio, DVec3::ZERO);
+            // Any point of the block's enclosing ball may touch a platen: its lever arm about
+            // the body's centroid is at most |x_i - X| + r.
+            let r = blk.r_enclosing_m + (blk.x0_m - body_x[i]).length();
+            let kb = &mut k[body_index(i)];
+            kb.add_spring(DVec3::Z, kw, kw / p.wall_stiffness_ratio, DVec3::ZERO);
             for e in [DVec3::X, DVec3::Y, DVec3::Z] {
-                k[i].add_rot(e, kw.max(kw / p.wall_stiffness_ratio) * r * r);
+                kb.add_rot(e, kw.max(kw / p.wall_stiffness_ratio) * r * r);
             }
         }
-        let dt_block: Vec<[f64; 2]> = model
-            .blocks
-            .iter()
-            .zip(&k)
-            .map(|(b, kk)| body_limits(b.mass_kg, b.inertia_kg_m2, DMat3::from_quat(b.q0), kk))
+        let dt_block: Vec<[f64; 2]> = (0..n)
+            .map(|i| match group_of[i] {
+                u32::MAX => {
+                    let b = &model.blocks[i];
+                    body_limits(
+                        b.mass_kg,
+                        b.inertia_kg_m2,
+                        DMat3::from_quat(b.q0),
+                        &k[n_groups + i],
+                    )
+                }
+                g => {
+                    let gb = &groups[g as usize].body;
+                    body_limits(
+                        gb.mass_kg,
+                        gb.inv_inertia.recip(),
+                        DMat3::from_quat(gb.q),
+                        &k[g as usize],
+                    )
+                }
+            })
             .collect();
         let dt_crit = critical_timestep(&dt_block);
         if !(dt_crit.is_finite() && dt_crit > 0.0) {
@@ -399,6 +508,7 @@ impl Crusher {
             .map(|b| (b.a.min(b.b), b.a.max(b.b)))
             .collect();
         let mean_r = model.blocks.iter().map(|b| b.r_eq_m).sum::<f64>() / n as f64;
+        let n_deformable = model.bonds.iter().filter(|b| !b.rigid).count();
         let nb = model.bonds.len();
         let mut c = Crusher {
             bond_state: vec![
@@ -409,6 +519,15 @@ impl Crusher {
                 nb
             ],
             bond_eval: vec![BondEval::default(); nb],
+            world: model
+                .blocks
+                .iter()
+                .map(|b| (b.shape.clone(), b.verts.clone()))
+                .collect(),
+            group_of,
+            groups,
+            n_deformable_bonds: n_deformable,
+            n_live_bonds: n_deformable,
             near: Vec::new(),
             near_eval: Vec::new(),
             bond_pairs,
@@ -502,6 +621,10 @@ impl Crusher {
             .par_iter()
             .filter(|&&(a, b)| !self.bond_pairs.contains(&(a, b)))
             .filter(|&&(a, b)| {
+                let g = self.group_of[a as usize];
+                g == u32::MAX || g != self.group_of[b as usize]
+            })
+            .filter(|&&(a, b)| {
                 let (sa, sb) = (&shapes[a as usize], &shapes[b as usize]);
                 sat_axis(&sa.0, &sa.1, &sb.0, &sb.1).0 <= margin
             })
@@ -580,7 +703,7 @@ impl Crusher {
                 .enumerate()
                 .for_each(|(k, (ev, st))| {
                     let b = &bonds[k];
-                    *ev = if st.released {
+                    *ev = if st.released || b.rigid {
                         BondEval::default()
                     } else {
                         let (ia, ib) = (b.a as usize, b.b as usize);
@@ -640,18 +763,31 @@ impl Crusher {
             }
         }
         self.pair_evals += awake.len() as u64;
+        let awake_n = awake.len();
         self.platen_evals += (near_top.len() + near_bot.len()) as u64;
-        let ids: Vec<usize> = (0..n).filter(|&i| involved[i]).collect();
-        let shapes_v: Vec<(ConvexPolyhedron, Vec<DVec3>)> =
-            ids.par_iter().map(|&i| self.world_shape_verts(i)).collect();
-        let mut slot = vec![usize::MAX; n];
-        for (k, &i) in ids.iter().enumerate() {
-            slot[i] = k;
+        {
+            // World shapes of the blocks whose contact geometry is refreshed this step, updated
+            // in place (no allocation).
+            let bodies = &self.bodies;
+            let blocks = &self.model.blocks;
+            let involved = &involved;
+            self.world
+                .par_iter_mut()
+                .with_min_len(64)
+                .enumerate()
+                .filter(|(i, _)| involved[*i])
+                .for_each(|(i, w)| {
+                    let b = &bodies[i];
+                    let r = DMat3::from_quat(b.q);
+                    blocks[i].shape.transform_into(r, b.x, &mut w.0);
+                    for (o, v) in w.1.iter_mut().zip(&blocks[i].verts) {
+                        *o = r * *v + b.x;
+                    }
+                });
         }
         let pair_out: Vec<(usize, PairEval, DVec3, f64, Option<ContactGeom>, f64)> = {
             let bodies = &self.bodies;
-            let shapes = &shapes_v;
-            let slot = &slot;
+            let shapes = &self.world;
             let near = &self.near;
             let path = &self.path_m;
             awake
@@ -670,7 +806,7 @@ impl Crusher {
                             (g, q.geom_path)
                         }
                         _ => {
-                            let (sa, sb) = (&shapes[slot[a]], &shapes[slot[b]]);
+                            let (sa, sb) = (&shapes[a], &shapes[b]);
                             match contact_or_gap(&sa.0, &sa.1, &sb.0, &sb.1) {
                                 Ok(g) => (g, psum),
                                 Err(gap) => return (k, ev, DVec3::ZERO, psum + gap, None, 0.0),
@@ -742,7 +878,7 @@ impl Crusher {
                             g.overlap_m += (v.dot(nrm) + v_pl) * dt;
                             (g, gp)
                         }
-                        _ => (half_space(&shapes_v[slot[i]].0, nrm, d)?, psum),
+                        _ => (half_space(&self.world[i].0, nrm, d)?, psum),
                     };
                     if g.overlap_m <= 0.0 {
                         return None;
@@ -829,8 +965,7 @@ impl Crusher {
         self.force_top_n = ft;
         self.force_bottom_n = fb;
         self.strain_j = strain;
-        self.interaction_updates +=
-            (self.model.bonds.len() + self.near.len() + top.len() + bot.len()) as u64;
+        self.interaction_updates += (self.n_live_bonds + awake_n + top.len() + bot.len()) as u64;
 
         // 5. Apply breakage and releases in bond order.
         let mut released = false;
@@ -861,6 +996,7 @@ impl Crusher {
             }
             if ev.release && !self.bond_state[k].released {
                 self.bond_state[k].released = true;
+                self.n_live_bonds -= 1;
                 let key = (b.a.min(b.b), b.a.max(b.b));
                 self.bond_pairs.remove(&key);
                 // Hand the pair to the Verlet list directly (no rebuild needed: the blocks were
@@ -888,11 +1024,37 @@ impl Crusher {
 
         // 6. Integrate, move platens, refresh the Verlet list.
         let alpha = self.p.local_damping;
+        let group_of = &self.group_of;
         self.bodies
             .par_iter_mut()
             .with_min_len(64)
             .zip(self.forces.par_iter().zip(self.torques.par_iter()))
-            .for_each(|(b, (f, t))| b.step(*f, *t, dt, alpha));
+            .enumerate()
+            .filter(|(i, _)| group_of[*i] == u32::MAX)
+            .for_each(|(_, (b, (f, t)))| b.step(*f, *t, dt, alpha));
+        for g in &mut self.groups {
+            // Resultant on the group about its centroid, members in index order.
+            let (mut f, mut t) = (DVec3::ZERO, DVec3::ZERO);
+            for &i in &g.members {
+                let i = i as usize;
+                f += self.forces[i];
+                t += self.torques[i] + (self.bodies[i].x - g.body.x).cross(self.forces[i]);
+            }
+            g.body.step(f, t, dt, alpha);
+            let r = DMat3::from_quat(g.body.q);
+            for (k, &i) in g.members.iter().enumerate() {
+                let b = &mut self.bodies[i as usize];
+                let arm = r * g.rel_x[k];
+                b.x = g.body.x + arm;
+                b.q = (g.body.q * g.rel_q[k]).normalize();
+                b.v = g.body.v + g.body.w.cross(arm);
+                b.w = g.body.w;
+                // Member angular momentum about its own centroid, so that the members' kinetic
+                // energies add up to the group's (Koenig).
+                let rb = DMat3::from_quat(b.q);
+                b.l = rb * (b.inv_inertia.recip() * (rb.transpose() * b.w));
+            }
+        }
         for (i, b) in self.bodies.iter().enumerate() {
             self.path_m[i] +=
                 (b.v.length() + b.w.length() * self.model.blocks[i].r_enclosing_m) * dt;
@@ -1022,7 +1184,7 @@ impl Crusher {
             if at_record
                 && self.drop_closure_m.is_none()
                 && (self.n_tension + self.n_shear) as f64
-                    >= (MIN_BROKEN_FRACTION_FOR_FAILURE * self.model.bonds.len() as f64).max(1.0)
+                    >= (MIN_BROKEN_FRACTION_FOR_FAILURE * self.n_deformable_bonds as f64).max(1.0)
                 && f < self.p.drop_fraction * self.peak_force_n
                 && closure > self.peak_closure_m
             {
@@ -1075,24 +1237,39 @@ impl Crusher {
         q
     }
 
-    /// Intact bonds as block pairs; with `loose`, bonds carrying less than `loose_bond_ratio`
-    /// of their strengths are left out (fragments that only hang together by unloaded bonds
-    /// after the split count as separate).
+    /// Intact bonds as block pairs; with `loose`, the edges of
+    /// [`crate::fragments::loose_edges`]: intact bonds that carry less than `loose_bond_ratio`
+    /// of their strengths at the last step *and* join two blocks on a fracture surface are
+    /// left out (halves that only hang together by unloaded bridges after the split count as
+    /// separate, while a fragment at rest stays whole).
     pub fn intact_edges(&self, loose: bool) -> Vec<(usize, usize)> {
-        let r = self.p.loose_bond_ratio;
-        self.model
+        let edges: Vec<(usize, usize)> = self
+            .model
             .bonds
             .iter()
-            .zip(&self.bond_state)
+            .map(|b| (b.a as usize, b.b as usize))
+            .collect();
+        let intact: Vec<bool> = self.bond_state.iter().map(|s| s.intact).collect();
+        if !loose {
+            return edges
+                .into_iter()
+                .zip(&intact)
+                .filter(|(_, &i)| i)
+                .map(|(e, _)| e)
+                .collect();
+        }
+        let r = self.p.loose_bond_ratio;
+        let loaded: Vec<bool> = self
+            .model
+            .bonds
+            .iter()
             .zip(&self.bond_eval)
-            .filter(|((_, s), _)| s.intact)
-            .filter(|((b, _), e)| {
-                !loose
-                    || e.sigma.abs() >= r * b.strength.tensile_pa
-                    || e.tau >= r * b.strength.cohesion_pa
+            .map(|(b, e)| {
+                e.sigma.abs() >= r * b.strength.tensile_pa || e.tau >= r * b.strength.cohesion_pa
             })
-            .map(|((b, _), _)| (b.a as usize, b.b as usize))
-            .collect()
+            .collect();
+        let rigid: Vec<bool> = self.model.bonds.iter().map(|b| b.rigid).collect();
+        crate::fragments::loose_edges(self.bodies.len(), &edges, &intact, &loaded, &rigid)
     }
 
     /// Intact bonds as `(block a, block b, bond index)`.

@@ -238,3 +238,73 @@ fn unstable_time_step_is_refused_or_diagnosed() {
         "{r:?}"
     );
 }
+
+/// Three cubes in a row; the first two glued into one rigid body (the bond between them made a
+/// rigid link, as `model::merge` does for small pieces), the third bonded elastically. The third
+/// is set moving sideways, so the bond shears and twists the glued pair: the pair must move as
+/// one rigid body (distance and relative orientation of its blocks fixed) while linear and
+/// angular momentum of the whole stay what they were (no damping, no platens).
+#[test]
+fn glued_blocks_move_as_one_rigid_body() {
+    let a = 1e-4;
+    let p = Params {
+        local_damping: 0.0,
+        ..Params::default()
+    };
+    let mut m = column(3, a, 0, &p);
+    assert_eq!(m.bonds.len(), 2);
+    let k = m
+        .bonds
+        .iter()
+        .position(|b| (b.a.min(b.b), b.a.max(b.b)) == (0, 1))
+        .unwrap();
+    m.bonds[k].rigid = true;
+    let mut c = Crusher::new(m, p).unwrap();
+    c.platens_enabled = false;
+    c.bodies[2].v = DVec3::new(0.0, 2e-3, 0.0);
+    let momentum = |c: &Crusher| c.bodies.iter().map(|b| b.v * b.mass_kg).sum::<DVec3>();
+    let ang_momentum = |c: &Crusher| {
+        c.bodies
+            .iter()
+            .map(|b| b.x.cross(b.v * b.mass_kg) + b.l)
+            .sum::<DVec3>()
+    };
+    let p0 = momentum(&c);
+    let d0 = (c.bodies[1].x - c.bodies[0].x).length();
+    let q_rel0 = c.bodies[0].q.inverse() * c.bodies[1].q;
+    let mut max_l: f64 = 0.0;
+    for _ in 0..4000 {
+        c.step().unwrap();
+        max_l = max_l.max(ang_momentum(&c).length());
+    }
+    let p1 = momentum(&c);
+    assert!((p1 - p0).length() < 1e-9 * p0.length(), "{p0:?} -> {p1:?}");
+    // The pair turned (the test can fail) ...
+    let turned = c.bodies[0]
+        .q
+        .angle_between(glam::DQuat::IDENTITY)
+        .min(c.bodies[0].q.angle_between(c.model.blocks[0].q0));
+    assert!(turned > 1e-6, "the glued pair did not rotate: {turned}");
+    // ... rigidly.
+    let d1 = (c.bodies[1].x - c.bodies[0].x).length();
+    assert!((d1 - d0).abs() < 1e-12 * d0, "{d0} -> {d1}");
+    let q_rel1 = c.bodies[0].q.inverse() * c.bodies[1].q;
+    assert!(q_rel0.angle_between(q_rel1) < 1e-9);
+    // The velocities of the glued blocks are those of one rigid body.
+    let (b0, b1) = (&c.bodies[0], &c.bodies[1]);
+    assert!((b0.w - b1.w).length() <= 1e-12 * b0.w.length().max(1e-300));
+    let dv = b1.v - b0.v - b0.w.cross(b1.x - b0.x);
+    assert!(
+        dv.length() < 1e-9 * b1.v.length().max(b0.v.length()),
+        "{dv:?}"
+    );
+    // Angular momentum about the origin: leapfrog keeps it to O(dt^2) of the oscillation.
+    let l1 = ang_momentum(&c);
+    let l0 = ang_momentum(&{
+        let mut c0 = Crusher::new(c.model.clone(), c.p.clone()).unwrap();
+        c0.bodies[2].v = DVec3::new(0.0, 2e-3, 0.0);
+        c0
+    });
+    assert!((l1 - l0).length() < 1e-3 * l0.length(), "{l0:?} -> {l1:?}");
+    assert!(max_l < 1.01 * l0.length());
+}

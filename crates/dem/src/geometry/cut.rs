@@ -42,6 +42,11 @@ pub struct CutParams {
     pub sliver_volume_ratio: f64,
     /// Pieces with principal aspect ratio (sqrt of covariance eigenvalue ratio) above this are removed.
     pub sliver_aspect: f64,
+    /// Blocks smaller than this fraction of the mean cell volume are glued rigidly to the
+    /// bonded neighbour with which they share the largest face (one rigid body of two or more
+    /// convex blocks), until the body reaches this size: small pieces from the surface cut
+    /// would otherwise set the time step. 0 disables merging.
+    pub merge_volume_ratio: f64,
 }
 
 impl Default for CutParams {
@@ -49,8 +54,9 @@ impl Default for CutParams {
         CutParams {
             max_depth: 3,
             convex_tol_rel: 0.05,
-            sliver_volume_ratio: 0.15,
+            sliver_volume_ratio: 0.01,
             sliver_aspect: 100.0,
+            merge_volume_ratio: 0.5,
         }
     }
 }
@@ -189,14 +195,25 @@ fn process(
         return;
     }
     if locally_convex(&cr, ctx.params.convex_tol_rel * size) {
-        let mut p = Some(poly);
+        let mut p = Some(poly.clone());
         for c in &cr {
             p = p.and_then(|q| q.clip(c.normal, c.offset, FaceTag::Surface, tol));
         }
-        if let Some(p) = p {
-            out.push(p);
+        // Within the tolerance a patch may still be slightly concave (marching-cubes staircase,
+        // small dents), and then every triangle plane shaves off a little of the solid: accept
+        // the clip only if it keeps the volume of `piece ∩ grain`, else split like a concave
+        // patch (this took 80-block phantom grains from -2..-3 % to within 0.3 %).
+        let v_clip = p.as_ref().map_or(0.0, |q| q.mass_props().volume_m3);
+        let accept = depth >= ctx.params.max_depth || {
+            let v_piece = poly.mass_props().volume_m3;
+            v_clip >= grain_volume_in(&poly, ctx.tester, FALLBACK_RAYS) - CONVEX_CLIP_LOSS * v_piece
+        };
+        if accept {
+            if let Some(p) = p {
+                out.push(p);
+            }
+            return;
         }
-        return;
     }
     if depth < ctx.params.max_depth {
         let (c, axis, _) = principal_axis(&poly);
@@ -213,6 +230,7 @@ fn process(
         return;
     }
     ctx.fallbacks += 1;
+    let v_in = grain_volume_in(&poly, ctx.tester, FALLBACK_RAYS);
     let mut nsum = DVec3::ZERO;
     let mut asum = 0.0;
     let mut csum = DVec3::ZERO;
@@ -223,13 +241,100 @@ fn process(
         csum += cc * a;
     }
     if nsum.length() > 0.3 * asum && asum > 0.0 {
+        // The plane of the patch's mean normal, shifted so that the piece keeps the volume of
+        // `piece ∩ grain`: the least-squares plane through the patch centroid cut off the
+        // caps of curved concave patches (-2 to -3 % of the volume of 80-block phantom grains).
         let n = nsum.normalize();
-        if let Some(p) = poly.clip(n, n.dot(csum / asum), FaceTag::Surface, tol) {
+        let d = volume_matching_offset(&poly, n, v_in, tol).unwrap_or_else(|| n.dot(csum / asum));
+        if let Some(p) = poly.clip(n, d, FaceTag::Surface, tol) {
             out.push(p);
         }
-    } else if ctx.tester.contains(poly.mass_props().centroid_m) {
+    } else if v_in > 0.5 * poly.mass_props().volume_m3 {
         out.push(poly);
     }
+}
+
+/// Largest volume loss (fraction of the piece) accepted from clipping a nearly convex patch by
+/// its triangle planes; the ray integration itself is good to ~1 % of the piece.
+const CONVEX_CLIP_LOSS: f64 = 0.01;
+
+/// Rays per axis of the volume integration of a fallback piece (144 rays: the error of the
+/// midpoint rule across the rays is ~1 % of the piece, which is itself ~1/8 of a cell).
+const FALLBACK_RAYS: usize = 12;
+
+/// Volume of `poly ∩ grain`: exact along x on a `k x k` grid of rays over the piece's (y, z)
+/// extent (the ray's inside intervals of the grain, from its surface crossings, intersected
+/// with the piece's chord), midpoint rule across the rays.
+pub fn grain_volume_in(poly: &ConvexPolyhedron, tester: &InsideTester, k: usize) -> f64 {
+    let (lo, hi) = poly.aabb();
+    let (dy, dz) = ((hi.y - lo.y) / k as f64, (hi.z - lo.z) / k as f64);
+    let mut v = 0.0;
+    for j in 0..k {
+        let y = lo.y + (j as f64 + 0.5) * dy;
+        for l in 0..k {
+            let z = lo.z + (l as f64 + 0.5) * dz;
+            // Chord of the convex piece along x: each face n . x <= d bounds x on one side.
+            let (mut a, mut b) = (f64::NEG_INFINITY, f64::INFINITY);
+            let mut empty = false;
+            for f in &poly.faces {
+                let r = f.offset - f.normal.y * y - f.normal.z * z;
+                if f.normal.x > 1e-12 {
+                    b = b.min(r / f.normal.x);
+                } else if f.normal.x < -1e-12 {
+                    a = a.max(r / f.normal.x);
+                } else if r < 0.0 {
+                    empty = true;
+                }
+            }
+            if empty || a >= b {
+                continue;
+            }
+            let xs = tester.crossings(y, z);
+            for w in xs.chunks_exact(2) {
+                v += (w[1].min(b) - w[0].max(a)).max(0.0);
+            }
+        }
+    }
+    v * dy * dz
+}
+
+/// Offset `d` with `volume(poly ∩ {n . x <= d}) = target` (bisection: the volume grows
+/// monotonically with d between the extreme vertices). `None` for a degenerate piece.
+fn volume_matching_offset(poly: &ConvexPolyhedron, n: DVec3, target: f64, tol: f64) -> Option<f64> {
+    let verts = poly.vertices();
+    let mut lo = verts
+        .iter()
+        .map(|v| n.dot(*v))
+        .fold(f64::INFINITY, f64::min);
+    let mut hi = verts
+        .iter()
+        .map(|v| n.dot(*v))
+        .fold(f64::NEG_INFINITY, f64::max);
+    if !(hi > lo) {
+        return None;
+    }
+    let total = poly.mass_props().volume_m3;
+    if target >= total {
+        return Some(hi);
+    }
+    if target <= 0.0 {
+        return Some(lo);
+    }
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        let v = poly
+            .clip(n, mid, FaceTag::Surface, tol)
+            .map_or(0.0, |p| p.mass_props().volume_m3);
+        if v < target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if (v - target).abs() <= 1e-4 * total {
+            break;
+        }
+    }
+    Some(0.5 * (lo + hi))
 }
 
 /// Cut every cell by the grain surface (see module docs). Cells are processed in parallel and

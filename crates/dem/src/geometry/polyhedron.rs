@@ -487,6 +487,20 @@ impl ConvexPolyhedron {
         }
     }
 
+    /// [`transformed`](Self::transformed) into `out`, which must have this polyhedron's face
+    /// and vertex structure (a clone of it, transformed any number of times): no allocation,
+    /// for the per-step world shapes of the blocks.
+    pub fn transform_into(&self, rot: DMat3, t: DVec3, out: &mut ConvexPolyhedron) {
+        debug_assert_eq!(self.faces.len(), out.faces.len());
+        for (f, o) in self.faces.iter().zip(out.faces.iter_mut()) {
+            for (v, w) in f.verts.iter().zip(o.verts.iter_mut()) {
+                *w = rot * *v + t;
+            }
+            o.normal = rot * f.normal;
+            o.offset = o.normal.dot(o.verts[0]);
+        }
+    }
+
     /// Largest distance from `c` to a vertex (radius of the ball about `c` enclosing the block).
     pub fn radius_about(&self, c: DVec3) -> f64 {
         self.faces

@@ -112,21 +112,22 @@ pub fn parallel_bond(k: &BondKinematics, s: &BondSection, st: &BondStrength) -> 
             // Normal stress of bending at fibre (p1, p2): moment about e1 strains fibres by
             // their e2 coordinate and vice versa; the extreme over a convex section is at a
             // vertex.
+            let (k1, k2) = (m_b[0] / s.i1_m4, m_b[1] / s.i2_m4);
             let mut sb: f64 = 0.0;
             for p in pts {
-                let s_p = m_b[0] * p[1] / s.i1_m4 - m_b[1] * p[0] / s.i2_m4;
-                sb = sb.max(s_p.abs());
+                sb = sb.max((k1 * p[1] - k2 * p[0]).abs());
             }
             (sb, m_t.abs() * r_max_m / s.j_m4)
         }
     };
     let fs_mag = (f_s[0] * f_s[0] + f_s[1] * f_s[1]).sqrt();
-    let sigma = f_n / s.area_m2 + st.beta * sigma_bend;
-    let tau = fs_mag / s.area_m2 + st.beta * tau_twist;
+    let inv_a = 1.0 / s.area_m2;
+    let sigma = f_n * inv_a + st.beta * sigma_bend;
+    let tau = fs_mag * inv_a + st.beta * tau_twist;
     let broken = if sigma >= st.tensile_pa {
         Some(BreakMode::Tension)
     } else {
-        let sigma_avg = (f_n / s.area_m2).min(st.tensile_pa);
+        let sigma_avg = (f_n * inv_a).min(st.tensile_pa);
         let tau_c = st.cohesion_pa - sigma_avg * st.tan_phi;
         if tau >= tau_c {
             Some(BreakMode::Shear)

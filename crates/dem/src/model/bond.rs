@@ -35,6 +35,10 @@ pub struct Bond {
     pub normal0: DVec3,
     /// Bond length used for kn_bar = E_bar / L (m).
     pub length_m: f64,
+    /// A rigid link: the two blocks were merged into one rigid body (a small piece glued to
+    /// its neighbour, see `model::merge_small_blocks`). It is never evaluated and never
+    /// breaks; it keeps the two blocks in the same fragment.
+    pub rigid: bool,
 }
 
 /// PFC linear-contact stiffness between two blocks: kn = pi E* r^2 / (R1 + R2), r = min(R1, R2),
@@ -136,5 +140,6 @@ pub fn make_bond(
         centroid0_m: c,
         normal0: n,
         length_m: length,
+        rigid: false,
     })
 }

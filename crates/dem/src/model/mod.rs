@@ -2,6 +2,7 @@
 
 pub mod block;
 pub mod bond;
+pub mod merge;
 pub mod params;
 
 use crate::error::DemError;
@@ -29,7 +30,13 @@ pub struct ModelReport {
     pub volume_error_rel: f64,
     pub n_cells: usize,
     pub n_blocks: usize,
+    /// Bonds, rigid links included.
     pub n_bonds: usize,
+    /// Bonds that are rigid links inside a rigid body of glued blocks (`model::merge`).
+    pub n_rigid_links: usize,
+    /// Blocks glued to a neighbour, and the number of rigid bodies that move independently.
+    pub glued_blocks: usize,
+    pub n_bodies: usize,
     pub cut: CutReport,
     /// Blocks dropped because no bond tied them to the main body, and their volume.
     pub disconnected_blocks: usize,
@@ -133,6 +140,13 @@ pub fn build_block_model(mesh: &TriMesh, p: &Params) -> Result<BlockModel, DemEr
         b.a = remap[b.a as usize];
         b.b = remap[b.b as usize];
     }
+    let glued = merge::merge_small_blocks(
+        &blocks,
+        &mut bonds,
+        p.cut.merge_volume_ratio,
+        grain.volume_m3 / cells.len().max(1) as f64,
+    );
+    let n_rigid = bonds.iter().filter(|b| b.rigid).count();
 
     let block_volume: f64 = blocks.iter().map(|b| b.volume_m3).sum();
     let rel = (block_volume - grain.volume_m3) / grain.volume_m3;
@@ -149,6 +163,9 @@ pub fn build_block_model(mesh: &TriMesh, p: &Params) -> Result<BlockModel, DemEr
         n_cells: cells.len(),
         n_blocks: blocks.len(),
         n_bonds: bonds.len(),
+        n_rigid_links: n_rigid,
+        glued_blocks: glued,
+        n_bodies: blocks.len() - glued,
         cut: cut_rep,
         disconnected_blocks: dropped,
         disconnected_volume_m3: dropped_vol,
@@ -205,6 +222,7 @@ pub fn assemble(pieces: &[Piece], p: &Params) -> BlockModel {
         n_cells: pieces.len(),
         n_blocks: blocks.len(),
         n_bonds: bonds.len(),
+        n_bodies: blocks.len(),
         unmatched_face_area_ratio: stats.0,
         max_interior_face_mismatch: stats.1,
         ..Default::default()

@@ -249,6 +249,14 @@ impl Params {
         if self.max_steps == 0 {
             return Err(DemError::param("max_steps", "must be at least 1"));
         }
+        if !(self.cut.merge_volume_ratio.is_finite()
+            && (0.0..=2.0).contains(&self.cut.merge_volume_ratio))
+        {
+            return Err(DemError::param(
+                "cut.merge_volume_ratio",
+                format!("{} is outside [0, 2]", self.cut.merge_volume_ratio),
+            ));
+        }
         if self.cut.max_depth > 6 {
             return Err(DemError::param(
                 "cut.max_depth",

@@ -65,10 +65,16 @@ impl Body {
 /// Quaternion of the rotation by rotation vector `r` (axis * angle).
 #[inline]
 pub fn rot_exp(r: DVec3) -> DQuat {
-    let a = r.length();
-    if a < 1e-300 {
-        return DQuat::IDENTITY;
+    let a2 = r.length_squared();
+    if a2 < 1e-6 {
+        // cos(a/2) and sin(a/2)/a by their series: a per-step rotation is ~1e-6 rad, and
+        // sincos/sqrt/division dominated the integrator; the truncation error a^6 / 46080 is
+        // below 1e-22 here.
+        let w = 1.0 - a2 / 8.0 + a2 * a2 / 384.0;
+        let s = 0.5 - a2 / 48.0 + a2 * a2 / 3840.0;
+        return DQuat::from_xyzw(r.x * s, r.y * s, r.z * s, w);
     }
+    let a = a2.sqrt();
     DQuat::from_axis_angle(r / a, a)
 }
 
@@ -77,14 +83,16 @@ pub fn rot_exp(r: DVec3) -> DQuat {
 pub fn rot_log(q: DQuat) -> DVec3 {
     let q = if q.w < 0.0 { -q } else { q };
     let v = DVec3::new(q.x, q.y, q.z);
-    let s = v.length();
-    let x = s / q.w;
-    if x < 1e-2 {
-        // 2 atan(x) / s by its series: bond rotations are tiny and atan2 dominated the bond
-        // loop; the truncation error x^6 / 7 is below 1e-12 relative.
-        let x2 = x * x;
-        return v * (2.0 / q.w * (1.0 - x2 / 3.0 + x2 * x2 / 5.0));
+    let s2 = v.length_squared();
+    let inv_w = 1.0 / q.w;
+    let x2 = s2 * inv_w * inv_w;
+    if x2 < 1e-4 {
+        // 2 atan(x) / s (x = s / w) by its series: bond rotations are tiny and atan2, sqrt and
+        // divisions dominated the bond loop; the truncation error x^6 / 7 is below 1e-12
+        // relative.
+        return v * (2.0 * inv_w * (1.0 - x2 / 3.0 + x2 * x2 / 5.0));
     }
+    let s = s2.sqrt();
     v * (2.0 * s.atan2(q.w) / s)
 }
 
@@ -116,6 +124,8 @@ mod tests {
         assert!((rot_log(rot_exp(r)) - r).length() < 1e-14);
         for r in [
             DVec3::new(1e-4, 2e-5, -3e-4),
+            DVec3::new(6e-4, -7e-4, 2e-4),
+            DVec3::new(1.2e-3, 0.0, 0.0),
             DVec3::new(0.012, 0.0, 0.011),
             DVec3::ZERO,
         ] {
