@@ -616,6 +616,45 @@ mod tests {
     }
 
     #[test]
+    fn same_counts_on_one_and_four_threads() {
+        // Large enough (96^3) for the slab-parallel paths to split the work.
+        let n = 96usize;
+        let mask: Vec<u8> = (0..n * n * n)
+            .map(|i| {
+                let (z, y, x) = ((i / (n * n)) as f64, (i / n % n) as f64, (i % n) as f64);
+                let r = ((z - 40.0).powi(2) + (y - 50.0).powi(2) + (x - 45.0).powi(2)).sqrt();
+                (r < 38.0 + 6.0 * (x * 0.3).sin() * (y * 0.2).cos()) as u8
+            })
+            .collect();
+        for mode in [CountMode::Mass, CountMode::Boundary, CountMode::Outline] {
+            let opts = BoxCountOptions {
+                mode,
+                sizes: SizeLadder::Geometric(1.3),
+                anchor: Anchor::Array,
+                offsets: 3,
+                ..Default::default()
+            };
+            let run = |t: usize| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(t)
+                    .build()
+                    .unwrap()
+                    .install(|| box_count(&mask, [n; 3], &opts).unwrap())
+            };
+            let one = run(1);
+            assert_eq!(one, run(4), "{mode:?}");
+            // One-voxel boxes never hold both phases; every other count is positive.
+            let skip = (mode == CountMode::Boundary) as usize;
+            assert_eq!(one.counts[0] == 0, skip == 1);
+            assert!(
+                one.counts[skip..].iter().all(|&c| c > 0),
+                "{mode:?} {:?}",
+                one.counts
+            );
+        }
+    }
+
+    #[test]
     fn bad_input() {
         let z = vec![0u8; 8];
         assert!(matches!(

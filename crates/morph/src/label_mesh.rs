@@ -187,9 +187,9 @@ pub fn label_box(labels: &[u32], shape: [usize; 3], label: u32) -> Option<LabelB
             hi: p,
             n_voxels: 0,
         });
-        for k in 0..3 {
-            bb.lo[k] = bb.lo[k].min(p[k]);
-            bb.hi[k] = bb.hi[k].max(p[k]);
+        for (k, &c) in p.iter().enumerate() {
+            bb.lo[k] = bb.lo[k].min(c);
+            bb.hi[k] = bb.hi[k].max(c);
         }
         bb.n_voxels += 1;
     }

@@ -457,7 +457,7 @@ mod tests {
         // (3 voxels - 1 + 2 * 0.5) * 3.
         let mut f = vec![0f32; 3 * 3 * 5];
         for x in 1..4 {
-            f[(1 * 3 + 1) * 5 + x] = 1.0;
+            f[(3 + 1) * 5 + x] = 1.0; // voxel (z 1, y 1, x)
         }
         let m = marching_cubes(&f, [3, 3, 5], [1.0, 2.0, 3.0], 0.5, 0.0);
         let (lo, hi) = m.bounds();

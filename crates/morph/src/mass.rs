@@ -204,6 +204,7 @@ mod tests {
             let p = mass_properties(&m).unwrap();
             let ax = principal_axes(&p);
             // The major axis must be the box's x axis (column 0 of r), up to sign.
+            #[allow(clippy::needless_range_loop)] // k indexes a column of r and a row of axes
             for k in 0..3 {
                 let truth = [r[0][k], r[1][k], r[2][k]];
                 let dot: f64 = (0..3).map(|i| truth[i] * ax.axes[k][i]).sum();

@@ -67,9 +67,7 @@ pub fn mesh_to_voxels_on(
             msg: format!("{pitch_m} / origin {origin_m:?}"),
         });
     }
-    if shape.iter().any(|&n| n == 0)
-        || shape.iter().map(|&n| n as u128).product::<u128>() > (1u128 << 31)
-    {
+    if shape.contains(&0) || shape.iter().map(|&n| n as u128).product::<u128>() > (1u128 << 31) {
         return Err(MorphError::BadParameter {
             name: "shape",
             msg: format!("{shape:?}"),
@@ -220,7 +218,7 @@ mod tests {
         let m = box_mesh([10.0, 10.0, 10.0], [5.0, 5.0, 5.0]);
         let g = mesh_to_voxels(&m, 1.0).unwrap();
         let n = g.count();
-        assert!(n >= 900 && n <= 1331, "{n}");
+        assert!((900..=1331).contains(&n), "{n}");
         // Rows never have odd, unclosed spans: every filled row is one contiguous run.
         for row in g.mask.chunks(g.shape[2]) {
             let runs = row.windows(2).filter(|w| w[0] == 0 && w[1] == 1).count();

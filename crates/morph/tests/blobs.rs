@@ -35,7 +35,7 @@ proptest! {
     fn blob_meshes_are_closed_oriented_manifolds(balls in balls_strategy(20), sigma in prop_oneof![Just(0.0), Just(0.75), 0.3f64..1.5]) {
         let n = 20;
         let l = blob(n, &balls, 3);
-        prop_assume!(l.iter().any(|&v| v == 3));
+        prop_assume!(l.contains(&3));
         let m = label_to_mesh(&l, [n; 3], [1.0; 3], 3, sigma).unwrap();
         prop_assert!(m.check_closed().is_ok(), "{:?}", m.check_closed());
         let t = m.topology();
