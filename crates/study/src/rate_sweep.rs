@@ -50,7 +50,7 @@ pub fn run_rate_sweep(
     bc: &BoxCountOptions,
     out: &Path,
     resume: bool,
-    quiet: bool,
+    progress: &crate::runner::Progress,
 ) -> SweepOutcome {
     let mut o = SweepOutcome::default();
     let v = &cfg.rate_sweep.velocities_m_s;
@@ -69,20 +69,7 @@ pub fn run_rate_sweep(
         return o;
     };
     o.label = Some(label);
-    let pb = if quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        let pb = indicatif::ProgressBar::new(v.len() as u64);
-        pb.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise} (eta {eta})",
-            )
-            .unwrap()
-            .progress_chars("=> "),
-        );
-        pb.set_message("rate sweep");
-        pb
-    };
+    let pb = progress.stage(v.len() as u64, "rate sweep");
     let runs: Vec<(f64, Result<Curve, String>)> = v
         .par_iter()
         .map(|&vel| {

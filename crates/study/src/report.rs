@@ -169,6 +169,7 @@ pub struct Summary {
     pub primary_fragments: Option<Range3>,
     pub weibull: Vec<WeibullJson>,
     pub fits: Vec<FitRecord>,
+    pub comparisons: Vec<crate::results::ComparisonRecord>,
     pub quasi_static: QuasiStaticJson,
     pub failures: Vec<FailureJson>,
     /// Input files, lab files/tests and rate-sweep runs that could not be used.
@@ -241,6 +242,7 @@ pub fn summarise(r: &StudyResults, figures: &[Figure], out_dir: &Path) -> Summar
             })
             .collect(),
         fits: r.fits.clone(),
+        comparisons: r.comparisons.clone(),
         quasi_static: QuasiStaticJson {
             limit: KINETIC_RATIO_LIMIT,
             max_kinetic_ratio: crushed
@@ -491,6 +493,17 @@ pub fn write_report(
             );
         }
         h.push_str("</table>\n<p class=\"note\">R² = 1 − SS_res/SS_tot and MSE = SS_res/n on the original y scale, in the units of the column names (d_mm in mm, sigma_f_mpa in MPa). Models: linear y = a + b x; exp y = a e^(bx) by nonlinear least squares; exp-loglin the same by least squares of ln y; exp-offset y = a e^(bx) + c; power y = a x^b. The paper reports F_D vs d linear before breakage (R² = 0.625), exponential after (R² = 0.931), σ_f vs F_D linear (MSE = 73.091 MPa²).</p>\n");
+    }
+    if !s.comparisons.is_empty() {
+        h.push_str("<h3>Before against after breakage</h3>\n<table><tr><th>relation</th><th>model</th><th>F</th><th>df</th><th>p</th><th>grains</th><th>fragments</th></tr>\n");
+        for c in &s.comparisons {
+            let _ = writeln!(
+                h,
+                "<tr><td>{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}, {}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                escape(&c.relation), escape(&c.model), g(c.f_statistic), c.df_num, c.df_den, g(c.p_value), c.n_before, c.n_after
+            );
+        }
+        h.push_str("</table>\n<p class=\"note\">Chow's F test of equal line parameters for grains (before) and fragments of at least two blocks (after): a small p means the relation changes with breakage, as the paper finds for F_D against size and the shape indexes.</p>\n");
     }
 
     // Figures.

@@ -118,6 +118,24 @@ pub struct FitRecord {
     pub n: usize,
 }
 
+/// Whether one relation differs before and after breakage: Chow's F test of equal
+/// parameters of the same model fitted to the grains and to the fragments.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ComparisonRecord {
+    /// e.g. "fd_vs_d" (grains before, fragments after).
+    pub relation: String,
+    pub model: String,
+    #[serde(deserialize_with = "nan_or_f64")]
+    pub f_statistic: f64,
+    pub df_num: usize,
+    pub df_den: usize,
+    /// P(F >= f_statistic): small means before and after need different curves.
+    #[serde(deserialize_with = "nan_or_f64")]
+    pub p_value: f64,
+    pub n_before: usize,
+    pub n_after: usize,
+}
+
 /// Weibull statistics of the strengths.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct WeibullSummary {
@@ -144,6 +162,9 @@ pub struct StudyResults {
     pub fragments: Vec<FragmentRecord>,
     pub weibull: Vec<WeibullSummary>,
     pub fits: Vec<FitRecord>,
+    /// Before/after-breakage comparisons of the relations fitted on both.
+    #[serde(default)]
+    pub comparisons: Vec<ComparisonRecord>,
     /// Lab force–displacement curves, when given.
     pub lab_curves: Vec<Curve>,
     /// Jaeger strengths of the lab tests (from the curves' splitting peaks, or the peak table).

@@ -45,20 +45,62 @@ pub struct StudyOutput {
     pub report: Option<PathBuf>,
 }
 
-fn bar(quiet: bool, len: u64, msg: &str) -> indicatif::ProgressBar {
-    if quiet {
-        return indicatif::ProgressBar::hidden();
+/// The study's progress display: a bar for the current stage above an overall bar of stages.
+pub struct Progress {
+    mp: indicatif::MultiProgress,
+    overall: indicatif::ProgressBar,
+    quiet: bool,
+}
+
+fn style() -> indicatif::ProgressStyle {
+    indicatif::ProgressStyle::with_template(
+        "{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise} (eta {eta})",
+    )
+    .unwrap()
+    .progress_chars("=> ")
+}
+
+impl Progress {
+    /// `stages` is the number of stages the overall bar counts.
+    pub fn new(quiet: bool, stages: u64) -> Progress {
+        let mp = if quiet {
+            indicatif::MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden())
+        } else {
+            indicatif::MultiProgress::new()
+        };
+        let overall = mp.add(indicatif::ProgressBar::new(stages));
+        overall.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{msg:>10} [{bar:40}] stage {pos}/{len} {elapsed_precise}",
+            )
+            .unwrap()
+            .progress_chars("##-"),
+        );
+        overall.set_message("study");
+        Progress { mp, overall, quiet }
     }
-    let pb = indicatif::ProgressBar::new(len);
-    pb.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise} (eta {eta})",
-        )
-        .unwrap()
-        .progress_chars("=> "),
-    );
-    pb.set_message(msg.to_string());
-    pb
+
+    /// A bar for one stage of `len` steps, shown above the overall bar.
+    pub fn stage(&self, len: u64, msg: &str) -> indicatif::ProgressBar {
+        if self.quiet {
+            return indicatif::ProgressBar::hidden();
+        }
+        let pb = self
+            .mp
+            .insert_before(&self.overall, indicatif::ProgressBar::new(len));
+        pb.set_style(style());
+        pb.set_message(msg.to_string());
+        pb
+    }
+
+    /// One more stage finished.
+    pub fn stage_done(&self) {
+        self.overall.inc(1);
+    }
+
+    pub fn finish(&self) {
+        self.overall.finish_and_clear();
+    }
 }
 
 /// Check that the inputs exist before any work starts.
@@ -158,7 +200,7 @@ pub(crate) fn morph_of(m: &grainbreak_morph::ParticleMeasures) -> Morphology {
 fn reconstruct(
     cfg: &StudyConfig,
     out: &Path,
-    quiet: bool,
+    progress: &Progress,
     log: &mut Vec<(String, f64)>,
 ) -> Result<Grains, StudyError> {
     let t = Instant::now();
@@ -188,6 +230,7 @@ fn reconstruct(
         )
         .map_err(stage("input.meshes"))?;
         log.push(("input+measure".into(), t.elapsed().as_secs_f64()));
+        progress.stage_done();
         return Ok(Grains {
             items: grains
                 .into_iter()
@@ -238,6 +281,7 @@ fn reconstruct(
             (Some(AnyVolume::U16(ph.grey)), None)
         };
     log.push(("input".into(), t.elapsed().as_secs_f64()));
+    progress.stage_done();
     let labels = match labels {
         Some(l) => l,
         None => {
@@ -245,7 +289,7 @@ fn reconstruct(
             let g = grey.expect("grey or labels");
             let f = g.to_f32();
             let sp = f.spacing_m();
-            let pb = bar(quiet, 1, "segment");
+            let pb = progress.stage(1, "segment");
             let (lab, summary) = grainbreak_segment::pipeline::segment(
                 f.data(),
                 f.shape(),
@@ -272,6 +316,7 @@ fn reconstruct(
             }
             write_json(&out.join("segmentation.json"), &j)?;
             log.push(("segment".into(), t.elapsed().as_secs_f64()));
+            progress.stage_done();
             lv
         }
     };
@@ -280,7 +325,7 @@ fn reconstruct(
     if n == 0 {
         return Err(stage("segment")("no grains found in the volume".into()));
     }
-    let pb = bar(quiet, n, "measure");
+    let pb = progress.stage(n, "measure");
     let tick = || pb.inc(1);
     let measured = measure_labels_meshes(
         labels.data(),
@@ -293,6 +338,7 @@ fn reconstruct(
     .map_err(|e| stage("measure")(e.to_string()))?;
     pb.finish_and_clear();
     log.push(("measure".into(), t.elapsed().as_secs_f64()));
+    progress.stage_done();
     let items = measured
         .into_iter()
         .filter_map(|(m, mesh)| mesh.map(|mesh| (m.label, morph_of(&m), m.touches_border, mesh)))
@@ -526,6 +572,48 @@ pub fn analyse(r: &mut StudyResults, cfg: &StudyConfig) {
         ));
     }
     r.fits = fits;
+    let mut comparisons = Vec::new();
+    let mut compare =
+        |relation: &str, before: (Vec<f64>, Vec<f64>), after: (Vec<f64>, Vec<f64>)| {
+            let clean = |(x, y): (Vec<f64>, Vec<f64>)| -> (Vec<f64>, Vec<f64>) {
+                x.into_iter()
+                    .zip(y)
+                    .filter(|(a, b)| a.is_finite() && b.is_finite())
+                    .unzip()
+            };
+            let (b, a) = (clean(before), clean(after));
+            if let Ok(c) =
+                grainbreak_stats::compare_two_groups(Model::Linear, (&b.0, &b.1), (&a.0, &a.1))
+            {
+                comparisons.push(crate::results::ComparisonRecord {
+                    relation: relation.into(),
+                    model: Model::Linear.name().into(),
+                    f_statistic: c.f_statistic,
+                    df_num: c.df_num,
+                    df_den: c.df_den,
+                    p_value: c.p_value,
+                    n_before: b.0.len(),
+                    n_after: a.0.len(),
+                });
+            }
+        };
+    compare(
+        "fd_vs_d",
+        (col(&before, d_mm), col(&before, fd)),
+        (fr_col(d_mm), fr_col(fd)),
+    );
+    for (name, f) in [
+        ("ei", (|m: &Morphology| m.ei) as fn(&Morphology) -> f64),
+        ("fi", |m: &Morphology| m.fi),
+        ("si", |m: &Morphology| m.si),
+    ] {
+        compare(
+            &format!("{name}_vs_fd"),
+            (col(&before, fd), col(&before, f)),
+            (fr_col(fd), fr_col(f)),
+        );
+    }
+    r.comparisons = comparisons;
 }
 
 /// Run a whole study into `opts.out`.
@@ -543,7 +631,16 @@ pub fn run_study(
     grainbreak_volume::atomic::write_atomic_bytes(&out.join("config.toml"), cfg_text.as_bytes())
         .map_err(|e| stage("output")(e.to_string()))?;
     let mut log = Vec::new();
-    let grains = reconstruct(cfg, out, opts.quiet, &mut log)?;
+    let stages = if cfg.input.meshes.is_some() {
+        1
+    } else if cfg.input.labels.is_some() {
+        2
+    } else {
+        3
+    } + 2
+        + (!cfg.rate_sweep.velocities_m_s.is_empty()) as u64;
+    let progress = Progress::new(opts.quiet, stages);
+    let grains = reconstruct(cfg, out, &progress, &mut log)?;
     // Selection.
     let (lo, hi) = (
         cfg.select.d_min_mm * 1e-3 * grains.size_scale,
@@ -565,7 +662,7 @@ pub fn run_study(
     let bc = box_opts(cfg);
     // Crushing, in parallel over grains; each grain's folder is complete or absent.
     let t = Instant::now();
-    let pb = bar(opts.quiet, selected.len() as u64, "crush");
+    let pb = progress.stage(selected.len() as u64, "crush");
     let first = selected.first().copied();
     let jobs: Vec<(usize, Result<(GrainJobResult, bool), String>)> = selected
         .par_iter()
@@ -620,6 +717,7 @@ pub fn run_study(
         .collect();
     pb.finish_and_clear();
     log.push(("crush".into(), t.elapsed().as_secs_f64()));
+    progress.stage_done();
     // The optional loading-rate sweep (Fig. 5) on one selected grain.
     let t = Instant::now();
     let sweep = crate::rate_sweep::run_rate_sweep(
@@ -635,10 +733,11 @@ pub fn run_study(
         &bc,
         out,
         opts.resume,
-        opts.quiet,
+        &progress,
     );
     if !cfg.rate_sweep.velocities_m_s.is_empty() {
         log.push(("rate sweep".into(), t.elapsed().as_secs_f64()));
+        progress.stage_done();
     }
     let lab = crate::lab_input::load_lab(&cfg.lab);
     let mut results = StudyResults {
@@ -690,6 +789,8 @@ pub fn run_study(
         .map_err(|e| stage("report")(e.to_string()))
         .map(|_| out.join("report.html"))?;
     log.push(("analyse+report".into(), t.elapsed().as_secs_f64()));
+    progress.stage_done();
+    progress.finish();
     let wall_s = t0.elapsed().as_secs_f64();
     let manifest = serde_json::json!({
         "grainbreak_version": env!("CARGO_PKG_VERSION"),
@@ -719,4 +820,68 @@ pub fn run_study(
         wall_s,
         report: Some(report),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::results::FragmentRecord;
+
+    fn morph(d_mm: f64, fd: f64) -> Morphology {
+        Morphology {
+            d_eq_m: d_mm * 1e-3,
+            fd,
+            ei: 0.8,
+            fi: 0.7,
+            si: 0.9,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn before_after_comparison_separates_different_lines_only() {
+        // Grains: F_D = 2.5 + 0.1 d; fragments: F_D = 2.9 - 0.3 d (small alternating noise).
+        let run = |after: fn(f64) -> f64| {
+            let mut r = StudyResults::default();
+            for i in 0..8 {
+                let d = 1.2 + 0.1 * i as f64;
+                let e = if i % 2 == 0 { 0.01 } else { -0.01 };
+                r.grains.push(GrainRecord {
+                    label: i + 1,
+                    morphology: morph(d, 2.5 + 0.1 * d + e),
+                    selected: true,
+                    ..Default::default()
+                });
+            }
+            for i in 0..10 {
+                let d = 0.2 + 0.1 * i as f64;
+                let e = if i % 2 == 0 { 0.01 } else { -0.01 };
+                r.fragments.push(FragmentRecord {
+                    parent_label: 1,
+                    fragment_id: i,
+                    n_blocks: 3,
+                    morphology: morph(d, after(d) + e),
+                });
+            }
+            analyse(&mut r, &StudyConfig::default());
+            r.comparisons
+                .iter()
+                .find(|c| c.relation == "fd_vs_d")
+                .cloned()
+                .expect("fd_vs_d comparison")
+        };
+        let differ = run(|d| 2.9 - 0.3 * d);
+        assert!(differ.p_value < 1e-6, "{differ:?}");
+        assert_eq!(
+            (
+                differ.n_before,
+                differ.n_after,
+                differ.df_num,
+                differ.df_den
+            ),
+            (8, 10, 2, 14)
+        );
+        let same = run(|d| 2.5 + 0.1 * d);
+        assert!(same.p_value > 0.05, "{same:?}");
+    }
 }

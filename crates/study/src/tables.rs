@@ -1,4 +1,5 @@
-//! The study tables (`particles.csv`, `fragments.csv`, `strengths.csv`, `fits.csv`), SI units
+//! The study tables (`particles.csv`, `fragments.csv`, `strengths.csv`, `fits.csv`,
+//! `comparisons.csv`: before/after-breakage F tests), SI units
 //! with the unit in every column name, written atomically.
 
 use crate::results::{FitRecord, StudyResults};
@@ -153,6 +154,37 @@ pub fn write_tables(r: &StudyResults, dir: &Path) -> Result<(), String> {
     write(
         &dir.join("fits.csv"),
         &["relation", "x", "y", "model", "params", "r2", "mse", "n"],
+        rows,
+    )?;
+
+    let rows = r
+        .comparisons
+        .iter()
+        .map(|c| {
+            vec![
+                c.relation.clone(),
+                c.model.clone(),
+                f(c.f_statistic),
+                c.df_num.to_string(),
+                c.df_den.to_string(),
+                f(c.p_value),
+                c.n_before.to_string(),
+                c.n_after.to_string(),
+            ]
+        })
+        .collect();
+    write(
+        &dir.join("comparisons.csv"),
+        &[
+            "relation",
+            "model",
+            "f_statistic",
+            "df_num",
+            "df_den",
+            "p_value",
+            "n_before",
+            "n_after",
+        ],
         rows,
     )
 }
