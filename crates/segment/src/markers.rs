@@ -58,22 +58,42 @@ pub fn h_maxima(
     }
     let inside = |i: usize| mask.is_none_or(|m| m[i]);
     let nb = Neighbours::new(shape, conn);
-    // Candidates: no strictly higher neighbour inside the mask.
-    let cand: Vec<u32> = (0..n)
-        .into_par_iter()
-        .filter(|&i| {
-            if !inside(i) {
-                return false;
-            }
-            let v = image[i];
-            let (z, y, x) = unravel(i, shape);
-            let mut top = true;
+    // Candidates: no strictly higher neighbour inside the mask. Row by row so that interior
+    // voxels use flat offsets (no coordinate division, no bounds checks), stopping at the
+    // first higher neighbour: almost every voxel of a distance map has one among the first
+    // few, which makes this a small fraction of the search below.
+    let [nz, ny, nx] = shape;
+    let flat: Vec<isize> = nb
+        .offsets()
+        .iter()
+        .map(|o| o[0] * (ny * nx) as isize + o[1] * nx as isize + o[2])
+        .collect();
+    let higher_nb = |i: usize, z: usize, y: usize, x: usize| -> bool {
+        let v = image[i];
+        if z > 0 && y > 0 && x > 0 && z + 1 < nz && y + 1 < ny && x + 1 < nx {
+            flat.iter().any(|&d| {
+                let j = (i as isize + d) as usize;
+                image[j] > v && inside(j)
+            })
+        } else {
+            let mut top = false;
             nb.for_each(i, z, y, x, |j| {
                 if image[j] > v && inside(j) {
-                    top = false;
+                    top = true;
                 }
             });
             top
+        }
+    };
+    let cand: Vec<u32> = (0..nz * ny)
+        .into_par_iter()
+        .with_min_len(16)
+        .flat_map_iter(|row| {
+            let (z, y, base) = (row / ny, row % ny, row * nx);
+            (0..nx).filter_map(move |x| {
+                let i = base + x;
+                (inside(i) && !higher_nb(i, z, y, x)).then_some(i)
+            })
         })
         .map(|i| i as u32)
         .collect();

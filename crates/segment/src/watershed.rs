@@ -157,11 +157,62 @@ pub fn watershed_in_place(
 /// isotropic voxels has only as many levels as distinct squared integer distances).
 const MAX_LEVELS: usize = 1 << 20;
 
+/// Multiplicative (Fibonacci) hash for the u32 level keys: the default SipHash costs several
+/// times more per insert and the keys are not attacker-controlled.
+#[derive(Default, Clone, Copy)]
+struct KeyHasher(u64);
+
+impl std::hash::Hasher for KeyHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(8) ^ b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+    fn write_u32(&mut self, k: u32) {
+        self.0 = (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+}
+
+type KeySet = std::collections::HashSet<u32, std::hash::BuildHasherDefault<KeyHasher>>;
+
+/// Rank of a key among the sorted distinct levels, through a table on the key's top 16 bits
+/// (sign, exponent and 7 mantissa bits of the f32), so a lookup is a short search inside one
+/// table cell instead of a full binary search: the rank is needed for every voxel.
+struct LevelIndex<'a> {
+    levels: &'a [u32],
+    start: Vec<u32>,
+}
+
+impl<'a> LevelIndex<'a> {
+    fn new(levels: &'a [u32]) -> Self {
+        let mut start = vec![0u32; (1 << 16) + 1];
+        let mut k = 0usize;
+        for (hi, s) in start.iter_mut().enumerate() {
+            while k < levels.len() && ((levels[k] >> 16) as usize) < hi {
+                k += 1;
+            }
+            *s = k as u32;
+        }
+        Self { levels, start }
+    }
+
+    /// Index of `key` in the levels (or of the next larger level, clamped to the last).
+    #[inline]
+    fn rank(&self, key: u32) -> usize {
+        let hi = (key >> 16) as usize;
+        let (a, b) = (self.start[hi] as usize, self.start[hi + 1] as usize);
+        let r = a + self.levels[a..b].partition_point(|&l| l < key);
+        r.min(self.levels.len() - 1)
+    }
+}
+
 /// Sorted order-preserving keys of the distinct values inside the mask, or `None` when there
 /// are more than [`MAX_LEVELS`]. Fails on non-finite values.
 fn distinct_levels(image: &[f32], mask: Option<&[bool]>) -> Result<Option<Vec<u32>>> {
     use rayon::prelude::*;
-    use std::collections::HashSet;
     if let Some(i) = image.par_iter().position_first(|v| !v.is_finite()) {
         return Err(SegmentError::NonFinite {
             index: i,
@@ -171,7 +222,7 @@ fn distinct_levels(image: &[f32], mask: Option<&[bool]>) -> Result<Option<Vec<u3
     let set = image
         .par_chunks(1 << 16)
         .enumerate()
-        .try_fold(HashSet::<u32>::new, |mut s, (k, c)| {
+        .try_fold(KeySet::default, |mut s, (k, c)| {
             let base = k << 16;
             let mut last = None;
             for (o, &v) in c.iter().enumerate() {
@@ -190,7 +241,7 @@ fn distinct_levels(image: &[f32], mask: Option<&[bool]>) -> Result<Option<Vec<u3
                 Some(s)
             }
         })
-        .try_reduce(HashSet::new, |mut a, b| {
+        .try_reduce(KeySet::default, |mut a, b| {
             a.extend(b);
             if a.len() > MAX_LEVELS {
                 None
@@ -209,7 +260,160 @@ fn distinct_levels(image: &[f32], mask: Option<&[bool]>) -> Result<Option<Vec<u3
 /// Meyer 1991; Beucher & Meyer 1993). Popping the lowest non-empty level and FIFO order inside
 /// a level is exactly the heap's (value, age) order, including for entries pushed below the
 /// current level, so the result is identical; it costs O(1) per voxel instead of O(log F).
+///
+/// The flood is bound by memory latency (each popped voxel reads 26 neighbours spread over 9
+/// rows of 3 planes, and a level's front spans the whole volume), so three things keep the
+/// traffic down, none of which changes the result:
+/// - the label array carries everything the flood reads: outside-mask voxels hold `OUT`, and
+///   unlabelled voxels hold `FREE | face flag | level rank`, precomputed in parallel, so a neighbour costs
+///   one read of one array (no grey value, no mask, no binary search in the loop);
+/// - a flag for voxels on a face of the volume, set in the parallel pass and carried by the
+///   queue entries, so interior voxels (almost all) need no coordinate division and no bounds
+///   checks in the sequential loop;
+/// - the neighbourhood rows of the entry `PREFETCH_AHEAD` places down the current queue are
+///   prefetched, so several cache misses are in flight at once.
+///
+/// Falls back to [`flood_buckets_plain`] when labels or indices do not fit the encoding
+/// (seed labels >= 2^31, or >= 2^31 voxels).
 fn flood_buckets(
+    image: &[f32],
+    labels: &mut [u32],
+    mask: Option<&[bool]>,
+    shape: Shape,
+    nb: &Neighbours,
+    levels: &[u32],
+) -> usize {
+    use rayon::prelude::*;
+    use std::collections::VecDeque;
+    const FREE: u32 = 1 << 31;
+    const OUT: u32 = u32::MAX;
+    // In a free voxel's code: the voxel lies on a face of the volume (ranks use bits 0..20).
+    const FREE_EDGE: u32 = 1 << 30;
+    // In a queue entry: the same flag, next to a voxel index < 2^31.
+    const EDGE: u32 = 1 << 31;
+    const PREFETCH_AHEAD: usize = 8;
+    let n = labels.len();
+    if n >= (1usize << 31) || labels.par_iter().any(|&l| l >= FREE) {
+        return flood_buckets_plain(image, labels, mask, shape, nb, levels);
+    }
+    let index = LevelIndex::new(levels);
+    let rank = |v: f32| index.rank(crate::markers::f32_key(v)) as u32;
+    let [nz, ny, nx] = shape;
+    let plane = ny * nx;
+    let on_edge = |i: usize| {
+        let (z, y, x) = unravel(i, shape);
+        z == 0 || y == 0 || x == 0 || z + 1 == nz || y + 1 == ny || x + 1 == nx
+    };
+    // Seeds first (raster order, as the heap's ages), then encode the free voxels.
+    let mut buckets: Vec<VecDeque<u32>> =
+        (0..levels.len().max(1)).map(|_| VecDeque::new()).collect();
+    let mut cur = usize::MAX;
+    for i in 0..n {
+        let l = labels[i];
+        if l != 0 {
+            if mask.is_some_and(|m| !m[i]) {
+                continue; // cleared below
+            }
+            let r = rank(image[i]) as usize;
+            buckets[r].push_back(i as u32 | if on_edge(i) { EDGE } else { 0 });
+            cur = cur.min(r);
+        }
+    }
+    labels
+        .par_iter_mut()
+        .enumerate()
+        .with_min_len(1 << 14)
+        .for_each(|(i, l)| {
+            if mask.is_some_and(|m| !m[i]) {
+                *l = OUT;
+            } else if *l == 0 {
+                *l = FREE | rank(image[i]) | if on_edge(i) { FREE_EDGE } else { 0 };
+            }
+        });
+    let restore = |labels: &mut [u32]| {
+        labels.par_iter_mut().for_each(|l| {
+            if *l >= FREE {
+                *l = 0;
+            }
+        });
+    };
+    if cur == usize::MAX {
+        restore(labels);
+        return 0;
+    }
+    let flat: Vec<isize> = nb
+        .offsets()
+        .iter()
+        .map(|o| o[0] * plane as isize + o[1] * nx as isize + o[2])
+        .collect();
+    // One prefetch per neighbourhood row: the leftmost neighbour of each (dz, dy).
+    let mut rows: Vec<isize> = Vec::new();
+    for o in nb.offsets().iter().chain(std::iter::once(&[0, 0, 0])) {
+        let start = o[0] * plane as isize + o[1] * nx as isize - 1;
+        if !rows.contains(&start) {
+            rows.push(start);
+        }
+    }
+    let mut flooded = 0usize;
+    loop {
+        while cur < buckets.len() && buckets[cur].is_empty() {
+            cur += 1;
+        }
+        if cur >= buckets.len() {
+            break;
+        }
+        let q = &mut buckets[cur];
+        let e = q.pop_front().unwrap();
+        if let Some(&ahead) = q.get(PREFETCH_AHEAD) {
+            let j = (ahead & !EDGE) as isize;
+            let base = labels.as_ptr();
+            for &r in &rows {
+                prefetch(base.wrapping_offset(j + r));
+            }
+        }
+        let i = (e & !EDGE) as usize;
+        let lab = labels[i];
+        let mut lowest = cur;
+        let mut visit = |j: usize, labels: &mut [u32]| {
+            let v = labels[j];
+            if v < FREE || v == OUT {
+                return;
+            }
+            labels[j] = lab;
+            flooded += 1;
+            let r = (v & (FREE_EDGE - 1)) as usize;
+            buckets[r].push_back(j as u32 | if v & FREE_EDGE != 0 { EDGE } else { 0 });
+            lowest = lowest.min(r);
+        };
+        if e & EDGE == 0 {
+            for &d in &flat {
+                visit((i as isize + d) as usize, labels);
+            }
+        } else {
+            let (z, y, x) = unravel(i, shape);
+            nb.for_each(i, z, y, x, |j| visit(j, labels));
+        }
+        cur = lowest;
+    }
+    restore(labels);
+    flooded
+}
+
+/// Prefetches the cache line holding `p` (a hint: never faults, even out of bounds).
+#[inline(always)]
+fn prefetch(p: *const u32) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: prefetch is a hint that never dereferences or faults, whatever the address.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch(p as *const i8, std::arch::x86_64::_MM_HINT_T0);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
+}
+
+/// The bucket flood without the label encoding (for seed labels >= 2^31 or >= 2^31 voxels):
+/// outside-mask voxels carry a sentinel, ranks are looked up per push.
+fn flood_buckets_plain(
     image: &[f32],
     labels: &mut [u32],
     mask: Option<&[bool]>,
@@ -224,9 +428,6 @@ fn flood_buckets(
             .binary_search(&crate::markers::f32_key(v))
             .unwrap_or_else(|e| e.min(levels.len() - 1))
     };
-    // Voxels outside the mask are marked in the label array itself with a sentinel, so the
-    // flood reads one array per neighbour instead of two: the flood is bound by memory
-    // latency, not arithmetic. Labels never reach u32::MAX (overflow is checked upstream).
     const OUT: u32 = u32::MAX;
     if let Some(m) = mask {
         labels
@@ -238,55 +439,50 @@ fn flood_buckets(
                 }
             });
     }
-    let mut buckets: Vec<VecDeque<u32>> =
+    let mut buckets: Vec<VecDeque<usize>> =
         (0..levels.len().max(1)).map(|_| VecDeque::new()).collect();
     let mut cur = usize::MAX;
     for i in 0..labels.len() {
         let l = labels[i];
         if l != 0 && l != OUT {
             let r = rank(image[i]);
-            buckets[r].push_back(i as u32);
+            buckets[r].push_back(i);
             cur = cur.min(r);
         }
     }
     let mut flooded = 0usize;
-    let restore = |labels: &mut [u32]| {
-        if mask.is_some() {
-            labels.par_iter_mut().for_each(|l| {
-                if *l == OUT {
-                    *l = 0;
-                }
-            });
-        }
-    };
-    if cur == usize::MAX {
-        restore(labels);
-        return 0;
-    }
-    loop {
-        while cur < buckets.len() && buckets[cur].is_empty() {
-            cur += 1;
-        }
-        if cur >= buckets.len() {
-            break;
-        }
-        let i = buckets[cur].pop_front().unwrap() as usize;
-        let lab = labels[i];
-        let (z, y, x) = unravel(i, shape);
-        let mut lowest = cur;
-        nb.for_each(i, z, y, x, |j| {
-            if labels[j] != 0 {
-                return;
+    if cur != usize::MAX {
+        loop {
+            while cur < buckets.len() && buckets[cur].is_empty() {
+                cur += 1;
             }
-            labels[j] = lab;
-            flooded += 1;
-            let r = rank(image[j]);
-            buckets[r].push_back(j as u32);
-            lowest = lowest.min(r);
-        });
-        cur = lowest;
+            if cur >= buckets.len() {
+                break;
+            }
+            let i = buckets[cur].pop_front().unwrap();
+            let lab = labels[i];
+            let (z, y, x) = unravel(i, shape);
+            let mut lowest = cur;
+            nb.for_each(i, z, y, x, |j| {
+                if labels[j] != 0 {
+                    return;
+                }
+                labels[j] = lab;
+                flooded += 1;
+                let r = rank(image[j]);
+                buckets[r].push_back(j);
+                lowest = lowest.min(r);
+            });
+            cur = lowest;
+        }
     }
-    restore(labels);
+    if mask.is_some() {
+        labels.par_iter_mut().for_each(|l| {
+            if *l == OUT {
+                *l = 0;
+            }
+        });
+    }
     flooded
 }
 
@@ -391,6 +587,69 @@ mod tests {
                 assert_eq!(a, b, "{shape:?} {conn:?}");
             }
         }
+    }
+
+    #[test]
+    fn encoded_and_plain_bucket_floods_equal_the_heap_in_the_interior_too() {
+        // Volumes big enough that most voxels take the interior fast path; the plain fallback
+        // is forced by a seed label >= 2^31.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        for round in 0..6 {
+            let shape = [
+                rng.random_range(6..14),
+                rng.random_range(6..16),
+                rng.random_range(6..18),
+            ];
+            let n: usize = shape.iter().product();
+            let img: Vec<f32> = (0..n)
+                .map(|_| rng.random_range(0..40) as f32 * 0.25)
+                .collect();
+            let mask: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
+            let mut seeds = vec![0u32; n];
+            let big = round % 2 == 1;
+            for k in 0..rng.random_range(2..9u32) {
+                seeds[rng.random_range(0..n)] = if big { (1 << 31) + k } else { k + 1 };
+            }
+            for conn in [
+                Connectivity::Six,
+                Connectivity::Eighteen,
+                Connectivity::TwentySix,
+            ] {
+                let nb = Neighbours::new(shape, conn);
+                let levels = distinct_levels(&img, Some(&mask)).unwrap().unwrap();
+                let mut a = seeds.clone();
+                flood_buckets(&img, &mut a, Some(&mask), shape, &nb, &levels);
+                let mut b = seeds.clone();
+                heap_flood_for_test(&img, &mut b, Some(&mask), shape, conn);
+                assert_eq!(a, b, "{shape:?} {conn:?} big labels {big}");
+                assert!(a.iter().zip(&mask).all(|(&l, &m)| m || l == 0));
+            }
+        }
+    }
+
+    #[test]
+    fn level_index_ranks_like_a_binary_search() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut vals: Vec<f32> = (0..3000)
+            .map(|_| match rng.random_range(0..3) {
+                0 => -(rng.random_range(0..2000) as f32).sqrt(),
+                1 => rng.random_range(-1e6f32..1e6),
+                _ => rng.random_range(-1.0f32..1.0) * 1e-30,
+            })
+            .collect();
+        vals.push(0.0);
+        let mut levels: Vec<u32> = vals.iter().map(|&v| crate::markers::f32_key(v)).collect();
+        levels.sort_unstable();
+        levels.dedup();
+        let idx = LevelIndex::new(&levels);
+        for &v in &vals {
+            let k = crate::markers::f32_key(v);
+            assert_eq!(idx.rank(k), levels.binary_search(&k).unwrap());
+        }
+        assert_eq!(idx.rank(u32::MAX), levels.len() - 1);
+        assert_eq!(idx.rank(0), 0);
     }
 
     /// The heap flood of `watershed_in_place` without the bucket shortcut.
