@@ -220,3 +220,91 @@ fn crush_rejects_bad_input() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("bond_modulus_pa"));
 }
+
+/// `crush LABELS.tif --label N`: a grain of a label volume (the phantom's truth labels, with
+/// their voxel size) is meshed by marching cubes and crushed; its volume-equivalent diameter
+/// must be the phantom's exact one, and absent labels or a mesh with --label are clear errors.
+#[test]
+fn crush_a_grain_of_a_label_volume() {
+    let dir = tempfile::tempdir().unwrap();
+    let ph = dir.path().join("ph");
+    let o = bin()
+        .args(["phantom", "--out"])
+        .arg(&ph)
+        .args([
+            "--shape", "64x96x96", "--grains", "3", "--seed", "2", "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Pick a grain that does not touch the volume's border (its labels are the whole grain).
+    let csv = std::fs::read_to_string(ph.join("grains.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let (label, d_true) = lines
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .find(|r| r[col("touches_border")] == "false")
+        .map(|r| {
+            (
+                r[col("label")].to_string(),
+                r[col("d_eq_m")].parse::<f64>().unwrap(),
+            )
+        })
+        .expect("a grain inside the phantom");
+    let cfg = dir.path().join("fast.toml");
+    std::fs::write(
+        &cfg,
+        "platen_velocity_m_s = 0.2\nramp_time_s = 1e-4\nrecord_every = 20\nmax_closure_ratio = 0.2\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let o = bin()
+        .arg("crush")
+        .arg(ph.join("labels.tif"))
+        .args(["--label", &label, "--out"])
+        .arg(&out)
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--blocks", "20", "--seed", "3", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let d = j["d_eq_m"].as_f64().unwrap();
+    assert!(
+        (d - d_true).abs() < 0.03 * d_true,
+        "d_eq {d} m vs the phantom's exact {d_true} m"
+    );
+    assert!(j["peak_force_n"].as_f64().unwrap() > 0.0);
+    assert!(j["model"]["volume_error_rel"].as_f64().unwrap().abs() < 0.02);
+    for f in [
+        "summary.json",
+        "force_displacement.csv",
+        "fragments.csv",
+        "fragments_loose.csv",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    // A label that is not in the volume.
+    let o = bin()
+        .arg("crush")
+        .arg(ph.join("labels.tif"))
+        .args(["--label", "999", "--out"])
+        .arg(dir.path().join("o2"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("999"), "{err}");
+    // A label volume without --label.
+    let o = bin()
+        .arg("crush")
+        .arg(ph.join("labels.tif"))
+        .args(["--out"])
+        .arg(dir.path().join("o3"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--label"));
+}

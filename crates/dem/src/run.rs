@@ -94,6 +94,8 @@ struct RigidGroup {
     /// Member centroids in the group's body frame and member orientations relative to it.
     rel_x: Vec<DVec3>,
     rel_q: Vec<DQuat>,
+    /// Orientation at the start (the frame of the body's bond stiffness matrix).
+    q0: DQuat,
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -210,8 +212,22 @@ pub struct Crusher {
     pub step_count: u64,
     pub dt_s: f64,
     pub dt_crit_s: f64,
-    /// Per-block translational and rotational time-step limits sqrt(m/k), sqrt(I/k) (s).
+    /// Per-block translational and rotational time-step limits sqrt(m/k), sqrt(I/k) (s), with
+    /// a platen contact anywhere on the block (the bound behind `dt_crit_s`).
     pub dt_block_s: Vec<[f64; 2]>,
+    /// Critical time step of the bonded assembly without platen contacts (s): the automatic
+    /// step is `timestep_safety` times the smaller of this and the limits of the bodies that
+    /// touch a platen, re-evaluated every step (PFC's scheme). `dt_crit_s` is the bound for a
+    /// platen contact on every block, used to vet a fixed `dt_s`.
+    pub dt_bonds_crit_s: f64,
+    /// Smallest time step used so far (s).
+    pub dt_min_s: f64,
+    /// The time step follows the contacts (no fixed `dt_s`, and `dt_s` not set by the caller).
+    auto_dt: bool,
+    dt_set: f64,
+    /// Bond-only stiffness matrices of the rigid bodies (groups first, then block
+    /// `i` at `groups.len() + i`), in the initial frame.
+    body_k: Vec<BodyStiffness>,
     forces: Vec<DVec3>,
     torques: Vec<DVec3>,
     /// Cumulative bound on how far any point of each block has moved (m).
@@ -388,6 +404,7 @@ fn rigid_groups(model: &BlockModel) -> (Vec<u32>, Vec<RigidGroup>) {
                 .map(|b| (q.inverse() * b.q0).normalize())
                 .collect(),
             members: m,
+            q0: q,
             body,
         });
     }
@@ -453,6 +470,26 @@ impl Crusher {
                 kb.add_rot(b.normal0, b.section.ks_pa_m * b.section.j_m4);
             }
         }
+        // Bond-only stiffness and limit of each rigid body: the platens' share is added each
+        // step for the bodies that touch them (`auto_timestep`).
+        let body_k = k.clone();
+        let body_mass_inertia = |bi: usize| -> (f64, DVec3, DMat3) {
+            if bi < n_groups {
+                let gb = &groups[bi].body;
+                (gb.mass_kg, gb.inv_inertia.recip(), DMat3::from_quat(gb.q))
+            } else {
+                let b = &model.blocks[bi - n_groups];
+                (b.mass_kg, b.inertia_kg_m2, DMat3::from_quat(b.q0))
+            }
+        };
+        let dt_bonds_crit = (0..n_groups + n)
+            .filter(|&bi| bi < n_groups || group_of[bi - n_groups] == u32::MAX)
+            .map(|bi| {
+                let (m, inertia, r) = body_mass_inertia(bi);
+                let l = body_limits(m, inertia, r, &body_k[bi]);
+                l[0].min(l[1])
+            })
+            .fold(f64::INFINITY, f64::min);
         for (i, blk) in model.blocks.iter().enumerate() {
             let kw = kn_wall[i];
             // Any point of the block's enclosing ball may touch a platen: its lever arm about
@@ -492,6 +529,7 @@ impl Crusher {
                 "critical time step {dt_crit} is not usable"
             )));
         }
+        let dt_bonds_crit = dt_bonds_crit.max(dt_crit);
         let dt = match p.dt_s {
             Some(dt) if dt > dt_crit => {
                 return Err(DemError::param(
@@ -551,6 +589,11 @@ impl Crusher {
             dt_s: dt,
             dt_crit_s: dt_crit,
             dt_block_s: dt_block,
+            dt_bonds_crit_s: dt_bonds_crit,
+            dt_min_s: f64::INFINITY,
+            auto_dt: p.dt_s.is_none(),
+            dt_set: dt,
+            body_k,
             forces: vec![DVec3::ZERO; n],
             torques: vec![DVec3::ZERO; n],
             path_m: vec![0.0; n],
@@ -668,6 +711,61 @@ impl Crusher {
         })
     }
 
+    /// Time step for the coming step: `timestep_safety` times the smallest limit of the
+    /// bonded assembly and of the bodies touching a platen, with each platen contact as a
+    /// spring (kn_wall, kn_wall / wall_stiffness_ratio) at its contact point (the contacts
+    /// of the last step, as PFC computes the step from the current contacts). The contact's
+    /// normal and arm are brought into the body's initial frame, where its bond stiffness
+    /// matrix was assembled. Unbonded block-block contacts are left out as before: they
+    /// replace broken bonds of about the same stiffness.
+    fn auto_timestep(&self) -> f64 {
+        let n_groups = self.groups.len();
+        let mut touched: Vec<(usize, BodyStiffness)> = Vec::new();
+        for i in 0..self.bodies.len() {
+            for cache in [&self.geom_top[i], &self.geom_bot[i]] {
+                let Some((g, _)) = cache else { continue };
+                let bi = match self.group_of[i] {
+                    u32::MAX => n_groups + i,
+                    gi => gi as usize,
+                };
+                let (x, q, q0) = if bi < n_groups {
+                    let gr = &self.groups[bi];
+                    (gr.body.x, gr.body.q, gr.q0)
+                } else {
+                    (self.bodies[i].x, self.bodies[i].q, self.model.blocks[i].q0)
+                };
+                let to0 = DMat3::from_quat(q0 * q.inverse());
+                let k = match touched.iter().position(|t| t.0 == bi) {
+                    Some(t) => &mut touched[t].1,
+                    None => {
+                        touched.push((bi, self.body_k[bi]));
+                        &mut touched.last_mut().unwrap().1
+                    }
+                };
+                let kw = self.kn_wall[i];
+                k.add_spring(
+                    to0 * g.normal,
+                    kw,
+                    kw / self.p.wall_stiffness_ratio,
+                    to0 * (g.point - x),
+                );
+            }
+        }
+        let mut lim = self.dt_bonds_crit_s;
+        for (bi, k) in &touched {
+            let (m, inertia, q0) = if *bi < n_groups {
+                let gb = &self.groups[*bi];
+                (gb.body.mass_kg, gb.body.inv_inertia.recip(), gb.q0)
+            } else {
+                let b = &self.model.blocks[*bi - n_groups];
+                (b.mass_kg, b.inertia_kg_m2, b.q0)
+            };
+            let l = body_limits(m, inertia, DMat3::from_quat(q0), k);
+            lim = lim.min(l[0]).min(l[1]);
+        }
+        self.p.timestep_safety * lim
+    }
+
     /// Platen closure so far (m).
     pub fn closure_m(&self) -> f64 {
         self.gap0_m - (self.z_top_m - self.z_bot_m)
@@ -685,6 +783,16 @@ impl Crusher {
     /// One cycle (see module docs).
     pub fn step(&mut self) -> Result<(), DemError> {
         let mu = self.p.friction;
+        if self.auto_dt {
+            if self.dt_s == self.dt_set {
+                self.dt_s = self.auto_timestep();
+                self.dt_set = self.dt_s;
+            } else {
+                // The caller set dt_s (analytic tests): keep it.
+                self.auto_dt = false;
+            }
+        }
+        self.dt_min_s = self.dt_min_s.min(self.dt_s);
         let dt = self.dt_s;
         // 1. Bonds.
         {

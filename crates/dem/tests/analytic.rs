@@ -183,7 +183,11 @@ fn bonded_column_stiffness_matches_e_a_over_l() {
         bond_cohesion_pa: 1e12,
         block_modulus_pa: 1.0,
         ramp_time_s: 1e-6,
-        max_closure_ratio: 2e-3,
+        // Long enough for the ring-down after the ramp to leave the secant: at 2e-3 the run
+        // was ~220 steps with the contact-following time step, and the secant read +4.2 %
+        // (+1.7 % recording every step); at 1e-2 it reads +0.2 % (and +0.5 % with the
+        // old, smaller fixed step).
+        max_closure_ratio: 1e-2,
         record_every: 10,
         ..Params::default()
     };

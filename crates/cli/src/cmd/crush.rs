@@ -203,7 +203,7 @@ fn run_in_pool(a: Args, threads: usize) -> Result<()> {
         let p2 = Params {
             platen_velocity_m_s: 0.5 * p.platen_velocity_m_s,
             ramp_time_s: 2.0 * p.ramp_time_s,
-            dt_s: Some(0.5 * c.dt_s),
+            dt_s: Some(0.5 * c.dt_min_s),
             ..p.clone()
         };
         let (c2, _, _) = crush_once(m2, p2, a.json, "half-rate")?;
@@ -213,7 +213,7 @@ fn run_in_pool(a: Args, threads: usize) -> Result<()> {
             "peak_force_half_rate_n": c2.peak_force_n,
             "relative_change": change,
             "velocity_m_s": [p.platen_velocity_m_s, 0.5 * p.platen_velocity_m_s],
-            "dt_s": [c.dt_s, 0.5 * c.dt_s],
+            "dt_s": [c.dt_min_s, 0.5 * c.dt_min_s],
         });
         write_atomic(&a.out.join("rate_check.json"), |w| {
             w.write_all(serde_json::to_string_pretty(&j).unwrap().as_bytes())

@@ -88,8 +88,13 @@ pub struct CrushSummary {
     /// Fragments ignoring intact bonds that carry negligible stress.
     pub fragments_loose: FragmentCounts,
     pub stop_reason: StopReason,
+    /// Smallest time step used (s); the step follows the platen contacts (see
+    /// `Crusher::dt_bonds_crit_s`).
     pub dt_s: f64,
+    /// Mean time step (simulated time / steps).
+    pub dt_mean_s: f64,
     pub dt_crit_s: f64,
+    pub dt_bonds_crit_s: f64,
     pub steps: u64,
     pub simulated_time_s: f64,
     pub wall_s: f64,
@@ -148,8 +153,14 @@ pub fn finish(c: &Crusher, stop: StopReason, wall_s: f64, threads: usize) -> Cru
         fragments_strict: strict,
         fragments_loose: counts(&frl),
         stop_reason: stop,
-        dt_s: c.dt_s,
+        dt_s: if c.dt_min_s.is_finite() {
+            c.dt_min_s
+        } else {
+            c.dt_s
+        },
+        dt_mean_s: c.time_s / (c.step_count.max(1) as f64),
         dt_crit_s: c.dt_crit_s,
+        dt_bonds_crit_s: c.dt_bonds_crit_s,
         steps: c.step_count,
         simulated_time_s: c.time_s,
         wall_s,
