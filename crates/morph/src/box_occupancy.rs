@@ -31,39 +31,95 @@ pub(crate) struct PackedRegion {
     bits: Vec<u64>,
 }
 
+/// Inclusive (z, y, x) bounds of a set of voxels.
+pub(crate) type Bounds = ([usize; 3], [usize; 3]);
+
+fn merge(a: Option<Bounds>, b: Option<Bounds>) -> Option<Bounds> {
+    match (a, b) {
+        (None, x) | (x, None) => x,
+        (Some((l1, h1)), Some((l2, h2))) => Some((
+            std::array::from_fn(|k| l1[k].min(l2[k])),
+            std::array::from_fn(|k| h1[k].max(h2[k])),
+        )),
+    }
+}
+
 impl PackedRegion {
-    /// Packs the region `origin .. origin + ext` of `mask` ((z, y, x), C order, non-zero =
-    /// object). For [`CountMode::Outline`] the packed voxels are the object voxels with a
-    /// 6-neighbour in the background, voxels outside the array counting as background. The
-    /// region must contain every object voxel (it is the object's bounding box, or the array
-    /// corner up to it), so a neighbour outside the region is background too and the outline
-    /// can be found from the packed region alone.
-    pub(crate) fn pack(
-        mask: &[u8],
-        shape: [usize; 3],
-        origin: [usize; 3],
-        ext: [usize; 3],
-        mode: CountMode,
-    ) -> PackedRegion {
-        let [_, ny, nx] = shape;
+    /// Packs the whole of `mask` ((z, y, x), C order, non-zero = object) and finds the object's
+    /// bounding box in the same pass (from the packed words, while they are in cache), so the
+    /// byte mask is read once. None when the mask has no object voxel.
+    pub(crate) fn pack(mask: &[u8], shape: [usize; 3]) -> Option<(PackedRegion, Bounds)> {
+        let [nz, ny, nx] = shape;
+        let wpr = nx.div_ceil(64);
+        let mut bits = vec![0u64; nz * ny * wpr];
+        let slab = (ny * wpr).max(1);
+        let min_len = (MIN_VOXELS_PER_TASK / (ny * nx).max(1)).max(1);
+        let bounds = bits
+            .par_chunks_mut(slab)
+            .with_min_len(min_len)
+            .enumerate()
+            .map(|(z, plane)| {
+                let mut b = None;
+                for (y, row) in plane.chunks_mut(wpr).enumerate() {
+                    let start = (z * ny + y) * nx;
+                    pack_row(&mask[start..start + nx], row);
+                    let Some(w0) = row.iter().position(|&w| w != 0) else {
+                        continue;
+                    };
+                    let w1 = row.iter().rposition(|&w| w != 0).unwrap_or(w0);
+                    let x0 = w0 * 64 + row[w0].trailing_zeros() as usize;
+                    let x1 = w1 * 64 + 63 - row[w1].leading_zeros() as usize;
+                    b = merge(b, Some(([z, y, x0], [z, y, x1])));
+                }
+                b
+            })
+            .reduce(|| None, merge)?;
+        let ext = shape;
+        Some((PackedRegion { ext, wpr, bits }, bounds))
+    }
+
+    /// The counting region `origin .. origin + ext`, which must contain every object voxel
+    /// (the object's bounding box, or the array corner up to it). With the origin at the
+    /// array corner the whole packed array is kept: boxes past the object hold no object
+    /// voxel and a box reaching past it is not all object either way, so the counts are those
+    /// of the region. Otherwise the rows are cut out, shifted by the origin's x.
+    pub(crate) fn region(self, origin: [usize; 3], ext: [usize; 3]) -> PackedRegion {
+        if origin == [0; 3] {
+            return self;
+        }
+        let [_, ny, _] = self.ext;
         let [ez, ey, ex] = ext;
         let wpr = ex.div_ceil(64);
+        let (q, r) = (origin[2] / 64, origin[2] % 64);
         let mut bits = vec![0u64; ez * ey * wpr];
-        let slab = ey * wpr;
         let min_len = (MIN_VOXELS_PER_TASK / (ey * ex).max(1)).max(1);
-        bits.par_chunks_mut(slab.max(1))
+        bits.par_chunks_mut((ey * wpr).max(1))
             .with_min_len(min_len)
             .enumerate()
             .for_each(|(dz, plane)| {
-                for (dy, row) in plane.chunks_mut(wpr).enumerate() {
-                    let start = ((origin[0] + dz) * ny + origin[1] + dy) * nx + origin[2];
-                    pack_row(&mask[start..start + ex], row);
+                for (dy, dst) in plane.chunks_mut(wpr).enumerate() {
+                    let s0 = ((origin[0] + dz) * ny + origin[1] + dy) * self.wpr;
+                    let src = &self.bits[s0..s0 + self.wpr];
+                    for (w, d) in dst.iter_mut().enumerate() {
+                        let lo = src[q + w] >> r;
+                        // Bits past the object are 0, so nothing needs masking at the end.
+                        let hi = match src.get(q + w + 1) {
+                            Some(&next) if r > 0 => next << (64 - r),
+                            _ => 0,
+                        };
+                        *d = lo | hi;
+                    }
                 }
             });
-        if mode == CountMode::Outline {
-            bits = outline_bits(&bits, ext, wpr);
-        }
         PackedRegion { ext, wpr, bits }
+    }
+
+    /// The outline of the packed object: its voxels with a 6-neighbour in the background,
+    /// voxels outside the array counting as background. The region holds every object voxel,
+    /// so a neighbour outside it is background too.
+    pub(crate) fn into_outline(self) -> PackedRegion {
+        let bits = outline_bits(&self.bits, self.ext, self.wpr);
+        PackedRegion { bits, ..self }
     }
 
     /// Number of packed (object or outline) voxels in the whole region.
@@ -151,6 +207,13 @@ fn outline_bits(obj: &[u64], ext: [usize; 3], wpr: usize) -> Vec<u64> {
     out
 }
 
+/// Reusable buffers of [`min_box_count`].
+#[derive(Default)]
+pub(crate) struct Scratch {
+    or: Vec<u64>,
+    and: Vec<u64>,
+}
+
 /// The x run of one box on the packed words: words w0..=w1, the first and last masked.
 #[derive(Clone, Copy)]
 struct Run {
@@ -192,7 +255,17 @@ fn runs(ex: usize, s: usize, ox: usize) -> Vec<Run> {
 /// offsets `offs` (each < s) on the three axes. A grid with offset o along an axis has boxes
 /// [j s - o, (j + 1) s - o), j = 0, 1, ..., clipped to the region: box 0 holds the first
 /// s - o voxels.
-pub(crate) fn min_box_count(p: &PackedRegion, s: usize, offs: &[usize], mode: CountMode) -> u64 {
+///
+/// `scratch` holds the y-reduced rows between calls: reusing it across the sizes of a ladder
+/// (largest first needed, for the smallest size) saves fresh pages, whose first touch costs
+/// more than the reduction itself on some kernels.
+pub(crate) fn min_box_count(
+    p: &PackedRegion,
+    s: usize,
+    offs: &[usize],
+    mode: CountMode,
+    scratch: &mut Scratch,
+) -> u64 {
     let [ez, ey, ex] = p.ext;
     let wpr = p.wpr;
     if s == 1 {
@@ -213,8 +286,14 @@ pub(crate) fn min_box_count(p: &PackedRegion, s: usize, offs: &[usize], mode: Co
         let plane = nby * wpr;
         // Stage y: OR (and AND) of the rows of every box row of every slice. A box row with
         // rows outside the region has AND 0: those voxels are background.
-        let mut y_or = vec![0u64; ez * plane];
-        let mut y_and = vec![0u64; if need_all { ez * plane } else { 0 }];
+        let Scratch {
+            or: y_or,
+            and: y_and,
+        } = scratch;
+        y_or.clear();
+        y_or.resize(ez * plane, 0);
+        y_and.clear();
+        y_and.resize(if need_all { ez * plane } else { 0 }, 0);
         let reduce_y = |z: usize, or: &mut [u64], and: &mut [u64]| {
             for by in 0..nby {
                 let y0 = (by * s).saturating_sub(oy);

@@ -12,9 +12,8 @@
 //! AND and then read at box origins (see [`crate::box_occupancy`]): a size r costs about
 //! N/64 word operations plus a few per box, for any r, powers of two or not.
 
-use crate::box_occupancy::{min_box_count, PackedRegion};
+use crate::box_occupancy::{min_box_count, PackedRegion, Scratch};
 use crate::error::{check_grid, MorphError};
-use rayon::prelude::*;
 
 /// What a box must contain to be counted.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -163,7 +162,7 @@ pub fn box_count(
             msg: format!("{} (expected 1 to 4096)", opts.offsets),
         });
     }
-    let Some((lo, hi)) = bounding_box(mask, shape) else {
+    let Some((packed, (lo, hi))) = PackedRegion::pack(mask, shape) else {
         return Err(MorphError::EmptyObject);
     };
     let origin = match opts.anchor {
@@ -183,12 +182,16 @@ pub fn box_count(
         }
     };
     let sizes = ladder(&opts.sizes, max_size)?;
-    let packed = PackedRegion::pack(mask, shape, origin, ext, opts.mode);
+    let mut packed = packed.region(origin, ext);
+    if opts.mode == CountMode::Outline {
+        packed = packed.into_outline();
+    }
     let mut counts = Vec::with_capacity(sizes.len());
+    let mut scratch = Scratch::default();
     for &s in &sizes {
         let mut offs: Vec<usize> = (0..opts.offsets).map(|i| i * s / opts.offsets).collect();
         offs.dedup();
-        counts.push(min_box_count(&packed, s, &offs, opts.mode));
+        counts.push(min_box_count(&packed, s, &offs, opts.mode, &mut scratch));
     }
     let local_slopes = (1..sizes.len())
         .map(|i| {
@@ -266,43 +269,6 @@ pub fn ladder(l: &SizeLadder, max: usize) -> Result<Vec<usize>, MorphError> {
         });
     }
     Ok(v)
-}
-
-/// Inclusive bounding box (z, y, x) of the non-zero voxels, None when there are none.
-/// Row-wise, slices in parallel: a row is skipped with one vectorised OR unless it holds
-/// object voxels, and only then searched from both ends.
-fn bounding_box(mask: &[u8], shape: [usize; 3]) -> Option<([usize; 3], [usize; 3])> {
-    let [nz, ny, nx] = shape;
-    if nz * ny * nx == 0 {
-        return None;
-    }
-    let slice_box = |z: usize, slice: &[u8]| {
-        let mut b: Option<([usize; 3], [usize; 3])> = None;
-        for (y, row) in slice.chunks(nx).enumerate() {
-            if row.iter().fold(0u8, |a, &v| a | v) == 0 {
-                continue;
-            }
-            let x0 = row.iter().position(|&v| v != 0).unwrap_or(0);
-            let x1 = row.iter().rposition(|&v| v != 0).unwrap_or(0);
-            b = Some(match b {
-                None => ([z, y, x0], [z, y, x1]),
-                Some((lo, hi)) => ([z, lo[1], lo[2].min(x0)], [z, y, hi[2].max(x1)]),
-            });
-        }
-        b
-    };
-    let merge =
-        |a: Option<([usize; 3], [usize; 3])>, b: Option<([usize; 3], [usize; 3])>| match (a, b) {
-            (None, x) | (x, None) => x,
-            (Some((l1, h1)), Some((l2, h2))) => Some((
-                std::array::from_fn(|k| l1[k].min(l2[k])),
-                std::array::from_fn(|k| h1[k].max(h2[k])),
-            )),
-        };
-    mask.par_chunks(ny * nx)
-        .enumerate()
-        .map(|(z, sl)| slice_box(z, sl))
-        .reduce(|| None, merge)
 }
 
 /// Least-squares slope and R² of y on x (NaN slope with fewer than two points). A
@@ -591,7 +557,7 @@ mod tests {
         fn wide_boxes_equal_brute_force(
             nz in 1usize..5, ny in 1usize..5, nx in 60usize..400,
             full in proptest::bool::ANY, seed in 0u64..u64::MAX,
-            s0 in 2usize..200, offsets in 1usize..4, mode in 0usize..3,
+            s0 in 2usize..200, offsets in 1usize..4, mode in 0usize..3, array in proptest::bool::ANY,
         ) {
             let mut state = seed;
             let n = nz * ny * nx;
@@ -605,7 +571,7 @@ mod tests {
             let opts = BoxCountOptions {
                 mode: [CountMode::Mass, CountMode::Boundary, CountMode::Outline][mode],
                 sizes: SizeLadder::List(vec![1, s0.min(nx), 64, 65, 129]),
-                anchor: Anchor::Array,
+                anchor: if array { Anchor::Array } else { Anchor::BoundingBox },
                 offsets,
                 ..Default::default()
             };
