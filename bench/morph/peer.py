@@ -1,8 +1,10 @@
 """Peer side of bench/morph/run.sh: scikit-image and PoreSpy on the same inputs as grainbreak.
 
   peer.py measure LABELS.tif [--smooth SIGMA]   -> JSON: seconds, per-label area/volume/axes
-  peer.py boxcount MASK.tif --sizes 10,14,...   -> JSON: seconds, sizes, counts
-  peer.py time CMD ...                          -> JSON: wall and CPU seconds of CMD
+  peer.py boxcount MASK.tif (--sizes 10,14,... | --bins N) [--repeat R]
+                                                -> JSON: seconds (fastest of R), sizes, counts
+  peer.py time [--repeat R] CMD ...             -> JSON: wall and CPU seconds of CMD (fastest of R)
+  peer.py pad MASK_IN MASK_OUT | grain LABELS MASK_OUT | padraw RAW ZxYxX MASK_OUT
 
 measure: for every label (scipy.ndimage.find_objects crops), optional Gaussian pre-smoothing
 of the 0/1 crop (spam's recipe), skimage.measure.marching_cubes(level 0.5, padded by the
@@ -52,15 +54,27 @@ def cmd_measure(path, sigma):
     print(json.dumps({"seconds": t1 - t0, "cpu_seconds": cpu, "n_labels": len(out), "labels": out}))
 
 
-def cmd_boxcount(path, sizes):
+def cmd_boxcount(path, bins, repeat):
+    """PoreSpy's boxcount, timed alone (the file is read first); `bins` is either a list of
+    sizes or PoreSpy's own `bins=N` (N log-spaced sizes from 10 voxels to the smallest extent).
+    The fastest of `repeat` calls is reported, as for grainbreak."""
     import porespy as ps
 
     ps.settings.tqdm["disable"] = True
     im = tifffile.imread(path) > 0
-    t0, c0 = time.perf_counter(), time.process_time()
-    r = ps.metrics.boxcount(im, bins=sizes)
-    t1 = time.perf_counter()
-    print(json.dumps({"seconds": t1 - t0, "cpu_seconds": time.process_time() - c0, "sizes": [int(s) for s in r.size], "counts": [int(c) for c in r.count]}))
+    best = None
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        r = ps.metrics.boxcount(im, bins=bins)
+        t = (time.perf_counter() - t0, time.process_time() - c0)
+        best = t if best is None else (min(best[0], t[0]), min(best[1], t[1]))
+    print(json.dumps({"seconds": best[0], "cpu_seconds": best[1], "repeat": repeat,
+                      "porespy": ps.__version__, "shape": list(im.shape),
+                      "sizes": [int(s) for s in r.size], "counts": [int(c) for c in r.count]}))
+
+
+def opt(name, default=None):
+    return sys.argv[sys.argv.index(name) + 1] if name in sys.argv else default
 
 
 if __name__ == "__main__":
@@ -68,17 +82,31 @@ if __name__ == "__main__":
         sigma = float(sys.argv[sys.argv.index("--smooth") + 1]) if "--smooth" in sys.argv else 0.0
         cmd_measure(sys.argv[2], sigma)
     elif sys.argv[1] == "boxcount":
-        sizes = [int(s) for s in sys.argv[sys.argv.index("--sizes") + 1].split(",")]
-        cmd_boxcount(sys.argv[2], sizes)
+        sizes = opt("--sizes")
+        bins = [int(s) for s in sizes.split(",")] if sizes else int(opt("--bins", "10"))
+        cmd_boxcount(sys.argv[2], bins, int(opt("--repeat", "1")))
     elif sys.argv[1] == "time":
-        # time CMD ...: wall and CPU seconds (user + system, all threads) of a command.
-        import resource
+        # time [--repeat R] CMD ...: wall and CPU seconds (user + system, all threads) of a
+        # command; the fastest of R runs (each run's own CPU time, not the running total).
+        import os
         import subprocess
 
-        t0 = time.perf_counter()
-        subprocess.run(sys.argv[2:], stdout=subprocess.DEVNULL, check=True)
-        ru = resource.getrusage(resource.RUSAGE_CHILDREN)
-        print(json.dumps({"wall": time.perf_counter() - t0, "cpu": ru.ru_utime + ru.ru_stime}))
+        args = sys.argv[2:]
+        repeat = 1
+        if args[0] == "--repeat":
+            repeat, args = int(args[1]), args[2:]
+        best = None
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            pr = subprocess.Popen(args, stdout=subprocess.DEVNULL)
+            _, status, ru = os.wait4(pr.pid, 0)
+            wall = time.perf_counter() - t0
+            code = os.waitstatus_to_exitcode(status)
+            if code != 0:
+                sys.exit(f"{args[0]} failed with status {code}")
+            cpu = ru.ru_utime + ru.ru_stime
+            best = (wall, cpu) if best is None else (min(best[0], wall), min(best[1], cpu))
+        print(json.dumps({"wall": best[0], "cpu": best[1], "repeat": repeat}))
     elif sys.argv[1] == "grain":
         # grain LABELS_IN MASK_OUT: the largest grain cropped to its bounding box, padded as
         # in "pad" below.
@@ -92,5 +120,11 @@ if __name__ == "__main__":
         # PoreSpy's truncated edge boxes and grainbreak's see the same background.
         im = tifffile.imread(sys.argv[2]) > 0
         tifffile.imwrite(sys.argv[3], np.pad(im, ((0, 1), (0, 1), (0, 1))).astype(np.uint8))
+    elif sys.argv[1] == "padraw":
+        # padraw RAW ZxYxX MASK_OUT: a u8 raw binary volume (non-zero = object) as a TIFF,
+        # padded like "pad".
+        shape = tuple(int(n) for n in sys.argv[3].split("x"))
+        im = np.fromfile(sys.argv[2], dtype=np.uint8).reshape(shape) > 0
+        tifffile.imwrite(sys.argv[4], np.pad(im, ((0, 1), (0, 1), (0, 1))).astype(np.uint8))
     else:
-        sys.exit("usage: peer.py measure|boxcount|pad ...")
+        sys.exit("usage: peer.py measure|boxcount|time|pad|grain|padraw ...")
