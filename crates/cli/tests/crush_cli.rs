@@ -223,7 +223,8 @@ fn crush_rejects_bad_input() {
 
 /// `crush LABELS.tif --label N`: a grain of a label volume (the phantom's truth labels, with
 /// their voxel size) is meshed by marching cubes and crushed; its volume-equivalent diameter
-/// must be the phantom's exact one, and absent labels or a mesh with --label are clear errors.
+/// must be that of the labelled voxels, and an absent label or a missing --label are clear
+/// errors.
 #[test]
 fn crush_a_grain_of_a_label_volume() {
     let dir = tempfile::tempdir().unwrap();
@@ -237,21 +238,16 @@ fn crush_a_grain_of_a_label_volume() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    // Pick a grain that does not touch the volume's border (its labels are the whole grain).
+    // Grain 1 as labelled (phantom grains are cut by the volume's faces, so the truth to
+    // compare with is the labelled voxel set: n_voxels x (20 um)^3).
     let csv = std::fs::read_to_string(ph.join("grains.csv")).unwrap();
     let mut lines = csv.lines();
     let head: Vec<&str> = lines.next().unwrap().split(',').collect();
     let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
-    let (label, d_true) = lines
-        .map(|l| l.split(',').collect::<Vec<_>>())
-        .find(|r| r[col("touches_border")] == "false")
-        .map(|r| {
-            (
-                r[col("label")].to_string(),
-                r[col("d_eq_m")].parse::<f64>().unwrap(),
-            )
-        })
-        .expect("a grain inside the phantom");
+    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let label = row[col("label")].to_string();
+    let n_vox: f64 = row[col("n_voxels")].parse().unwrap();
+    let d_true = (6.0 * n_vox * 20e-6f64.powi(3) / std::f64::consts::PI).cbrt();
     let cfg = dir.path().join("fast.toml");
     std::fs::write(
         &cfg,
@@ -274,7 +270,7 @@ fn crush_a_grain_of_a_label_volume() {
     let d = j["d_eq_m"].as_f64().unwrap();
     assert!(
         (d - d_true).abs() < 0.03 * d_true,
-        "d_eq {d} m vs the phantom's exact {d_true} m"
+        "d_eq {d} m vs {d_true} m of the labelled voxels"
     );
     assert!(j["peak_force_n"].as_f64().unwrap() > 0.0);
     assert!(j["model"]["volume_error_rel"].as_f64().unwrap().abs() < 0.02);

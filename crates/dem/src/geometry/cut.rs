@@ -9,18 +9,22 @@
 //!   cell size), `cell ∩ grain` equals the cell clipped by the planes of the crossing triangles:
 //!   a segment from an outside point of the cell to an inside one leaves the solid through one
 //!   of those triangles, so the outside point violates that triangle's half-space. This is exact
-//!   for the mesh (no fitting), and it is the common case on sand grains.
+//!   for the mesh (no fitting), and it is the common case on sand grains. Within the tolerance a
+//!   patch may still be slightly concave (marching-cubes staircase), so the clip is accepted
+//!   only if it keeps the volume of `cell ∩ grain` (integrated along rays, [`grain_volume_in`])
+//!   within 1 % of the piece; otherwise the piece is treated as concave.
 //! * Where it is concave (a dent or crevice crossing the cell), the cell is split in two
 //!   through its centroid across its longest principal axis and each half is treated again,
 //!   up to `max_depth` levels; the halves stay bonded by their shared split face.
-//! * At the depth limit a still-concave piece is cut by the least-squares plane of its surface
-//!   patch (area-weighted normal through the area-weighted centroid), or kept/dropped by its
-//!   centroid when the patch folds back on itself.
+//! * At the depth limit a still-concave piece is cut by the plane of its surface patch's
+//!   area-weighted normal, placed so that the piece keeps the volume of `piece ∩ grain`, or
+//!   kept/dropped whole when the patch folds back on itself (kept if more than half of it is
+//!   inside).
 //!
-//! Sliver rule (PFC/3DEC practice): pieces with volume below `sliver_volume_ratio` of the mean
-//! cell volume, or principal aspect ratio above `sliver_aspect`, are removed. They would set a
-//! needlessly small time step; the removed volume is reported and is part of the 2 % volume
-//! check.
+//! Sliver rule (PFC/3DEC practice): pieces with volume below `sliver_volume_ratio` (1 %) of the
+//! mean cell volume, or principal aspect ratio above `sliver_aspect`, are removed; the removed
+//! volume is reported and is part of the 2 % volume check. Small pieces above that are kept and
+//! glued to a neighbour (`model::merge`), so they no longer set the time step.
 
 use crate::geometry::inside::InsideTester;
 use crate::geometry::polyhedron::{
