@@ -48,6 +48,12 @@ pub fn print_outcome(o: &StudyOutput, out: &std::path::Path) {
         o.n_resumed,
         o.n_failed
     );
+    if !r.grains.is_empty() && !r.grains.iter().any(|g| g.selected) {
+        println!(
+            "warning   no grain passed the selection (select.d_min_mm / d_max_mm, drop_border): \
+             see d_eq_m in particles.csv"
+        );
+    }
     println!("fragments {}", r.fragments.len());
     for w in &r.weibull {
         println!(
