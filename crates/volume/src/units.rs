@@ -5,19 +5,10 @@ use crate::error::{Result, VolumeError};
 /// Parse a length into metres. Accepts a bare number (metres) or a number with a unit suffix:
 /// `m`, `mm`, `um` (also `µm`, `micron`), `nm`. Examples: `20um`, `0.02mm`, `2e-5`.
 pub fn parse_length_m(s: &str) -> Result<f64> {
-    let t = s.trim();
-    // The unit is the trailing run of letters, so exponents such as 2e-5 stay in the number.
-    let split = t
-        .char_indices()
-        .rev()
-        .take_while(|(_, c)| c.is_alphabetic())
-        .last()
-        .map_or(t.len(), |(i, _)| i);
-    let (num, unit) = t.split_at(split);
-    let v: f64 = num.trim().parse().map_err(|_| {
+    let (v, unit) = number_and_unit(s).ok_or_else(|| {
         VolumeError::Argument(format!("`{s}` is not a length (try 20um, 0.02mm or 2e-5)"))
     })?;
-    let f = match unit.trim() {
+    let f = match unit {
         "" | "m" => 1.0,
         "mm" => 1e-3,
         "um" | "µm" | "micron" | "microns" => 1e-6,
@@ -40,6 +31,46 @@ pub fn parse_length_m(s: &str) -> Result<f64> {
         )));
     }
     Ok(m)
+}
+
+/// Split `12.5MPa` into (12.5, "MPa"). The unit is the trailing run of letters, so exponents
+/// such as 2e-5 stay in the number.
+fn number_and_unit(s: &str) -> Option<(f64, &str)> {
+    let t = s.trim();
+    let split = t
+        .char_indices()
+        .rev()
+        .take_while(|(_, c)| c.is_alphabetic())
+        .last()
+        .map_or(t.len(), |(i, _)| i);
+    let (num, unit) = t.split_at(split);
+    Some((num.trim().parse().ok()?, unit.trim()))
+}
+
+/// Parse a stress into pascals: a bare number (Pa) or with `Pa`, `kPa`, `MPa`, `GPa`.
+/// Examples: `51.38MPa`, `5.138e7`, `0.05 GPa`.
+pub fn parse_stress_pa(s: &str) -> Result<f64> {
+    let (v, unit) = number_and_unit(s).ok_or_else(|| {
+        VolumeError::Argument(format!("`{s}` is not a stress (try 51.38MPa or 5.138e7)"))
+    })?;
+    let f = match unit {
+        "" | "Pa" => 1.0,
+        "kPa" => 1e3,
+        "MPa" => 1e6,
+        "GPa" => 1e9,
+        u => {
+            return Err(VolumeError::Argument(format!(
+                "unknown stress unit `{u}` in `{s}` (use Pa, kPa, MPa or GPa)"
+            )))
+        }
+    };
+    let p = v * f;
+    if !(p.is_finite() && p > 0.0) {
+        return Err(VolumeError::Argument(format!(
+            "stress `{s}` must be positive and finite"
+        )));
+    }
+    Ok(p)
 }
 
 /// Parse a voxel size: one length for isotropic voxels, or `Z,Y,X` lengths.
@@ -91,6 +122,18 @@ pub fn fmt_um(m: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stresses() {
+        assert_eq!(parse_stress_pa("51.38MPa").unwrap(), 51.38e6);
+        assert_eq!(parse_stress_pa("5e7").unwrap(), 5e7);
+        assert_eq!(parse_stress_pa("0.05 GPa").unwrap(), 0.05e9);
+        assert_eq!(parse_stress_pa("12kPa").unwrap(), 12e3);
+        assert!(parse_stress_pa("12 psi").unwrap_err().to_string().contains("psi"));
+        assert!(parse_stress_pa("-3MPa").is_err());
+        assert!(parse_stress_pa("MPa").is_err());
+        assert!(parse_stress_pa("NaN").is_err());
+    }
 
     #[test]
     fn lengths() {

@@ -50,37 +50,9 @@ pub struct Args {
     pub quiet: bool,
 }
 
-/// A stress with an optional unit (Pa, kPa, MPa, GPa), in Pa.
-pub fn parse_stress_pa(s: &str) -> Result<f64> {
-    let t = s.trim();
-    let split = t
-        .char_indices()
-        .rev()
-        .take_while(|(_, c)| c.is_alphabetic())
-        .last()
-        .map_or(t.len(), |(i, _)| i);
-    let (num, unit) = t.split_at(split);
-    let v: f64 = num
-        .trim()
-        .parse()
-        .with_context(|| format!("`{s}` is not a stress (try 51.38MPa or 5.138e7)"))?;
-    let f = match unit.trim() {
-        "" | "Pa" => 1.0,
-        "kPa" => 1e3,
-        "MPa" => 1e6,
-        "GPa" => 1e9,
-        u => bail!("unknown stress unit `{u}` in `{s}` (use Pa, kPa, MPa or GPa)"),
-    };
-    let p = v * f;
-    if !(p.is_finite() && p > 0.0) {
-        bail!("stress `{s}` must be positive and finite");
-    }
-    Ok(p)
-}
-
 pub fn run(a: Args) -> Result<()> {
     super::study::set_threads(a.threads)?;
-    let target = parse_stress_pa(&a.target_sigma0).context("--target-sigma0")?;
+    let target = units::parse_stress_pa(&a.target_sigma0).context("--target-sigma0")?;
     let platen_gap = match a.diameter.as_str() {
         "platen-gap" => true,
         "d-eq" => false,
@@ -207,19 +179,4 @@ pub fn run(a: Args) -> Result<()> {
         );
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::parse_stress_pa;
-
-    #[test]
-    fn stresses() {
-        assert_eq!(parse_stress_pa("51.38MPa").unwrap(), 51.38e6);
-        assert_eq!(parse_stress_pa("5e7").unwrap(), 5e7);
-        assert_eq!(parse_stress_pa("0.05 GPa").unwrap(), 0.05e9);
-        assert!(parse_stress_pa("12 psi").is_err());
-        assert!(parse_stress_pa("-3MPa").is_err());
-        assert!(parse_stress_pa("MPa").is_err());
-    }
 }
