@@ -20,13 +20,15 @@ pub struct LabelBoxCount {
 /// Without `normalise_vox` each label is counted on its own voxels (grid at its bounding box
 /// by default). With `normalise_vox = Some(n)` each label is first meshed (marching cubes,
 /// unsmoothed: at the original pitch this reproduces the voxels exactly) and re-voxelised with
-/// its largest extent spanning `n` voxels, so F_D no longer tracks grain size.
+/// its largest extent spanning `n` voxels, so F_D no longer tracks grain size. `progress` is
+/// called once per label as it finishes (from worker threads), e.g. to advance a progress bar.
 pub fn box_count_labels(
     labels: &[u32],
     shape: [usize; 3],
     spacing_m: [f64; 3],
     opts: &BoxCountOptions,
     normalise_vox: Option<usize>,
+    progress: Option<&(dyn Fn() + Sync)>,
 ) -> Result<Vec<LabelBoxCount>, MorphError> {
     check_grid(labels.len(), shape, spacing_m)?;
     opts.validate()?;
@@ -56,6 +58,9 @@ pub fn box_count_labels(
                     box_count(&m8, cs, opts)
                 }
             };
+            if let Some(p) = progress {
+                p();
+            }
             LabelBoxCount {
                 label: b.label,
                 n_voxels: b.n_voxels,
@@ -120,13 +125,33 @@ mod tests {
                 l[(36 * n + y) * n + x] = 2;
             }
         }
-        let r = box_count_labels(&l, [n; 3], [1.0; 3], &BoxCountOptions::default(), None).unwrap();
+        let ticks = std::sync::atomic::AtomicUsize::new(0);
+        let tick = || {
+            ticks.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        };
+        let r = box_count_labels(
+            &l,
+            [n; 3],
+            [1.0; 3],
+            &BoxCountOptions::default(),
+            None,
+            Some(&tick),
+        )
+        .unwrap();
+        assert_eq!(ticks.into_inner(), 2);
         assert_eq!(r.len(), 2);
         assert!((r[0].result.as_ref().unwrap().fd - 3.0).abs() < 1e-12);
         assert!((r[1].result.as_ref().unwrap().fd - 2.0).abs() < 1e-12);
         // Re-voxelised at 64 across, the cube is still 3-dimensional.
-        let rn =
-            box_count_labels(&l, [n; 3], [1.0; 3], &BoxCountOptions::default(), Some(64)).unwrap();
+        let rn = box_count_labels(
+            &l,
+            [n; 3],
+            [1.0; 3],
+            &BoxCountOptions::default(),
+            Some(64),
+            None,
+        )
+        .unwrap();
         let fd = rn[0].result.as_ref().unwrap().fd;
         assert!((fd - 3.0).abs() < 0.02, "{fd}");
     }

@@ -1,7 +1,7 @@
 //! `grainbreak fractal`: 3D box-counting dimension of a binary volume, of every label of a
 //! label volume, or of a closed mesh.
 
-use super::common::{load, InputArgs};
+use super::common::{load, progress, InputArgs};
 use anyhow::{bail, Context, Result};
 use grainbreak_morph::{
     box_count, box_count_labels, box_count_mesh, read_closed_mesh, Anchor, BoxCountOptions,
@@ -201,7 +201,7 @@ pub fn run(a: Args) -> Result<()> {
                 // A single object that cannot be counted is an error, not a row.
                 let r = if a.normalise.is_some() {
                     let mask: Vec<u32> = labels.data().iter().map(|&l| (l != 0) as u32).collect();
-                    let mut all = box_count_labels(&mask, shape, sp, &opts, a.normalise)?;
+                    let mut all = box_count_labels(&mask, shape, sp, &opts, a.normalise, None)?;
                     all.remove(0).result.map_err(anyhow::Error::msg)?
                 } else {
                     let m8: Vec<u8> = labels.data().iter().map(|&l| (l != 0) as u8).collect();
@@ -211,7 +211,13 @@ pub fn run(a: Args) -> Result<()> {
                 objects.push((None, Some(n), Ok(r)));
             } else {
                 kind = "labels";
-                for o in box_count_labels(labels.data(), shape, sp, &opts, a.normalise)? {
+                let n_labels = grainbreak_morph::label_boxes(labels.data(), shape).len();
+                let pb = progress(n_labels as u64, "fractal", a.json);
+                let tick = || pb.inc(1);
+                let all =
+                    box_count_labels(labels.data(), shape, sp, &opts, a.normalise, Some(&tick))?;
+                pb.finish_and_clear();
+                for o in all {
                     objects.push((Some(o.label), Some(o.n_voxels), o.result));
                 }
             }
