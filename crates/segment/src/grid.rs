@@ -191,6 +191,28 @@ pub fn reflect(i: isize, n: usize) -> usize {
     (if m >= n { period - 1 - m } else { m }) as usize
 }
 
+/// Multiplicative (Fibonacci) hash for u32 keys (grey-level keys, voxel indices): the default
+/// SipHash costs several times more per insert and the keys are not attacker-controlled.
+#[derive(Default, Clone, Copy)]
+pub(crate) struct KeyHasher(u64);
+
+impl std::hash::Hasher for KeyHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(8) ^ b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+    fn write_u32(&mut self, k: u32) {
+        self.0 = (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+}
+
+/// A set of u32 keys with [`KeyHasher`].
+pub(crate) type KeySet = std::collections::HashSet<u32, std::hash::BuildHasherDefault<KeyHasher>>;
+
 /// A raw pointer that may be shared between rayon tasks that write provably disjoint
 /// elements (different lines of a volume). Every use site states why the writes are disjoint.
 #[derive(Clone, Copy)]

@@ -1,7 +1,7 @@
 //! Watershed markers from the distance map: h-maxima (spam) and peak_local_max (scikit-image).
 
 use crate::error::{Result, SegmentError};
-use crate::grid::{check_shape, unravel, Connectivity, Neighbours, Shape};
+use crate::grid::{check_shape, unravel, Connectivity, KeySet, Neighbours, Shape};
 use crate::maxfilter::maximum_filter;
 use rayon::prelude::*;
 
@@ -28,8 +28,10 @@ pub(crate) fn f32_key(v: f32) -> u32 {
 /// strictly higher voxel. Every voxel of the candidate's value met on the way shares its
 /// answer (same component, same level), so a plateau is searched once. On a distance map the
 /// searches stay inside the small caps of depth h around the maxima, which makes this much
-/// faster than an iterative reconstruction or a sort of all voxels. Memory: 4 bytes per voxel
-/// (search stamps) plus 1 byte (decisions). Sequential, hence deterministic.
+/// faster than an iterative reconstruction or a sort of all voxels. Memory: the output (1 byte
+/// per voxel) plus hash sets of the voxels visited by one search and of the decided plateau
+/// voxels (a few per maximum), not a per-voxel stamp array: this step used to set the
+/// pipeline's memory peak. Sequential, hence deterministic.
 pub fn h_maxima(
     image: &[f32],
     mask: Option<&[bool]>,
@@ -97,32 +99,31 @@ pub fn h_maxima(
         })
         .map(|i| i as u32)
         .collect();
-    // 0 = undecided, 1 = marker, 2 = not a marker.
-    let mut state = vec![0u8; n];
-    let mut stamp = vec![0u32; n];
-    let mut gen = 0u32;
+    let mut marker = vec![false; n];
+    // Plateau voxels already decided (their answer is in `marker`).
+    let mut decided = KeySet::default();
+    let mut visited = KeySet::default();
     let mut queue: std::collections::VecDeque<u32> = std::collections::VecDeque::new();
     let mut level: Vec<u32> = Vec::new();
     for &c in &cand {
-        let c = c as usize;
-        if state[c] != 0 {
+        if decided.contains(&c) {
             continue;
         }
-        gen += 1;
-        let v = image[c];
+        let v = image[c as usize];
         let t = v as f64 - h;
         queue.clear();
         level.clear();
-        queue.push_back(c as u32);
-        level.push(c as u32);
-        stamp[c] = gen;
+        visited.clear();
+        queue.push_back(c);
+        level.push(c);
+        visited.insert(c);
         let mut higher = false;
         'bfs: while let Some(i) = queue.pop_front() {
             let i = i as usize;
             let (z, y, x) = unravel(i, shape);
             let mut found = false;
             nb.for_each(i, z, y, x, |j| {
-                if found || stamp[j] == gen || !inside(j) {
+                if found || !inside(j) {
                     return;
                 }
                 let w = image[j];
@@ -133,7 +134,9 @@ pub fn h_maxima(
                     found = true;
                     return;
                 }
-                stamp[j] = gen;
+                if !visited.insert(j as u32) {
+                    return;
+                }
                 queue.push_back(j as u32);
                 if w == v {
                     level.push(j as u32);
@@ -144,13 +147,12 @@ pub fn h_maxima(
                 break 'bfs;
             }
         }
-        let s = if higher { 2 } else { 1 };
         for &l in &level {
-            state[l as usize] = s;
+            decided.insert(l);
+            marker[l as usize] = !higher;
         }
     }
-    drop(stamp);
-    Ok(state.into_par_iter().map(|s| s == 1).collect())
+    Ok(marker)
 }
 
 /// Options of [`peak_local_max`], named as in scikit-image.

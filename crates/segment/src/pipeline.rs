@@ -282,6 +282,31 @@ fn solid_inner<T: Grey>(
     clean_mask(mask, shape, spacing, params, clock, summary)
 }
 
+/// The second half of [`segment`]: EDT, markers, watershed and post-processing of a solid mask
+/// already produced (and cleaned) by [`solid`], continuing its `summary` (thresholds, timings).
+/// Splitting the pipeline here lets a caller free the grey volume before the memory-heavy
+/// steps: with the grey volume gone the peak is about 10 bytes per voxel (see the crate
+/// README), which is what keeps a 1000^3 volume near 10 GB.
+pub fn segment_solid(
+    mask: Vec<bool>,
+    shape: Shape,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    mut summary: SegmentSummary,
+    progress: &(dyn Fn(&str) + Sync),
+) -> Result<(Vec<u32>, SegmentSummary)> {
+    check_shape(mask.len(), shape)?;
+    check_spacing(spacing)?;
+    let mut clock = Clock {
+        t: Instant::now(),
+        timings: std::mem::take(&mut summary.timings),
+        progress,
+    };
+    let labels = mask_to_labels(mask, shape, spacing, params, &mut clock, &mut summary)?;
+    summary.timings = clock.timings;
+    Ok((labels, summary))
+}
+
 /// The pipeline from a binary solid mask on (spam's `watershed(binary)`): clean-up, EDT,
 /// markers, watershed, post-processing.
 pub fn segment_mask(

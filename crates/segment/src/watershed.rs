@@ -9,7 +9,7 @@
 //! `compactness * distance to the seed voxel` to the priority, giving rounder regions.
 
 use crate::error::{Result, SegmentError};
-use crate::grid::{check_shape, unravel, Connectivity, Neighbours, Shape};
+use crate::grid::{check_shape, unravel, Connectivity, KeySet, Neighbours, Shape};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
@@ -156,27 +156,6 @@ pub fn watershed_in_place(
 /// Most distinct grey levels for which the bucket queue is used (a distance map of
 /// isotropic voxels has only as many levels as distinct squared integer distances).
 const MAX_LEVELS: usize = 1 << 20;
-
-/// Multiplicative (Fibonacci) hash for the u32 level keys: the default SipHash costs several
-/// times more per insert and the keys are not attacker-controlled.
-#[derive(Default, Clone, Copy)]
-struct KeyHasher(u64);
-
-impl std::hash::Hasher for KeyHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.0 = (self.0.rotate_left(8) ^ b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        }
-    }
-    fn write_u32(&mut self, k: u32) {
-        self.0 = (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    }
-}
-
-type KeySet = std::collections::HashSet<u32, std::hash::BuildHasherDefault<KeyHasher>>;
 
 /// Rank of a key among the sorted distinct levels, through a table on the key's top 16 bits
 /// (sign, exponent and 7 mantissa bits of the f32), so a lookup is a short search inside one
@@ -357,6 +336,12 @@ fn flood_buckets(
     let mut flooded = 0usize;
     loop {
         while cur < buckets.len() && buckets[cur].is_empty() {
+            // A drained level gives its memory back: every level's queue once held a whole
+            // shell of the front, and keeping all those capacities would add up to about
+            // 8 bytes per solid voxel. A level refilled later simply grows again.
+            if buckets[cur].capacity() > 1024 {
+                buckets[cur] = VecDeque::new();
+            }
             cur += 1;
         }
         if cur >= buckets.len() {

@@ -1,11 +1,13 @@
 //! Memory budget check on a large synthetic volume (the paper's 1400 x 1400 x 90 scan size).
 //!
-//! Ignored by default (about 3 GB and a minute or two on 2 cores). Run with
+//! Ignored by default (about 2 GB and a minute or two on 2 cores). Run with
 //! `cargo test -p grainbreak-segment --release --test memory -- --ignored --nocapture`;
-//! `GRAINBREAK_MEM_SHAPE=1000x1000x1000` checks a 1000^3 volume (about 17 GB).
+//! `GRAINBREAK_MEM_SHAPE=1000x1000x1000` checks a 1000^3 volume (about 10 GB). The pipeline
+//! runs as the CLI runs it: `solid` on the grey volume, the grey volume freed, then
+//! `segment_solid`.
 //! Reads the peak resident set (VmHWM) from /proc, so it runs on Linux only.
 
-use grainbreak_segment::pipeline::{segment, SegmentParams};
+use grainbreak_segment::pipeline::{segment_solid, solid, SegmentParams};
 
 fn vm_hwm_bytes() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -47,19 +49,21 @@ fn big_volume_fits_the_documented_budget() {
         .collect();
     let before = vm_hwm_bytes().unwrap_or(0);
     let t = std::time::Instant::now();
-    let (labels, s) = segment(
-        &grey,
-        shape,
-        [1e-5; 3],
-        &SegmentParams::default(),
-        &|step| eprintln!("  {step}"),
-    )
-    .unwrap();
+    let p = SegmentParams::default();
+    let progress = |step: &str| {
+        eprintln!(
+            "  {step} (peak so far {:.2} GB)",
+            vm_hwm_bytes().unwrap_or(0) as f64 / 1e9
+        )
+    };
+    let (mask, s) = solid(&grey, shape, [1e-5; 3], &p, &progress).unwrap();
+    drop(grey);
+    let (labels, s) = segment_solid(mask, shape, [1e-5; 3], &p, s, &progress).unwrap();
     let secs = t.elapsed().as_secs_f64();
     let peak = vm_hwm_bytes().unwrap_or(0);
     let per_voxel = peak as f64 / n as f64;
     eprintln!(
-        "shape {shape:?}: {} grains, solid {:.3}, {secs:.1} s, peak RSS {:.2} GB ({per_voxel:.1} bytes/voxel incl. the u16 input and the output labels; {:.2} GB before)",
+        "shape {shape:?}: {} grains, solid {:.3}, {secs:.1} s, peak RSS {:.2} GB ({per_voxel:.1} bytes/voxel incl. the u16 input (freed after thresholding) and the output labels; {:.2} GB before)",
         s.n_grains,
         s.solid_fraction,
         peak as f64 / 1e9,
@@ -70,10 +74,10 @@ fn big_volume_fits_the_documented_budget() {
     }
     assert!(s.n_grains > 100);
     assert_eq!(labels.len(), n);
-    // Documented budget: about 13 bytes/voxel (see pipeline.rs), with some slack for the
-    // flood queues and allocator overhead.
+    // Documented budget: about 10 bytes/voxel (see the crate README), with some slack for
+    // the flood queues and allocator overhead.
     assert!(
-        per_voxel < 16.0,
+        per_voxel < 12.0,
         "{per_voxel} bytes/voxel exceeds the documented budget"
     );
     // 1000^3 at this rate must stay inside 24 GB.

@@ -4,7 +4,7 @@ use super::common::{self, InputArgs};
 use anyhow::{bail, Context, Result};
 use grainbreak_segment::grey::Grey;
 use grainbreak_segment::pipeline::{
-    segment, solid, Denoise, Markers, SegmentParams, SegmentSummary, StepTime, Threshold,
+    segment_solid, solid, Denoise, Markers, SegmentParams, SegmentSummary, StepTime, Threshold,
 };
 use grainbreak_segment::smooth::Sigma;
 use grainbreak_segment::Connectivity;
@@ -188,35 +188,14 @@ fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
     })
 }
 
-fn run_typed<T: Grey + grainbreak_volume::Voxel>(
+/// The grey-level half of the pipeline (normalise, denoise, threshold, binary clean-up); the
+/// caller frees the grey volume afterwards, before the distance map and the flood.
+fn solid_typed<T: Grey + grainbreak_volume::Voxel>(
     v: &Volume<T>,
     p: &SegmentParams,
-    components: bool,
-    quiet: bool,
-) -> Result<(Vec<u32>, SegmentSummary)> {
-    let pb = common::progress(12, "segment", quiet);
-    let cb = |step: &str| {
-        pb.set_message(step.to_string());
-        pb.inc(1);
-    };
-    let r = if components {
-        // The no-splitting baseline: one label per connected component of the solid.
-        let (mask, mut s) = solid(v.data(), v.shape(), v.spacing_m(), p, &cb)?;
-        cb("components");
-        let t = Instant::now();
-        let (cc, n) = grainbreak_segment::label::label(&mask, v.shape(), p.connectivity)?;
-        s.n_grains = n;
-        s.n_markers = n;
-        s.timings.push(StepTime {
-            step: "components".into(),
-            seconds: t.elapsed().as_secs_f64(),
-        });
-        Ok((cc, s))
-    } else {
-        segment(v.data(), v.shape(), v.spacing_m(), p, &cb).map_err(anyhow::Error::from)
-    };
-    pb.finish_and_clear();
-    r
+    cb: &(dyn Fn(&str) + Sync),
+) -> Result<(Vec<bool>, SegmentSummary)> {
+    Ok(solid(v.data(), v.shape(), v.spacing_m(), p, cb)?)
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -229,13 +208,36 @@ pub fn run(a: Args) -> Result<()> {
     let p = params(&a, spacing)?;
     let components = a.method == "components";
     let quiet = a.json;
-    let (labels, mut summary) = match &vol {
-        AnyVolume::U8(v) => run_typed(v, &p, components, quiet)?,
-        AnyVolume::U16(v) => run_typed(v, &p, components, quiet)?,
-        AnyVolume::U32(v) => run_typed(v, &p, components, quiet)?,
-        AnyVolume::F32(v) => run_typed(v, &p, components, quiet)?,
+    let pb = common::progress(12, "segment", quiet);
+    let cb = |step: &str| {
+        pb.set_message(step.to_string());
+        pb.inc(1);
     };
+    let (mask, summary) = match &vol {
+        AnyVolume::U8(v) => solid_typed(v, &p, &cb)?,
+        AnyVolume::U16(v) => solid_typed(v, &p, &cb)?,
+        AnyVolume::U32(v) => solid_typed(v, &p, &cb)?,
+        AnyVolume::F32(v) => solid_typed(v, &p, &cb)?,
+    };
+    // The grey volume is not needed any more: free it before the memory-heavy steps.
     drop(vol);
+    let (labels, mut summary) = if components {
+        // The no-splitting baseline: one label per connected component of the solid.
+        let mut s = summary;
+        cb("components");
+        let t = Instant::now();
+        let (cc, n) = grainbreak_segment::label::label(&mask, shape, p.connectivity)?;
+        s.n_grains = n;
+        s.n_markers = n;
+        s.timings.push(StepTime {
+            step: "components".into(),
+            seconds: t.elapsed().as_secs_f64(),
+        });
+        (cc, s)
+    } else {
+        segment_solid(mask, shape, spacing, &p, summary, &cb)?
+    };
+    pb.finish_and_clear();
     let tw = Instant::now();
     let out = Volume::new(shape, spacing, labels)?.with_origin(origin);
     grainbreak_volume::write_labels(&a.out, &out)
