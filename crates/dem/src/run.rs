@@ -161,6 +161,17 @@ pub enum StopReason {
     Caller,
 }
 
+/// Which rule declared the failure (see [`Crusher::run`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureRule {
+    /// The force fell below `drop_fraction` of the peak after the peak.
+    ForceDrop,
+    /// The largest bonded fragment fell below `split_largest_ratio` of the grain volume
+    /// after the peak.
+    Split,
+}
+
 /// What the progress callback sees.
 #[derive(Clone, Copy, Debug)]
 pub struct Progress {
@@ -252,6 +263,12 @@ pub struct Crusher {
     pub peak_closure_m: f64,
     pub peak_step: u64,
     drop_closure_m: Option<f64>,
+    /// The rule that declared the failure, once it has.
+    pub failure_rule: Option<FailureRule>,
+    /// Broken-bond count at the last fragment check, and the largest bonded fragment's share
+    /// of the grain volume then (the check reruns only when bonds have broken since).
+    split_checked_broken: usize,
+    largest_fragment_ratio: f64,
     pub rebuilds: u64,
     /// Narrow-phase evaluations of unbonded pairs and of platen contacts so far.
     pub pair_evals: u64,
@@ -615,6 +632,9 @@ impl Crusher {
             peak_closure_m: 0.0,
             peak_step: 0,
             drop_closure_m: None,
+            failure_rule: None,
+            split_checked_broken: 0,
+            largest_fragment_ratio: 1.0,
             rebuilds: 0,
             pair_evals: 0,
             platen_evals: 0,
@@ -1289,14 +1309,29 @@ impl Crusher {
                     broken: self.n_tension + self.n_shear,
                 });
             }
+            let broken = self.n_tension + self.n_shear;
             if at_record
                 && self.drop_closure_m.is_none()
-                && (self.n_tension + self.n_shear) as f64
+                && broken as f64
                     >= (MIN_BROKEN_FRACTION_FOR_FAILURE * self.n_deformable_bonds as f64).max(1.0)
-                && f < self.p.drop_fraction * self.peak_force_n
                 && closure > self.peak_closure_m
             {
-                self.drop_closure_m = Some(closure);
+                if self.p.split_largest_ratio > 0.0 && broken != self.split_checked_broken {
+                    self.split_checked_broken = broken;
+                    self.largest_fragment_ratio = self.largest_fragment_ratio_now();
+                }
+                // A drop with the grain still in one piece is a corner crushed at a platen
+                // (load builds up again), not the splitting failure: the drop counts only
+                // once the loose fragment graph holds two primary fragments.
+                if f < self.p.drop_fraction * self.peak_force_n
+                    && self.loose_primary_fragments_now() >= 2
+                {
+                    self.drop_closure_m = Some(closure);
+                    self.failure_rule = Some(FailureRule::ForceDrop);
+                } else if self.largest_fragment_ratio < self.p.split_largest_ratio {
+                    self.drop_closure_m = Some(closure);
+                    self.failure_rule = Some(FailureRule::Split);
+                }
             }
             let reason = if self
                 .drop_closure_m
@@ -1319,6 +1354,38 @@ impl Crusher {
                 return Ok(r);
             }
         }
+    }
+
+    /// Volumes of the fragments of the strict (or, with `loose`, the loose) intact-bond graph,
+    /// as fractions of the grain volume; rigid links count as intact bonds that never break.
+    fn fragment_volume_ratios(&self, loose: bool) -> Vec<f64> {
+        let n = self.bodies.len();
+        let label = crate::fragments::components(n, self.intact_edges(loose));
+        let mut vol = vec![0.0f64; n];
+        for (i, &l) in label.iter().enumerate() {
+            vol[l] += self.model.blocks[i].volume_m3;
+        }
+        let total: f64 = vol.iter().sum();
+        if total > 0.0 {
+            vol.iter().map(|v| v / total).filter(|&r| r > 0.0).collect()
+        } else {
+            vec![1.0]
+        }
+    }
+
+    /// Share of the grain volume in the largest fragment of the strict intact-bond graph.
+    fn largest_fragment_ratio_now(&self) -> f64 {
+        self.fragment_volume_ratios(false)
+            .into_iter()
+            .fold(0.0, f64::max)
+    }
+
+    /// Number of primary fragments of the loose intact-bond graph.
+    fn loose_primary_fragments_now(&self) -> usize {
+        self.fragment_volume_ratios(true)
+            .into_iter()
+            .filter(|&r| r >= self.p.primary_fragment_ratio)
+            .count()
     }
 
     /// Closure at which the drop below `drop_fraction` of the peak was seen.

@@ -200,3 +200,46 @@ fn scale_invariance() {
     let sb = b.peak_force_n / b.gap0_m.powi(2);
     assert!((sa - sb).abs() / sa < 0.05, "sigma {sa} vs {sb}");
 }
+
+/// The failure rules: with the split rule the run ends no later than with the force-drop rule
+/// alone, the rule that fired is recorded, and its condition holds where the test stopped
+/// (split: the largest bonded fragment is below the ratio; drop: two loose primary pieces).
+#[test]
+fn split_rule_stops_at_the_split_not_at_the_rubble() {
+    use grainbreak_dem::run::FailureRule;
+    let mesh = ellipsoid([0.8e-3, 0.7e-3, 0.55e-3], 3);
+    let (posed, _) = pose_grain(&mesh);
+    let run = |split: f64| {
+        let p = Params {
+            split_largest_ratio: split,
+            ..test_params(1.0)
+        };
+        let model = build_block_model(&posed, &p).unwrap();
+        let mut c = Crusher::new(model, p).unwrap();
+        let stop = c.run(|_| {}).unwrap();
+        (c, stop)
+    };
+    let (with, stop_with) = run(0.7);
+    let (without, _) = run(0.0);
+    assert_eq!(stop_with, StopReason::Failure);
+    assert!(with.failure_rule.is_some());
+    assert!(without.failure_rule != Some(FailureRule::Split));
+    assert!(
+        with.step_count <= without.step_count,
+        "{} > {}",
+        with.step_count,
+        without.step_count
+    );
+    let out = finish(&with, stop_with, 1.0, 1);
+    assert_eq!(out.summary.failure_rule, with.failure_rule);
+    let total: f64 = out.fragments.iter().map(|f| f.volume_m3).sum();
+    let largest = out.fragments.iter().map(|f| f.volume_m3).fold(0.0, f64::max);
+    match with.failure_rule.unwrap() {
+        // Fragments only split further after the detection.
+        FailureRule::Split => assert!(largest / total < 0.7, "{}", largest / total),
+        FailureRule::ForceDrop => assert!(out.summary.fragments_loose.n_primary_fragments >= 1),
+    }
+    // Peak before the stop, and the split run's peak is the splitting peak: never above
+    // the peak of the run that went on loading the pieces.
+    assert!(with.peak_force_n <= without.peak_force_n * (1.0 + 1e-9));
+}

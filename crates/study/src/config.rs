@@ -410,7 +410,12 @@ fn crush_comment(key: &str) -> Option<&'static str> {
         "ramp_time_s" => "Smooth velocity ramp from rest, s",
         "timestep_safety" => "Safety factor on the critical time step",
         "gravity_m_s2" => "Gravity along -z, m/s^2 (off)",
-        "drop_fraction" => "Failure: force below this fraction of the peak after the peak",
+        "drop_fraction" => {
+            "Failure: force below this fraction of the peak after the peak, with two primary pieces"
+        }
+        "split_largest_ratio" => {
+            "Failure: largest bonded piece below this fraction of the grain after the peak (0 = off)"
+        }
         "post_drop_closure_ratio" => {
             "Extra closure after failure (fraction of the gap) so fragments separate"
         }

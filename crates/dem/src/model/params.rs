@@ -97,6 +97,12 @@ pub struct Params {
     pub vtk_every: u64,
     /// A fragment is primary when it holds at least this fraction of the grain volume.
     pub primary_fragment_ratio: f64,
+    /// Failure is also declared, after the peak, once the largest bonded fragment holds less
+    /// than this fraction of the grain volume (the grain has split, whatever the force does
+    /// next); 0 disables the rule. Without it a grain that shatters in one burst but whose
+    /// rubble keeps carrying load is compacted to `max_closure_ratio`, and the compaction
+    /// force, not the splitting force, becomes the "peak".
+    pub split_largest_ratio: f64,
     /// Bonds whose force is below this fraction of their strength-force are ignored in the
     /// "loose" fragment count (the strict count uses every intact bond).
     pub loose_bond_ratio: f64,
@@ -139,6 +145,7 @@ impl Default for Params {
             record_every: 50,
             vtk_every: 0,
             primary_fragment_ratio: 0.05,
+            split_largest_ratio: 0.7,
             loose_bond_ratio: 0.01,
             contact_margin_ratio: 0.05,
         }
@@ -223,6 +230,12 @@ impl Params {
             return Err(DemError::param(
                 "drop_fraction",
                 format!("{} is outside (0, 1)", self.drop_fraction),
+            ));
+        }
+        if !(0.0..1.0).contains(&self.split_largest_ratio) {
+            return Err(DemError::param(
+                "split_largest_ratio",
+                format!("{} is outside [0, 1)", self.split_largest_ratio),
             ));
         }
         if !(self.primary_fragment_ratio > 0.0 && self.primary_fragment_ratio < 1.0) {

@@ -88,6 +88,8 @@ pub struct CrushSummary {
     /// Fragments ignoring intact bonds that carry negligible stress.
     pub fragments_loose: FragmentCounts,
     pub stop_reason: StopReason,
+    /// Which rule declared the failure (`force_drop` or `split`), null without failure.
+    pub failure_rule: Option<crate::run::FailureRule>,
     /// Smallest time step used (s); the step follows the platen contacts (see
     /// `Crusher::dt_bonds_crit_s`).
     pub dt_s: f64,
@@ -153,6 +155,7 @@ pub fn finish(c: &Crusher, stop: StopReason, wall_s: f64, threads: usize) -> Cru
         fragments_strict: strict,
         fragments_loose: counts(&frl),
         stop_reason: stop,
+        failure_rule: c.failure_rule,
         dt_s: if c.dt_min_s.is_finite() {
             c.dt_min_s
         } else {
