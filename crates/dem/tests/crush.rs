@@ -233,7 +233,11 @@ fn split_rule_stops_at_the_split_not_at_the_rubble() {
     let out = finish(&with, stop_with, 1.0, 1);
     assert_eq!(out.summary.failure_rule, with.failure_rule);
     let total: f64 = out.fragments.iter().map(|f| f.volume_m3).sum();
-    let largest = out.fragments.iter().map(|f| f.volume_m3).fold(0.0, f64::max);
+    let largest = out
+        .fragments
+        .iter()
+        .map(|f| f.volume_m3)
+        .fold(0.0, f64::max);
     match with.failure_rule.unwrap() {
         // Fragments only split further after the detection.
         FailureRule::Split => assert!(largest / total < 0.7, "{}", largest / total),

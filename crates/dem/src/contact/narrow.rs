@@ -7,10 +7,22 @@
 //!    no contact (and is a lower bound of the distance, used by the Verlet list);
 //! 2. otherwise the overlap polyhedron `P = A ∩ B` is computed exactly by clipping B with A's
 //!    planes (empty: separated along an edge-edge axis);
-//! 3. the contact normal is the face normal of least penetration (the reference face of
-//!    polygon-clipping contact), the contact area the projection on the contact plane of the
-//!    faces of P lying on A's boundary, the overlap depth `V(P) / area` and the contact point
-//!    the centroid of P.
+//! 3. the contact normal `n` is the face normal of least penetration (the reference face of
+//!    polygon-clipping contact), the contact area the projection of P on the contact plane,
+//!    `S = 1/2 sum_f |a_f . n|` over the faces of P (area vectors `a_f`; exact for a convex
+//!    polyhedron), the overlap depth `V(P) / S` (the mean thickness of P along `n`), capped by
+//!    the separating-axis penetration along `n`, and the contact point the centroid of P.
+//!
+//! Why the projection of all of P and the cap. The depth used to be `V(P)` over the projected
+//! area of P's faces on A's boundary only. That equals the mean thickness when P is bounded on
+//! the `+n` side by A's faces alone (face-face, edge-face and vertex-face contacts), but a sliver
+//! P at an edge of B, bounded on that side mostly by B's faces, has almost no such area: on
+//! demo grain 52 (issue 6) a corner of one block poked 0.6 um through a face of its neighbour
+//! next to that face's edge, P had V = 3e-21 m^3 over 3e-19 m^2 of A-side area, the depth came
+//! out as 9.4 mm and the contact spring released 4.3 J in one step (the platens had done 2e-4 J
+//! of work). The mean thickness `V / S` can never exceed the extent of P along `n`, and that
+//! extent is at most the separating-axis penetration (P lies between A's reference plane and
+//! the deepest vertex of B beyond it), so the cap only guards rounding.
 //!
 //! For two faces in contact P is a thin slab, so `n` is the face normal, the point is the
 //! centroid of the overlap polygon and the depth is the interpenetration: the polygon-clipping
@@ -99,20 +111,20 @@ pub fn contact_or_gap(
         }
     }
     let mp = p.mass_props();
-    // Projected area of the overlap on the contact plane: the A-side faces seen along n.
+    // Projected area of the overlap polyhedron on the contact plane (see module docs).
     let mut s = 0.0;
     for f in &p.faces {
-        if f.tag == FaceTag::Probe {
-            s += polygon_area_vector(&f.verts).dot(axis).max(0.0);
-        }
+        s += polygon_area_vector(&f.verts).dot(axis).abs();
     }
-    if !(s > 0.0) || !(mp.volume_m3 > 0.0) {
+    s *= 0.5;
+    // Also rejects NaN from a degenerate clip.
+    if !(s > 0.0 && mp.volume_m3 > 0.0) {
         return Err(0.0);
     }
     Ok(ContactGeom {
         normal: axis,
         point: mp.centroid_m,
-        overlap_m: mp.volume_m3 / s,
+        overlap_m: (mp.volume_m3 / s).min(-gap),
         area_m2: s,
         volume_m3: mp.volume_m3,
     })
@@ -139,10 +151,12 @@ pub fn half_space(poly: &ConvexPolyhedron, n: DVec3, d: f64) -> Option<ContactGe
     if !(area > 0.0) {
         return None;
     }
+    // V / area is the mean depth when the block narrows beyond the platen plane (always, for a
+    // shallow contact); the cap by the deepest vertex's penetration keeps it bounded otherwise.
     Some(ContactGeom {
         normal: -n,
         point: c,
-        overlap_m: mp.volume_m3 / area,
+        overlap_m: (mp.volume_m3 / area).min(maxv - d),
         area_m2: area,
         volume_m3: mp.volume_m3,
     })
