@@ -146,6 +146,61 @@ fn grain_52_pair_before_the_blow_up() {
     assert!(c.overlap_m > 5e-8 && c.overlap_m < 2e-7, "{c:?}");
 }
 
+/// The same pair as the only two blocks of a crusher, unbonded, at rest, platens off. Pushing
+/// the blocks apart along a fixed normal, a linear spring on any depth d <= h (h the extent of
+/// the overlap along n, shrinking at most as fast as they separate, h <= the separating-axis
+/// penetration g) does at most the work kn g^2 / 2: kinetic plus stored energy must stay
+/// below it at every step. Before the fix the first step found 4.3 J in the contact (the bound
+/// is 2e-8 J) and threw the small block off at ~90 m/s (the grain-52 blow-up). The mean
+/// thickness is not an exact potential for a sliver (the energy here rises from 4.5e-10 to
+/// 6.8e-10 J as the blocks part), hence the bound and not conservation.
+#[test]
+fn crusher_steps_the_grain_52_pair_without_creating_energy() {
+    use grainbreak_dem::model::block::Block;
+    use grainbreak_dem::model::bond::linear_stiffness;
+    use grainbreak_dem::model::{BlockModel, ModelReport};
+    use grainbreak_dem::run::Crusher;
+    use grainbreak_dem::Params;
+
+    let p = Params::default();
+    let (pa, pb) = (build(BLOCK_A), build(BLOCK_B));
+    let gap = sat_axis(&pa, &pa.vertices(), &pb, &pb.vertices()).0;
+    let blocks = vec![
+        Block::from_world(&pa, p.density_kg_m3, 0),
+        Block::from_world(&pb, p.density_kg_m3, 1),
+    ];
+    let (kn, _) = linear_stiffness(&blocks[0], &blocks[1], &p);
+    let bound = 0.5 * kn * gap * gap;
+    let model = BlockModel {
+        blocks,
+        bonds: Vec::new(),
+        report: ModelReport::default(),
+    };
+    let mut c = Crusher::new(model, p).unwrap();
+    c.platens_enabled = false;
+    // No bonds and no platens: step at half the platen-based bound, fixed.
+    c.dt_s = 0.5 * c.dt_crit_s;
+    assert_eq!(c.n_near_pairs(), 1);
+    c.step().unwrap();
+    let e0 = c.strain_j;
+    assert!(
+        e0 > 0.0 && e0 <= bound,
+        "contact energy {e0} J, bound {bound} J"
+    );
+    for _ in 0..2000 {
+        c.step().unwrap();
+        let e = c.strain_j + c.kinetic_j();
+        assert!(
+            e <= bound,
+            "step {}: energy {e} J from {e0} J, bound {bound} J",
+            c.step_count
+        );
+    }
+    // The contact pushed the blocks apart: they fly off with what it gave them (no force, so
+    // no local damping), and it no longer stores energy.
+    assert!(c.strain_j == 0.0 && c.kinetic_j() > 0.0);
+}
+
 /// Block A (world frame, m): per face its outward normal, offset and vertex loop.
 const BLOCK_A: &[([f64; 3], f64, &[[f64; 3]])] = &[
     (
