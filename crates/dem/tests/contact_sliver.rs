@@ -111,7 +111,10 @@ fn platen_depth_never_exceeds_the_deepest_vertex() {
     assert!((c.overlap_m - (1.0 - d)).abs() < 1e-12, "{}", c.overlap_m);
 }
 
-fn build(faces: &[([f64; 3], f64, &[[f64; 3]])]) -> ConvexPolyhedron {
+/// Faces of a block: outward normal, plane offset and vertex loop of each.
+type Faces = [([f64; 3], f64, &'static [[f64; 3]])];
+
+fn build(faces: &Faces) -> ConvexPolyhedron {
     ConvexPolyhedron {
         faces: faces
             .iter()
@@ -202,7 +205,7 @@ fn crusher_steps_the_grain_52_pair_without_creating_energy() {
 }
 
 /// Block A (world frame, m): per face its outward normal, offset and vertex loop.
-const BLOCK_A: &[([f64; 3], f64, &[[f64; 3]])] = &[
+const BLOCK_A: &Faces = &[
     (
         [
             -0.7015005329496952,
@@ -425,7 +428,7 @@ const BLOCK_A: &[([f64; 3], f64, &[[f64; 3]])] = &[
     ),
 ];
 /// Block B (world frame, m): per face its outward normal, offset and vertex loop.
-const BLOCK_B: &[([f64; 3], f64, &[[f64; 3]])] = &[
+const BLOCK_B: &Faces = &[
     (
         [
             0.8365163286629178,
