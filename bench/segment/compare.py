@@ -81,16 +81,19 @@ def main():
     os.makedirs(a.out, exist_ok=True)
     shape = tifffile.imread(a.grey).shape
     print(f"volume {a.grey} shape {shape}; scikit-image {skimage.__version__}, scipy {scipy.__version__}, numpy {np.__version__}")
+    print(f"load average at start {os.getloadavg()}")
 
     runs = {}
     sk_out = os.path.join(a.out, "skimage_labels.tif")
     runs["scikit-image (peaks md=%d)" % a.min_distance] = (skimage_pipeline(a.grey, sk_out, a.min_distance), sk_out)
     configs = {
-        "grainbreak default (h-maxima h=1, 26-conn)": [],
-        "grainbreak peaks md=%d (26-conn)" % a.min_distance: ["--markers", "peaks", "--min-distance", str(a.min_distance)],
-        "grainbreak peaks md=%d, 6-conn (skimage settings)" % a.min_distance: ["--markers", "peaks", "--min-distance", str(a.min_distance), "--connectivity", "6"],
-        "grainbreak peaks md=%d + spam merge > 0.7" % a.min_distance: ["--markers", "peaks", "--min-distance", str(a.min_distance), "--merge-over", "0.7"],
-        "grainbreak h-maxima h=1 + spam merge > 0.7": ["--merge-over", "0.7"],
+        "grainbreak default (h-maxima h=1, 26-conn, spam merge > 0.7)": [],
+        "grainbreak bare spam (h-maxima h=1, 26-conn, --no-merge)": ["--no-merge"],
+        "grainbreak peaks md=%d, 6-conn, --no-merge (skimage settings)" % a.min_distance: ["--markers", "peaks", "--min-distance", str(a.min_distance), "--connectivity", "6", "--no-merge"],
+        "grainbreak peaks md=%d + spam merge > 0.7 (26-conn)" % a.min_distance: ["--markers", "peaks", "--min-distance", str(a.min_distance)],
+        # The real-sand recipe (crates/segment/README.md): how much the hand-mask convention
+        # costs on a phantom whose truth is the unbiased (ISO-50) edge.
+        "grainbreak default + --iso-level 0.4 (real-sand recipe)": ["--iso-level", "0.4"],
     }
     for k, (name, extra) in enumerate(configs.items()):
         p = os.path.join(a.out, f"grainbreak_labels_{k}.tif")
@@ -123,6 +126,10 @@ def main():
         s = scores[n]
         ok = all(s[k] >= base[k] for k in ("ari", "mean_iou", "frac_iou_gt_09"))
         print(f"accuracy bar (ARI, mean IoU, IoU>0.9 all >= scikit-image) for {n}: {'met' if ok else 'NOT met'}")
+    d = runs[names[1]][0]
+    ratio = sk["compute_s"] / d["compute_s"]
+    print(f"speed bar (default whole pipeline >= 5x scikit-image, compute): x{ratio:.2f} {'met' if ratio >= 5 else 'NOT met'}"
+          f" (end-to-end x{sk['total_s'] / d['total_s']:.2f}); load average now {os.getloadavg()}")
     with open(os.path.join(a.out, "results.json"), "w") as f:
         json.dump({"runs": {n: runs[n][0] for n in names}, "scores": scores}, f, indent=1)
 

@@ -253,41 +253,214 @@ fn bad_input_gives_clear_errors() {
     );
 }
 
+/// The real-sand bar of issue 3 on `shared/data/furan-sand-ct` (skipped when absent): the crop
+/// segmented with the defaults and with the real-scan recipe `--iso-level 0.4` (level chosen on
+/// held-out windows of the full slices outside the crop, bench/segment/furan_levels.py), slices
+/// 0-2 scored against the hand masks cropped to the same region, next to the author's Otsu
+/// masks on the same pixels. About 3 s.
 #[test]
 fn real_furan_sand_crop_if_present() {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/furan-sand-ct");
     let crop = data.join("crop_gray_z0-96_y160-352_x160-352.tif");
-    if !crop.exists() {
+    let otsu = data.join("crop_otsu_z0-96_y160-352_x160-352_uint8_96x192x192.raw");
+    if !crop.exists() || !otsu.exists() {
         eprintln!("skipping: {} not present", crop.display());
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let lab = dir.path().join("furan.tif");
-    let s = run_json(
-        bin()
-            .arg("segment")
-            .arg(&crop)
-            .arg("--out")
-            .arg(&lab)
-            .arg("--json"),
-    );
-    assert!(s["n_grains"].as_u64().unwrap() > 20, "{s}");
-    for z in 0..3 {
+    let score_slice = |lab: &Path, z: usize, raw: bool| {
         let gt = data.join(format!("full_slices/masks_gt_CT00{}.png", z + 1));
-        let sc = run_json(bin().arg("score").arg(&lab).arg(&gt).args([
+        let mut c = bin();
+        c.arg("score").arg(lab).arg(&gt).args([
             "--slice",
             &z.to_string(),
             "--gt-crop",
             "160:352,160:352",
             "--json",
-        ]));
+        ]);
+        if raw {
+            c.args(["--shape", "96x192x192", "--dtype", "u8"]);
+        }
+        let sc = run_json(&mut c);
         assert!(sc["gt_is_mask"].as_bool().unwrap());
-        // Measured: 0.902 / 0.899 / 0.909 with the defaults; the author's Otsu masks reach
-        // 0.917 / 0.911 / 0.908 on this crop (92.3-92.6 % on the full slices, whose outside
-        // of the sample cylinder is trivially pore).
+        sc["foreground_accuracy"].as_f64().unwrap()
+    };
+    let run = |name: &str, extra: &[&str]| {
+        let lab = dir.path().join(name);
+        let s = run_json(
+            bin()
+                .arg("segment")
+                .arg(&crop)
+                .arg("--out")
+                .arg(&lab)
+                .arg("--json")
+                .args(extra),
+        );
+        assert!(s["n_grains"].as_u64().unwrap() > 200, "{s}");
+        (0..3)
+            .map(|z| score_slice(&lab, z, false))
+            .collect::<Vec<_>>()
+    };
+    let default = run("default.tif", &[]);
+    let recipe = run("recipe.tif", &["--iso-level", "0.4"]);
+    let author: Vec<f64> = (0..3).map(|z| score_slice(&otsu, z, true)).collect();
+    eprintln!("default {default:?}\nrecipe {recipe:?}\nauthor's Otsu {author:?}");
+    // Measured: default 0.9016 / 0.8988 / 0.9089; recipe 0.9127 / 0.9089 / 0.9109; the
+    // author's Otsu masks 0.9166 / 0.9105 / 0.9084. The recipe beats the defaults on every
+    // slice and the author's Otsu on slice 2 only; on slices 0 and 1 it stays 0.4 and 0.2
+    // points below it (the hand masks are not consistent enough for any global threshold to
+    // do better: crates/segment/README.md, "Real sand"). Guard what is reached.
+    for z in 0..3 {
         assert!(
-            sc["foreground_accuracy"].as_f64().unwrap() > 0.89,
-            "slice {z}: {sc}"
+            recipe[z] > default[z] + 0.001,
+            "slice {z}: {recipe:?} vs {default:?}"
+        );
+        assert!(
+            recipe[z] > author[z] - 0.005,
+            "slice {z}: {recipe:?} vs {author:?}"
         );
     }
+    assert!(recipe[2] > author[2], "{recipe:?} vs {author:?}");
+    assert!(recipe.iter().sum::<f64>() / 3.0 > 0.910, "{recipe:?}");
+}
+
+/// Runs a command that must fail with a clear message: exit status 1 (anyhow's error path), not
+/// 101 (a panic). Returns stderr.
+fn fails_cleanly(cmd: &mut Command) -> String {
+    let out = cmd.output().expect("run grainbreak");
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "expected a clean failure: {err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    err
+}
+
+fn write_nrrd(path: &Path, ty: &str, sizes_xyz: [usize; 3], payload: &[u8]) {
+    let mut b = format!(
+        "NRRD0004\ntype: {ty}\ndimension: 3\nsizes: {} {} {}\nencoding: raw\nendian: little\n\n",
+        sizes_xyz[0], sizes_xyz[1], sizes_xyz[2]
+    )
+    .into_bytes();
+    b.extend_from_slice(payload);
+    std::fs::write(path, b).unwrap();
+}
+
+/// The bad-input list of issue 3, each through the CLI: empty volume, a volume with no solid,
+/// one giant grain, a constant volume (see `bad_input_gives_clear_errors`), NaN in float data,
+/// labels that do not fit u32.
+#[test]
+fn issue_bad_input_list() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let seg = |input: &Path, out: &str| {
+        let mut c = bin();
+        c.arg("segment").arg(input).arg("--out").arg(d.join(out));
+        c
+    };
+    // Empty volume: a zero-length NRRD axis, a zero-byte raw file, a raw shape with a zero.
+    let e = d.join("empty.nrrd");
+    write_nrrd(&e, "uint8", [4, 4, 0], &[]);
+    let err = fails_cleanly(&mut seg(&e, "e.tif"));
+    assert!(err.contains("zero-size"), "{err}");
+    let raw = d.join("empty.raw");
+    std::fs::write(&raw, []).unwrap();
+    let err = fails_cleanly(seg(&raw, "e.tif").args(["--shape", "2x4x4", "--dtype", "u8"]));
+    assert!(
+        err.to_lowercase().contains("byte") || err.contains("size"),
+        "{err}"
+    );
+    let err = fails_cleanly(seg(&raw, "e.tif").args(["--shape", "0x4x4", "--dtype", "u8"]));
+    assert!(err.contains("zero dimension"), "{err}");
+    assert!(!d.join("e.tif").exists());
+    // No solid: a manual threshold above every grey value gives an all-pore label volume with
+    // a warning, not an error.
+    let mut g = vec![100u16; 6 * 16 * 16];
+    g[500] = 300;
+    let v = d.join("v.tif");
+    write_u16(&v, [6, 16, 16], g);
+    let s = run_json(seg(&v, "n.tif").args(["--threshold", "1000", "--json"]));
+    assert_eq!(s["n_grains"].as_u64().unwrap(), 0, "{s}");
+    assert_eq!(s["solid_fraction"].as_f64().unwrap(), 0.0);
+    assert!(
+        s["warnings"][0].as_str().unwrap().contains("no solid"),
+        "{s}"
+    );
+    let lab = grainbreak_volume::read_volume(&d.join("n.tif"), &Default::default()).unwrap();
+    assert!(lab.into_labels().unwrap().data().iter().all(|&l| l == 0));
+    // One giant grain: a ball filling most of a 32^3 volume is one grain, whole.
+    let n = 32usize;
+    let ball = |i: usize| {
+        let (z, y, x) = (i / (n * n), (i / n) % n, i % n);
+        let r2 = [z, y, x]
+            .iter()
+            .map(|&c| (c as f64 - 15.5).powi(2))
+            .sum::<f64>();
+        r2 <= 14.5f64.powi(2)
+    };
+    let g: Vec<u16> = (0..n * n * n)
+        .map(|i| if ball(i) { 3000 } else { 1000 })
+        .collect();
+    let b = d.join("ball.tif");
+    write_u16(&b, [n, n, n], g);
+    let s = run_json(seg(&b, "b.tif").arg("--json"));
+    assert_eq!(s["n_grains"].as_u64().unwrap(), 1, "{s}");
+    let lab = grainbreak_volume::read_volume(&d.join("b.tif"), &Default::default())
+        .unwrap()
+        .into_labels()
+        .unwrap();
+    // The ball, up to the median filter's rounding of its surface voxels.
+    let n_ball = (0..n * n * n).filter(|&i| ball(i)).count() as f64;
+    let n_lab = lab.data().iter().filter(|&&l| l == 1).count() as f64;
+    let outside = (0..n * n * n)
+        .filter(|&i| lab.data()[i] == 1 && !ball(i))
+        .count();
+    assert!(
+        (n_lab / n_ball - 1.0).abs() < 0.01 && (outside as f64) < 0.01 * n_ball,
+        "{n_lab} vs {n_ball}, {outside} outside"
+    );
+    // NaN in float data: refused with the voxel index.
+    let mut f = vec![0.25f32; 4 * 8 * 8];
+    f[77] = f32::NAN;
+    let fv = d.join("nan.tif");
+    write_volume(
+        &fv,
+        &AnyVolume::F32(Volume::new([4, 8, 8], [1e-5; 3], f).unwrap()),
+    )
+    .unwrap();
+    let err = fails_cleanly(&mut seg(&fv, "f.tif"));
+    assert!(err.contains("non-finite") && err.contains("77"), "{err}");
+    assert!(!d.join("f.tif").exists());
+    // Labels that do not fit u32: 64-bit label files are refused by name, float labels too.
+    let l64 = d.join("l64.nrrd");
+    let mut p = Vec::new();
+    for k in 0..8u64 {
+        p.extend_from_slice(&(k << 33).to_le_bytes());
+    }
+    write_nrrd(&l64, "uint64", [2, 2, 2], &p);
+    let err = fails_cleanly(bin().arg("score").arg(&l64).arg(&l64));
+    assert!(err.contains("uint64") && err.contains("uint32"), "{err}");
+    let lf = d.join("lf.nrrd");
+    let p: Vec<u8> = (0..8)
+        .flat_map(|k| (k as f32 * 1e10).to_le_bytes())
+        .collect();
+    write_nrrd(&lf, "float", [2, 2, 2], &p);
+    let err = fails_cleanly(bin().arg("score").arg(&lf).arg(&lf));
+    assert!(err.contains("labels must be an integer volume"), "{err}");
+    // The largest u32 label is still a label: scoring it against itself is exact.
+    let top = d.join("top.tif");
+    let mut l = vec![0u32; 2 * 4 * 4];
+    l[..16].fill(u32::MAX);
+    l[16..20].fill(u32::MAX - 1);
+    write_labels(&top, &Volume::new([2, 4, 4], [1e-5; 3], l).unwrap()).unwrap();
+    let sc = run_json(bin().arg("score").arg(&top).arg(&top).arg("--json"));
+    assert_eq!(sc["n_pred"].as_u64().unwrap(), 2, "{sc}");
+    assert_eq!(sc["ari"].as_f64().unwrap(), 1.0, "{sc}");
+    // --iso-level outside (0, 1), or with a threshold that is not Otsu, is refused.
+    let err = fails_cleanly(seg(&b, "x.tif").args(["--iso-level", "1.5"]));
+    assert!(err.contains("iso level"), "{err}");
+    let err = fails_cleanly(seg(&b, "x.tif").args(["--iso-level", "0.3", "--threshold", "2000"]));
+    assert!(err.contains("--iso-level"), "{err}");
 }

@@ -27,7 +27,7 @@ use crate::postprocess::{
     merge_over_segmented, remove_border_labels, remove_small_labels, resplit_under_segmented,
 };
 use crate::smooth::{bilateral_filter, gaussian_filter, Sigma};
-use crate::threshold::{binarize, threshold_multiotsu, threshold_otsu};
+use crate::threshold::{binarize, threshold_multiotsu, threshold_otsu, threshold_otsu_level};
 use crate::watershed::{watershed_in_place, WatershedOptions};
 use rayon::prelude::*;
 use std::time::Instant;
@@ -54,6 +54,11 @@ pub enum Denoise {
 pub enum Threshold {
     /// Otsu's threshold; solid = brighter class.
     Otsu,
+    /// Threshold at this fraction of the way from the mean of Otsu's pore class to the mean of
+    /// its solid class (`threshold::threshold_otsu_level`; 0.5 is Otsu again, up to a grey
+    /// level). Lower values count more of the partial-volume rim of the grains as solid (with
+    /// `dark_solid` too: the level is always measured from the pore side).
+    OtsuLevel(f64),
     /// Multi-level Otsu with `classes` classes; solid = classes `solid_from..` (0-based, so
     /// with 3 classes `solid_from = 2` keeps only the brightest phase, 1 the two brightest).
     MultiOtsu { classes: usize, solid_from: usize },
@@ -169,6 +174,9 @@ pub struct SegmentSummary {
     pub solid_fraction: f64,
     /// Threshold(s) in the grey units of the input (un-normalised).
     pub thresholds: Vec<f64>,
+    /// Means of Otsu's two classes (darker, brighter) in input grey units, for
+    /// [`Threshold::OtsuLevel`].
+    pub class_means: Option<(f64, f64)>,
     /// Percentile window used, in input grey units.
     pub window: Option<(f64, f64)>,
     /// Watershed seeds.
@@ -275,6 +283,9 @@ fn solid_inner<T: Grey>(
             .iter()
             .map(|t| win.0 + t * (win.1 - win.0))
             .collect();
+        summary.class_means = summary
+            .class_means
+            .map(|(a, b)| (win.0 + a * (win.1 - win.0), win.0 + b * (win.1 - win.0)));
         m
     } else {
         denoise_and_threshold(grey, shape, spacing, params, clock, summary)?
@@ -376,6 +387,18 @@ fn threshold_step<U: Grey>(
             let t = threshold_otsu(data)?;
             summary.thresholds = vec![t];
             t
+        }
+        Threshold::OtsuLevel(level) => {
+            // Measured from the pore class: for dark solid, level 1 - f from the dark side.
+            let f = if params.dark_solid {
+                1.0 - level
+            } else {
+                level
+            };
+            let o = threshold_otsu_level(data, f)?;
+            summary.thresholds = vec![o.threshold];
+            summary.class_means = Some((o.mean_low, o.mean_high));
+            o.threshold
         }
         Threshold::MultiOtsu {
             classes,
@@ -656,6 +679,49 @@ mod tests {
             );
             assert!(s.thresholds[0] > 60.0 && s.thresholds[0] < 190.0);
         }
+    }
+
+    #[test]
+    fn otsu_level_grows_the_solid_and_respects_dark_solid() {
+        // Blurred balls: a lower level keeps more of the blurred rim as solid; level 0.5 is
+        // Otsu up to a grey level; an inverted scan with dark_solid gives the same solid.
+        let shape = [24, 24, 64];
+        let centres = [[12.0, 12.0, 14.0], [12.0, 12.0, 34.0], [12.0, 12.0, 52.0]];
+        let (sharp, _) = balls(shape, &centres, 8.0);
+        let f: Vec<f32> = sharp.iter().map(|&v| v as f32).collect();
+        let grey =
+            crate::smooth::gaussian_filter(&f, shape, [1.0; 3], Sigma::Voxels([1.5, 1.5, 1.5]))
+                .unwrap();
+        let run = |g: &[f32], threshold, dark_solid| {
+            let p = SegmentParams {
+                threshold,
+                dark_solid,
+                denoise: Denoise::None,
+                ..Default::default()
+            };
+            segment(g, shape, [1.0; 3], &p, &|_| {}).unwrap().1
+        };
+        let otsu = run(&grey, Threshold::Otsu, false);
+        let half = run(&grey, Threshold::OtsuLevel(0.5), false);
+        let (m0, m1) = half.class_means.unwrap();
+        assert!((half.thresholds[0] - (m0 + m1) / 2.0).abs() < 1e-9);
+        assert!((half.thresholds[0] - otsu.thresholds[0]).abs() < 0.05 * (m1 - m0));
+        let mut last = 0.0;
+        for level in [0.7, 0.5, 0.3, 0.15] {
+            let s = run(&grey, Threshold::OtsuLevel(level), false);
+            assert!(s.solid_fraction > last, "{level}: {s:?}");
+            assert!((s.thresholds[0] - (m0 + level * (m1 - m0))).abs() < 1e-9);
+            assert_eq!(s.n_grains, 3, "{level}: {s:?}");
+            last = s.solid_fraction;
+        }
+        let inv: Vec<f32> = grey.iter().map(|&v| 300.0 - v).collect();
+        let a = run(&grey, Threshold::OtsuLevel(0.3), false);
+        let b = run(&inv, Threshold::OtsuLevel(0.3), true);
+        assert!(
+            (a.solid_fraction - b.solid_fraction).abs() < 1e-3,
+            "{a:?} {b:?}"
+        );
+        assert_eq!(a.n_grains, b.n_grains);
     }
 
     #[test]

@@ -100,6 +100,72 @@ pub fn otsu_from_histogram(counts: &[u64], centres: &[f64]) -> f64 {
     centres[best.1]
 }
 
+/// Otsu's split moved within the gap between its two classes, see [`threshold_otsu_level`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OtsuLevel {
+    /// Otsu's threshold (as [`threshold_otsu`]).
+    pub otsu: f64,
+    /// Mean grey value of the class at or below Otsu's threshold (pore, for bright solid).
+    pub mean_low: f64,
+    /// Mean grey value of the class above Otsu's threshold.
+    pub mean_high: f64,
+    /// `mean_low + level * (mean_high - mean_low)`.
+    pub threshold: f64,
+}
+
+/// Means of the histogram classes `centre <= t` and `centre > t`; `None` when one is empty.
+pub fn class_means(counts: &[u64], centres: &[f64], t: f64) -> Option<(f64, f64)> {
+    let (mut w0, mut s0, mut w1, mut s1) = (0f64, 0f64, 0f64, 0f64);
+    for (&c, &x) in counts.iter().zip(centres) {
+        if x <= t {
+            w0 += c as f64;
+            s0 += c as f64 * x;
+        } else {
+            w1 += c as f64;
+            s1 += c as f64 * x;
+        }
+    }
+    (w0 > 0.0 && w1 > 0.0).then(|| (s0 / w0, s1 / w1))
+}
+
+/// Threshold at fraction `level` of the way from the mean of Otsu's lower class to the mean of
+/// its upper class: `t = m0 + level (m1 - m0)`.
+///
+/// Why: Otsu's threshold is (up to histogram discretisation) the midpoint of its own two
+/// class means — the fixed point of Ridler & Calvard's iterative selection (1978), which
+/// maximises the same between-class variance — so `level = 0.5` is Otsu again, and `level`
+/// is the "ISO-x %" surface determination of industrial CT metrology (the iso-value at x %
+/// of the way from the background to the material grey level; ISO-50 is the unbiased edge of
+/// a blurred straight step). A boundary convention that counts the partial-volume rim as
+/// solid (as hand-traced grain outlines do) is a lower `level`; the class means stay those
+/// of Otsu's split, so the rule needs no new statistics and is invariant to any linear grey
+/// scaling. Solid is `value > threshold`.
+pub fn threshold_otsu_level<T: Grey>(data: &[T], level: f64) -> Result<OtsuLevel> {
+    if !(level.is_finite() && level > 0.0 && level < 1.0) {
+        return Err(SegmentError::BadParam {
+            name: "iso level",
+            reason: format!(
+                "{level} must be strictly between 0 (the lower class mean) and 1 (the upper)"
+            ),
+        });
+    }
+    let (counts, centres) = histogram(data, if T::INTEGER { 0 } else { 256 })?;
+    let otsu = otsu_from_histogram(&counts, &centres);
+    // Otsu on a non-constant histogram always leaves both classes non-empty (its split lies
+    // between the first and the last occupied bin), so this cannot fail.
+    let (mean_low, mean_high) =
+        class_means(&counts, &centres, otsu).ok_or_else(|| SegmentError::BadParam {
+            name: "iso level",
+            reason: "Otsu's split left a class empty".into(),
+        })?;
+    Ok(OtsuLevel {
+        otsu,
+        mean_low,
+        mean_high,
+        threshold: mean_low + level * (mean_high - mean_low),
+    })
+}
+
 /// Multi-level Otsu (Liao, Chen & Chung 2001): the `classes - 1` thresholds that maximise the
 /// between-class variance, found exactly by dynamic programming over a `nbins` histogram
 /// (256 as scikit-image's `threshold_multiotsu`; integer data with fewer distinct values use
@@ -215,6 +281,47 @@ mod tests {
         };
         let best = (0..600).map(|t| var_at(t as f64)).fold(0.0, f64::max);
         assert!((var_at(t) - best).abs() <= 1e-9 * best);
+    }
+
+    #[test]
+    fn otsu_level_moves_within_the_class_gap() {
+        // Two pure phases, 10 (x50) and 200 (x40): Otsu's classes are exactly the two phases,
+        // so the level-f threshold is 10 + f * 190.
+        let mut d = vec![10u8; 50];
+        d.extend([200u8; 40]);
+        for (f, want) in [(0.25, 57.5), (0.5, 105.0), (0.9, 181.0)] {
+            let o = threshold_otsu_level(&d, f).unwrap();
+            assert_eq!((o.mean_low, o.mean_high), (10.0, 200.0));
+            assert!((o.threshold - want).abs() < 1e-12, "{f}: {o:?}");
+            assert_eq!(o.otsu, threshold_otsu(&d).unwrap());
+        }
+        // Two overlapping triangular clusters centred on 60 and 120 (half-width 40), symmetric
+        // about 90: Otsu is the Ridler-Calvard fixed point, so level 0.5 (the midpoint of its
+        // class means) lands within a grey level of Otsu and of the centre of symmetry.
+        let mut d = Vec::new();
+        for c in [60i32, 120] {
+            for k in -40i32..=40 {
+                d.extend(std::iter::repeat_n((c + k) as u8, (41 - k.abs()) as usize));
+            }
+        }
+        let o = threshold_otsu_level(&d, 0.5).unwrap();
+        assert!((o.threshold - o.otsu).abs() <= 1.0, "{o:?}");
+        assert!((o.threshold - 90.0).abs() <= 1.0, "{o:?}");
+        // Any level is the same affine rule on the same class means.
+        let o3 = threshold_otsu_level(&d, 0.3).unwrap();
+        let want = o.mean_low + 0.3 * (o.mean_high - o.mean_low);
+        assert!((o3.threshold - want).abs() < 1e-12);
+        // Levels outside (0, 1) and constant data are errors.
+        for bad in [0.0, 1.0, -0.2, f64::NAN] {
+            assert!(matches!(
+                threshold_otsu_level(&d, bad),
+                Err(SegmentError::BadParam { .. })
+            ));
+        }
+        assert!(matches!(
+            threshold_otsu_level(&[5u8; 10], 0.3),
+            Err(SegmentError::Constant(_))
+        ));
     }
 
     #[test]

@@ -43,6 +43,12 @@ pub struct Args {
     /// Threshold: `otsu`, `multiotsu`, or a number (grey units after --normalize, if given).
     #[arg(long, default_value = "otsu")]
     pub threshold: String,
+    /// With `--threshold otsu`: place the threshold at this fraction of the way from the mean of
+    /// Otsu's pore class to the mean of its solid class instead (0.5 is Otsu again; lower counts
+    /// more of the blurred grain rim as solid, e.g. to match hand-traced outlines: see
+    /// crates/segment/README.md, "Real sand").
+    #[arg(long, value_name = "F")]
+    pub iso_level: Option<f64>,
     /// Multi-Otsu: number of classes.
     #[arg(long, default_value_t = 3)]
     pub classes: usize,
@@ -151,7 +157,11 @@ fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
         _ => unreachable!(),
     };
     let threshold = match a.threshold.as_str() {
-        "otsu" => Threshold::Otsu,
+        "otsu" => match a.iso_level {
+            None => Threshold::Otsu,
+            Some(f) => Threshold::OtsuLevel(f),
+        },
+        _ if a.iso_level.is_some() => bail!("--iso-level works with --threshold otsu only"),
         "multiotsu" => Threshold::MultiOtsu {
             classes: a.classes,
             solid_from: a.solid_class.unwrap_or(a.classes.saturating_sub(1)),
@@ -264,6 +274,7 @@ pub fn run(a: Args) -> Result<()> {
         "solid_fraction": summary.solid_fraction,
         "threshold": summary.thresholds.first(),
         "thresholds": summary.thresholds,
+        "class_means": summary.class_means,
         "window": summary.window,
         "n_markers": summary.n_markers,
         "holes_filled": summary.holes_filled,
