@@ -20,12 +20,12 @@ from skimage.filters import threshold_otsu
 
 DATA = sys.argv[1] if len(sys.argv) > 1 else "../shared/data/furan-sand-ct"
 CROP = (slice(160, 352), slice(160, 352))
-# 128 x 128 windows inside the packing, none overlapping the crop (y 160:352, x 160:352).
+# 128 x 128 windows inside the packing, none overlapping the crop (y 160:352, x 160:352). (A
+# fourth, y 330:458 x 40:168, reached outside the reconstructed circle, grey 0-2, and was dropped.)
 WINDOWS = {
     "top": (slice(24, 152), slice(200, 328)),
     "bottom": (slice(360, 488), slice(160, 288)),
     "right": (slice(200, 328), slice(360, 488)),
-    "left-bottom": (slice(330, 458), slice(40, 168)),
 }
 LEVELS = np.round(np.arange(0.15, 0.651, 0.025), 3)
 
@@ -66,7 +66,7 @@ def main():
                   + f"  otsu {oa:.3f} (t {t:.0f}, means {m0:.1f}/{m1:.1f}, gt fraction {gt[w].mean():.2f}, equal-fraction level {fq:.3f})")
     mean = np.mean(held, axis=0)
     best = LEVELS[int(np.argmax(mean))]
-    print("held-out mean " + " ".join(f"{a:6.3f}" for a in mean) + f"  -> best level {best}")
+    print("held-out mean " + " ".join(f"{a:6.4f}" for a in mean) + f"  -> best level {best}")
     for k in range(1, 4):
         img = load(f"images_CT00{k}.png").astype(np.float64)
         if img.ndim == 3:
