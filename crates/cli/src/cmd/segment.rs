@@ -12,6 +12,9 @@ use grainbreak_volume::{units, AnyVolume, Volume};
 use std::path::PathBuf;
 use std::time::Instant;
 
+#[path = "segment_sam.rs"]
+mod sam_cli;
+
 #[derive(clap::Args, Clone, Debug)]
 pub struct Args {
     /// Input grey volume (TIFF stack, slice directory, NRRD, NIfTI, raw with --shape/--dtype).
@@ -21,9 +24,12 @@ pub struct Args {
     pub out: PathBuf,
     #[command(flatten)]
     pub input: InputArgs,
-    /// Segmentation method: `watershed` (EDT + markers + watershed) or `components` (connected
-    /// components of the solid, the no-splitting baseline).
-    #[arg(long, default_value = "watershed", value_parser = ["watershed", "components"])]
+    #[command(flatten)]
+    pub sam: sam_cli::SamArgs,
+    /// Segmentation method: `watershed` (EDT + markers + watershed), `components` (connected
+    /// components of the solid, the no-splitting baseline) or `sam` (the paper's Segment
+    /// Anything slices stitched along z; needs --checkpoint and a build with `--features sam`).
+    #[arg(long, default_value = "watershed", value_parser = ["watershed", "components", "sam"])]
     pub method: String,
     /// Percentile window LOW:HIGH mapped to 0..1 before denoising (e.g. 0.5:99.5); off by default.
     #[arg(long, value_name = "LOW:HIGH")]
@@ -209,6 +215,9 @@ fn solid_typed<T: Grey + grainbreak_volume::Voxel>(
 }
 
 pub fn run(a: Args) -> Result<()> {
+    if a.method == "sam" {
+        return sam_cli::run(&a);
+    }
     let t0 = Instant::now();
     let (vol, _) = common::load(&a.volume, &a.input)?;
     let t_read = t0.elapsed().as_secs_f64();

@@ -1,0 +1,227 @@
+//! `grainbreak segment --method sam`: the paper's reconstruction (SAM on every z-slice, 2D
+//! masks stitched into 3D grains). The options are always accepted, so that a build without
+//! the model says how to get it instead of rejecting the flags; the model itself is behind the
+//! `sam` cargo feature (candle is a long build).
+
+use super::Args;
+use anyhow::Result;
+use std::path::PathBuf;
+
+/// Options of `--method sam` (ignored by the other methods).
+#[derive(clap::Args, Clone, Debug)]
+pub struct SamArgs {
+    /// SAM checkpoint: the official sam_vit_{b,l,h}_*.pth, mobile_sam.pt, or a .safetensors
+    /// conversion; the variant is read from the tensors.
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Point grid per side (the paper: 32, i.e. 1024 prompts per slice).
+    #[arg(long, default_value_t = 32)]
+    pub points_per_side: usize,
+    /// Prompts per generator batch (the reference: 64).
+    #[arg(long, default_value_t = 64)]
+    pub points_per_batch: usize,
+    /// Keep masks with predicted IoU above this (0 disables).
+    #[arg(long, default_value_t = 0.88)]
+    pub pred_iou_thresh: f64,
+    /// Keep masks with stability score at least this (0 disables).
+    #[arg(long, default_value_t = 0.95)]
+    pub stability_thresh: f64,
+    /// Logit offset of the stability score.
+    #[arg(long, default_value_t = 1.0)]
+    pub stability_offset: f32,
+    /// Box NMS IoU threshold.
+    #[arg(long, default_value_t = 0.7)]
+    pub box_nms: f64,
+    /// Remove holes and islands smaller than this many pixels from each mask (0 = off).
+    #[arg(long, default_value_t = 0)]
+    pub min_mask_region_area: u64,
+    /// Percentiles LOW:HIGH of the whole volume mapped to grey 0..255 for SAM.
+    #[arg(long, default_value = "0.5:99.5", value_name = "LOW:HIGH")]
+    pub sam_window: String,
+    /// Drop masks whose mean grey value (input units) is below this (pore masks).
+    #[arg(long)]
+    pub pore_grey: Option<f32>,
+    /// Drop masks covering more than this fraction of the slice (background masks).
+    #[arg(long, default_value_t = 0.5)]
+    pub max_mask_fraction: f64,
+    /// Minimum pixels of a grain section in a slice.
+    #[arg(long, default_value_t = 10)]
+    pub min_section_area: u64,
+    /// Stitching: minimum link weight between sections of neighbouring slices.
+    #[arg(long, default_value_t = 0.5)]
+    pub min_overlap: f64,
+    /// Stitching: link weight `overlap` (shared / smaller section) or `iou`.
+    #[arg(long, default_value = "overlap", value_parser = ["overlap", "iou"])]
+    pub link_weight: String,
+    /// Stitching: missing slices bridged by gap closing.
+    #[arg(long, default_value_t = 2)]
+    pub max_gap: usize,
+    /// Stitching: minimum z-extent of a grain, in slices.
+    #[arg(long, default_value_t = 2)]
+    pub min_z: usize,
+    /// Stitching: do not attach track pieces to a neighbouring grain.
+    #[arg(long)]
+    pub no_attach: bool,
+    /// Refine the stitched grains with a 3D seeded watershed of the solid's distance map.
+    #[arg(long)]
+    pub refine: bool,
+    /// Prompts decoded together (about 40 MB of memory each).
+    #[arg(long, default_value_t = 16)]
+    pub decode_batch: usize,
+    /// Slices processed at the same time (each needs its own ~1-4 GB).
+    #[arg(long, default_value_t = 1)]
+    pub slice_workers: usize,
+    /// Device: cpu, cuda or cuda:N (cuda needs a build with `--features cuda`).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+}
+
+#[cfg(not(feature = "sam"))]
+pub fn run(_a: &Args) -> Result<()> {
+    anyhow::bail!(
+        "--method sam needs the Segment Anything model, which this build of grainbreak leaves \
+         out: rebuild with `cargo build --release -p grainbreak --features sam` (add `cuda` for \
+         GPUs); see crates/sam/README.md for the checkpoints"
+    )
+}
+
+#[cfg(feature = "sam")]
+pub fn run(a: &Args) -> Result<()> {
+    use super::super::common;
+    use anyhow::{bail, Context};
+    use grainbreak_sam::{segment_volume_sam, DeviceChoice, SamModel, SamVolumeOptions};
+    use grainbreak_segment::stitch::{LinkWeight, RefineOptions};
+    use grainbreak_volume::{AnyVolume, Volume};
+    use std::time::Instant;
+
+    let s = &a.sam;
+    let Some(ck) = &s.checkpoint else {
+        bail!("--method sam needs --checkpoint FILE (e.g. sam_vit_h_4b8939.pth or mobile_sam.pt)")
+    };
+    let (lo, hi) = s.sam_window.split_once(':').with_context(|| {
+        format!(
+            "--sam-window `{}`: give LOW:HIGH percentiles, e.g. 0.5:99.5",
+            s.sam_window
+        )
+    })?;
+    let mut o = SamVolumeOptions {
+        window_percentiles: (
+            lo.trim().parse().context("--sam-window low")?,
+            hi.trim().parse().context("--sam-window high")?,
+        ),
+        decode_batch: s.decode_batch,
+        slice_workers: s.slice_workers,
+        refine: s.refine.then(RefineOptions::default),
+        ..Default::default()
+    };
+    o.amg.points_per_side = s.points_per_side;
+    o.amg.points_per_batch = s.points_per_batch;
+    o.amg.pred_iou_thresh = s.pred_iou_thresh;
+    o.amg.stability_score_thresh = s.stability_thresh;
+    o.amg.stability_score_offset = s.stability_offset;
+    o.amg.box_nms_thresh = s.box_nms;
+    o.amg.min_mask_region_area = s.min_mask_region_area;
+    o.policy.pore_grey = s.pore_grey;
+    o.policy.max_area_fraction = s.max_mask_fraction;
+    o.policy.min_area = s.min_section_area;
+    o.stitch.min_overlap = s.min_overlap;
+    o.stitch.weight = if s.link_weight == "iou" {
+        LinkWeight::Iou
+    } else {
+        LinkWeight::OverlapFraction
+    };
+    o.stitch.max_gap = s.max_gap;
+    o.stitch.min_z = s.min_z;
+    if s.no_attach {
+        o.stitch.attach_fraction = None;
+    }
+
+    let t0 = Instant::now();
+    let device = DeviceChoice::parse(&s.device)?;
+    let model = SamModel::load(ck, device)?;
+    let t_model = t0.elapsed().as_secs_f64();
+    let (vol, _) = common::load(&a.volume, &a.input)?;
+    let (shape, spacing, origin) = (vol.shape(), vol.spacing_m(), vol.origin_m());
+    let pb = common::progress(shape[0] as u64, "sam slices", a.json);
+    let cb = |done: usize, _total: usize| pb.set_position(done as u64);
+    let (labels, summary) = match &vol {
+        AnyVolume::U8(v) => segment_volume_sam(v.data(), shape, spacing, &model, &o, &cb)?,
+        AnyVolume::U16(v) => segment_volume_sam(v.data(), shape, spacing, &model, &o, &cb)?,
+        AnyVolume::U32(v) => segment_volume_sam(v.data(), shape, spacing, &model, &o, &cb)?,
+        AnyVolume::F32(v) => segment_volume_sam(v.data(), shape, spacing, &model, &o, &cb)?,
+    };
+    pb.finish_and_clear();
+    drop(vol);
+    let out = Volume::new(shape, spacing, labels)?.with_origin(origin);
+    grainbreak_volume::write_labels(&a.out, &out)
+        .with_context(|| format!("writing {}", a.out.display()))?;
+    let total = t0.elapsed().as_secs_f64();
+    let json = serde_json::json!({
+        "input": a.volume.display().to_string(),
+        "output": a.out.display().to_string(),
+        "method": "sam",
+        "checkpoint": ck.display().to_string(),
+        "shape": shape,
+        "voxel_size_um": spacing.map(|s| s * 1e6),
+        "n_grains": summary.n_grains,
+        "model_load_s": t_model,
+        "total_s": total,
+        "threads": rayon::current_num_threads(),
+        "sam": serde_json::to_value(&summary)?,
+    });
+    if let Some(path) = &a.summary {
+        let text = serde_json::to_string_pretty(&json)?;
+        grainbreak_volume::atomic::write_atomic_bytes(path, text.as_bytes())?;
+    }
+    if a.json {
+        println!("{json}");
+        return Ok(());
+    }
+    let t = &summary.amg_total;
+    let p = &summary.policy_total;
+    let st = &summary.stitch;
+    println!(
+        "{} grains in {} ({}x{}x{} voxels, {}), {}",
+        summary.n_grains,
+        a.out.display(),
+        shape[0],
+        shape[1],
+        shape[2],
+        common::spacing_um(spacing),
+        summary.model
+    );
+    println!(
+        "  window {:.4}..{:.4} (input grey units) | {} prompts/slice",
+        summary.window[0],
+        summary.window[1],
+        s.points_per_side * s.points_per_side
+    );
+    println!(
+        "  masks: {} candidates, dropped pred-IoU {} / stability {} / NMS {} / small-region NMS {}, kept {}",
+        t.candidates, t.dropped_pred_iou, t.dropped_stability, t.dropped_nms, t.dropped_small_region_nms, t.kept
+    );
+    println!(
+        "  label policy: dropped pore {} / too large {}, hidden {}, small pieces {}, sections {}",
+        p.dropped_pore, p.dropped_too_large, p.hidden, p.pieces_too_small, p.labels_out
+    );
+    println!(
+        "  stitching: {} links, {} bridge cuts, {} gaps closed, {} pieces attached, {} short objects dropped{}",
+        st.links,
+        st.bridge_cuts,
+        st.gaps_closed,
+        st.pieces_attached,
+        st.objects_dropped,
+        if summary.refined { ", refined in 3D" } else { "" }
+    );
+    for sl in &summary.slices {
+        println!(
+            "  slice {:>4}: {:>5} kept -> {:>4} sections  (encode {:.2} s, decode {:.2} s)",
+            sl.z, sl.amg.kept, sl.policy.labels_out, sl.encode_s, sl.decode_s
+        );
+    }
+    for (step, sec) in &summary.timings {
+        println!("  {:<26} {:>8.3} s", step, sec);
+    }
+    println!("  {:<26} {:>8.3} s", "total", total);
+    Ok(())
+}
