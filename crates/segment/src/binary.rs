@@ -8,49 +8,51 @@ use rayon::prelude::*;
 
 /// Fills holes: every background region that is not connected (with `conn` connectivity) to
 /// the border of the volume becomes foreground — `scipy.ndimage.binary_fill_holes` in 3D
-/// (whose default structure is 6-connectivity for the background). Breadth-first flood from
-/// all border background voxels; memory one byte per voxel for the visited flags.
-/// Returns the number of voxels filled.
+/// (whose default structure is 6-connectivity for the background). The background is labelled
+/// with the parallel [`label`] (union-find per z-slab, then stitched), the labels met on the six
+/// faces are marked as open, and every other background label is filled. This replaces a
+/// sequential breadth-first flood from the border: same set, but both cores work (the flood took
+/// about 1.8 s of a 21 s pipeline on the 90 x 700 x 700 phantom). Memory: one byte per voxel for
+/// the background mask and four for its labels, freed on return (below the pipeline's peak, which
+/// comes later with the distance map and the watershed labels). Returns the number of voxels
+/// filled.
 pub fn fill_holes(mask: &mut [bool], shape: Shape, conn: Connectivity) -> Result<usize> {
     check_shape(mask.len(), shape)?;
     let [nz, ny, nx] = shape;
-    let nb = Neighbours::new(shape, conn);
-    let mut reached = vec![false; mask.len()];
-    let mut stack: Vec<usize> = Vec::new();
+    let background: Vec<bool> = mask.par_iter().map(|&m| !m).collect();
+    let (lab, n) = label(&background, shape, conn)?;
+    drop(background);
+    if n == 0 {
+        return Ok(0);
+    }
+    let mut open = vec![false; n as usize + 1];
+    let plane = ny * nx;
+    let mut mark = |i: usize| open[lab[i] as usize] = true;
+    for z in [0, nz - 1] {
+        (z * plane..(z + 1) * plane).for_each(&mut mark);
+    }
     for z in 0..nz {
+        for y in [0, ny - 1] {
+            let row = z * plane + y * nx;
+            (row..row + nx).for_each(&mut mark);
+        }
         for y in 0..ny {
-            for x in 0..nx {
-                let border =
-                    z == 0 || y == 0 || x == 0 || z + 1 == nz || y + 1 == ny || x + 1 == nx;
-                if !border {
-                    continue;
-                }
-                let i = (z * ny + y) * nx + x;
-                if !mask[i] && !reached[i] {
-                    reached[i] = true;
-                    stack.push(i);
-                }
-            }
+            let row = z * plane + y * nx;
+            mark(row);
+            mark(row + nx - 1);
         }
     }
-    while let Some(i) = stack.pop() {
-        let (z, y, x) = unravel(i, shape);
-        nb.for_each(i, z, y, x, |j| {
-            if !mask[j] && !reached[j] {
-                reached[j] = true;
-                stack.push(j);
-            }
-        });
-    }
+    open[0] = true;
     let filled = mask
         .par_iter_mut()
-        .zip(reached.par_iter())
-        .map(|(m, &r)| {
-            if !*m && !r {
-                *m = true;
-                1usize
+        .zip(lab.par_iter())
+        .with_min_len(1 << 14)
+        .map(|(m, &l)| {
+            if open[l as usize] {
+                0usize
             } else {
-                0
+                *m = true;
+                1
             }
         })
         .sum();
@@ -143,6 +145,64 @@ mod tests {
         assert!(m[idx(3, 3, 3)] && m[idx(3, 3, 2)]);
         assert_eq!(fill_holes(&mut open, shape, Connectivity::Six).unwrap(), 0);
         assert!(!open[idx(3, 3, 3)]);
+    }
+
+    /// The breadth-first flood from the border that `fill_holes` replaced, as a reference.
+    fn fill_holes_bfs(mask: &mut [bool], shape: Shape, conn: Connectivity) -> usize {
+        let [nz, ny, nx] = shape;
+        let nb = Neighbours::new(shape, conn);
+        let mut reached = vec![false; mask.len()];
+        let mut stack: Vec<usize> = Vec::new();
+        for i in 0..mask.len() {
+            let (z, y, x) = unravel(i, shape);
+            let border = z == 0 || y == 0 || x == 0 || z + 1 == nz || y + 1 == ny || x + 1 == nx;
+            if border && !mask[i] {
+                reached[i] = true;
+                stack.push(i);
+            }
+        }
+        while let Some(i) = stack.pop() {
+            let (z, y, x) = unravel(i, shape);
+            nb.for_each(i, z, y, x, |j| {
+                if !mask[j] && !reached[j] {
+                    reached[j] = true;
+                    stack.push(j);
+                }
+            });
+        }
+        let mut filled = 0;
+        for (m, r) in mask.iter_mut().zip(reached) {
+            if !*m && !r {
+                *m = true;
+                filled += 1;
+            }
+        }
+        filled
+    }
+
+    #[test]
+    fn fill_holes_equals_the_border_flood_on_random_volumes() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        for (k, shape) in [[1, 9, 13], [7, 8, 9], [13, 5, 17], [2, 2, 2], [1, 1, 5]]
+            .into_iter()
+            .enumerate()
+        {
+            for p in [0.3, 0.55, 0.7] {
+                let n = shape[0] * shape[1] * shape[2];
+                let m: Vec<bool> = (0..n).map(|_| rng.random_bool(p)).collect();
+                for conn in [
+                    Connectivity::Six,
+                    Connectivity::Eighteen,
+                    Connectivity::TwentySix,
+                ] {
+                    let (mut a, mut b) = (m.clone(), m.clone());
+                    let fa = fill_holes(&mut a, shape, conn).unwrap();
+                    let fb = fill_holes_bfs(&mut b, shape, conn);
+                    assert_eq!((fa, &a), (fb, &b), "case {k} p {p} {conn:?}");
+                }
+            }
+        }
     }
 
     #[test]
