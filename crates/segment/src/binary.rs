@@ -2,7 +2,7 @@
 
 use crate::edt::distance_transform_edt;
 use crate::error::{Result, SegmentError};
-use crate::grid::{check_shape, unravel, Connectivity, Neighbours, Shape};
+use crate::grid::{check_shape, Connectivity, Shape};
 use crate::label::{label, label_sizes};
 use rayon::prelude::*;
 
@@ -123,6 +123,7 @@ pub fn binary_opening(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::grid::{unravel, Neighbours};
 
     #[test]
     fn fills_enclosed_cavity_but_not_open_one() {
