@@ -16,11 +16,12 @@ seed="${SEED:-1}"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}"
 if [ -z "${SKIP_YADE:-}" ] && ! command -v yade >/dev/null; then
   echo "installing YADE from Debian (apt-get install -y yade) ..." >&2
-  if [ "$(id -u)" = 0 ]; then
-    DEBIAN_FRONTEND=noninteractive apt-get install -y yade >&2
-  else
-    sudo DEBIAN_FRONTEND=noninteractive apt-get install -y yade >&2
-  fi
+  sudo=""
+  [ "$(id -u)" = 0 ] || sudo=sudo
+  # On a fresh machine the package lists may be empty or stale: update once and retry.
+  $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y yade >&2 \
+    || { $sudo apt-get update >&2 && $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y yade >&2; }
+  command -v yade >/dev/null || { echo "YADE did not install; rerun with SKIP_YADE=1 for grainbreak only" >&2; exit 1; }
 fi
 cargo build --release -p grainbreak >&2
 cargo build --release -p grainbreak-dem --example export_spheres >&2

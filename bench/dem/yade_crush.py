@@ -18,6 +18,7 @@ import math
 import os
 import time
 
+import yade
 from yade import utils
 
 spheres_csv = os.environ["SPHERES"]
@@ -115,7 +116,7 @@ steps = O.iter - it0
 before_peak = [r for r in st["rows"] if r[0] <= st["peak_iter"] and 0.5 * (r[2] + r[3]) > 0.2 * st["peak"]]
 mismatch = max((abs(r[2] - r[3]) / (0.5 * (r[2] + r[3])) for r in before_peak), default=0.0)
 res = {
-    "code": "yade " + (yade.config.version if hasattr(yade, "config") else "?"),
+    "code": "yade " + str(getattr(getattr(yade, "config", None), "version", "?")),
     "law": "JCFpm",
     "threads": O.numThreads,
     "n_spheres": len(balls),

@@ -107,8 +107,9 @@ fn main() {
         grainbreak_dem::output::write_outputs(std::path::Path::new(&dir), &c, &out).unwrap();
     }
     println!(
-        "pair evals/step {:.1}, platen evals/step {:.1}",
+        "pair evals/step {:.1} (exact {:.2}), platen evals/step {:.1}",
         c.pair_evals as f64 / c.step_count as f64,
+        c.exact_pair_evals as f64 / c.step_count as f64,
         c.platen_evals as f64 / c.step_count as f64
     );
 }

@@ -272,6 +272,9 @@ pub struct Crusher {
     pub rebuilds: u64,
     /// Narrow-phase evaluations of unbonded pairs and of platen contacts so far.
     pub pair_evals: u64,
+    /// Exact narrow-phase evaluations (separating axes + clipping) of unbonded pairs so far;
+    /// the other awake pairs are advanced incrementally.
+    pub exact_pair_evals: u64,
     pub platen_evals: u64,
     /// Interaction evaluations so far (bonds + contacts + platen contacts), for speed figures.
     pub interaction_updates: u64,
@@ -637,6 +640,7 @@ impl Crusher {
             largest_fragment_ratio: 1.0,
             rebuilds: 0,
             pair_evals: 0,
+            exact_pair_evals: 0,
             platen_evals: 0,
             interaction_updates: 0,
             platens_enabled: true,
@@ -840,7 +844,14 @@ impl Crusher {
                 });
         }
         // 2-3. Unbonded contacts and platens need world shapes of the blocks involved. A pair
-        // last seen apart by a gap g sleeps until its blocks may have moved by g in total.
+        // last seen apart by a gap g sleeps until its blocks may have moved by max(g, refresh)
+        // in total. The floor matters for pairs that touch without overlapping (unbonded
+        // Voronoi neighbours: gap 0): without it ~60 % of the awake pairs were clipped exactly
+        // every step on sand_finer.stl (a quarter of the run time). A contact that starts while
+        // a pair sleeps is found at most `refresh` of block travel late, the same tolerance
+        // with which the geometry of existing contacts is refreshed; the relative approach of
+        // neighbours over that travel is far smaller (see crates/dem/README.md for the effect
+        // on the results).
         let n = self.bodies.len();
         let mut involved = vec![false; n];
         let mut awake = Vec::with_capacity(self.near.len());
@@ -854,6 +865,7 @@ impl Crusher {
                 if q.geom.is_none() || path - q.geom_path > refresh {
                     involved[q.a as usize] = true;
                     involved[q.b as usize] = true;
+                    self.exact_pair_evals += 1;
                 }
             } else {
                 q.fs = DVec3::ZERO;
@@ -937,7 +949,13 @@ impl Crusher {
                             let (sa, sb) = (&shapes[a], &shapes[b]);
                             match contact_or_gap(&sa.0, &sa.1, &sb.0, &sb.1) {
                                 Ok(g) => (g, psum),
-                                Err(gap) => return (k, ev, DVec3::ZERO, psum + gap, None, 0.0),
+                                // Not in contact: sleep until the blocks may have moved by
+                                // the gap, and at least by the geometry refresh distance (a
+                                // pair that merely touches reports a zero gap and would
+                                // otherwise be recomputed exactly every step; see above).
+                                Err(gap) => {
+                                    return (k, ev, DVec3::ZERO, psum + gap.max(refresh), None, 0.0)
+                                }
                             }
                         }
                     };
