@@ -7,12 +7,13 @@
 //! (no merge) is `merge_over: None`; the scikit-image chain is `Markers::PeakLocalMax` with
 //! `min_distance` 10, 6-connectivity and no merge. Why the merge is on by default: see
 //! [`DEFAULT_MERGE_OVER`]. Memory (bytes per voxel; the input, b bytes/voxel, is held by the
-//! caller): b + b while the median runs; then mask 1 + EDT 4 + h-maxima search stamps 4 +
-//! decisions 1 + marker flags 1 at the peak; then mask 1 + EDT 4 + labels 4 plus the flood
-//! queues. For u16 input the peak is about 13 bytes/voxel (measured 12.9 on 90 x 700 x 700,
-//! whole process): about 2.3 GB for the paper's 1400 x 1400 x 90 scan and 13 GB for a 1000^3
-//! volume, inside a 24 GB machine. The percentile normalisation adds
-//! 4 bytes/voxel (an f32 copy) while the denoising runs.
+//! caller): b + b while the median runs; b + 1 + 4 + 1 while holes are filled (mask, background
+//! labels and flags); then, with the grey volume freed as the CLI does ([`solid`] then
+//! [`segment_solid`]), mask 1 + EDT 4 + marker flags 1 (h-maxima keeps hash sets, not a
+//! per-voxel array), and at the peak, the watershed, mask 1 + EDT 4 + labels 4 plus the flood
+//! queues. Measured (whole process, `tests/memory.rs`): 10.1 bytes/voxel on the paper's
+//! 90 x 1400 x 1400 scan size (1.78 GB); the crate README has the 1000^3 figure. The percentile
+//! normalisation adds 4 bytes/voxel (an f32 copy) while the denoising runs.
 
 use crate::binary::{binary_opening, fill_holes, remove_small_objects};
 use crate::edt::distance_transform_edt;
