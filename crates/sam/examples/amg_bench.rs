@@ -92,5 +92,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "ratio (candle-transformers / grainbreak): {:.2}x",
         stock / ours
     );
+    // Both include one encoder pass of the same model on the same image; subtracting
+    // grainbreak's encoder time from the peer's total isolates its prompt path (an estimate:
+    // the encoder time varies with the machine's load).
+    let stock_prompts = (stock - p.encode_s).max(0.0);
+    println!(
+        "prompt path only (peer total minus the encoder time above): candle {:.3} s/prompt, \
+         grainbreak {:.3} s/prompt, ratio {:.2}x",
+        stock_prompts / (n * n) as f64,
+        (ours - p.encode_s) / (n * n) as f64,
+        stock_prompts / (ours - p.encode_s)
+    );
     Ok(())
 }

@@ -317,6 +317,8 @@ pub struct FastDecoder {
     up_ln: LayerNorm,
     up_ln_w: Vec<f32>,
     up_ln_b: Vec<f32>,
+    up1_b_vec: Vec<f32>,
+    up2_b_vec: Vec<f32>,
     up2_w: Tensor,
     up2_b: Tensor,
     hyper: Vec<Mlp>,
@@ -410,12 +412,18 @@ impl FastDecoder {
             final_attn,
             norm_final,
             up1_w,
-            up1_b,
+            up1_b: up1_b.clone(),
             up_ln,
             up_ln_w,
             up_ln_b,
+            up1_b_vec: up1_b
+                .to_device(&candle_core::Device::Cpu)?
+                .to_vec1::<f32>()?,
+            up2_b_vec: up2_b
+                .to_device(&candle_core::Device::Cpu)?
+                .to_vec1::<f32>()?,
             up2_w,
-            up2_b,
+            up2_b: up2_b.clone(),
             hyper,
             iou_head,
             pe,
@@ -498,6 +506,7 @@ impl FastDecoder {
         if b == 0 {
             candle_core::bail!("decode: no prompts");
         }
+        let mut pf = Prof::new();
         let qpe = self.tokens(points)?;
         let [l0, l1] = &self.layers;
 
@@ -537,6 +546,7 @@ impl FastDecoder {
         let a = i2t_output(&l0.i2t, &a, &q)?;
         let keys = l0.norm4.forward(&img.src.broadcast_add(&a)?)?; // (B, 4096, 256)
 
+        pf.mark("layer 0");
         // ---- layer 1: per-prompt image tokens from here on.
         let qp = (&q + &qpe)?;
         let q = l1
@@ -551,12 +561,14 @@ impl FastDecoder {
         drop(kpe);
         let keys = l1.norm4.forward(&(keys + a)?)?;
 
+        pf.mark("layer 1");
         // ---- final token-to-image attention.
         let kpe = keys.broadcast_add(&self.pe)?;
         let a = t2i_reassoc(&self.final_attn, &(&q + &qpe)?, &kpe, &keys)?;
         drop(kpe);
         let q = self.norm_final.forward(&(q + a)?)?;
 
+        pf.mark("final attention");
         // ---- heads: IoU of masks 1..3 and their hypernetwork weights (B, 3, 32).
         let iou = self
             .iou_head
@@ -570,23 +582,25 @@ impl FastDecoder {
 
         // ---- upscaling: two kernel-2 stride-2 transposed convolutions as GEMMs on
         // channel-last rows (b, y, x) -> (b, y, x, i1, j1) -> (b, y, x, i1, j1, i2, j2).
-        let u = keys
-            .reshape((b * TOKENS, EMBED))?
-            .matmul(&self.up1_w)?
-            .broadcast_add(&self.up1_b)?;
+        let u = keys.reshape((b * TOKENS, EMBED))?.matmul(&self.up1_w)?;
         drop(keys);
+        pf.mark("heads + first upscaling GEMM");
         let m = if fused_cpu && u.device().is_cpu() {
             self.upscale_cpu(u, &hyper, b, gelu_kind)?
         } else {
             self.upscale_tensor(u, &hyper, b, gelu_kind)?
         };
+        pf.mark("upscaling tail");
         Ok((m, iou))
     }
 
-    /// Rest of the upscaling with tensor ops (any device): `u` = first GEMM (B 4096, 4 x 64).
+    /// Rest of the upscaling with tensor ops (any device): `u` = first GEMM without its bias
+    /// (B 4096, 4 x 64).
     fn upscale_tensor(&self, u: Tensor, hyper: &Tensor, b: usize, g: Gelu) -> CResult<Tensor> {
         let (c1, c2) = (EMBED / 4, EMBED / 8);
-        let u = u.reshape((b * TOKENS * 4, c1))?;
+        let u = u
+            .broadcast_add(&self.up1_b)?
+            .reshape((b * TOKENS * 4, c1))?;
         let u = gelu(&self.up_ln.forward(&u)?, g)?;
         let u = u.matmul(&self.up2_w)?.broadcast_add(&self.up2_b)?;
         let u = gelu(&u, g)?.reshape((b, TOKENS * 16, c2))?;
@@ -607,72 +621,145 @@ impl FastDecoder {
         use rayon::prelude::*;
         let (c1, c2) = (EMBED / 4, EMBED / 8);
         let dev = u.device().clone();
+        let mut pf = Prof::new();
+        // `u` is the first GEMM without its bias: bias + layer norm + GELU per pixel row.
         let mut v = u.flatten_all()?.to_vec1::<f32>()?;
         let (w, bias) = (&self.up_ln_w, &self.up_ln_b);
-        v.par_chunks_mut(c1 * 256).for_each(|block| {
-            for row in block.chunks_exact_mut(c1) {
-                let n = c1 as f32;
-                let mean = row.iter().sum::<f32>() / n;
-                let var = row.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / n;
-                let inv = 1.0 / (var + 1e-6).sqrt();
-                for (i, x) in row.iter_mut().enumerate() {
-                    *x = gelu_scalar((*x - mean) * inv * w[i] + bias[i], g);
+        let b1 = &self.up1_b_vec;
+        v.par_chunks_mut(c1 * 4 * 256).for_each(|block| {
+            let mut tmp = [0f32; 64];
+            for (ri, row) in block.chunks_exact_mut(c1).enumerate() {
+                let bb = &b1[(ri % 4) * c1..(ri % 4 + 1) * c1];
+                for ((t, &x), &c) in tmp.iter_mut().zip(row.iter()).zip(bb) {
+                    *t = x + c;
                 }
+                let n = c1 as f32;
+                let mean = tmp.iter().sum::<f32>() / n;
+                let var = tmp.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / n;
+                let inv = 1.0 / (var + 1e-6).sqrt();
+                for ((t, &wi), &bi) in tmp.iter_mut().zip(w).zip(bias) {
+                    *t = (*t - mean) * inv * wi + bi;
+                }
+                gelu_slice(row, &tmp, g);
             }
         });
-        let u = Tensor::from_vec(v, (b * TOKENS * 4, c1), &dev)?
-            .matmul(&self.up2_w)?
-            .broadcast_add(&self.up2_b)?;
+        pf.mark("  tail: bias + layer norm + GELU");
+        let u = Tensor::from_vec(v, (b * TOKENS * 4, c1), &dev)?.matmul(&self.up2_w)?;
+        pf.mark("  tail: second GEMM");
         let v = u.flatten_all()?.to_vec1::<f32>()?;
         let hy = hyper.flatten_all()?.to_vec1::<f32>()?;
+        let b2 = &self.up2_b_vec;
         const P: usize = 256 * 256;
         let mut out = vec![0f32; b * 3 * P];
+        // One task per (prompt, 64-pixel-row band y): rows 4y..4y+4 of its three masks.
         out.par_chunks_mut(P * 3).enumerate().for_each(|(bi, ob)| {
             let h = &hy[bi * 3 * c2..(bi + 1) * 3 * c2];
             let src = &v[bi * P * c2..(bi + 1) * P * c2];
-            let mut act = [0f32; 32];
-            for (r, px) in src.chunks_exact(c2).enumerate() {
-                for (a, &x) in act.iter_mut().zip(px) {
-                    *a = gelu_scalar(x, g);
+            let mut pre = [0f32; 128];
+            let mut act = [0f32; 128];
+            // Rows of 4 x 32: one input pixel (b, y, x, i1, j1) and its 4 (i2, j2) outputs.
+            for (q, px4) in src.chunks_exact(4 * c2).enumerate() {
+                for ((p, &x), &c) in pre.iter_mut().zip(px4).zip(b2) {
+                    *p = x + c;
                 }
-                // r = ((((y * 64 + x) * 2 + i1) * 2 + j1) * 2 + i2) * 2 + j2
-                let (j2, i2, j1, i1) = (r & 1, (r >> 1) & 1, (r >> 2) & 1, (r >> 3) & 1);
-                let (x, y) = ((r >> 4) & 63, r >> 10);
-                let pix = (4 * y + 2 * i1 + i2) * 256 + 4 * x + 2 * j1 + j2;
-                for k in 0..3 {
-                    let hk = &h[k * c2..(k + 1) * c2];
-                    ob[k * P + pix] = hk.iter().zip(&act[..c2]).map(|(a, b)| a * b).sum();
+                gelu_slice(&mut act, &pre, g);
+                // q = (((y * 64 + x) * 2 + i1) * 2 + j1)
+                let (j1, i1) = (q & 1, (q >> 1) & 1);
+                let (x, y) = ((q >> 2) & 63, q >> 8);
+                for s in 0..4 {
+                    let (i2, j2) = (s >> 1, s & 1);
+                    let pix = (4 * y + 2 * i1 + i2) * 256 + 4 * x + 2 * j1 + j2;
+                    let a = &act[s * c2..(s + 1) * c2];
+                    // 8 independent partial sums per mask (vectorisable; a single running
+                    // sum is a chain of dependent adds).
+                    let mut acc = [[0f32; 8]; 3];
+                    for (c, &av) in a.iter().enumerate() {
+                        for k in 0..3 {
+                            acc[k][c % 8] += h[k * c2 + c] * av;
+                        }
+                    }
+                    for k in 0..3 {
+                        ob[k * P + pix] = acc[k].iter().sum();
+                    }
                 }
             }
         });
+        pf.mark("  tail: bias + GELU + hypernetwork + shuffle");
         Tensor::from_vec(out, (b, 3, 4 * GRID, 4 * GRID), &dev)
     }
 }
 
-/// GELU of one value: exact (erf, through [`erf`]) or candle's tanh approximation
-/// `0.5 x (1 + tanh(sqrt(2/pi) (x + 0.044715 x^3)))`.
-#[inline]
-fn gelu_scalar(x: f32, g: Gelu) -> f32 {
+/// `dst[i] = gelu(src[i])`, written branch-free so that the compiler vectorises it.
+fn gelu_slice(dst: &mut [f32], src: &[f32], g: Gelu) {
     match g {
-        Gelu::Erf => 0.5 * x * (1.0 + erf(x / std::f32::consts::SQRT_2)),
+        Gelu::Erf => {
+            for (d, &x) in dst.iter_mut().zip(src) {
+                *d = 0.5 * x * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2));
+            }
+        }
         Gelu::Tanh => {
             let c = (2.0f32 / std::f32::consts::PI).sqrt();
-            0.5 * x * (1.0 + (c * (x + 0.044715 * x * x * x)).tanh())
+            for (d, &x) in dst.iter_mut().zip(src) {
+                // candle: 0.5 x (1 + tanh(sqrt(2/pi) x (1 + 0.044715 x^2))),
+                // tanh(u) = 1 - 2 / (exp(2u) + 1).
+                let u = c * x * (1.0 + 0.044715 * x * x);
+                *d = 0.5 * x * (2.0 - 2.0 / (exp_f32(2.0 * u) + 1.0));
+            }
         }
     }
 }
 
-/// erf to f32 accuracy (Abramowitz & Stegun 7.1.26, |error| < 1.5e-7), evaluated in f64.
-#[inline]
+/// exp in f32 without a library call (vectorisable): 2^n by the exponent bits, e^r on the
+/// remainder |r| <= ln2 / 2 by its degree-6 Taylor polynomial (relative error < 2e-7);
+/// the argument is clamped to [-87, 88] (results stay normal floats).
+#[inline(always)]
+fn exp_f32(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 88.0);
+    let t = x * std::f32::consts::LOG2_E;
+    let n = (t + 12_582_912.0) - 12_582_912.0; // round to nearest
+    let r = (t - n) * std::f32::consts::LN_2;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+/// erf to f32 accuracy (Abramowitz & Stegun 7.1.26, |error| < 1.5e-7, plus f32 rounding).
+#[inline(always)]
 fn erf(x: f32) -> f32 {
-    let xa = (x as f64).abs();
+    let xa = x.abs();
     let t = 1.0 / (1.0 + 0.327_591_1 * xa);
     let p = t
-        * (0.254_829_592
-            + t * (-0.284_496_736
-                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
-    let y = 1.0 - p * (-xa * xa).exp();
-    (if x < 0.0 { -y } else { y }) as f32
+        * (0.254_829_6
+            + t * (-0.284_496_74 + t * (1.421_413_7 + t * (-1.453_152 + t * 1.061_405_4))));
+    let y = 1.0 - p * exp_f32(-xa * xa);
+    y.copysign(x)
+}
+
+/// Stage timer of the decoder, printed to stderr when `GRAINBREAK_SAM_PROFILE` is set (used to
+/// find where the decoder's time goes; silent otherwise).
+struct Prof {
+    on: bool,
+    t: std::time::Instant,
+}
+
+impl Prof {
+    fn new() -> Self {
+        Self {
+            on: std::env::var_os("GRAINBREAK_SAM_PROFILE").is_some(),
+            t: std::time::Instant::now(),
+        }
+    }
+    fn mark(&mut self, what: &str) {
+        if self.on {
+            eprintln!(
+                "sam decoder: {what:<40} {:8.1} ms",
+                self.t.elapsed().as_secs_f64() * 1e3
+            );
+            self.t = std::time::Instant::now();
+        }
+    }
 }
 
 #[cfg(test)]
@@ -690,6 +777,6 @@ mod tests {
             assert!((erf(x) as f64 - want).abs() < 3e-7, "erf({x})");
             assert!((erf(-x) as f64 + want).abs() < 3e-7);
         }
-        assert!(erf(0.0).abs() < 1e-8);
+        assert!(erf(0.0).abs() < 3e-7);
     }
 }
