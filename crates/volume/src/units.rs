@@ -129,7 +129,10 @@ mod tests {
         assert_eq!(parse_stress_pa("5e7").unwrap(), 5e7);
         assert_eq!(parse_stress_pa("0.05 GPa").unwrap(), 0.05e9);
         assert_eq!(parse_stress_pa("12kPa").unwrap(), 12e3);
-        assert!(parse_stress_pa("12 psi").unwrap_err().to_string().contains("psi"));
+        assert!(parse_stress_pa("12 psi")
+            .unwrap_err()
+            .to_string()
+            .contains("psi"));
         assert!(parse_stress_pa("-3MPa").is_err());
         assert!(parse_stress_pa("MPa").is_err());
         assert!(parse_stress_pa("NaN").is_err());

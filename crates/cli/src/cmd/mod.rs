@@ -1,6 +1,6 @@
+pub mod calibrate;
 pub mod common;
 pub mod convert;
-pub mod calibrate;
 pub mod crush;
 pub mod demo;
 pub mod info;
