@@ -49,16 +49,22 @@ def accuracy_by_level(grey, gt):
     return acc, otsu_acc, (q - m0) / (m1 - m0), (t_otsu, m0, m1)
 
 
+def load_slice(k):
+    """Grey image (float) and hand mask (bool) of full slice CT00k, first channel only."""
+    img = load(f"images_CT00{k}.png").astype(np.float64)
+    gt = load(f"masks_gt_CT00{k}.png") > 0
+    if img.ndim == 3:
+        img = img[..., 0]
+    if gt.ndim == 3:
+        gt = gt[..., 0]
+    return img, gt
+
+
 def main():
     print("level      " + " ".join(f"{f:6.3f}" for f in LEVELS))
     held = []
     for k in range(1, 4):
-        img = load(f"images_CT00{k}.png").astype(np.float64)
-        if img.ndim == 3:
-            img = img[..., 0]
-        gt = load(f"masks_gt_CT00{k}.png") > 0
-        if gt.ndim == 3:
-            gt = gt[..., 0]
+        img, gt = load_slice(k)
         for name, w in WINDOWS.items():
             acc, oa, fq, (t, m0, m1) = accuracy_by_level(img[w], gt[w])
             held.append(acc)
@@ -68,12 +74,7 @@ def main():
     best = LEVELS[int(np.argmax(mean))]
     print("held-out mean " + " ".join(f"{a:6.4f}" for a in mean) + f"  -> best level {best}")
     for k in range(1, 4):
-        img = load(f"images_CT00{k}.png").astype(np.float64)
-        if img.ndim == 3:
-            img = img[..., 0]
-        gt = load(f"masks_gt_CT00{k}.png") > 0
-        if gt.ndim == 3:
-            gt = gt[..., 0]
+        img, gt = load_slice(k)
         acc, oa, fq, (t, m0, m1) = accuracy_by_level(img[CROP], gt[CROP])
         print(f"z{k-1} crop (scored, info only) " + " ".join(f"{a:6.3f}" for a in acc)
               + f"  otsu {oa:.3f}, equal-fraction level {fq:.3f}")

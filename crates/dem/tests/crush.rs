@@ -201,9 +201,9 @@ fn scale_invariance() {
     assert!((sa - sb).abs() / sa < 0.05, "sigma {sa} vs {sb}");
 }
 
-/// The failure rules: with the split rule the run ends no later than with the force-drop rule
-/// alone, the rule that fired is recorded, and its condition holds where the test stopped
-/// (split: the largest bonded fragment is below the ratio; drop: two loose primary pieces).
+/// The split rule: this grain splits (largest bonded piece below 0.7 of the volume after the
+/// peak) long before the closure limit, and without the rule its run goes on loading the
+/// pieces. The rule only ends the run: up to its stop both runs are the same step by step.
 #[test]
 fn split_rule_stops_at_the_split_not_at_the_rubble() {
     use grainbreak_dem::run::FailureRule;
@@ -222,28 +222,27 @@ fn split_rule_stops_at_the_split_not_at_the_rubble() {
     let (with, stop_with) = run(0.7);
     let (without, _) = run(0.0);
     assert_eq!(stop_with, StopReason::Failure);
-    assert!(with.failure_rule.is_some());
-    assert!(without.failure_rule != Some(FailureRule::Split));
+    assert_eq!(with.failure_rule, Some(FailureRule::Split));
+    assert_ne!(without.failure_rule, Some(FailureRule::Split));
     assert!(
-        with.step_count <= without.step_count,
-        "{} > {}",
+        2 * with.step_count < without.step_count,
+        "{} vs {}",
         with.step_count,
         without.step_count
     );
+    // Same physics up to the stop (the last row of `with` may be a partial interval).
+    let n = with.rows.len() - 1;
+    for (a, b) in with.rows[..n].iter().zip(&without.rows) {
+        assert_eq!((a.step, a.force_top_n), (b.step, b.force_top_n));
+    }
     let out = finish(&with, stop_with, 1.0, 1);
-    assert_eq!(out.summary.failure_rule, with.failure_rule);
+    assert_eq!(out.summary.failure_rule, Some(FailureRule::Split));
+    // Bonds never heal, so the split seen at the detection is still there at the end.
     let total: f64 = out.fragments.iter().map(|f| f.volume_m3).sum();
     let largest = out
         .fragments
         .iter()
         .map(|f| f.volume_m3)
         .fold(0.0, f64::max);
-    match with.failure_rule.unwrap() {
-        // Fragments only split further after the detection.
-        FailureRule::Split => assert!(largest / total < 0.7, "{}", largest / total),
-        FailureRule::ForceDrop => assert!(out.summary.fragments_loose.n_primary_fragments >= 1),
-    }
-    // Peak before the stop, and the split run's peak is the splitting peak: never above
-    // the peak of the run that went on loading the pieces.
-    assert!(with.peak_force_n <= without.peak_force_n * (1.0 + 1e-9));
+    assert!(largest / total < 0.7, "{}", largest / total);
 }
