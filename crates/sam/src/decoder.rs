@@ -196,13 +196,27 @@ fn per_head(x: &Tensor, w: &Tensor) -> CResult<Tensor> {
 /// skips projecting the 4096 image tokens (2 x 4096 x 256 x 128 multiply-adds per prompt) for
 /// 2 x 56 x 4096 x 256. `q_tok` (B, 7, 256) before projection, `k_img`, `v_img` (B, 4096, 256).
 fn t2i_reassoc(at: &Attn, q_tok: &Tensor, k_img: &Tensor, v_img: &Tensor) -> CResult<Tensor> {
+    let (qt, qb) = t2i_tokens(at, q_tok)?;
+    let s = (qt.matmul(&k_img.t()?)?.broadcast_add(&qb)? / at.scale())?; // (B, 56, 4096)
+    let a = candle_nn::ops::softmax_last_dim(&s)?;
+    t2i_finish(at, &a.matmul(v_img)?)
+}
+
+/// The token side of [`t2i_reassoc`] before the image: the query-folded keys
+/// `qt` (B, 56, 256), rows (head, token), and their bias terms `qb` (B, 56, 1).
+fn t2i_tokens(at: &Attn, q_tok: &Tensor) -> CResult<(Tensor, Tensor)> {
     let (b, nt, _) = q_tok.dims3()?;
     let qh = split_heads(&at.q.fwd(q_tok)?)?; // (B, H, 7, d)
     let qt = per_head(&qh, &at.wk_h)?.reshape((b, HEADS * nt, EMBED))?;
     let qb = per_head(&qh, &at.bk_h)?.reshape((b, HEADS * nt, 1))?;
-    let s = (qt.matmul(&k_img.t()?)?.broadcast_add(&qb)? / at.scale())?; // (B, 56, 4096)
-    let a = candle_nn::ops::softmax_last_dim(&s)?;
-    let agg = a.matmul(v_img)?.reshape((b, HEADS, nt, EMBED))?; // (B, H, 7, 256)
+    Ok((qt, qb))
+}
+
+/// The token side of [`t2i_reassoc`] after the image: the attention-weighted image tokens
+/// `agg` (B, 56, 256) through the per-head value projection and the output projection.
+fn t2i_finish(at: &Attn, agg: &Tensor) -> CResult<Tensor> {
+    let b = agg.dim(0)?;
+    let agg = agg.reshape((b, HEADS, N_TOK, EMBED))?;
     let o = per_head(&agg, &at.wv_ht)?.broadcast_add(&at.bv_h)?; // (B, H, 7, d)
     at.o.fwd(&merge_heads(&o)?)
 }
@@ -214,20 +228,33 @@ fn t2i_reassoc(at: &Attn, q_tok: &Tensor, k_img: &Tensor, v_img: &Tensor) -> CRe
 fn i2t_reassoc(at: &Attn, q_img: &Tensor, k_tok: &Tensor, v_tok: &Tensor) -> CResult<Tensor> {
     let (b, np, _) = q_img.dims3()?;
     let nt = k_tok.dim(1)?;
-    let kh = split_heads(&at.k.fwd(k_tok)?)?; // (B, H, 7, d)
-    let kt = per_head(&kh, &at.wq_h)?.reshape((b, HEADS * nt, EMBED))?;
-    let kb = per_head(&kh, &at.bq_h)?.reshape((b, 1, HEADS * nt))?;
+    let (kt, kb) = i2t_keys(at, k_tok)?;
+    let kb = kb.reshape((b, 1, HEADS * nt))?;
     let s = (q_img.matmul(&kt.t()?)?.broadcast_add(&kb)? / at.scale())?; // (B, 4096, 56)
     let a = candle_nn::ops::softmax_last_dim(&s.reshape((b, np, HEADS, nt))?)?;
     i2t_output(at, &a.reshape((b, np, HEADS * nt))?, v_tok)
 }
 
-/// `sum_(h,t) a[b, p, (h, t)] (W_o,h v_ht) + b_o` for attention weights `a` (B, P, H 7).
-fn i2t_output(at: &Attn, a: &Tensor, v_tok: &Tensor) -> CResult<Tensor> {
+/// The token side of [`i2t_reassoc`]'s scores: keys with the query projection folded in,
+/// `kt` (B, 56, 256), rows (head, token), and the bias terms `kb` (B, 56).
+fn i2t_keys(at: &Attn, k_tok: &Tensor) -> CResult<(Tensor, Tensor)> {
+    let (b, nt, _) = k_tok.dims3()?;
+    let kh = split_heads(&at.k.fwd(k_tok)?)?; // (B, H, 7, d)
+    let kt = per_head(&kh, &at.wq_h)?.reshape((b, HEADS * nt, EMBED))?;
+    let kb = per_head(&kh, &at.bq_h)?.reshape((b, HEADS * nt))?;
+    Ok((kt, kb))
+}
+
+/// The tokens' values with the output projection folded in, `W_o,h v_ht` (B, 56, 256).
+fn i2t_values(at: &Attn, v_tok: &Tensor) -> CResult<Tensor> {
     let (b, nt, _) = v_tok.dims3()?;
     let vh = split_heads(&at.v.fwd(v_tok)?)?; // (B, H, 7, d)
-    let vt = per_head(&vh, &at.wo_ht)?.reshape((b, HEADS * nt, EMBED))?;
-    a.matmul(&vt)?.broadcast_add(&at.o.b)
+    per_head(&vh, &at.wo_ht)?.reshape((b, HEADS * nt, EMBED))
+}
+
+/// `sum_(h,t) a[b, p, (h, t)] (W_o,h v_ht) + b_o` for attention weights `a` (B, P, H 7).
+fn i2t_output(at: &Attn, a: &Tensor, v_tok: &Tensor) -> CResult<Tensor> {
+    a.matmul(&i2t_values(at, v_tok)?)?.broadcast_add(&at.o.b)
 }
 
 /// (B, N, C) -> (B, H, N, C / H).
@@ -300,6 +327,9 @@ pub struct ImageCache {
     v0: Tensor,
     /// First layer, image-to-token queries, (8, 4096, 16).
     q0: Tensor,
+    /// The same on the CPU as plain buffers for [`crate::cpu`]: `src` (4096 x 256) and the
+    /// queries channel-last (4096 x 128, columns (head, j)).
+    cpu: Option<(Vec<f32>, Vec<f32>)>,
 }
 
 /// Prompt encoder + mask decoder weights (about 4 M parameters for every variant).
@@ -315,10 +345,6 @@ pub struct FastDecoder {
     up1_w: Tensor,
     up1_b: Tensor,
     up_ln: LayerNorm,
-    up_ln_w: Vec<f32>,
-    up_ln_b: Vec<f32>,
-    up1_b_vec: Vec<f32>,
-    up2_b_vec: Vec<f32>,
     up2_w: Tensor,
     up2_b: Tensor,
     hyper: Vec<Mlp>,
@@ -326,6 +352,25 @@ pub struct FastDecoder {
     /// Dense positional encoding of the 64 x 64 grid, channel-last (1, 4096, 256).
     pe: Tensor,
     pub gelu: Gelu,
+    /// Plain-buffer copies of the weights the CPU image-side path ([`crate::cpu`]) uses.
+    cpu: CpuWeights,
+}
+
+/// See [`FastDecoder::cpu`].
+struct CpuWeights {
+    pe: Vec<f32>,
+    /// `norm4` of layers 0 and 1 (the image tokens' layer norms).
+    norm4: [crate::cpu::Norm; 2],
+    /// Output-projection biases of the image-to-token attentions of layers 0 and 1.
+    i2t_bo: [Vec<f32>; 2],
+    up: crate::cpu::Upscale,
+}
+
+fn tvec(t: &Tensor) -> CResult<Vec<f32>> {
+    t.to_dtype(DType::F32)?
+        .to_device(&candle_core::Device::Cpu)?
+        .flatten_all()?
+        .to_vec1::<f32>()
 }
 
 /// Transposed-convolution weight (C, O, 2, 2) -> GEMM matrix (C, 4 O) with columns (i, j, o),
@@ -402,7 +447,34 @@ impl FastDecoder {
         }
         let coords = Tensor::from_vec(xy, (TOKENS, 2), &dev)?;
         let pe = pe_encoding(&coords, &gauss)?.unsqueeze(0)?;
+        let norm_vecs = |v: VarBuilder, n: usize, eps: f32| -> CResult<crate::cpu::Norm> {
+            Ok(crate::cpu::Norm {
+                w: tvec(&v.get(n, "weight")?)?,
+                b: tvec(&v.get(n, "bias")?)?,
+                eps,
+            })
+        };
+        let cpu = CpuWeights {
+            pe: tvec(&pe)?,
+            norm4: [
+                norm_vecs(tv.pp("layers.0.norm4"), EMBED, 1e-5)?,
+                norm_vecs(tv.pp("layers.1.norm4"), EMBED, 1e-5)?,
+            ],
+            i2t_bo: [tvec(&layers[0].i2t.o.b)?, tvec(&layers[1].i2t.o.b)?],
+            up: crate::cpu::Upscale {
+                w1: tvec(&up1_w)?,
+                b1: tvec(&up1_b)?,
+                ln: crate::cpu::Norm {
+                    w: up_ln_w,
+                    b: up_ln_b,
+                    eps: 1e-6,
+                },
+                w2: tvec(&up2_w)?,
+                b2: tvec(&up2_b)?,
+            },
+        };
         Ok(Self {
+            cpu,
             gauss,
             point_pos,
             not_a_point,
@@ -414,14 +486,6 @@ impl FastDecoder {
             up1_w,
             up1_b: up1_b.clone(),
             up_ln,
-            up_ln_w,
-            up_ln_b,
-            up1_b_vec: up1_b
-                .to_device(&candle_core::Device::Cpu)?
-                .to_vec1::<f32>()?,
-            up2_b_vec: up2_b
-                .to_device(&candle_core::Device::Cpu)?
-                .to_vec1::<f32>()?,
             up2_w,
             up2_b: up2_b.clone(),
             hyper,
@@ -446,8 +510,43 @@ impl FastDecoder {
         let heads0 = |x: Tensor| -> CResult<Tensor> { split_heads(&x)?.squeeze(0) };
         let k0 = heads0(l0.t2i.k.fwd(&src_pe)?)?;
         let v0 = heads0(l0.t2i.v.fwd(&src)?)?;
-        let q0 = heads0(l0.i2t.q.fwd(&src_pe)?)?;
-        Ok(ImageCache { src, k0, v0, q0 })
+        let q0c = l0.i2t.q.fwd(&src_pe)?;
+        let cpu = if src.device().is_cpu() {
+            Some((
+                src.flatten_all()?.to_vec1::<f32>()?,
+                q0c.flatten_all()?.to_vec1::<f32>()?,
+            ))
+        } else {
+            None
+        };
+        let q0 = heads0(q0c)?;
+        Ok(ImageCache {
+            src,
+            k0,
+            v0,
+            q0,
+            cpu,
+        })
+    }
+
+    /// Layer 0's token-to-image attention against the shared keys and values (prompts
+    /// stacked as rows per head), with its residual and `norm2`.
+    fn layer0_t2i(&self, img: &ImageCache, q: &Tensor, qpe: &Tensor) -> CResult<Tensor> {
+        let l0 = &self.layers[0];
+        let b = q.dim(0)?;
+        let qq = l0.t2i.q.fwd(&(q + qpe)?)?; // (B, 7, 128)
+        let hd = l0.t2i.hd();
+        let qq = qq
+            .reshape((b, N_TOK, HEADS, hd))?
+            .permute((2, 0, 1, 3))?
+            .reshape((HEADS, b * N_TOK, hd))?;
+        let a = (qq.matmul(&img.k0.t()?)? / l0.t2i.scale())?;
+        let a = candle_nn::ops::softmax_last_dim(&a)?.matmul(&img.v0)?; // (8, B*7, 16)
+        let a = a
+            .reshape((HEADS, b, N_TOK, hd))?
+            .permute((1, 2, 0, 3))?
+            .reshape((b, N_TOK, HEADS * hd))?;
+        l0.norm2.forward(&(q + l0.t2i.o.fwd(&a)?)?)
     }
 
     /// Sparse prompt tokens of positive single points given in the 1024 x 1024 input frame:
@@ -506,6 +605,14 @@ impl FastDecoder {
         if b == 0 {
             candle_core::bail!("decode: no prompts");
         }
+        if fused_cpu && img.cpu.is_some() {
+            let (m, iou) = self.decode_cpu(img, points, gelu_kind)?;
+            let dev = &candle_core::Device::Cpu;
+            return Ok((
+                Tensor::from_vec(m, (b, 3, 4 * GRID, 4 * GRID), dev)?,
+                Tensor::from_vec(iou, (b, 3), dev)?,
+            ));
+        }
         let mut pf = Prof::new();
         let qpe = self.tokens(points)?;
         let [l0, l1] = &self.layers;
@@ -513,20 +620,7 @@ impl FastDecoder {
         // ---- layer 0 (skip_first_layer_pe): self attention without residual.
         let q = attention(&l0.self_attn, &qpe, &qpe, &qpe)?;
         let q = l0.norm1.forward(&q)?;
-        // Token-to-image against the shared keys: prompts stacked as rows per head.
-        let qq = l0.t2i.q.fwd(&(&q + &qpe)?)?; // (B, 7, 128)
-        let hd = l0.t2i.hd();
-        let qq = qq
-            .reshape((b, N_TOK, HEADS, hd))?
-            .permute((2, 0, 1, 3))?
-            .reshape((HEADS, b * N_TOK, hd))?;
-        let a = (qq.matmul(&img.k0.t()?)? / l0.t2i.scale())?;
-        let a = candle_nn::ops::softmax_last_dim(&a)?.matmul(&img.v0)?; // (8, B*7, 16)
-        let a = a
-            .reshape((HEADS, b, N_TOK, hd))?
-            .permute((1, 2, 0, 3))?
-            .reshape((b, N_TOK, HEADS * hd))?;
-        let q = l0.norm2.forward(&(q + l0.t2i.o.fwd(&a)?)?)?;
+        let q = self.layer0_t2i(img, &q, &qpe)?;
         let q = l0.mlp(&q)?;
         // Image-to-token with the shared queries: the prompts' keys stacked as columns.
         let tq = (&q + &qpe)?;
@@ -585,11 +679,7 @@ impl FastDecoder {
         let u = keys.reshape((b * TOKENS, EMBED))?.matmul(&self.up1_w)?;
         drop(keys);
         pf.mark("heads + first upscaling GEMM");
-        let m = if fused_cpu && u.device().is_cpu() {
-            self.upscale_cpu(u, &hyper, b, gelu_kind)?
-        } else {
-            self.upscale_tensor(u, &hyper, b, gelu_kind)?
-        };
+        let m = self.upscale_tensor(u, &hyper, b, gelu_kind)?;
         pf.mark("upscaling tail");
         Ok((m, iou))
     }
@@ -613,84 +703,159 @@ impl FastDecoder {
             .reshape((b, 3, 4 * GRID, 4 * GRID))
     }
 
-    /// The same on the CPU with the element-wise steps fused and parallel (candle's CPU
-    /// element-wise kernels run on one thread): layer norm + GELU per pixel row, the second
-    /// GEMM, then GELU, the hypernetwork dot products and the pixel shuffle in one pass that
-    /// writes each mask pixel once.
-    fn upscale_cpu(&self, u: Tensor, hyper: &Tensor, b: usize, g: Gelu) -> CResult<Tensor> {
+    /// The decoder on the CPU with the image-side work in [`crate::cpu`] (one prompt per
+    /// rayon task, buffers updated in place) and the token-side work batched in candle.
+    /// Returns the masks (B x 3 x 256 x 256, row-major) and IoUs (B x 3).
+    fn decode_cpu(
+        &self,
+        img: &ImageCache,
+        points: &[[f64; 2]],
+        g: Gelu,
+    ) -> CResult<(Vec<f32>, Vec<f32>)> {
+        use crate::cpu::{self, HT, TOKENS as NTOK};
         use rayon::prelude::*;
-        let (c1, c2) = (EMBED / 4, EMBED / 8);
-        let dev = u.device().clone();
+        let b = points.len();
+        let (src, q0) = img
+            .cpu
+            .as_ref()
+            .ok_or_else(|| candle_core::Error::Msg("decode_cpu: image not on the CPU".into()))?;
+        let cw = &self.cpu;
+        let n_img = NTOK * EMBED;
+        let n_tok = HT * EMBED;
         let mut pf = Prof::new();
-        // `u` is the first GEMM without its bias: bias + layer norm + GELU per pixel row.
-        let mut v = u.flatten_all()?.to_vec1::<f32>()?;
-        let (w, bias) = (&self.up_ln_w, &self.up_ln_b);
-        let b1 = &self.up1_b_vec;
-        v.par_chunks_mut(c1 * 4 * 256).for_each(|block| {
-            let mut tmp = [0f32; 64];
-            for (ri, row) in block.chunks_exact_mut(c1).enumerate() {
-                let bb = &b1[(ri % 4) * c1..(ri % 4 + 1) * c1];
-                for ((t, &x), &c) in tmp.iter_mut().zip(row.iter()).zip(bb) {
-                    *t = x + c;
-                }
-                let n = c1 as f32;
-                let mean = tmp.iter().sum::<f32>() / n;
-                let var = tmp.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / n;
-                let inv = 1.0 / (var + 1e-6).sqrt();
-                for ((t, &wi), &bi) in tmp.iter_mut().zip(w).zip(bias) {
-                    *t = (*t - mean) * inv * wi + bi;
-                }
-                gelu_slice(row, &tmp, g);
-            }
+        let qpe = self.tokens(points)?;
+        let [l0, l1] = &self.layers;
+
+        // ---- layer 0, token side (as `decode_with`).
+        let q = attention(&l0.self_attn, &qpe, &qpe, &qpe)?;
+        let q = l0.norm1.forward(&q)?;
+        let q = self.layer0_t2i(img, &q, &qpe)?;
+        let q = l0.mlp(&q)?;
+        let tq = (&q + &qpe)?;
+        let kk = tvec(&l0.i2t.k.fwd(&tq)?)?; // (B, 7, 128)
+        let vt = tvec(&i2t_values(&l0.i2t, &q)?)?; // (B, 56, 256)
+        let kb0 = [0f32; HT];
+        let n_kk = N_TOK * l0.i2t.inner;
+        let mut keys = vec![0f32; b * n_img];
+        let sc0 = l0.i2t.scale() as f32;
+        keys.par_chunks_mut(n_img).enumerate().for_each(|(i, k)| {
+            k.copy_from_slice(src);
+            with_scratch(|sc| {
+                cpu::i2t_update(
+                    k,
+                    Some(q0),
+                    &cw.pe,
+                    &kk[i * n_kk..(i + 1) * n_kk],
+                    &kb0,
+                    &vt[i * n_tok..(i + 1) * n_tok],
+                    &cw.i2t_bo[0],
+                    sc0,
+                    &cw.norm4[0],
+                    sc,
+                )
+            })
         });
-        pf.mark("  tail: bias + layer norm + GELU");
-        let u = Tensor::from_vec(v, (b * TOKENS * 4, c1), &dev)?.matmul(&self.up2_w)?;
-        pf.mark("  tail: second GEMM");
-        let v = u.flatten_all()?.to_vec1::<f32>()?;
-        let hy = hyper.flatten_all()?.to_vec1::<f32>()?;
-        let b2 = &self.up2_b_vec;
+        pf.mark("layer 0");
+
+        // ---- layer 1.
+        let qp = (&q + &qpe)?;
+        let q = l1
+            .norm1
+            .forward(&(&q + attention(&l1.self_attn, &qp, &qp, &q)?)?)?;
+        let a = self.t2i_cpu(&l1.t2i, &(&q + &qpe)?, &keys)?;
+        let q = l1.norm2.forward(&(q + a)?)?;
+        let q = l1.mlp(&q)?;
+        let tq = (&q + &qpe)?;
+        let (kt, kb) = i2t_keys(&l1.i2t, &tq)?;
+        let (kt, kb) = (tvec(&kt)?, tvec(&kb)?);
+        let vt = tvec(&i2t_values(&l1.i2t, &q)?)?;
+        let sc1 = l1.i2t.scale() as f32;
+        keys.par_chunks_mut(n_img).enumerate().for_each(|(i, k)| {
+            with_scratch(|sc| {
+                cpu::i2t_update(
+                    k,
+                    None,
+                    &cw.pe,
+                    &kt[i * n_tok..(i + 1) * n_tok],
+                    &kb[i * HT..(i + 1) * HT],
+                    &vt[i * n_tok..(i + 1) * n_tok],
+                    &cw.i2t_bo[1],
+                    sc1,
+                    &cw.norm4[1],
+                    sc,
+                )
+            })
+        });
+        pf.mark("layer 1");
+
+        // ---- final token-to-image attention.
+        let a = self.t2i_cpu(&self.final_attn, &(&q + &qpe)?, &keys)?;
+        let q = self.norm_final.forward(&(q + a)?)?;
+        pf.mark("final attention");
+
+        // ---- heads.
+        let iou = self
+            .iou_head
+            .fwd(&q.narrow(1, 0, 1)?.squeeze(1)?)?
+            .narrow(1, 1, 3)?;
+        let mut hyper = Vec::with_capacity(3);
+        for k in 1..N_MASK_TOKENS {
+            hyper.push(self.hyper[k].fwd(&q.narrow(1, 1 + k, 1)?.squeeze(1)?)?);
+        }
+        let hyper = tvec(&Tensor::stack(&hyper, 1)?)?; // (B, 3, 32)
         const P: usize = 256 * 256;
         let mut out = vec![0f32; b * 3 * P];
-        // One task per (prompt, 64-pixel-row band y): rows 4y..4y+4 of its three masks.
-        out.par_chunks_mut(P * 3).enumerate().for_each(|(bi, ob)| {
-            let h = &hy[bi * 3 * c2..(bi + 1) * 3 * c2];
-            let src = &v[bi * P * c2..(bi + 1) * P * c2];
-            let mut pre = [0f32; 128];
-            let mut act = [0f32; 128];
-            // Rows of 4 x 32: one input pixel (b, y, x, i1, j1) and its 4 (i2, j2) outputs.
-            for (q, px4) in src.chunks_exact(4 * c2).enumerate() {
-                for ((p, &x), &c) in pre.iter_mut().zip(px4).zip(b2) {
-                    *p = x + c;
-                }
-                gelu_slice(&mut act, &pre, g);
-                // q = (((y * 64 + x) * 2 + i1) * 2 + j1)
-                let (j1, i1) = (q & 1, (q >> 1) & 1);
-                let (x, y) = ((q >> 2) & 63, q >> 8);
-                for s in 0..4 {
-                    let (i2, j2) = (s >> 1, s & 1);
-                    let pix = (4 * y + 2 * i1 + i2) * 256 + 4 * x + 2 * j1 + j2;
-                    let a = &act[s * c2..(s + 1) * c2];
-                    // 8 independent partial sums per mask (vectorisable; a single running
-                    // sum is a chain of dependent adds).
-                    let mut acc = [[0f32; 8]; 3];
-                    for (c, &av) in a.iter().enumerate() {
-                        for k in 0..3 {
-                            acc[k][c % 8] += h[k * c2 + c] * av;
-                        }
-                    }
-                    for k in 0..3 {
-                        ob[k * P + pix] = acc[k].iter().sum();
-                    }
-                }
-            }
+        let c2 = EMBED / 8;
+        out.par_chunks_mut(3 * P).enumerate().for_each(|(i, o)| {
+            with_scratch(|sc| {
+                cpu::upscale(
+                    &keys[i * n_img..(i + 1) * n_img],
+                    &cw.up,
+                    &hyper[i * 3 * c2..(i + 1) * 3 * c2],
+                    g,
+                    o,
+                    sc,
+                )
+            })
         });
-        pf.mark("  tail: bias + GELU + hypernetwork + shuffle");
-        Tensor::from_vec(out, (b, 3, 4 * GRID, 4 * GRID), &dev)
+        pf.mark("upscaling");
+        Ok((out, tvec(&iou)?))
+    }
+
+    /// Token-to-image attention of all prompts against their own image tokens `keys`
+    /// (B x 4096 x 256, plain buffer): keys folded to the token side (`t2i_tokens`), the
+    /// 4096-token part per prompt in [`crate::cpu::t2i_aggregate`], the rest batched.
+    fn t2i_cpu(&self, at: &Attn, q_tok: &Tensor, keys: &[f32]) -> CResult<Tensor> {
+        use crate::cpu::{self, HT, TOKENS as NTOK};
+        use rayon::prelude::*;
+        let b = q_tok.dim(0)?;
+        let (qt, qb) = t2i_tokens(at, q_tok)?;
+        let (qt, qb) = (tvec(&qt)?, tvec(&qb)?);
+        let (n_img, n_tok) = (NTOK * EMBED, HT * EMBED);
+        let scale = at.scale() as f32;
+        let pe = &self.cpu.pe;
+        let mut agg = vec![0f32; b * n_tok];
+        agg.par_chunks_mut(n_tok).enumerate().for_each(|(i, a)| {
+            with_scratch(|sc| {
+                cpu::t2i_aggregate(
+                    &keys[i * n_img..(i + 1) * n_img],
+                    pe,
+                    &qt[i * n_tok..(i + 1) * n_tok],
+                    &qb[i * HT..(i + 1) * HT],
+                    scale,
+                    a,
+                    sc,
+                )
+            })
+        });
+        let agg = Tensor::from_vec(agg, (b, HT, EMBED), q_tok.device())?;
+        t2i_finish(at, &agg)
     }
 }
 
 /// `dst[i] = gelu(src[i])`, written branch-free so that the compiler vectorises it.
-fn gelu_slice(dst: &mut [f32], src: &[f32], g: Gelu) {
+#[inline(always)]
+pub(crate) fn gelu_slice(dst: &mut [f32], src: &[f32], g: Gelu) {
     match g {
         Gelu::Erf => {
             for (d, &x) in dst.iter_mut().zip(src) {
@@ -713,16 +878,20 @@ fn gelu_slice(dst: &mut [f32], src: &[f32], g: Gelu) {
 /// remainder |r| <= ln2 / 2 by its degree-6 Taylor polynomial (relative error < 2e-7);
 /// the argument is clamped to [-87, 88] (results stay normal floats).
 #[inline(always)]
-fn exp_f32(x: f32) -> f32 {
+pub(crate) fn exp_f32(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
     let t = x * std::f32::consts::LOG2_E;
-    let n = (t + 12_582_912.0) - 12_582_912.0; // round to nearest
+    // Round to nearest by the 1.5 * 2^23 trick; the integer then sits in the low mantissa
+    // bits of `big`, which gives 2^n without a float-to-int conversion (vectorisable).
+    let big = t + 12_582_912.0;
+    let n = big - 12_582_912.0;
     let r = (t - n) * std::f32::consts::LN_2;
     let p = 1.0
         + r * (1.0
             + r * (0.5
                 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    let two_n = (big.to_bits().wrapping_sub(0x4B40_0000).wrapping_add(127)) << 23;
+    p * f32::from_bits(two_n)
 }
 
 /// erf to f32 accuracy (Abramowitz & Stegun 7.1.26, |error| < 1.5e-7, plus f32 rounding).
@@ -735,6 +904,20 @@ fn erf(x: f32) -> f32 {
             + t * (-0.284_496_74 + t * (1.421_413_7 + t * (-1.453_152 + t * 1.061_405_4))));
     let y = 1.0 - p * exp_f32(-xa * xa);
     y.copysign(x)
+}
+
+thread_local! {
+    /// Per-thread scratch of the CPU image-side stages, reused across calls (every stage
+    /// overwrites what it reads, so reuse does not change results).
+    static SCRATCH: std::cell::RefCell<Option<crate::cpu::Scratch>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+fn with_scratch<R>(f: impl FnOnce(&mut crate::cpu::Scratch) -> R) -> R {
+    SCRATCH.with(|c| {
+        let mut c = c.borrow_mut();
+        f(c.get_or_insert_with(crate::cpu::Scratch::new))
+    })
 }
 
 /// Stage timer of the decoder, printed to stderr when `GRAINBREAK_SAM_PROFILE` is set (used to

@@ -20,6 +20,7 @@
 //! Anything: Towards Lightweight SAM for Mobile Applications" (MobileSAM), 2023.
 
 pub mod checkpoint;
+mod cpu;
 pub mod decoder;
 pub mod error;
 pub mod model;

@@ -1,0 +1,44 @@
+//! Decoder-only timing on a random image embedding (no encoder): seconds per prompt of
+//! `FastDecoder::decode` for a batch size, and optionally of candle-transformers' stock
+//! `MaskDecoder` on the same embedding. Used while optimising the decoder; the side-by-side
+//! figure that counts is `bench/sam/run.sh`.
+//!
+//! Usage: decoder_bench [--batch B] [--reps R] [--stock]
+
+use candle_core::{Device, Tensor};
+use grainbreak_sam::checkpoint::ModelSpec;
+use grainbreak_sam::random::{random_state_dict, write_safetensors};
+use grainbreak_sam::{DeviceChoice, SamModel};
+use std::time::Instant;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let get = |k: &str, d: &str| -> String {
+        args.iter()
+            .position(|a| a == k)
+            .and_then(|i| args.get(i + 1).cloned())
+            .unwrap_or_else(|| d.to_string())
+    };
+    let batch: usize = get("--batch", "16").parse()?;
+    let reps: usize = get("--reps", "2").parse()?;
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("random.safetensors");
+    write_safetensors(&path, &random_state_dict(&ModelSpec::mobile_sam(), 1)?)?;
+    let model = SamModel::load(&path, DeviceChoice::Cpu)?;
+    let emb = Tensor::randn(0f32, 1f32, (1, 256, 64, 64), &Device::Cpu)?;
+    let img = model.decoder.prepare(&emb)?;
+    let pts: Vec<[f64; 2]> = (0..batch)
+        .map(|i| [(37 * i % 1024) as f64, (91 * i % 1024) as f64])
+        .collect();
+    for r in 0..reps {
+        let t = Instant::now();
+        let (m, _) = model.decoder.decode(&img, &pts)?;
+        let s = t.elapsed().as_secs_f64();
+        println!(
+            "rep {r}: batch {batch}: {s:.3} s, {:.4} s per prompt (checksum {:.4})",
+            s / batch as f64,
+            m.abs()?.mean_all()?.to_scalar::<f32>()?
+        );
+    }
+    Ok(())
+}
