@@ -31,14 +31,38 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(|i| [(37 * i % 1024) as f64, (91 * i % 1024) as f64])
         .collect();
     for r in 0..reps {
-        let t = Instant::now();
+        let (t, c) = (Instant::now(), cpu_s());
         let (m, _) = model.decoder.decode(&img, &pts)?;
-        let s = t.elapsed().as_secs_f64();
+        let (s, cs) = (t.elapsed().as_secs_f64(), cpu_s() - c);
         println!(
-            "rep {r}: batch {batch}: {s:.3} s, {:.4} s per prompt (checksum {:.4})",
+            "rep {r}: batch {batch}: {s:.3} s wall, {:.4} s per prompt, {:.4} CPU-s per prompt",
             s / batch as f64,
-            m.abs()?.mean_all()?.to_scalar::<f32>()?
+            cs / batch as f64
         );
+        if r == 0 {
+            // The fused CPU path against the tensor path (the one the tests compare with
+            // candle-transformers' decoder).
+            let (t, _) = model
+                .decoder
+                .decode_with(&img, &pts, model.decoder.gelu, false)?;
+            let d = (&m - &t)?.abs()?.max_all()?.to_scalar::<f32>()?;
+            let sc = t.abs()?.max_all()?.to_scalar::<f32>()?;
+            println!("  max |fused - tensor path| = {d:.3e} (max |mask| {sc:.3e})");
+        }
     }
     Ok(())
+}
+
+/// User + system CPU seconds of this process (Linux `/proc/self/stat`, clock ticks of 1/100 s);
+/// 0 elsewhere.
+fn cpu_s() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let f: Vec<&str> = s
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let t = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (t(11) + t(12)) / 100.0
 }

@@ -88,7 +88,7 @@ pub(crate) struct Norm {
 
 impl Norm {
     #[inline(always)]
-    fn apply(&self, row: &mut [f32]) {
+    fn apply(&self, row: &mut [f32]) -> (f32, f32) {
         let n = row.len() as f32;
         let mean = sum8(row) / n;
         let mut acc = [0f32; 8];
@@ -102,6 +102,7 @@ impl Norm {
         for ((x, &w), &b) in row.iter_mut().zip(&self.w).zip(&self.b) {
             *x = (*x - mean) * inv * w + b;
         }
+        (mean, inv)
     }
 }
 
@@ -154,6 +155,8 @@ pub(crate) struct Scratch {
     kpe: Vec<f32>,
     /// Scores (4096 x 56 or 56 x 4096).
     s: Vec<f32>,
+    /// Token-side product `vt . W` (56 x 256) of the folded upscaling.
+    m: Vec<f32>,
     /// Upscaling band buffers.
     u1: Vec<f32>,
     u2: Vec<f32>,
@@ -167,6 +170,7 @@ impl Scratch {
         Self {
             kpe: vec![0.0; TOKENS * EMBED],
             s: vec![0.0; TOKENS * HT],
+            m: vec![0.0; HT * EMBED],
             u1: vec![0.0; BAND * EMBED],
             u2: vec![0.0; BAND * 4 * (EMBED / 8) * 4],
         }
@@ -193,6 +197,9 @@ fn i2t_update_impl(
     bo: &[f32],
     scale: f32,
     norm: &Norm,
+    fold: &Fold,
+    y: &mut [f32],
+    mut side: Side<'_>,
     sc: &mut Scratch,
 ) {
     let s = &mut sc.s[..TOKENS * HT];
@@ -249,8 +256,142 @@ fn i2t_update_impl(
         vt,
         (EMBED, 1),
     );
-    for row in keys.chunks_exact_mut(EMBED) {
-        norm.apply(row);
+    // The folded first upscaling GEMM: y += s . (vt . W) (see [`Fold`]).
+    let w = match side {
+        Side::Layer0 { s_img } => {
+            y.copy_from_slice(s_img);
+            &fold.w0
+        }
+        Side::Layer1 { .. } => &fold.w1,
+    };
+    mm(
+        (HT, EMBED, EMBED),
+        &mut sc.m,
+        (EMBED, false),
+        vt,
+        (EMBED, 1),
+        w,
+        (EMBED, 1),
+    );
+    mm(
+        (TOKENS, EMBED, HT),
+        y,
+        (EMBED, true),
+        s,
+        (HT, 1),
+        &sc.m,
+        (EMBED, 1),
+    );
+    for (p, (row, yr)) in keys
+        .chunks_exact_mut(EMBED)
+        .zip(y.chunks_exact_mut(EMBED))
+        .enumerate()
+    {
+        let (mu, inv) = norm.apply(row);
+        match &mut side {
+            Side::Layer0 { .. } => {
+                for (((v, &e), &c), &f) in yr.iter_mut().zip(&fold.e0).zip(&fold.c0).zip(&fold.f1) {
+                    *v = inv * (*v + e - mu * c) + f;
+                }
+            }
+            Side::Layer1 { stats } => {
+                stats[2 * p] = mu;
+                stats[2 * p + 1] = inv;
+            }
+        }
+    }
+}
+
+/// Which image-to-token attention [`i2t_update`] runs, for the folded upscaling.
+pub(crate) enum Side<'a> {
+    /// Layer 0: `s_img` = src . W0' of the image ([`Fold::image_part`]); `y` is overwritten
+    /// with `(keys1 + bo1) . W1`.
+    Layer0 { s_img: &'a [f32] },
+    /// Layer 1: `y` accumulates to `x1 . W1`; the layer norm's (mean, 1/sigma) per image
+    /// token go to `stats` (4096 x 2).
+    Layer1 { stats: &'a mut [f32] },
+}
+
+/// The first upscaling GEMM `keys2 . U` (4096 x 256 x 256 per prompt, a third of the
+/// decoder's multiply-adds) folded through the two layer norms that produce `keys2`.
+///
+/// With `x0 = src + bo0 + A0 vt0` and `keys1 = norm0(x0)`, `x1 = keys1 + bo1 + A1 vt1` and
+/// `keys2 = norm1(x1)` (A the 4096 x 56 attention weights, vt the 56 x 256 token values), a
+/// layer norm `(x - mu) / sigma * w + b` followed by a matrix `U` is
+/// `(x . diag(w) U - mu 1^T diag(w) U) / sigma + b U`: linear in x up to two per-row scalars.
+/// So, with `W1 = diag(w1) U` and `W0' = diag(w0) W1`:
+///
+/// - `x0 . W0' = src . W0' + bo0 W0' + A0 (vt0 W0')`, where `src . W0'` is the same for all
+///   prompts (computed once per image) and `vt0 W0'` is 56 x 256 x 256 per prompt;
+/// - `(keys1 + bo1) . W1 = (x0 . W0' - mu0 1^T W0') / sigma0 + (b0 + bo1) W1`;
+/// - `x1 . W1 = (keys1 + bo1) . W1 + A1 (vt1 W1)`;
+/// - `keys2 . U = (x1 . W1 - mu1 1^T W1) / sigma1 + b1 U`.
+///
+/// The 4096 x 256 x 256 product becomes two 4096 x 56 x 256 products (116 M instead of 268 M
+/// multiply-adds per prompt). The subtraction of `mu 1^T W` is the layer norm's own centring
+/// moved after the product, so it loses accuracy only when a token's mean is large against
+/// its spread (relative error ~1e-7 |mu| / sigma); the tests compare the result with
+/// candle-transformers' decoder.
+pub(crate) struct Fold {
+    w0: Vec<f32>,
+    c0: Vec<f32>,
+    e0: Vec<f32>,
+    f1: Vec<f32>,
+    w1: Vec<f32>,
+    c1: Vec<f32>,
+    d1: Vec<f32>,
+}
+
+impl Fold {
+    /// `u` (256 x 256) the first upscaling matrix; `n0`, `n1` the image-token layer norms of
+    /// layers 0 and 1; `bo0`, `bo1` their image-to-token output biases.
+    pub fn new(u: &[f32], n0: &Norm, n1: &Norm, bo0: &[f32], bo1: &[f32]) -> Self {
+        let n = EMBED;
+        let mut w1 = vec![0f32; n * n];
+        let mut w0 = vec![0f32; n * n];
+        for c in 0..n {
+            for o in 0..n {
+                w1[c * n + o] = n1.w[c] * u[c * n + o];
+                w0[c * n + o] = n0.w[c] * w1[c * n + o];
+            }
+        }
+        // Row vector times matrix in f64 (constants, computed once).
+        let vm = |v: &dyn Fn(usize) -> f64, m: &[f32]| -> Vec<f32> {
+            (0..n)
+                .map(|o| (0..n).map(|c| v(c) * m[c * n + o] as f64).sum::<f64>() as f32)
+                .collect()
+        };
+        Self {
+            c0: vm(&|_| 1.0, &w0),
+            e0: vm(&|c| bo0[c] as f64, &w0),
+            f1: vm(&|c| n0.b[c] as f64 + bo1[c] as f64, &w1),
+            c1: vm(&|_| 1.0, &w1),
+            d1: vm(&|c| n1.b[c] as f64, u),
+            w0,
+            w1,
+        }
+    }
+
+    /// `src . W0'` (4096 x 256) of one image, in fixed bands of rows (deterministic for any
+    /// thread count).
+    pub fn image_part(&self, src: &[f32]) -> Vec<f32> {
+        use rayon::prelude::*;
+        let mut out = vec![0f32; src.len()];
+        out.par_chunks_mut(BAND * EMBED)
+            .zip(src.par_chunks(BAND * EMBED))
+            .for_each(|(o, a)| {
+                let m = a.len() / EMBED;
+                mm(
+                    (m, EMBED, EMBED),
+                    o,
+                    (EMBED, false),
+                    a,
+                    (EMBED, 1),
+                    &self.w0,
+                    (EMBED, 1),
+                );
+            });
+        out
     }
 }
 
@@ -300,9 +441,7 @@ fn t2i_aggregate_impl(
 
 /// Upscaling weights in GEMM form (see `decoder::convt_as_gemm`).
 pub(crate) struct Upscale {
-    /// (256 x 4*64), columns (i1, j1, o).
-    pub w1: Vec<f32>,
-    /// (64), the first convolution's bias.
+    /// (64), the first convolution's bias (the matrix itself is folded, see [`Fold`]).
     pub b1: Vec<f32>,
     pub ln: Norm,
     /// (64 x 4*32), columns (i2, j2, o).
@@ -311,14 +450,18 @@ pub(crate) struct Upscale {
     pub b2: Vec<f32>,
 }
 
-/// The upscaling of one prompt: its final image tokens `keys` (4096 x 256) through both
-/// transposed convolutions (GEMMs), layer norm, GELUs, and the hypernetwork product with
+/// The upscaling of one prompt: its final image tokens (given by their folded first GEMM `y`
+/// and layer-norm `stats` from [`i2t_update`], see [`Fold`]) through both transposed
+/// convolutions (GEMMs), layer norm, GELUs, and the hypernetwork product with
 /// `hyper` (3 x 32), written as three 256 x 256 row-major masks into `out` (pixel shuffle
 /// included). Bands of 256 grid pixels go from the first GEMM to the output without leaving
 /// the cache.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn upscale_impl(
-    keys: &[f32],
+    y: &[f32],
+    stats: &[f32],
+    fold: &Fold,
     up: &Upscale,
     hyper: &[f32],
     g: Gelu,
@@ -328,23 +471,26 @@ fn upscale_impl(
     let (c1, c2) = (EMBED / 4, EMBED / 8);
     const P: usize = 256 * 256;
     for band in 0..TOKENS / BAND {
-        let rows = &keys[band * BAND * EMBED..(band + 1) * BAND * EMBED];
-        mm(
-            (BAND, 4 * c1, EMBED),
-            &mut sc.u1,
-            (4 * c1, false),
-            rows,
-            (EMBED, 1),
-            &up.w1,
-            (4 * c1, 1),
-        );
+        // First GEMM from its fold: inv (y - mu c1) + d1, then its bias, layer norm, GELU.
+        let rows = &y[band * BAND * EMBED..(band + 1) * BAND * EMBED];
         let mut tmp = [0f32; 64];
-        for row in sc.u1.chunks_exact_mut(c1) {
-            for ((t, &x), &c) in tmp.iter_mut().zip(row.iter()).zip(&up.b1) {
-                *t = x + c;
+        for (pl, (yr, ur)) in rows
+            .chunks_exact(EMBED)
+            .zip(sc.u1.chunks_exact_mut(EMBED))
+            .enumerate()
+        {
+            let p = band * BAND + pl;
+            let (mu, inv) = (stats[2 * p], stats[2 * p + 1]);
+            for (ij, (yq, uq)) in yr.chunks_exact(c1).zip(ur.chunks_exact_mut(c1)).enumerate() {
+                let cs = &fold.c1[ij * c1..(ij + 1) * c1];
+                let ds = &fold.d1[ij * c1..(ij + 1) * c1];
+                for ((((t, &v), &c), &d), &b) in tmp.iter_mut().zip(yq).zip(cs).zip(ds).zip(&up.b1)
+                {
+                    *t = inv * (v - mu * c) + d + b;
+                }
+                up.ln.apply(&mut tmp[..c1]);
+                gelu_slice(uq, &tmp[..c1], g);
             }
-            up.ln.apply(&mut tmp[..c1]);
-            gelu_slice(row, &tmp[..c1], g);
         }
         mm(
             (BAND * 4, 4 * c2, c1),
@@ -410,7 +556,8 @@ dispatch!(
     /// See [`i2t_update_impl`].
     i2t_update, i2t_update_avx2, i2t_update_impl,
     (keys: &mut [f32], shared_q: Option<&[f32]>, pe: &[f32], kt: &[f32], kb: &[f32],
-     vt: &[f32], bo: &[f32], scale: f32, norm: &Norm, sc: &mut Scratch)
+     vt: &[f32], bo: &[f32], scale: f32, norm: &Norm, fold: &Fold, y: &mut [f32],
+     side: Side<'_>, sc: &mut Scratch)
 );
 dispatch!(
     /// See [`t2i_aggregate_impl`].
@@ -421,5 +568,6 @@ dispatch!(
 dispatch!(
     /// See [`upscale_impl`].
     upscale, upscale_avx2, upscale_impl,
-    (keys: &[f32], up: &Upscale, hyper: &[f32], g: Gelu, out: &mut [f32], sc: &mut Scratch)
+    (y: &[f32], stats: &[f32], fold: &Fold, up: &Upscale, hyper: &[f32], g: Gelu,
+     out: &mut [f32], sc: &mut Scratch)
 );

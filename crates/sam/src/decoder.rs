@@ -327,9 +327,18 @@ pub struct ImageCache {
     v0: Tensor,
     /// First layer, image-to-token queries, (8, 4096, 16).
     q0: Tensor,
-    /// The same on the CPU as plain buffers for [`crate::cpu`]: `src` (4096 x 256) and the
-    /// queries channel-last (4096 x 128, columns (head, j)).
-    cpu: Option<(Vec<f32>, Vec<f32>)>,
+    /// The same on the CPU as plain buffers for [`crate::cpu`].
+    cpu: Option<CpuImage>,
+}
+
+/// See [`ImageCache::cpu`].
+struct CpuImage {
+    /// Image tokens (4096 x 256).
+    src: Vec<f32>,
+    /// First layer image-to-token queries, channel-last (4096 x 128, columns (head, j)).
+    q0: Vec<f32>,
+    /// `src . W0'` of the folded upscaling ([`crate::cpu::Fold`]).
+    s_img: Vec<f32>,
 }
 
 /// Prompt encoder + mask decoder weights (about 4 M parameters for every variant).
@@ -364,6 +373,7 @@ struct CpuWeights {
     /// Output-projection biases of the image-to-token attentions of layers 0 and 1.
     i2t_bo: [Vec<f32>; 2],
     up: crate::cpu::Upscale,
+    fold: crate::cpu::Fold,
 }
 
 fn tvec(t: &Tensor) -> CResult<Vec<f32>> {
@@ -454,15 +464,18 @@ impl FastDecoder {
                 eps,
             })
         };
+        let norm4 = [
+            norm_vecs(tv.pp("layers.0.norm4"), EMBED, 1e-5)?,
+            norm_vecs(tv.pp("layers.1.norm4"), EMBED, 1e-5)?,
+        ];
+        let i2t_bo = [tvec(&layers[0].i2t.o.b)?, tvec(&layers[1].i2t.o.b)?];
+        let fold =
+            crate::cpu::Fold::new(&tvec(&up1_w)?, &norm4[0], &norm4[1], &i2t_bo[0], &i2t_bo[1]);
         let cpu = CpuWeights {
             pe: tvec(&pe)?,
-            norm4: [
-                norm_vecs(tv.pp("layers.0.norm4"), EMBED, 1e-5)?,
-                norm_vecs(tv.pp("layers.1.norm4"), EMBED, 1e-5)?,
-            ],
-            i2t_bo: [tvec(&layers[0].i2t.o.b)?, tvec(&layers[1].i2t.o.b)?],
+            norm4,
+            i2t_bo,
             up: crate::cpu::Upscale {
-                w1: tvec(&up1_w)?,
                 b1: tvec(&up1_b)?,
                 ln: crate::cpu::Norm {
                     w: up_ln_w,
@@ -472,6 +485,7 @@ impl FastDecoder {
                 w2: tvec(&up2_w)?,
                 b2: tvec(&up2_b)?,
             },
+            fold,
         };
         Ok(Self {
             cpu,
@@ -512,10 +526,12 @@ impl FastDecoder {
         let v0 = heads0(l0.t2i.v.fwd(&src)?)?;
         let q0c = l0.i2t.q.fwd(&src_pe)?;
         let cpu = if src.device().is_cpu() {
-            Some((
-                src.flatten_all()?.to_vec1::<f32>()?,
-                q0c.flatten_all()?.to_vec1::<f32>()?,
-            ))
+            let s = src.flatten_all()?.to_vec1::<f32>()?;
+            Some(CpuImage {
+                s_img: self.cpu.fold.image_part(&s),
+                src: s,
+                q0: q0c.flatten_all()?.to_vec1::<f32>()?,
+            })
         } else {
             None
         };
@@ -580,6 +596,23 @@ impl FastDecoder {
     /// outputs for single positive point prompts (x, y) in the 1024 input frame.
     pub fn decode(&self, img: &ImageCache, points: &[[f64; 2]]) -> CResult<(Tensor, Tensor)> {
         self.decode_gelu(img, points, self.gelu)
+    }
+
+    /// [`Self::decode`] as plain vectors: masks (B x 3 x 256 x 256, row-major) and IoUs
+    /// (B x 3); on the CPU without a tensor round trip.
+    pub fn decode_raw(
+        &self,
+        img: &ImageCache,
+        points: &[[f64; 2]],
+    ) -> CResult<(Vec<f32>, Vec<f32>)> {
+        if points.is_empty() {
+            candle_core::bail!("decode: no prompts");
+        }
+        if img.cpu.is_some() {
+            return self.decode_cpu(img, points, self.gelu);
+        }
+        let (m, iou) = self.decode(img, points)?;
+        Ok((tvec(&m)?, tvec(&iou)?))
     }
 
     /// [`Self::decode`] with an explicit GELU (the tests compare [`Gelu::Tanh`] with candle).
@@ -715,10 +748,11 @@ impl FastDecoder {
         use crate::cpu::{self, HT, TOKENS as NTOK};
         use rayon::prelude::*;
         let b = points.len();
-        let (src, q0) = img
+        let ci = img
             .cpu
             .as_ref()
             .ok_or_else(|| candle_core::Error::Msg("decode_cpu: image not on the CPU".into()))?;
+        let (src, q0) = (&ci.src, &ci.q0);
         let cw = &self.cpu;
         let n_img = NTOK * EMBED;
         let n_tok = HT * EMBED;
@@ -736,25 +770,38 @@ impl FastDecoder {
         let vt = tvec(&i2t_values(&l0.i2t, &q)?)?; // (B, 56, 256)
         let kb0 = [0f32; HT];
         let n_kk = N_TOK * l0.i2t.inner;
-        let mut keys = vec![0f32; b * n_img];
+        // Per prompt: image tokens, the folded first upscaling GEMM (cpu::Fold) and layer 1's
+        // norm statistics. Reused across calls of this thread (every element is written before
+        // it is read: keys from `src`, ys from `s_img` in layer 0, stats in layer 1), which
+        // spares the page faults of fresh 4 MB-per-prompt allocations.
+        let (mut keys, mut ys, mut stats) = WORK.with(|w| std::mem::take(&mut *w.borrow_mut()));
+        keys.resize(b * n_img, 0.0);
+        ys.resize(b * n_img, 0.0);
+        stats.resize(b * 2 * NTOK, 0.0);
         let sc0 = l0.i2t.scale() as f32;
-        keys.par_chunks_mut(n_img).enumerate().for_each(|(i, k)| {
-            k.copy_from_slice(src);
-            with_scratch(|sc| {
-                cpu::i2t_update(
-                    k,
-                    Some(q0),
-                    &cw.pe,
-                    &kk[i * n_kk..(i + 1) * n_kk],
-                    &kb0,
-                    &vt[i * n_tok..(i + 1) * n_tok],
-                    &cw.i2t_bo[0],
-                    sc0,
-                    &cw.norm4[0],
-                    sc,
-                )
-            })
-        });
+        keys.par_chunks_mut(n_img)
+            .zip(ys.par_chunks_mut(n_img))
+            .enumerate()
+            .for_each(|(i, (k, y))| {
+                k.copy_from_slice(src);
+                with_scratch(|sc| {
+                    cpu::i2t_update(
+                        k,
+                        Some(q0),
+                        &cw.pe,
+                        &kk[i * n_kk..(i + 1) * n_kk],
+                        &kb0,
+                        &vt[i * n_tok..(i + 1) * n_tok],
+                        &cw.i2t_bo[0],
+                        sc0,
+                        &cw.norm4[0],
+                        &cw.fold,
+                        y,
+                        cpu::Side::Layer0 { s_img: &ci.s_img },
+                        sc,
+                    )
+                })
+            });
         pf.mark("layer 0");
 
         // ---- layer 1.
@@ -770,22 +817,29 @@ impl FastDecoder {
         let (kt, kb) = (tvec(&kt)?, tvec(&kb)?);
         let vt = tvec(&i2t_values(&l1.i2t, &q)?)?;
         let sc1 = l1.i2t.scale() as f32;
-        keys.par_chunks_mut(n_img).enumerate().for_each(|(i, k)| {
-            with_scratch(|sc| {
-                cpu::i2t_update(
-                    k,
-                    None,
-                    &cw.pe,
-                    &kt[i * n_tok..(i + 1) * n_tok],
-                    &kb[i * HT..(i + 1) * HT],
-                    &vt[i * n_tok..(i + 1) * n_tok],
-                    &cw.i2t_bo[1],
-                    sc1,
-                    &cw.norm4[1],
-                    sc,
-                )
-            })
-        });
+        keys.par_chunks_mut(n_img)
+            .zip(ys.par_chunks_mut(n_img))
+            .zip(stats.par_chunks_mut(2 * NTOK))
+            .enumerate()
+            .for_each(|(i, ((k, y), st))| {
+                with_scratch(|sc| {
+                    cpu::i2t_update(
+                        k,
+                        None,
+                        &cw.pe,
+                        &kt[i * n_tok..(i + 1) * n_tok],
+                        &kb[i * HT..(i + 1) * HT],
+                        &vt[i * n_tok..(i + 1) * n_tok],
+                        &cw.i2t_bo[1],
+                        sc1,
+                        &cw.norm4[1],
+                        &cw.fold,
+                        y,
+                        cpu::Side::Layer1 { stats: st },
+                        sc,
+                    )
+                })
+            });
         pf.mark("layer 1");
 
         // ---- final token-to-image attention.
@@ -809,7 +863,9 @@ impl FastDecoder {
         out.par_chunks_mut(3 * P).enumerate().for_each(|(i, o)| {
             with_scratch(|sc| {
                 cpu::upscale(
-                    &keys[i * n_img..(i + 1) * n_img],
+                    &ys[i * n_img..(i + 1) * n_img],
+                    &stats[i * 2 * NTOK..(i + 1) * 2 * NTOK],
+                    &cw.fold,
                     &cw.up,
                     &hyper[i * 3 * c2..(i + 1) * 3 * c2],
                     g,
@@ -819,6 +875,7 @@ impl FastDecoder {
             })
         });
         pf.mark("upscaling");
+        WORK.with(|w| *w.borrow_mut() = (keys, ys, stats));
         Ok((out, tvec(&iou)?))
     }
 
@@ -911,6 +968,14 @@ thread_local! {
     /// overwrites what it reads, so reuse does not change results).
     static SCRATCH: std::cell::RefCell<Option<crate::cpu::Scratch>> =
         const { std::cell::RefCell::new(None) };
+}
+
+thread_local! {
+    /// The per-prompt image-side buffers of [`FastDecoder::decode_cpu`], kept per calling
+    /// thread between calls.
+    #[allow(clippy::type_complexity)]
+    static WORK: std::cell::RefCell<(Vec<f32>, Vec<f32>, Vec<f32>)> =
+        const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new())) };
 }
 
 fn with_scratch<R>(f: impl FnOnce(&mut crate::cpu::Scratch) -> R) -> R {

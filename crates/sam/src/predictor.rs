@@ -64,9 +64,7 @@ impl<'m> CandlePredictor<'m> {
         let t = std::time::Instant::now();
         let mut out = Vec::with_capacity(points.len());
         for chunk in points.chunks(self.decode_batch) {
-            let (m, iou) = self.model.decoder.decode(img, chunk)?;
-            let m = m.flatten_all()?.to_vec1::<f32>()?;
-            let iou = iou.flatten_all()?.to_vec1::<f32>()?;
+            let (m, iou) = self.model.decoder.decode_raw(img, chunk)?;
             const P: usize = 256 * 256;
             for i in 0..chunk.len() {
                 let s = |k: usize| m[(i * 3 + k) * P..(i * 3 + k + 1) * P].to_vec();
