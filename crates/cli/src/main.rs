@@ -27,6 +27,8 @@ enum Command {
     Phantom(cmd::phantom::Args),
     /// Classical 3D grain segmentation: denoise, threshold, distance map, markers, watershed.
     Segment(cmd::segment::Args),
+    /// Train a grain/pore voxel classifier on annotated slices (for `segment --fg-model`).
+    FgTrain(cmd::fg_train::Args),
     /// Stitch independently labelled z-slices (e.g. SAM mask maps) into 3D grains.
     Stitch(cmd::stitch::Args),
     /// Compare a label volume with ground truth (ARI, IoU, SA, VI, split/merge counts).
@@ -58,6 +60,7 @@ fn main() {
         Command::Convert(a) => cmd::convert::run(a),
         Command::Phantom(a) => cmd::phantom::run(a),
         Command::Segment(a) => cmd::segment::run(a),
+        Command::FgTrain(a) => cmd::fg_train::run(a),
         Command::Stitch(a) => cmd::stitch::run(a),
         Command::Score(a) => cmd::score::run(a),
         Command::Study(a) => cmd::study::run(a),

@@ -13,6 +13,8 @@
 pub mod binary;
 pub mod edt;
 pub mod error;
+pub mod features;
+pub mod forest;
 pub mod grey;
 pub mod grid;
 pub mod label;
@@ -21,6 +23,7 @@ pub mod maxfilter;
 pub mod median;
 pub mod normalize;
 pub mod pipeline;
+pub mod pixel_classifier;
 pub mod postprocess;
 pub mod score;
 

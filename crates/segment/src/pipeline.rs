@@ -294,6 +294,33 @@ fn solid_inner<T: Grey>(
     clean_mask(mask, shape, spacing, params, clock, summary)
 }
 
+/// The solid phase from a trained foreground model ([`crate::pixel_classifier`]) instead of
+/// denoising and thresholding, followed by the same binary clean-up as [`solid`] (fill
+/// holes, small objects, opening): the recipe for matching a researcher's hand annotation
+/// (crate README). `params.normalize`, `denoise`, `threshold` and `dark_solid` are not used;
+/// the model carries its own grey normalisation.
+pub fn solid_from_model<T: Grey>(
+    grey: &[T],
+    shape: Shape,
+    spacing: [f64; 3],
+    model: &crate::pixel_classifier::FgModel,
+    params: &SegmentParams,
+    progress: &(dyn Fn(&str) + Sync),
+) -> Result<(Vec<bool>, SegmentSummary)> {
+    let mut clock = Clock {
+        t: Instant::now(),
+        timings: Vec::new(),
+        progress,
+    };
+    let mut summary = SegmentSummary::default();
+    clock.start("fg_model");
+    let mask = model.predict_mask(grey, shape, spacing)?;
+    clock.stop("fg_model");
+    let mask = clean_mask(mask, shape, spacing, params, &mut clock, &mut summary)?;
+    summary.timings = clock.timings;
+    Ok((mask, summary))
+}
+
 /// The second half of [`segment`]: EDT, markers, watershed and post-processing of a solid mask
 /// already produced (and cleaned) by [`solid`], continuing its `summary` (thresholds, timings).
 /// Splitting the pipeline here lets a caller free the grey volume before the memory-heavy

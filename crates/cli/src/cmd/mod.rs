@@ -3,6 +3,7 @@ pub mod common;
 pub mod convert;
 pub mod crush;
 pub mod demo;
+pub mod fg_train;
 pub mod info;
 pub mod phantom;
 pub mod score;

@@ -4,8 +4,10 @@ use super::common::{self, InputArgs};
 use anyhow::{bail, Context, Result};
 use grainbreak_segment::grey::Grey;
 use grainbreak_segment::pipeline::{
-    segment_solid, solid, Denoise, Markers, SegmentParams, SegmentSummary, StepTime, Threshold,
+    segment_solid, solid, solid_from_model, Denoise, Markers, SegmentParams, SegmentSummary,
+    StepTime, Threshold,
 };
+use grainbreak_segment::pixel_classifier::FgModel;
 use grainbreak_segment::smooth::Sigma;
 use grainbreak_segment::Connectivity;
 use grainbreak_volume::{units, AnyVolume, Volume};
@@ -55,6 +57,11 @@ pub struct Args {
     /// crates/segment/README.md, "Real sand").
     #[arg(long, value_name = "F")]
     pub iso_level: Option<f64>,
+    /// Foreground model from `grainbreak fg-train`: a voxel classifier trained on annotated
+    /// slices replaces normalisation, denoising and thresholding (the recipe for matching
+    /// hand annotations, crates/segment/README.md).
+    #[arg(long, value_name = "MODEL", conflicts_with_all = ["iso_level", "normalize", "dark_solid"])]
+    pub fg_model: Option<PathBuf>,
     /// Multi-Otsu: number of classes.
     #[arg(long, default_value_t = 3)]
     pub classes: usize,
@@ -209,9 +216,13 @@ fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
 fn solid_typed<T: Grey + grainbreak_volume::Voxel>(
     v: &Volume<T>,
     p: &SegmentParams,
+    model: Option<&FgModel>,
     cb: &(dyn Fn(&str) + Sync),
 ) -> Result<(Vec<bool>, SegmentSummary)> {
-    Ok(solid(v.data(), v.shape(), v.spacing_m(), p, cb)?)
+    Ok(match model {
+        Some(m) => solid_from_model(v.data(), v.shape(), v.spacing_m(), m, p, cb)?,
+        None => solid(v.data(), v.shape(), v.spacing_m(), p, cb)?,
+    })
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -225,6 +236,10 @@ pub fn run(a: Args) -> Result<()> {
     let spacing = vol.spacing_m();
     let origin = vol.origin_m();
     let p = params(&a, spacing)?;
+    let model = match &a.fg_model {
+        Some(path) => Some(FgModel::load(path).map_err(anyhow::Error::msg)?),
+        None => None,
+    };
     let components = a.method == "components";
     let quiet = a.json;
     let pb = common::progress(12, "segment", quiet);
@@ -233,10 +248,10 @@ pub fn run(a: Args) -> Result<()> {
         pb.inc(1);
     };
     let (mask, summary) = match &vol {
-        AnyVolume::U8(v) => solid_typed(v, &p, &cb)?,
-        AnyVolume::U16(v) => solid_typed(v, &p, &cb)?,
-        AnyVolume::U32(v) => solid_typed(v, &p, &cb)?,
-        AnyVolume::F32(v) => solid_typed(v, &p, &cb)?,
+        AnyVolume::U8(v) => solid_typed(v, &p, model.as_ref(), &cb)?,
+        AnyVolume::U16(v) => solid_typed(v, &p, model.as_ref(), &cb)?,
+        AnyVolume::U32(v) => solid_typed(v, &p, model.as_ref(), &cb)?,
+        AnyVolume::F32(v) => solid_typed(v, &p, model.as_ref(), &cb)?,
     };
     // The grey volume is not needed any more: free it before the memory-heavy steps.
     drop(vol);
@@ -277,6 +292,7 @@ pub fn run(a: Args) -> Result<()> {
         "input": a.volume.display().to_string(),
         "output": a.out.display().to_string(),
         "method": a.method,
+        "fg_model": a.fg_model.as_ref().map(|p| p.display().to_string()),
         "shape": shape,
         "voxel_size_um": spacing.map(|s| s * 1e6),
         "n_grains": summary.n_grains,
