@@ -24,13 +24,18 @@ mod cpu;
 pub mod decoder;
 pub mod error;
 pub mod model;
+pub mod oracle;
 pub mod predictor;
 pub mod pth;
 pub mod random;
+pub mod seeds;
 pub mod volume;
 
 pub use checkpoint::{Checkpoint, ModelSpec, Variant};
 pub use error::{Result, SamError};
 pub use model::{DeviceChoice, SamModel};
 pub use predictor::CandlePredictor;
-pub use volume::{segment_volume_sam, SamSummary, SamVolumeOptions, SliceStats};
+pub use volume::{
+    segment_volume, segment_volume_sam, OracleModel, PromptMode, SamSummary, SamVolumeOptions,
+    SliceModel, SliceStats,
+};

@@ -18,7 +18,10 @@ use crate::model::SamModel;
 use crate::predictor::CandlePredictor;
 use grainbreak_segment::grey::Grey;
 use grainbreak_segment::normalize::percentile;
-use grainbreak_segment::stitch::amg::generator::{generate_masks, AmgOptions, AmgStats};
+use grainbreak_segment::stitch::amg::generator::{
+    generate_masks_at, AmgOptions, AmgStats, MaskPredictor,
+};
+use grainbreak_segment::stitch::amg::geometry::scaled_grid;
 use grainbreak_segment::stitch::amg::geometry::window_to_u8;
 use grainbreak_segment::stitch::amg::policy::{masks_to_labels, LabelPolicy, PolicyStats};
 use grainbreak_segment::stitch::{
@@ -46,6 +49,95 @@ pub struct SamVolumeOptions {
     /// Slices processed at the same time (each holds its own embedding and decoder batch);
     /// 1 runs the slices one after the other with the tensor kernels using all threads.
     pub slice_workers: usize,
+    /// Where the prompts go: the n x n grid (the paper) or seed points from a classical
+    /// segmentation ([`segment_volume`]'s `seeds`).
+    pub prompts: PromptMode,
+}
+
+/// Prompt placement per slice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum PromptMode {
+    /// `amg.points_per_side`^2 grid points (the reference AMG).
+    Grid,
+    /// Up to `per_section` points per 2D section of the seed labels, at its distance-map
+    /// maxima ([`crate::seeds::seed_points`]).
+    Seeds { per_section: usize },
+}
+
+/// What runs the prompts of one slice: the real SAM ([`SamModel`]) or a stand-in
+/// ([`crate::oracle::OraclePredictor`] behind [`OracleModel`]).
+pub trait SliceModel: Sync {
+    /// Name reported in the summary.
+    fn name(&self) -> String;
+    fn n_params(&self) -> usize;
+    /// A predictor holding slice `z`'s image (8-bit grey, `h` x `w`): SAM runs its image
+    /// encoder here. Returns it with the seconds spent.
+    fn predictor<'s>(
+        &'s self,
+        z: usize,
+        grey_u8: &[u8],
+        h: usize,
+        w: usize,
+        o: &SamVolumeOptions,
+    ) -> Result<Box<dyn MaskPredictor + 's>>;
+}
+
+impl SliceModel for SamModel {
+    fn name(&self) -> String {
+        self.spec.name()
+    }
+    fn n_params(&self) -> usize {
+        self.n_params
+    }
+    fn predictor<'s>(
+        &'s self,
+        _z: usize,
+        grey_u8: &[u8],
+        h: usize,
+        w: usize,
+        o: &SamVolumeOptions,
+    ) -> Result<Box<dyn MaskPredictor + 's>> {
+        let mut p = CandlePredictor::new(self, o.decode_batch)?;
+        p.set_grey(grey_u8, h, w)?;
+        Ok(Box::new(p))
+    }
+}
+
+/// The ideal-SAM stand-in over a ground-truth label volume (`shape` = [nz, ny, nx]).
+pub struct OracleModel<'a> {
+    pub truth: &'a [u32],
+    pub shape: [usize; 3],
+}
+
+impl SliceModel for OracleModel<'_> {
+    fn name(&self) -> String {
+        "oracle (ground-truth sections)".into()
+    }
+    fn n_params(&self) -> usize {
+        0
+    }
+    fn predictor<'s>(
+        &'s self,
+        z: usize,
+        _grey_u8: &[u8],
+        h: usize,
+        w: usize,
+        _o: &SamVolumeOptions,
+    ) -> Result<Box<dyn MaskPredictor + 's>> {
+        let [nz, ny, nx] = self.shape;
+        if (ny, nx) != (h, w) || z >= nz || self.truth.len() != nz * ny * nx {
+            return Err(SamError::BadParam {
+                name: "oracle",
+                reason: format!("truth of shape {:?} for slice {z} of {h} x {w}", self.shape),
+            });
+        }
+        let p = crate::oracle::OraclePredictor::new(&self.truth[z * h * w..(z + 1) * h * w], h, w)
+            .map_err(|e| SamError::BadParam {
+                name: "oracle",
+                reason: e.to_string(),
+            })?;
+        Ok(Box::new(p))
+    }
 }
 
 impl Default for SamVolumeOptions {
@@ -58,6 +150,7 @@ impl Default for SamVolumeOptions {
             window_percentiles: (0.5, 99.5),
             decode_batch: 16,
             slice_workers: 1,
+            prompts: PromptMode::Grid,
         }
     }
 }
@@ -70,6 +163,10 @@ pub struct SliceStats {
     pub amg: AmgStats,
     /// Masks dropped or hidden by the label policy, labels written.
     pub policy: PolicyStats,
+    /// Prompts run on this slice.
+    pub prompts: usize,
+    /// Seconds: image encoder (predictor set-up), AMG (decoder + mask post-processing),
+    /// whole slice.
     pub encode_s: f64,
     pub decode_s: f64,
     pub total_s: f64,
@@ -113,29 +210,46 @@ fn add_policy(a: &mut PolicyStats, b: &PolicyStats) {
     a.labels_out += b.labels_out;
 }
 
-/// One slice: window -> encoder -> AMG -> label policy.
+/// One slice: window -> encoder -> AMG -> label policy. `seeds`: this slice's seed labels
+/// (one value per 2D section) for [`PromptMode::Seeds`].
 pub fn segment_slice_sam(
-    model: &SamModel,
+    model: &dyn SliceModel,
+    z: usize,
     grey: &[f32],
-    h: usize,
-    w: usize,
+    (h, w): (usize, usize),
     window: [f32; 2],
+    seeds: Option<&[u32]>,
     o: &SamVolumeOptions,
 ) -> Result<(Vec<u32>, SliceStats)> {
     let t = Instant::now();
+    let points = match (o.prompts, seeds) {
+        (PromptMode::Grid, _) => scaled_grid(o.amg.points_per_side, h, w)?,
+        (PromptMode::Seeds { per_section }, Some(sl)) => {
+            crate::seeds::seed_points(sl, h, w, per_section)?
+        }
+        (PromptMode::Seeds { .. }, None) => {
+            return Err(SamError::BadParam {
+                name: "prompts",
+                reason: "seed prompts need seed labels (a classical segmentation)".into(),
+            })
+        }
+    };
     let u8s = window_to_u8(grey, window[0], window[1])?;
-    let mut p = CandlePredictor::new(model, o.decode_batch)?;
-    p.set_grey(&u8s, h, w)?;
-    let (masks, amg) = generate_masks(&mut p, h, w, &o.amg)?;
+    let mut p = model.predictor(z, &u8s, h, w, o)?;
+    let encode_s = t.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let (masks, amg) = generate_masks_at(p.as_mut(), h, w, &points, &o.amg)?;
+    let decode_s = t1.elapsed().as_secs_f64();
     let (lab, policy) = masks_to_labels(&masks, h, w, Some(grey), &o.policy)?;
     Ok((
         lab,
         SliceStats {
-            z: 0,
+            z,
             amg,
             policy,
-            encode_s: p.encode_s,
-            decode_s: p.decode_s,
+            prompts: points.len(),
+            encode_s,
+            decode_s,
             total_s: t.elapsed().as_secs_f64(),
         },
     ))
@@ -151,6 +265,21 @@ pub fn segment_volume_sam<T: Grey>(
     spacing_m: [f64; 3],
     model: &SamModel,
     o: &SamVolumeOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<(Vec<u32>, SamSummary)> {
+    segment_volume(grey, shape, spacing_m, model, o, None, progress)
+}
+
+/// [`segment_volume_sam`] with any [`SliceModel`] and, for [`PromptMode::Seeds`], the seed
+/// labels: a 3D label volume of the same shape (e.g. `grainbreak_segment::segment`'s result)
+/// whose 2D connected sections per slice receive the prompts.
+pub fn segment_volume<T: Grey>(
+    grey: &[T],
+    shape: [usize; 3],
+    spacing_m: [f64; 3],
+    model: &dyn SliceModel,
+    o: &SamVolumeOptions,
+    seeds: Option<&[u32]>,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<(Vec<u32>, SamSummary)> {
     let [nz, h, w] = shape;
@@ -189,6 +318,33 @@ pub fn segment_volume_sam<T: Grey>(
     }
     let window = [lo as f32, hi as f32];
     timings.push(("window".to_string(), t0.elapsed().as_secs_f64()));
+    // Seed mode: one value per 2D connected piece of each seed grain's section.
+    let sections = match (o.prompts, seeds) {
+        (PromptMode::Seeds { .. }, Some(sd)) => {
+            if sd.len() != grey.len() {
+                return Err(SamError::BadParam {
+                    name: "seeds",
+                    reason: format!("{} seed labels for shape {shape:?}", sd.len()),
+                });
+            }
+            let t = Instant::now();
+            let sec = grainbreak_segment::stitch::label_slice_components(sd, shape, true).map_err(
+                |e| SamError::BadParam {
+                    name: "seeds",
+                    reason: e.to_string(),
+                },
+            )?;
+            timings.push(("seed sections".to_string(), t.elapsed().as_secs_f64()));
+            Some(sec)
+        }
+        (PromptMode::Seeds { .. }, None) => {
+            return Err(SamError::BadParam {
+                name: "prompts",
+                reason: "seed prompts need seed labels (a classical segmentation)".into(),
+            })
+        }
+        (PromptMode::Grid, _) => None,
+    };
 
     let t1 = Instant::now();
     let done = AtomicUsize::new(0);
@@ -197,8 +353,8 @@ pub fn segment_volume_sam<T: Grey>(
             .iter()
             .map(|v| v.to_f64() as f32)
             .collect();
-        let (lab, mut st) = segment_slice_sam(model, &g, h, w, window, o)?;
-        st.z = z;
+        let sl = sections.as_ref().map(|s| &s[z * plane..(z + 1) * plane]);
+        let (lab, st) = segment_slice_sam(model, z, &g, (h, w), window, sl, o)?;
         progress(done.fetch_add(1, Ordering::SeqCst) + 1, nz);
         Ok((lab, st))
     };
@@ -254,8 +410,8 @@ pub fn segment_volume_sam<T: Grey>(
     Ok((
         labels,
         SamSummary {
-            model: model.spec.name(),
-            n_params: model.n_params,
+            model: model.name(),
+            n_params: model.n_params(),
             window: [lo, hi],
             options: o.clone(),
             slices,

@@ -127,9 +127,32 @@ pub fn generate_masks(
     w: usize,
     o: &AmgOptions,
 ) -> Result<(Vec<MaskRecord>, AmgStats)> {
+    let points = scaled_grid(o.points_per_side, h, w)?;
+    generate_masks_at(predictor, h, w, &points, o)
+}
+
+/// [`generate_masks`] with the prompts given instead of the n x n grid: `points` (x, y) in
+/// image pixel coordinates (the grid's frame: pixel (i, j) spans [j, j + 1) x [i, i + 1)).
+/// Used by grainbreak-sam's seed-prompt mode (prompts from the classical pipeline's grains);
+/// `o.points_per_side` is then ignored. Every later step is the same.
+pub fn generate_masks_at(
+    predictor: &mut dyn MaskPredictor,
+    h: usize,
+    w: usize,
+    points: &[[f64; 2]],
+    o: &AmgOptions,
+) -> Result<(Vec<MaskRecord>, AmgStats)> {
     check(o)?;
     let (ih, iw) = preprocess_shape(h, w, IMG_SIZE)?;
-    let points = scaled_grid(o.points_per_side, h, w)?;
+    if let Some(p) = points
+        .iter()
+        .find(|p| !(p[0].is_finite() && p[1].is_finite()))
+    {
+        return Err(SegmentError::BadParam {
+            name: "points",
+            reason: format!("prompt {p:?} is not finite"),
+        });
+    }
     let crop_box = [0.0, 0.0, w as f64, h as f64];
     let mut st = AmgStats::default();
     let mut recs: Vec<MaskRecord> = Vec::new();

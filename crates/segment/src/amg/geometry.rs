@@ -82,18 +82,7 @@ pub fn resize_bilinear(src: &[f32], h: usize, w: usize, oh: usize, ow: usize) ->
             reason: format!("{} values for {h} x {w} -> {oh} x {ow}", src.len()),
         });
     }
-    let axis = |n_in: usize, n_out: usize| -> Vec<(usize, usize, f32)> {
-        let scale = n_in as f64 / n_out as f64;
-        (0..n_out)
-            .map(|i| {
-                let s = ((i as f64 + 0.5) * scale - 0.5).max(0.0);
-                let i0 = (s.floor() as usize).min(n_in - 1);
-                let i1 = (i0 + 1).min(n_in - 1);
-                (i0, i1, (s - i0 as f64) as f32)
-            })
-            .collect()
-    };
-    let (ay, ax) = (axis(h, oh), axis(w, ow));
+    let (ay, ax) = (bilinear_axis(h, oh), bilinear_axis(w, ow));
     let mut out = vec![0f32; oh * ow];
     for (oy, &(y0, y1, ly)) in ay.iter().enumerate() {
         let (r0, r1) = (&src[y0 * w..(y0 + 1) * w], &src[y1 * w..(y1 + 1) * w]);
@@ -104,6 +93,19 @@ pub fn resize_bilinear(src: &[f32], h: usize, w: usize, oh: usize, ow: usize) ->
         }
     }
     Ok(out)
+}
+
+/// Source neighbours and weight of each output index of a 1D half-pixel bilinear resize.
+fn bilinear_axis(n_in: usize, n_out: usize) -> Vec<(usize, usize, f32)> {
+    let scale = n_in as f64 / n_out as f64;
+    (0..n_out)
+        .map(|i| {
+            let s = ((i as f64 + 0.5) * scale - 0.5).max(0.0);
+            let i0 = (s.floor() as usize).min(n_in - 1);
+            let i1 = (i0 + 1).min(n_in - 1);
+            (i0, i1, (s - i0 as f64) as f32)
+        })
+        .collect()
 }
 
 /// `Sam.postprocess_masks` for one mask: 256 x 256 low-res logits -> 1024 x 1024 (bilinear),
@@ -122,12 +124,72 @@ pub fn postprocess_logits(
             reason: format!("{input_h} x {input_w} outside 1..={IMG_SIZE}"),
         });
     }
-    let up = resize_bilinear(low_res, LOW_RES, LOW_RES, IMG_SIZE, IMG_SIZE)?;
-    let mut crop = Vec::with_capacity(input_h * input_w);
-    for y in 0..input_h {
-        crop.extend_from_slice(&up[y * IMG_SIZE..y * IMG_SIZE + input_w]);
+    if low_res.len() != LOW_RES * LOW_RES || h == 0 || w == 0 {
+        return Err(SegmentError::BadParam {
+            name: "resize",
+            reason: format!(
+                "{} low-res values (expected {}) for an output of {h} x {w}",
+                low_res.len(),
+                LOW_RES * LOW_RES
+            ),
+        });
     }
-    resize_bilinear(&crop, input_h, input_w, h, w)
+    // The second resize reads at most two rows and two columns of the cropped 1024 map per
+    // output pixel: evaluate the first (256 -> 1024) only there, with the same formula in the
+    // same order, so the result is bit-identical to the two full resizes, at a fraction of
+    // the cost when the slice is smaller than the encoder input (a 1024 x 1024 intermediate
+    // for every mask otherwise).
+    let (ay2, ax2) = (bilinear_axis(input_h, h), bilinear_axis(input_w, w));
+    let needed = |a: &[(usize, usize, f32)], n: usize| -> (Vec<usize>, Vec<usize>) {
+        let mut pos = vec![usize::MAX; n];
+        let mut list = Vec::new();
+        for &(i0, i1, _) in a {
+            for i in [i0, i1] {
+                if pos[i] == usize::MAX {
+                    pos[i] = 0;
+                }
+            }
+        }
+        for (i, p) in pos.iter_mut().enumerate() {
+            if *p == 0 {
+                *p = list.len();
+                list.push(i);
+            }
+        }
+        (list, pos)
+    };
+    let (rows, rpos) = needed(&ay2, input_h);
+    let (cols, cpos) = needed(&ax2, input_w);
+    let (ay1, ax1) = (
+        bilinear_axis(LOW_RES, IMG_SIZE),
+        bilinear_axis(LOW_RES, IMG_SIZE),
+    );
+    let nc = cols.len();
+    let mut sub = vec![0f32; rows.len() * nc];
+    for (ri, &r) in rows.iter().enumerate() {
+        let (y0, y1, ly) = ay1[r];
+        let (r0, r1) = (
+            &low_res[y0 * LOW_RES..(y0 + 1) * LOW_RES],
+            &low_res[y1 * LOW_RES..(y1 + 1) * LOW_RES],
+        );
+        for (ci, &c) in cols.iter().enumerate() {
+            let (x0, x1, lx) = ax1[c];
+            let top = r0[x0] * (1.0 - lx) + r0[x1] * lx;
+            let bot = r1[x0] * (1.0 - lx) + r1[x1] * lx;
+            sub[ri * nc + ci] = top * (1.0 - ly) + bot * ly;
+        }
+    }
+    let mut out = vec![0f32; h * w];
+    for (oy, &(y0, y1, ly)) in ay2.iter().enumerate() {
+        let (r0, r1) = (&sub[rpos[y0] * nc..], &sub[rpos[y1] * nc..]);
+        for (ox, &(x0, x1, lx)) in ax2.iter().enumerate() {
+            let (c0, c1) = (cpos[x0], cpos[x1]);
+            let top = r0[c0] * (1.0 - lx) + r0[c1] * lx;
+            let bot = r1[c0] * (1.0 - lx) + r1[c1] * lx;
+            out[oy * w + ox] = top * (1.0 - ly) + bot * ly;
+        }
+    }
+    Ok(out)
 }
 
 /// Pixel normalisation of the reference `Sam.preprocess`: mean and std of ImageNet on the

@@ -58,6 +58,34 @@ fn bilinear_matches_torch_interpolate_align_corners_false() {
     assert!(full.iter().all(|&v| (v - 3.0).abs() < 1e-6));
 }
 
+/// The sparse post-processing (first resize evaluated only where the second reads) against
+/// the literal two resizes of the reference: bit-identical, for slices smaller and larger
+/// than the encoder input and non-square ones.
+#[test]
+fn postprocess_equals_the_two_full_resizes() {
+    let mut x = 12345u64;
+    let lr: Vec<f32> = (0..LOW_RES * LOW_RES)
+        .map(|_| {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((x >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 40.0
+        })
+        .collect();
+    for (h, w) in [(96, 96), (700, 1400), (1400, 1400), (1024, 1024), (37, 80)] {
+        let (ih, iw) = preprocess_shape(h, w, IMG_SIZE).unwrap();
+        let up = resize_bilinear(&lr, LOW_RES, LOW_RES, IMG_SIZE, IMG_SIZE).unwrap();
+        let mut crop = Vec::new();
+        for y in 0..ih {
+            crop.extend_from_slice(&up[y * IMG_SIZE..y * IMG_SIZE + iw]);
+        }
+        let want = resize_bilinear(&crop, ih, iw, h, w).unwrap();
+        let got = postprocess_logits(&lr, ih, iw, h, w).unwrap();
+        assert!(want == got, "{h} x {w}");
+    }
+    assert!(postprocess_logits(&lr[1..], 1024, 1024, 8, 8).is_err());
+}
+
 #[test]
 fn normalisation_padding_and_window() {
     let rgb = [124u8, 116, 104, 0, 0, 0];
