@@ -107,4 +107,58 @@ fn sam_segments_a_small_volume() {
     assert_eq!(l.shape(), [nz, h, w]);
     let max = l.data().iter().cloned().max().unwrap() as u64;
     assert_eq!(Some(max), j["n_grains"].as_u64());
+
+    // Seed prompts: the classical pipeline finds the one box per slice, which gets 1 to 2
+    // prompts at its distance maxima instead of the grid's 4.
+    let seeded = |extra: &[&str]| {
+        bin()
+            .args(["segment", "--method", "sam", "--prompts", "seeds"])
+            .args(["--seed-points-per-section", "2", "--pred-iou-thresh", "0"])
+            .args([
+                "--stability-thresh",
+                "0",
+                "--max-mask-fraction",
+                "1",
+                "--json",
+            ])
+            .args(extra)
+            .arg("--checkpoint")
+            .arg(&ck)
+            .arg("--out")
+            .arg(&lab)
+            .arg(&grey)
+            .output()
+            .unwrap()
+    };
+    let o = seeded(&[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["prompts"], "seeds");
+    let sl = j["sam"]["slices"].as_array().unwrap();
+    let prompts: Vec<u64> = sl.iter().map(|s| s["prompts"].as_u64().unwrap()).collect();
+    assert!(prompts.iter().all(|&p| (1..=2).contains(&p)), "{prompts:?}");
+    let total: u64 = prompts.iter().sum();
+    assert_eq!(j["sam"]["amg_total"]["candidates"], 3 * total);
+    // Seed labels of the wrong shape, or without seed mode: clear errors.
+    let bad = dir.path().join("bad.tif");
+    write_volume(
+        &bad,
+        &AnyVolume::U32(Volume::new([1, h, w], [1e-5; 3], vec![1u32; h * w]).unwrap()),
+    )
+    .unwrap();
+    let o = seeded(&["--seed-labels", bad.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("shape"));
+    let o = bin()
+        .args(["segment", "--method", "sam", "--seed-labels"])
+        .arg(&bad)
+        .arg("--checkpoint")
+        .arg(&ck)
+        .arg("--out")
+        .arg(&lab)
+        .arg(&grey)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--prompts seeds"));
 }

@@ -17,6 +17,19 @@ pub struct SamArgs {
     /// Point grid per side (the paper: 32, i.e. 1024 prompts per slice).
     #[arg(long, default_value_t = 32)]
     pub points_per_side: usize,
+    /// Prompt placement: `grid` (the paper's n x n points) or `seeds` (1 to
+    /// --seed-points-per-section points per 2D section of a classical segmentation, at its
+    /// distance-map maxima: a few dozen prompts per slice instead of 1024).
+    #[arg(long, default_value = "grid", value_parser = ["grid", "seeds"])]
+    pub prompts: String,
+    /// Seed mode: at most this many prompts per grain section.
+    #[arg(long, default_value_t = 3)]
+    pub seed_points_per_section: usize,
+    /// Seed mode: label volume whose sections receive the prompts (e.g. the output of
+    /// `grainbreak segment` with the default method); without it the classical pipeline runs
+    /// first with its default parameters.
+    #[arg(long, value_name = "LABELS")]
+    pub seed_labels: Option<PathBuf>,
     /// Prompts per generator batch (the reference: 64).
     #[arg(long, default_value_t = 64)]
     pub points_per_batch: usize,
@@ -89,7 +102,7 @@ pub fn run(_a: &Args) -> Result<()> {
 pub fn run(a: &Args) -> Result<()> {
     use super::super::common;
     use anyhow::{bail, Context};
-    use grainbreak_sam::{segment_volume_sam, DeviceChoice, SamModel, SamVolumeOptions};
+    use grainbreak_sam::{segment_volume, DeviceChoice, PromptMode, SamModel, SamVolumeOptions};
     use grainbreak_segment::stitch::{LinkWeight, RefineOptions};
     use grainbreak_volume::{AnyVolume, Volume};
     use std::time::Instant;
@@ -115,6 +128,16 @@ pub fn run(a: &Args) -> Result<()> {
         ..Default::default()
     };
     o.amg.points_per_side = s.points_per_side;
+    if s.prompts == "seeds" {
+        if s.seed_points_per_section == 0 {
+            bail!("--seed-points-per-section must be >= 1");
+        }
+        o.prompts = PromptMode::Seeds {
+            per_section: s.seed_points_per_section,
+        };
+    } else if s.seed_labels.is_some() {
+        bail!("--seed-labels needs --prompts seeds");
+    }
     o.amg.points_per_batch = s.points_per_batch;
     o.amg.pred_iou_thresh = s.pred_iou_thresh;
     o.amg.stability_score_thresh = s.stability_thresh;
@@ -142,13 +165,50 @@ pub fn run(a: &Args) -> Result<()> {
     let t_model = t0.elapsed().as_secs_f64();
     let (vol, _) = common::load(&a.volume, &a.input)?;
     let (shape, spacing, origin) = (vol.shape(), vol.spacing_m(), vol.origin_m());
+    // Seed mode: the classical labels whose sections receive the prompts.
+    let t_seeds = Instant::now();
+    let seeds: Option<Vec<u32>> = if s.prompts != "seeds" {
+        None
+    } else if let Some(path) = &s.seed_labels {
+        let (sv, _) = common::load(path, &a.input)?;
+        if sv.shape() != shape {
+            bail!(
+                "--seed-labels {}: shape {:?}, the volume is {:?}",
+                path.display(),
+                sv.shape(),
+                shape
+            );
+        }
+        Some(match sv {
+            AnyVolume::U8(v) => v.data().iter().map(|&l| l as u32).collect(),
+            AnyVolume::U16(v) => v.data().iter().map(|&l| l as u32).collect(),
+            AnyVolume::U32(v) => v.data().to_vec(),
+            AnyVolume::F32(_) => bail!(
+                "--seed-labels {}: float volume; give integer labels",
+                path.display()
+            ),
+        })
+    } else {
+        use grainbreak_segment::pipeline::{segment, SegmentParams};
+        let p = SegmentParams::default();
+        let none = |_: &str| {};
+        let (l, _) = match &vol {
+            AnyVolume::U8(v) => segment(v.data(), shape, spacing, &p, &none)?,
+            AnyVolume::U16(v) => segment(v.data(), shape, spacing, &p, &none)?,
+            AnyVolume::U32(v) => segment(v.data(), shape, spacing, &p, &none)?,
+            AnyVolume::F32(v) => segment(v.data(), shape, spacing, &p, &none)?,
+        };
+        Some(l)
+    };
+    let t_seeds = t_seeds.elapsed().as_secs_f64();
+    let sd = seeds.as_deref();
     let pb = common::progress(shape[0] as u64, "sam slices", a.json);
     let cb = |done: usize, _total: usize| pb.set_position(done as u64);
     let (labels, summary) = match &vol {
-        AnyVolume::U8(v) => segment_volume_sam(v.data(), shape, spacing, &model, &o, &cb)?,
-        AnyVolume::U16(v) => segment_volume_sam(v.data(), shape, spacing, &model, &o, &cb)?,
-        AnyVolume::U32(v) => segment_volume_sam(v.data(), shape, spacing, &model, &o, &cb)?,
-        AnyVolume::F32(v) => segment_volume_sam(v.data(), shape, spacing, &model, &o, &cb)?,
+        AnyVolume::U8(v) => segment_volume(v.data(), shape, spacing, &model, &o, sd, &cb)?,
+        AnyVolume::U16(v) => segment_volume(v.data(), shape, spacing, &model, &o, sd, &cb)?,
+        AnyVolume::U32(v) => segment_volume(v.data(), shape, spacing, &model, &o, sd, &cb)?,
+        AnyVolume::F32(v) => segment_volume(v.data(), shape, spacing, &model, &o, sd, &cb)?,
     };
     pb.finish_and_clear();
     drop(vol);
@@ -165,6 +225,8 @@ pub fn run(a: &Args) -> Result<()> {
         "voxel_size_um": spacing.map(|s| s * 1e6),
         "n_grains": summary.n_grains,
         "model_load_s": t_model,
+        "prompts": s.prompts,
+        "seed_labels_s": t_seeds,
         "total_s": total,
         "threads": rayon::current_num_threads(),
         "sam": serde_json::to_value(&summary)?,
@@ -190,11 +252,13 @@ pub fn run(a: &Args) -> Result<()> {
         common::spacing_um(spacing),
         summary.model
     );
+    let n_prompts: usize = summary.slices.iter().map(|sl| sl.prompts).sum();
     println!(
-        "  window {:.4}..{:.4} (input grey units) | {} prompts/slice",
+        "  window {:.4}..{:.4} (input grey units) | {} prompts, {:.1} prompts/slice",
         summary.window[0],
         summary.window[1],
-        s.points_per_side * s.points_per_side
+        s.prompts,
+        n_prompts as f64 / shape[0].max(1) as f64
     );
     println!(
         "  masks: {} candidates, dropped pred-IoU {} / stability {} / NMS {} / small-region NMS {}, kept {}",
@@ -215,8 +279,8 @@ pub fn run(a: &Args) -> Result<()> {
     );
     for sl in &summary.slices {
         println!(
-            "  slice {:>4}: {:>5} kept -> {:>4} sections  (encode {:.2} s, decode {:.2} s)",
-            sl.z, sl.amg.kept, sl.policy.labels_out, sl.encode_s, sl.decode_s
+            "  slice {:>4}: {:>5} prompts, {:>5} kept -> {:>4} sections  (encode {:.2} s, AMG {:.2} s)",
+            sl.z, sl.prompts, sl.amg.kept, sl.policy.labels_out, sl.encode_s, sl.decode_s
         );
     }
     for (step, sec) in &summary.timings {
