@@ -4,12 +4,28 @@
 //! image encoder. Prints both times and the ratio. Run through `bench/sam/run.sh`.
 //!
 //! Usage: amg_bench [--variant mobile|vit-b] [--points-per-side N] [--size PIXELS]
-//!                  [--decode-batch B] [--skip-stock]
+//!                  [--decode-batch B] [--skip-stock] [--lowered]
+//!                  [--slices K --slice-workers W]
+//!
+//! `--lowered` also times grainbreak's AMG with the predicted-IoU and stability filters off
+//! (every mask upsampled to full resolution, thresholded, boxed and NMS'd: with random weights
+//! no mask passes the defaults, so the default run times no post-processing). The peer's
+//! thresholds are constants in candle-transformers 0.11 (`PRED_IOU_THRESH`,
+//! `STABILITY_SCORE_THRESHOLD` in `segment_anything/sam.rs`) and its post-processing works on
+//! the 256 x 256 low-res masks without NMS, so the peer runs unchanged: the lowered ratio is
+//! a lower bound of the like-for-like one.
+//!
+//! `--slices K --slice-workers W` times grainbreak's volume driver (`segment_volume_sam`:
+//! window, per-slice encoder + AMG + label policy, stitching) on K different 1024 x 1024
+//! slices with W slices in flight, and reports seconds per slice against the peer's one
+//! slice (candle-transformers' `generate_masks` works on one image).
 
 use candle_core::{Device, Tensor};
 use grainbreak_sam::checkpoint::ModelSpec;
 use grainbreak_sam::random::{random_state_dict, write_safetensors};
-use grainbreak_sam::{CandlePredictor, DeviceChoice, SamModel};
+use grainbreak_sam::{
+    segment_volume_sam, CandlePredictor, DeviceChoice, SamModel, SamVolumeOptions,
+};
 use grainbreak_segment::stitch::amg::generator::{generate_masks, AmgOptions};
 use std::time::Instant;
 
@@ -26,6 +42,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let size: usize = get("--size", "1024").parse()?;
     let batch: usize = get("--decode-batch", "16").parse()?;
     let skip_stock = args.iter().any(|a| a == "--skip-stock");
+    let lowered = args.iter().any(|a| a == "--lowered");
+    let n_slices: usize = get("--slices", "1").parse()?;
+    let workers: usize = get("--slice-workers", "1").parse()?;
     let spec = match variant.as_str() {
         "mobile" => ModelSpec::mobile_sam(),
         "vit-b" => ModelSpec::vit_b(),
@@ -41,19 +60,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         model.n_params,
         rayon::current_num_threads()
     );
-    // A grey image with some structure: discs on a gradient.
-    let mut g = vec![0u8; size * size];
-    for y in 0..size {
-        for x in 0..size {
-            let (fy, fx) = (y as f64 / size as f64, x as f64 / size as f64);
-            let d = ((fy * 7.0).fract() - 0.5).powi(2) + ((fx * 7.0).fract() - 0.5).powi(2);
-            g[y * size + x] = if d < 0.12 {
-                200
-            } else {
-                (40.0 + 60.0 * fx) as u8
-            };
+    // A grey image with some structure: discs on a gradient (slice k shifted by k pixels).
+    let image = |k: usize| -> Vec<u8> {
+        let mut g = vec![0u8; size * size];
+        for y in 0..size {
+            for x in 0..size {
+                let (fy, fx) = (
+                    (y + k) as f64 / size as f64,
+                    (x + 2 * k) as f64 / size as f64,
+                );
+                let d = ((fy * 7.0).fract() - 0.5).powi(2) + ((fx * 7.0).fract() - 0.5).powi(2);
+                g[y * size + x] = if d < 0.12 {
+                    200
+                } else {
+                    (40.0 + 60.0 * fx.min(1.0)) as u8
+                };
+            }
         }
-    }
+        g
+    };
+    let g = image(0);
 
     // grainbreak: encoder once, AMG with the reference defaults.
     let t = Instant::now();
@@ -73,6 +99,59 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         st.candidates,
         masks.len()
     );
+    let mut lowered_s = None;
+    if lowered {
+        // Same embedding (cached in the predictor), filters off: all 3 n^2 masks are
+        // post-processed; the encoder time of the first run is added.
+        let lo = AmgOptions {
+            pred_iou_thresh: 0.0,
+            stability_score_thresh: 0.0,
+            ..o
+        };
+        let t = Instant::now();
+        let (masks, st) = generate_masks(&mut p, size, size, &lo)?;
+        let amg = t.elapsed().as_secs_f64();
+        println!(
+            "grainbreak AMG, filters off: {:.2} s (encoder {:.2} s + AMG {amg:.2} s); {} candidates, \
+             {} after NMS",
+            p.encode_s + amg,
+            p.encode_s,
+            st.candidates,
+            masks.len()
+        );
+        lowered_s = Some(p.encode_s + amg);
+    }
+    let mut per_slice = None;
+    if n_slices > 1 || workers > 1 {
+        let mut vol = Vec::with_capacity(n_slices * size * size);
+        for k in 0..n_slices {
+            vol.extend(image(k));
+        }
+        let so = SamVolumeOptions {
+            amg: o,
+            decode_batch: batch,
+            slice_workers: workers,
+            ..Default::default()
+        };
+        let t = Instant::now();
+        let (_, sum) = segment_volume_sam(
+            &vol,
+            [n_slices, size, size],
+            [1e-5; 3],
+            &model,
+            &so,
+            &|_, _| {},
+        )?;
+        let wall = t.elapsed().as_secs_f64();
+        let enc: f64 = sum.slices.iter().map(|s| s.encode_s).sum();
+        println!(
+            "grainbreak volume driver: {n_slices} slices, {workers} in flight: {wall:.2} s, \
+             {:.2} s per slice (encoder {:.2} s per slice, each slice's own wall time)",
+            wall / n_slices as f64,
+            enc / n_slices as f64
+        );
+        per_slice = Some(wall / n_slices as f64);
+    }
     if skip_stock {
         return Ok(());
     }
@@ -92,6 +171,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "ratio (candle-transformers / grainbreak): {:.2}x",
         stock / ours
     );
+    if let Some(l) = lowered_s {
+        println!(
+            "ratio with grainbreak's filters off (peer unchanged): {:.2}x",
+            stock / l
+        );
+    }
+    if let Some(ps) = per_slice {
+        println!(
+            "ratio per slice, {workers} slices in flight (peer: one slice): {:.2}x",
+            stock / ps
+        );
+    }
     // Both include one encoder pass of the same model on the same image; subtracting
     // grainbreak's encoder time from the peer's total isolates its prompt path (an estimate:
     // the encoder time varies with the machine's load).

@@ -113,6 +113,14 @@ fn check(o: &AmgOptions) -> Result<()> {
     Ok(())
 }
 
+/// What became of one candidate mask.
+enum Outcome {
+    PredIou,
+    Stability,
+    CropEdge,
+    Keep(MaskRecord),
+}
+
 /// Automatic mask generation on one `h` x `w` image whose embedding `predictor` holds: grid
 /// prompts in batches, multimask outputs, predicted-IoU filter, stability score on the
 /// full-resolution logits, binarisation, boxes, box NMS scored by predicted IoU, then the
@@ -165,9 +173,8 @@ pub fn generate_masks_at(
                 reason: format!("{} predictions for {} points", preds.len(), batch.len()),
             });
         }
-        for (p, pt) in preds.iter().zip(batch) {
+        for p in &preds {
             for k in 0..3 {
-                st.candidates += 1;
                 if p.low_res_logits[k].len() != LOW_RES * LOW_RES {
                     return Err(SegmentError::BadParam {
                         name: "predictor",
@@ -178,32 +185,48 @@ pub fn generate_masks_at(
                         ),
                     });
                 }
+            }
+        }
+        // The masks of a batch are post-processed in parallel (upsampling to full resolution,
+        // stability, binarisation, box: a few ms each at 1024 x 1024) and collected in prompt
+        // order, so the result does not depend on the thread count.
+        use rayon::prelude::*;
+        let outcomes: Vec<Result<Outcome>> = (0..preds.len() * 3)
+            .into_par_iter()
+            .map(|j| {
+                let (p, k) = (&preds[j / 3], j % 3);
                 let piou = p.iou[k] as f64;
                 if o.pred_iou_thresh > 0.0 && piou <= o.pred_iou_thresh {
-                    st.dropped_pred_iou += 1;
-                    continue;
+                    return Ok(Outcome::PredIou);
                 }
                 let logits = postprocess_logits(&p.low_res_logits[k], ih, iw, h, w)?;
                 let stab = stability_score(&logits, o.mask_threshold, o.stability_score_offset);
                 if o.stability_score_thresh > 0.0 && stab < o.stability_score_thresh {
-                    st.dropped_stability += 1;
-                    continue;
+                    return Ok(Outcome::Stability);
                 }
                 let mask: Vec<bool> = logits.iter().map(|&v| v > o.mask_threshold).collect();
                 let bbox = mask_to_box(&mask, h, w);
                 if is_box_near_crop_edge(&bbox, crop_box, crop_box, 20.0) {
-                    st.dropped_crop_edge += 1;
-                    continue;
+                    return Ok(Outcome::CropEdge);
                 }
                 let area = mask.iter().filter(|&&m| m).count() as u64;
-                recs.push(MaskRecord {
+                Ok(Outcome::Keep(MaskRecord {
                     mask,
                     area,
                     bbox,
                     predicted_iou: piou,
                     stability_score: stab,
-                    point: *pt,
-                });
+                    point: batch[j / 3],
+                }))
+            })
+            .collect();
+        for r in outcomes {
+            st.candidates += 1;
+            match r? {
+                Outcome::PredIou => st.dropped_pred_iou += 1,
+                Outcome::Stability => st.dropped_stability += 1,
+                Outcome::CropEdge => st.dropped_crop_edge += 1,
+                Outcome::Keep(m) => recs.push(m),
             }
         }
     }
