@@ -43,6 +43,12 @@ fn main() {
         c.gap0_m * 1e3,
         c.n_near_pairs()
     );
+    println!(
+        "bonded assembly: omega_max {:.4e} rad/s ({} iterations), leapfrog limit 2/omega_max {:.4e} s",
+        c.lambda_bonds.sqrt(),
+        c.lambda_iters,
+        c.dt_bonds_crit_s
+    );
     let mut lim: Vec<(f64, usize, usize)> = c
         .dt_block_s
         .iter()

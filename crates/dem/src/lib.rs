@@ -20,6 +20,8 @@
 //!
 //! Units are SI throughout (m, kg, s, N, Pa); names carry their unit where it is not obvious.
 
+mod bond_kernel;
+mod bond_lanes;
 pub mod contact;
 pub mod error;
 pub mod fragments;

@@ -21,15 +21,18 @@
 //! apart or slid/rotated by more than 5 % of the bond length / 0.05 rad; it is then handed to
 //! the geometric contact detection like any never-bonded pair.
 
+pub use crate::bond_kernel::BondState;
+use crate::bond_kernel::{BondFlags, BondForces, BondTable};
 use crate::contact::broad::sweep_and_prune;
 use crate::contact::narrow::{contact_or_gap, half_space, sat_axis, ContactGeom};
 use crate::error::DemError;
 use crate::geometry::polyhedron::ConvexPolyhedron;
 use crate::law::linear::linear_contact;
-use crate::law::parallel_bond::{parallel_bond, BondKinematics, BreakMode};
-use crate::model::bond::{linear_stiffness, Bond};
+use crate::law::parallel_bond::BreakMode;
+use crate::model::bond::linear_stiffness;
 use crate::model::params::Params;
 use crate::model::BlockModel;
+use crate::motion::assembly_frequency::{lambda_max as assembly_lambda_max, BodyMass, Link};
 use crate::motion::integrate::{rot_log, Body};
 use crate::motion::timestep::{body_limits, critical_timestep, BodyStiffness};
 use glam::{DMat3, DQuat, DVec3};
@@ -42,32 +45,6 @@ use std::collections::HashSet;
 /// paper's Fig. 6 sawtooth), not the splitting failure: stopping there reported peaks of
 /// millinewtons for some demo grains.
 pub const MIN_BROKEN_FRACTION_FOR_FAILURE: f64 = 0.02;
-
-/// Mutable state of one bond.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct BondState {
-    pub intact: bool,
-    /// Broken and handed over to geometric contact detection.
-    pub released: bool,
-    /// Linear-part shear force on B (components along e1, e2; the frame turns with A).
-    pub fs_lin: [f64; 2],
-    pub ds_prev: [f64; 2],
-}
-
-#[derive(Clone, Copy, Debug, Default)]
-struct BondEval {
-    fa: DVec3,
-    ta: DVec3,
-    fb: DVec3,
-    tb: DVec3,
-    energy: f64,
-    brk: Option<BreakMode>,
-    release: bool,
-    sigma: f64,
-    tau: f64,
-    point: DVec3,
-    f_n: f64,
-}
 
 #[derive(Clone, Copy, Debug)]
 struct NearPair {
@@ -200,7 +177,16 @@ pub struct Crusher {
     /// to the geometric contact detection).
     n_deformable_bonds: usize,
     n_live_bonds: usize,
-    bond_eval: Vec<BondEval>,
+    /// Packed bond constants for the force loop, and its per-bond outputs.
+    bond_table: BondTable,
+    bond_forces: Vec<BondForces>,
+    bond_flags: Vec<BondFlags>,
+    /// Normal and shear stress of each intact bond at the last step (Pa).
+    bond_stress: Vec<[f64; 2]>,
+    /// The CPU runs the AVX2 build of the bond lanes.
+    avx2: bool,
+    /// Block poses by field for the vector bond evaluation, refreshed every step.
+    body_soa: crate::bond_lanes::BodySoa,
     near: Vec<NearPair>,
     near_eval: Vec<PairEval>,
     bond_pairs: HashSet<(u32, u32)>,
@@ -226,11 +212,16 @@ pub struct Crusher {
     /// Per-block translational and rotational time-step limits sqrt(m/k), sqrt(I/k) (s), with
     /// a platen contact anywhere on the block (the bound behind `dt_crit_s`).
     pub dt_block_s: Vec<[f64; 2]>,
-    /// Critical time step of the bonded assembly without platen contacts (s): the automatic
-    /// step is `timestep_safety` times the smaller of this and the limits of the bodies that
-    /// touch a platen, re-evaluated every step (PFC's scheme). `dt_crit_s` is the bound for a
-    /// platen contact on every block, used to vet a fixed `dt_s`.
+    /// Critical time step of the bonded assembly without platen contacts (s): the leapfrog
+    /// limit `2 / omega_max` of its highest mode (`motion::assembly_frequency`). The
+    /// automatic step is `timestep_safety` times the limit with the platen contacts of the
+    /// last step added, re-evaluated every step (`auto_timestep`). `dt_crit_s` is the limit
+    /// with a platen contact on every block, used to vet a fixed `dt_s`.
     pub dt_bonds_crit_s: f64,
+    /// Highest eigenvalue omega^2 of the bonded assembly (rad^2/s^2) and the power
+    /// iterations it took.
+    pub lambda_bonds: f64,
+    pub lambda_iters: usize,
     /// Smallest time step used so far (s).
     pub dt_min_s: f64,
     /// The time step follows the contacts (no fixed `dt_s`, and `dt_s` not set by the caller).
@@ -284,6 +275,13 @@ pub struct Crusher {
     pub frames: Vec<Frame>,
 }
 
+/// Upper bound on the largest eigenvalue (rad^2/s^2) of a body's 6 x 6 stiffness block from
+/// its translational and rotational limits `1 / omega` (`body_limits`).
+fn platen_lambda(l: [f64; 2]) -> f64 {
+    let sq = |t: f64| if t.is_finite() { 1.0 / (t * t) } else { 0.0 };
+    sq(l[0]) + sq(l[1])
+}
+
 fn ramp_position(t: f64, v: f64, t_ramp: f64) -> f64 {
     if t_ramp <= 0.0 {
         return v * t;
@@ -302,79 +300,6 @@ fn ramp_velocity(t: f64, v: f64, t_ramp: f64) -> f64 {
     } else {
         v * 0.5 * (1.0 - (std::f64::consts::PI * t / t_ramp).cos())
     }
-}
-
-/// Evaluate one bond (pure: reads the bodies, updates only its own state).
-#[inline]
-fn eval_bond(
-    b: &Bond,
-    st: &mut BondState,
-    ba: &Body,
-    bb: &Body,
-    ra: &DMat3,
-    rb: &DMat3,
-    mu: f64,
-) -> BondEval {
-    let (ra, rb) = (*ra, *rb);
-    let pa = ba.x + ra * b.p_a;
-    let pb = bb.x + rb * b.p_b;
-    let d = ra.transpose() * (pb - pa);
-    let dn = d.dot(b.n_a);
-    let ds = [d.dot(b.e1_a), d.dot(b.e2_a)];
-    let dq = ba.q.inverse() * bb.q * b.q_rel0.inverse();
-    let th = rot_log(dq);
-    let mut out = BondEval {
-        point: 0.5 * (pa + pb),
-        ..Default::default()
-    };
-    let mut f_loc = DVec3::ZERO;
-    let mut m_loc = DVec3::ZERO;
-    if st.intact {
-        let k = BondKinematics {
-            delta_n: dn,
-            delta_s: ds,
-            theta_t: th.dot(b.n_a),
-            theta_b: [th.dot(b.e1_a), th.dot(b.e2_a)],
-        };
-        let o = parallel_bond(&k, &b.section, &b.strength);
-        f_loc += -o.f_n * b.n_a + o.f_s[0] * b.e1_a + o.f_s[1] * b.e2_a;
-        m_loc += o.m_t * b.n_a + o.m_b[0] * b.e1_a + o.m_b[1] * b.e2_a;
-        out.energy += o.energy_j;
-        out.brk = o.broken;
-        out.sigma = o.sigma_pa;
-        out.tau = o.tau_pa;
-        out.f_n = o.f_n;
-    } else {
-        let lim = 0.05 * b.length_m;
-        if dn > lim || (ds[0] * ds[0] + ds[1] * ds[1]).sqrt() > lim || th.length() > 0.05 {
-            out.release = true;
-        }
-    }
-    // Linear part (present bonded or not): compression and Coulomb-capped shear.
-    let overlap = -dn;
-    let dus = DVec3::new(ds[0] - st.ds_prev[0], ds[1] - st.ds_prev[1], 0.0);
-    st.ds_prev = ds;
-    let lin = linear_contact(
-        overlap,
-        dus,
-        DVec3::new(st.fs_lin[0], st.fs_lin[1], 0.0),
-        b.kn_lin,
-        b.ks_lin,
-        mu,
-    );
-    st.fs_lin = [lin.f_s.x, lin.f_s.y];
-    if lin.f_n > 0.0 {
-        f_loc += lin.f_n * b.n_a;
-    }
-    f_loc += lin.f_s.x * b.e1_a + lin.f_s.y * b.e2_a;
-    out.energy += lin.energy_j;
-    let fw = ra * f_loc;
-    let mw = ra * m_loc;
-    out.fb = fw;
-    out.tb = (out.point - bb.x).cross(fw) + mw;
-    out.fa = -fw;
-    out.ta = -(out.point - ba.x).cross(fw) - mw;
-    out
 }
 
 /// Rigid groups of blocks joined by rigid links: each block's group (`u32::MAX` for none) and
@@ -490,6 +415,28 @@ impl Crusher {
                 kb.add_rot(b.normal0, b.section.ks_pa_m * b.section.j_m4);
             }
         }
+        // The same springs between rigid bodies, for the assembly's highest frequency.
+        let mut links = Vec::new();
+        for b in model.bonds.iter().filter(|b| !b.rigid) {
+            let (ba, bb) = (body_index(b.a as usize), body_index(b.b as usize));
+            if ba == bb {
+                continue;
+            }
+            let kn = b.section.kn_pa_m * b.section.area_m2 + b.kn_lin;
+            let ks = b.section.ks_pa_m * b.section.area_m2 + b.ks_lin;
+            let ra = DMat3::from_quat(model.blocks[b.a as usize].q0);
+            let (n, e1, e2) = (b.normal0, ra * b.e1_a, ra * b.e2_a);
+            let outer = |u: DVec3, v: DVec3| DMat3::from_cols(u * v.x, u * v.y, u * v.z);
+            links.push(Link {
+                a: ba,
+                b: bb,
+                point_m: b.centroid0_m,
+                k_trans: outer(n, n) * kn + (outer(e1, e1) + outer(e2, e2)) * ks,
+                k_rot: outer(n, n) * (b.section.ks_pa_m * b.section.j_m4)
+                    + outer(e1, e1) * (b.section.kn_pa_m * b.section.i1_m4)
+                    + outer(e2, e2) * (b.section.kn_pa_m * b.section.i2_m4),
+            });
+        }
         // Bond-only stiffness and limit of each rigid body: the platens' share is added each
         // step for the bodies that touch them (`auto_timestep`).
         let body_k = k.clone();
@@ -502,6 +449,23 @@ impl Crusher {
                 (b.mass_kg, b.inertia_kg_m2, DMat3::from_quat(b.q0))
             }
         };
+        let masses: Vec<BodyMass> = (0..n_groups + n)
+            .map(|bi| {
+                let (m, inertia, r) = body_mass_inertia(bi);
+                let x_m = if bi < n_groups {
+                    groups[bi].body.x
+                } else {
+                    model.blocks[bi - n_groups].x0_m
+                };
+                BodyMass {
+                    mass_kg: m,
+                    inertia_kg_m2: inertia,
+                    rot: r,
+                    x_m,
+                }
+            })
+            .collect();
+        let (lambda_bonds, lambda_iters) = assembly_lambda_max(&masses, &links, 1e-6, 2000);
         let dt_bonds_crit = (0..n_groups + n)
             .filter(|&bi| bi < n_groups || group_of[bi - n_groups] == u32::MAX)
             .map(|bi| {
@@ -510,17 +474,27 @@ impl Crusher {
                 l[0].min(l[1])
             })
             .fold(f64::INFINITY, f64::min);
+        let mut k_platen = vec![BodyStiffness::default(); n_groups + n];
         for (i, blk) in model.blocks.iter().enumerate() {
             let kw = kn_wall[i];
             // Any point of the block's enclosing ball may touch a platen: its lever arm about
             // the body's centroid is at most |x_i - X| + r.
             let r = blk.r_enclosing_m + (blk.x0_m - body_x[i]).length();
-            let kb = &mut k[body_index(i)];
-            kb.add_spring(DVec3::Z, kw, kw / p.wall_stiffness_ratio, DVec3::ZERO);
-            for e in [DVec3::X, DVec3::Y, DVec3::Z] {
-                kb.add_rot(e, kw.max(kw / p.wall_stiffness_ratio) * r * r);
+            for kb in [&mut k[body_index(i)], &mut k_platen[body_index(i)]] {
+                kb.add_spring(DVec3::Z, kw, kw / p.wall_stiffness_ratio, DVec3::ZERO);
+                for e in [DVec3::X, DVec3::Y, DVec3::Z] {
+                    kb.add_rot(e, kw.max(kw / p.wall_stiffness_ratio) * r * r);
+                }
             }
         }
+        // The platens' worst case on any body, as an eigenvalue bound (see `auto_timestep`).
+        let lambda_platen_all = (0..n_groups + n)
+            .filter(|&bi| bi < n_groups || group_of[bi - n_groups] == u32::MAX)
+            .map(|bi| {
+                let (m, inertia, r) = body_mass_inertia(bi);
+                platen_lambda(body_limits(m, inertia, r, &k_platen[bi]))
+            })
+            .fold(0.0, f64::max);
         let dt_block: Vec<[f64; 2]> = (0..n)
             .map(|i| match group_of[i] {
                 u32::MAX => {
@@ -543,13 +517,23 @@ impl Crusher {
                 }
             })
             .collect();
-        let dt_crit = critical_timestep(&dt_block);
+        // The leapfrog limit 2 / omega_max of the bonded assembly, with the platens' worst
+        // case added (`motion::assembly_frequency`); PFC's per-body bound where there are no
+        // bonds between bodies.
+        let (dt_crit, dt_bonds_crit) = if lambda_bonds > 0.0 {
+            (
+                2.0 / (lambda_bonds + lambda_platen_all).sqrt(),
+                2.0 / lambda_bonds.sqrt(),
+            )
+        } else {
+            let dt_crit = critical_timestep(&dt_block);
+            (dt_crit, dt_bonds_crit.max(dt_crit))
+        };
         if !(dt_crit.is_finite() && dt_crit > 0.0) {
             return Err(DemError::Model(format!(
                 "critical time step {dt_crit} is not usable"
             )));
         }
-        let dt_bonds_crit = dt_bonds_crit.max(dt_crit);
         let dt = match p.dt_s {
             Some(dt) if dt > dt_crit => {
                 return Err(DemError::param(
@@ -576,7 +560,12 @@ impl Crusher {
                 };
                 nb
             ],
-            bond_eval: vec![BondEval::default(); nb],
+            bond_table: BondTable::new(&model.bonds),
+            bond_forces: vec![BondForces::default(); nb],
+            bond_flags: vec![BondFlags::default(); nb],
+            bond_stress: vec![[0.0; 2]; nb],
+            avx2: crate::bond_lanes::avx2_available(),
+            body_soa: Default::default(),
             world: model
                 .blocks
                 .iter()
@@ -610,6 +599,8 @@ impl Crusher {
             dt_crit_s: dt_crit,
             dt_block_s: dt_block,
             dt_bonds_crit_s: dt_bonds_crit,
+            lambda_bonds,
+            lambda_iters,
             dt_min_s: f64::INFINITY,
             auto_dt: p.dt_s.is_none(),
             dt_set: dt,
@@ -735,15 +726,21 @@ impl Crusher {
         })
     }
 
-    /// Time step for the coming step: `timestep_safety` times the smallest limit of the
-    /// bonded assembly and of the bodies touching a platen, with each platen contact as a
-    /// spring (kn_wall, kn_wall / wall_stiffness_ratio) at its contact point (the contacts
-    /// of the last step, as PFC computes the step from the current contacts). The contact's
-    /// normal and arm are brought into the body's initial frame, where its bond stiffness
-    /// matrix was assembled. Unbonded block-block contacts are left out as before: they
-    /// replace broken bonds of about the same stiffness.
+    /// Time step for the coming step: `timestep_safety` times the leapfrog limit `2 / omega`
+    /// of the assembly with the platen contacts of the last step (as PFC computes the step
+    /// from the current contacts). `omega^2 <= lambda_bonds + lambda_platen` (Weyl's
+    /// inequality: the platen springs add a positive semi-definite, block-diagonal term), and
+    /// the platen term of a body is bounded by the sum of its translational and rotational
+    /// eigenvalues (a positive semi-definite 6 x 6 block's largest eigenvalue is at most the
+    /// sum of its diagonal blocks'). Each contact is a spring (kn_wall, kn_wall /
+    /// wall_stiffness_ratio) at its contact point, brought into the body's initial frame.
+    /// Unbonded block-block contacts are left out as before: they replace broken bonds of
+    /// about the same stiffness, and the broken bonds stay in `lambda_bonds` (which only
+    /// falls as bonds break). Without bonds between bodies (`lambda_bonds` = 0) the step is
+    /// PFC's per-body bound, as before.
     fn auto_timestep(&self) -> f64 {
         let n_groups = self.groups.len();
+        let bonded = self.lambda_bonds > 0.0;
         let mut touched: Vec<(usize, BodyStiffness)> = Vec::new();
         for i in 0..self.bodies.len() {
             for cache in [&self.geom_top[i], &self.geom_bot[i]] {
@@ -762,7 +759,12 @@ impl Crusher {
                 let k = match touched.iter().position(|t| t.0 == bi) {
                     Some(t) => &mut touched[t].1,
                     None => {
-                        touched.push((bi, self.body_k[bi]));
+                        let k0 = if bonded {
+                            BodyStiffness::default()
+                        } else {
+                            self.body_k[bi]
+                        };
+                        touched.push((bi, k0));
                         &mut touched.last_mut().unwrap().1
                     }
                 };
@@ -776,6 +778,7 @@ impl Crusher {
             }
         }
         let mut lim = self.dt_bonds_crit_s;
+        let mut lambda_platen: f64 = 0.0;
         for (bi, k) in &touched {
             let (m, inertia, q0) = if *bi < n_groups {
                 let gb = &self.groups[*bi];
@@ -786,6 +789,10 @@ impl Crusher {
             };
             let l = body_limits(m, inertia, DMat3::from_quat(q0), k);
             lim = lim.min(l[0]).min(l[1]);
+            lambda_platen = lambda_platen.max(platen_lambda(l));
+        }
+        if bonded {
+            lim = 2.0 / (self.lambda_bonds + lambda_platen).sqrt();
         }
         self.p.timestep_safety * lim
     }
@@ -821,26 +828,45 @@ impl Crusher {
         // 1. Bonds.
         {
             let bodies = &self.bodies;
-            let bonds = &self.model.bonds;
+            let table = &self.bond_table;
             self.rot
                 .par_iter_mut()
                 .with_min_len(256)
                 .zip(bodies.par_iter())
                 .for_each(|(r, b)| *r = DMat3::from_quat(b.q));
             let rot = &self.rot;
-            self.bond_eval
-                .par_iter_mut()
-                .with_min_len(512)
-                .zip(self.bond_state.par_iter_mut())
+            if self.avx2 {
+                self.body_soa.refresh(bodies, rot);
+            }
+            let body_soa = &self.body_soa;
+            // Four bonds at a time in lanes (`bond_lanes`, bit for bit the scalar `eval`).
+            let avx2 = self.avx2;
+            self.bond_forces
+                .par_chunks_mut(4)
+                .with_min_len(128)
+                .zip(self.bond_flags.par_chunks_mut(4))
+                .zip(self.bond_stress.par_chunks_mut(4))
+                .zip(self.bond_state.par_chunks_mut(4))
                 .enumerate()
-                .for_each(|(k, (ev, st))| {
-                    let b = &bonds[k];
-                    *ev = if st.released || b.rigid {
-                        BondEval::default()
-                    } else {
-                        let (ia, ib) = (b.a as usize, b.b as usize);
-                        eval_bond(b, st, &bodies[ia], &bodies[ib], &rot[ia], &rot[ib], mu)
-                    };
+                .for_each(|(c, (((f, fl), sg), st))| {
+                    let k0 = 4 * c;
+                    let active =
+                        |st: &[BondState], j: usize| !(st[j].released || table.hot[k0 + j].rigid);
+                    if f.len() == 4 {
+                        let act = [0, 1, 2, 3].map(|j| active(st, j));
+                        table.eval4(k0, act, st, bodies, rot, body_soa, mu, avx2, (f, fl, sg));
+                        return;
+                    }
+                    for j in 0..f.len() {
+                        (f[j], fl[j], sg[j]) = if active(st, j) {
+                            let h = &table.hot[k0 + j];
+                            let (ia, ib) = (h.a as usize, h.b as usize);
+                            let s = &mut st[j];
+                            table.eval(k0 + j, s, &bodies[ia], &bodies[ib], &rot[ia], &rot[ib], mu)
+                        } else {
+                            Default::default()
+                        };
+                    }
                 });
         }
         // 2-3. Unbonded contacts and platens need world shapes of the blocks involved. A pair
@@ -1067,8 +1093,7 @@ impl Crusher {
             *t = DVec3::ZERO;
         }
         let mut strain = 0.0;
-        for (k, ev) in self.bond_eval.iter().enumerate() {
-            let b = &self.model.bonds[k];
+        for (ev, b) in self.bond_forces.iter().zip(&self.bond_table.hot) {
             self.forces[b.a as usize] += ev.fa;
             self.torques[b.a as usize] += ev.ta;
             self.forces[b.b as usize] += ev.fb;
@@ -1115,11 +1140,23 @@ impl Crusher {
 
         // 5. Apply breakage and releases in bond order.
         let mut released = false;
-        for k in 0..self.bond_eval.len() {
-            let ev = self.bond_eval[k];
+        for k in 0..self.bond_flags.len() {
+            let ev = self.bond_flags[k];
+            if !(ev.brk.is_some() || ev.release) {
+                continue;
+            }
             let b = &self.model.bonds[k];
             if let Some(mode) = ev.brk {
                 if self.bond_state[k].intact {
+                    let (ia, ib) = (b.a as usize, b.b as usize);
+                    let point = self.bond_table.point(
+                        k,
+                        &self.bodies[ia],
+                        &self.bodies[ib],
+                        &self.rot[ia],
+                        &self.rot[ib],
+                    );
+                    let [sigma, tau] = self.bond_stress[k];
                     self.bond_state[k].intact = false;
                     match mode {
                         BreakMode::Tension => self.n_tension += 1,
@@ -1132,11 +1169,11 @@ impl Crusher {
                         block_a: b.a,
                         block_b: b.b,
                         mode,
-                        x_m: ev.point.x,
-                        y_m: ev.point.y,
-                        z_m: ev.point.z,
-                        sigma_pa: ev.sigma,
-                        tau_pa: ev.tau,
+                        x_m: point.x,
+                        y_m: point.y,
+                        z_m: point.z,
+                        sigma_pa: sigma,
+                        tau_pa: tau,
                     });
                 }
             }
@@ -1456,9 +1493,9 @@ impl Crusher {
             .model
             .bonds
             .iter()
-            .zip(&self.bond_eval)
-            .map(|(b, e)| {
-                e.sigma.abs() >= r * b.strength.tensile_pa || e.tau >= r * b.strength.cohesion_pa
+            .zip(&self.bond_stress)
+            .map(|(b, &[sigma, tau])| {
+                sigma.abs() >= r * b.strength.tensile_pa || tau >= r * b.strength.cohesion_pa
             })
             .collect();
         let rigid: Vec<bool> = self.model.bonds.iter().map(|b| b.rigid).collect();

@@ -94,6 +94,57 @@ pub struct BondOut {
 
 /// Evaluate the linear parallel bond for the given kinematics (see module docs).
 pub fn parallel_bond(k: &BondKinematics, s: &BondSection, st: &BondStrength) -> BondOut {
+    let (c, pts) = SectionConsts::of(s);
+    parallel_bond_consts(k, &c, pts, st)
+}
+
+/// The scalars of a [`BondSection`] without its polygon, so that the force loop can keep them
+/// packed next to the other per-bond constants (the polygon vertices live in one flat table).
+#[derive(Clone, Copy, Debug)]
+pub struct SectionConsts {
+    pub area_m2: f64,
+    pub i1_m4: f64,
+    pub i2_m4: f64,
+    pub j_m4: f64,
+    pub kn_pa_m: f64,
+    pub ks_pa_m: f64,
+    /// Disc radius (disc) or largest vertex distance from the centroid (polygon).
+    pub r_m: f64,
+    /// The extreme bending fibre is on a disc of radius `r_m` (else at a polygon vertex).
+    pub disc: bool,
+}
+
+impl SectionConsts {
+    /// The scalars of `s` and its polygon vertices (empty for a disc).
+    pub fn of(s: &BondSection) -> (SectionConsts, &[[f64; 2]]) {
+        let (r_m, disc, pts): (f64, bool, &[[f64; 2]]) = match &s.fibres {
+            Fibres::Disc { radius_m } => (*radius_m, true, &[]),
+            Fibres::Polygon { pts, r_max_m } => (*r_max_m, false, pts),
+        };
+        (
+            SectionConsts {
+                area_m2: s.area_m2,
+                i1_m4: s.i1_m4,
+                i2_m4: s.i2_m4,
+                j_m4: s.j_m4,
+                kn_pa_m: s.kn_pa_m,
+                ks_pa_m: s.ks_pa_m,
+                r_m,
+                disc,
+            },
+            pts,
+        )
+    }
+}
+
+/// [`parallel_bond`] on the section's scalars and polygon vertices `pts` (ignored for a disc).
+#[inline(always)]
+pub fn parallel_bond_consts(
+    k: &BondKinematics,
+    s: &SectionConsts,
+    pts: &[[f64; 2]],
+    st: &BondStrength,
+) -> BondOut {
     let kn_a = s.kn_pa_m * s.area_m2;
     let ks_a = s.ks_pa_m * s.area_m2;
     let f_n = kn_a * k.delta_n;
@@ -103,22 +154,18 @@ pub fn parallel_bond(k: &BondKinematics, s: &BondSection, st: &BondStrength) -> 
         -s.kn_pa_m * s.i1_m4 * k.theta_b[0],
         -s.kn_pa_m * s.i2_m4 * k.theta_b[1],
     ];
-    let (sigma_bend, tau_twist) = match &s.fibres {
-        Fibres::Disc { radius_m } => {
-            let mb = (m_b[0] * m_b[0] + m_b[1] * m_b[1]).sqrt();
-            (mb * radius_m / s.i1_m4, m_t.abs() * radius_m / s.j_m4)
+    let (sigma_bend, tau_twist) = if s.disc {
+        let mb = (m_b[0] * m_b[0] + m_b[1] * m_b[1]).sqrt();
+        (mb * s.r_m / s.i1_m4, m_t.abs() * s.r_m / s.j_m4)
+    } else {
+        // Normal stress of bending at fibre (p1, p2): moment about e1 strains fibres by their
+        // e2 coordinate and vice versa; the extreme over a convex section is at a vertex.
+        let (k1, k2) = (m_b[0] / s.i1_m4, m_b[1] / s.i2_m4);
+        let mut sb: f64 = 0.0;
+        for p in pts {
+            sb = sb.max((k1 * p[1] - k2 * p[0]).abs());
         }
-        Fibres::Polygon { pts, r_max_m } => {
-            // Normal stress of bending at fibre (p1, p2): moment about e1 strains fibres by
-            // their e2 coordinate and vice versa; the extreme over a convex section is at a
-            // vertex.
-            let (k1, k2) = (m_b[0] / s.i1_m4, m_b[1] / s.i2_m4);
-            let mut sb: f64 = 0.0;
-            for p in pts {
-                sb = sb.max((k1 * p[1] - k2 * p[0]).abs());
-            }
-            (sb, m_t.abs() * r_max_m / s.j_m4)
-        }
+        (sb, m_t.abs() * s.r_m / s.j_m4)
     };
     let fs_mag = (f_s[0] * f_s[0] + f_s[1] * f_s[1]).sqrt();
     let inv_a = 1.0 / s.area_m2;

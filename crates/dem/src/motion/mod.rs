@@ -1,5 +1,6 @@
 //! Equations of motion: leapfrog integration with quaternions, local damping, time step.
 
+pub mod assembly_frequency;
 pub mod damping;
 pub mod integrate;
 pub mod timestep;

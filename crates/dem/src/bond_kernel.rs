@@ -1,0 +1,205 @@
+//! The per-bond work of the force loop (step 1 of [`crate::run::Crusher::step`]) on a packed
+//! copy of the bond constants.
+//!
+//! Why a copy: [`Bond`] carries what the outputs need (face polygon in the world, its area and
+//! normal at the start) and keeps its section polygon in a heap vector of its own, so the
+//! force loop walked ~3,400 scattered allocations per step and called the law through a
+//! by-value struct return. Here the constants the loop reads sit in one array in bond order
+//! and the section polygons of all bonds in one flat table, and the evaluation writes only
+//! what the rest of the step reads (forces and torques; stresses and the break/release flags
+//! in separate small arrays). The arithmetic is the same expression for expression as the
+//! law's reference functions ([`parallel_bond`](crate::law::parallel_bond::parallel_bond),
+//! [`linear_contact`]), so a run is bit for bit the same as with them.
+
+use crate::law::linear::linear_contact;
+use crate::law::parallel_bond::{
+    parallel_bond_consts, BondKinematics, BondStrength, BreakMode, SectionConsts,
+};
+use crate::model::bond::Bond;
+use crate::motion::integrate::{rot_log, Body};
+use glam::{DMat3, DQuat, DVec3};
+
+/// Mutable state of one bond.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct BondState {
+    pub intact: bool,
+    /// Broken and handed over to geometric contact detection.
+    pub released: bool,
+    /// Linear-part shear force on B (components along e1, e2; the frame turns with A).
+    pub fs_lin: [f64; 2],
+    pub ds_prev: [f64; 2],
+}
+
+/// The constants of one bond that the force loop reads (see the module docs).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct HotBond {
+    pub a: u32,
+    pub b: u32,
+    /// Section polygon: offset and length in the fibre table.
+    pts_at: u32,
+    pts_len: u32,
+    pub p_a: DVec3,
+    pub p_b: DVec3,
+    pub n_a: DVec3,
+    pub e1_a: DVec3,
+    pub e2_a: DVec3,
+    pub q_rel0_inv: DQuat,
+    pub section: SectionConsts,
+    pub strength: BondStrength,
+    pub kn_lin: f64,
+    pub ks_lin: f64,
+    /// A broken bond is released to the contact detection beyond this opening or slip (m).
+    pub release_m: f64,
+    /// Rigid link (never evaluated).
+    pub rigid: bool,
+}
+
+/// Packed constants of all bonds and their section polygons.
+pub(crate) struct BondTable {
+    pub hot: Vec<HotBond>,
+    fibres: Vec<[f64; 2]>,
+    /// The same constants by field, for the four-lane evaluation (`bond_lanes`).
+    pub soa: crate::bond_lanes::BondSoa,
+}
+
+impl BondTable {
+    pub fn new(bonds: &[Bond]) -> BondTable {
+        let mut fibres = Vec::new();
+        let hot = bonds
+            .iter()
+            .map(|b| {
+                let (section, pts) = SectionConsts::of(&b.section);
+                let pts_at = fibres.len() as u32;
+                fibres.extend_from_slice(pts);
+                HotBond {
+                    a: b.a,
+                    b: b.b,
+                    pts_at,
+                    pts_len: pts.len() as u32,
+                    p_a: b.p_a,
+                    p_b: b.p_b,
+                    n_a: b.n_a,
+                    e1_a: b.e1_a,
+                    e2_a: b.e2_a,
+                    q_rel0_inv: b.q_rel0.inverse(),
+                    section,
+                    strength: b.strength,
+                    kn_lin: b.kn_lin,
+                    ks_lin: b.ks_lin,
+                    release_m: 0.05 * b.length_m,
+                    rigid: b.rigid,
+                }
+            })
+            .collect::<Vec<_>>();
+        let soa = crate::bond_lanes::BondSoa::new(&hot);
+        BondTable { hot, fibres, soa }
+    }
+
+    pub(crate) fn pts(&self, h: &HotBond) -> &[[f64; 2]] {
+        &self.fibres[h.pts_at as usize..(h.pts_at + h.pts_len) as usize]
+    }
+
+    /// Bond contact point (midpoint of the two glued points), as in [`BondTable::eval`].
+    pub fn point(&self, k: usize, ba: &Body, bb: &Body, ra: &DMat3, rb: &DMat3) -> DVec3 {
+        let h = &self.hot[k];
+        let pa = ba.x + *ra * h.p_a;
+        let pb = bb.x + *rb * h.p_b;
+        0.5 * (pa + pb)
+    }
+
+    /// Evaluate bond `k` (pure: reads the bodies, updates only its own state). `ra`, `rb` are
+    /// the rotation matrices of the two blocks.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub fn eval(
+        &self,
+        k: usize,
+        st: &mut BondState,
+        ba: &Body,
+        bb: &Body,
+        ra: &DMat3,
+        rb: &DMat3,
+        mu: f64,
+    ) -> (BondForces, BondFlags, [f64; 2]) {
+        let b = &self.hot[k];
+        let (ra, rb) = (*ra, *rb);
+        let pa = ba.x + ra * b.p_a;
+        let pb = bb.x + rb * b.p_b;
+        let d = ra.transpose() * (pb - pa);
+        let dn = d.dot(b.n_a);
+        let ds = [d.dot(b.e1_a), d.dot(b.e2_a)];
+        let dq = ba.q.inverse() * bb.q * b.q_rel0_inv;
+        let th = rot_log(dq);
+        let point = 0.5 * (pa + pb);
+        let mut energy = 0.0;
+        let mut flags = BondFlags::default();
+        let mut stress = [0.0; 2];
+        let mut f_loc = DVec3::ZERO;
+        let mut m_loc = DVec3::ZERO;
+        if st.intact {
+            let kin = BondKinematics {
+                delta_n: dn,
+                delta_s: ds,
+                theta_t: th.dot(b.n_a),
+                theta_b: [th.dot(b.e1_a), th.dot(b.e2_a)],
+            };
+            let o = parallel_bond_consts(&kin, &b.section, self.pts(b), &b.strength);
+            f_loc += -o.f_n * b.n_a + o.f_s[0] * b.e1_a + o.f_s[1] * b.e2_a;
+            m_loc += o.m_t * b.n_a + o.m_b[0] * b.e1_a + o.m_b[1] * b.e2_a;
+            energy += o.energy_j;
+            flags.brk = o.broken;
+            stress = [o.sigma_pa, o.tau_pa];
+        } else {
+            let lim = b.release_m;
+            if dn > lim || (ds[0] * ds[0] + ds[1] * ds[1]).sqrt() > lim || th.length() > 0.05 {
+                flags.release = true;
+            }
+        }
+        // Linear part (present bonded or not): compression and Coulomb-capped shear.
+        let overlap = -dn;
+        let dus = DVec3::new(ds[0] - st.ds_prev[0], ds[1] - st.ds_prev[1], 0.0);
+        st.ds_prev = ds;
+        let lin = linear_contact(
+            overlap,
+            dus,
+            DVec3::new(st.fs_lin[0], st.fs_lin[1], 0.0),
+            b.kn_lin,
+            b.ks_lin,
+            mu,
+        );
+        st.fs_lin = [lin.f_s.x, lin.f_s.y];
+        if lin.f_n > 0.0 {
+            f_loc += lin.f_n * b.n_a;
+        }
+        f_loc += lin.f_s.x * b.e1_a + lin.f_s.y * b.e2_a;
+        energy += lin.energy_j;
+        let fw = ra * f_loc;
+        let mw = ra * m_loc;
+        let out = BondForces {
+            fa: -fw,
+            ta: -(point - ba.x).cross(fw) - mw,
+            fb: fw,
+            tb: (point - bb.x).cross(fw) + mw,
+            energy,
+        };
+        (out, flags, stress)
+    }
+}
+
+/// Force and torque of one bond on its two blocks, and its stored energy.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct BondForces {
+    pub fa: DVec3,
+    pub ta: DVec3,
+    pub fb: DVec3,
+    pub tb: DVec3,
+    pub energy: f64,
+}
+
+/// What the step applies after the force loop: a failure, or a broken bond leaving its glued
+/// frame (handed to the contact detection).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct BondFlags {
+    pub brk: Option<BreakMode>,
+    pub release: bool,
+}
