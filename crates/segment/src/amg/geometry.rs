@@ -179,6 +179,11 @@ pub fn postprocess_logits(
             sub[ri * nc + ci] = top * (1.0 - ly) + bot * ly;
         }
     }
+    if (h, w) == (input_h, input_w) {
+        // Same size: the second resize is the identity (weights 1 and 0: `v * 1 + u * 0 = v`
+        // for finite logits), skip it.
+        return Ok(sub);
+    }
     let mut out = vec![0f32; h * w];
     for (oy, &(y0, y1, ly)) in ay2.iter().enumerate() {
         let (r0, r1) = (&sub[rpos[y0] * nc..], &sub[rpos[y1] * nc..]);
