@@ -853,7 +853,7 @@ impl Crusher {
                     let active =
                         |st: &[BondState], j: usize| !(st[j].released || table.hot[k0 + j].rigid);
                     if f.len() == 4 {
-                        let act = [0, 1, 2, 3].map(|j| active(st, j));
+                        let act = [active(st, 0), active(st, 1), active(st, 2), active(st, 3)];
                         table.eval4(k0, act, st, bodies, rot, body_soa, mu, avx2, (f, fl, sg));
                         return;
                     }
