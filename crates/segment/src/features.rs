@@ -233,6 +233,11 @@ fn correlate_axis(data: &mut [f32], shape: Shape, axis: usize, k: &[f64]) {
             .for_each(|v| *v = (*v as f64 * s) as f32);
         return;
     }
+    // Gaussian kernels are symmetric (smoothing, second derivative) or antisymmetric (first
+    // derivative) by construction: fold the two halves so each tap pair costs one multiply.
+    let sym = (1..=r).all(|t| k[r + t] == k[r - t]);
+    let anti = k[r] == 0.0 && (1..=r).all(|t| k[r + t] == -k[r - t]);
+    let half: Vec<f64> = k[r + 1..].to_vec();
     for_each_line(data, shape, axis, |inp, o| {
         let n = inp.len();
         // Pad once with reflected values so the inner loop has no index arithmetic.
@@ -241,11 +246,22 @@ fn correlate_axis(data: &mut [f32], shape: Shape, axis: usize, k: &[f64]) {
             pad.push(inp[reflect(i as isize - r as isize, n)] as f64);
         }
         for (i, out) in o.iter_mut().enumerate() {
-            let w = &pad[i..i + k.len()];
-            let mut acc = 0.0f64;
-            for (a, b) in w.iter().zip(k) {
-                acc += a * b;
-            }
+            let c = i + r;
+            let acc = if sym {
+                let mut acc = k[r] * pad[c];
+                for (t, w) in half.iter().enumerate() {
+                    acc += w * (pad[c + 1 + t] + pad[c - 1 - t]);
+                }
+                acc
+            } else if anti {
+                let mut acc = 0.0;
+                for (t, w) in half.iter().enumerate() {
+                    acc += w * (pad[c + 1 + t] - pad[c - 1 - t]);
+                }
+                acc
+            } else {
+                pad[i..i + k.len()].iter().zip(k).map(|(a, b)| a * b).sum()
+            };
             *out = acc as f32;
         }
     });

@@ -417,6 +417,13 @@ impl RandomForest {
     /// `out`. Trees are applied to blocks of rows one tree at a time (the tree stays in
     /// cache), summing in tree order, in parallel over blocks: the same result for any
     /// thread count.
+    ///
+    /// Speed: a traversal step is a chain of dependent loads (node, then the feature it
+    /// reads), so one row at a time leaves the core waiting on cache latency. Here [`LANES`]
+    /// rows go down a tree together, one step each per round, with leaves turned into
+    /// self-loops (feature 0, threshold +inf, both children itself) so the round needs no
+    /// branch per row; a round ends the walk when every lane sits on a leaf. The result is
+    /// identical to walking each row alone ([`Tree`]'s semantics; tested).
     pub fn predict_proba(&self, rows: &[f32], out: &mut [f32]) -> Result<()> {
         let nf = self.n_features;
         if rows.len() != out.len() * nf {
@@ -427,18 +434,246 @@ impl RandomForest {
         }
         const BLOCK: usize = 512;
         let inv = 1.0 / self.trees.len() as f32;
+        if let Some(b) = Binned::new(self) {
+            out.par_chunks_mut(BLOCK)
+                .zip(rows.par_chunks(BLOCK * nf))
+                .for_each_init(Vec::new, |q, (o, r)| {
+                    b.quantise(r, q);
+                    o.iter_mut().for_each(|v| *v = 0.0);
+                    for t in &b.trees {
+                        t.add_block(q, nf, o);
+                    }
+                    o.iter_mut().for_each(|v| *v *= inv);
+                });
+            return Ok(());
+        }
+        let packed: Vec<Packed> = self.trees.iter().map(Packed::new).collect();
         out.par_chunks_mut(BLOCK)
             .zip(rows.par_chunks(BLOCK * nf))
             .for_each(|(o, r)| {
                 o.iter_mut().for_each(|v| *v = 0.0);
-                for t in &self.trees {
-                    for (k, v) in o.iter_mut().enumerate() {
-                        *v += t.predict(&r[k * nf..(k + 1) * nf]);
-                    }
+                for t in &packed {
+                    t.add_block(r, nf, o);
                 }
                 o.iter_mut().for_each(|v| *v *= inv);
             });
         Ok(())
+    }
+}
+
+/// The forest on quantised features: every threshold of feature f is one of at most 255
+/// distinct values (the training bin edges), so a row can be replaced by its bin indices
+/// (`#edges < x`, one byte per feature) and `x <= edges[b]` by `bin <= b`, exactly. Rows
+/// shrink from 4 to 1 byte per feature and nodes to 8 bytes, so a block of rows and the top
+/// of a tree stay in L1: the same result as the float walk, several times faster.
+struct Binned {
+    edges: Vec<Vec<f32>>,
+    /// `edges` padded to 255 entries with +inf.
+    padded: Vec<[f32; 255]>,
+    trees: Vec<BTree>,
+}
+
+#[derive(Clone, Copy)]
+#[repr(C)]
+struct BNode {
+    /// Left child; the right child is `left + 1` (how `fit` allocates them). A leaf points
+    /// to itself with bin 255, which every row satisfies.
+    left: u32,
+    feature: u16,
+    bin: u8,
+    _pad: u8,
+}
+
+struct BTree {
+    nodes: Vec<BNode>,
+    value: Vec<f32>,
+}
+
+impl Binned {
+    /// `None` when the forest does not fit the byte layout (a model not made by `fit`).
+    fn new(f: &RandomForest) -> Option<Self> {
+        if f.n_features > u16::MAX as usize {
+            return None;
+        }
+        let mut edges: Vec<Vec<f32>> = vec![Vec::new(); f.n_features];
+        for t in &f.trees {
+            for i in 0..t.feature.len() {
+                if t.feature[i] >= 0 {
+                    edges[t.feature[i] as usize].push(t.threshold[i]);
+                }
+            }
+        }
+        for e in edges.iter_mut() {
+            e.sort_by(|a, b| a.total_cmp(b));
+            e.dedup();
+            if e.len() > 255 {
+                return None;
+            }
+        }
+        let mut trees = Vec::with_capacity(f.trees.len());
+        for t in &f.trees {
+            let n = t.feature.len();
+            let mut nodes = Vec::with_capacity(n);
+            let mut value = vec![0f32; n];
+            for i in 0..n {
+                if t.feature[i] < 0 {
+                    nodes.push(BNode {
+                        left: i as u32,
+                        feature: 0,
+                        bin: 255,
+                        _pad: 0,
+                    });
+                    value[i] = t.threshold[i];
+                } else {
+                    if t.right[i] != t.left[i] + 1 {
+                        return None;
+                    }
+                    let fe = t.feature[i] as usize;
+                    let b = edges[fe].partition_point(|&e| e < t.threshold[i]);
+                    nodes.push(BNode {
+                        left: t.left[i],
+                        feature: fe as u16,
+                        bin: b as u8,
+                        _pad: 0,
+                    });
+                }
+            }
+            trees.push(BTree { nodes, value });
+        }
+        let padded = edges
+            .iter()
+            .map(|e| {
+                let mut p = [f32::INFINITY; 255];
+                p[..e.len()].copy_from_slice(e);
+                p
+            })
+            .collect();
+        Some(Self {
+            edges,
+            padded,
+            trees,
+        })
+    }
+
+    /// Bin indices of the rows of `r` into `q` (NaN to 255: right at every split, as the
+    /// float walk sends it). Edges are padded to 255 with +inf so the search is a fixed
+    /// 8-step branch-free bisection.
+    fn quantise(&self, r: &[f32], q: &mut Vec<u8>) {
+        let nf = self.edges.len();
+        q.clear();
+        q.resize(r.len(), 0);
+        for (row, qr) in r.chunks(nf).zip(q.chunks_mut(nf)) {
+            for ((x, e), o) in row.iter().zip(&self.padded).zip(qr.iter_mut()) {
+                let mut lo = 0usize;
+                for step in [128usize, 64, 32, 16, 8, 4, 2, 1] {
+                    lo += ((e[lo + step - 1] < *x) as usize) * step;
+                }
+                *o = if x.is_nan() { 255 } else { lo as u8 };
+            }
+        }
+    }
+}
+
+impl BTree {
+    fn add_block(&self, q: &[u8], nf: usize, o: &mut [f32]) {
+        let nodes = &self.nodes[..];
+        let n = o.len();
+        let mut k0 = 0;
+        while k0 < n {
+            // A full group of lanes; past the end the last row is walked again and dropped.
+            let base: [usize; LANES] = std::array::from_fn(|l| (k0 + l).min(n - 1) * nf);
+            let mut cur = [0u32; LANES];
+            loop {
+                let mut moved = 0u32;
+                for l in 0..LANES {
+                    let c = cur[l];
+                    let nd = nodes[c as usize];
+                    let x = q[base[l] + nd.feature as usize];
+                    let next = nd.left + (x > nd.bin) as u32;
+                    moved |= next ^ c;
+                    cur[l] = next;
+                }
+                if moved == 0 {
+                    break;
+                }
+            }
+            for l in 0..LANES.min(n - k0) {
+                o[k0 + l] += self.value[cur[l] as usize];
+            }
+            k0 += LANES;
+        }
+    }
+}
+
+/// Rows walked down a tree together by [`RandomForest::predict_proba`].
+pub const LANES: usize = 8;
+
+#[derive(Clone, Copy)]
+#[repr(C)]
+struct PNode {
+    feature: u32,
+    threshold: f32,
+    child: [u32; 2],
+}
+
+/// A tree in one array of 16-byte nodes, leaves as self-loops, values apart.
+struct Packed {
+    nodes: Vec<PNode>,
+    value: Vec<f32>,
+}
+
+impl Packed {
+    fn new(t: &Tree) -> Self {
+        let n = t.feature.len();
+        let mut nodes = Vec::with_capacity(n);
+        let mut value = vec![0f32; n];
+        for i in 0..n {
+            if t.feature[i] < 0 {
+                nodes.push(PNode {
+                    feature: 0,
+                    threshold: f32::INFINITY,
+                    child: [i as u32, i as u32],
+                });
+                value[i] = t.threshold[i];
+            } else {
+                nodes.push(PNode {
+                    feature: t.feature[i] as u32,
+                    threshold: t.threshold[i],
+                    child: [t.left[i], t.right[i]],
+                });
+            }
+        }
+        Self { nodes, value }
+    }
+
+    /// Adds this tree's leaf value of every row of `r` to `o`.
+    fn add_block(&self, r: &[f32], nf: usize, o: &mut [f32]) {
+        let nodes = &self.nodes[..];
+        let mut k0 = 0;
+        while k0 < o.len() {
+            let w = LANES.min(o.len() - k0);
+            let mut cur = [0u32; LANES];
+            loop {
+                let mut moved = false;
+                for l in 0..w {
+                    let c = cur[l] as usize;
+                    let nd = nodes[c];
+                    let x = r[(k0 + l) * nf + nd.feature as usize];
+                    // x <= t goes to child 0 (a leaf's +inf sends any finite x to itself;
+                    // NaN goes right, as in `Tree::predict`, and a leaf's right is itself).
+                    let next = nd.child[!(x <= nd.threshold) as usize];
+                    moved |= next as usize != c;
+                    cur[l] = next;
+                }
+                if !moved {
+                    break;
+                }
+            }
+            for l in 0..w {
+                o[k0 + l] += self.value[cur[l] as usize];
+            }
+            k0 += w;
+        }
     }
 }
 
@@ -555,6 +790,30 @@ mod tests {
         )
         .unwrap();
         assert_ne!(other.trees, f1.trees);
+    }
+
+    #[test]
+    fn lane_walk_equals_walking_each_row_alone() {
+        let (x, y) = data(3000, 5);
+        let f = fit(
+            &x,
+            3,
+            &y,
+            &ForestParams {
+                n_trees: 7,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        // 1037 rows: blocks and lanes that do not divide evenly.
+        let (xt, _) = data(1037, 6);
+        let mut o = vec![0f32; 1037];
+        f.predict_proba(&xt, &mut o).unwrap();
+        for (i, got) in o.iter().enumerate() {
+            let row = &xt[i * 3..(i + 1) * 3];
+            let want = f.trees.iter().map(|t| t.predict(row)).sum::<f32>() * (1.0 / 7.0);
+            assert_eq!(got.to_bits(), want.to_bits(), "row {i}");
+        }
     }
 
     #[test]

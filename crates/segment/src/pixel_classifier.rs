@@ -16,7 +16,7 @@
 //!
 //! Memory: features are computed and classified tile by tile (each tile grown by the filter
 //! halo, see [`crate::features::features_of_region`]), so the extra memory is about
-//! `4 x n_features` bytes per voxel of one tile (the tile size is chosen for about
+//! `8 x n_features` bytes per voxel of one tile (the tile size is chosen for about
 //! [`TILE_VOXELS`] voxels), not of the volume.
 
 use crate::error::{Result, SegmentError};
@@ -31,9 +31,10 @@ use std::path::Path;
 pub const FORMAT: &str = "grainbreak-fg-model";
 /// Model file format version.
 pub const VERSION: u32 = 1;
-/// Core voxels per tile when classifying a volume (about 4 x 40 x 2^21 = 335 MB of features
-/// with the default bank).
-pub const TILE_VOXELS: usize = 1 << 21;
+/// Core voxels per tile when classifying a volume: features and their row-major copy take
+/// 8 bytes per feature per voxel of a tile, 1.3 GB with the default bank (40 features) at
+/// 2^22 voxels, which holds the 96 x 192 x 192 furan-sand crop in one tile.
+pub const TILE_VOXELS: usize = 1 << 22;
 
 /// Label of a training pixel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -379,45 +380,110 @@ impl FgModel {
         let [nz, ny, nx] = shape;
         let nf = self.features.len();
         let mut prob = vec![0f32; grey.len()];
-        // Tiles: whole planes in x; y and z cut so a tile holds about TILE_VOXELS voxels.
-        let ty = (tile_voxels / nx).clamp(1, ny);
-        let tz = (tile_voxels / (nx * ty)).clamp(1, nz);
-        for z0 in (0..nz).step_by(tz) {
-            for y0 in (0..ny).step_by(ty) {
-                let core = Region {
-                    start: [z0, y0, 0],
-                    end: [(z0 + tz).min(nz), (y0 + ty).min(ny), nx],
-                };
-                let f = features_of_region(grey, shape, spacing, &self.features, core, norm)?;
-                let n = core.len();
-                let mut rows = vec![0f32; n * nf];
-                {
-                    use rayon::prelude::*;
-                    rows.par_chunks_mut(nf * 1024)
-                        .enumerate()
-                        .for_each(|(b, chunk)| {
-                            for (k, r) in chunk.chunks_mut(nf).enumerate() {
-                                let i = b * 1024 + k;
-                                for (c, col) in f.iter().enumerate() {
-                                    r[c] = col[i];
+        // GRAINBREAK_FG_PROFILE=1 prints per-tile times of the two halves.
+        let profile = std::env::var_os("GRAINBREAK_FG_PROFILE").is_some();
+        // Tiles: start from the whole volume and halve the longest core side until a tile
+        // holds at most `tile_voxels` core voxels: near-cubic tiles keep the halo overhead
+        // small (a 90 x 1400 x 1400 scan gets 90 x 175 x 175 cores, 1.5x the voxels with
+        // the halo), and a volume that fits is one tile with no halo at all.
+        let mut t = shape;
+        while t.iter().product::<usize>() > tile_voxels.max(1) {
+            let a = (0..3).max_by_key(|&a| (t[a], a)).unwrap_or(0);
+            if t[a] == 1 {
+                break;
+            }
+            t[a] = t[a].div_ceil(2);
+        }
+        for z0 in (0..nz).step_by(t[0]) {
+            for y0 in (0..ny).step_by(t[1]) {
+                for x0 in (0..nx).step_by(t[2]) {
+                    let core = Region {
+                        start: [z0, y0, x0],
+                        end: [
+                            (z0 + t[0]).min(nz),
+                            (y0 + t[1]).min(ny),
+                            (x0 + t[2]).min(nx),
+                        ],
+                    };
+                    let t0 = std::time::Instant::now();
+                    let f = features_of_region(grey, shape, spacing, &self.features, core, norm)?;
+                    let t_feat = t0.elapsed().as_secs_f64();
+                    let n = core.len();
+                    let mut rows = vec![0f32; n * nf];
+                    {
+                        use rayon::prelude::*;
+                        rows.par_chunks_mut(nf * 1024)
+                            .enumerate()
+                            .for_each(|(b, chunk)| {
+                                for (k, r) in chunk.chunks_mut(nf).enumerate() {
+                                    let i = b * 1024 + k;
+                                    for (c, col) in f.iter().enumerate() {
+                                        r[c] = col[i];
+                                    }
                                 }
-                            }
-                        });
-                }
-                drop(f);
-                let mut p = vec![0f32; n];
-                self.forest.predict_proba(&rows, &mut p)?;
-                let cs = core.shape();
-                for z in 0..cs[0] {
-                    for y in 0..cs[1] {
-                        let dst = ((z0 + z) * ny + y0 + y) * nx;
-                        let src = (z * cs[1] + y) * nx;
-                        prob[dst..dst + nx].copy_from_slice(&p[src..src + nx]);
+                            });
+                    }
+                    drop(f);
+                    let t_rows = t0.elapsed().as_secs_f64() - t_feat;
+                    let mut p = vec![0f32; n];
+                    self.forest.predict_proba(&rows, &mut p)?;
+                    if profile {
+                        eprintln!(
+                            "fg-model tile {core:?}: features {t_feat:.2} s, rows {t_rows:.2} s, forest {:.2} s",
+                            t0.elapsed().as_secs_f64() - t_feat - t_rows
+                        );
+                    }
+                    let cs = core.shape();
+                    for z in 0..cs[0] {
+                        for y in 0..cs[1] {
+                            let dst = ((z0 + z) * ny + y0 + y) * nx + x0;
+                            let src = (z * cs[1] + y) * cs[2];
+                            prob[dst..dst + cs[2]].copy_from_slice(&p[src..src + cs[2]]);
+                        }
                     }
                 }
             }
         }
         Ok(prob)
+    }
+
+    /// Grain probability of the voxels of `region` only (C order within the region), with the
+    /// grey normalisation of the whole volume: equal to the same voxels of
+    /// [`FgModel::predict_proba`], at the cost of the region (plus its filter halo). For
+    /// checking a model on a few annotated planes of a large scan.
+    pub fn predict_proba_region<T: Grey>(
+        &self,
+        grey: &[T],
+        shape: Shape,
+        spacing: [f64; 3],
+        region: Region,
+    ) -> Result<Vec<f32>> {
+        check_shape(grey.len(), shape)?;
+        check_spacing(spacing)?;
+        check_finite(grey)?;
+        self.validate()?;
+        let win = window(
+            grey,
+            (
+                self.normalisation.low_percentile,
+                self.normalisation.high_percentile,
+            ),
+        )?;
+        let scale = 1.0 / (win.1 - win.0);
+        let norm = move |v: f64| ((v - win.0) * scale) as f32;
+        let f = features_of_region(grey, shape, spacing, &self.features, region, norm)?;
+        let nf = self.features.len();
+        let n = region.len();
+        let mut rows = vec![0f32; n * nf];
+        for (i, r) in rows.chunks_mut(nf).enumerate() {
+            for (c, col) in f.iter().enumerate() {
+                r[c] = col[i];
+            }
+        }
+        drop(f);
+        let mut p = vec![0f32; n];
+        self.forest.predict_proba(&rows, &mut p)?;
+        Ok(p)
     }
 
     /// Grain mask of every voxel: probability above [`FgModel::probability_threshold`].
@@ -617,9 +683,26 @@ mod tests {
                 .install(|| {
                     let m = train(&g, shape, [1.0; 3], std::slice::from_ref(&ann), &p).unwrap();
                     let pr = m.predict_proba(&g, shape, [1.0; 3]).unwrap();
-                    // Tiles of 10 rows of one plane: the same probabilities.
-                    let tiled = m.predict_proba_tiled(&g, shape, [1.0; 3], 480).unwrap();
-                    assert_eq!(pr, tiled);
+                    // Small tiles cut in every axis: the same probabilities.
+                    for tile in [480, 1000, 3000] {
+                        let tiled = m.predict_proba_tiled(&g, shape, [1.0; 3], tile).unwrap();
+                        assert_eq!(pr, tiled, "tile {tile}");
+                    }
+                    // And one region alone.
+                    let reg = Region {
+                        start: [5, 10, 3],
+                        end: [7, 30, 40],
+                    };
+                    let part = m.predict_proba_region(&g, shape, [1.0; 3], reg).unwrap();
+                    let mut k = 0;
+                    for z in 5..7 {
+                        for y in 10..30 {
+                            for x in 3..40 {
+                                assert_eq!(part[k], pr[(z * 48 + y) * 48 + x]);
+                                k += 1;
+                            }
+                        }
+                    }
                     (m, pr)
                 })
         };

@@ -18,7 +18,8 @@ pub struct Args {
     /// Grey volume the annotations were drawn on (any format `segment` reads).
     pub volume: PathBuf,
     /// An annotated plane as Z=MASK: MASK is a 2D image (PNG, TIFF, ...) of plane Z of the
-    /// volume, non-zero = grain, 0 = pore (or --unlabelled). Repeat for several planes.
+    /// volume, non-zero = grain, 0 = pore (or --unlabelled); a 3D MASK volume gives its own
+    /// plane Z (e.g. a label volume of the same scan). Repeat for several planes.
     #[arg(long = "mask", value_name = "Z=MASK", required = true)]
     pub masks: Vec<String>,
     /// Cut every mask to Y0:Y1,X0:X1 first, when the masks are of the full scan and the
@@ -87,13 +88,18 @@ fn load_slice(spec: &str, a: &Args, plane: [usize; 2]) -> Result<AnnotatedSlice>
         .into_labels()
         .with_context(|| format!("{path}: not an integer mask"))?;
     let s = m.shape();
-    if s[0] != 1 {
-        bail!(
-            "{path}: a mask must be one 2D plane, this has {} planes",
-            s[0]
-        );
+    // A 2D image is the plane itself; a 3D volume (e.g. a label volume of the same scan)
+    // gives its plane Z.
+    let plane_of = if s[0] == 1 { 0 } else { z };
+    if plane_of >= s[0] {
+        bail!("{path}: plane {z} outside its {} planes", s[0]);
     }
-    let (mut data, mut ny, mut nx) = (m.data().to_vec(), s[1], s[2]);
+    let n2 = s[1] * s[2];
+    let (mut data, mut ny, mut nx) = (
+        m.data()[plane_of * n2..(plane_of + 1) * n2].to_vec(),
+        s[1],
+        s[2],
+    );
     if let Some(c) = &a.mask_crop {
         let [(y0, y1), (x0, x1)] = parse_crop(c)?;
         if y1 > ny || x1 > nx {
