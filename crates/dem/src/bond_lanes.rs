@@ -495,14 +495,16 @@ mod avx {
 
         let sigma_n = arr(sigma_n);
         let (dn_l, ds0_l, ds1_l) = (arr(dn), arr(ds0), arr(ds1));
-        let th_l = th.lanes();
+        // The rotation per lane only for the release test of broken bonds (rare).
+        let th_l = if intact_m.iter().all(|&i| i) {
+            [DVec3::ZERO; 4]
+        } else {
+            th.lanes()
+        };
         let (forces, flags, stress) = out;
         for j in 0..4 {
             flags[j] = BondFlags::default();
             stress[j] = [0.0; 2];
-            forces[j] = BondForces::default();
-        }
-        for j in 0..4 {
             let h = &t.hot[k0 + j];
             if intact_m[j] {
                 let tensile = h.strength.tensile_pa;
@@ -572,6 +574,7 @@ mod avx {
             if !active[j] {
                 flags[j] = BondFlags::default();
                 stress[j] = [0.0; 2];
+                forces[j] = BondForces::default();
                 continue;
             }
             st[j].ds_prev = [ds0_l[j], ds1_l[j]];
