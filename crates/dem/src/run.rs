@@ -465,7 +465,7 @@ impl Crusher {
                 }
             })
             .collect();
-        let (lambda_bonds, lambda_iters) = assembly_lambda_max(&masses, &links, 1e-6, 2000);
+        let (lambda_power, lambda_iters) = assembly_lambda_max(&masses, &links, 1e-6, 2000);
         let dt_bonds_crit = (0..n_groups + n)
             .filter(|&bi| bi < n_groups || group_of[bi - n_groups] == u32::MAX)
             .map(|bi| {
@@ -517,6 +517,14 @@ impl Crusher {
                 }
             })
             .collect();
+        // The largest body frequency (neighbours fixed) is a Rayleigh quotient of the same
+        // operator, so it bounds omega_max^2 from below too: taking the larger of the two keeps
+        // the estimate safe should the power iteration stop short of convergence.
+        let lambda_bonds = if lambda_power > 0.0 && dt_bonds_crit.is_finite() {
+            lambda_power.max(1.0 / (dt_bonds_crit * dt_bonds_crit))
+        } else {
+            lambda_power
+        };
         // The leapfrog limit 2 / omega_max of the bonded assembly, with the platens' worst
         // case added (`motion::assembly_frequency`); PFC's per-body bound where there are no
         // bonds between bodies.
