@@ -71,8 +71,10 @@ pub struct Tree {
 }
 
 impl Tree {
+    /// Class-1 probability of one row (the reference walk; the forest's batched walks
+    /// return exactly this).
     #[inline]
-    fn predict(&self, row: &[f32]) -> f32 {
+    pub fn predict(&self, row: &[f32]) -> f32 {
         let mut i = 0usize;
         loop {
             let f = self.feature[i];
@@ -491,6 +493,8 @@ struct BTree {
 
 impl Binned {
     /// `None` when the forest does not fit the byte layout (a model not made by `fit`).
+    // `i` indexes the tree's four parallel arrays.
+    #[allow(clippy::needless_range_loop)]
     fn new(f: &RandomForest) -> Option<Self> {
         if f.n_features > u16::MAX as usize {
             return None;
@@ -623,6 +627,8 @@ struct Packed {
 }
 
 impl Packed {
+    // `i` indexes the tree's four parallel arrays.
+    #[allow(clippy::needless_range_loop)]
     fn new(t: &Tree) -> Self {
         let n = t.feature.len();
         let mut nodes = Vec::with_capacity(n);
@@ -661,6 +667,7 @@ impl Packed {
                     let x = r[(k0 + l) * nf + nd.feature as usize];
                     // x <= t goes to child 0 (a leaf's +inf sends any finite x to itself;
                     // NaN goes right, as in `Tree::predict`, and a leaf's right is itself).
+                    #[allow(clippy::neg_cmp_op_on_partial_ord)]
                     let next = nd.child[!(x <= nd.threshold) as usize];
                     moved |= next as usize != c;
                     cur[l] = next;

@@ -217,45 +217,73 @@ pub fn train<T: Grey>(
     let nf = params.features.len();
     let mut x = vec![0f32; picks.len() * nf];
     let mut y = vec![false; picks.len()];
-    let mut row = 0;
-    for (k, s) in slices.iter().enumerate() {
-        let these: Vec<usize> = picks.iter().filter(|p| p.0 == k).map(|p| p.1).collect();
-        if these.is_empty() {
-            continue;
+    // Row of the first pick of every slice (picks are sorted by slice, then pixel).
+    let mut first = vec![picks.len(); slices.len() + 1];
+    for (r, p) in picks.iter().enumerate().rev() {
+        first[p.0] = r;
+    }
+    for k in (0..slices.len()).rev() {
+        first[k] = first[k].min(first[k + 1]);
+    }
+    // Annotated planes closer than two filter halos share one feature region: computing the
+    // planes between them is cheaper than computing each plane's halo twice. The training
+    // rows are the same either way (tiles are exact), in the same order.
+    let hz = crate::features::halo(&params.features, spacing)[0];
+    let mut by_z: Vec<usize> = (0..slices.len()).collect();
+    by_z.sort_by_key(|&k| slices[k].z);
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    for k in by_z {
+        match groups.last_mut() {
+            Some(g) if slices[k].z - slices[*g.last().unwrap_or(&k)].z <= 2 * hz + 1 => g.push(k),
+            _ => groups.push(vec![k]),
         }
-        // Tile the plane in y so a very large plane does not need all features at once.
-        let rows_per_tile = (TILE_VOXELS / shape[2]).clamp(1, shape[1]);
-        let mut it = these.iter().peekable();
+    }
+    let mut filled = 0;
+    for g in &groups {
+        let z_lo = slices[g[0]].z;
+        let z_hi = slices[g[g.len() - 1]].z + 1;
+        // Tile in y so a very large plane does not need all features at once.
+        let rows_per_tile = (TILE_VOXELS / (shape[2] * (z_hi - z_lo))).clamp(1, shape[1]);
+        let mut next: Vec<usize> = g.iter().map(|&k| first[k]).collect();
         let mut y0 = 0;
         while y0 < shape[1] {
             let y1 = (y0 + rows_per_tile).min(shape[1]);
-            let in_tile: Vec<usize> =
-                std::iter::from_fn(|| it.next_if(|&&i| i < y1 * shape[2]).copied()).collect();
-            if !in_tile.is_empty() {
+            let any = g
+                .iter()
+                .zip(&next)
+                .any(|(&k, &r)| r < first[k + 1] && picks[r].1 < y1 * shape[2]);
+            if any {
                 let f = features_of_region(
                     grey,
                     shape,
                     spacing,
                     &params.features,
                     Region {
-                        start: [s.z, y0, 0],
-                        end: [s.z + 1, y1, shape[2]],
+                        start: [z_lo, y0, 0],
+                        end: [z_hi, y1, shape[2]],
                     },
                     norm,
                 )?;
-                for &i in &in_tile {
-                    let j = i - y0 * shape[2];
-                    for (c, col) in f.iter().enumerate() {
-                        x[row * nf + c] = col[j];
+                let tile_plane = (y1 - y0) * shape[2];
+                for (gi, &k) in g.iter().enumerate() {
+                    let s = &slices[k];
+                    while next[gi] < first[k + 1] && picks[next[gi]].1 < y1 * shape[2] {
+                        let row = next[gi];
+                        let i = picks[row].1;
+                        let j = (s.z - z_lo) * tile_plane + (i - y0 * shape[2]);
+                        for (c, col) in f.iter().enumerate() {
+                            x[row * nf + c] = col[j];
+                        }
+                        y[row] = s.labels[i] == Annotation::Grain;
+                        next[gi] += 1;
+                        filled += 1;
                     }
-                    y[row] = s.labels[i] == Annotation::Grain;
-                    row += 1;
                 }
             }
             y0 = y1;
         }
     }
-    debug_assert_eq!(row, picks.len());
+    debug_assert_eq!(filled, picks.len());
     let n1 = y.iter().filter(|&&v| v).count();
     let forest = fit(&x, nf, &y, &params.forest)?;
     Ok(FgModel {
