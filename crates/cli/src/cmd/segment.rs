@@ -227,6 +227,9 @@ fn solid_typed<T: Grey + grainbreak_volume::Voxel>(
 
 pub fn run(a: Args) -> Result<()> {
     if a.method == "sam" {
+        if a.fg_model.is_some() {
+            bail!("--fg-model replaces the threshold of --method watershed or components; SAM does not use it");
+        }
         return sam_cli::run(&a);
     }
     let t0 = Instant::now();
