@@ -839,7 +839,7 @@ impl Crusher {
             let table = &self.bond_table;
             self.rot
                 .par_iter_mut()
-                .with_min_len(256)
+                .with_min_len(512)
                 .zip(bodies.par_iter())
                 .for_each(|(r, b)| *r = DMat3::from_quat(b.q));
             let rot = &self.rot;
@@ -947,7 +947,7 @@ impl Crusher {
             let involved = &involved;
             self.world
                 .par_iter_mut()
-                .with_min_len(64)
+                .with_min_len(256)
                 .enumerate()
                 .filter(|(i, _)| involved[*i])
                 .for_each(|(i, w)| {
@@ -964,8 +964,11 @@ impl Crusher {
             let shapes = &self.world;
             let near = &self.near;
             let path = &self.path_m;
+            // Parallel regions are few and coarse: a step is ~0.5 ms of work, and rayon's
+            // fork-join cost per region is of the order of the work of a small one.
             awake
                 .par_iter()
+                .with_min_len(64)
                 .map(|&k| {
                     let q = &near[k];
                     let (a, b) = (q.a as usize, q.b as usize);
@@ -1044,6 +1047,7 @@ impl Crusher {
             Option<(ContactGeom, f64)>,
         )> {
             list.par_iter()
+                .with_min_len(32)
                 .filter_map(|&i| {
                     let (nrm, d) = if top {
                         (DVec3::Z, self.z_top_m)
@@ -1218,7 +1222,7 @@ impl Crusher {
         let group_of = &self.group_of;
         self.bodies
             .par_iter_mut()
-            .with_min_len(64)
+            .with_min_len(256)
             .zip(self.forces.par_iter().zip(self.torques.par_iter()))
             .enumerate()
             .filter(|(i, _)| group_of[*i] == u32::MAX)
