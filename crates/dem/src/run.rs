@@ -785,6 +785,8 @@ impl Crusher {
                 );
             }
         }
+        // Bonded: 2 / sqrt(lambda_bonds + the largest platen term). Without bonds between
+        // bodies: PFC's smallest body limit (bonds and platen springs of that body).
         let mut lim = self.dt_bonds_crit_s;
         let mut lambda_platen: f64 = 0.0;
         for (bi, k) in &touched {
@@ -796,8 +798,11 @@ impl Crusher {
                 (b.mass_kg, b.inertia_kg_m2, b.q0)
             };
             let l = body_limits(m, inertia, DMat3::from_quat(q0), k);
-            lim = lim.min(l[0]).min(l[1]);
-            lambda_platen = lambda_platen.max(platen_lambda(l));
+            if bonded {
+                lambda_platen = lambda_platen.max(platen_lambda(l));
+            } else {
+                lim = lim.min(l[0]).min(l[1]);
+            }
         }
         if bonded {
             lim = 2.0 / (self.lambda_bonds + lambda_platen).sqrt();

@@ -383,15 +383,14 @@ impl FgModel {
         self.predict_proba_tiled(grey, shape, spacing, TILE_VOXELS)
     }
 
-    /// [`FgModel::predict_proba`] with tiles of about `tile_voxels` core voxels (the result
-    /// does not depend on it).
-    pub fn predict_proba_tiled<T: Grey>(
+    /// Checks the input and the model, and returns the model's grey normalisation for this
+    /// volume (its percentile window mapped to [0, 1]), shared by every prediction path.
+    fn checked_normalisation<T: Grey>(
         &self,
         grey: &[T],
         shape: Shape,
         spacing: [f64; 3],
-        tile_voxels: usize,
-    ) -> Result<Vec<f32>> {
+    ) -> Result<impl Fn(f64) -> f32 + Copy + Send + Sync> {
         check_shape(grey.len(), shape)?;
         check_spacing(spacing)?;
         check_finite(grey)?;
@@ -404,7 +403,19 @@ impl FgModel {
             ),
         )?;
         let scale = 1.0 / (win.1 - win.0);
-        let norm = move |v: f64| ((v - win.0) * scale) as f32;
+        Ok(move |v: f64| ((v - win.0) * scale) as f32)
+    }
+
+    /// [`FgModel::predict_proba`] with tiles of about `tile_voxels` core voxels (the result
+    /// does not depend on it).
+    pub fn predict_proba_tiled<T: Grey>(
+        &self,
+        grey: &[T],
+        shape: Shape,
+        spacing: [f64; 3],
+        tile_voxels: usize,
+    ) -> Result<Vec<f32>> {
+        let norm = self.checked_normalisation(grey, shape, spacing)?;
         let [nz, ny, nx] = shape;
         let nf = self.features.len();
         let mut prob = vec![0f32; grey.len()];
@@ -486,19 +497,7 @@ impl FgModel {
         spacing: [f64; 3],
         region: Region,
     ) -> Result<Vec<f32>> {
-        check_shape(grey.len(), shape)?;
-        check_spacing(spacing)?;
-        check_finite(grey)?;
-        self.validate()?;
-        let win = window(
-            grey,
-            (
-                self.normalisation.low_percentile,
-                self.normalisation.high_percentile,
-            ),
-        )?;
-        let scale = 1.0 / (win.1 - win.0);
-        let norm = move |v: f64| ((v - win.0) * scale) as f32;
+        let norm = self.checked_normalisation(grey, shape, spacing)?;
         let f = features_of_region(grey, shape, spacing, &self.features, region, norm)?;
         let nf = self.features.len();
         let n = region.len();
