@@ -34,7 +34,7 @@ pub(crate) const HT: usize = HEADS * NT;
 /// Safety argument: every access the GEMM can make is checked against the slice lengths
 /// below before the raw-pointer call.
 #[allow(clippy::too_many_arguments)]
-fn mm(
+pub(crate) fn mm(
     (m, n, k): (usize, usize, usize),
     dst: &mut [f32],
     (dst_rs, accumulate): (usize, bool),

@@ -6,6 +6,8 @@
 //!   variant (ViT-B / ViT-L / ViT-H / MobileSAM) detected from tensor names and shapes.
 //! - [`model`]: the network (candle-transformers' `segment_anything::Sam` for the image
 //!   encoder) and the reference image preprocessing (longest side 1024, PIL bilinear).
+//! - [`tinyvit`]: MobileSAM's TinyViT encoder on the CPU in fused parallel passes (the same
+//!   network and weights as candle-transformers' TinyViT, several times faster).
 //! - [`decoder`]: grainbreak's prompt encoder + mask decoder on the same weights, batched
 //!   without repeating the image embedding per prompt, with the transposed convolutions of the
 //!   upscaling written as matrix products (see the module docs for the equivalence).
@@ -29,6 +31,7 @@ pub mod predictor;
 pub mod pth;
 pub mod random;
 pub mod seeds;
+pub mod tinyvit;
 pub mod volume;
 
 pub use checkpoint::{Checkpoint, ModelSpec, Variant};

@@ -1,10 +1,12 @@
-//! The network: candle-transformers' `segment_anything::Sam` for the image encoder (ViT-B/L/H
-//! through `Sam::new`, MobileSAM's TinyViT through `Sam::new_tiny`), grainbreak's
+//! The network: candle-transformers' `segment_anything::Sam` for the image encoder of ViT-B/L/H
+//! (`Sam::new`), grainbreak's [`TinyVitCpu`] for MobileSAM's TinyViT on the CPU (candle's
+//! `Sam::new_tiny` encoder on other devices and for comparisons), grainbreak's
 //! [`FastDecoder`] for the prompts, and the reference image preprocessing.
 
 use crate::checkpoint::{Checkpoint, ModelSpec, Variant};
 use crate::decoder::FastDecoder;
 use crate::error::{Result, SamError};
+use crate::tinyvit::TinyVitCpu;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 use candle_transformers::models::segment_anything::sam::Sam;
@@ -58,6 +60,8 @@ impl DeviceChoice {
 /// A loaded SAM: encoder, prompt decoder, variant, device.
 pub struct SamModel {
     sam: Sam,
+    /// MobileSAM's encoder as fused CPU passes (CPU device only; `None` for ViT-B/L/H).
+    tiny_cpu: Option<TinyVitCpu>,
     pub decoder: FastDecoder,
     pub spec: ModelSpec,
     pub device: Device,
@@ -97,9 +101,15 @@ impl SamModel {
         };
         let vb = VarBuilder::from_tensors(ck.tensors.clone(), DType::F32, &dev);
         let sam = build_sam(&ck.spec, vb.clone()).map_err(mismatch)?;
+        let tiny_cpu = if ck.spec.variant == Variant::MobileSam && dev.is_cpu() {
+            Some(TinyVitCpu::new(vb.pp("image_encoder")).map_err(mismatch)?)
+        } else {
+            None
+        };
         let decoder = FastDecoder::new(vb).map_err(mismatch)?;
         Ok(Self {
             sam,
+            tiny_cpu,
             decoder,
             spec: ck.spec.clone(),
             device: dev,
@@ -116,7 +126,28 @@ impl SamModel {
     /// Image embedding (1, 256, 64, 64) of an 8-bit RGB image already resized so that its
     /// longest side is 1024 (`rgb` interleaved, `h` x `w` x 3): `Sam::embeddings` normalises
     /// with the pixel mean/std and zero-pads to 1024 x 1024 as the reference `preprocess`.
+    /// MobileSAM on the CPU runs grainbreak's [`TinyVitCpu`], everything else candle's encoder.
     pub fn embed_resized_rgb(&self, rgb: &[u8], h: usize, w: usize) -> Result<Tensor> {
+        let t = self.image_tensor(rgb, h, w)?;
+        match &self.tiny_cpu {
+            Some(enc) => Ok(enc.forward(&self.sam.preprocess(&t)?)?),
+            None => Ok(self.sam.embeddings(&t)?),
+        }
+    }
+
+    /// The same embedding by candle-transformers' own encoder (`Sam::embeddings`), for
+    /// comparisons with [`SamModel::embed_resized_rgb`].
+    pub fn embed_resized_rgb_candle(&self, rgb: &[u8], h: usize, w: usize) -> Result<Tensor> {
+        let t = self.image_tensor(rgb, h, w)?;
+        Ok(self.sam.embeddings(&t)?)
+    }
+
+    /// Whether the encoder is grainbreak's CPU TinyViT (else candle's).
+    pub fn uses_cpu_tinyvit(&self) -> bool {
+        self.tiny_cpu.is_some()
+    }
+
+    fn image_tensor(&self, rgb: &[u8], h: usize, w: usize) -> Result<Tensor> {
         if rgb.len() != h * w * 3 || h == 0 || w == 0 || h > IMG || w > IMG || h.max(w) != IMG {
             return Err(SamError::BadParam {
                 name: "image",
@@ -132,8 +163,7 @@ impl SamModel {
                 chw[c * h * w + i] = px[c] as f32;
             }
         }
-        let t = Tensor::from_vec(chw, (3, h, w), &self.device)?;
-        Ok(self.sam.embeddings(&t)?)
+        Ok(Tensor::from_vec(chw, (3, h, w), &self.device)?)
     }
 
     /// Image embedding of an 8-bit grey slice of any size (see [`resize_longest_side`]).

@@ -6,6 +6,7 @@
 use candle_core::{Device, Tensor};
 use grainbreak_sam::checkpoint::{Checkpoint, Format, ModelSpec, Variant};
 use grainbreak_sam::decoder::Gelu;
+use grainbreak_sam::model::resize_longest_side;
 use grainbreak_sam::random::{random_state_dict, tiny_vit_spec, write_safetensors};
 use grainbreak_sam::{pth, CandlePredictor, DeviceChoice, SamError, SamModel};
 use grainbreak_segment::stitch::amg::generator::{generate_masks, AmgOptions, AmgStats};
@@ -247,6 +248,34 @@ fn mobile_sam_end_to_end_is_deterministic() {
     let d = max_abs_diff(&m1.narrow(0, 1, 1).unwrap(), &m3);
     assert!(d <= 1e-4 * max_abs(&m3).max(1.0), "batch dependence {d}");
     assert!(max_abs_diff(&i1.narrow(0, 1, 1).unwrap(), &i3) <= 1e-4);
+}
+
+/// grainbreak's CPU TinyViT (fused passes, folded batch norms) against candle-transformers'
+/// TinyViT on the same random MobileSAM weights and image (a 96 x 128 slice resized to
+/// 768 x 1024 and zero-padded, so window padding and the image padding are both exercised):
+/// equal to float rounding. ViT variants keep candle's encoder.
+#[test]
+fn cpu_tinyvit_matches_candle_encoder() {
+    let m = &fx().mobile;
+    assert!(m.uses_cpu_tinyvit());
+    assert!(!fx().vit.uses_cpu_tinyvit());
+    let (h, w) = (96, 128);
+    let (r, rh, rw) = resize_longest_side(&discs(h, w), h, w).unwrap();
+    let rgb: Vec<u8> = r
+        .iter()
+        .flat_map(|&v| [v, v.saturating_add(7), v / 2])
+        .collect();
+    let ours = m.embed_resized_rgb(&rgb, rh, rw).unwrap();
+    let theirs = m.embed_resized_rgb_candle(&rgb, rh, rw).unwrap();
+    assert_eq!(ours.dims(), theirs.dims());
+    let scale = max_abs(&theirs);
+    let d = max_abs_diff(&ours, &theirs);
+    eprintln!("TinyViT: max |diff| {d:e}, max |candle| {scale}");
+    assert!(scale > 0.1 && scale.is_finite());
+    assert!(
+        d <= 1e-4 * scale,
+        "embeddings differ by {d} (scale {scale})"
+    );
 }
 
 /// grainbreak's decoder (shared first layer, transposed convolutions as GEMMs) against

@@ -1,0 +1,69 @@
+//! Side-by-side timing of the MobileSAM image encoder on one 1024 x 1024 image:
+//! grainbreak's CPU TinyViT (`SamModel::embed_resized_rgb`) against candle-transformers'
+//! TinyViT (`Sam::embeddings`), same random weights, same image, one process. Prints both
+//! times, the ratio, and the largest difference of the embeddings.
+//!
+//! Usage: encoder_bench [--reps N]   (grainbreak's encoder is timed N times, best and mean)
+
+use grainbreak_sam::checkpoint::ModelSpec;
+use grainbreak_sam::random::{random_state_dict, write_safetensors};
+use grainbreak_sam::{DeviceChoice, SamModel};
+use std::time::Instant;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let reps: usize = args
+        .iter()
+        .position(|a| a == "--reps")
+        .and_then(|i| args.get(i + 1))
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(3);
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("random.safetensors");
+    write_safetensors(&path, &random_state_dict(&ModelSpec::mobile_sam(), 1)?)?;
+    let model = SamModel::load(&path, DeviceChoice::Cpu)?;
+    let size = 1024;
+    let rgb: Vec<u8> = (0..size * size)
+        .flat_map(|i| {
+            let (y, x) = (i / size, i % size);
+            let v = (((x as f64 / 37.0).sin() + (y as f64 / 23.0).cos()) * 60.0 + 128.0) as u8;
+            [v, v, v]
+        })
+        .collect();
+    println!(
+        "MobileSAM encoder, random weights, {size}x{size}, {} threads",
+        rayon::current_num_threads()
+    );
+    let mut times = Vec::new();
+    let mut ours = None;
+    for _ in 0..reps.max(1) {
+        let t = Instant::now();
+        ours = Some(model.embed_resized_rgb(&rgb, size, size)?);
+        times.push(t.elapsed().as_secs_f64());
+    }
+    let best = times.iter().cloned().fold(f64::INFINITY, f64::min);
+    let mean = times.iter().sum::<f64>() / times.len() as f64;
+    println!("grainbreak TinyViT: best {best:.3} s, mean {mean:.3} s over {reps} runs");
+    let t = Instant::now();
+    let theirs = model.embed_resized_rgb_candle(&rgb, size, size)?;
+    let stock = t.elapsed().as_secs_f64();
+    println!("candle-transformers TinyViT: {stock:.3} s");
+    println!(
+        "ratio (candle-transformers / grainbreak): {:.2}x (best), {:.2}x (mean)",
+        stock / best,
+        stock / mean
+    );
+    let ours = ours.expect("at least one run");
+    let d = (&ours - &theirs)?
+        .abs()?
+        .flatten_all()?
+        .max(0)?
+        .to_scalar::<f32>()?;
+    let s = theirs.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?;
+    println!(
+        "max |difference| {d:e} (max |embedding| {s:.3}, relative {:e})",
+        d / s
+    );
+    Ok(())
+}
