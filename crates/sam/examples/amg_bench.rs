@@ -1,7 +1,9 @@
 //! Side-by-side timing of automatic mask generation on one slice: candle-transformers' own
 //! `Sam::generate_masks` against grainbreak's AMG (`generate_masks` through
 //! `CandlePredictor`), same random weights, same image, same point grid, both including the
-//! image encoder. Prints both times and the ratio. Run through `bench/sam/run.sh`.
+//! image encoder (each its own: grainbreak's CPU TinyViT for MobileSAM, candle's for ViT-B).
+//! Prints both times and the ratio, and candle's encoder timed alone on the same image.
+//! Run through `bench/sam/run.sh`.
 //!
 //! Usage: amg_bench [--variant mobile|vit-b] [--points-per-side N] [--size PIXELS]
 //!                  [--decode-batch B] [--skip-stock] [--lowered]
@@ -155,6 +157,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if skip_stock {
         return Ok(());
     }
+    // candle-transformers' encoder alone on the same image (the peer's generate_masks runs it
+    // once inside), for the encoder ratio and the prompt-path estimate below.
+    let (rs, rh, rw) = grainbreak_sam::model::resize_longest_side(&g, size, size)?;
+    let rgb8: Vec<u8> = rs.iter().flat_map(|&v| [v, v, v]).collect();
+    let t = Instant::now();
+    model.embed_resized_rgb_candle(&rgb8, rh, rw)?;
+    let stock_enc = t.elapsed().as_secs_f64();
+    println!(
+        "candle-transformers encoder alone: {stock_enc:.2} s (grainbreak's {:.2} s, {:.2}x)",
+        p.encode_s,
+        stock_enc / p.encode_s
+    );
     // candle-transformers: Sam::generate_masks on the same RGB image (no crops).
     let rgb: Vec<f32> = (0..3).flat_map(|_| g.iter().map(|&v| v as f32)).collect();
     let img = Tensor::from_vec(rgb, (3, size, size), &Device::Cpu)?;
@@ -183,12 +197,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             stock / ps
         );
     }
-    // Both include one encoder pass of the same model on the same image; subtracting
-    // grainbreak's encoder time from the peer's total isolates its prompt path (an estimate:
-    // the encoder time varies with the machine's load).
-    let stock_prompts = (stock - p.encode_s).max(0.0);
+    // The peer's total minus its encoder time measured above isolates its prompt path (an
+    // estimate: the encoder time varies with the machine's load).
+    let stock_prompts = (stock - stock_enc).max(0.0);
     println!(
-        "prompt path only (peer total minus the encoder time above): candle {:.3} s/prompt, \
+        "prompt path only (peer total minus its encoder time above): candle {:.3} s/prompt, \
          grainbreak {:.3} s/prompt, ratio {:.2}x",
         stock_prompts / (n * n) as f64,
         (ours - p.encode_s) / (n * n) as f64,

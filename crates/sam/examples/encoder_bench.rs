@@ -3,7 +3,8 @@
 //! TinyViT (`Sam::embeddings`), same random weights, same image, one process. Prints both
 //! times, the ratio, and the largest difference of the embeddings.
 //!
-//! Usage: encoder_bench [--reps N]   (grainbreak's encoder is timed N times, best and mean)
+//! Usage: encoder_bench [--reps N] [--skip-stock]   (grainbreak's encoder is timed N times,
+//! best and mean; `--skip-stock` leaves candle's out, for profiling)
 
 use grainbreak_sam::checkpoint::ModelSpec;
 use grainbreak_sam::random::{random_state_dict, write_safetensors};
@@ -45,6 +46,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let best = times.iter().cloned().fold(f64::INFINITY, f64::min);
     let mean = times.iter().sum::<f64>() / times.len() as f64;
     println!("grainbreak TinyViT: best {best:.3} s, mean {mean:.3} s over {reps} runs");
+    if args.iter().any(|a| a == "--skip-stock") {
+        return Ok(());
+    }
     let t = Instant::now();
     let theirs = model.embed_resized_rgb_candle(&rgb, size, size)?;
     let stock = t.elapsed().as_secs_f64();
