@@ -19,15 +19,80 @@ use crate::model::bond::Bond;
 use crate::motion::integrate::{rot_log, Body};
 use glam::{DMat3, DQuat, DVec3};
 
-/// Mutable state of one bond.
+/// State of one bond that the rest of the step reads.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct BondState {
     pub intact: bool,
     /// Broken and handed over to geometric contact detection.
     pub released: bool,
-    /// Linear-part shear force on B (components along e1, e2; the frame turns with A).
-    pub fs_lin: [f64; 2],
-    pub ds_prev: [f64; 2],
+}
+
+/// Linear-part history of one bond: the shear force on B (components along e1, e2; the frame
+/// turns with A) and the shear displacement of the last step. Kept by lane block (see
+/// [`LANE_HIST`]) so that the force loop loads and stores it as whole vectors.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct BondHist {
+    pub fs: [f64; 2],
+    pub dp: [f64; 2],
+}
+
+/// Values of history per block of four bonds: `fs[0]`, `fs[1]`, `dp[0]`, `dp[1]` of the four
+/// bonds, field by field (bond `4c + j` at `LANE_HIST * c + 4 * field + j`).
+pub(crate) const LANE_HIST: usize = 16;
+/// Values of output per block of four bonds: force on B (x, y, z), torque on A (x, y, z),
+/// torque on B (x, y, z) and stored energy, field by field like [`LANE_HIST`]. The force on A
+/// is minus the force on B and is not stored.
+pub(crate) const LANE_OUT: usize = 40;
+
+/// Event bits of a bond in a step (`bond_flags`).
+pub(crate) mod event {
+    pub const TENSION: u8 = 1;
+    pub const SHEAR: u8 = 2;
+    pub const RELEASE: u8 = 4;
+}
+
+impl BondHist {
+    pub(crate) fn get(block: &[f64], j: usize) -> BondHist {
+        BondHist {
+            fs: [block[j], block[4 + j]],
+            dp: [block[8 + j], block[12 + j]],
+        }
+    }
+    pub(crate) fn set(self, block: &mut [f64], j: usize) {
+        block[j] = self.fs[0];
+        block[4 + j] = self.fs[1];
+        block[8 + j] = self.dp[0];
+        block[12 + j] = self.dp[1];
+    }
+}
+
+impl BondForces {
+    /// Lane `j` of an output block (see [`LANE_OUT`]).
+    #[cfg(test)]
+    pub(crate) fn get(block: &[f64], j: usize) -> BondForces {
+        let v = |f: usize| {
+            DVec3::new(
+                block[12 * f + j],
+                block[12 * f + 4 + j],
+                block[12 * f + 8 + j],
+            )
+        };
+        let fb = v(0);
+        BondForces {
+            ta: v(1),
+            fb,
+            tb: v(2),
+            energy: block[36 + j],
+        }
+    }
+    pub(crate) fn set(&self, block: &mut [f64], j: usize) {
+        for (f, v) in [self.fb, self.ta, self.tb].into_iter().enumerate() {
+            block[12 * f + j] = v.x;
+            block[12 * f + 4 + j] = v.y;
+            block[12 * f + 8 + j] = v.z;
+        }
+        block[36 + j] = self.energy;
+    }
 }
 
 /// The constants of one bond that the force loop reads (see the module docs).
@@ -91,7 +156,15 @@ impl BondTable {
                 }
             })
             .collect::<Vec<_>>();
-        let soa = crate::bond_lanes::BondSoa::new(&hot);
+        // Radius bounding every vertex of a polygon section (the lanes' fibre bound).
+        let r_bound = |h: &HotBond| {
+            let pts = &fibres[h.pts_at as usize..(h.pts_at + h.pts_len) as usize];
+            pts.iter()
+                .map(|p| (p[0] * p[0] + p[1] * p[1]).sqrt())
+                .fold(0.0, f64::max)
+                * (1.0 + 1e-12)
+        };
+        let soa = crate::bond_lanes::BondSoa::new(&hot, r_bound);
         BondTable { hot, fibres, soa }
     }
 
@@ -114,7 +187,8 @@ impl BondTable {
     pub fn eval(
         &self,
         k: usize,
-        st: &mut BondState,
+        intact: bool,
+        st: &mut BondHist,
         ba: &Body,
         bb: &Body,
         ra: &DMat3,
@@ -136,7 +210,7 @@ impl BondTable {
         let mut stress = [0.0; 2];
         let mut f_loc = DVec3::ZERO;
         let mut m_loc = DVec3::ZERO;
-        if st.intact {
+        if intact {
             let kin = BondKinematics {
                 delta_n: dn,
                 delta_s: ds,
@@ -157,17 +231,17 @@ impl BondTable {
         }
         // Linear part (present bonded or not): compression and Coulomb-capped shear.
         let overlap = -dn;
-        let dus = DVec3::new(ds[0] - st.ds_prev[0], ds[1] - st.ds_prev[1], 0.0);
-        st.ds_prev = ds;
+        let dus = DVec3::new(ds[0] - st.dp[0], ds[1] - st.dp[1], 0.0);
+        st.dp = ds;
         let lin = linear_contact(
             overlap,
             dus,
-            DVec3::new(st.fs_lin[0], st.fs_lin[1], 0.0),
+            DVec3::new(st.fs[0], st.fs[1], 0.0),
             b.kn_lin,
             b.ks_lin,
             mu,
         );
-        st.fs_lin = [lin.f_s.x, lin.f_s.y];
+        st.fs = [lin.f_s.x, lin.f_s.y];
         if lin.f_n > 0.0 {
             f_loc += lin.f_n * b.n_a;
         }
@@ -176,7 +250,6 @@ impl BondTable {
         let fw = ra * f_loc;
         let mw = ra * m_loc;
         let out = BondForces {
-            fa: -fw,
             ta: -(point - ba.x).cross(fw) - mw,
             fb: fw,
             tb: (point - bb.x).cross(fw) + mw,
@@ -186,10 +259,30 @@ impl BondTable {
     }
 }
 
+impl BondTable {
+    /// Normal and shear stress of intact bond `k` in the current poses (Pa), as
+    /// [`BondTable::eval`] computes them for its failure test (pure).
+    pub fn stress(&self, k: usize, ba: &Body, bb: &Body, ra: &DMat3, rb: &DMat3) -> [f64; 2] {
+        let b = &self.hot[k];
+        let (ra, rb) = (*ra, *rb);
+        let pa = ba.x + ra * b.p_a;
+        let pb = bb.x + rb * b.p_b;
+        let d = ra.transpose() * (pb - pa);
+        let th = rot_log(ba.q.inverse() * bb.q * b.q_rel0_inv);
+        let kin = BondKinematics {
+            delta_n: d.dot(b.n_a),
+            delta_s: [d.dot(b.e1_a), d.dot(b.e2_a)],
+            theta_t: th.dot(b.n_a),
+            theta_b: [th.dot(b.e1_a), th.dot(b.e2_a)],
+        };
+        let o = parallel_bond_consts(&kin, &b.section, self.pts(b), &b.strength);
+        [o.sigma_pa, o.tau_pa]
+    }
+}
+
 /// Force and torque of one bond on its two blocks, and its stored energy.
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct BondForces {
-    pub fa: DVec3,
     pub ta: DVec3,
     pub fb: DVec3,
     pub tb: DVec3,

@@ -1,19 +1,33 @@
 //! Four bonds at a time: [`BondTable::eval4`] computes exactly what four calls of
 //! [`BondTable::eval`] compute, with 256-bit AVX instructions when the CPU has AVX2.
 //!
-//! Why: the bond loop was 65 % of a crush and is straight-line arithmetic (~300 flops per
-//! bond) that the scalar code issued one double at a time (~750 instructions per bond). Here
-//! the bond constants sit in structure-of-arrays form ([`BondSoa`]), the poses of the blocks
-//! are gathered per lane from [`BodySoa`] (refreshed once per step), and every lane performs
-//! the same IEEE operations in the same order as the scalar path (no fused multiply-add, the
-//! same association of every sum), so the results are bit for bit those of
-//! [`BondTable::eval`]: `tests::lanes_match_scalar_bit_for_bit` checks this on random bonds,
-//! and a whole crush writes byte-identical tables. The branches that do not vectorise (the
-//! rotation logarithm of a large rotation, the extreme fibre of the section polygon, the
-//! failure and release tests) run per lane on the lane values. Without AVX2 (or on other
-//! architectures) [`BondTable::eval4`] calls the scalar path four times.
+//! Why: the bond loop is most of a crush and is straight-line arithmetic (~300 flops per bond)
+//! that the scalar code issued one double at a time. Here the bond constants sit in
+//! structure-of-arrays form ([`BondSoa`]), the positions and orientations of the blocks are
+//! gathered per lane from [`BodySoa`] (refreshed once per step; the rotation matrices are
+//! formed in the lanes from the quaternions, with glam's formula), and every lane performs the
+//! same IEEE operations in the same order as the scalar path (no fused multiply-add, the same
+//! association of every sum), so the results are bit for bit those of [`BondTable::eval`]:
+//! `tests::lanes_match_scalar_bit_for_bit` checks this on random bonds, and a whole crush
+//! writes byte-identical tables with either path.
+//!
+//! The linear-part history and the outputs are kept by block of four bonds, field by field
+//! ([`LANE_HIST`], [`LANE_OUT`]), so they move as whole vectors. The failure test of a face
+//! section needs the extreme bending fibre, a maximum over the polygon vertices that does not
+//! vectorise; it is needed only when a bond may fail, so the lanes first bound it by
+//! `|k| r_max` (Cauchy-Schwarz: `|k1 p2 - k2 p1| <= |k| |p|`, with a relative margin of 1e-9
+//! for rounding) and run the exact vertex loop only on lanes whose bound reaches the tensile
+//! strength or that fail in shear. The decision is therefore the exact one. Stresses are
+//! written only for failing bonds (the break record); the end-of-run stresses come from
+//! [`BondTable::stress`]. The branches that do not vectorise (the rotation logarithm of a
+//! large rotation, the exact fibre, the release test of broken bonds) run per lane on the
+//! lane values. Without AVX2 (or on other architectures) [`BondTable::eval4`] calls the
+//! scalar path four times.
 
-use crate::bond_kernel::{BondFlags, BondForces, BondState, BondTable, HotBond};
+use crate::bond_kernel::{
+    event, BondForces, BondHist, BondState, BondTable, HotBond, LANE_HIST, LANE_OUT,
+};
+use crate::law::parallel_bond::BreakMode;
 use crate::motion::integrate::Body;
 use glam::DMat3;
 
@@ -24,12 +38,13 @@ pub(crate) struct BondSoa {
     ib: Vec<i32>,
     /// p_a, p_b, n, e1, e2 (x, y, z each), q_rel0^-1 (x, y, z, w).
     v: [Vec<f64>; 19],
-    /// area, kn, ks, i1, i2, j, r, beta, kn_lin, ks_lin.
-    s: [Vec<f64>; 10],
+    /// area, kn, ks, i1, i2, j, r, beta, kn_lin, ks_lin, tensile, cohesion, tan_phi, bound
+    /// radius of the extreme fibre, disc (all bits set) or polygon (zero).
+    s: [Vec<f64>; 15],
 }
 
 impl BondSoa {
-    pub fn new(hot: &[HotBond]) -> BondSoa {
+    pub fn new(hot: &[HotBond], table_pts: impl Fn(&HotBond) -> f64) -> BondSoa {
         let n = hot.len().div_ceil(4) * 4;
         let mut soa = BondSoa::default();
         for k in 0..n {
@@ -73,6 +88,15 @@ impl BondSoa {
                 h.strength.beta,
                 h.kn_lin,
                 h.ks_lin,
+                h.strength.tensile_pa,
+                h.strength.cohesion_pa,
+                h.strength.tan_phi,
+                table_pts(h),
+                if s.disc {
+                    f64::from_bits(u64::MAX)
+                } else {
+                    0.0
+                },
             ];
             for (c, x) in soa.s.iter_mut().zip(sc) {
                 c.push(x);
@@ -82,23 +106,19 @@ impl BondSoa {
     }
 }
 
-/// Block poses by field (x, q, rotation matrix by columns), refreshed every step.
+/// Block positions and orientations by field (x, then q as x, y, z, w), refreshed every step.
 #[derive(Default)]
 pub(crate) struct BodySoa {
-    /// x (3), q (x, y, z, w), rotation columns c0, c1, c2 (3 each).
-    f: [Vec<f64>; 16],
+    f: [Vec<f64>; 7],
 }
 
 impl BodySoa {
-    pub fn refresh(&mut self, bodies: &[Body], rot: &[DMat3]) {
+    pub fn refresh(&mut self, bodies: &[Body]) {
         for c in self.f.iter_mut() {
             c.resize(bodies.len(), 0.0);
         }
-        for (i, (b, r)) in bodies.iter().zip(rot).enumerate() {
-            let v = [
-                b.x.x, b.x.y, b.x.z, b.q.x, b.q.y, b.q.z, b.q.w, r.x_axis.x, r.x_axis.y,
-                r.x_axis.z, r.y_axis.x, r.y_axis.y, r.y_axis.z, r.z_axis.x, r.z_axis.y, r.z_axis.z,
-            ];
+        for (i, b) in bodies.iter().enumerate() {
+            let v = [b.x.x, b.x.y, b.x.z, b.q.x, b.q.y, b.q.z, b.q.w];
             for (c, x) in self.f.iter_mut().zip(v) {
                 c[i] = x;
             }
@@ -118,51 +138,80 @@ pub(crate) fn avx2_available() -> bool {
     }
 }
 
-/// Output slots of four bonds (forces, flags, stresses), each of length 4.
-pub(crate) type Out4Mut<'a> = (
-    &'a mut [BondForces],
-    &'a mut [BondFlags],
-    &'a mut [[f64; 2]],
-);
+/// What [`BondTable::eval4`] writes for one block of four bonds: the history block
+/// ([`LANE_HIST`] values, read and updated), the output block ([`LANE_OUT`] values), the event
+/// bits of the four bonds ([`event`]) and, for bonds that fail, their stresses
+/// (`[sigma, tau]`, Pa; the other entries are left as they were).
+pub(crate) struct Lanes<'a> {
+    pub hist: &'a mut [f64],
+    pub out: &'a mut [f64],
+    pub events: &'a mut [u8],
+    pub stress: &'a mut [[f64; 2]],
+}
+
+/// The event bits of a scalar evaluation.
+fn events_of(brk: Option<BreakMode>, release: bool) -> u8 {
+    let b = match brk {
+        Some(BreakMode::Tension) => event::TENSION,
+        Some(BreakMode::Shear) => event::SHEAR,
+        None => 0,
+    };
+    b | if release { event::RELEASE } else { 0 }
+}
 
 impl BondTable {
-    /// Evaluate bonds `k0..k0 + 4` (see the module docs); `active[j]` false leaves bond
-    /// `k0 + j` untouched with zero output (released bonds and rigid links). `avx2` selects
-    /// the vector build (pass true only when [`avx2_available`]).
+    /// Evaluate the bonds of block `c` (bonds `4c..4c + 4`; `states` holds the states of
+    /// those that exist, fewer than four in the last block). A bond released to the contact
+    /// detection, a rigid link or a padding lane gives zero output and keeps its history.
+    /// `avx2` selects the vector build (pass true only when [`avx2_available`]).
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn eval4(
         &self,
-        k0: usize,
-        active: [bool; 4],
-        st: &mut [BondState],
+        c: usize,
+        states: &[BondState],
         bodies: &[Body],
         rot: &[DMat3],
         soa: &BodySoa,
         mu: f64,
         avx2: bool,
-        out: Out4Mut,
+        lanes: Lanes,
     ) {
+        let k0 = 4 * c;
+        let active: [bool; 4] = std::array::from_fn(|j| {
+            j < states.len() && !(states[j].released || self.hot[k0 + j].rigid)
+        });
+        let intact: [bool; 4] = std::array::from_fn(|j| active[j] && states[j].intact);
         #[cfg(target_arch = "x86_64")]
         if avx2 {
             // SAFETY: the caller has checked that the CPU supports AVX2.
-            unsafe { avx::eval4(self, k0, active, st, soa, mu, out) };
+            unsafe { avx::eval4(self, k0, active, intact, soa, mu, lanes) };
             return;
         }
         let _ = (avx2, soa);
         for j in 0..4 {
-            (out.0[j], out.1[j], out.2[j]) = Default::default();
-            if active[j] {
-                let h = &self.hot[k0 + j];
-                let (ia, ib) = (h.a as usize, h.b as usize);
-                (out.0[j], out.1[j], out.2[j]) = self.eval(
-                    k0 + j,
-                    &mut st[j],
-                    &bodies[ia],
-                    &bodies[ib],
-                    &rot[ia],
-                    &rot[ib],
-                    mu,
-                );
+            lanes.events[j] = 0;
+            if !active[j] {
+                BondForces::default().set(lanes.out, j);
+                continue;
+            }
+            let h = &self.hot[k0 + j];
+            let (ia, ib) = (h.a as usize, h.b as usize);
+            let mut hist = BondHist::get(lanes.hist, j);
+            let (f, fl, sg) = self.eval(
+                k0 + j,
+                intact[j],
+                &mut hist,
+                &bodies[ia],
+                &bodies[ib],
+                &rot[ia],
+                &rot[ib],
+                mu,
+            );
+            hist.set(lanes.hist, j);
+            f.set(lanes.out, j);
+            lanes.events[j] = events_of(fl.brk, fl.release);
+            if fl.brk.is_some() {
+                lanes.stress[j] = sg;
             }
         }
     }
@@ -171,7 +220,6 @@ impl BondTable {
 #[cfg(target_arch = "x86_64")]
 mod avx {
     use super::*;
-    use crate::law::parallel_bond::BreakMode;
     use core::arch::x86_64::*;
     use glam::DVec3;
 
@@ -383,16 +431,53 @@ mod avx {
         ]
     }
 
+    /// glam's `DMat3::from_quat`, column by column.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn from_quat(q: [F; 4]) -> [V; 3] {
+        let [x, y, z, w] = q;
+        let (x2, y2, z2) = (add(x, x), add(y, y), add(z, z));
+        let (xx, xy, xz) = (mul(x, x2), mul(x, y2), mul(x, z2));
+        let (yy, yz, zz) = (mul(y, y2), mul(y, z2), mul(z, z2));
+        let (wx, wy, wz) = (mul(w, x2), mul(w, y2), mul(w, z2));
+        let one = splat(1.0);
+        [
+            V {
+                x: sub(one, add(yy, zz)),
+                y: add(xy, wz),
+                z: sub(xz, wy),
+            },
+            V {
+                x: sub(xy, wz),
+                y: sub(one, add(xx, zz)),
+                z: add(yz, wx),
+            },
+            V {
+                x: add(xz, wy),
+                y: sub(yz, wx),
+                z: sub(one, add(xx, yy)),
+            },
+        ]
+    }
+
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn eval4(
         t: &BondTable,
         k0: usize,
-        active: [bool; 4],
-        st: &mut [BondState],
+        active_m: [bool; 4],
+        intact_m: [bool; 4],
         body: &BodySoa,
         mu: f64,
-        out: Out4Mut,
+        lanes: Lanes,
     ) {
+        // The unaligned vector loads and stores below stay inside these blocks.
+        assert!(
+            lanes.hist.len() >= LANE_HIST
+                && lanes.out.len() >= LANE_OUT
+                && lanes.events.len() >= 4
+                && lanes.stress.len() >= 4
+                && k0 + 4 <= t.soa.ia.len()
+        );
         let s = &t.soa;
         let ia = _mm_loadu_si128(s.ia.as_ptr().add(k0) as *const __m128i);
         let ib = _mm_loadu_si128(s.ib.as_ptr().add(k0) as *const __m128i);
@@ -404,8 +489,10 @@ mod avx {
         };
         let xa = gv(0, ia);
         let xb = gv(0, ib);
-        let ra = [gv(7, ia), gv(10, ia), gv(13, ia)];
-        let rb = [gv(7, ib), gv(10, ib), gv(13, ib)];
+        let qa = [g(3, ia), g(4, ia), g(5, ia), g(6, ia)];
+        let qb = [g(3, ib), g(4, ib), g(5, ib), g(6, ib)];
+        let ra = from_quat(qa);
+        let rb = from_quat(qb);
         let c = |f: usize| ld(&s.v[f], k0);
         let cv = |f: usize| V {
             x: c(f),
@@ -420,13 +507,12 @@ mod avx {
         let ds0 = d.dot(e1);
         let ds1 = d.dot(e2);
         // dq = qa^-1 qb q0^-1 (glam's inverse of a unit quaternion is its conjugate).
-        let qa = [neg(g(3, ia)), neg(g(4, ia)), neg(g(5, ia)), g(6, ia)];
-        let qb = [g(3, ib), g(4, ib), g(5, ib), g(6, ib)];
+        let qa_inv = [neg(qa[0]), neg(qa[1]), neg(qa[2]), qa[3]];
         let q0 = [c(15), c(16), c(17), c(18)];
-        let th = rot_log(qmul(qmul(qa, qb), q0));
+        let th = rot_log(qmul(qmul(qa_inv, qb), q0));
         let point = pa.add(pb).scale(splat(0.5));
-        let intact_m = per_lane!(j => st[j].intact);
         let intact = mask(intact_m);
+        let active = mask(active_m);
 
         // Parallel bond (as `parallel_bond_consts`).
         let sc = |f: usize| ld(&s.s[f], k0);
@@ -444,29 +530,28 @@ mod avx {
         let m_b0 = mul(mul(neg(kn), i1), tb0);
         let m_b1 = mul(mul(neg(kn), i2), tb1);
         let tau_twist = div(mul(abs(m_t), r), jp);
-        let disc_bend = arr(div(
+        let disc_bend = div(
             mul(_mm256_sqrt_pd(add(mul(m_b0, m_b0), mul(m_b1, m_b1))), r),
             i1,
-        ));
-        let (k1, k2) = (arr(div(m_b0, i1)), arr(div(m_b1, i2)));
-        let mut bend = [0.0; 4];
-        for j in 0..4 {
-            let h = &t.hot[k0 + j];
-            bend[j] = if h.section.disc {
-                disc_bend[j]
-            } else {
-                let mut sb: f64 = 0.0;
-                for p in t.pts(h) {
-                    sb = sb.max((k1[j] * p[1] - k2[j] * p[0]).abs());
-                }
-                sb
-            };
-        }
+        );
+        let (k1, k2) = (div(m_b0, i1), div(m_b1, i2));
+        let (tensile, cohesion, tan_phi, r_bound, disc) = (sc(10), sc(11), sc(12), sc(13), sc(14));
+        // Upper bound of the polygon's extreme fibre (exact for a disc).
+        let bound = mul(
+            mul(_mm256_sqrt_pd(add(mul(k1, k1), mul(k2, k2))), r_bound),
+            splat(1.0 + 1e-9),
+        );
         let fs_mag = _mm256_sqrt_pd(add(mul(fs0, fs0), mul(fs1, fs1)));
         let inv_a = div(splat(1.0), area);
         let sigma_n = mul(f_n, inv_a);
-        let sigma = arr(add(sigma_n, mul(beta, from(bend))));
-        let tau = arr(add(mul(fs_mag, inv_a), mul(beta, tau_twist)));
+        let tau = add(mul(fs_mag, inv_a), mul(beta, tau_twist));
+        // `sigma_n.min(tensile)`: f64::min and minpd both give `tensile` for a NaN sigma_n.
+        let tau_c = sub(cohesion, mul(_mm256_min_pd(sigma_n, tensile), tan_phi));
+        let shear = _mm256_cmp_pd::<_CMP_GE_OQ>(tau, tau_c);
+        let sigma_hi = add(sigma_n, mul(beta, sel(disc, disc_bend, bound)));
+        // Unordered counts as "may fail": a NaN goes to the exact test.
+        let may_fail = _mm256_or_pd(_mm256_cmp_pd::<_CMP_NLT_UQ>(sigma_hi, tensile), shear);
+        let slow = _mm256_movemask_pd(_mm256_and_pd(intact, may_fail));
         let e_pb = mul(
             splat(0.5),
             add(
@@ -493,48 +578,64 @@ mod avx {
         let m_loc = V::sel(intact, zv.add(mpb), zv);
         let energy = sel(intact, add(zero, e_pb), zero);
 
-        let sigma_n = arr(sigma_n);
-        let (dn_l, ds0_l, ds1_l) = (arr(dn), arr(ds0), arr(ds1));
-        // The rotation per lane only for the release test of broken bonds (rare).
-        let th_l = if intact_m.iter().all(|&i| i) {
-            [DVec3::ZERO; 4]
-        } else {
-            th.lanes()
-        };
-        let (forces, flags, stress) = out;
-        for j in 0..4 {
-            flags[j] = BondFlags::default();
-            stress[j] = [0.0; 2];
-            let h = &t.hot[k0 + j];
-            if intact_m[j] {
-                let tensile = h.strength.tensile_pa;
-                flags[j].brk = if sigma[j] >= tensile {
-                    Some(BreakMode::Tension)
+        let events = lanes.events;
+        events[..4].fill(0);
+        if slow != 0 {
+            // Exact failure test (as `parallel_bond_consts`) on the lanes that may fail.
+            let (k1, k2, disc_bend) = (arr(k1), arr(k2), arr(disc_bend));
+            let (sigma_n, tau, tau_c, beta) = (arr(sigma_n), arr(tau), arr(tau_c), arr(beta));
+            for j in 0..4 {
+                if slow & (1 << j) == 0 {
+                    continue;
+                }
+                let h = &t.hot[k0 + j];
+                let bend = if h.section.disc {
+                    disc_bend[j]
                 } else {
-                    let sigma_avg = sigma_n[j].min(tensile);
-                    let tau_c = h.strength.cohesion_pa - sigma_avg * h.strength.tan_phi;
-                    if tau[j] >= tau_c {
-                        Some(BreakMode::Shear)
-                    } else {
-                        None
+                    let mut sb: f64 = 0.0;
+                    for p in t.pts(h) {
+                        sb = sb.max((k1[j] * p[1] - k2[j] * p[0]).abs());
                     }
+                    sb
                 };
-                stress[j] = [sigma[j], tau[j]];
-            } else {
-                let lim = h.release_m;
+                let sigma = sigma_n[j] + beta[j] * bend;
+                let brk = if sigma >= h.strength.tensile_pa {
+                    event::TENSION
+                } else if tau[j] >= tau_c[j] {
+                    event::SHEAR
+                } else {
+                    0
+                };
+                if brk != 0 {
+                    events[j] = brk;
+                    lanes.stress[j] = [sigma, tau[j]];
+                }
+            }
+        }
+        let broken = _mm256_movemask_pd(_mm256_andnot_pd(intact, active));
+        if broken != 0 {
+            // Release test of broken bonds (rare).
+            let (dn_l, ds0_l, ds1_l, th_l) = (arr(dn), arr(ds0), arr(ds1), th.lanes());
+            for j in 0..4 {
+                if broken & (1 << j) == 0 {
+                    continue;
+                }
+                let lim = t.hot[k0 + j].release_m;
                 let (a, b) = (ds0_l[j], ds1_l[j]);
                 if dn_l[j] > lim || (a * a + b * b).sqrt() > lim || th_l[j].length() > 0.05 {
-                    flags[j].release = true;
+                    events[j] |= event::RELEASE;
                 }
             }
         }
 
         // Linear part (as `linear_contact`; zero output without overlap).
+        let hist = lanes.hist;
+        let hp = hist.as_mut_ptr();
+        let fsp0 = _mm256_loadu_pd(hp);
+        let fsp1 = _mm256_loadu_pd(hp.add(4));
+        let prev0 = _mm256_loadu_pd(hp.add(8));
+        let prev1 = _mm256_loadu_pd(hp.add(12));
         let overlap = neg(dn);
-        let prev0 = from(per_lane!(j => st[j].ds_prev[0]));
-        let prev1 = from(per_lane!(j => st[j].ds_prev[1]));
-        let fsp0 = from(per_lane!(j => st[j].fs_lin[0]));
-        let fsp1 = from(per_lane!(j => st[j].fs_lin[1]));
         let (kn_lin, ks_lin) = (sc(8), sc(9));
         // `linear_contact` returns early on `overlap <= 0` (NaN goes on).
         let on = _mm256_cmp_pd::<_CMP_NLE_UQ>(overlap, zero);
@@ -561,32 +662,23 @@ mod avx {
         let push = _mm256_cmp_pd::<_CMP_GT_OQ>(lf_n, zero);
         let f_loc = V::sel(push, f_loc.add(n.scale(lf_n)), f_loc);
         let f_loc = f_loc.add(e1.scale(lfs.x).add(e2.scale(lfs.y)));
-        let energy = arr(add(energy, le));
+        let energy = add(energy, le);
+        _mm256_storeu_pd(hp, sel(active, lfs.x, fsp0));
+        _mm256_storeu_pd(hp.add(4), sel(active, lfs.y, fsp1));
+        _mm256_storeu_pd(hp.add(8), sel(active, ds0, prev0));
+        _mm256_storeu_pd(hp.add(12), sel(active, ds1, prev1));
+
         let fw = mat_vec(&ra, f_loc);
         let mw = mat_vec(&ra, m_loc);
-        let ta = point.sub(xa).cross(fw).neg().sub(mw).lanes();
-        let tb = point.sub(xb).cross(fw).add(mw).lanes();
-        let fa = fw.neg().lanes();
-        let fb = fw.lanes();
-        let (lx, ly) = (arr(lfs.x), arr(lfs.y));
-
-        for j in 0..4 {
-            if !active[j] {
-                flags[j] = BondFlags::default();
-                stress[j] = [0.0; 2];
-                forces[j] = BondForces::default();
-                continue;
-            }
-            st[j].ds_prev = [ds0_l[j], ds1_l[j]];
-            st[j].fs_lin = [lx[j], ly[j]];
-            forces[j] = BondForces {
-                fa: fa[j],
-                ta: ta[j],
-                fb: fb[j],
-                tb: tb[j],
-                energy: energy[j],
-            };
+        let ta = point.sub(xa).cross(fw).neg().sub(mw);
+        let tb = point.sub(xb).cross(fw).add(mw);
+        let op = lanes.out.as_mut_ptr();
+        for (f, v) in [fw, ta, tb].into_iter().enumerate() {
+            _mm256_storeu_pd(op.add(12 * f), sel(active, v.x, zero));
+            _mm256_storeu_pd(op.add(12 * f + 4), sel(active, v.y, zero));
+            _mm256_storeu_pd(op.add(12 * f + 8), sel(active, v.z, zero));
         }
+        _mm256_storeu_pd(op.add(36), sel(active, energy, zero));
     }
 
     impl V {
@@ -651,14 +743,10 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    fn bits(v: DVec3) -> [u64; 3] {
-        [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()]
-    }
-
-    /// Random poses, states and active masks on real block models (face polygons and pfc
-    /// discs): the four-lane evaluation must equal the scalar one bit for bit, in every
-    /// output and in the bond states it updates.
-    fn check(section: BondSection, avx2: bool) {
+    /// Random poses, histories, states and masks on real block models (face polygons and pfc
+    /// discs): the four-lane evaluation must equal the scalar one bit for bit, in every output,
+    /// event and stress of a failing bond, and in the histories it updates.
+    fn check(section: BondSection) {
         let m = box_mesh(
             DVec3::new(1e-3, 0.7e-3, 0.5e-3),
             DMat3::IDENTITY,
@@ -671,8 +759,10 @@ mod tests {
         };
         let model = build_block_model(&m, &p).unwrap();
         let table = BondTable::new(&model.bonds);
+        let nb = model.bonds.len();
+        let nc = nb.div_ceil(4);
         let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let mut compared = [0usize; 4];
+        let mut compared = [0usize; 5];
         for trial in 0..40 {
             // Strains around the bond strength (sigma_c / E ~ 1.5 %), some rotations large
             // enough for the rotation logarithm's exact branch.
@@ -701,73 +791,108 @@ mod tests {
                 .collect();
             let rot: Vec<DMat3> = bodies.iter().map(|b| DMat3::from_quat(b.q)).collect();
             let mut soa = BodySoa::default();
-            soa.refresh(&bodies, &rot);
-            let nb = model.bonds.len();
+            soa.refresh(&bodies);
             let states: Vec<BondState> = (0..nb)
-                .map(|_| {
-                    let r = |rng: &mut ChaCha8Rng| rng.random_range(-1.0..1.0);
-                    BondState {
-                        intact: rng.random_range(0..5) != 0,
-                        released: false,
-                        fs_lin: [r(&mut rng) * 1e-2, r(&mut rng) * 1e-2],
-                        ds_prev: [r(&mut rng) * dx, r(&mut rng) * dx],
-                    }
+                .map(|_| BondState {
+                    intact: rng.random_range(0..5) != 0,
+                    released: rng.random_range(0..8) == 0,
                 })
                 .collect();
-            for k0 in (0..nb - nb % 4).step_by(4) {
-                let active = [0, 1, 2, 3].map(|_| rng.random_range(0..8) != 0);
-                let mut st4: Vec<BondState> = states[k0..k0 + 4].to_vec();
-                let mut f4 = [BondForces::default(); 4];
-                let mut fl4 = [BondFlags::default(); 4];
-                let mut sg4 = [[0.0; 2]; 4];
-                table.eval4(
-                    k0,
-                    active,
-                    &mut st4,
-                    &bodies,
-                    &rot,
-                    &soa,
-                    p.friction,
-                    avx2,
-                    (&mut f4, &mut fl4, &mut sg4),
-                );
-                for j in 0..4 {
-                    let k = k0 + j;
-                    let mut st = states[k];
-                    if !active[j] {
-                        assert_eq!(bits(f4[j].fb), [0; 3]);
-                        assert_eq!(st4[j].ds_prev, st.ds_prev);
-                        continue;
-                    }
-                    let h = &table.hot[k];
-                    let (a, b) = (h.a as usize, h.b as usize);
-                    let (f, fl, sg) = table.eval(
-                        k, &mut st, &bodies[a], &bodies[b], &rot[a], &rot[b], p.friction,
+            let hist0: Vec<f64> = (0..LANE_HIST * nc)
+                .map(|i| rng.random_range(-1.0..1.0) * if i % 16 < 8 { 1e-2 } else { dx })
+                .collect();
+            let mut out = [vec![f64::NAN; LANE_OUT * nc], vec![f64::NAN; LANE_OUT * nc]];
+            let mut hist = [hist0.clone(), hist0.clone()];
+            let mut ev = [vec![9u8; 4 * nc], vec![9u8; 4 * nc]];
+            let mut sg = [vec![[-1.0; 2]; 4 * nc], vec![[-1.0; 2]; 4 * nc]];
+            let paths: &[bool] = if avx2_available() {
+                &[false, true]
+            } else {
+                &[false, false]
+            };
+            for (w, &avx2) in paths.iter().enumerate() {
+                for c in 0..nc {
+                    let st = &states[4 * c..(4 * c + 4).min(nb)];
+                    table.eval4(
+                        c,
+                        st,
+                        &bodies,
+                        &rot,
+                        &soa,
+                        p.friction,
+                        avx2,
+                        Lanes {
+                            hist: &mut hist[w][LANE_HIST * c..LANE_HIST * (c + 1)],
+                            out: &mut out[w][LANE_OUT * c..LANE_OUT * (c + 1)],
+                            events: &mut ev[w][4 * c..4 * c + 4],
+                            stress: &mut sg[w][4 * c..4 * c + 4],
+                        },
                     );
-                    let g = &f4[j];
-                    for (x, y) in [(f.fa, g.fa), (f.ta, g.ta), (f.fb, g.fb), (f.tb, g.tb)] {
-                        assert_eq!(bits(x), bits(y), "bond {k} trial {trial}: {x} vs {y}");
-                    }
-                    assert_eq!(f.energy.to_bits(), g.energy.to_bits(), "bond {k}");
-                    assert_eq!(sg.map(f64::to_bits), sg4[j].map(f64::to_bits), "bond {k}");
-                    assert_eq!(fl.brk, fl4[j].brk, "bond {k}");
-                    assert_eq!(fl.release, fl4[j].release, "bond {k}");
-                    assert_eq!(
-                        st.ds_prev.map(f64::to_bits),
-                        st4[j].ds_prev.map(f64::to_bits)
-                    );
-                    assert_eq!(st.fs_lin.map(f64::to_bits), st4[j].fs_lin.map(f64::to_bits));
-                    compared[0] += 1;
-                    compared[1] += fl.brk.is_some() as usize;
-                    compared[2] += fl.release as usize;
-                    compared[3] += (f.energy > 0.0 && !st.intact) as usize;
                 }
             }
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&out[0]), bits(&out[1]), "trial {trial}");
+            assert_eq!(bits(&hist[0]), bits(&hist[1]), "trial {trial}");
+            assert_eq!(ev[0], ev[1], "trial {trial}");
+            for k in 0..nb {
+                assert_eq!(
+                    sg[0][k].map(f64::to_bits),
+                    sg[1][k].map(f64::to_bits),
+                    "bond {k}"
+                );
+            }
+            // The scalar block path against `eval` itself and the padding / inactive rules.
+            for k in 0..4 * nc {
+                let (c, j) = (k / 4, k % 4);
+                let ob = &out[0][LANE_OUT * c..LANE_OUT * (c + 1)];
+                let hb = &hist[0][LANE_HIST * c..LANE_HIST * (c + 1)];
+                let hb0 = &hist0[LANE_HIST * c..LANE_HIST * (c + 1)];
+                let f = BondForces::get(ob, j);
+                if k >= nb || states[k].released || table.hot[k].rigid {
+                    assert_eq!(f.fb, DVec3::ZERO);
+                    assert_eq!(f.energy, 0.0);
+                    assert_eq!(BondHist::get(hb, j), BondHist::get(hb0, j));
+                    assert_eq!(ev[0][k], 0);
+                    continue;
+                }
+                let h = &table.hot[k];
+                let (a, b) = (h.a as usize, h.b as usize);
+                let mut st = BondHist::get(hb0, j);
+                let (g, fl, s) = table.eval(
+                    k,
+                    states[k].intact,
+                    &mut st,
+                    &bodies[a],
+                    &bodies[b],
+                    &rot[a],
+                    &rot[b],
+                    p.friction,
+                );
+                assert_eq!(st, BondHist::get(hb, j));
+                assert_eq!(g.fb, f.fb);
+                assert_eq!(g.ta, f.ta);
+                assert_eq!(g.tb, f.tb);
+                assert_eq!(g.energy, f.energy);
+                assert_eq!(events_of(fl.brk, fl.release), ev[0][k], "bond {k}");
+                if fl.brk.is_some() {
+                    assert_eq!(s, sg[0][k]);
+                    // The pure stress of the end-of-run tables is the failure test's.
+                    assert_eq!(table.stress(k, &bodies[a], &bodies[b], &rot[a], &rot[b]), s);
+                } else {
+                    assert_eq!(sg[0][k], [-1.0; 2]);
+                }
+                compared[0] += 1;
+                compared[1] += (ev[0][k] & event::TENSION != 0) as usize;
+                compared[2] += (ev[0][k] & event::SHEAR != 0) as usize;
+                compared[3] += fl.release as usize;
+                compared[4] += (g.energy > 0.0 && !states[k].intact) as usize;
+            }
         }
-        // The random states reach every branch: breaks, releases, contact-only bonds.
+        // The random states reach every branch: both failure modes, releases, contact-only
+        // bonds.
         assert!(compared[0] > 1000, "{compared:?}");
         assert!(
-            compared[1] > 10 && compared[2] > 10 && compared[3] > 10,
+            compared[1] > 10 && compared[2] > 10 && compared[3] > 10 && compared[4] > 10,
             "{compared:?}"
         );
     }
@@ -775,10 +900,7 @@ mod tests {
     #[test]
     fn lanes_match_scalar_bit_for_bit() {
         for section in [BondSection::Face, BondSection::Pfc] {
-            check(section, false);
-            if avx2_available() {
-                check(section, true);
-            }
+            check(section);
         }
     }
 }

@@ -22,7 +22,8 @@
 //! the geometric contact detection like any never-bonded pair.
 
 pub use crate::bond_kernel::BondState;
-use crate::bond_kernel::{BondFlags, BondForces, BondTable};
+use crate::bond_kernel::{event, BondTable, LANE_HIST, LANE_OUT};
+use crate::bond_lanes::Lanes;
 use crate::contact::broad::sweep_and_prune;
 use crate::contact::narrow::{contact_or_gap, half_space, sat_axis, ContactGeom};
 use crate::error::DemError;
@@ -179,9 +180,12 @@ pub struct Crusher {
     n_live_bonds: usize,
     /// Packed bond constants for the force loop, and its per-bond outputs.
     bond_table: BondTable,
-    bond_forces: Vec<BondForces>,
-    bond_flags: Vec<BondFlags>,
-    /// Normal and shear stress of each intact bond at the last step (Pa).
+    /// Per block of four bonds: linear-part histories and outputs of the last step
+    /// (`bond_kernel::LANE_HIST`, `LANE_OUT`), event bits per bond (`bond_kernel::event`).
+    bond_hist: Vec<f64>,
+    bond_out: Vec<f64>,
+    bond_events: Vec<u8>,
+    /// Normal and shear stress of each bond when it failed (Pa).
     bond_stress: Vec<[f64; 2]>,
     /// The CPU runs the AVX2 build of the bond lanes.
     avx2: bool,
@@ -564,14 +568,15 @@ impl Crusher {
             bond_state: vec![
                 BondState {
                     intact: true,
-                    ..Default::default()
+                    released: false,
                 };
                 nb
             ],
             bond_table: BondTable::new(&model.bonds),
-            bond_forces: vec![BondForces::default(); nb],
-            bond_flags: vec![BondFlags::default(); nb],
-            bond_stress: vec![[0.0; 2]; nb],
+            bond_hist: vec![0.0; LANE_HIST * nb.div_ceil(4)],
+            bond_out: vec![0.0; LANE_OUT * nb.div_ceil(4)],
+            bond_events: vec![0; 4 * nb.div_ceil(4)],
+            bond_stress: vec![[0.0; 2]; 4 * nb.div_ceil(4)],
             avx2: crate::bond_lanes::avx2_available(),
             body_soa: Default::default(),
             world: model
@@ -849,37 +854,29 @@ impl Crusher {
                 .for_each(|(r, b)| *r = DMat3::from_quat(b.q));
             let rot = &self.rot;
             if self.avx2 {
-                self.body_soa.refresh(bodies, rot);
+                self.body_soa.refresh(bodies);
             }
             let body_soa = &self.body_soa;
             // Four bonds at a time in lanes (`bond_lanes`, bit for bit the scalar `eval`).
             let avx2 = self.avx2;
-            self.bond_forces
-                .par_chunks_mut(4)
+            let states = &self.bond_state;
+            let nb = states.len();
+            self.bond_out
+                .par_chunks_mut(LANE_OUT)
                 .with_min_len(128)
-                .zip(self.bond_flags.par_chunks_mut(4))
+                .zip(self.bond_hist.par_chunks_mut(LANE_HIST))
+                .zip(self.bond_events.par_chunks_mut(4))
                 .zip(self.bond_stress.par_chunks_mut(4))
-                .zip(self.bond_state.par_chunks_mut(4))
                 .enumerate()
-                .for_each(|(c, (((f, fl), sg), st))| {
-                    let k0 = 4 * c;
-                    let active =
-                        |st: &[BondState], j: usize| !(st[j].released || table.hot[k0 + j].rigid);
-                    if f.len() == 4 {
-                        let act = [active(st, 0), active(st, 1), active(st, 2), active(st, 3)];
-                        table.eval4(k0, act, st, bodies, rot, body_soa, mu, avx2, (f, fl, sg));
-                        return;
-                    }
-                    for j in 0..f.len() {
-                        (f[j], fl[j], sg[j]) = if active(st, j) {
-                            let h = &table.hot[k0 + j];
-                            let (ia, ib) = (h.a as usize, h.b as usize);
-                            let s = &mut st[j];
-                            table.eval(k0 + j, s, &bodies[ia], &bodies[ib], &rot[ia], &rot[ib], mu)
-                        } else {
-                            Default::default()
-                        };
-                    }
+                .for_each(|(c, (((out, hist), events), stress))| {
+                    let st = &states[4 * c..(4 * c + 4).min(nb)];
+                    let lanes = Lanes {
+                        hist,
+                        out,
+                        events,
+                        stress,
+                    };
+                    table.eval4(c, st, bodies, rot, body_soa, mu, avx2, lanes);
                 });
         }
         // 2-3. Unbonded contacts and platens need world shapes of the blocks involved. A pair
@@ -1110,12 +1107,18 @@ impl Crusher {
             *t = DVec3::ZERO;
         }
         let mut strain = 0.0;
-        for (ev, b) in self.bond_forces.iter().zip(&self.bond_table.hot) {
-            self.forces[b.a as usize] += ev.fa;
-            self.torques[b.a as usize] += ev.ta;
-            self.forces[b.b as usize] += ev.fb;
-            self.torques[b.b as usize] += ev.tb;
-            strain += ev.energy;
+        for (k, b) in self.bond_table.hot.iter().enumerate() {
+            // Lane block layout of `bond_kernel::LANE_OUT`; the force on A is minus that on B
+            // (`x + (-y)` and `x - y` are the same IEEE operation).
+            let o = &self.bond_out[LANE_OUT * (k / 4) + k % 4..];
+            let fb = DVec3::new(o[0], o[4], o[8]);
+            let ta = DVec3::new(o[12], o[16], o[20]);
+            let tb = DVec3::new(o[24], o[28], o[32]);
+            self.forces[b.a as usize] -= fb;
+            self.torques[b.a as usize] += ta;
+            self.forces[b.b as usize] += fb;
+            self.torques[b.b as usize] += tb;
+            strain += o[36];
         }
         for (ev, q) in self.near_eval.iter().zip(&self.near) {
             self.forces[q.a as usize] += ev.fa;
@@ -1157,13 +1160,20 @@ impl Crusher {
 
         // 5. Apply breakage and releases in bond order.
         let mut released = false;
-        for k in 0..self.bond_flags.len() {
-            let ev = self.bond_flags[k];
-            if !(ev.brk.is_some() || ev.release) {
+        for k in 0..self.bond_state.len() {
+            let ev = self.bond_events[k];
+            if ev == 0 {
                 continue;
             }
             let b = &self.model.bonds[k];
-            if let Some(mode) = ev.brk {
+            let brk = if ev & event::TENSION != 0 {
+                Some(BreakMode::Tension)
+            } else if ev & event::SHEAR != 0 {
+                Some(BreakMode::Shear)
+            } else {
+                None
+            };
+            if let Some(mode) = brk {
                 if self.bond_state[k].intact {
                     let (ia, ib) = (b.a as usize, b.b as usize);
                     let point = self.bond_table.point(
@@ -1194,7 +1204,7 @@ impl Crusher {
                     });
                 }
             }
-            if ev.release && !self.bond_state[k].released {
+            if ev & event::RELEASE != 0 && !self.bond_state[k].released {
                 self.bond_state[k].released = true;
                 self.n_live_bonds -= 1;
                 let key = (b.a.min(b.b), b.a.max(b.b));
@@ -1506,12 +1516,22 @@ impl Crusher {
                 .collect();
         }
         let r = self.p.loose_bond_ratio;
-        let loaded: Vec<bool> = self
-            .model
-            .bonds
-            .iter()
-            .zip(&self.bond_stress)
-            .map(|(b, &[sigma, tau])| {
+        // Stresses in the final poses.
+        let rot: Vec<DMat3> = self.bodies.iter().map(|b| DMat3::from_quat(b.q)).collect();
+        let loaded: Vec<bool> = (0..self.model.bonds.len())
+            .map(|k| {
+                let b = &self.model.bonds[k];
+                if !intact[k] || b.rigid {
+                    return false;
+                }
+                let (ia, ib) = (b.a as usize, b.b as usize);
+                let [sigma, tau] = self.bond_table.stress(
+                    k,
+                    &self.bodies[ia],
+                    &self.bodies[ib],
+                    &rot[ia],
+                    &rot[ib],
+                );
                 sigma.abs() >= r * b.strength.tensile_pa || tau >= r * b.strength.cohesion_pa
             })
             .collect();
