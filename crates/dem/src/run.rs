@@ -1107,6 +1107,8 @@ impl Crusher {
             *t = DVec3::ZERO;
         }
         let mut strain = 0.0;
+        // A scatter in bond order: a per-body gather of the same sums was slower on one thread
+        // (it reads the output blocks out of order).
         for (k, b) in self.bond_table.hot.iter().enumerate() {
             // Lane block layout of `bond_kernel::LANE_OUT`; the force on A is minus that on B
             // (`x + (-y)` and `x - y` are the same IEEE operation).
@@ -1235,13 +1237,17 @@ impl Crusher {
         // 6. Integrate, move platens, refresh the Verlet list.
         let alpha = self.p.local_damping;
         let group_of = &self.group_of;
+        let avx2 = self.avx2;
         self.bodies
-            .par_iter_mut()
-            .with_min_len(256)
-            .zip(self.forces.par_iter().zip(self.torques.par_iter()))
+            .par_chunks_mut(4)
+            .with_min_len(64)
+            .zip(self.forces.par_chunks(4).zip(self.torques.par_chunks(4)))
             .enumerate()
-            .filter(|(i, _)| group_of[*i] == u32::MAX)
-            .for_each(|(_, (b, (f, t)))| b.step(*f, *t, dt, alpha));
+            .for_each(|(c, (b, (f, t)))| {
+                // Members of a rigid group move with it (below).
+                let mask = std::array::from_fn(|j| j < b.len() && group_of[4 * c + j] == u32::MAX);
+                crate::motion::integrate_lanes::step4(b, f, t, mask, dt, alpha, avx2);
+            });
         for g in &mut self.groups {
             // Resultant on the group about its centroid, members in index order.
             let (mut f, mut t) = (DVec3::ZERO, DVec3::ZERO);

@@ -61,15 +61,27 @@ pub fn sat_axis(
     b: &ConvexPolyhedron,
     bv: &[DVec3],
 ) -> (f64, DVec3) {
-    let mut best = (f64::NEG_INFINITY, DVec3::Z);
-    for (x, yv, sign) in [(a, bv, 1.0), (b, av, -1.0)] {
-        for f in &x.faces {
+    let (gap, axis, _) = sat_reference(a, av, b, bv);
+    (gap, axis)
+}
+
+/// [`sat_axis`] and where its axis comes from: `(true, i)` for face `i` of `a`, `(false, i)`
+/// for face `i` of `b`.
+fn sat_reference(
+    a: &ConvexPolyhedron,
+    av: &[DVec3],
+    b: &ConvexPolyhedron,
+    bv: &[DVec3],
+) -> (f64, DVec3, (bool, usize)) {
+    let mut best = (f64::NEG_INFINITY, DVec3::Z, (true, 0));
+    for (x, yv, sign, from_a) in [(a, bv, 1.0, true), (b, av, -1.0, false)] {
+        for (i, f) in x.faces.iter().enumerate() {
             let mut m = f64::INFINITY;
             for v in yv {
                 m = m.min(f.normal.dot(*v));
             }
             if m - f.offset > best.0 {
-                best = (m - f.offset, f.normal * sign);
+                best = (m - f.offset, f.normal * sign, (from_a, i));
             }
         }
     }
@@ -90,7 +102,7 @@ pub fn contact_or_gap(
     b: &ConvexPolyhedron,
     bv: &[DVec3],
 ) -> Result<ContactGeom, f64> {
-    let (gap, axis) = sat_axis(a, av, b, bv);
+    let (gap, axis, (from_a, reference)) = sat_reference(a, av, b, bv);
     if gap >= 0.0 {
         return Err(gap);
     }
@@ -99,8 +111,19 @@ pub fn contact_or_gap(
         return Err(0.0);
     }
     let tol = 1e-12 * size;
-    let mut p = b.clone();
-    for f in &a.faces {
+    // P = A ∩ B: the block that owns the reference face clips the other, the reference plane
+    // first. That cut leaves the thin slab of the overlap, so most of the remaining planes no
+    // longer cut anything and the others cut a small polyhedron (clipping by all of A's planes
+    // in face order cost ~8 us per pair on sand_finer.stl after the failure).
+    let (cutter, mut p) = if from_a {
+        (a, b.clone())
+    } else {
+        (b, a.clone())
+    };
+    let order =
+        std::iter::once(reference).chain((0..cutter.faces.len()).filter(|&i| i != reference));
+    for i in order {
+        let f = &cutter.faces[i];
         let out = p
             .faces
             .iter()

@@ -3,4 +3,5 @@
 pub mod assembly_frequency;
 pub mod damping;
 pub mod integrate;
+pub mod integrate_lanes;
 pub mod timestep;
