@@ -278,6 +278,24 @@ fn cpu_tinyvit_matches_candle_encoder() {
     );
 }
 
+/// The CPU TinyViT's chunks and windows are fixed by the network, not by the thread count:
+/// bit-identical embeddings with 1, 3 and the default number of rayon threads.
+#[test]
+fn cpu_tinyvit_is_independent_of_the_thread_count() {
+    let m = &fx().mobile;
+    let (h, w) = (64, 48);
+    let g = discs(h, w);
+    let a = m.embed_grey(&g, h, w).unwrap();
+    for n in [1, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap();
+        let b = pool.install(|| m.embed_grey(&g, h, w).unwrap());
+        assert_eq!(max_abs_diff(&a, &b), 0.0, "{n} threads");
+    }
+}
+
 /// grainbreak's decoder (shared first layer, transposed convolutions as GEMMs) against
 /// candle-transformers' stock `forward_for_embeddings` on the same weights and embedding: equal
 /// to float rounding with candle's tanh GELU; the reference's exact GELU moves the logits by a
