@@ -217,6 +217,57 @@ impl BondTable {
     }
 }
 
+impl BondTable {
+    /// [`BondTable::eval4`] on consecutive blocks `c0..c0 + n` with `states` the states of
+    /// their bonds and the slices of those blocks (`hist`: `LANE_HIST * n` values, `out`:
+    /// `LANE_OUT * n`, `events` and `stress`: `4 n`). One call per parallel task keeps the
+    /// per-block dispatch out of the loop.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn eval_blocks(
+        &self,
+        c0: usize,
+        states: &[BondState],
+        bodies: &[Body],
+        rot: &[DMat3],
+        soa: &BodySoa,
+        mu: f64,
+        avx2: bool,
+        lanes: Lanes,
+    ) {
+        let n = lanes.events.len() / 4;
+        assert!(
+            lanes.hist.len() == LANE_HIST * n
+                && lanes.out.len() == LANE_OUT * n
+                && lanes.stress.len() == 4 * n
+                && states.len() <= 4 * n
+                && states.len() + 4 > 4 * n
+        );
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: the caller has checked that the CPU supports AVX2.
+            unsafe { avx::eval_blocks(self, c0, states, soa, mu, lanes) };
+            return;
+        }
+        for (i, (((hist, out), events), stress)) in lanes
+            .hist
+            .chunks_mut(LANE_HIST)
+            .zip(lanes.out.chunks_mut(LANE_OUT))
+            .zip(lanes.events.chunks_mut(4))
+            .zip(lanes.stress.chunks_mut(4))
+            .enumerate()
+        {
+            let st = &states[4 * i..(4 * i + 4).min(states.len())];
+            let l = Lanes {
+                hist,
+                out,
+                events,
+                stress,
+            };
+            self.eval4(c0 + i, st, bodies, rot, soa, mu, avx2, l);
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx {
     use super::*;
@@ -460,6 +511,32 @@ mod avx {
         ]
     }
 
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn eval_blocks(
+        t: &BondTable,
+        c0: usize,
+        states: &[BondState],
+        body: &BodySoa,
+        mu: f64,
+        lanes: Lanes,
+    ) {
+        for i in 0..lanes.events.len() / 4 {
+            let k0 = 4 * (c0 + i);
+            let st = &states[4 * i..(4 * i + 4).min(states.len())];
+            let active: [bool; 4] =
+                std::array::from_fn(|j| j < st.len() && !(st[j].released || t.hot[k0 + j].rigid));
+            let intact: [bool; 4] = std::array::from_fn(|j| active[j] && st[j].intact);
+            let l = Lanes {
+                hist: &mut lanes.hist[LANE_HIST * i..LANE_HIST * (i + 1)],
+                out: &mut lanes.out[LANE_OUT * i..LANE_OUT * (i + 1)],
+                events: &mut lanes.events[4 * i..4 * i + 4],
+                stress: &mut lanes.stress[4 * i..4 * i + 4],
+            };
+            eval4(t, k0, active, intact, body, mu, l);
+        }
+    }
+
+    #[inline]
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn eval4(
         t: &BondTable,

@@ -203,6 +203,11 @@ pub struct Crusher {
     fs_bot: Vec<DVec3>,
     geom_top: Vec<Option<(ContactGeom, f64)>>,
     geom_bot: Vec<Option<(ContactGeom, f64)>>,
+    /// The bodies with a platen contact at the last step (ascending): the only entries of
+    /// `geom_top`, `geom_bot`, `fs_top` and `fs_bot` that are set.
+    platen_touch: Vec<usize>,
+    /// `path_m` at the last Verlet rebuild (bounds the travel since, see `verlet_stale`).
+    verlet_path: Vec<f64>,
     kn_wall: Vec<f64>,
     pub z_top_m: f64,
     pub z_bot_m: f64,
@@ -600,6 +605,8 @@ impl Crusher {
             fs_bot: vec![DVec3::ZERO; n],
             geom_top: vec![None; n],
             geom_bot: vec![None; n],
+            platen_touch: Vec::new(),
+            verlet_path: vec![0.0; n],
             kn_wall,
             z_top_m: z_top,
             z_bot_m: z_bot,
@@ -728,12 +735,19 @@ impl Crusher {
         self.near_eval = vec![PairEval::default(); self.near.len()];
         self.verlet_x = self.bodies.iter().map(|b| b.x).collect();
         self.verlet_q = self.bodies.iter().map(|b| b.q).collect();
+        self.verlet_path.clone_from(&self.path_m);
         self.rebuilds += 1;
     }
 
     fn verlet_stale(&self) -> bool {
         let half = 0.5 * self.margin_m;
         self.bodies.iter().enumerate().any(|(i, b)| {
+            // The travel of the body's points since the rebuild is at most the growth of its
+            // path (speeds times dt, summed): below that no rotation logarithm is needed (the
+            // factor covers the rounding of both sums).
+            if self.path_m[i] - self.verlet_path[i] <= 0.999 * half {
+                return false;
+            }
             let ang = rot_log(b.q * self.verlet_q[i].inverse()).length();
             (b.x - self.verlet_x[i]).length() + ang * self.model.blocks[i].r_enclosing_m > half
         })
@@ -755,7 +769,7 @@ impl Crusher {
         let n_groups = self.groups.len();
         let bonded = self.lambda_bonds > 0.0;
         let mut touched: Vec<(usize, BodyStiffness)> = Vec::new();
-        for i in 0..self.bodies.len() {
+        for &i in &self.platen_touch {
             for cache in [&self.geom_top[i], &self.geom_bot[i]] {
                 let Some((g, _)) = cache else { continue };
                 let bi = match self.group_of[i] {
@@ -861,22 +875,24 @@ impl Crusher {
             let avx2 = self.avx2;
             let states = &self.bond_state;
             let nb = states.len();
+            // Tasks of 32 blocks (128 bonds).
+            const BLOCKS: usize = 32;
             self.bond_out
-                .par_chunks_mut(LANE_OUT)
-                .with_min_len(128)
-                .zip(self.bond_hist.par_chunks_mut(LANE_HIST))
-                .zip(self.bond_events.par_chunks_mut(4))
-                .zip(self.bond_stress.par_chunks_mut(4))
+                .par_chunks_mut(LANE_OUT * BLOCKS)
+                .zip(self.bond_hist.par_chunks_mut(LANE_HIST * BLOCKS))
+                .zip(self.bond_events.par_chunks_mut(4 * BLOCKS))
+                .zip(self.bond_stress.par_chunks_mut(4 * BLOCKS))
                 .enumerate()
                 .for_each(|(c, (((out, hist), events), stress))| {
-                    let st = &states[4 * c..(4 * c + 4).min(nb)];
+                    let k0 = 4 * BLOCKS * c;
+                    let st = &states[k0..(k0 + 4 * BLOCKS).min(nb)];
                     let lanes = Lanes {
                         hist,
                         out,
                         events,
                         stress,
                     };
-                    table.eval4(c, st, bodies, rot, body_soa, mu, avx2, lanes);
+                    table.eval_blocks(BLOCKS * c, st, bodies, rot, body_soa, mu, avx2, lanes);
                 });
         }
         // 2-3. Unbonded contacts and platens need world shapes of the blocks involved. A pair
@@ -1089,8 +1105,11 @@ impl Crusher {
         };
         let top = platen(&near_top, true, &self.fs_top, &self.geom_top);
         let bot = platen(&near_bot, false, &self.fs_bot, &self.geom_bot);
-        for g in self.geom_top.iter_mut().chain(self.geom_bot.iter_mut()) {
-            *g = None;
+        for &i in &self.platen_touch {
+            self.geom_top[i] = None;
+            self.geom_bot[i] = None;
+            self.fs_top[i] = DVec3::ZERO;
+            self.fs_bot[i] = DVec3::ZERO;
         }
         for t in &top {
             self.geom_top[t.0] = t.6;
@@ -1098,6 +1117,11 @@ impl Crusher {
         for t in &bot {
             self.geom_bot[t.0] = t.6;
         }
+        self.platen_touch.clear();
+        self.platen_touch
+            .extend(top.iter().map(|t| t.0).chain(bot.iter().map(|t| t.0)));
+        self.platen_touch.sort_unstable();
+        self.platen_touch.dedup();
 
         // 4. Fixed-order accumulation.
         for f in self.forces.iter_mut() {
@@ -1109,6 +1133,9 @@ impl Crusher {
         let mut strain = 0.0;
         // A scatter in bond order: a per-body gather of the same sums was slower on one thread
         // (it reads the output blocks out of order).
+        // Bonds come in runs of one block A (they are numbered by block): A's sums stay in
+        // registers over its run, the same additions in the same order.
+        let (mut cur, mut f_cur, mut t_cur) = (usize::MAX, DVec3::ZERO, DVec3::ZERO);
         for (k, b) in self.bond_table.hot.iter().enumerate() {
             // Lane block layout of `bond_kernel::LANE_OUT`; the force on A is minus that on B
             // (`x + (-y)` and `x - y` are the same IEEE operation).
@@ -1116,11 +1143,22 @@ impl Crusher {
             let fb = DVec3::new(o[0], o[4], o[8]);
             let ta = DVec3::new(o[12], o[16], o[20]);
             let tb = DVec3::new(o[24], o[28], o[32]);
-            self.forces[b.a as usize] -= fb;
-            self.torques[b.a as usize] += ta;
+            let a = b.a as usize;
+            if a != cur {
+                if cur != usize::MAX {
+                    (self.forces[cur], self.torques[cur]) = (f_cur, t_cur);
+                }
+                (cur, f_cur, t_cur) = (a, self.forces[a], self.torques[a]);
+            }
+            f_cur -= fb;
+            t_cur += ta;
+            // b != a = cur: B's entry is not the one held in registers.
             self.forces[b.b as usize] += fb;
             self.torques[b.b as usize] += tb;
             strain += o[36];
+        }
+        if cur != usize::MAX {
+            (self.forces[cur], self.torques[cur]) = (f_cur, t_cur);
         }
         for (ev, q) in self.near_eval.iter().zip(&self.near) {
             self.forces[q.a as usize] += ev.fa;
@@ -1128,12 +1166,6 @@ impl Crusher {
             self.forces[q.b as usize] += ev.fb;
             self.torques[q.b as usize] += ev.tb;
             strain += ev.energy;
-        }
-        for v in self.fs_top.iter_mut() {
-            *v = DVec3::ZERO;
-        }
-        for v in self.fs_bot.iter_mut() {
-            *v = DVec3::ZERO;
         }
         let (mut ft, mut fb) = (0.0, 0.0);
         for &(i, f, t, fnorm, e, fs, _) in &top {
