@@ -39,8 +39,8 @@ pub(crate) struct BondSoa {
     /// p_a, p_b, n, e1, e2 (x, y, z each), q_rel0^-1 (x, y, z, w).
     v: [Vec<f64>; 19],
     /// area, kn, ks, i1, i2, j, r, beta, kn_lin, ks_lin, tensile, cohesion, tan_phi, bound
-    /// radius of the extreme fibre, disc (all bits set) or polygon (zero).
-    s: [Vec<f64>; 15],
+    /// radius of the extreme fibre, disc (all bits set) or polygon (zero), 1 / area.
+    s: [Vec<f64>; 16],
 }
 
 impl BondSoa {
@@ -97,6 +97,8 @@ impl BondSoa {
                 } else {
                     0.0
                 },
+                // What the law computes every step: the same IEEE value.
+                1.0 / s.area_m2,
             ];
             for (c, x) in soa.s.iter_mut().zip(sc) {
                 c.push(x);
@@ -106,23 +108,22 @@ impl BondSoa {
     }
 }
 
-/// Block positions and orientations by field (x, then q as x, y, z, w), refreshed every step.
+/// Block positions and orientations, one 64-byte record per block (x, y, z, then q as x, y,
+/// z, w, and a pad), refreshed every step: the lanes load two records' halves and transpose
+/// them, cheaper than seven gathers per side.
 #[derive(Default)]
 pub(crate) struct BodySoa {
-    f: [Vec<f64>; 7],
+    rec: Vec<[f64; 8]>,
 }
 
 impl BodySoa {
     pub fn refresh(&mut self, bodies: &[Body]) {
-        for c in self.f.iter_mut() {
-            c.resize(bodies.len(), 0.0);
-        }
-        for (i, b) in bodies.iter().enumerate() {
-            let v = [b.x.x, b.x.y, b.x.z, b.q.x, b.q.y, b.q.z, b.q.w];
-            for (c, x) in self.f.iter_mut().zip(v) {
-                c[i] = x;
-            }
-        }
+        self.rec.clear();
+        self.rec.extend(
+            bodies
+                .iter()
+                .map(|b| [b.x.x, b.x.y, b.x.z, b.q.x, b.q.y, b.q.z, b.q.w, 0.0]),
+        );
     }
 }
 
@@ -355,10 +356,27 @@ mod avx {
         debug_assert!(k0 + 4 <= v.len());
         _mm256_loadu_pd(v.as_ptr().add(k0))
     }
+    /// Records `idx` of `body` in lanes: position and quaternion (x, y, z, w).
     #[inline]
     #[target_feature(enable = "avx2")]
-    unsafe fn gather(v: &[f64], idx: __m128i) -> F {
-        _mm256_i32gather_pd::<8>(v.as_ptr(), idx)
+    unsafe fn records(body: &BodySoa, idx: &[i32]) -> (V, [F; 4]) {
+        let p = |j: usize| body.rec[idx[j] as usize].as_ptr();
+        let (p0, p1, p2, p3) = (p(0), p(1), p(2), p(3));
+        let half = |o: usize| {
+            let (r0, r1) = (_mm256_loadu_pd(p0.add(o)), _mm256_loadu_pd(p1.add(o)));
+            let (r2, r3) = (_mm256_loadu_pd(p2.add(o)), _mm256_loadu_pd(p3.add(o)));
+            let (t0, t1) = (_mm256_unpacklo_pd(r0, r1), _mm256_unpackhi_pd(r0, r1));
+            let (t2, t3) = (_mm256_unpacklo_pd(r2, r3), _mm256_unpackhi_pd(r2, r3));
+            [
+                _mm256_permute2f128_pd::<0x20>(t0, t2),
+                _mm256_permute2f128_pd::<0x20>(t1, t3),
+                _mm256_permute2f128_pd::<0x31>(t0, t2),
+                _mm256_permute2f128_pd::<0x31>(t1, t3),
+            ]
+        };
+        let [x, y, z, qx] = half(0);
+        let [qy, qz, qw, _] = half(4);
+        (V { x, y, z }, [qx, qy, qz, qw])
     }
     #[inline]
     #[target_feature(enable = "avx2")]
@@ -556,18 +574,8 @@ mod avx {
                 && k0 + 4 <= t.soa.ia.len()
         );
         let s = &t.soa;
-        let ia = _mm_loadu_si128(s.ia.as_ptr().add(k0) as *const __m128i);
-        let ib = _mm_loadu_si128(s.ib.as_ptr().add(k0) as *const __m128i);
-        let g = |f: usize, idx: __m128i| gather(&body.f[f], idx);
-        let gv = |f: usize, idx: __m128i| V {
-            x: g(f, idx),
-            y: g(f + 1, idx),
-            z: g(f + 2, idx),
-        };
-        let xa = gv(0, ia);
-        let xb = gv(0, ib);
-        let qa = [g(3, ia), g(4, ia), g(5, ia), g(6, ia)];
-        let qb = [g(3, ib), g(4, ib), g(5, ib), g(6, ib)];
+        let (xa, qa) = records(body, &s.ia[k0..k0 + 4]);
+        let (xb, qb) = records(body, &s.ib[k0..k0 + 4]);
         let ra = from_quat(qa);
         let rb = from_quat(qb);
         let c = |f: usize| ld(&s.v[f], k0);
@@ -607,19 +615,25 @@ mod avx {
         let m_b0 = mul(mul(neg(kn), i1), tb0);
         let m_b1 = mul(mul(neg(kn), i2), tb1);
         let tau_twist = div(mul(abs(m_t), r), jp);
-        let disc_bend = div(
-            mul(_mm256_sqrt_pd(add(mul(m_b0, m_b0), mul(m_b1, m_b1))), r),
-            i1,
-        );
+        let disc = sc(14);
+        // The disc's fibre (pfc sections) only where a lane has one.
+        let disc_bend = if _mm256_movemask_pd(disc) == 0 {
+            splat(0.0)
+        } else {
+            div(
+                mul(_mm256_sqrt_pd(add(mul(m_b0, m_b0), mul(m_b1, m_b1))), r),
+                i1,
+            )
+        };
         let (k1, k2) = (div(m_b0, i1), div(m_b1, i2));
-        let (tensile, cohesion, tan_phi, r_bound, disc) = (sc(10), sc(11), sc(12), sc(13), sc(14));
+        let (tensile, cohesion, tan_phi, r_bound) = (sc(10), sc(11), sc(12), sc(13));
         // Upper bound of the polygon's extreme fibre (exact for a disc).
         let bound = mul(
             mul(_mm256_sqrt_pd(add(mul(k1, k1), mul(k2, k2))), r_bound),
             splat(1.0 + 1e-9),
         );
         let fs_mag = _mm256_sqrt_pd(add(mul(fs0, fs0), mul(fs1, fs1)));
-        let inv_a = div(splat(1.0), area);
+        let inv_a = sc(15);
         let sigma_n = mul(f_n, inv_a);
         let tau = add(mul(fs_mag, inv_a), mul(beta, tau_twist));
         // `sigma_n.min(tensile)`: f64::min and minpd both give `tensile` for a NaN sigma_n.
