@@ -206,6 +206,9 @@ pub struct Crusher {
     /// The bodies with a platen contact at the last step (ascending): the only entries of
     /// `geom_top`, `geom_bot`, `fs_top` and `fs_bot` that are set.
     platen_touch: Vec<usize>,
+    /// Enclosing radius of each block about its centroid (read every step; a copy out of the
+    /// large `Block` structs).
+    r_enc: Vec<f64>,
     /// `path_m` at the last Verlet rebuild (bounds the travel since, see `verlet_stale`).
     verlet_path: Vec<f64>,
     kn_wall: Vec<f64>,
@@ -607,6 +610,7 @@ impl Crusher {
             geom_bot: vec![None; n],
             platen_touch: Vec::new(),
             verlet_path: vec![0.0; n],
+            r_enc: model.blocks.iter().map(|b| b.r_enclosing_m).collect(),
             kn_wall,
             z_top_m: z_top,
             z_bot_m: z_bot,
@@ -929,7 +933,7 @@ impl Crusher {
             for i in 0..n {
                 let blk = &self.model.blocks[i];
                 let b = &self.bodies[i];
-                let r = blk.r_enclosing_m;
+                let r = self.r_enc[i];
                 if b.x.z + r <= self.z_top_m && b.x.z - r >= self.z_bot_m {
                     continue;
                 }
@@ -1194,7 +1198,20 @@ impl Crusher {
 
         // 5. Apply breakage and releases in bond order.
         let mut released = false;
-        for k in 0..self.bond_state.len() {
+        let nb = self.bond_state.len();
+        let mut skip_to = 0;
+        for k in 0..nb {
+            // Eight bonds at a time: almost every step has no event at all.
+            if k < skip_to {
+                continue;
+            }
+            if k % 8 == 0
+                && k + 8 <= nb
+                && u64::from_ne_bytes(self.bond_events[k..k + 8].try_into().unwrap()) == 0
+            {
+                skip_to = k + 8;
+                continue;
+            }
             let ev = self.bond_events[k];
             if ev == 0 {
                 continue;
@@ -1304,8 +1321,7 @@ impl Crusher {
             }
         }
         for (i, b) in self.bodies.iter().enumerate() {
-            self.path_m[i] +=
-                (b.v.length() + b.w.length() * self.model.blocks[i].r_enclosing_m) * dt;
+            self.path_m[i] += (b.v.length() + b.w.length() * self.r_enc[i]) * dt;
         }
         let v_now = if self.platens_enabled {
             ramp_velocity(self.time_s, self.p.platen_velocity_m_s, self.p.ramp_time_s)
