@@ -75,17 +75,71 @@ fn sat_reference(
 ) -> (f64, DVec3, (bool, usize)) {
     let mut best = (f64::NEG_INFINITY, DVec3::Z, (true, 0));
     for (x, yv, sign, from_a) in [(a, bv, 1.0, true), (b, av, -1.0, false)] {
-        for (i, f) in x.faces.iter().enumerate() {
-            let mut m = f64::INFINITY;
-            for v in yv {
-                m = m.min(f.normal.dot(*v));
-            }
+        let mins = face_minima(x, yv);
+        for (i, (f, &m)) in x.faces.iter().zip(&mins).enumerate() {
             if m - f.offset > best.0 {
                 best = (m - f.offset, f.normal * sign, (from_a, i));
             }
         }
     }
     best
+}
+
+/// `min_v n_f . v` for every face `f` of `x` over the points `yv` (glam's dot, so the values
+/// are those of a scalar loop; a minimum of finite values does not depend on the order).
+fn face_minima(x: &ConvexPolyhedron, yv: &[DVec3]) -> Vec<f64> {
+    #[cfg(target_arch = "x86_64")]
+    if !yv.is_empty() && yv.len() <= 64 && std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected just above.
+        return unsafe { face_minima_avx2(x, yv) };
+    }
+    x.faces
+        .iter()
+        .map(|f| {
+            yv.iter()
+                .fold(f64::INFINITY, |m, v| m.min(f.normal.dot(*v)))
+        })
+        .collect()
+}
+
+/// [`face_minima`] four points at a time (at most 64 points, at least one).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn face_minima_avx2(x: &ConvexPolyhedron, yv: &[DVec3]) -> Vec<f64> {
+    use core::arch::x86_64::*;
+    // The points by coordinate, padded to a multiple of 4 with the last point (the minimum
+    // is unchanged by repeating a point).
+    let n4 = yv.len().div_ceil(4) * 4;
+    let mut c = [[0.0f64; 64]; 3];
+    for k in 0..n4 {
+        let v = yv[k.min(yv.len() - 1)];
+        (c[0][k], c[1][k], c[2][k]) = (v.x, v.y, v.z);
+    }
+    x.faces
+        .iter()
+        .map(|f| {
+            let (nx, ny, nz) = (
+                _mm256_set1_pd(f.normal.x),
+                _mm256_set1_pd(f.normal.y),
+                _mm256_set1_pd(f.normal.z),
+            );
+            let mut m = _mm256_set1_pd(f64::INFINITY);
+            for k in (0..n4).step_by(4) {
+                let px = _mm256_loadu_pd(c[0].as_ptr().add(k));
+                let py = _mm256_loadu_pd(c[1].as_ptr().add(k));
+                let pz = _mm256_loadu_pd(c[2].as_ptr().add(k));
+                // glam's dot: (x x' + y y') + z z'.
+                let d = _mm256_add_pd(
+                    _mm256_add_pd(_mm256_mul_pd(nx, px), _mm256_mul_pd(ny, py)),
+                    _mm256_mul_pd(nz, pz),
+                );
+                m = _mm256_min_pd(m, d);
+            }
+            let mut o = [0.0; 4];
+            _mm256_storeu_pd(o.as_mut_ptr(), m);
+            o[0].min(o[1]).min(o[2].min(o[3]))
+        })
+        .collect()
 }
 
 /// Contact between convex polyhedra `a` and `b` in world coordinates (see module docs).
@@ -188,6 +242,36 @@ pub fn half_space(poly: &ConvexPolyhedron, n: DVec3, d: f64) -> Option<ContactGe
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The vector face minima equal the scalar loop on random points (1 to 64 of them).
+    #[test]
+    fn face_minima_match_the_scalar_loop() {
+        let cube =
+            ConvexPolyhedron::from_box(DVec3::splat(-1.0), DVec3::splat(1.0), FaceTag::Probe);
+        let mut seed = 1u64;
+        let mut r = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for n in 1..=64 {
+            let pts: Vec<DVec3> = (0..n).map(|_| DVec3::new(r(), r(), r()) * 3.0).collect();
+            let want: Vec<f64> = cube
+                .faces
+                .iter()
+                .map(|f| {
+                    pts.iter()
+                        .fold(f64::INFINITY, |m, v| m.min(f.normal.dot(*v)))
+                })
+                .collect();
+            let got = face_minima(&cube, &pts);
+            assert_eq!(got.len(), 6);
+            for (a, b) in want.iter().zip(&got) {
+                assert_eq!(a.to_bits(), b.to_bits(), "{n} points");
+            }
+        }
+    }
     use glam::DMat3;
 
     fn cube(c: DVec3, h: f64) -> ConvexPolyhedron {
