@@ -3,7 +3,10 @@
 //! `MaskDecoder` on the same embedding. Used while optimising the decoder; the side-by-side
 //! figure that counts is `bench/sam/run.sh`.
 //!
-//! Usage: decoder_bench [--batch B] [--reps R] [--stock]
+//! Usage: decoder_bench [--batch B] [--reps R] [--stock] [--encoder-first]
+//!
+//! `--encoder-first` runs the image encoder once before (as AMG does; set
+//! `GRAINBREAK_SAM_CANDLE_ENCODER=1` for candle's) to check its effect on the decoder.
 
 use candle_core::{Device, Tensor};
 use grainbreak_sam::checkpoint::ModelSpec;
@@ -26,6 +29,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     write_safetensors(&path, &random_state_dict(&ModelSpec::mobile_sam(), 1)?)?;
     let model = SamModel::load(&path, DeviceChoice::Cpu)?;
     let emb = Tensor::randn(0f32, 1f32, (1, 256, 64, 64), &Device::Cpu)?;
+    if args.iter().any(|a| a == "--encoder-first") {
+        // Run the image encoder once first (as AMG does), to see its effect on the decoder.
+        let rgb = vec![100u8; 1024 * 1024 * 3];
+        model.embed_resized_rgb(&rgb, 1024, 1024)?;
+    }
     let img = model.decoder.prepare(&emb)?;
     let pts: Vec<[f64; 2]> = (0..batch)
         .map(|i| [(37 * i % 1024) as f64, (91 * i % 1024) as f64])

@@ -126,12 +126,15 @@ impl SamModel {
     /// Image embedding (1, 256, 64, 64) of an 8-bit RGB image already resized so that its
     /// longest side is 1024 (`rgb` interleaved, `h` x `w` x 3): `Sam::embeddings` normalises
     /// with the pixel mean/std and zero-pads to 1024 x 1024 as the reference `preprocess`.
-    /// MobileSAM on the CPU runs grainbreak's [`TinyVitCpu`], everything else candle's encoder.
+    /// MobileSAM on the CPU runs grainbreak's [`TinyVitCpu`], everything else candle's encoder;
+    /// the environment variable `GRAINBREAK_SAM_CANDLE_ENCODER` forces candle's (A/B timing).
     pub fn embed_resized_rgb(&self, rgb: &[u8], h: usize, w: usize) -> Result<Tensor> {
         let t = self.image_tensor(rgb, h, w)?;
         match &self.tiny_cpu {
-            Some(enc) => Ok(enc.forward(&self.sam.preprocess(&t)?)?),
-            None => Ok(self.sam.embeddings(&t)?),
+            Some(enc) if std::env::var_os("GRAINBREAK_SAM_CANDLE_ENCODER").is_none() => {
+                Ok(enc.forward(&self.sam.preprocess(&t)?)?)
+            }
+            _ => Ok(self.sam.embeddings(&t)?),
         }
     }
 
