@@ -1593,6 +1593,13 @@ impl Crusher {
         crate::fragments::loose_edges(self.bodies.len(), &edges, &intact, &loaded, &rigid)
     }
 
+    /// Run the scalar reference paths of the bond and integration kernels instead of their
+    /// AVX2 lanes (`on = false`), or the lanes where the CPU has AVX2 (`on = true`, the
+    /// default). The results are the same bit for bit either way; this exists to check that.
+    pub fn use_vector_kernels(&mut self, on: bool) {
+        self.avx2 = on && crate::bond_lanes::avx2_available();
+    }
+
     /// Intact bonds as `(block a, block b, bond index)`.
     pub fn intact_bond_indices(&self) -> Vec<(usize, usize, usize)> {
         self.model

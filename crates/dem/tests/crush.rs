@@ -187,6 +187,47 @@ fn results_do_not_depend_on_thread_count() {
     }
 }
 
+/// The AVX2 lanes of the bond and integration kernels against their scalar reference on a
+/// whole crush to failure (contacts, breaks, releases, fragments flying): every recorded row
+/// and every break bit for bit.
+#[test]
+fn vector_kernels_equal_the_scalar_paths() {
+    let run = |vector: bool| {
+        let mesh = ellipsoid([0.8e-3, 0.7e-3, 0.55e-3], 3);
+        let (posed, _) = pose_grain(&mesh);
+        let p = test_params(1.0);
+        let model = build_block_model(&posed, &p).unwrap();
+        let mut c = Crusher::new(model, p).unwrap();
+        c.use_vector_kernels(vector);
+        assert_eq!(c.run(|_| {}).unwrap(), StopReason::Failure);
+        c
+    };
+    let (a, b) = (run(true), run(false));
+    assert_eq!(a.step_count, b.step_count);
+    assert_eq!(a.rows.len(), b.rows.len());
+    for (x, y) in a.rows.iter().zip(&b.rows) {
+        for (u, v) in [
+            (x.force_top_n, y.force_top_n),
+            (x.force_bottom_n, y.force_bottom_n),
+            (x.kinetic_j, y.kinetic_j),
+            (x.strain_j, y.strain_j),
+        ] {
+            assert_eq!(u.to_bits(), v.to_bits(), "step {}", x.step);
+        }
+    }
+    assert_eq!(a.breaks.len(), b.breaks.len());
+    for (x, y) in a.breaks.iter().zip(&b.breaks) {
+        assert_eq!((x.step, x.bond), (y.step, y.bond));
+        assert_eq!(x.sigma_pa.to_bits(), y.sigma_pa.to_bits());
+    }
+    for (x, y) in a.bodies.iter().zip(&b.bodies) {
+        assert_eq!(
+            x.x.to_array().map(f64::to_bits),
+            y.x.to_array().map(f64::to_bits)
+        );
+    }
+}
+
 /// Scaling the grain by 2 (same seeds, ramp scaled with it) scales F_peak by 4 and keeps
 /// sigma_f. Run: cargo test --release -p grainbreak-dem --test crush -- --ignored
 #[test]
