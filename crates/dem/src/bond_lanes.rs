@@ -178,10 +178,7 @@ impl BondTable {
         lanes: Lanes,
     ) {
         let k0 = 4 * c;
-        let active: [bool; 4] = std::array::from_fn(|j| {
-            j < states.len() && !(states[j].released || self.hot[k0 + j].rigid)
-        });
-        let intact: [bool; 4] = std::array::from_fn(|j| active[j] && states[j].intact);
+        let (active, intact) = self.lane_masks(k0, states);
         #[cfg(target_arch = "x86_64")]
         if avx2 {
             // SAFETY: the caller has checked that the CPU supports AVX2.
@@ -219,6 +216,17 @@ impl BondTable {
 }
 
 impl BondTable {
+    /// Which of bonds `k0..k0 + 4` are evaluated (`states` holds those that exist; released
+    /// bonds and rigid links are not) and which of those are intact.
+    #[inline]
+    fn lane_masks(&self, k0: usize, states: &[BondState]) -> ([bool; 4], [bool; 4]) {
+        let active: [bool; 4] = std::array::from_fn(|j| {
+            j < states.len() && !(states[j].released || self.hot[k0 + j].rigid)
+        });
+        let intact = std::array::from_fn(|j| active[j] && states[j].intact);
+        (active, intact)
+    }
+
     /// [`BondTable::eval4`] on consecutive blocks `c0..c0 + n` with `states` the states of
     /// their bonds and the slices of those blocks (`hist`: `LANE_HIST * n` values, `out`:
     /// `LANE_OUT * n`, `events` and `stress`: `4 n`). One call per parallel task keeps the
@@ -272,84 +280,9 @@ impl BondTable {
 #[cfg(target_arch = "x86_64")]
 mod avx {
     use super::*;
+    use crate::simd::*;
     use core::arch::x86_64::*;
-    use glam::DVec3;
 
-    type F = __m256d;
-
-    /// `[e(0), e(1), e(2), e(3)]` with `j` bound to each lane index, written out (closures
-    /// do not inherit the target features of the function they are defined in).
-    macro_rules! per_lane {
-        ($j:ident => $e:expr) => {
-            [
-                {
-                    let $j = 0usize;
-                    $e
-                },
-                {
-                    let $j = 1usize;
-                    $e
-                },
-                {
-                    let $j = 2usize;
-                    $e
-                },
-                {
-                    let $j = 3usize;
-                    $e
-                },
-            ]
-        };
-    }
-
-    #[derive(Clone, Copy)]
-    struct V {
-        x: F,
-        y: F,
-        z: F,
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn add(a: F, b: F) -> F {
-        _mm256_add_pd(a, b)
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn sub(a: F, b: F) -> F {
-        _mm256_sub_pd(a, b)
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn mul(a: F, b: F) -> F {
-        _mm256_mul_pd(a, b)
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn div(a: F, b: F) -> F {
-        _mm256_div_pd(a, b)
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn neg(a: F) -> F {
-        _mm256_xor_pd(a, _mm256_set1_pd(-0.0))
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn abs(a: F) -> F {
-        _mm256_andnot_pd(_mm256_set1_pd(-0.0), a)
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn splat(x: f64) -> F {
-        _mm256_set1_pd(x)
-    }
-    /// `c ? a : b` per lane (c all ones or zeros).
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn sel(c: F, a: F, b: F) -> F {
-        _mm256_blendv_pd(b, a, c)
-    }
     #[inline]
     #[target_feature(enable = "avx2")]
     unsafe fn ld(v: &[f64], k0: usize) -> F {
@@ -380,153 +313,9 @@ mod avx {
     }
     #[inline]
     #[target_feature(enable = "avx2")]
-    unsafe fn arr(a: F) -> [f64; 4] {
-        let mut o = [0.0; 4];
-        _mm256_storeu_pd(o.as_mut_ptr(), a);
-        o
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn from(a: [f64; 4]) -> F {
-        _mm256_loadu_pd(a.as_ptr())
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
     unsafe fn mask(m: [bool; 4]) -> F {
         let b = |x: bool| if x { -1i64 } else { 0 };
         _mm256_castsi256_pd(_mm256_set_epi64x(b(m[3]), b(m[2]), b(m[1]), b(m[0])))
-    }
-
-    impl V {
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn add(self, o: V) -> V {
-            V {
-                x: add(self.x, o.x),
-                y: add(self.y, o.y),
-                z: add(self.z, o.z),
-            }
-        }
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn sub(self, o: V) -> V {
-            V {
-                x: sub(self.x, o.x),
-                y: sub(self.y, o.y),
-                z: sub(self.z, o.z),
-            }
-        }
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn neg(self) -> V {
-            V {
-                x: neg(self.x),
-                y: neg(self.y),
-                z: neg(self.z),
-            }
-        }
-        /// glam's `f64 * DVec3`.
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn scale(self, s: F) -> V {
-            V {
-                x: mul(s, self.x),
-                y: mul(s, self.y),
-                z: mul(s, self.z),
-            }
-        }
-        /// glam's `dot`: `(x x' + y y') + z z'`.
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn dot(self, o: V) -> F {
-            add(add(mul(self.x, o.x), mul(self.y, o.y)), mul(self.z, o.z))
-        }
-        /// glam's `cross`.
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn cross(self, o: V) -> V {
-            V {
-                x: sub(mul(self.y, o.z), mul(o.y, self.z)),
-                y: sub(mul(self.z, o.x), mul(o.z, self.x)),
-                z: sub(mul(self.x, o.y), mul(o.x, self.y)),
-            }
-        }
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn sel(c: F, a: V, b: V) -> V {
-            V {
-                x: sel(c, a.x, b.x),
-                y: sel(c, a.y, b.y),
-                z: sel(c, a.z, b.z),
-            }
-        }
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn lanes(self) -> [DVec3; 4] {
-            let (x, y, z) = (arr(self.x), arr(self.y), arr(self.z));
-            per_lane!(j => DVec3::new(x[j], y[j], z[j]))
-        }
-    }
-
-    /// glam's `DMat3 * DVec3` with columns `c`: `(c0 v.x + c1 v.y) + c2 v.z`.
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn mat_vec(c: &[V; 3], v: V) -> V {
-        c[0].scale(v.x).add(c[1].scale(v.y)).add(c[2].scale(v.z))
-    }
-
-    /// glam's `m.transpose() * v`: component i is `column_i . v`.
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn mat_t_vec(c: &[V; 3], v: V) -> V {
-        V {
-            x: c[0].dot(v),
-            y: c[1].dot(v),
-            z: c[2].dot(v),
-        }
-    }
-
-    /// glam's `mul_quat`, term for term.
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn qmul(a: [F; 4], b: [F; 4]) -> [F; 4] {
-        let [x0, y0, z0, w0] = a;
-        let [x1, y1, z1, w1] = b;
-        [
-            sub(add(add(mul(w0, x1), mul(x0, w1)), mul(y0, z1)), mul(z0, y1)),
-            add(add(sub(mul(w0, y1), mul(x0, z1)), mul(y0, w1)), mul(z0, x1)),
-            add(sub(add(mul(w0, z1), mul(x0, y1)), mul(y0, x1)), mul(z0, w1)),
-            sub(sub(sub(mul(w0, w1), mul(x0, x1)), mul(y0, y1)), mul(z0, z1)),
-        ]
-    }
-
-    /// glam's `DMat3::from_quat`, column by column.
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn from_quat(q: [F; 4]) -> [V; 3] {
-        let [x, y, z, w] = q;
-        let (x2, y2, z2) = (add(x, x), add(y, y), add(z, z));
-        let (xx, xy, xz) = (mul(x, x2), mul(x, y2), mul(x, z2));
-        let (yy, yz, zz) = (mul(y, y2), mul(y, z2), mul(z, z2));
-        let (wx, wy, wz) = (mul(w, x2), mul(w, y2), mul(w, z2));
-        let one = splat(1.0);
-        [
-            V {
-                x: sub(one, add(yy, zz)),
-                y: add(xy, wz),
-                z: sub(xz, wy),
-            },
-            V {
-                x: sub(xy, wz),
-                y: sub(one, add(xx, zz)),
-                z: add(yz, wx),
-            },
-            V {
-                x: add(xz, wy),
-                y: sub(yz, wx),
-                z: sub(one, add(xx, yy)),
-            },
-        ]
     }
 
     #[target_feature(enable = "avx2")]
@@ -541,9 +330,7 @@ mod avx {
         for i in 0..lanes.events.len() / 4 {
             let k0 = 4 * (c0 + i);
             let st = &states[4 * i..(4 * i + 4).min(states.len())];
-            let active: [bool; 4] =
-                std::array::from_fn(|j| j < st.len() && !(st[j].released || t.hot[k0 + j].rigid));
-            let intact: [bool; 4] = std::array::from_fn(|j| active[j] && st[j].intact);
+            let (active, intact) = t.lane_masks(k0, st);
             let l = Lanes {
                 hist: &mut lanes.hist[LANE_HIST * i..LANE_HIST * (i + 1)],
                 out: &mut lanes.out[LANE_OUT * i..LANE_OUT * (i + 1)],
@@ -770,19 +557,6 @@ mod avx {
             _mm256_storeu_pd(op.add(12 * f + 8), sel(active, v.z, zero));
         }
         _mm256_storeu_pd(op.add(36), sel(active, energy, zero));
-    }
-
-    impl V {
-        /// glam's `DVec3 * f64` (`f_s *= s`): each component `c * s`.
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn scale_r(self, s: F) -> V {
-            V {
-                x: mul(self.x, s),
-                y: mul(self.y, s),
-                z: mul(self.z, s),
-            }
-        }
     }
 
     /// `rot_log` per lane: the series in lanes, a large rotation per lane.

@@ -31,6 +31,8 @@ pub mod model;
 pub mod motion;
 pub mod output;
 pub mod run;
+#[cfg(target_arch = "x86_64")]
+mod simd;
 
 pub use error::DemError;
 pub use model::params::Params;

@@ -43,17 +43,9 @@ pub fn step4(
 #[cfg(target_arch = "x86_64")]
 mod avx {
     use super::*;
+    use crate::simd::*;
     use core::arch::x86_64::*;
     use glam::DQuat;
-
-    type F = __m256d;
-
-    #[derive(Clone, Copy)]
-    struct V {
-        x: F,
-        y: F,
-        z: F,
-    }
 
     #[inline]
     #[target_feature(enable = "avx2")]
@@ -63,87 +55,11 @@ mod avx {
     }
     #[inline]
     #[target_feature(enable = "avx2")]
-    unsafe fn arr(a: F) -> [f64; 4] {
-        let mut o = [0.0; 4];
-        _mm256_storeu_pd(o.as_mut_ptr(), a);
-        o
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
     unsafe fn vlanes(f: impl Fn(usize) -> DVec3) -> V {
         V {
             x: lanes(|j| f(j).x),
             y: lanes(|j| f(j).y),
             z: lanes(|j| f(j).z),
-        }
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn add(a: F, b: F) -> F {
-        _mm256_add_pd(a, b)
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn sub(a: F, b: F) -> F {
-        _mm256_sub_pd(a, b)
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn mul(a: F, b: F) -> F {
-        _mm256_mul_pd(a, b)
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn div(a: F, b: F) -> F {
-        _mm256_div_pd(a, b)
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn splat(x: f64) -> F {
-        _mm256_set1_pd(x)
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn sel(c: F, a: F, b: F) -> F {
-        _mm256_blendv_pd(b, a, c)
-    }
-
-    impl V {
-        /// glam's `DVec3 + DVec3`.
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn add(self, o: V) -> V {
-            V {
-                x: add(self.x, o.x),
-                y: add(self.y, o.y),
-                z: add(self.z, o.z),
-            }
-        }
-        /// glam's `DVec3 * f64`: each component times `s`.
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn scale(self, s: F) -> V {
-            V {
-                x: mul(self.x, s),
-                y: mul(self.y, s),
-                z: mul(self.z, s),
-            }
-        }
-        /// glam's `DVec3 * DVec3` (componentwise).
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn mul(self, o: V) -> V {
-            V {
-                x: mul(self.x, o.x),
-                y: mul(self.y, o.y),
-                z: mul(self.z, o.z),
-            }
-        }
-        /// glam's `dot`: `(x x' + y y') + z z'`.
-        #[inline]
-        #[target_feature(enable = "avx2")]
-        unsafe fn dot(self, o: V) -> F {
-            add(add(mul(self.x, o.x), mul(self.y, o.y)), mul(self.z, o.z))
         }
     }
 
@@ -161,35 +77,6 @@ mod avx {
         sub(f, mul(mul(alpha, abs), s))
     }
 
-    /// glam's `DMat3::from_quat`, column by column.
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn from_quat(q: [F; 4]) -> [V; 3] {
-        let [x, y, z, w] = q;
-        let (x2, y2, z2) = (add(x, x), add(y, y), add(z, z));
-        let (xx, xy, xz) = (mul(x, x2), mul(x, y2), mul(x, z2));
-        let (yy, yz, zz) = (mul(y, y2), mul(y, z2), mul(z, z2));
-        let (wx, wy, wz) = (mul(w, x2), mul(w, y2), mul(w, z2));
-        let one = splat(1.0);
-        [
-            V {
-                x: sub(one, add(yy, zz)),
-                y: add(xy, wz),
-                z: sub(xz, wy),
-            },
-            V {
-                x: sub(xy, wz),
-                y: sub(one, add(xx, zz)),
-                z: add(yz, wx),
-            },
-            V {
-                x: add(xz, wy),
-                y: sub(yz, wx),
-                z: sub(one, add(xx, yy)),
-            },
-        ]
-    }
-
     /// `Body::omega`: `r (inv_inertia * (r^T l))` with glam's matrix products.
     #[inline]
     #[target_feature(enable = "avx2")]
@@ -201,21 +88,9 @@ mod avx {
             z: r[2].dot(l),
         };
         let u = inv_i.mul(u);
-        r[0].scale(u.x).add(r[1].scale(u.y)).add(r[2].scale(u.z))
-    }
-
-    /// glam's `mul_quat`, term for term.
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    unsafe fn qmul(a: [F; 4], b: [F; 4]) -> [F; 4] {
-        let [x0, y0, z0, w0] = a;
-        let [x1, y1, z1, w1] = b;
-        [
-            sub(add(add(mul(w0, x1), mul(x0, w1)), mul(y0, z1)), mul(z0, y1)),
-            add(add(sub(mul(w0, y1), mul(x0, z1)), mul(y0, w1)), mul(z0, x1)),
-            add(sub(add(mul(w0, z1), mul(x0, y1)), mul(y0, x1)), mul(z0, w1)),
-            sub(sub(sub(mul(w0, w1), mul(x0, x1)), mul(y0, y1)), mul(z0, z1)),
-        ]
+        r[0].scale_r(u.x)
+            .add(r[1].scale_r(u.y))
+            .add(r[2].scale_r(u.z))
     }
 
     /// glam's `DQuat::normalize`: times `1 / sqrt(((x x + y y) + z z) + w w)`.
@@ -278,8 +153,8 @@ mod avx {
             z: damp(fv.z, v.z, alpha),
         };
         let m = lanes(|j| b[j].mass_kg);
-        let v = v.add(fd.scale(div(dtv, m)));
-        let x = vlanes(|j| b[j].x).add(v.scale(dtv));
+        let v = v.add(fd.scale_r(div(dtv, m)));
+        let x = vlanes(|j| b[j].x).add(v.scale_r(dtv));
         let w = vlanes(|j| b[j].w);
         let tv = vlanes(|j| t[j]);
         let td = V {
@@ -287,7 +162,7 @@ mod avx {
             y: damp(tv.y, w.y, alpha),
             z: damp(tv.z, w.z, alpha),
         };
-        let l = vlanes(|j| b[j].l).add(td.scale(dtv));
+        let l = vlanes(|j| b[j].l).add(td.scale_r(dtv));
         let inv_i = vlanes(|j| b[j].inv_inertia);
         let q = [
             lanes(|j| b[j].q.x),
@@ -296,9 +171,9 @@ mod avx {
             lanes(|j| b[j].q.w),
         ];
         let w0 = omega(q, l, inv_i);
-        let q_mid = normalize(qmul(exp(w0.scale(splat(0.5 * dt))), q));
+        let q_mid = normalize(qmul(exp(w0.scale_r(splat(0.5 * dt))), q));
         let w_mid = omega(q_mid, l, inv_i);
-        let q = normalize(qmul(exp(w_mid.scale(dtv)), q));
+        let q = normalize(qmul(exp(w_mid.scale_r(dtv)), q));
         let out = |a: V| {
             let (x, y, z) = (arr(a.x), arr(a.y), arr(a.z));
             [0, 1, 2, 3].map(|j| DVec3::new(x[j], y[j], z[j]))
