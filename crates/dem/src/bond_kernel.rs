@@ -174,10 +174,7 @@ impl BondTable {
 
     /// Bond contact point (midpoint of the two glued points), as in [`BondTable::eval`].
     pub fn point(&self, k: usize, ba: &Body, bb: &Body, ra: &DMat3, rb: &DMat3) -> DVec3 {
-        let h = &self.hot[k];
-        let pa = ba.x + *ra * h.p_a;
-        let pb = bb.x + *rb * h.p_b;
-        0.5 * (pa + pb)
+        self.kinematics(&self.hot[k], ba, bb, ra, rb).2
     }
 
     /// Evaluate bond `k` (pure: reads the bodies, updates only its own state). `ra`, `rb` are
@@ -196,27 +193,15 @@ impl BondTable {
         mu: f64,
     ) -> (BondForces, BondFlags, [f64; 2]) {
         let b = &self.hot[k];
-        let (ra, rb) = (*ra, *rb);
-        let pa = ba.x + ra * b.p_a;
-        let pb = bb.x + rb * b.p_b;
-        let d = ra.transpose() * (pb - pa);
-        let dn = d.dot(b.n_a);
-        let ds = [d.dot(b.e1_a), d.dot(b.e2_a)];
-        let dq = ba.q.inverse() * bb.q * b.q_rel0_inv;
-        let th = rot_log(dq);
-        let point = 0.5 * (pa + pb);
+        let ra = *ra;
+        let (kin, th, point) = self.kinematics(b, ba, bb, &ra, rb);
+        let (dn, ds) = (kin.delta_n, kin.delta_s);
         let mut energy = 0.0;
         let mut flags = BondFlags::default();
         let mut stress = [0.0; 2];
         let mut f_loc = DVec3::ZERO;
         let mut m_loc = DVec3::ZERO;
         if intact {
-            let kin = BondKinematics {
-                delta_n: dn,
-                delta_s: ds,
-                theta_t: th.dot(b.n_a),
-                theta_b: [th.dot(b.e1_a), th.dot(b.e2_a)],
-            };
             let o = parallel_bond_consts(&kin, &b.section, self.pts(b), &b.strength);
             f_loc += -o.f_n * b.n_a + o.f_s[0] * b.e1_a + o.f_s[1] * b.e2_a;
             m_loc += o.m_t * b.n_a + o.m_b[0] * b.e1_a + o.m_b[1] * b.e2_a;
@@ -264,9 +249,24 @@ impl BondTable {
     /// [`BondTable::eval`] computes them for its failure test (pure).
     pub fn stress(&self, k: usize, ba: &Body, bb: &Body, ra: &DMat3, rb: &DMat3) -> [f64; 2] {
         let b = &self.hot[k];
-        let (ra, rb) = (*ra, *rb);
-        let pa = ba.x + ra * b.p_a;
-        let pb = bb.x + rb * b.p_b;
+        let (kin, _, _) = self.kinematics(b, ba, bb, ra, rb);
+        let o = parallel_bond_consts(&kin, &b.section, self.pts(b), &b.strength);
+        [o.sigma_pa, o.tau_pa]
+    }
+
+    /// Relative kinematics of bond `b` in A's frame, the rotation vector of B relative to A
+    /// (from the glued orientation) and the bond point (midpoint of the two glued points).
+    #[inline]
+    fn kinematics(
+        &self,
+        b: &HotBond,
+        ba: &Body,
+        bb: &Body,
+        ra: &DMat3,
+        rb: &DMat3,
+    ) -> (BondKinematics, DVec3, DVec3) {
+        let pa = ba.x + *ra * b.p_a;
+        let pb = bb.x + *rb * b.p_b;
         let d = ra.transpose() * (pb - pa);
         let th = rot_log(ba.q.inverse() * bb.q * b.q_rel0_inv);
         let kin = BondKinematics {
@@ -275,8 +275,7 @@ impl BondTable {
             theta_t: th.dot(b.n_a),
             theta_b: [th.dot(b.e1_a), th.dot(b.e2_a)],
         };
-        let o = parallel_bond_consts(&kin, &b.section, self.pts(b), &b.strength);
-        [o.sigma_pa, o.tau_pa]
+        (kin, th, 0.5 * (pa + pb))
     }
 }
 

@@ -44,7 +44,7 @@ pub(crate) struct BondSoa {
 }
 
 impl BondSoa {
-    pub fn new(hot: &[HotBond], table_pts: impl Fn(&HotBond) -> f64) -> BondSoa {
+    pub fn new(hot: &[HotBond], r_bound: impl Fn(&HotBond) -> f64) -> BondSoa {
         let n = hot.len().div_ceil(4) * 4;
         let mut soa = BondSoa::default();
         for k in 0..n {
@@ -91,7 +91,7 @@ impl BondSoa {
                 h.strength.tensile_pa,
                 h.strength.cohesion_pa,
                 h.strength.tan_phi,
-                table_pts(h),
+                r_bound(h),
                 if s.disc {
                     f64::from_bits(u64::MAX)
                 } else {

@@ -865,15 +865,17 @@ impl Crusher {
         {
             let bodies = &self.bodies;
             let table = &self.bond_table;
-            self.rot
-                .par_iter_mut()
-                .with_min_len(512)
-                .zip(bodies.par_iter())
-                .for_each(|(r, b)| *r = DMat3::from_quat(b.q));
-            let rot = &self.rot;
+            // The lanes form the rotation matrices themselves; the scalar path reads them.
             if self.avx2 {
                 self.body_soa.refresh(bodies);
+            } else {
+                self.rot
+                    .par_iter_mut()
+                    .with_min_len(512)
+                    .zip(bodies.par_iter())
+                    .for_each(|(r, b)| *r = DMat3::from_quat(b.q));
             }
+            let rot = &self.rot;
             let body_soa = &self.body_soa;
             // Four bonds at a time in lanes (`bond_lanes`, bit for bit the scalar `eval`).
             let avx2 = self.avx2;
@@ -1135,10 +1137,10 @@ impl Crusher {
             *t = DVec3::ZERO;
         }
         let mut strain = 0.0;
-        // A scatter in bond order: a per-body gather of the same sums was slower on one thread
-        // (it reads the output blocks out of order).
-        // Bonds come in runs of one block A (they are numbered by block): A's sums stay in
-        // registers over its run, the same additions in the same order.
+        // A scatter in bond order (a per-body gather of the same sums was slower on one thread:
+        // it reads the output blocks out of order). Bonds come in runs of one block A (they are
+        // numbered by block): A's sums stay in registers over its run, the same additions in
+        // the same order.
         let (mut cur, mut f_cur, mut t_cur) = (usize::MAX, DVec3::ZERO, DVec3::ZERO);
         for (k, b) in self.bond_table.hot.iter().enumerate() {
             // Lane block layout of `bond_kernel::LANE_OUT`; the force on A is minus that on B
@@ -1199,23 +1201,10 @@ impl Crusher {
         // 5. Apply breakage and releases in bond order.
         let mut released = false;
         let nb = self.bond_state.len();
-        let mut skip_to = 0;
-        for k in 0..nb {
-            // Eight bonds at a time: almost every step has no event at all.
-            if k < skip_to {
-                continue;
-            }
-            if k % 8 == 0
-                && k + 8 <= nb
-                && u64::from_ne_bytes(self.bond_events[k..k + 8].try_into().unwrap()) == 0
-            {
-                skip_to = k + 8;
-                continue;
-            }
+        // Almost every step has no event (an empty list does not allocate).
+        let hits: Vec<usize> = (0..nb).filter(|&k| self.bond_events[k] != 0).collect();
+        for k in hits {
             let ev = self.bond_events[k];
-            if ev == 0 {
-                continue;
-            }
             let b = &self.model.bonds[k];
             let brk = if ev & event::TENSION != 0 {
                 Some(BreakMode::Tension)
@@ -1227,13 +1216,9 @@ impl Crusher {
             if let Some(mode) = brk {
                 if self.bond_state[k].intact {
                     let (ia, ib) = (b.a as usize, b.b as usize);
-                    let point = self.bond_table.point(
-                        k,
-                        &self.bodies[ia],
-                        &self.bodies[ib],
-                        &self.rot[ia],
-                        &self.rot[ib],
-                    );
+                    let (ba, bb) = (&self.bodies[ia], &self.bodies[ib]);
+                    let (ra, rb) = (DMat3::from_quat(ba.q), DMat3::from_quat(bb.q));
+                    let point = self.bond_table.point(k, ba, bb, &ra, &rb);
                     let [sigma, tau] = self.bond_stress[k];
                     self.bond_state[k].intact = false;
                     match mode {

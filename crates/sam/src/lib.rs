@@ -22,6 +22,8 @@
 //! Anything: Towards Lightweight SAM for Mobile Applications" (MobileSAM), 2023.
 
 pub mod checkpoint;
+// `cpu` first: its `dispatch!` macro is used by `tinyvit` too.
+#[macro_use]
 mod cpu;
 pub mod decoder;
 pub mod error;

@@ -810,28 +810,7 @@ fn dw_row_impl(
     }
 }
 
-/// Runtime dispatch: the kernel compiled a second time with AVX2 (8 lanes instead of 4).
-/// Rust does not contract `a * b + c` into FMAs, so both give the same bits.
-macro_rules! dispatch {
-    ($name:ident, $avx:ident, $imp:ident, ($($arg:ident: $ty:ty),*)) => {
-        #[allow(clippy::too_many_arguments)]
-        fn $name($($arg: $ty),*) {
-            #[cfg(target_arch = "x86_64")]
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2 (checked just above).
-                unsafe { $avx($($arg),*) };
-                return;
-            }
-            $imp($($arg),*)
-        }
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2")]
-        #[allow(clippy::too_many_arguments)]
-        unsafe fn $avx($($arg: $ty),*) {
-            $imp($($arg),*)
-        }
-    };
-}
+// `dispatch!` (runtime AVX2 dispatch of a kernel) comes from `cpu.rs`.
 
 dispatch!(gelu_inplace, gelu_inplace_avx2, gelu_inplace_impl, (v: &mut [f32]));
 dispatch!(add_gelu, add_gelu_avx2, add_gelu_impl, (d: &mut [f32], s: &[f32]));

@@ -167,8 +167,9 @@ pub fn contact_or_gap(
     let tol = 1e-12 * size;
     // P = A ∩ B: the block that owns the reference face clips the other, the reference plane
     // first. That cut leaves the thin slab of the overlap, so most of the remaining planes no
-    // longer cut anything and the others cut a small polyhedron (clipping by all of A's planes
-    // in face order cost ~8 us per pair on sand_finer.stl after the failure).
+    // longer cut anything and the others cut a small polyhedron (with A's planes in face order
+    // the pair evaluations after the failure on sand_finer.stl took 1.69 s, ~8 us per exact
+    // evaluation; in this order 0.99 s).
     let (cutter, mut p) = if from_a {
         (a, b.clone())
     } else {

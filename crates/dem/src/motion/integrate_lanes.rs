@@ -1,10 +1,11 @@
 //! Four bodies at a time: [`step4`] advances four bodies exactly as four calls of
 //! [`Body::step`] do, with 256-bit AVX instructions when the CPU has AVX2.
 //!
-//! Why: the integrator is a chain of ~300 dependent flops per body (two rotation matrices, two
+//! Why: the integrator is a chain of dependent operations per body (two rotation matrices, two
 //! quaternion exponentials and products, two normalisations), and one body at a time left the
-//! out-of-order core waiting on that chain; it was ~15 % of a crush after the bond lanes
-//! (`bond_lanes`). Each lane performs the same IEEE operations in the same order as
+//! out-of-order core waiting on that chain; it took 2.1 of 15.1 s of a crush (14 %, phase
+//! timers) after the first rework of the bond lanes (`bond_lanes`). Each lane performs the
+//! same IEEE operations in the same order as
 //! [`Body::step`] and glam (no fused multiply-add, the same association of every sum), so the
 //! result is bit for bit the scalar one (`tests::lanes_match_scalar_bit_for_bit`); the
 //! quaternion exponential of a large rotation (beyond the series) runs per lane through the
