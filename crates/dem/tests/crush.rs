@@ -192,6 +192,14 @@ fn results_do_not_depend_on_thread_count() {
 /// and every break bit for bit.
 #[test]
 fn vector_kernels_equal_the_scalar_paths() {
+    // Without AVX2 both runs would take the scalar paths: nothing to compare.
+    #[cfg(target_arch = "x86_64")]
+    let avx2 = std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    let avx2 = false;
+    if !avx2 {
+        return;
+    }
     let run = |vector: bool| {
         let mesh = ellipsoid([0.8e-3, 0.7e-3, 0.55e-3], 3);
         let (posed, _) = pose_grain(&mesh);
