@@ -396,7 +396,7 @@ impl Fold {
 }
 
 /// Token-to-image attention of one prompt with the key projection folded into `qt`
-/// (56 x 256, rows (h, t)) and `qb` (56): `agg = softmax_p((qt . (keys + pe)^T + qb) / scale)
+/// (R x 256, rows (h, t); R = 56 for all 7 tokens, fewer for a subset) and `qb` (R): `agg = softmax_p((qt . (keys + pe)^T + qb) / scale)
 /// . keys` (56 x 256); the value and output projections are applied by the caller on the
 /// token side.
 #[inline(always)]
@@ -412,9 +412,10 @@ fn t2i_aggregate_impl(
     for ((k, &p), d) in keys.iter().zip(pe).zip(sc.kpe.iter_mut()) {
         *d = k + p;
     }
-    let s = &mut sc.s[..HT * TOKENS];
+    let rows = qb.len();
+    let s = &mut sc.s[..rows * TOKENS];
     mm(
-        (HT, TOKENS, EMBED),
+        (rows, TOKENS, EMBED),
         s,
         (TOKENS, false),
         qt,
@@ -429,7 +430,7 @@ fn t2i_aggregate_impl(
         softmax_scaled(row, scale);
     }
     mm(
-        (HT, EMBED, TOKENS),
+        (rows, EMBED, TOKENS),
         agg,
         (EMBED, false),
         s,
@@ -437,6 +438,50 @@ fn t2i_aggregate_impl(
         keys,
         (EMBED, 1),
     );
+}
+
+/// Layer 0's token-to-image attention of one prompt against the image's shared keys and
+/// values: per head h, `out_h = softmax(q_h . k0_h^T / scale) . v0_h` with `q` (7 x 128),
+/// `k0`, `v0` (4096 x 128), all channel-last with columns (head, j), into `out` (7 x 128).
+///
+/// Why here and not in candle: the 7 x 4096 x 16 products per head are small, and candle's
+/// softmax over the (8, B 7, 4096) scores with a library `exp` took ~190 ms of a 64-prompt
+/// batch, a tenth of the decoder.
+#[inline(always)]
+fn t2i_shared_impl(
+    q: &[f32],
+    k0: &[f32],
+    v0: &[f32],
+    scale: f32,
+    out: &mut [f32],
+    sc: &mut Scratch,
+) {
+    let inner = q.len() / NT;
+    let hd = inner / HEADS;
+    let s = &mut sc.s[..NT * TOKENS];
+    for h in 0..HEADS {
+        mm(
+            (NT, TOKENS, hd),
+            s,
+            (TOKENS, false),
+            &q[h * hd..],
+            (inner, 1),
+            &k0[h * hd..],
+            (1, inner),
+        );
+        for row in s.chunks_exact_mut(TOKENS) {
+            softmax_scaled(row, scale);
+        }
+        mm(
+            (NT, hd, TOKENS),
+            &mut out[h * hd..],
+            (inner, false),
+            s,
+            (TOKENS, 1),
+            &v0[h * hd..],
+            (inner, 1),
+        );
+    }
 }
 
 /// Upscaling weights in GEMM form (see `decoder::convt_as_gemm`).
@@ -564,6 +609,11 @@ dispatch!(
     t2i_aggregate, t2i_aggregate_avx2, t2i_aggregate_impl,
     (keys: &[f32], pe: &[f32], qt: &[f32], qb: &[f32], scale: f32, agg: &mut [f32],
      sc: &mut Scratch)
+);
+dispatch!(
+    /// See [`t2i_shared_impl`].
+    t2i_shared, t2i_shared_avx2, t2i_shared_impl,
+    (q: &[f32], k0: &[f32], v0: &[f32], scale: f32, out: &mut [f32], sc: &mut Scratch)
 );
 dispatch!(
     /// See [`upscale_impl`].

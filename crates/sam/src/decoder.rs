@@ -215,8 +215,8 @@ fn t2i_tokens(at: &Attn, q_tok: &Tensor) -> CResult<(Tensor, Tensor)> {
 /// The token side of [`t2i_reassoc`] after the image: the attention-weighted image tokens
 /// `agg` (B, 56, 256) through the per-head value projection and the output projection.
 fn t2i_finish(at: &Attn, agg: &Tensor) -> CResult<Tensor> {
-    let b = agg.dim(0)?;
-    let agg = agg.reshape((b, HEADS, N_TOK, EMBED))?;
+    let (b, rows, _) = agg.dims3()?;
+    let agg = agg.reshape((b, HEADS, rows / HEADS, EMBED))?;
     let o = per_head(&agg, &at.wv_ht)?.broadcast_add(&at.bv_h)?; // (B, H, 7, d)
     at.o.fwd(&merge_heads(&o)?)
 }
@@ -337,6 +337,9 @@ struct CpuImage {
     src: Vec<f32>,
     /// First layer image-to-token queries, channel-last (4096 x 128, columns (head, j)).
     q0: Vec<f32>,
+    /// First layer token-to-image keys and values, channel-last as `q0`.
+    k0: Vec<f32>,
+    v0: Vec<f32>,
     /// `src . W0'` of the folded upscaling ([`crate::cpu::Fold`]).
     s_img: Vec<f32>,
 }
@@ -522,8 +525,8 @@ impl FastDecoder {
         let l0 = &self.layers[0];
         // (1, 4096, 128) -> (8, 4096, 16): heads as the batch axis.
         let heads0 = |x: Tensor| -> CResult<Tensor> { split_heads(&x)?.squeeze(0) };
-        let k0 = heads0(l0.t2i.k.fwd(&src_pe)?)?;
-        let v0 = heads0(l0.t2i.v.fwd(&src)?)?;
+        let k0c = l0.t2i.k.fwd(&src_pe)?;
+        let v0c = l0.t2i.v.fwd(&src)?;
         let q0c = l0.i2t.q.fwd(&src_pe)?;
         let cpu = if src.device().is_cpu() {
             let s = src.flatten_all()?.to_vec1::<f32>()?;
@@ -531,11 +534,13 @@ impl FastDecoder {
                 s_img: self.cpu.fold.image_part(&s),
                 src: s,
                 q0: q0c.flatten_all()?.to_vec1::<f32>()?,
+                k0: k0c.flatten_all()?.to_vec1::<f32>()?,
+                v0: v0c.flatten_all()?.to_vec1::<f32>()?,
             })
         } else {
             None
         };
-        let q0 = heads0(q0c)?;
+        let (k0, v0, q0) = (heads0(k0c)?, heads0(v0c)?, heads0(q0c)?);
         Ok(ImageCache {
             src,
             k0,
@@ -562,6 +567,24 @@ impl FastDecoder {
             .reshape((HEADS, b, N_TOK, hd))?
             .permute((1, 2, 0, 3))?
             .reshape((b, N_TOK, HEADS * hd))?;
+        l0.norm2.forward(&(q + l0.t2i.o.fwd(&a)?)?)
+    }
+
+    /// [`Self::layer0_t2i`] with the 4096-token part per prompt in [`crate::cpu::t2i_shared`].
+    fn layer0_t2i_cpu(&self, ci: &CpuImage, q: &Tensor, qpe: &Tensor) -> CResult<Tensor> {
+        use rayon::prelude::*;
+        let l0 = &self.layers[0];
+        let b = q.dim(0)?;
+        let qq = tvec(&l0.t2i.q.fwd(&(q + qpe)?)?)?; // (B, 7, 128)
+        let n = N_TOK * l0.t2i.inner;
+        let scale = l0.t2i.scale() as f32;
+        let mut a = vec![0f32; b * n];
+        a.par_chunks_mut(n)
+            .zip(qq.par_chunks(n))
+            .for_each(|(o, qi)| {
+                with_scratch(|sc| crate::cpu::t2i_shared(qi, &ci.k0, &ci.v0, scale, o, sc))
+            });
+        let a = Tensor::from_vec(a, (b, N_TOK, l0.t2i.inner), q.device())?;
         l0.norm2.forward(&(q + l0.t2i.o.fwd(&a)?)?)
     }
 
@@ -763,7 +786,9 @@ impl FastDecoder {
         // ---- layer 0, token side (as `decode_with`).
         let q = attention(&l0.self_attn, &qpe, &qpe, &qpe)?;
         let q = l0.norm1.forward(&q)?;
-        let q = self.layer0_t2i(img, &q, &qpe)?;
+        pf.mark("layer 0 self attention");
+        let q = self.layer0_t2i_cpu(ci, &q, &qpe)?;
+        pf.mark("layer 0 token-to-image (shared keys)");
         let q = l0.mlp(&q)?;
         let tq = (&q + &qpe)?;
         let kk = tvec(&l0.i2t.k.fwd(&tq)?)?; // (B, 7, 128)
@@ -779,6 +804,7 @@ impl FastDecoder {
         ys.resize(b * n_img, 0.0);
         stats.resize(b * 2 * NTOK, 0.0);
         let sc0 = l0.i2t.scale() as f32;
+        pf.mark("layer 0 token side");
         keys.par_chunks_mut(n_img)
             .zip(ys.par_chunks_mut(n_img))
             .enumerate()
@@ -809,7 +835,9 @@ impl FastDecoder {
         let q = l1
             .norm1
             .forward(&(&q + attention(&l1.self_attn, &qp, &qp, &q)?)?)?;
+        pf.mark("layer 1 self attention");
         let a = self.t2i_cpu(&l1.t2i, &(&q + &qpe)?, &keys)?;
+        pf.mark("layer 1 token-to-image");
         let q = l1.norm2.forward(&(q + a)?)?;
         let q = l1.mlp(&q)?;
         let tq = (&q + &qpe)?;
@@ -817,6 +845,7 @@ impl FastDecoder {
         let (kt, kb) = (tvec(&kt)?, tvec(&kb)?);
         let vt = tvec(&i2t_values(&l1.i2t, &q)?)?;
         let sc1 = l1.i2t.scale() as f32;
+        pf.mark("layer 1 token side");
         keys.par_chunks_mut(n_img)
             .zip(ys.par_chunks_mut(n_img))
             .zip(stats.par_chunks_mut(2 * NTOK))
@@ -842,19 +871,24 @@ impl FastDecoder {
             });
         pf.mark("layer 1");
 
-        // ---- final token-to-image attention.
+        // ---- final token-to-image attention, for the 4 tokens read after it: the IoU token
+        // and mask tokens 1..3 (mask token 0 belongs to the single-mask output, the point
+        // tokens are dropped). Each query's attention is independent of the others'.
+        let keep = Tensor::new(&[0u32, 2, 3, 4], q.device())?;
+        let q = q.index_select(&keep, 1)?;
+        let qpe = qpe.index_select(&keep, 1)?;
         let a = self.t2i_cpu(&self.final_attn, &(&q + &qpe)?, &keys)?;
         let q = self.norm_final.forward(&(q + a)?)?;
         pf.mark("final attention");
 
-        // ---- heads.
+        // ---- heads (token k of `q` is the reference's token 0, 2, 3, 4).
         let iou = self
             .iou_head
             .fwd(&q.narrow(1, 0, 1)?.squeeze(1)?)?
             .narrow(1, 1, 3)?;
         let mut hyper = Vec::with_capacity(3);
         for k in 1..N_MASK_TOKENS {
-            hyper.push(self.hyper[k].fwd(&q.narrow(1, 1 + k, 1)?.squeeze(1)?)?);
+            hyper.push(self.hyper[k].fwd(&q.narrow(1, k, 1)?.squeeze(1)?)?);
         }
         let hyper = tvec(&Tensor::stack(&hyper, 1)?)?; // (B, 3, 32)
         const P: usize = 256 * 256;
@@ -883,12 +917,13 @@ impl FastDecoder {
     /// (B x 4096 x 256, plain buffer): keys folded to the token side (`t2i_tokens`), the
     /// 4096-token part per prompt in [`crate::cpu::t2i_aggregate`], the rest batched.
     fn t2i_cpu(&self, at: &Attn, q_tok: &Tensor, keys: &[f32]) -> CResult<Tensor> {
-        use crate::cpu::{self, HT, TOKENS as NTOK};
+        use crate::cpu::{self, TOKENS as NTOK};
         use rayon::prelude::*;
         let b = q_tok.dim(0)?;
         let (qt, qb) = t2i_tokens(at, q_tok)?;
         let (qt, qb) = (tvec(&qt)?, tvec(&qb)?);
-        let (n_img, n_tok) = (NTOK * EMBED, HT * EMBED);
+        let rows = HEADS * q_tok.dim(1)?;
+        let (n_img, n_tok) = (NTOK * EMBED, rows * EMBED);
         let scale = at.scale() as f32;
         let pe = &self.cpu.pe;
         let mut agg = vec![0f32; b * n_tok];
@@ -898,14 +933,14 @@ impl FastDecoder {
                     &keys[i * n_img..(i + 1) * n_img],
                     pe,
                     &qt[i * n_tok..(i + 1) * n_tok],
-                    &qb[i * HT..(i + 1) * HT],
+                    &qb[i * rows..(i + 1) * rows],
                     scale,
                     a,
                     sc,
                 )
             })
         });
-        let agg = Tensor::from_vec(agg, (b, HT, EMBED), q_tok.device())?;
+        let agg = Tensor::from_vec(agg, (b, rows, EMBED), q_tok.device())?;
         t2i_finish(at, &agg)
     }
 }
