@@ -242,6 +242,9 @@ fn i2t_update_impl(
             softmax_scaled(g, scale);
         }
     }
+    if let Side::Layer0 { a0, .. } = &mut side {
+        a0.copy_from_slice(s);
+    }
     for row in keys.chunks_exact_mut(EMBED) {
         for (x, &b) in row.iter_mut().zip(bo) {
             *x += b;
@@ -258,7 +261,7 @@ fn i2t_update_impl(
     );
     // The folded first upscaling GEMM: y += s . (vt . W) (see [`Fold`]).
     let w = match side {
-        Side::Layer0 { s_img } => {
+        Side::Layer0 { s_img, .. } => {
             y.copy_from_slice(s_img);
             &fold.w0
         }
@@ -289,7 +292,9 @@ fn i2t_update_impl(
     {
         let (mu, inv) = norm.apply(row);
         match &mut side {
-            Side::Layer0 { .. } => {
+            Side::Layer0 { stats, .. } => {
+                stats[2 * p] = mu;
+                stats[2 * p + 1] = inv;
                 for (((v, &e), &c), &f) in yr.iter_mut().zip(&fold.e0).zip(&fold.c0).zip(&fold.f1) {
                     *v = inv * (*v + e - mu * c) + f;
                 }
@@ -305,8 +310,13 @@ fn i2t_update_impl(
 /// Which image-to-token attention [`i2t_update`] runs, for the folded upscaling.
 pub(crate) enum Side<'a> {
     /// Layer 0: `s_img` = src . W0' of the image ([`Fold::image_part`]); `y` is overwritten
-    /// with `(keys1 + bo1) . W1`.
-    Layer0 { s_img: &'a [f32] },
+    /// with `(keys1 + bo1) . W1`. The attention weights `a0` (4096 x 56) and the layer norm's
+    /// (mean, 1/sigma) per image token (`stats`, 4096 x 2) are kept for [`t2i_layer1`].
+    Layer0 {
+        s_img: &'a [f32],
+        a0: &'a mut [f32],
+        stats: &'a mut [f32],
+    },
     /// Layer 1: `y` accumulates to `x1 . W1`; the layer norm's (mean, 1/sigma) per image
     /// token go to `stats` (4096 x 2).
     Layer1 { stats: &'a mut [f32] },
@@ -375,24 +385,23 @@ impl Fold {
     /// `src . W0'` (4096 x 256) of one image, in fixed bands of rows (deterministic for any
     /// thread count).
     pub fn image_part(&self, src: &[f32]) -> Vec<f32> {
-        use rayon::prelude::*;
-        let mut out = vec![0f32; src.len()];
-        out.par_chunks_mut(BAND * EMBED)
-            .zip(src.par_chunks(BAND * EMBED))
-            .for_each(|(o, a)| {
-                let m = a.len() / EMBED;
-                mm(
-                    (m, EMBED, EMBED),
-                    o,
-                    (EMBED, false),
-                    a,
-                    (EMBED, 1),
-                    &self.w0,
-                    (EMBED, 1),
-                );
-            });
-        out
+        rows_times(src, EMBED, &self.w0, EMBED)
     }
+}
+
+/// `a (n x k) . w (k x o)` for row-major `a`, `w`, in fixed bands of rows (deterministic for
+/// any thread count).
+pub(crate) fn rows_times(a: &[f32], k: usize, w: &[f32], o: usize) -> Vec<f32> {
+    use rayon::prelude::*;
+    let n = a.len() / k;
+    let mut out = vec![0f32; n * o];
+    out.par_chunks_mut(BAND * o)
+        .zip(a.par_chunks(BAND * k))
+        .for_each(|(d, a)| {
+            let m = a.len() / k;
+            mm((m, o, k), d, (o, false), a, (k, 1), w, (o, 1));
+        });
+    out
 }
 
 /// Token-to-image attention of one prompt with the key projection folded into `qt`
@@ -438,6 +447,173 @@ fn t2i_aggregate_impl(
         keys,
         (EMBED, 1),
     );
+}
+
+/// Prompt-independent arrays of layer 1's token-to-image attention ([`t2i_layer1`]).
+pub(crate) struct L1Image {
+    /// `(src + bo0) . diag(w0) W_k^T`, `(src + bo0) . diag(w0) W_v^T` (4096 x 128 each).
+    pub ks: Vec<f32>,
+    pub vs: Vec<f32>,
+}
+
+/// Model constants of [`t2i_layer1`].
+pub(crate) struct L1Weights {
+    /// `pe . W_k^T` (4096 x 128).
+    pub kp: Vec<f32>,
+    /// `diag(w0) W_k^T`, `diag(w0) W_v^T` (256 x 128).
+    pub wk: Vec<f32>,
+    pub wv: Vec<f32>,
+    /// `W_k w0`, `W_v w0`, `W_v b0 + b_v` (128 each).
+    pub kw0: Vec<f32>,
+    pub vw0: Vec<f32>,
+    pub vb: Vec<f32>,
+}
+
+/// Layer 1's token-to-image attention of one prompt without its 4096 image tokens.
+///
+/// The image tokens are `keys1_p = inv0_p (x0_p - mu0_p) w0 + b0` (layer 0's `norm4`) with
+/// `x0_p = src'_p + A0_p . vt0` (`src' = src + bo0`, `A0` the 4096 x 56 attention weights of
+/// layer 0 and `vt0` its 56 x 256 token values): a shared part, scaled per token, plus a
+/// rank-56 update. So the scores `q_ht . W_k,h (keys1_p + pe_p)` are
+/// `inv0_p (q_ht . KS_h[p] + (G A0^T)[r, p] - mu0_p q_ht . (W_k w0)_h) + q_ht . KP_h[p]`
+/// (+ a per-row constant, which the softmax over p ignores) with the image-side projections
+/// `KS`, `KP` computed once ([`L1Image`]) and `G = (W_k^T q . w0) vt0^T` (56 x 56), and the
+/// head values `W_v,h sum_p a_rp keys1_p + b_v` are
+/// `sum_p a'_rp VS_h[p] + W_v,h (((a' A0) vt0) w0) - (sum_p a'_rp mu0_p) W_v,h w0 + W_v,h b0 + b_v`
+/// with `a'_rp = a_rp inv0_p`. Per prompt this is ~38 M multiply-adds instead of the 117 M of
+/// [`t2i_aggregate`] on explicit tokens. The layer norm's centring moves after the products,
+/// as in [`Fold`].
+///
+/// `q` (7 x 128) the projected queries, `z` (56 x 256) rows `(W_k,h^T q_ht) w0`, `vt0`,
+/// `a0`, `stats0` from layer 0; writes the head values (7 x 128, columns (h, j)) to `out`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn t2i_layer1_impl(
+    q: &[f32],
+    z: &[f32],
+    vt0: &[f32],
+    a0: &[f32],
+    stats0: &[f32],
+    im: &L1Image,
+    w: &L1Weights,
+    scale: f32,
+    out: &mut [f32],
+    sc: &mut Scratch,
+) {
+    let inner = q.len() / NT;
+    let hd = inner / HEADS;
+    let s = &mut sc.s[..HT * TOKENS];
+    let g = &mut sc.m[..HT * HT];
+    // G = z vt0^T, then the scores' rank-56 part G A0^T.
+    mm(
+        (HT, HT, EMBED),
+        g,
+        (HT, false),
+        z,
+        (EMBED, 1),
+        vt0,
+        (1, EMBED),
+    );
+    mm(
+        (HT, TOKENS, HT),
+        s,
+        (TOKENS, false),
+        g,
+        (HT, 1),
+        a0,
+        (1, HT),
+    );
+    let mut c = [0f32; HT];
+    for h in 0..HEADS {
+        for t in 0..NT {
+            let qr = &q[t * inner + h * hd..t * inner + (h + 1) * hd];
+            c[h * NT + t] = qr.iter().zip(&w.kw0[h * hd..]).map(|(a, b)| a * b).sum();
+        }
+        mm(
+            (NT, TOKENS, hd),
+            &mut s[h * NT * TOKENS..],
+            (TOKENS, true),
+            &q[h * hd..],
+            (inner, 1),
+            &im.ks[h * hd..],
+            (1, inner),
+        );
+    }
+    for (row, &cr) in s.chunks_exact_mut(TOKENS).zip(&c) {
+        for (x, st) in row.iter_mut().zip(stats0.chunks_exact(2)) {
+            *x = st[1] * (*x - st[0] * cr);
+        }
+    }
+    for h in 0..HEADS {
+        mm(
+            (NT, TOKENS, hd),
+            &mut s[h * NT * TOKENS..],
+            (TOKENS, true),
+            &q[h * hd..],
+            (inner, 1),
+            &w.kp[h * hd..],
+            (1, inner),
+        );
+    }
+    let mut m = [0f32; HT];
+    for (row, mr) in s.chunks_exact_mut(TOKENS).zip(m.iter_mut()) {
+        softmax_scaled(row, scale);
+        let mut acc = [0f32; 8];
+        for (ch, st) in row.chunks_exact_mut(8).zip(stats0.chunks_exact(16)) {
+            for i in 0..8 {
+                ch[i] *= st[2 * i + 1];
+                acc[i] += ch[i] * st[2 * i];
+            }
+        }
+        *mr = acc.iter().sum();
+    }
+    for h in 0..HEADS {
+        mm(
+            (NT, hd, TOKENS),
+            &mut out[h * hd..],
+            (inner, false),
+            &s[h * NT * TOKENS..],
+            (TOKENS, 1),
+            &im.vs[h * hd..],
+            (inner, 1),
+        );
+    }
+    // H = a' A0 (56 x 56), X = H vt0 (56 x 256), then each row through its head's W_v w0.
+    mm(
+        (HT, HT, TOKENS),
+        g,
+        (HT, false),
+        s,
+        (TOKENS, 1),
+        a0,
+        (HT, 1),
+    );
+    let x = &mut sc.kpe[..HT * EMBED];
+    mm(
+        (HT, EMBED, HT),
+        x,
+        (EMBED, false),
+        g,
+        (HT, 1),
+        vt0,
+        (EMBED, 1),
+    );
+    for h in 0..HEADS {
+        mm(
+            (NT, hd, EMBED),
+            &mut out[h * hd..],
+            (inner, true),
+            &x[h * NT * EMBED..],
+            (EMBED, 1),
+            &w.wv[h * hd..],
+            (inner, 1),
+        );
+    }
+    for (t, row) in out.chunks_exact_mut(inner).enumerate() {
+        for (j, o) in row.iter_mut().enumerate() {
+            *o += w.vb[j] - m[(j / hd) * NT + t] * w.vw0[j];
+        }
+    }
 }
 
 /// Layer 0's token-to-image attention of one prompt against the image's shared keys and
@@ -609,6 +785,12 @@ dispatch!(
     t2i_aggregate, t2i_aggregate_avx2, t2i_aggregate_impl,
     (keys: &[f32], pe: &[f32], qt: &[f32], qb: &[f32], scale: f32, agg: &mut [f32],
      sc: &mut Scratch)
+);
+dispatch!(
+    /// See [`t2i_layer1_impl`].
+    t2i_layer1, t2i_layer1_avx2, t2i_layer1_impl,
+    (q: &[f32], z: &[f32], vt0: &[f32], a0: &[f32], stats0: &[f32], im: &L1Image,
+     w: &L1Weights, scale: f32, out: &mut [f32], sc: &mut Scratch)
 );
 dispatch!(
     /// See [`t2i_shared_impl`].

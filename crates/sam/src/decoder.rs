@@ -340,6 +340,8 @@ struct CpuImage {
     /// First layer token-to-image keys and values, channel-last as `q0`.
     k0: Vec<f32>,
     v0: Vec<f32>,
+    /// Second layer token-to-image projections of the shared image part.
+    l1: crate::cpu::L1Image,
     /// `src . W0'` of the folded upscaling ([`crate::cpu::Fold`]).
     s_img: Vec<f32>,
 }
@@ -377,6 +379,9 @@ struct CpuWeights {
     i2t_bo: [Vec<f32>; 2],
     up: crate::cpu::Upscale,
     fold: crate::cpu::Fold,
+    l1: crate::cpu::L1Weights,
+    /// `norm4` weight of layer 0 as a (256) tensor.
+    w0: Tensor,
 }
 
 fn tvec(t: &Tensor) -> CResult<Vec<f32>> {
@@ -474,6 +479,38 @@ impl FastDecoder {
         let i2t_bo = [tvec(&layers[0].i2t.o.b)?, tvec(&layers[1].i2t.o.b)?];
         let fold =
             crate::cpu::Fold::new(&tvec(&up1_w)?, &norm4[0], &norm4[1], &i2t_bo[0], &i2t_bo[1]);
+        let l1 = {
+            let t = &layers[1].t2i;
+            let (w0, b0) = (&norm4[0].w, &norm4[0].b);
+            let (wk, wv, bv) = (tvec(&t.k.wt)?, tvec(&t.v.wt)?, tvec(&t.v.b)?);
+            let inner = t.inner;
+            let scaled = |m: &[f32]| -> Vec<f32> {
+                m.chunks_exact(inner)
+                    .zip(w0)
+                    .flat_map(|(r, &s)| r.iter().map(move |x| x * s))
+                    .collect()
+            };
+            // Row vector times (256 x 128) matrix in f64 (constants, computed once).
+            let vm = |v: &[f32], m: &[f32]| -> Vec<f32> {
+                (0..inner)
+                    .map(|o| {
+                        (0..EMBED)
+                            .map(|c| v[c] as f64 * m[c * inner + o] as f64)
+                            .sum::<f64>() as f32
+                    })
+                    .collect()
+            };
+            let vb = vm(b0, &wv).iter().zip(&bv).map(|(a, b)| a + b).collect();
+            crate::cpu::L1Weights {
+                kp: crate::cpu::rows_times(&tvec(&pe)?, EMBED, &wk, inner),
+                kw0: vm(w0, &wk),
+                vw0: vm(w0, &wv),
+                vb,
+                wk: scaled(&wk),
+                wv: scaled(&wv),
+            }
+        };
+        let w0 = Tensor::from_slice(&norm4[0].w, EMBED, &dev)?;
         let cpu = CpuWeights {
             pe: tvec(&pe)?,
             norm4,
@@ -489,6 +526,8 @@ impl FastDecoder {
                 b2: tvec(&up2_b)?,
             },
             fold,
+            l1,
+            w0,
         };
         Ok(Self {
             cpu,
@@ -530,7 +569,17 @@ impl FastDecoder {
         let q0c = l0.i2t.q.fwd(&src_pe)?;
         let cpu = if src.device().is_cpu() {
             let s = src.flatten_all()?.to_vec1::<f32>()?;
+            let inner = self.layers[1].t2i.inner;
+            let s1: Vec<f32> = s
+                .chunks_exact(EMBED)
+                .flat_map(|r| r.iter().zip(&self.cpu.i2t_bo[0]).map(|(a, b)| a + b))
+                .collect();
+            let l1 = crate::cpu::L1Image {
+                ks: crate::cpu::rows_times(&s1, EMBED, &self.cpu.l1.wk, inner),
+                vs: crate::cpu::rows_times(&s1, EMBED, &self.cpu.l1.wv, inner),
+            };
             Some(CpuImage {
+                l1,
                 s_img: self.cpu.fold.image_part(&s),
                 src: s,
                 q0: q0c.flatten_all()?.to_vec1::<f32>()?,
@@ -799,16 +848,21 @@ impl FastDecoder {
         // norm statistics. Reused across calls of this thread (every element is written before
         // it is read: keys from `src`, ys from `s_img` in layer 0, stats in layer 1), which
         // spares the page faults of fresh 4 MB-per-prompt allocations.
-        let (mut keys, mut ys, mut stats) = WORK.with(|w| std::mem::take(&mut *w.borrow_mut()));
+        let (mut keys, mut ys, mut stats, mut a0, mut st0) =
+            WORK.with(|w| std::mem::take(&mut *w.borrow_mut()));
         keys.resize(b * n_img, 0.0);
         ys.resize(b * n_img, 0.0);
         stats.resize(b * 2 * NTOK, 0.0);
+        a0.resize(b * NTOK * HT, 0.0);
+        st0.resize(b * 2 * NTOK, 0.0);
         let sc0 = l0.i2t.scale() as f32;
         pf.mark("layer 0 token side");
         keys.par_chunks_mut(n_img)
             .zip(ys.par_chunks_mut(n_img))
+            .zip(a0.par_chunks_mut(NTOK * HT))
+            .zip(st0.par_chunks_mut(2 * NTOK))
             .enumerate()
-            .for_each(|(i, (k, y))| {
+            .for_each(|(i, (((k, y), a0), st0))| {
                 k.copy_from_slice(src);
                 with_scratch(|sc| {
                     cpu::i2t_update(
@@ -823,7 +877,11 @@ impl FastDecoder {
                         &cw.norm4[0],
                         &cw.fold,
                         y,
-                        cpu::Side::Layer0 { s_img: &ci.s_img },
+                        cpu::Side::Layer0 {
+                            s_img: &ci.s_img,
+                            a0,
+                            stats: st0,
+                        },
                         sc,
                     )
                 })
@@ -836,7 +894,7 @@ impl FastDecoder {
             .norm1
             .forward(&(&q + attention(&l1.self_attn, &qp, &qp, &q)?)?)?;
         pf.mark("layer 1 self attention");
-        let a = self.t2i_cpu(&l1.t2i, &(&q + &qpe)?, &keys)?;
+        let a = self.t2i_layer1_cpu(ci, &(&q + &qpe)?, &vt, &a0, &st0)?;
         pf.mark("layer 1 token-to-image");
         let q = l1.norm2.forward(&(q + a)?)?;
         let q = l1.mlp(&q)?;
@@ -909,8 +967,52 @@ impl FastDecoder {
             })
         });
         pf.mark("upscaling");
-        WORK.with(|w| *w.borrow_mut() = (keys, ys, stats));
+        WORK.with(|w| *w.borrow_mut() = (keys, ys, stats, a0, st0));
         Ok((out, tvec(&iou)?))
+    }
+
+    /// Layer 1's token-to-image attention of all prompts from layer 0's attention weights
+    /// `a0` (B x 4096 x 56), norm statistics `st0` (B x 4096 x 2) and token values `vt0`
+    /// (B x 56 x 256), without the prompts' image tokens ([`crate::cpu::t2i_layer1`]).
+    fn t2i_layer1_cpu(
+        &self,
+        ci: &CpuImage,
+        q_tok: &Tensor,
+        vt0: &[f32],
+        a0: &[f32],
+        st0: &[f32],
+    ) -> CResult<Tensor> {
+        use crate::cpu::{self, HT, TOKENS as NTOK};
+        use rayon::prelude::*;
+        let at = &self.layers[1].t2i;
+        let b = q_tok.dim(0)?;
+        let qc = at.q.fwd(q_tok)?; // (B, 7, 128)
+        let z = per_head(&split_heads(&qc)?, &at.wk_h)?
+            .reshape((b, HT, EMBED))?
+            .broadcast_mul(&self.cpu.w0)?;
+        let (qc, z) = (tvec(&qc)?, tvec(&z)?);
+        let n_q = N_TOK * at.inner;
+        let n_tok = HT * EMBED;
+        let scale = at.scale() as f32;
+        let mut out = vec![0f32; b * n_q];
+        out.par_chunks_mut(n_q).enumerate().for_each(|(i, o)| {
+            with_scratch(|sc| {
+                cpu::t2i_layer1(
+                    &qc[i * n_q..(i + 1) * n_q],
+                    &z[i * n_tok..(i + 1) * n_tok],
+                    &vt0[i * n_tok..(i + 1) * n_tok],
+                    &a0[i * NTOK * HT..(i + 1) * NTOK * HT],
+                    &st0[i * 2 * NTOK..(i + 1) * 2 * NTOK],
+                    &ci.l1,
+                    &self.cpu.l1,
+                    scale,
+                    o,
+                    sc,
+                )
+            })
+        });
+        let out = Tensor::from_vec(out, (b, N_TOK, at.inner), q_tok.device())?;
+        at.o.fwd(&out)
     }
 
     /// Token-to-image attention of all prompts against their own image tokens `keys`
@@ -1005,12 +1107,17 @@ thread_local! {
         const { std::cell::RefCell::new(None) };
 }
 
+/// Image tokens, folded upscaling rows, layer 1's norm statistics, layer 0's attention
+/// weights and norm statistics, per prompt.
+type Work = (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>);
+
 thread_local! {
     /// The per-prompt image-side buffers of [`FastDecoder::decode_cpu`], kept per calling
     /// thread between calls.
     #[allow(clippy::type_complexity)]
-    static WORK: std::cell::RefCell<(Vec<f32>, Vec<f32>, Vec<f32>)> =
-        const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new())) };
+    static WORK: std::cell::RefCell<Work> = const {
+        std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new()))
+    };
 }
 
 fn with_scratch<R>(f: impl FnOnce(&mut crate::cpu::Scratch) -> R) -> R {

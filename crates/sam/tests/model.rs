@@ -334,6 +334,7 @@ fn fast_decoder_matches_candle_stock_decoder() {
         assert_eq!(sm.dims(), fm.dims());
         let scale = max_abs(&sm).max(1.0);
         let d = max_abs_diff(&sm, &fm);
+        eprintln!("fast vs stock decoder: max |mask difference| {d:.3e} (scale {scale:.3e})");
         assert!(d <= 1e-4 * scale, "masks differ by {d} (scale {scale})");
         let d = max_abs_diff(&si, &fi);
         assert!(d <= 1e-4 * max_abs(&si).max(1.0), "iou differs by {d}");
