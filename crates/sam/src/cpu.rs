@@ -20,6 +20,9 @@
 use crate::decoder::{gelu_slice, Gelu, EMBED, GRID};
 use gemm::Parallelism;
 
+#[cfg(target_arch = "x86_64")]
+mod fma;
+
 pub(crate) const TOKENS: usize = GRID * GRID;
 /// Attention heads of every decoder attention.
 pub(crate) const HEADS: usize = 8;
@@ -799,7 +802,116 @@ dispatch!(
 );
 dispatch!(
     /// See [`upscale_impl`].
-    upscale, upscale_avx2, upscale_impl,
+    upscale_portable, upscale_avx2, upscale_impl,
     (y: &[f32], stats: &[f32], fold: &Fold, up: &Upscale, hyper: &[f32], g: Gelu,
      out: &mut [f32], sc: &mut Scratch)
 );
+
+/// See [`upscale_impl`]; with the erf GELU on a CPU with AVX2 and FMA, [`fma::upscale_erf`].
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn upscale(
+    y: &[f32],
+    stats: &[f32],
+    fold: &Fold,
+    up: &Upscale,
+    hyper: &[f32],
+    g: Gelu,
+    out: &mut [f32],
+    sc: &mut Scratch,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if g == Gelu::Erf
+        && std::is_x86_feature_detected!("avx2")
+        && std::is_x86_feature_detected!("fma")
+        && !portable_only()
+    {
+        // SAFETY: AVX2 and FMA are available (checked just above).
+        unsafe { fma::upscale_erf(y, stats, fold, up, hyper, out, sc) };
+        return;
+    }
+    upscale_portable(y, stats, fold, up, hyper, g, out, sc)
+}
+
+/// `GRAINBREAK_SAM_PORTABLE=1` keeps the portable loops (for A/B tests of the intrinsics).
+fn portable_only() -> bool {
+    static P: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *P.get_or_init(|| std::env::var_os("GRAINBREAK_SAM_PORTABLE").is_some())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic pseudo-random values in [-a, a] (xorshift).
+    fn rnd(n: usize, a: f32, seed: &mut u64) -> Vec<f32> {
+        (0..n)
+            .map(|_| {
+                *seed ^= *seed << 13;
+                *seed ^= *seed >> 7;
+                *seed ^= *seed << 17;
+                a * ((*seed >> 40) as f32 / (1u64 << 23) as f32 - 1.0)
+            })
+            .collect()
+    }
+
+    fn norm(n: usize, seed: &mut u64) -> Norm {
+        Norm {
+            w: rnd(n, 1.0, seed).iter().map(|x| 1.0 + 0.5 * x).collect(),
+            b: rnd(n, 0.3, seed),
+            eps: 1e-6,
+        }
+    }
+
+    /// The AVX2 + FMA upscaling against the portable loops on the same random inputs:
+    /// equal to rounding (FMA, summation order), every pixel of the three masks written.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn fma_upscale_matches_the_portable_loops() {
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            return;
+        }
+        let s = &mut 0x9e37_79b9_7f4a_7c15u64;
+        let (n0, n1) = (norm(EMBED, s), norm(EMBED, s));
+        let fold = Fold::new(
+            &rnd(EMBED * EMBED, 0.1, s),
+            &n0,
+            &n1,
+            &rnd(EMBED, 0.2, s),
+            &rnd(EMBED, 0.2, s),
+        );
+        let b1 = rnd(EMBED / 4, 0.2, s);
+        let b2 = rnd(EMBED / 8, 0.2, s);
+        let up = Upscale {
+            b1: [&b1[..]; 4].concat(),
+            ln: norm(EMBED / 4, s),
+            w2: rnd(EMBED / 4 * EMBED / 2, 0.3, s),
+            b2: [&b2[..]; 4].concat(),
+        };
+        let y = rnd(TOKENS * EMBED, 3.0, s);
+        let stats: Vec<f32> = rnd(2 * TOKENS, 1.0, s)
+            .chunks(2)
+            .flat_map(|c| [c[0], 1.25 + c[1]])
+            .collect();
+        let hyper = rnd(3 * EMBED / 8, 1.0, s);
+        const P: usize = 256 * 256;
+        let mut sc = Scratch::new();
+        let mut a = vec![f32::NAN; 3 * P];
+        let mut b = vec![f32::NAN; 3 * P];
+        upscale_portable(&y, &stats, &fold, &up, &hyper, Gelu::Erf, &mut a, &mut sc);
+        unsafe { fma::upscale_erf(&y, &stats, &fold, &up, &hyper, &mut b, &mut sc) };
+        let scale = a.iter().fold(0f32, |m, x| m.max(x.abs()));
+        let d = a
+            .iter()
+            .zip(&b)
+            .fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(
+            b.iter().all(|x| x.is_finite()),
+            "unwritten or non-finite pixels"
+        );
+        assert!(scale > 0.1, "degenerate test masks (max {scale})");
+        assert!(
+            d <= 2e-6 * scale,
+            "fma vs portable upscaling: {d} (scale {scale})"
+        );
+    }
+}
