@@ -185,15 +185,12 @@ impl Scratch {
 /// already folded into `kt` (56 x `kdim`, rows (h, t)), `kb` (56) its bias term, and the value
 /// and output projections into `vt` (56 x 256).
 ///
-/// `q_img`: `Some((q, q_rs, heads_d))` for shared per-head queries (layer 0: (4096 x 128)
-/// channel-last, `kt` then holds per head the 16-dimensional keys and only the block of head
-/// h is used), or `None` to use `keys + pe` (layer 1).
+/// `scores`: how the 4096 x 56 scores are formed, see [`Scores`].
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn i2t_update_impl(
     keys: &mut [f32],
-    shared_q: Option<&[f32]>,
-    pe: &[f32],
+    scores: Scores<'_>,
     kt: &[f32],
     kb: &[f32],
     vt: &[f32],
@@ -206,8 +203,8 @@ fn i2t_update_impl(
     sc: &mut Scratch,
 ) {
     let s = &mut sc.s[..TOKENS * HT];
-    match shared_q {
-        Some(q0) => {
+    match scores {
+        Scores::Shared(q0) => {
             // Per head h: (4096 x 16) . (16 x 7); q0 columns (h, j), kt rows (t) of 128 (h, j).
             let hd = q0.len() / TOKENS / HEADS;
             for h in 0..HEADS {
@@ -222,19 +219,56 @@ fn i2t_update_impl(
                 );
             }
         }
-        None => {
-            for ((k, &p), d) in keys.iter().zip(pe).zip(sc.kpe.iter_mut()) {
-                *d = k + p;
+        Scores::LowRank(l) => {
+            let inner = l.k.len() / NT;
+            let hd = inner / HEADS;
+            // kt w0, its row sums c and the rows' b0 terms e.
+            let ktw = &mut sc.m[..HT * EMBED];
+            let (mut c, mut e) = ([0f32; HT], [0f32; HT]);
+            for (r, (row, src)) in ktw
+                .chunks_exact_mut(EMBED)
+                .zip(kt.chunks_exact(EMBED))
+                .enumerate()
+            {
+                for ((d, &k), &w) in row.iter_mut().zip(src).zip(l.w0) {
+                    *d = k * w;
+                }
+                c[r] = sum8(row);
+                e[r] = dot8(src, l.b0);
             }
+            // The rank-56 part A0 (vt0 (kt w0)^T) and the shared part per head, scaled per
+            // token, then the positional part per head.
+            let g = &mut sc.kpe[..HT * HT];
             mm(
-                (TOKENS, HT, EMBED),
-                s,
+                (HT, HT, EMBED),
+                g,
                 (HT, false),
-                &sc.kpe,
+                l.vt0,
                 (EMBED, 1),
-                kt,
+                ktw,
                 (1, EMBED),
             );
+            mm((TOKENS, HT, HT), s, (HT, false), l.a0, (HT, 1), g, (HT, 1));
+            let per_head = |s: &mut [f32], q: &[f32]| {
+                for h in 0..HEADS {
+                    mm(
+                        (TOKENS, NT, hd),
+                        &mut s[h * NT..],
+                        (HT, true),
+                        &q[h * hd..],
+                        (inner, 1),
+                        &l.k[h * hd..],
+                        (1, inner),
+                    );
+                }
+            };
+            per_head(s, l.qs);
+            for (row, st) in s.chunks_exact_mut(HT).zip(l.stats0.chunks_exact(2)) {
+                for ((x, &cr), &er) in row.iter_mut().zip(&c).zip(&e) {
+                    *x = st[1] * (*x - st[0] * cr) + er;
+                }
+            }
+            per_head(s, l.qp);
         }
     }
     for row in s.chunks_exact_mut(HT) {
@@ -308,6 +342,35 @@ fn i2t_update_impl(
             }
         }
     }
+}
+
+/// The image-to-token scores `(keys + pe) . kt` of [`i2t_update`].
+pub(crate) enum Scores<'a> {
+    /// Layer 0: the image's shared queries (4096 x 128, columns (h, j)); `kt` then holds
+    /// the prompt's 7 x 128 keys and the scores of head h use its 16 columns only.
+    Shared(&'a [f32]),
+    /// Layer 1 from layer 0's form of the tokens (see [`t2i_layer1`]): with
+    /// `kt_r = W_q,h^T k_ht`, `(keys1_p + pe_p) . kt_r = inv0_p (QS_h[p] . k_ht +
+    /// (A0 vt0 (kt w0)^T)[p, r] - mu0_p (w0 . kt_r)) + b0 . kt_r + QP_h[p] . k_ht`,
+    /// ~20 M multiply-adds per prompt instead of 59 M.
+    LowRank(LowRank<'a>),
+}
+
+/// Inputs of [`Scores::LowRank`].
+pub(crate) struct LowRank<'a> {
+    /// The prompt's projected keys `k` (7 x 128).
+    pub k: &'a [f32],
+    /// Layer 0's attention weights (4096 x 56), norm statistics (4096 x 2), token values
+    /// (56 x 256).
+    pub a0: &'a [f32],
+    pub stats0: &'a [f32],
+    pub vt0: &'a [f32],
+    /// `(src + bo0) diag(w0) W_q^T` (image) and `pe W_q^T` (model), 4096 x 128.
+    pub qs: &'a [f32],
+    pub qp: &'a [f32],
+    /// Layer 0's `norm4` weight and bias.
+    pub w0: &'a [f32],
+    pub b0: &'a [f32],
 }
 
 /// Which image-to-token attention [`i2t_update`] runs, for the folded upscaling.
@@ -457,12 +520,17 @@ pub(crate) struct L1Image {
     /// `(src + bo0) . diag(w0) W_k^T`, `(src + bo0) . diag(w0) W_v^T` (4096 x 128 each).
     pub ks: Vec<f32>,
     pub vs: Vec<f32>,
+    /// `(src + bo0) . diag(w0) W_q^T` of layer 1's image-to-token attention (4096 x 128).
+    pub qs: Vec<f32>,
 }
 
 /// Model constants of [`t2i_layer1`].
 pub(crate) struct L1Weights {
-    /// `pe . W_k^T` (4096 x 128).
+    /// `pe . W_k^T` (4096 x 128); `pe . W_q^T` of the image-to-token attention.
     pub kp: Vec<f32>,
+    pub qp: Vec<f32>,
+    /// `diag(w0) W_q^T` of the image-to-token attention (256 x 128).
+    pub wq: Vec<f32>,
     /// `diag(w0) W_k^T`, `diag(w0) W_v^T` (256 x 128).
     pub wk: Vec<f32>,
     pub wv: Vec<f32>,
@@ -779,7 +847,7 @@ macro_rules! dispatch {
 dispatch!(
     /// See [`i2t_update_impl`].
     i2t_update, i2t_update_avx2, i2t_update_impl,
-    (keys: &mut [f32], shared_q: Option<&[f32]>, pe: &[f32], kt: &[f32], kb: &[f32],
+    (keys: &mut [f32], scores: Scores<'_>, kt: &[f32], kb: &[f32],
      vt: &[f32], bo: &[f32], scale: f32, norm: &Norm, fold: &Fold, y: &mut [f32],
      side: Side<'_>, sc: &mut Scratch)
 );

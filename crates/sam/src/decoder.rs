@@ -501,8 +501,18 @@ impl FastDecoder {
                     .collect()
             };
             let vb = vm(b0, &wv).iter().zip(&bv).map(|(a, b)| a + b).collect();
+            let wq = tvec(&layers[1].i2t.q.wt)?;
+            let pe_v = tvec(&pe)?;
             crate::cpu::L1Weights {
-                kp: crate::cpu::rows_times(&tvec(&pe)?, EMBED, &wk, inner),
+                kp: crate::cpu::rows_times(&pe_v, EMBED, &wk, inner),
+                qp: crate::cpu::rows_times(&pe_v, EMBED, &wq, layers[1].i2t.inner),
+                wq: {
+                    let n = layers[1].i2t.inner;
+                    wq.chunks_exact(n)
+                        .zip(w0)
+                        .flat_map(|(r, &s)| r.iter().map(move |x| x * s))
+                        .collect()
+                },
                 kw0: vm(w0, &wk),
                 vw0: vm(w0, &wv),
                 vb,
@@ -577,6 +587,7 @@ impl FastDecoder {
             let l1 = crate::cpu::L1Image {
                 ks: crate::cpu::rows_times(&s1, EMBED, &self.cpu.l1.wk, inner),
                 vs: crate::cpu::rows_times(&s1, EMBED, &self.cpu.l1.wv, inner),
+                qs: crate::cpu::rows_times(&s1, EMBED, &self.cpu.l1.wq, self.layers[1].i2t.inner),
             };
             Some(CpuImage {
                 l1,
@@ -867,8 +878,7 @@ impl FastDecoder {
                 with_scratch(|sc| {
                     cpu::i2t_update(
                         k,
-                        Some(q0),
-                        &cw.pe,
+                        cpu::Scores::Shared(q0),
                         &kk[i * n_kk..(i + 1) * n_kk],
                         &kb0,
                         &vt[i * n_tok..(i + 1) * n_tok],
@@ -901,6 +911,8 @@ impl FastDecoder {
         let tq = (&q + &qpe)?;
         let (kt, kb) = i2t_keys(&l1.i2t, &tq)?;
         let (kt, kb) = (tvec(&kt)?, tvec(&kb)?);
+        let kk1 = tvec(&l1.i2t.k.fwd(&tq)?)?; // (B, 7, 128)
+        let vt0 = vt;
         let vt = tvec(&i2t_values(&l1.i2t, &q)?)?;
         let sc1 = l1.i2t.scale() as f32;
         pf.mark("layer 1 token side");
@@ -912,8 +924,16 @@ impl FastDecoder {
                 with_scratch(|sc| {
                     cpu::i2t_update(
                         k,
-                        None,
-                        &cw.pe,
+                        cpu::Scores::LowRank(cpu::LowRank {
+                            k: &kk1[i * n_kk..(i + 1) * n_kk],
+                            a0: &a0[i * NTOK * HT..(i + 1) * NTOK * HT],
+                            stats0: &st0[i * 2 * NTOK..(i + 1) * 2 * NTOK],
+                            vt0: &vt0[i * n_tok..(i + 1) * n_tok],
+                            qs: &ci.l1.qs,
+                            qp: &cw.l1.qp,
+                            w0: &cw.norm4[0].w,
+                            b0: &cw.norm4[0].b,
+                        }),
                         &kt[i * n_tok..(i + 1) * n_tok],
                         &kb[i * HT..(i + 1) * HT],
                         &vt[i * n_tok..(i + 1) * n_tok],
