@@ -31,7 +31,22 @@
 //!    2 this cuts the decoder from about 1.34 to 0.82 G multiply-adds per prompt (the rest is
 //!    the two upscaling convolutions).
 //! 4. Only the three multimask outputs are computed (the reference drops mask 0 after
-//!    computing it).
+//!    computing it), and the final token-to-image attention only for the 4 tokens read after
+//!    it (the IoU token and mask tokens 1-3; each query's attention is independent).
+//! 5. **Layer 1 from layer 0's low-rank form** (CPU path, [`crate::cpu::t2i_layer1`] and
+//!    [`crate::cpu::Scores::LowRank`]). Layer 1's image tokens are
+//!    `keys1_p = inv0_p (src'_p + A0_p vt0 - mu0_p) w0 + b0`: the image's shared tokens
+//!    scaled per token plus a rank-56 update (layer 0's 4096 x 56 attention weights times
+//!    its 56 token values). Every product of a prompt-side vector with them splits into a
+//!    product with a per-image projection of `src'` (computed once per image) and a
+//!    56 x 56 one with `A0`, so layer 1's token-to-image attention and its image-to-token
+//!    scores never touch the prompt's explicit image tokens: ~38 instead of 117 M and ~20
+//!    instead of 59 M multiply-adds per prompt. Like (2)'s fold, the layer norm's centring
+//!    then happens after the products.
+//!
+//! With all of it about 0.54 G multiply-adds per prompt remain (0.82 G with 1-3 only), most in
+//! the products with the 4096 x 56 attention weights that build the explicit image tokens and
+//! the folded upscaling input, and in the second upscaling convolution.
 //!
 //! GELU: the reference uses `nn.GELU()` (exact, erf); candle-transformers' decoder uses the
 //! tanh approximation. [`Gelu::Erf`] is the default (faithful to the reference); [`Gelu::Tanh`]
