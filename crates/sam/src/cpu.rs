@@ -152,6 +152,94 @@ fn softmax_scaled(v: &mut [f32], scale: f32) {
     }
 }
 
+/// Head width of every decoder cross attention (128 / 8).
+const HD: usize = 16;
+
+/// `out[t, n] (+)= sum_j q[t q_rs + j] kt[j ld + n]` for the 7 rows t, the 16 values j of one
+/// head and `n < ld` (a multiple of 8), `out` rows `ld` apart: a head's 7 x 4096 x 16 score
+/// product against image-side keys or queries stored transposed (one row per channel).
+///
+/// Why not the GEMM: its 16 x 6 tiles ran this shape at ~5.5 G multiply-adds/s, a quarter of
+/// its speed on the decoder's large products; here the 7 x 8 accumulators stay in registers
+/// over the 16 channels (the multiplications and additions go to separate pipes, so the
+/// missing FMA costs no throughput).
+#[inline(always)]
+fn k7(q: &[f32], q_rs: usize, kt: &[f32], ld: usize, out: &mut [f32], accumulate: bool) {
+    assert!(ld % 8 == 0 && kt.len() >= HD * ld && out.len() >= (NT - 1) * ld + ld);
+    assert!(q.len() >= (NT - 1) * q_rs + HD);
+    let mut qv = [[0f32; HD]; NT];
+    for (t, r) in qv.iter_mut().enumerate() {
+        r.copy_from_slice(&q[t * q_rs..t * q_rs + HD]);
+    }
+    for nb in (0..ld).step_by(8) {
+        let mut acc = [[0f32; 8]; NT];
+        for j in 0..HD {
+            let kv: &[f32; 8] = kt[j * ld + nb..j * ld + nb + 8].try_into().unwrap();
+            for (a, qr) in acc.iter_mut().zip(&qv) {
+                let x = qr[j];
+                for l in 0..8 {
+                    a[l] += x * kv[l];
+                }
+            }
+        }
+        for (t, a) in acc.iter().enumerate() {
+            let o: &mut [f32; 8] = (&mut out[t * ld + nb..t * ld + nb + 8]).try_into().unwrap();
+            if accumulate {
+                for l in 0..8 {
+                    o[l] += a[l];
+                }
+            } else {
+                *o = *a;
+            }
+        }
+    }
+}
+
+/// The image-to-token softmax on scores stored (56 x 4096), rows (h, t): at every image
+/// token p and head h, over the head's 7 rows, after adding the row bias `kb` and scaling
+/// (max subtracted first). Row-wise passes, so it vectorises over p. `tmp`: 2 x 4096.
+#[inline(always)]
+fn softmax7(s: &mut [f32], kb: &[f32], scale: f32, tmp: &mut [f32]) {
+    let inv = 1.0 / scale;
+    let (mx, sm) = tmp[..2 * TOKENS].split_at_mut(TOKENS);
+    for (h, rows) in s.chunks_exact_mut(NT * TOKENS).enumerate() {
+        mx.fill(f32::NEG_INFINITY);
+        for (t, row) in rows.chunks_exact_mut(TOKENS).enumerate() {
+            let b = kb[h * NT + t];
+            for (x, m) in row.iter_mut().zip(mx.iter_mut()) {
+                *x = (*x + b) * inv;
+                *m = m.max(*x);
+            }
+        }
+        sm.fill(0.0);
+        for row in rows.chunks_exact_mut(TOKENS) {
+            for ((x, &m), a) in row.iter_mut().zip(mx.iter()).zip(sm.iter_mut()) {
+                *x = crate::decoder::exp_f32(*x - m);
+                *a += *x;
+            }
+        }
+        for (m, &a) in mx.iter_mut().zip(sm.iter()) {
+            *m = 1.0 / a;
+        }
+        for row in rows.chunks_exact_mut(TOKENS) {
+            for (x, &r) in row.iter_mut().zip(mx.iter()) {
+                *x *= r;
+            }
+        }
+    }
+}
+
+/// Row-major (rows x cols) -> (cols x rows).
+pub(crate) fn transpose(a: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0f32; a.len()];
+    for r in 0..rows {
+        for c in 0..cols {
+            t[c * rows + r] = a[r * cols + c];
+        }
+    }
+    t
+}
+
 /// Per-thread scratch of the image-side stages.
 pub(crate) struct Scratch {
     /// Image tokens + positional encoding (4096 x 256).
@@ -204,24 +292,21 @@ fn i2t_update_impl(
 ) {
     let s = &mut sc.s[..TOKENS * HT];
     match scores {
-        Scores::Shared(q0) => {
-            // Per head h: (4096 x 16) . (16 x 7); q0 columns (h, j), kt rows (t) of 128 (h, j).
-            let hd = q0.len() / TOKENS / HEADS;
+        Scores::Shared(q0t) => {
+            // Per head h: (7 x 16) . (16 x 4096); kt rows (t) of 128 (h, j), q0t rows (h, j).
             for h in 0..HEADS {
-                mm(
-                    (TOKENS, NT, hd),
-                    &mut s[h * NT..],
-                    (HT, false),
-                    &q0[h * hd..],
-                    (HEADS * hd, 1),
-                    &kt[h * hd..],
-                    (1, HEADS * hd),
+                k7(
+                    &kt[h * HD..],
+                    HEADS * HD,
+                    &q0t[h * HD * TOKENS..],
+                    TOKENS,
+                    &mut s[h * NT * TOKENS..],
+                    false,
                 );
             }
         }
         Scores::LowRank(l) => {
             let inner = l.k.len() / NT;
-            let hd = inner / HEADS;
             // kt w0, its row sums c and the rows' b0 terms e.
             let ktw = &mut sc.m[..HT * EMBED];
             let (mut c, mut e) = ([0f32; HT], [0f32; HT]);
@@ -238,72 +323,74 @@ fn i2t_update_impl(
             }
             // The rank-56 part A0 (vt0 (kt w0)^T) and the shared part per head, scaled per
             // token, then the positional part per head.
+            // gT[r, c] = (kt w0)_r . vt0_c, then s = gT A0 (A0 stored (56 x 4096)).
             let g = &mut sc.kpe[..HT * HT];
             mm(
                 (HT, HT, EMBED),
                 g,
                 (HT, false),
-                l.vt0,
-                (EMBED, 1),
                 ktw,
+                (EMBED, 1),
+                l.vt0,
                 (1, EMBED),
             );
-            mm((TOKENS, HT, HT), s, (HT, false), l.a0, (HT, 1), g, (HT, 1));
-            let per_head = |s: &mut [f32], q: &[f32]| {
-                for h in 0..HEADS {
-                    mm(
-                        (TOKENS, NT, hd),
-                        &mut s[h * NT..],
-                        (HT, true),
-                        &q[h * hd..],
-                        (inner, 1),
-                        &l.k[h * hd..],
-                        (1, inner),
-                    );
-                }
-            };
-            per_head(s, l.qs);
-            for (row, st) in s.chunks_exact_mut(HT).zip(l.stats0.chunks_exact(2)) {
-                for ((x, &cr), &er) in row.iter_mut().zip(&c).zip(&e) {
-                    *x = st[1] * (*x - st[0] * cr) + er;
+            mm(
+                (HT, TOKENS, HT),
+                s,
+                (TOKENS, false),
+                g,
+                (HT, 1),
+                l.a0,
+                (TOKENS, 1),
+            );
+            // (A loop, not a closure: a closure would be compiled without AVX2.)
+            for h in 0..HEADS {
+                k7(
+                    &l.k[h * HD..],
+                    inner,
+                    &l.qs[h * HD * TOKENS..],
+                    TOKENS,
+                    &mut s[h * NT * TOKENS..],
+                    true,
+                );
+            }
+            let (mu, iv) = l.stats0.split_at(TOKENS);
+            for ((row, &cr), &er) in s.chunks_exact_mut(TOKENS).zip(&c).zip(&e) {
+                for ((x, &m), &i) in row.iter_mut().zip(mu).zip(iv) {
+                    *x = i * (*x - m * cr) + er;
                 }
             }
-            per_head(s, l.qp);
+            for h in 0..HEADS {
+                k7(
+                    &l.k[h * HD..],
+                    inner,
+                    &l.qp[h * HD * TOKENS..],
+                    TOKENS,
+                    &mut s[h * NT * TOKENS..],
+                    true,
+                );
+            }
         }
     }
-    for row in s.chunks_exact_mut(HT) {
-        for (x, &b) in row.iter_mut().zip(kb) {
-            *x += b;
-        }
-        for g in row.chunks_exact_mut(NT) {
-            softmax_scaled(g, scale);
-        }
-    }
+    softmax7(s, kb, scale, &mut sc.u1);
     if let Side::Layer0 { a0, .. } = &mut side {
         a0.copy_from_slice(s);
     }
-    for row in keys.chunks_exact_mut(EMBED) {
-        for (x, &b) in row.iter_mut().zip(bo) {
-            *x += b;
-        }
-    }
+    // Layer 0 writes `A vt` and adds the image's `src + bo0` in the norm pass below; layer 1
+    // accumulates onto its tokens and adds `bo1` there.
+    let layer0 = matches!(side, Side::Layer0 { .. });
     mm(
         (TOKENS, EMBED, HT),
         keys,
-        (EMBED, true),
+        (EMBED, !layer0),
         s,
-        (HT, 1),
+        (1, TOKENS),
         vt,
         (EMBED, 1),
     );
-    // The folded first upscaling GEMM: y += s . (vt . W) (see [`Fold`]).
-    let w = match side {
-        Side::Layer0 { s_img, .. } => {
-            y.copy_from_slice(s_img);
-            &fold.w0
-        }
-        Side::Layer1 { .. } => &fold.w1,
-    };
+    // The folded first upscaling GEMM: y (+)= s . (vt . W) (see [`Fold`]); layer 0 adds the
+    // image part `src . W0'` in the norm pass.
+    let w = if layer0 { &fold.w0 } else { &fold.w1 };
     mm(
         (HT, EMBED, EMBED),
         &mut sc.m,
@@ -316,9 +403,9 @@ fn i2t_update_impl(
     mm(
         (TOKENS, EMBED, HT),
         y,
-        (EMBED, true),
+        (EMBED, !layer0),
         s,
-        (HT, 1),
+        (1, TOKENS),
         &sc.m,
         (EMBED, 1),
     );
@@ -327,13 +414,32 @@ fn i2t_update_impl(
         .zip(y.chunks_exact_mut(EMBED))
         .enumerate()
     {
+        match &side {
+            Side::Layer0 { src_bo, .. } => {
+                for (x, &b) in row.iter_mut().zip(&src_bo[p * EMBED..(p + 1) * EMBED]) {
+                    *x += b;
+                }
+            }
+            Side::Layer1 { .. } => {
+                for (x, &b) in row.iter_mut().zip(bo) {
+                    *x += b;
+                }
+            }
+        }
         let (mu, inv) = norm.apply(row);
         match &mut side {
-            Side::Layer0 { stats, .. } => {
-                stats[2 * p] = mu;
-                stats[2 * p + 1] = inv;
-                for (((v, &e), &c), &f) in yr.iter_mut().zip(&fold.e0).zip(&fold.c0).zip(&fold.f1) {
-                    *v = inv * (*v + e - mu * c) + f;
+            Side::Layer0 { stats, s_img, .. } => {
+                stats[p] = mu;
+                stats[TOKENS + p] = inv;
+                let si = &s_img[p * EMBED..(p + 1) * EMBED];
+                for ((((v, &sv), &e), &c), &f) in yr
+                    .iter_mut()
+                    .zip(si)
+                    .zip(&fold.e0)
+                    .zip(&fold.c0)
+                    .zip(&fold.f1)
+                {
+                    *v = inv * (*v + sv + e - mu * c) + f;
                 }
             }
             Side::Layer1 { stats } => {
@@ -346,7 +452,7 @@ fn i2t_update_impl(
 
 /// The image-to-token scores `(keys + pe) . kt` of [`i2t_update`].
 pub(crate) enum Scores<'a> {
-    /// Layer 0: the image's shared queries (4096 x 128, columns (h, j)); `kt` then holds
+    /// Layer 0: the image's shared queries (stored transposed, 128 x 4096); `kt` then holds
     /// the prompt's 7 x 128 keys and the scores of head h use its 16 columns only.
     Shared(&'a [f32]),
     /// Layer 1 from layer 0's form of the tokens (see [`t2i_layer1`]): with
@@ -360,12 +466,13 @@ pub(crate) enum Scores<'a> {
 pub(crate) struct LowRank<'a> {
     /// The prompt's projected keys `k` (7 x 128).
     pub k: &'a [f32],
-    /// Layer 0's attention weights (4096 x 56), norm statistics (4096 x 2), token values
-    /// (56 x 256).
+    /// Layer 0's attention weights (stored 56 x 4096), norm statistics (see [`Side`]),
+    /// token values (56 x 256).
     pub a0: &'a [f32],
     pub stats0: &'a [f32],
     pub vt0: &'a [f32],
-    /// `(src + bo0) diag(w0) W_q^T` (image) and `pe W_q^T` (model), 4096 x 128.
+    /// `(src + bo0) diag(w0) W_q^T` (image) and `pe W_q^T` (model), stored transposed
+    /// (128 x 4096).
     pub qs: &'a [f32],
     pub qp: &'a [f32],
     /// Layer 0's `norm4` weight and bias.
@@ -376,10 +483,13 @@ pub(crate) struct LowRank<'a> {
 /// Which image-to-token attention [`i2t_update`] runs, for the folded upscaling.
 pub(crate) enum Side<'a> {
     /// Layer 0: `s_img` = src . W0' of the image ([`Fold::image_part`]); `y` is overwritten
-    /// with `(keys1 + bo1) . W1`. The attention weights `a0` (4096 x 56) and the layer norm's
-    /// (mean, 1/sigma) per image token (`stats`, 4096 x 2) are kept for [`t2i_layer1`].
+    /// with `(keys1 + bo1) . W1`. The attention weights `a0` (stored 56 x 4096, rows (h, t))
+    /// and the layer norm's means and 1/sigma per image token (`stats`, 4096 means then 4096
+    /// inverses) are kept for [`t2i_layer1`].
     Layer0 {
         s_img: &'a [f32],
+        /// The image tokens `src + bo0` (4096 x 256); `keys` need not be initialised.
+        src_bo: &'a [f32],
         a0: &'a mut [f32],
         stats: &'a mut [f32],
     },
@@ -517,16 +627,17 @@ fn t2i_aggregate_impl(
 
 /// Prompt-independent arrays of layer 1's token-to-image attention ([`t2i_layer1`]).
 pub(crate) struct L1Image {
-    /// `(src + bo0) . diag(w0) W_k^T`, `(src + bo0) . diag(w0) W_v^T` (4096 x 128 each).
+    /// `(src + bo0) . diag(w0) W_k^T` stored transposed (128 x 4096), and
+    /// `(src + bo0) . diag(w0) W_v^T` (4096 x 128).
     pub ks: Vec<f32>,
     pub vs: Vec<f32>,
-    /// `(src + bo0) . diag(w0) W_q^T` of layer 1's image-to-token attention (4096 x 128).
+    /// `(src + bo0) . diag(w0) W_q^T` of layer 1's image-to-token attention, transposed.
     pub qs: Vec<f32>,
 }
 
 /// Model constants of [`t2i_layer1`].
 pub(crate) struct L1Weights {
-    /// `pe . W_k^T` (4096 x 128); `pe . W_q^T` of the image-to-token attention.
+    /// `pe . W_k^T` and `pe . W_q^T` of the image-to-token attention, transposed (128 x 4096).
     pub kp: Vec<f32>,
     pub qp: Vec<f32>,
     /// `diag(w0) W_q^T` of the image-to-token attention (256 x 128).
@@ -592,7 +703,7 @@ fn t2i_layer1_impl(
         g,
         (HT, 1),
         a0,
-        (1, HT),
+        (TOKENS, 1),
     );
     let mut c = [0f32; HT];
     for h in 0..HEADS {
@@ -600,40 +711,43 @@ fn t2i_layer1_impl(
             let qr = &q[t * inner + h * hd..t * inner + (h + 1) * hd];
             c[h * NT + t] = qr.iter().zip(&w.kw0[h * hd..]).map(|(a, b)| a * b).sum();
         }
-        mm(
-            (NT, TOKENS, hd),
+        k7(
+            &q[h * HD..],
+            inner,
+            &im.ks[h * HD * TOKENS..],
+            TOKENS,
             &mut s[h * NT * TOKENS..],
-            (TOKENS, true),
-            &q[h * hd..],
-            (inner, 1),
-            &im.ks[h * hd..],
-            (1, inner),
+            true,
         );
     }
+    let (mu, iv) = stats0.split_at(TOKENS);
     for (row, &cr) in s.chunks_exact_mut(TOKENS).zip(&c) {
-        for (x, st) in row.iter_mut().zip(stats0.chunks_exact(2)) {
-            *x = st[1] * (*x - st[0] * cr);
+        for ((x, &m), &i) in row.iter_mut().zip(mu).zip(iv) {
+            *x = i * (*x - m * cr);
         }
     }
     for h in 0..HEADS {
-        mm(
-            (NT, TOKENS, hd),
+        k7(
+            &q[h * HD..],
+            inner,
+            &w.kp[h * HD * TOKENS..],
+            TOKENS,
             &mut s[h * NT * TOKENS..],
-            (TOKENS, true),
-            &q[h * hd..],
-            (inner, 1),
-            &w.kp[h * hd..],
-            (1, inner),
+            true,
         );
     }
     let mut m = [0f32; HT];
     for (row, mr) in s.chunks_exact_mut(TOKENS).zip(m.iter_mut()) {
         softmax_scaled(row, scale);
         let mut acc = [0f32; 8];
-        for (ch, st) in row.chunks_exact_mut(8).zip(stats0.chunks_exact(16)) {
+        for ((ch, mc), ic) in row
+            .chunks_exact_mut(8)
+            .zip(mu.chunks_exact(8))
+            .zip(iv.chunks_exact(8))
+        {
             for i in 0..8 {
-                ch[i] *= st[2 * i + 1];
-                acc[i] += ch[i] * st[2 * i];
+                ch[i] *= ic[i];
+                acc[i] += ch[i] * mc[i];
             }
         }
         *mr = acc.iter().sum();
@@ -657,7 +771,7 @@ fn t2i_layer1_impl(
         s,
         (TOKENS, 1),
         a0,
-        (HT, 1),
+        (1, TOKENS),
     );
     let x = &mut sc.kpe[..HT * EMBED];
     mm(
@@ -688,8 +802,9 @@ fn t2i_layer1_impl(
 }
 
 /// Layer 0's token-to-image attention of one prompt against the image's shared keys and
-/// values: per head h, `out_h = softmax(q_h . k0_h^T / scale) . v0_h` with `q` (7 x 128),
-/// `k0`, `v0` (4096 x 128), all channel-last with columns (head, j), into `out` (7 x 128).
+/// values: per head h, `out_h = softmax(q_h . k0_h^T / scale) . v0_h` with `q` (7 x 128) and
+/// `v0` (4096 x 128) channel-last with columns (head, j), `k0t` the keys stored transposed
+/// (128 x 4096), into `out` (7 x 128).
 ///
 /// Why here and not in candle: the 7 x 4096 x 16 products per head are small, and candle's
 /// softmax over the (8, B 7, 4096) scores with a library `exp` took ~190 ms of a 64-prompt
@@ -697,7 +812,7 @@ fn t2i_layer1_impl(
 #[inline(always)]
 fn t2i_shared_impl(
     q: &[f32],
-    k0: &[f32],
+    k0t: &[f32],
     v0: &[f32],
     scale: f32,
     out: &mut [f32],
@@ -707,14 +822,13 @@ fn t2i_shared_impl(
     let hd = inner / HEADS;
     let s = &mut sc.s[..NT * TOKENS];
     for h in 0..HEADS {
-        mm(
-            (NT, TOKENS, hd),
+        k7(
+            &q[h * HD..],
+            inner,
+            &k0t[h * HD * TOKENS..],
+            TOKENS,
             s,
-            (TOKENS, false),
-            &q[h * hd..],
-            (inner, 1),
-            &k0[h * hd..],
-            (1, inner),
+            false,
         );
         for row in s.chunks_exact_mut(TOKENS) {
             softmax_scaled(row, scale);
@@ -866,7 +980,7 @@ dispatch!(
 dispatch!(
     /// See [`t2i_shared_impl`].
     t2i_shared, t2i_shared_avx2, t2i_shared_impl,
-    (q: &[f32], k0: &[f32], v0: &[f32], scale: f32, out: &mut [f32], sc: &mut Scratch)
+    (q: &[f32], k0t: &[f32], v0: &[f32], scale: f32, out: &mut [f32], sc: &mut Scratch)
 );
 dispatch!(
     /// See [`upscale_impl`].

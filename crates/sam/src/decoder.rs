@@ -348,11 +348,11 @@ pub struct ImageCache {
 
 /// See [`ImageCache::cpu`].
 struct CpuImage {
-    /// Image tokens (4096 x 256).
-    src: Vec<f32>,
-    /// First layer image-to-token queries, channel-last (4096 x 128, columns (head, j)).
+    /// Image tokens plus layer 0's image-to-token output bias, `src + bo0` (4096 x 256).
+    src_bo: Vec<f32>,
+    /// First layer image-to-token queries and token-to-image keys, stored transposed
+    /// (128 x 4096, rows (head, j)); token-to-image values channel-last (4096 x 128).
     q0: Vec<f32>,
-    /// First layer token-to-image keys and values, channel-last as `q0`.
     k0: Vec<f32>,
     v0: Vec<f32>,
     /// Second layer token-to-image projections of the shared image part.
@@ -494,6 +494,8 @@ impl FastDecoder {
         let i2t_bo = [tvec(&layers[0].i2t.o.b)?, tvec(&layers[1].i2t.o.b)?];
         let fold =
             crate::cpu::Fold::new(&tvec(&up1_w)?, &norm4[0], &norm4[1], &i2t_bo[0], &i2t_bo[1]);
+        // (4096 x c) -> (c x 4096)
+        let tr = |a: &[f32], c: usize| crate::cpu::transpose(a, TOKENS, c);
         let l1 = {
             let t = &layers[1].t2i;
             let (w0, b0) = (&norm4[0].w, &norm4[0].b);
@@ -519,8 +521,11 @@ impl FastDecoder {
             let wq = tvec(&layers[1].i2t.q.wt)?;
             let pe_v = tvec(&pe)?;
             crate::cpu::L1Weights {
-                kp: crate::cpu::rows_times(&pe_v, EMBED, &wk, inner),
-                qp: crate::cpu::rows_times(&pe_v, EMBED, &wq, layers[1].i2t.inner),
+                kp: tr(&crate::cpu::rows_times(&pe_v, EMBED, &wk, inner), inner),
+                qp: tr(
+                    &crate::cpu::rows_times(&pe_v, EMBED, &wq, layers[1].i2t.inner),
+                    layers[1].i2t.inner,
+                ),
                 wq: {
                     let n = layers[1].i2t.inner;
                     wq.chunks_exact(n)
@@ -599,17 +604,22 @@ impl FastDecoder {
                 .chunks_exact(EMBED)
                 .flat_map(|r| r.iter().zip(&self.cpu.i2t_bo[0]).map(|(a, b)| a + b))
                 .collect();
+            let tr = |a: Vec<f32>, c: usize| crate::cpu::transpose(&a, TOKENS, c);
+            let i1 = self.layers[1].i2t.inner;
             let l1 = crate::cpu::L1Image {
-                ks: crate::cpu::rows_times(&s1, EMBED, &self.cpu.l1.wk, inner),
+                ks: tr(
+                    crate::cpu::rows_times(&s1, EMBED, &self.cpu.l1.wk, inner),
+                    inner,
+                ),
                 vs: crate::cpu::rows_times(&s1, EMBED, &self.cpu.l1.wv, inner),
-                qs: crate::cpu::rows_times(&s1, EMBED, &self.cpu.l1.wq, self.layers[1].i2t.inner),
+                qs: tr(crate::cpu::rows_times(&s1, EMBED, &self.cpu.l1.wq, i1), i1),
             };
             Some(CpuImage {
                 l1,
+                src_bo: s1,
                 s_img: self.cpu.fold.image_part(&s),
-                src: s,
-                q0: q0c.flatten_all()?.to_vec1::<f32>()?,
-                k0: k0c.flatten_all()?.to_vec1::<f32>()?,
+                q0: tr(q0c.flatten_all()?.to_vec1::<f32>()?, l0.i2t.inner),
+                k0: tr(k0c.flatten_all()?.to_vec1::<f32>()?, l0.t2i.inner),
                 v0: v0c.flatten_all()?.to_vec1::<f32>()?,
             })
         } else {
@@ -850,7 +860,7 @@ impl FastDecoder {
             .cpu
             .as_ref()
             .ok_or_else(|| candle_core::Error::Msg("decode_cpu: image not on the CPU".into()))?;
-        let (src, q0) = (&ci.src, &ci.q0);
+        let q0 = &ci.q0;
         let cw = &self.cpu;
         let n_img = NTOK * EMBED;
         let n_tok = HT * EMBED;
@@ -872,7 +882,7 @@ impl FastDecoder {
         let n_kk = N_TOK * l0.i2t.inner;
         // Per prompt: image tokens, the folded first upscaling GEMM (cpu::Fold) and layer 1's
         // norm statistics. Reused across calls of this thread (every element is written before
-        // it is read: keys from `src`, ys from `s_img` in layer 0, stats in layer 1), which
+        // it is read: keys and ys by layer 0's first products, the statistics by the norm passes), which
         // spares the page faults of fresh 4 MB-per-prompt allocations.
         let (mut keys, mut ys, mut stats, mut a0, mut st0) =
             WORK.with(|w| std::mem::take(&mut *w.borrow_mut()));
@@ -889,7 +899,6 @@ impl FastDecoder {
             .zip(st0.par_chunks_mut(2 * NTOK))
             .enumerate()
             .for_each(|(i, (((k, y), a0), st0))| {
-                k.copy_from_slice(src);
                 with_scratch(|sc| {
                     cpu::i2t_update(
                         k,
@@ -904,6 +913,7 @@ impl FastDecoder {
                         y,
                         cpu::Side::Layer0 {
                             s_img: &ci.s_img,
+                            src_bo: &ci.src_bo,
                             a0,
                             stats: st0,
                         },
