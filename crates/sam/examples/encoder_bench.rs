@@ -1,10 +1,11 @@
-//! Side-by-side timing of the MobileSAM image encoder on one 1024 x 1024 image:
-//! grainbreak's CPU TinyViT (`SamModel::embed_resized_rgb`) against candle-transformers'
-//! TinyViT (`Sam::embeddings`), same random weights, same image, one process. Prints both
-//! times, the ratio, and the largest difference of the embeddings.
+//! Side-by-side timing of the image encoder on one 1024 x 1024 image: grainbreak's CPU
+//! encoder (`SamModel::embed_resized_rgb`: TinyViT for MobileSAM, the ViT with its own
+//! attention core for ViT-B) against candle-transformers' (`Sam::embeddings`), same random
+//! weights, same image, one process. Prints both times, the ratio, and the largest
+//! difference of the embeddings.
 //!
-//! Usage: encoder_bench [--reps N] [--skip-stock]   (grainbreak's encoder is timed N times,
-//! best and mean; `--skip-stock` leaves candle's out, for profiling)
+//! Usage: encoder_bench [--variant mobile|vit-b] [--reps N] [--skip-stock]   (grainbreak's
+//! encoder is timed N times, best and mean; `--skip-stock` leaves candle's out, for profiling)
 
 use grainbreak_sam::checkpoint::ModelSpec;
 use grainbreak_sam::random::{random_state_dict, write_safetensors};
@@ -22,7 +23,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .unwrap_or(3);
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("random.safetensors");
-    write_safetensors(&path, &random_state_dict(&ModelSpec::mobile_sam(), 1)?)?;
+    let variant = args
+        .iter()
+        .position(|a| a == "--variant")
+        .and_then(|i| args.get(i + 1))
+        .map(String::as_str)
+        .unwrap_or("mobile");
+    let spec = match variant {
+        "mobile" => ModelSpec::mobile_sam(),
+        "vit-b" => ModelSpec::vit_b(),
+        v => return Err(format!("--variant {v}: use mobile or vit-b").into()),
+    };
+    write_safetensors(&path, &random_state_dict(&spec, 1)?)?;
     let model = SamModel::load(&path, DeviceChoice::Cpu)?;
     let size = 1024;
     let rgb: Vec<u8> = (0..size * size)
@@ -33,7 +45,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         })
         .collect();
     println!(
-        "MobileSAM encoder, random weights, {size}x{size}, {} threads",
+        "{} encoder, random weights, {size}x{size}, {} threads",
+        spec.name(),
         rayon::current_num_threads()
     );
     let mut times = Vec::new();
@@ -45,14 +58,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let best = times.iter().cloned().fold(f64::INFINITY, f64::min);
     let mean = times.iter().sum::<f64>() / times.len() as f64;
-    println!("grainbreak TinyViT: best {best:.3} s, mean {mean:.3} s over {reps} runs");
+    println!("grainbreak: best {best:.3} s, mean {mean:.3} s over {reps} runs");
     if args.iter().any(|a| a == "--skip-stock") {
         return Ok(());
     }
     let t = Instant::now();
     let theirs = model.embed_resized_rgb_candle(&rgb, size, size)?;
     let stock = t.elapsed().as_secs_f64();
-    println!("candle-transformers TinyViT: {stock:.3} s");
+    println!("candle-transformers: {stock:.3} s");
     println!(
         "ratio (candle-transformers / grainbreak): {:.2}x (best), {:.2}x (mean)",
         stock / best,

@@ -34,6 +34,7 @@ pub mod pth;
 pub mod random;
 pub mod seeds;
 pub mod tinyvit;
+pub mod vit;
 pub mod volume;
 
 pub use checkpoint::{Checkpoint, ModelSpec, Variant};

@@ -7,6 +7,7 @@ use crate::checkpoint::{Checkpoint, ModelSpec, Variant};
 use crate::decoder::FastDecoder;
 use crate::error::{Result, SamError};
 use crate::tinyvit::TinyVitCpu;
+use crate::vit::VitCpu;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 use candle_transformers::models::segment_anything::sam::Sam;
@@ -62,6 +63,8 @@ pub struct SamModel {
     sam: Sam,
     /// MobileSAM's encoder as fused CPU passes (CPU device only; `None` for ViT-B/L/H).
     tiny_cpu: Option<TinyVitCpu>,
+    /// ViT-B/L/H's encoder with grainbreak's attention core (CPU device only).
+    vit_cpu: Option<VitCpu>,
     pub decoder: FastDecoder,
     pub spec: ModelSpec,
     pub device: Device,
@@ -106,10 +109,26 @@ impl SamModel {
         } else {
             None
         };
+        let vit_cpu = if ck.spec.variant != Variant::MobileSam && dev.is_cpu() {
+            let s = &ck.spec;
+            Some(
+                VitCpu::new(
+                    s.embed_dim,
+                    s.depth,
+                    s.heads,
+                    &s.global_attn,
+                    vb.pp("image_encoder"),
+                )
+                .map_err(mismatch)?,
+            )
+        } else {
+            None
+        };
         let decoder = FastDecoder::new(vb).map_err(mismatch)?;
         Ok(Self {
             sam,
             tiny_cpu,
+            vit_cpu,
             decoder,
             spec: ck.spec.clone(),
             device: dev,
@@ -126,16 +145,20 @@ impl SamModel {
     /// Image embedding (1, 256, 64, 64) of an 8-bit RGB image already resized so that its
     /// longest side is 1024 (`rgb` interleaved, `h` x `w` x 3): `Sam::embeddings` normalises
     /// with the pixel mean/std and zero-pads to 1024 x 1024 as the reference `preprocess`.
-    /// MobileSAM on the CPU runs grainbreak's [`TinyVitCpu`], everything else candle's encoder;
-    /// the environment variable `GRAINBREAK_SAM_CANDLE_ENCODER` forces candle's (A/B timing).
+    /// On the CPU, MobileSAM runs grainbreak's [`TinyVitCpu`] and ViT-B/L/H grainbreak's
+    /// [`VitCpu`]; other devices candle's encoder. The environment variable
+    /// `GRAINBREAK_SAM_CANDLE_ENCODER` forces candle's (A/B timing).
     pub fn embed_resized_rgb(&self, rgb: &[u8], h: usize, w: usize) -> Result<Tensor> {
         let t = self.image_tensor(rgb, h, w)?;
-        match &self.tiny_cpu {
-            Some(enc) if std::env::var_os("GRAINBREAK_SAM_CANDLE_ENCODER").is_none() => {
-                Ok(enc.forward(&self.sam.preprocess(&t)?)?)
+        if std::env::var_os("GRAINBREAK_SAM_CANDLE_ENCODER").is_none() {
+            if let Some(enc) = &self.tiny_cpu {
+                return Ok(enc.forward(&self.sam.preprocess(&t)?)?);
             }
-            _ => Ok(self.sam.embeddings(&t)?),
+            if let Some(enc) = &self.vit_cpu {
+                return Ok(enc.forward(&self.sam.preprocess(&t)?.unsqueeze(0)?)?);
+            }
         }
+        Ok(self.sam.embeddings(&t)?)
     }
 
     /// The same embedding by candle-transformers' own encoder (`Sam::embeddings`), for
@@ -148,6 +171,11 @@ impl SamModel {
     /// Whether the encoder is grainbreak's CPU TinyViT (else candle's).
     pub fn uses_cpu_tinyvit(&self) -> bool {
         self.tiny_cpu.is_some()
+    }
+
+    /// Whether the encoder is grainbreak's CPU ViT (ViT-B/L/H on the CPU).
+    pub fn uses_cpu_vit(&self) -> bool {
+        self.vit_cpu.is_some()
     }
 
     fn image_tensor(&self, rgb: &[u8], h: usize, w: usize) -> Result<Tensor> {

@@ -253,7 +253,7 @@ fn mobile_sam_end_to_end_is_deterministic() {
 /// grainbreak's CPU TinyViT (fused passes, folded batch norms) against candle-transformers'
 /// TinyViT on the same random MobileSAM weights and image (a 96 x 128 slice resized to
 /// 768 x 1024 and zero-padded, so window padding and the image padding are both exercised):
-/// equal to float rounding. ViT variants keep candle's encoder.
+/// equal to float rounding.
 #[test]
 fn cpu_tinyvit_matches_candle_encoder() {
     let m = &fx().mobile;
@@ -276,6 +276,41 @@ fn cpu_tinyvit_matches_candle_encoder() {
         d <= 1e-4 * scale,
         "embeddings differ by {d} (scale {scale})"
     );
+}
+
+/// grainbreak's CPU ViT (candle's layers, its own attention core with the decomposed
+/// relative positions) against candle-transformers' `ImageEncoderViT` on the same random
+/// weights: a small ViT with one windowed (14 x 14, padded 64 -> 70) and one global block.
+#[test]
+fn cpu_vit_matches_candle_encoder() {
+    let m = &fx().vit;
+    assert!(m.uses_cpu_vit() && !fx().mobile.uses_cpu_vit());
+    let (h, w) = (96, 128);
+    let (r, rh, rw) = resize_longest_side(&discs(h, w), h, w).unwrap();
+    let rgb: Vec<u8> = r
+        .iter()
+        .flat_map(|&v| [v, v.saturating_add(7), v / 2])
+        .collect();
+    let ours = m.embed_resized_rgb(&rgb, rh, rw).unwrap();
+    let theirs = m.embed_resized_rgb_candle(&rgb, rh, rw).unwrap();
+    assert_eq!(ours.dims(), theirs.dims());
+    let scale = max_abs(&theirs);
+    let d = max_abs_diff(&ours, &theirs);
+    eprintln!("ViT: max |diff| {d:e}, max |candle| {scale}");
+    assert!(scale > 0.1 && scale.is_finite());
+    assert!(
+        d <= 1e-4 * scale,
+        "embeddings differ by {d} (scale {scale})"
+    );
+    // Bit-identical with 1 and 3 rayon threads.
+    for n in [1, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap();
+        let b = pool.install(|| m.embed_resized_rgb(&rgb, rh, rw).unwrap());
+        assert_eq!(max_abs_diff(&ours, &b), 0.0, "{n} threads");
+    }
 }
 
 /// The CPU TinyViT's chunks and windows are fixed by the network, not by the thread count:

@@ -35,8 +35,8 @@ unsafe fn exp_neg8(x: __m256) -> __m256 {
     let x = _mm256_max_ps(x, set(-87.0));
     let big = _mm256_fmadd_ps(x, set(std::f32::consts::LOG2_E), set(12_582_912.0));
     let n = _mm256_sub_ps(big, set(12_582_912.0));
-    // r = x - n ln2 in two parts (ln2 = 0.693359375 - 2.12194440e-4).
-    let r = _mm256_fnmadd_ps(n, set(0.693_359_375), x);
+    // r = x - n ln2 in two parts (ln2 = 355/512 - 2.12194440e-4, the first exact).
+    let r = _mm256_fnmadd_ps(n, set(355.0 / 512.0), x);
     let r = _mm256_fnmadd_ps(n, set(-2.121_944_4e-4), r);
     let mut p = set(1.0 / 720.0);
     for c in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
@@ -162,6 +162,7 @@ pub(crate) unsafe fn upscale_erf(
         for ql in 0..BAND * 4 {
             let row = ql * 4 * C2;
             let mut acc = [[set(0.0); 4]; 3];
+            #[allow(clippy::needless_range_loop)]
             for s4 in 0..4 {
                 for k in 0..4 {
                     let a = gelu8(_mm256_add_ps(ld(&sc.u2, row + s4 * C2 + 8 * k), b2[k]));
