@@ -199,6 +199,7 @@ fn attention_core(
     let scale = 1.0 / (d as f32).sqrt();
     let (nrh, nrw) = (2 * h - 1, 2 * w - 1);
     assert!(qkv.len() == b * n * 3 * c && rel_h.len() == nrh * d && rel_w.len() == nrw * d);
+    assert!(w <= 128, "window width {w} above 128");
     let nqb = n.div_ceil(QB);
     let tasks: Vec<(usize, usize, usize)> = (0..b)
         .flat_map(|bi| (0..heads).flat_map(move |hh| (0..nqb).map(move |qb| (bi, hh, qb))))
@@ -237,20 +238,7 @@ fn attention_core(
                 );
                 mm((m, nrh, d), th, (nrh, false), q, (3 * c, 1), rel_h, (1, d));
                 mm((m, nrw, d), tw, (nrw, false), q, (3 * c, 1), rel_w, (1, d));
-                for r in 0..m {
-                    let gi = i0 + r;
-                    let (qy, qx) = (gi / w, gi % w);
-                    let row = &mut s[r * n..(r + 1) * n];
-                    let thr = &th[r * nrh..(r + 1) * nrh];
-                    let twr = &tw[r * nrw..(r + 1) * nrw];
-                    for (ky, seg) in row.chunks_exact_mut(w).enumerate() {
-                        let a = thr[qy + h - 1 - ky];
-                        for (kx, x) in seg.iter_mut().enumerate() {
-                            *x = *x + a + twr[qx + w - 1 - kx];
-                        }
-                    }
-                    softmax(row);
-                }
+                rel_softmax(&mut s[..m * n], th, tw, i0, h, w);
                 mm(
                     (m, d, n),
                     &mut o,
@@ -275,10 +263,54 @@ fn attention_core(
     out
 }
 
-/// In-place softmax (max subtracted first).
+/// Rows `i0..` of the scores (`s`: rows of h w keys): add the relative-position terms
+/// `th[r][qy - ky + h - 1] + tw[r][qx - kx + w - 1]` (as the reference, after the scaled
+/// product), then the softmax of each row.
+#[inline(always)]
+fn rel_softmax_impl(s: &mut [f32], th: &[f32], tw: &[f32], i0: usize, h: usize, w: usize) {
+    let n = h * w;
+    let (nrh, nrw) = (2 * h - 1, 2 * w - 1);
+    for (r, row) in s.chunks_exact_mut(n).enumerate() {
+        let gi = i0 + r;
+        let (qy, qx) = (gi / w, gi % w);
+        let thr = &th[r * nrh..(r + 1) * nrh];
+        // tw reversed so that key kx reads element kx (vectorisable).
+        let mut twr = [0f32; 128];
+        let twr = &mut twr[..w];
+        for (kx, t) in twr.iter_mut().enumerate() {
+            *t = tw[r * nrw + qx + w - 1 - kx];
+        }
+        for (ky, seg) in row.chunks_exact_mut(w).enumerate() {
+            let a = thr[qy + h - 1 - ky];
+            for (x, &t) in seg.iter_mut().zip(twr.iter()) {
+                *x = *x + a + t;
+            }
+        }
+        softmax(row);
+    }
+}
+
+dispatch!(
+    /// See [`rel_softmax_impl`].
+    rel_softmax, rel_softmax_avx2, rel_softmax_impl,
+    (s: &mut [f32], th: &[f32], tw: &[f32], i0: usize, h: usize, w: usize)
+);
+
+/// In-place softmax (max subtracted first; 8 partial maxima, so it vectorises).
 #[inline(always)]
 fn softmax(v: &mut [f32]) {
-    let mx = v.iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x));
+    let mut m8 = [f32::NEG_INFINITY; 8];
+    let mut it = v.chunks_exact(8);
+    for ch in &mut it {
+        for (m, &x) in m8.iter_mut().zip(ch) {
+            *m = if x > *m { x } else { *m };
+        }
+    }
+    let mx = it
+        .remainder()
+        .iter()
+        .chain(m8.iter())
+        .fold(f32::NEG_INFINITY, |m, &x| m.max(x));
     let mut acc = [0f32; 8];
     let mut it = v.chunks_exact_mut(8);
     for ch in &mut it {
