@@ -7,11 +7,12 @@
 //! prompt, but candle runs the element-wise steps around them (broadcast bias adds, residual
 //! adds, layer norms and softmaxes over B x 4096 x 256 tensors, GELU) on one thread and
 //! materialises an intermediate tensor for each. Here every prompt's image tokens live in one
-//! 4096 x 256 buffer that each stage updates in place: the score GEMM, the softmax, the value
-//! GEMM accumulated onto the residual (bias pre-added), and the layer norm are one pass over
-//! rows that are still in cache, and the upscaling runs in bands of 256 pixels from the first
-//! GEMM to the written mask pixels. The token-side work (7 tokens per prompt) stays with
-//! candle, batched.
+//! 4096 x 256 buffer that each stage updates in place: the score products, the softmax, the
+//! value GEMM and the residual, bias and layer norm in one pass over rows that are still in
+//! cache, and the upscaling runs in bands of 256 pixels from the first GEMM to the written mask
+//! pixels. Layer 1 reads layer 0's attention weights and norm statistics instead of its
+//! explicit tokens where it can ([`t2i_layer1`], [`Scores::LowRank`]). The token-side work (7
+//! tokens per prompt) stays with candle, batched.
 //!
 //! Determinism: each prompt is computed by one thread with `Parallelism::None` GEMMs, and no
 //! reduction crosses prompts, so the result does not depend on the thread count or on which

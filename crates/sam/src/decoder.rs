@@ -44,7 +44,8 @@
 //!    instead of 59 M multiply-adds per prompt. Like (2)'s fold, the layer norm's centring
 //!    then happens after the products.
 //!
-//! With all of it about 0.54 G multiply-adds per prompt remain (0.82 G with 1-3 only), most in
+//! With all of it about 0.54 G multiply-adds per prompt remain (0.82 G with 1-3 only, 0.67 G with
+//! the CPU path's folded upscaling, `crate::cpu::Fold`), most in
 //! the products with the 4096 x 56 attention weights that build the explicit image tokens and
 //! the folded upscaling input, and in the second upscaling convolution.
 //!
