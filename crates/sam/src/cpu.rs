@@ -1045,6 +1045,62 @@ mod tests {
         }
     }
 
+    /// The register-blocked head product against the plain triple loop, both modes.
+    #[test]
+    fn k7_matches_the_plain_product() {
+        let s = &mut 0x1234_5678_9abc_def1u64;
+        let (q_rs, ld) = (128, 64);
+        let q = rnd(NT * q_rs, 1.0, s);
+        let kt = rnd(HD * ld, 1.0, s);
+        let init = rnd(NT * ld, 1.0, s);
+        for accumulate in [false, true] {
+            let mut out = init.clone();
+            k7(&q[16..], q_rs, &kt, ld, &mut out, accumulate);
+            for t in 0..NT {
+                for n in 0..ld {
+                    let mut want = 0f32;
+                    for j in 0..HD {
+                        want += q[16 + t * q_rs + j] * kt[j * ld + n];
+                    }
+                    if accumulate {
+                        want += init[t * ld + n];
+                    }
+                    let got = out[t * ld + n];
+                    assert!((got - want).abs() <= 1e-5, "({t}, {n}): {got} vs {want}");
+                }
+            }
+        }
+    }
+
+    /// The (56 x 4096) softmax over each head's 7 rows against the per-group softmax of the
+    /// transposed scores.
+    #[test]
+    fn softmax7_matches_the_grouped_softmax() {
+        let s = &mut 0x0bad_cafe_f00d_d00du64;
+        let kb = rnd(HT, 2.0, s);
+        let scores = rnd(HT * TOKENS, 8.0, s);
+        let mut a = scores.clone();
+        let mut tmp = vec![0f32; 2 * TOKENS];
+        softmax7(&mut a, &kb, 4.0, &mut tmp);
+        for p in (0..TOKENS).step_by(97) {
+            let mut row: Vec<f32> = (0..HT).map(|r| scores[r * TOKENS + p] + kb[r]).collect();
+            for g in row.chunks_exact_mut(NT) {
+                softmax_scaled(g, 4.0);
+            }
+            for (r, &want) in row.iter().enumerate() {
+                let got = a[r * TOKENS + p];
+                assert!(
+                    (got - want).abs() <= 1e-6,
+                    "row {r}, token {p}: {got} vs {want}"
+                );
+            }
+        }
+        for h in 0..HEADS {
+            let sum: f32 = (0..NT).map(|t| a[(h * NT + t) * TOKENS + 5]).sum();
+            assert!((sum - 1.0).abs() < 1e-5);
+        }
+    }
+
     /// The AVX2 + FMA upscaling against the portable loops on the same random inputs:
     /// equal to rounding (FMA, summation order), every pixel of the three masks written.
     #[cfg(target_arch = "x86_64")]
