@@ -135,22 +135,54 @@ fn dot8(a: &[f32], b: &[f32]) -> f32 {
     acc.iter().sum()
 }
 
+/// Maximum with 8 partial maxima (vectorisable; `f32::max` in one chain is not).
+#[inline(always)]
+pub(crate) fn max8(v: &[f32]) -> f32 {
+    let mut m8 = [f32::NEG_INFINITY; 8];
+    let mut it = v.chunks_exact(8);
+    for ch in &mut it {
+        for (m, &x) in m8.iter_mut().zip(ch) {
+            *m = if x > *m { x } else { *m };
+        }
+    }
+    it.remainder()
+        .iter()
+        .chain(m8.iter())
+        .fold(f32::NEG_INFINITY, |m, &x| m.max(x))
+}
+
+/// The rest of a row softmax once its maximum `mx` is known: `v <- exp(v - mx) / sum`, the
+/// sum with 8 partial sums (fixed order). Shared by the decoder's, TinyViT's and the ViT's
+/// attention rows.
+#[inline(always)]
+pub(crate) fn exp_normalize(v: &mut [f32], mx: f32) {
+    let mut acc = [0f32; 8];
+    let mut it = v.chunks_exact_mut(8);
+    for ch in &mut it {
+        for (a, x) in acc.iter_mut().zip(ch.iter_mut()) {
+            *x = crate::decoder::exp_f32(*x - mx);
+            *a += *x;
+        }
+    }
+    let mut rem = 0f32;
+    for x in it.into_remainder() {
+        *x = crate::decoder::exp_f32(*x - mx);
+        rem += *x;
+    }
+    let inv = 1.0 / (acc.iter().sum::<f32>() + rem);
+    for x in v.iter_mut() {
+        *x *= inv;
+    }
+}
+
 /// In-place softmax of `v` after scaling by `1 / scale` (max subtracted first, as candle).
 #[inline(always)]
 fn softmax_scaled(v: &mut [f32], scale: f32) {
     let inv = 1.0 / scale;
-    let mut mx = f32::NEG_INFINITY;
     for x in v.iter_mut() {
         *x *= inv;
-        mx = mx.max(*x);
     }
-    for x in v.iter_mut() {
-        *x = crate::decoder::exp_f32(*x - mx);
-    }
-    let s = 1.0 / sum8(v);
-    for x in v.iter_mut() {
-        *x *= s;
-    }
+    exp_normalize(v, max8(v));
 }
 
 /// Head width of every decoder cross attention (128 / 8).
@@ -162,8 +194,8 @@ const HD: usize = 16;
 ///
 /// Why not the GEMM: its 16 x 6 tiles ran this shape at ~5.5 G multiply-adds/s, a quarter of
 /// its speed on the decoder's large products; here the 7 x 8 accumulators stay in registers
-/// over the 16 channels (the multiplications and additions go to separate pipes, so the
-/// missing FMA costs no throughput).
+/// over the 16 channels. (Measured only inside the decoder: with it and the transposed score
+/// layout a 64-prompt batch went from ~1.30 to ~1.10 s.)
 #[inline(always)]
 fn k7(q: &[f32], q_rs: usize, kt: &[f32], ld: usize, out: &mut [f32], accumulate: bool) {
     assert!(ld % 8 == 0 && kt.len() >= HD * ld && out.len() >= (NT - 1) * ld + ld);

@@ -244,18 +244,19 @@ fn t2i_finish(at: &Attn, agg: &Tensor) -> CResult<Tensor> {
 fn i2t_reassoc(at: &Attn, q_img: &Tensor, k_tok: &Tensor, v_tok: &Tensor) -> CResult<Tensor> {
     let (b, np, _) = q_img.dims3()?;
     let nt = k_tok.dim(1)?;
-    let (kt, kb) = i2t_keys(at, k_tok)?;
+    let (kt, kb) = i2t_keys(at, &at.k.fwd(k_tok)?)?;
     let kb = kb.reshape((b, 1, HEADS * nt))?;
     let s = (q_img.matmul(&kt.t()?)?.broadcast_add(&kb)? / at.scale())?; // (B, 4096, 56)
     let a = candle_nn::ops::softmax_last_dim(&s.reshape((b, np, HEADS, nt))?)?;
     i2t_output(at, &a.reshape((b, np, HEADS * nt))?, v_tok)
 }
 
-/// The token side of [`i2t_reassoc`]'s scores: keys with the query projection folded in,
-/// `kt` (B, 56, 256), rows (head, token), and the bias terms `kb` (B, 56).
-fn i2t_keys(at: &Attn, k_tok: &Tensor) -> CResult<(Tensor, Tensor)> {
-    let (b, nt, _) = k_tok.dims3()?;
-    let kh = split_heads(&at.k.fwd(k_tok)?)?; // (B, H, 7, d)
+/// The token side of [`i2t_reassoc`]'s scores from the projected keys `k` (B, 7, 128): keys
+/// with the query projection folded in, `kt` (B, 56, 256), rows (head, token), and the bias
+/// terms `kb` (B, 56).
+fn i2t_keys(at: &Attn, k: &Tensor) -> CResult<(Tensor, Tensor)> {
+    let (b, nt, _) = k.dims3()?;
+    let kh = split_heads(k)?; // (B, H, 7, d)
     let kt = per_head(&kh, &at.wq_h)?.reshape((b, HEADS * nt, EMBED))?;
     let kb = per_head(&kh, &at.bq_h)?.reshape((b, HEADS * nt))?;
     Ok((kt, kb))
@@ -502,8 +503,9 @@ impl FastDecoder {
             let (w0, b0) = (&norm4[0].w, &norm4[0].b);
             let (wk, wv, bv) = (tvec(&t.k.wt)?, tvec(&t.v.wt)?, tvec(&t.v.b)?);
             let inner = t.inner;
+            // diag(w0) M: row c of a (256 x n) matrix times w0[c].
             let scaled = |m: &[f32]| -> Vec<f32> {
-                m.chunks_exact(inner)
+                m.chunks_exact(m.len() / w0.len())
                     .zip(w0)
                     .flat_map(|(r, &s)| r.iter().map(move |x| x * s))
                     .collect()
@@ -527,13 +529,7 @@ impl FastDecoder {
                     &crate::cpu::rows_times(&pe_v, EMBED, &wq, layers[1].i2t.inner),
                     layers[1].i2t.inner,
                 ),
-                wq: {
-                    let n = layers[1].i2t.inner;
-                    wq.chunks_exact(n)
-                        .zip(w0)
-                        .flat_map(|(r, &s)| r.iter().map(move |x| x * s))
-                        .collect()
-                },
+                wq: scaled(&wq),
                 kw0: vm(w0, &wk),
                 vw0: vm(w0, &wv),
                 vb,
@@ -935,9 +931,9 @@ impl FastDecoder {
         let q = l1.norm2.forward(&(q + a)?)?;
         let q = l1.mlp(&q)?;
         let tq = (&q + &qpe)?;
-        let (kt, kb) = i2t_keys(&l1.i2t, &tq)?;
-        let (kt, kb) = (tvec(&kt)?, tvec(&kb)?);
-        let kk1 = tvec(&l1.i2t.k.fwd(&tq)?)?; // (B, 7, 128)
+        let kk1 = l1.i2t.k.fwd(&tq)?; // (B, 7, 128)
+        let (kt, kb) = i2t_keys(&l1.i2t, &kk1)?;
+        let (kt, kb, kk1) = (tvec(&kt)?, tvec(&kb)?, tvec(&kk1)?);
         let vt0 = vt;
         let vt = tvec(&i2t_values(&l1.i2t, &q)?)?;
         let sc1 = l1.i2t.scale() as f32;

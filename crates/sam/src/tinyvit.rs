@@ -744,28 +744,10 @@ fn layer_norm_rows_impl(v: &mut [f32], c: usize, w: &[f32], b: &[f32], eps: f32)
 #[inline(always)]
 fn softmax_rows_impl(s: &mut [f32], n: usize, scale: f32, ab: &[f32]) {
     for (row, br) in s.chunks_exact_mut(n).zip(ab.chunks_exact(n)) {
-        let mut mx = f32::NEG_INFINITY;
         for (x, &b) in row.iter_mut().zip(br) {
             *x = *x * scale + b;
-            mx = mx.max(*x);
         }
-        let mut acc = [0f32; 8];
-        let mut it = row.chunks_exact_mut(8);
-        for ch in &mut it {
-            for (a, x) in acc.iter_mut().zip(ch.iter_mut()) {
-                *x = exp_f32(*x - mx);
-                *a += *x;
-            }
-        }
-        let mut sum = 0f32;
-        for x in it.into_remainder() {
-            *x = exp_f32(*x - mx);
-            sum += *x;
-        }
-        let inv = 1.0 / (acc.iter().sum::<f32>() + sum);
-        for x in row.iter_mut() {
-            *x *= inv;
-        }
+        crate::cpu::exp_normalize(row, crate::cpu::max8(row));
     }
 }
 

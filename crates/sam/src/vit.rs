@@ -10,8 +10,10 @@
 //!
 //! Why: candle materialises the scores of a global-attention block as a 12 x 4096 x 4096
 //! tensor (805 MB for ViT-B), then a second one with the relative positions added and a
-//! third after the softmax, and its softmax calls the library `exp` per element: on the
-//! project's 2-core machine this was about half of ViT-B's 19-20 s per slice.
+//! third after the softmax, and its softmax calls the library `exp` per element. Measured on
+//! the project's 2-core machine (random ViT-B weights, one 1024 x 1024 image): candle's
+//! encoder 20.5 s, this one 15.4 s, 13.4 s with the rows compiled for AVX2 (candle 24.5 s in
+//! that run).
 //!
 //! Determinism: each output row is computed by one task with single-threaded matrix
 //! products, so the result does not depend on the thread count.
@@ -286,7 +288,7 @@ fn rel_softmax_impl(s: &mut [f32], th: &[f32], tw: &[f32], i0: usize, h: usize, 
                 *x = *x + a + t;
             }
         }
-        softmax(row);
+        crate::cpu::exp_normalize(row, crate::cpu::max8(row));
     }
 }
 
@@ -295,40 +297,6 @@ dispatch!(
     rel_softmax, rel_softmax_avx2, rel_softmax_impl,
     (s: &mut [f32], th: &[f32], tw: &[f32], i0: usize, h: usize, w: usize)
 );
-
-/// In-place softmax (max subtracted first; 8 partial maxima, so it vectorises).
-#[inline(always)]
-fn softmax(v: &mut [f32]) {
-    let mut m8 = [f32::NEG_INFINITY; 8];
-    let mut it = v.chunks_exact(8);
-    for ch in &mut it {
-        for (m, &x) in m8.iter_mut().zip(ch) {
-            *m = if x > *m { x } else { *m };
-        }
-    }
-    let mx = it
-        .remainder()
-        .iter()
-        .chain(m8.iter())
-        .fold(f32::NEG_INFINITY, |m, &x| m.max(x));
-    let mut acc = [0f32; 8];
-    let mut it = v.chunks_exact_mut(8);
-    for ch in &mut it {
-        for (a, x) in acc.iter_mut().zip(ch.iter_mut()) {
-            *x = crate::decoder::exp_f32(*x - mx);
-            *a += *x;
-        }
-    }
-    let mut sum: f32 = acc.iter().sum();
-    for x in it.into_remainder() {
-        *x = crate::decoder::exp_f32(*x - mx);
-        sum += *x;
-    }
-    let inv = 1.0 / sum;
-    for x in v.iter_mut() {
-        *x *= inv;
-    }
-}
 
 /// candle-transformers' / the reference's `window_partition`: zero-pad to a multiple of the
 /// window, then (B, h, w, c) -> (B nh nw, ws, ws, c).

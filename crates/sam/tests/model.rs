@@ -250,59 +250,56 @@ fn mobile_sam_end_to_end_is_deterministic() {
     assert!(max_abs_diff(&i1.narrow(0, 1, 1).unwrap(), &i3) <= 1e-4);
 }
 
+/// A 96 x 128 colour slice resized to 768 x 1024 (zero-padded to 1024 x 1024 by the
+/// preprocessing, so window padding and image padding are both exercised), as RGB bytes.
+fn test_rgb() -> (Vec<u8>, usize, usize) {
+    let (h, w) = (96, 128);
+    let (r, rh, rw) = resize_longest_side(&discs(h, w), h, w).unwrap();
+    let rgb = r
+        .iter()
+        .flat_map(|&v| [v, v.saturating_add(7), v / 2])
+        .collect();
+    (rgb, rh, rw)
+}
+
+/// grainbreak's encoder of `m` against candle-transformers' on the same weights and image:
+/// equal to float rounding (bound 1e-4 of the largest value). Returns grainbreak's embedding.
+fn encoder_matches_candle(m: &SamModel, name: &str, rgb: &[u8], rh: usize, rw: usize) -> Tensor {
+    let ours = m.embed_resized_rgb(rgb, rh, rw).unwrap();
+    let theirs = m.embed_resized_rgb_candle(rgb, rh, rw).unwrap();
+    assert_eq!(ours.dims(), theirs.dims());
+    let scale = max_abs(&theirs);
+    let d = max_abs_diff(&ours, &theirs);
+    eprintln!("{name}: max |diff| {d:e}, max |candle| {scale}");
+    assert!(scale > 0.1 && scale.is_finite());
+    assert!(
+        d <= 1e-4 * scale,
+        "{name}: embeddings differ by {d} (scale {scale})"
+    );
+    ours
+}
+
 /// grainbreak's CPU TinyViT (fused passes, folded batch norms) against candle-transformers'
-/// TinyViT on the same random MobileSAM weights and image (a 96 x 128 slice resized to
-/// 768 x 1024 and zero-padded, so window padding and the image padding are both exercised):
-/// equal to float rounding.
+/// TinyViT on the same random MobileSAM weights.
 #[test]
 fn cpu_tinyvit_matches_candle_encoder() {
     let m = &fx().mobile;
     assert!(m.uses_cpu_tinyvit());
     assert!(!fx().vit.uses_cpu_tinyvit());
-    let (h, w) = (96, 128);
-    let (r, rh, rw) = resize_longest_side(&discs(h, w), h, w).unwrap();
-    let rgb: Vec<u8> = r
-        .iter()
-        .flat_map(|&v| [v, v.saturating_add(7), v / 2])
-        .collect();
-    let ours = m.embed_resized_rgb(&rgb, rh, rw).unwrap();
-    let theirs = m.embed_resized_rgb_candle(&rgb, rh, rw).unwrap();
-    assert_eq!(ours.dims(), theirs.dims());
-    let scale = max_abs(&theirs);
-    let d = max_abs_diff(&ours, &theirs);
-    eprintln!("TinyViT: max |diff| {d:e}, max |candle| {scale}");
-    assert!(scale > 0.1 && scale.is_finite());
-    assert!(
-        d <= 1e-4 * scale,
-        "embeddings differ by {d} (scale {scale})"
-    );
+    let (rgb, rh, rw) = test_rgb();
+    encoder_matches_candle(m, "TinyViT", &rgb, rh, rw);
 }
 
 /// grainbreak's CPU ViT (candle's layers, its own attention core with the decomposed
 /// relative positions) against candle-transformers' `ImageEncoderViT` on the same random
 /// weights: a small ViT with one windowed (14 x 14, padded 64 -> 70) and one global block.
+/// Also bit-identical with 1 and 3 rayon threads.
 #[test]
 fn cpu_vit_matches_candle_encoder() {
     let m = &fx().vit;
     assert!(m.uses_cpu_vit() && !fx().mobile.uses_cpu_vit());
-    let (h, w) = (96, 128);
-    let (r, rh, rw) = resize_longest_side(&discs(h, w), h, w).unwrap();
-    let rgb: Vec<u8> = r
-        .iter()
-        .flat_map(|&v| [v, v.saturating_add(7), v / 2])
-        .collect();
-    let ours = m.embed_resized_rgb(&rgb, rh, rw).unwrap();
-    let theirs = m.embed_resized_rgb_candle(&rgb, rh, rw).unwrap();
-    assert_eq!(ours.dims(), theirs.dims());
-    let scale = max_abs(&theirs);
-    let d = max_abs_diff(&ours, &theirs);
-    eprintln!("ViT: max |diff| {d:e}, max |candle| {scale}");
-    assert!(scale > 0.1 && scale.is_finite());
-    assert!(
-        d <= 1e-4 * scale,
-        "embeddings differ by {d} (scale {scale})"
-    );
-    // Bit-identical with 1 and 3 rayon threads.
+    let (rgb, rh, rw) = test_rgb();
+    let ours = encoder_matches_candle(m, "ViT", &rgb, rh, rw);
     for n in [1, 3] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(n)
