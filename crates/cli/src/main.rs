@@ -16,6 +16,8 @@ struct Cli {
     command: Command,
 }
 
+// The variants are parsed once per process; boxing the large ones would buy nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Command {
     // Each variant: one subcommand, implemented in cmd/<name>.rs as `Args` + `run`.

@@ -4,6 +4,8 @@ use grainbreak_volume::{write_labels, write_volume, AnyVolume, Volume};
 use std::path::Path;
 use std::process::Command;
 
+mod common;
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_grainbreak"))
 }
@@ -166,6 +168,58 @@ fn measure_mesh_and_reject_open_mesh() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("not closed"), "{err}");
+}
+
+/// Two disjoint boxes in one STL (2 x 1 x 0.5 mm, and 1 x 1 x 1 mm 5 mm away): measured as
+/// two grains with their own axes, not as one grain with EI 0.17.
+#[test]
+fn measure_mesh_with_two_bodies_measures_each() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a.stl"), dir.path().join("b.stl"));
+    common::box_stl(&a, [1.0, 0.5, 0.25], [1.0, 0.5, 0.25], false);
+    common::box_stl(&b, [5.5, 0.5, 0.5], [0.5, 0.5, 0.5], false);
+    let (ma, mb) = (
+        grainbreak_morph::read_closed_mesh(&a).unwrap(),
+        grainbreak_morph::read_closed_mesh(&b).unwrap(),
+    );
+    let n = ma.vertices.len() as u32;
+    let v: Vec<[f64; 3]> = ma.vertices.iter().chain(&mb.vertices).copied().collect();
+    let t: Vec<[u32; 3]> = ma
+        .triangles
+        .iter()
+        .copied()
+        .chain(mb.triangles.iter().map(|t| t.map(|k| k + n)))
+        .collect();
+    let p = dir.path().join("two.stl");
+    grainbreak_morph::write_mesh(&p, &grainbreak_morph::TriMesh::new(v.clone(), t.clone()))
+        .unwrap();
+    let out = dir.path().join("m.csv");
+    let o = bin()
+        .args([
+            "measure",
+            p.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(["--mesh-unit", "1mm", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("2 disjoint bodies"));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let ps = j["particles"].as_array().unwrap();
+    assert_eq!(ps.len(), 2);
+    assert!((ps[0]["volume_m3"].as_f64().unwrap() - 1e-9).abs() < 1e-15);
+    assert!((ps[0]["ei"].as_f64().unwrap() - 0.5).abs() < 1e-9);
+    assert!((ps[1]["volume_m3"].as_f64().unwrap() - 1e-9).abs() < 1e-15);
+    assert!((ps[1]["ei"].as_f64().unwrap() - 1.0).abs() < 1e-9);
+    // The library's single-grain entry point refuses the pair with the reason.
+    let e = grainbreak_morph::measure_mesh(
+        &grainbreak_morph::TriMesh::new(v, t),
+        &grainbreak_morph::MeasureOptions::default(),
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("2 disjoint bodies"), "{e}");
 }
 
 fn menger(n: usize) -> Vec<u8> {

@@ -87,6 +87,11 @@ fn small_study_runs_resumes_and_reports() {
     let particles = std::fs::read_to_string(out.join("particles.csv")).unwrap();
     assert_eq!(m["n_crushed"].as_u64().unwrap(), 2, "{particles}");
     assert_eq!(m["n_failed"].as_u64().unwrap(), 0, "{m}");
+    // The voxel size in effect and where it came from, in the manifest and the report.
+    assert_eq!(m["voxel_size_source"], "file", "{m}");
+    assert!((m["voxel_size_m"][0].as_f64().unwrap() - 20e-6).abs() < 1e-12);
+    let report = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(report.contains("20.0000 x 20.0000 x 20.0000 um, from the input file"));
     let strengths = std::fs::read_to_string(out.join("strengths.csv")).unwrap();
     assert_eq!(strengths.lines().count(), 3);
     // The strength diameter is the platen gap: the boxes' short sides, 0.40 and 0.44 mm. A box
@@ -123,6 +128,63 @@ fn small_study_runs_resumes_and_reports() {
         particles_before,
         std::fs::read_to_string(out.join("particles.csv")).unwrap()
     );
+}
+
+/// A scan without a voxel size (raw labels) is an error for `study` unless the config gives
+/// one; a selection range that keeps no grain is an error naming the measured range and the
+/// keys to change.
+#[test]
+fn study_needs_a_voxel_size_and_says_when_the_selection_is_empty() {
+    let d = tempfile::tempdir().unwrap();
+    let tif = d.path().join("labels.tif");
+    write_ellipsoids(&tif);
+    let v = grainbreak_volume::read_volume(&tif, &Default::default()).unwrap();
+    let l = v.into_labels().unwrap();
+    let raw = d.path().join("labels.raw");
+    let bytes: Vec<u8> = l.data().iter().flat_map(|x| x.to_le_bytes()).collect();
+    std::fs::write(&raw, bytes).unwrap();
+    let base = format!(
+        "[input]\nlabels = \"{}\"\nraw_shape = \"40x48x96\"\nraw_dtype = \"u32\"\n",
+        raw.display()
+    );
+    let rest = "[segment]\nmethod = \"labels\"\n[select]\nd_min_mm = 5.0\nd_max_mm = 9.0\n[crush]\nn_blocks = 40\n";
+    let cfg = d.path().join("a.toml");
+    std::fs::write(&cfg, format!("{base}{rest}")).unwrap();
+    let out = d.path().join("out_a");
+    let o = gb(&[
+        "study",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("carries no voxel size") && err.contains("voxel_size"),
+        "{err}"
+    );
+    assert!(!out.join("labels.tif").exists());
+    // With the voxel size in the config the scan is read; the 5-9 mm range keeps nothing, and
+    // the message gives the measured range (the boxes are 0.4-0.7 mm) and the keys.
+    let cfg = d.path().join("b.toml");
+    std::fs::write(&cfg, format!("{base}voxel_size = \"20um\"\n{rest}")).unwrap();
+    let out = d.path().join("out_b");
+    let o = gb(&[
+        "study",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("no grain has d_eq in 5.000-9.000 mm"), "{err}");
+    assert!(
+        err.contains("the 2 measured grains span d_eq = 0."),
+        "{err}"
+    );
+    assert!(err.contains("select.d_min_mm / select.d_max_mm"), "{err}");
 }
 
 #[test]

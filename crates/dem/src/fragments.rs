@@ -1,7 +1,7 @@
 //! Fragments: connected components of the graph of intact bonds (PFC's definition), with their
 //! volume, centroid, size and surface, so that morphology can measure them.
 
-use crate::geometry::polyhedron::polygon_area_vector;
+use crate::fragment_surface::fragment_surface;
 use crate::geometry::pose::{d_eq, principal_rotation};
 use crate::model::block::Block;
 use glam::{DMat3, DQuat, DVec3};
@@ -126,7 +126,15 @@ pub struct Fragment {
     pub a_m: f64,
     pub b_m: f64,
     pub c_m: f64,
+    /// Area of the fragment's surface (the boundary of the union of its blocks, m^2).
+    pub area_m2: f64,
+    /// Wadell sphericity (36 pi V^2)^(1/3) / A from `volume_m3` and `area_m2`.
+    pub si: f64,
     pub primary: bool,
+    /// The closed, oriented surface in the current poses
+    /// ([`crate::fragment_surface::fragment_surface`]).
+    #[serde(skip)]
+    pub surface: TriMesh,
 }
 
 /// Fragments from the intact bonds `edges` (pairs of block indices) and the current poses.
@@ -178,17 +186,24 @@ pub fn fragments(
                     hi = hi.max(p);
                 }
             }
-            let e = hi - lo;
+            // Sorted: the variance order of the axes need not be the order of the extents.
+            let mut e = (hi - lo).to_array();
+            e.sort_by(|x, y| y.total_cmp(x));
+            let surface = fragment_surface(blocks, pos, rot, &m);
+            let area = surface.area();
             Fragment {
                 id: 0,
                 blocks: m,
                 volume_m3: vol,
                 d_eq_m: d_eq(vol),
                 centroid_m: c.to_array(),
-                a_m: e.x,
-                b_m: e.y,
-                c_m: e.z,
+                a_m: e[0],
+                b_m: e[1],
+                c_m: e[2],
+                area_m2: area,
+                si: (36.0 * std::f64::consts::PI * vol * vol).cbrt() / area,
                 primary: vol >= primary_ratio * grain_volume_m3,
+                surface,
             }
         })
         .collect();
@@ -205,39 +220,6 @@ pub fn fragments(
         }
     }
     (frags, block_frag)
-}
-
-/// Surface of a fragment as a triangle soup: every face of its blocks except faces fully
-/// covered (area >= 99.9 %) by intact bonds to blocks of the same fragment. Faces shared only
-/// in part are kept on both sides, so the surface double-counts those patches (small) but the
-/// enclosed volume by the divergence theorem stays exact (matched internal faces cancel).
-/// `covered[i][k]` is the bonded area on face k of block i inside the fragment.
-pub fn fragment_mesh(
-    blocks: &[Block],
-    pos: &[DVec3],
-    rot: &[DQuat],
-    members: &[usize],
-    covered: &[Vec<f64>],
-) -> TriMesh {
-    let mut v: Vec<[f64; 3]> = Vec::new();
-    let mut t: Vec<[u32; 3]> = Vec::new();
-    for &i in members {
-        let r = DMat3::from_quat(rot[i]);
-        for (k, f) in blocks[i].shape.faces.iter().enumerate() {
-            let a = polygon_area_vector(&f.verts).length();
-            if covered[i].get(k).copied().unwrap_or(0.0) >= 0.999 * a {
-                continue;
-            }
-            let base = v.len() as u32;
-            for p in &f.verts {
-                v.push((r * *p + pos[i]).to_array());
-            }
-            for j in 1..f.verts.len() as u32 - 1 {
-                t.push([base, base + j, base + j + 1]);
-            }
-        }
-    }
-    TriMesh::new(v, t)
 }
 
 #[cfg(test)]

@@ -24,6 +24,8 @@ mod bond_kernel;
 mod bond_lanes;
 pub mod contact;
 pub mod error;
+pub mod force_filter;
+pub mod fragment_surface;
 pub mod fragments;
 pub mod geometry;
 pub mod law;

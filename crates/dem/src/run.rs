@@ -27,6 +27,7 @@ use crate::bond_lanes::Lanes;
 use crate::contact::broad::sweep_and_prune;
 use crate::contact::narrow::{contact_or_gap, half_space, sat_axis, ContactGeom};
 use crate::error::DemError;
+use crate::force_filter::ForceFilter;
 use crate::geometry::polyhedron::ConvexPolyhedron;
 use crate::law::linear::linear_contact;
 use crate::law::parallel_bond::BreakMode;
@@ -250,10 +251,16 @@ pub struct Crusher {
     rot: Vec<DMat3>,
     pub force_top_n: f64,
     pub force_bottom_n: f64,
-    sum_top_n: f64,
-    sum_bot_n: f64,
-    n_sum: u64,
-    /// Platen forces averaged over the last record interval (N).
+    /// Low-pass of the platen forces that the peak and the failure rules read.
+    force_filter: ForceFilter,
+    /// Closure at which the failure rules are evaluated next (once per filter window).
+    next_check_closure_m: f64,
+    /// Filtered forces and energies sampled once per filter window of closure, for the
+    /// quasi-static figures (independent of the output rows), and the next sampling closure.
+    monitor_samples: Vec<MonitorSample>,
+    next_sample_closure_m: f64,
+    /// Filtered platen forces at the current step (N): the time-weighted mean over the last
+    /// `force_window_closure_ratio` of closure.
     pub avg_top_n: f64,
     pub avg_bot_n: f64,
     pub strain_j: f64,
@@ -635,9 +642,10 @@ impl Crusher {
             rot: vec![DMat3::IDENTITY; n],
             force_top_n: 0.0,
             force_bottom_n: 0.0,
-            sum_top_n: 0.0,
-            sum_bot_n: 0.0,
-            n_sum: 0,
+            force_filter: ForceFilter::new(p.force_window_closure_ratio * (z_top - z_bot)),
+            next_check_closure_m: 0.0,
+            monitor_samples: Vec::new(),
+            next_sample_closure_m: 0.0,
             avg_top_n: 0.0,
             avg_bot_n: 0.0,
             strain_j: 0.0,
@@ -1057,11 +1065,8 @@ impl Crusher {
         } else {
             0.0
         };
-        let platen = |list: &[usize],
-                      top: bool,
-                      fs_hist: &[DVec3],
-                      cache: &[Option<(ContactGeom, f64)>]|
-         -> Vec<(
+        // (block, force, moment, normal force, contact energy, shear history, new cache).
+        type PlatenHit = (
             usize,
             DVec3,
             DVec3,
@@ -1069,7 +1074,12 @@ impl Crusher {
             f64,
             DVec3,
             Option<(ContactGeom, f64)>,
-        )> {
+        );
+        let platen = |list: &[usize],
+                      top: bool,
+                      fs_hist: &[DVec3],
+                      cache: &[Option<(ContactGeom, f64)>]|
+         -> Vec<PlatenHit> {
             list.par_iter()
                 .with_min_len(32)
                 .filter_map(|&i| {
@@ -1338,10 +1348,21 @@ impl Crusher {
     }
 }
 
+/// One sample of the failure monitor: filtered platen forces and the energies at a step.
+#[derive(Clone, Copy, Debug)]
+struct MonitorSample {
+    step: u64,
+    force_top_n: f64,
+    force_bottom_n: f64,
+    kinetic_j: f64,
+    strain_j: f64,
+}
+
 /// Quasi-static figures of a run before its peak.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct QuasiStatic {
-    /// Largest |F_top - F_bottom| / mean over the rows before the peak with force > 20 % of it.
+    /// Largest |F_top - F_bottom| / mean over the monitor samples (one per filter window of
+    /// closure) before the peak with a force above 20 % of it.
     pub max_force_mismatch: f64,
     /// Largest kinetic / strain energy ratio over the same rows.
     pub max_kinetic_strain_ratio: f64,
@@ -1400,26 +1421,35 @@ impl Crusher {
                     rot,
                 });
             }
+            let t_before = self.time_s;
             self.step()?;
-            // Platen forces are averaged over each record interval: contact rattling at the
-            // platens is filtered without smoothing across the loading (an interval lasts
-            // ~1e-4 of the time to failure).
-            self.sum_top_n += self.force_top_n;
-            self.sum_bot_n += self.force_bottom_n;
-            self.n_sum += 1;
+            // The monitor runs every step on the filtered force; rows only sample it, so the
+            // peak and the failure step do not depend on `record_every`.
             let closure = self.closure_m();
-            let at_record = self.step_count % self.p.record_every == 0;
-            if at_record {
-                self.avg_top_n = self.sum_top_n / self.n_sum as f64;
-                self.avg_bot_n = self.sum_bot_n / self.n_sum as f64;
-                (self.sum_top_n, self.sum_bot_n, self.n_sum) = (0.0, 0.0, 0);
-            }
+            (self.avg_top_n, self.avg_bot_n) = self.force_filter.push(
+                closure,
+                self.time_s - t_before,
+                self.force_top_n,
+                self.force_bottom_n,
+            );
             let f = 0.5 * (self.avg_top_n + self.avg_bot_n);
-            if at_record && f > self.peak_force_n {
+            if f > self.peak_force_n {
                 self.peak_force_n = f;
                 self.peak_closure_m = closure;
                 self.peak_step = self.step_count;
             }
+            if closure >= self.next_sample_closure_m {
+                self.next_sample_closure_m =
+                    closure + self.p.force_window_closure_ratio * self.gap0_m;
+                self.monitor_samples.push(MonitorSample {
+                    step: self.step_count,
+                    force_top_n: self.avg_top_n,
+                    force_bottom_n: self.avg_bot_n,
+                    kinetic_j: self.kinetic_j(),
+                    strain_j: self.strain_j,
+                });
+            }
+            let at_record = self.step_count % self.p.record_every == 0;
             if at_record {
                 self.record()?;
                 progress(&Progress {
@@ -1430,13 +1460,17 @@ impl Crusher {
                     broken: self.n_tension + self.n_shear,
                 });
             }
+            // The failure rules (fragment graphs: costlier than a step) are evaluated once per
+            // filter window of closure, a physical cadence independent of the output.
             let broken = self.n_tension + self.n_shear;
-            if at_record
+            if closure >= self.next_check_closure_m
                 && self.drop_closure_m.is_none()
                 && broken as f64
                     >= (MIN_BROKEN_FRACTION_FOR_FAILURE * self.n_deformable_bonds as f64).max(1.0)
                 && closure > self.peak_closure_m
             {
+                self.next_check_closure_m =
+                    closure + self.p.force_window_closure_ratio * self.gap0_m;
                 if self.p.split_largest_ratio > 0.0 && broken != self.split_checked_broken {
                     self.split_checked_broken = broken;
                     self.largest_fragment_ratio = self.largest_fragment_ratio_now();
@@ -1468,8 +1502,6 @@ impl Crusher {
             };
             if let Some(r) = reason {
                 if !at_record {
-                    self.avg_top_n = self.sum_top_n / self.n_sum.max(1) as f64;
-                    self.avg_bot_n = self.sum_bot_n / self.n_sum.max(1) as f64;
                     self.record()?;
                 }
                 return Ok(r);
@@ -1514,10 +1546,15 @@ impl Crusher {
         self.drop_closure_m
     }
 
-    /// Quasi-static figures before the peak (see [`QuasiStatic`]).
+    /// Quasi-static figures before the peak (see [`QuasiStatic`]), from the monitor's samples
+    /// (one per filter window of closure), not from the output rows.
     pub fn quasi_static(&self) -> QuasiStatic {
         let mut q = QuasiStatic::default();
-        for r in self.rows.iter().filter(|r| r.step <= self.peak_step) {
+        for r in self
+            .monitor_samples
+            .iter()
+            .filter(|r| r.step <= self.peak_step)
+        {
             let mean = 0.5 * (r.force_top_n + r.force_bottom_n);
             if mean < 0.2 * self.peak_force_n || mean <= 0.0 {
                 continue;

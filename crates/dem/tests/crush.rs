@@ -158,11 +158,62 @@ fn small_grain_fails_with_balanced_platens_and_fragments() {
     let csv = std::fs::read_to_string(dir.path().join("force_displacement.csv")).unwrap();
     assert!(csv.starts_with("step,time_s,gap_m,displacement_m,force_top_n,force_bottom_n,kinetic_j,strain_j,broken_tension,broken_shear"));
     assert_eq!(csv.lines().count(), c.rows.len() + 1);
-    // Fragment meshes: enclosed volume of each soup equals the fragment volume.
+    // Fragment surfaces: every one closed and outward, enclosing the fragment's volume, with
+    // the area of fragments.csv, and a sphericity below 1 (a union of convex blocks counted
+    // with its inner faces came out at a third of the true value).
+    for f in &out.fragments {
+        let t = f.surface.topology();
+        assert!(
+            t.is_closed_oriented(),
+            "fragment {} ({} blocks): {t:?}",
+            f.id,
+            f.blocks.len()
+        );
+        assert!(
+            (f.surface.signed_volume() / f.volume_m3 - 1.0).abs() < 1e-6,
+            "fragment {}",
+            f.id
+        );
+        assert!((f.surface.area() - f.area_m2).abs() <= 1e-12 * f.area_m2);
+        assert!(f.si > 0.3 && f.si < 1.0, "fragment {} SI {}", f.id, f.si);
+        assert!(f.a_m >= f.b_m && f.b_m >= f.c_m, "fragment {}", f.id);
+    }
     let big = &out.fragments[0];
     let ply = std::fs::read_to_string(dir.path().join("fragments/fragment_000.ply")).unwrap();
     assert!(ply.starts_with("ply"));
     assert!(big.volume_m3 > 0.05 * c.model.report.block_volume_m3);
+    let frag_csv = std::fs::read_to_string(dir.path().join("fragments.csv")).unwrap();
+    assert!(frag_csv.starts_with("id,blocks,volume_m3,d_eq_m,centroid_x_m,centroid_y_m,centroid_z_m,a_m,b_m,c_m,area_m2,si,primary"));
+}
+
+/// Before loading, the whole block model is one fragment whose surface is the grain's: the
+/// inner faces cancel, whichever bonds exist. Its area is the area of the blocks' faces on
+/// the grain surface (plus the small steps where neighbouring cut cells differ), so within a
+/// few per cent of the ellipsoid mesh's, and nowhere near the sum of all block faces.
+#[test]
+fn intact_model_surface_is_the_grain_surface() {
+    let mesh = ellipsoid([0.6e-3, 0.45e-3, 0.35e-3], 3);
+    let (posed, _) = pose_grain(&mesh);
+    let p = Params {
+        n_blocks: 40,
+        ..Params::default()
+    };
+    let model = build_block_model(&posed, &p).unwrap();
+    let (pos, rot): (Vec<_>, Vec<_>) = model.blocks.iter().map(|b| (b.x0_m, b.q0)).unzip();
+    let all: Vec<usize> = (0..model.blocks.len()).collect();
+    let s = grainbreak_dem::fragment_surface::fragment_surface(&model.blocks, &pos, &rot, &all);
+    assert!(s.topology().is_closed_oriented(), "{:?}", s.topology());
+    let v: f64 = model.blocks.iter().map(|b| b.volume_m3).sum();
+    assert!((s.signed_volume() / v - 1.0).abs() < 1e-6);
+    let faces: f64 = model.blocks.iter().map(|b| b.shape.area()).sum();
+    let ratio = s.area() / posed.area();
+    eprintln!(
+        "union area / mesh area {ratio:.4}; all block faces / mesh area {:.3}",
+        faces / posed.area()
+    );
+    // The ellipsoid is convex, so the cut follows its facets exactly.
+    assert!((ratio - 1.0).abs() < 1e-3, "{ratio}");
+    assert!(faces > 2.0 * s.area());
 }
 
 #[test]
@@ -294,4 +345,54 @@ fn split_rule_stops_at_the_split_not_at_the_rubble() {
         .map(|f| f.volume_m3)
         .fold(0.0, f64::max);
     assert!(largest / total < 0.7, "{}", largest / total);
+}
+
+/// The output setting `record_every` must not move the answer: the peak and the failure are
+/// tracked on every step (the force filter's window is a closure, not a row interval), so
+/// the runs agree bit for bit whatever the row interval, including one that records no row
+/// between the first and the last (the old row-averaged monitor gave a 0 N peak there).
+#[test]
+fn peak_and_failure_do_not_depend_on_record_every() {
+    let mesh = ellipsoid([0.8e-3, 0.7e-3, 0.55e-3], 3);
+    let (posed, _) = pose_grain(&mesh);
+    let run = |record_every: u64| {
+        let p = Params {
+            record_every,
+            ..test_params(1.0)
+        };
+        let model = build_block_model(&posed, &p).unwrap();
+        let mut c = Crusher::new(model, p).unwrap();
+        let stop = c.run(|_| {}).unwrap();
+        (stop, c)
+    };
+    let (stop0, c0) = run(20);
+    assert_eq!(stop0, StopReason::Failure);
+    assert!(c0.peak_force_n > 1.0);
+    for every in [1, 7, 1000, u64::MAX] {
+        let (stop, c) = run(every);
+        assert_eq!(stop, stop0, "record_every {every}");
+        assert_eq!(
+            c.peak_force_n.to_bits(),
+            c0.peak_force_n.to_bits(),
+            "record_every {every}"
+        );
+        assert_eq!(c.peak_step, c0.peak_step, "record_every {every}");
+        assert_eq!(c.step_count, c0.step_count, "record_every {every}");
+        assert_eq!(c.failure_rule, c0.failure_rule, "record_every {every}");
+        let (q, q0) = (c.quasi_static(), c0.quasi_static());
+        assert_eq!(
+            q.max_force_mismatch.to_bits(),
+            q0.max_force_mismatch.to_bits()
+        );
+        assert_eq!(
+            q.max_kinetic_strain_ratio.to_bits(),
+            q0.max_kinetic_strain_ratio.to_bits()
+        );
+        // Rows sample the same filtered force: the rows at steps common to both runs agree.
+        for r in &c.rows {
+            if let Some(r0) = c0.rows.iter().find(|r0| r0.step == r.step) {
+                assert_eq!(r.force_top_n.to_bits(), r0.force_top_n.to_bits());
+            }
+        }
+    }
 }

@@ -32,10 +32,9 @@ fn block_model_of_a_real_grain_passes_its_checks() {
     assert!(r.unmatched_face_area_ratio < 0.03, "{r:?}");
 }
 
-/// Full 500-block crush (minutes). Run:
-/// cargo test --release -p grainbreak-dem --test real_grain -- --ignored --nocapture
+/// Full 500-block crush of the real grain (~7 s in release on 2 cores; skips without
+/// ../shared).
 #[test]
-#[ignore]
 fn real_grain_crushes_into_fragments() {
     let Some(m) = grain() else { return };
     let p = Params::default();
@@ -53,4 +52,17 @@ fn real_grain_crushes_into_fragments() {
         out.summary.fragments_loose.n_primary_fragments >= 2
             || out.summary.n_primary_fragments >= 2
     );
+    // Every fragment surface closed, enclosing the fragment's volume; fragment sphericities
+    // within the range of real grain pieces (the old surfaces with inner faces gave 0.26).
+    for f in &out.fragments {
+        let t = f.surface.topology();
+        assert!(
+            t.is_closed_oriented(),
+            "fragment {} ({} blocks): {t:?}",
+            f.id,
+            f.blocks.len()
+        );
+        assert!((f.surface.signed_volume() / f.volume_m3 - 1.0).abs() < 1e-6);
+        assert!(f.si > 0.5 && f.si < 1.0, "fragment {} SI {}", f.id, f.si);
+    }
 }

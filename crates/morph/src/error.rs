@@ -44,6 +44,11 @@ pub enum MeshError {
     Inconsistent { edges: usize },
     #[error("mesh encloses zero volume")]
     ZeroVolume,
+    #[error(
+        "mesh has {n} disjoint bodies; a grain is one body (`grainbreak measure` splits a \
+         mesh file into its bodies and measures each; in code use TriMesh::bodies)"
+    )]
+    SeveralBodies { n: usize },
 }
 
 /// Errors of the volume-based algorithms.

@@ -72,7 +72,8 @@ pub struct ParticleMeasures {
     pub a_m: f64,
     pub b_m: f64,
     pub c_m: f64,
-    /// Extents along the principal axes (major, intermediate, minor).
+    /// Extents along the principal axes, sorted (largest first; the axis of largest variance
+    /// need not carry the largest extent).
     pub extent_a_m: f64,
     pub extent_b_m: f64,
     pub extent_c_m: f64,
@@ -206,6 +207,11 @@ fn measure_box(
 /// the mesh re-voxelised to `normalise_vox` (default 64) voxels across.
 pub fn measure_mesh(mesh: &TriMesh, opts: &MeasureOptions) -> Result<ParticleMeasures, MorphError> {
     mesh.check_closed()?;
+    // Two closed bodies pass check_closed, but their "principal dimensions" describe the pair.
+    let n = mesh.bodies().len();
+    if n > 1 {
+        return Err(MeshError::SeveralBodies { n }.into());
+    }
     check_options(opts)?;
     let (fd, fd_r2) = match &opts.boxcount {
         None => (f64::NAN, f64::NAN),
@@ -246,7 +252,10 @@ fn measures_from_mesh(
         return Err(MeshError::ZeroVolume.into());
     }
     let ax: PrincipalAxes = principal_axes(&mp);
-    let ext = extents_along(mesh, &ax.axes);
+    // Sorted so that a >= b >= c holds: the variance order of the principal axes is not
+    // always the order of the extents along them (a rhombus-like section).
+    let mut ext = extents_along(mesh, &ax.axes);
+    ext.sort_by(|x, y| y.total_cmp(x));
     let ell = ax.ellipsoid_axes_m();
     let (a, b, c) = match opts.axes {
         AxesMode::Extents => (ext[0], ext[1], ext[2]),

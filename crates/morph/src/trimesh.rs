@@ -245,6 +245,66 @@ impl TriMesh {
         }
     }
 
+    /// The mesh's connected pieces (triangles joined through shared vertices), each with its
+    /// own compact vertex list, in the order of their first triangle (deterministic).
+    pub fn bodies(&self) -> Vec<TriMesh> {
+        let nv = self.vertices.len();
+        // Vertex -> triangles, as a CSR table.
+        let mut start = vec![0usize; nv + 1];
+        for t in &self.triangles {
+            for &v in t {
+                start[v as usize + 1] += 1;
+            }
+        }
+        for i in 0..nv {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut tri_of = vec![0usize; start[nv]];
+        for (k, t) in self.triangles.iter().enumerate() {
+            for &v in t {
+                tri_of[fill[v as usize]] = k;
+                fill[v as usize] += 1;
+            }
+        }
+        let mut body = vec![usize::MAX; self.triangles.len()];
+        let mut n = 0;
+        let mut stack = Vec::new();
+        for seed in 0..self.triangles.len() {
+            if body[seed] != usize::MAX {
+                continue;
+            }
+            body[seed] = n;
+            stack.push(seed);
+            while let Some(k) = stack.pop() {
+                for &v in &self.triangles[k] {
+                    for &j in &tri_of[start[v as usize]..start[v as usize + 1]] {
+                        if body[j] == usize::MAX {
+                            body[j] = n;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+            n += 1;
+        }
+        let mut out = vec![TriMesh::default(); n];
+        let mut remap = vec![u32::MAX; nv];
+        for (k, t) in self.triangles.iter().enumerate() {
+            let m = &mut out[body[k]];
+            let mut nt = [0u32; 3];
+            for (j, &v) in t.iter().enumerate() {
+                if remap[v as usize] == u32::MAX {
+                    remap[v as usize] = m.vertices.len() as u32;
+                    m.vertices.push(self.vertices[v as usize]);
+                }
+                nt[j] = remap[v as usize];
+            }
+            m.triangles.push(nt);
+        }
+        out
+    }
+
     /// Reverses every triangle (inside out).
     pub fn flip(&mut self) {
         for t in &mut self.triangles {

@@ -183,7 +183,7 @@ pub fn contact_areas(
             )
         })
         .collect();
-    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out.sort_by_key(|a| a.0);
     Ok(out)
 }
 
@@ -492,7 +492,7 @@ mod tests {
         l[0] = 1; // corner: border
         l[2 * 25 + 2 * 5 + 2] = 2; // centre, 1 voxel
         l[2 * 25 + 2 * 5 + 1] = 3;
-        l[2 * 25 + 1 * 5 + 1] = 3;
+        l[2 * 25 + 5 + 1] = 3;
         assert_eq!(remove_border_labels(&mut l, [5, 5, 5]).unwrap(), 1);
         assert_eq!(l[0], 0);
         assert_eq!(remove_small_labels(&mut l, 2), 1);

@@ -85,8 +85,10 @@ pub fn bilateral_filter<T: Grey>(
     check_shape(data.len(), shape)?;
     check_spacing(spacing)?;
     check_finite(data)?;
-    if !(sigma_spatial > 0.0 && sigma_spatial <= 10.0)
-        || !(sigma_range > 0.0 && sigma_range.is_finite())
+    if !(sigma_spatial > 0.0
+        && sigma_spatial <= 10.0
+        && sigma_range > 0.0
+        && sigma_range.is_finite())
     {
         return Err(SegmentError::BadParam {
             name: "bilateral sigmas",

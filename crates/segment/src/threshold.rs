@@ -257,7 +257,7 @@ mod tests {
             .map(|i| if i % 2 == 0 { 0.0 } else { 1.0 })
             .collect();
         let t = threshold_otsu(&f).unwrap();
-        assert!(t < 1.0 && t >= 0.0, "{t}");
+        assert!((0.0..1.0).contains(&t), "{t}");
         assert!(binarize(&f, t).iter().filter(|&&b| b).count() == 500);
     }
 

@@ -160,31 +160,11 @@ pub fn crush_grain(
         kinetic_ratio,
     };
     let (pos, rot) = c.poses();
-    let mut covered: Vec<Vec<f64>> = c
-        .model
-        .blocks
-        .iter()
-        .map(|b| vec![0.0; b.shape.faces.len()])
-        .collect();
-    for (a, b, k) in c.intact_bond_indices() {
-        if out.block_fragment[a] == out.block_fragment[b] {
-            let bd = &c.model.bonds[k];
-            covered[a][bd.face_a as usize] += bd.face_area_m2;
-            covered[b][bd.face_b as usize] += bd.face_area_m2;
-        }
-    }
     let fragments = out
         .fragments
         .iter()
         .map(|f| {
-            let m = grainbreak_dem::fragments::fragment_mesh(
-                &c.model.blocks,
-                &pos,
-                &rot,
-                &f.blocks,
-                &covered,
-            );
-            let area = grainbreak_dem::output::soup_area(&m);
+            let area = f.area_m2;
             let (fd, fd_r2) = fragment_fd(&c, &pos, &rot, &f.blocks, pitch_m, bc);
             let v = f.volume_m3;
             FragmentRecord {
@@ -200,7 +180,7 @@ pub fn crush_grain(
                     c_m: f.c_m,
                     ei: f.b_m / f.a_m,
                     fi: f.c_m / f.b_m,
-                    si: (36.0 * std::f64::consts::PI * v * v).cbrt() / area,
+                    si: f.si,
                     convexity: f64::NAN,
                     fd,
                     fd_r2,

@@ -407,6 +407,25 @@ pub fn write_report(
 
     // Summary of the tables.
     h.push_str("<h2 id=\"summary\">Summary</h2>\n<table>\n");
+    row(&mut h, "grainbreak version", env!("CARGO_PKG_VERSION"));
+    let sp = results.spacing_m;
+    row(
+        &mut h,
+        "voxel size (z, y, x)",
+        &escape(&format!(
+            "{:.4} x {:.4} x {:.4} um, from {}",
+            sp[0] * 1e6,
+            sp[1] * 1e6,
+            sp[2] * 1e6,
+            match results.voxel_size_source.as_str() {
+                "file" => "the input file",
+                "config" => "the study config (input.voxel_size)",
+                "phantom" => "the phantom (input.phantom_voxel_size)",
+                "median-d/40" => "mesh input: box-counting pitch = median d / 40",
+                other => other,
+            }
+        )),
+    );
     row(&mut h, "grains found", &s.n_grains.to_string());
     row(
         &mut h,

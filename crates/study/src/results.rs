@@ -183,6 +183,10 @@ pub struct StudyResults {
     pub rate_sweep: Vec<(f64, Curve)>,
     /// Voxel size of the scan, m (z, y, x).
     pub spacing_m: [f64; 3],
+    /// Where the voxel size came from: "file", "config", "phantom", or for mesh inputs the
+    /// box-counting pitch's origin ("config" or "median-d/40").
+    #[serde(default)]
+    pub voxel_size_source: String,
     /// One grain's blocks before and after breakage, for the Fig. 10 rendering.
     pub rendering: Option<BreakageRendering>,
 }

@@ -132,6 +132,9 @@ struct Grains {
     pitch_m: f64,
     /// Input files that could not be used (mesh folders), one message each.
     issues: Vec<String>,
+    /// Where `spacing_m` came from: "file", "config" (input.voxel_size), "phantom"
+    /// (input.phantom_voxel_size) or, for meshes, "config" / "median-d/40" for the pitch.
+    voxel_source: &'static str,
 }
 
 fn measure_opts(cfg: &StudyConfig) -> MeasureOptions {
@@ -240,29 +243,27 @@ fn reconstruct(
             size_scale: 1.0,
             pitch_m: pitch,
             issues,
+            voxel_source: if voxel.is_some() {
+                "config"
+            } else {
+                "median-d/40"
+            },
         });
     }
     let mut size_scale = 1.0;
     let mut truth: Option<Volume<u32>> = None;
+    let mut voxel_source = "file";
     let (grey, labels): (Option<AnyVolume>, Option<Volume<u32>>) =
         if let Some(p) = &cfg.input.labels {
-            let opts = read_opts(cfg)?;
-            let l = grainbreak_volume::read_volume(p, &opts)
-                .map_err(|e| stage("input")(e.to_string()))?;
+            let l = read_scan(cfg, p, &mut voxel_source)?;
             (
                 None,
                 Some(l.into_labels().map_err(|e| stage("input")(e.to_string()))?),
             )
         } else if let Some(p) = &cfg.input.volume {
-            let opts = read_opts(cfg)?;
-            (
-                Some(
-                    grainbreak_volume::read_volume(p, &opts)
-                        .map_err(|e| stage("input")(e.to_string()))?,
-                ),
-                None,
-            )
+            (Some(read_scan(cfg, p, &mut voxel_source)?), None)
         } else {
+            voxel_source = "phantom";
             let p = grainbreak_volume::phantom::PhantomParams {
                 shape: units::parse_shape(&cfg.input.phantom_shape)
                     .map_err(|e| stage("input.phantom_shape")(e.to_string()))?,
@@ -355,7 +356,34 @@ fn reconstruct(
         size_scale,
         pitch_m,
         issues: Vec::new(),
+        voxel_source,
     })
+}
+
+/// Read the scan of `input.volume` / `input.labels`. A file without a voxel size is an error
+/// unless `input.voxel_size` sets one: a study computes strengths in MPa from the voxel size,
+/// and the 1 m placeholder of the other commands would give plausible-looking nonsense (and
+/// be written into labels.tif as if it were real).
+fn read_scan(
+    cfg: &StudyConfig,
+    p: &Path,
+    source: &mut &'static str,
+) -> Result<AnyVolume, StudyError> {
+    let opts = read_opts(cfg)?;
+    let (v, src) = grainbreak_volume::read_volume_with_source(p, &opts)
+        .map_err(|e| stage("input")(e.to_string()))?;
+    *source = match src {
+        grainbreak_volume::SpacingSource::File => "file",
+        grainbreak_volume::SpacingSource::Override => "config",
+        grainbreak_volume::SpacingSource::Missing => {
+            return Err(stage("input.voxel_size")(format!(
+                "{} carries no voxel size; set it in the study config, e.g. \
+                 `voxel_size = \"20um\"` under [input] (one value or \"Z,Y,X\")",
+                p.display()
+            )))
+        }
+    };
+    Ok(v)
 }
 
 fn read_opts(cfg: &StudyConfig) -> Result<grainbreak_volume::ReadOptions, StudyError> {
@@ -616,6 +644,29 @@ pub fn analyse(r: &mut StudyResults, cfg: &StudyConfig) {
     r.comparisons = comparisons;
 }
 
+/// The error for a selection that keeps no grain: the measured size range and the keys to
+/// change, so that a scan of finer sand than the paper's does not end in an empty study.
+fn empty_selection(grains: &Grains, lo: f64, hi: f64, drop_border: bool) -> StudyError {
+    let mut d: Vec<f64> = grains.items.iter().map(|g| g.1.d_eq_m * 1e3).collect();
+    d.sort_by(f64::total_cmp);
+    let n_border = grains.items.iter().filter(|g| g.2).count();
+    let border = if drop_border && n_border > 0 {
+        format!(" ({n_border} touch the volume border and are dropped by select.drop_border)")
+    } else {
+        String::new()
+    };
+    stage("select")(format!(
+        "no grain has d_eq in {:.3}-{:.3} mm: the {} measured grains span d_eq = {:.3}-{:.3} mm \
+         (median {:.3} mm){border}; set select.d_min_mm / select.d_max_mm in the study config",
+        lo * 1e3,
+        hi * 1e3,
+        d.len(),
+        d[0],
+        d[d.len() - 1],
+        d[d.len() / 2],
+    ))
+}
+
 /// Run a whole study into `opts.out`.
 pub fn run_study(
     cfg: &StudyConfig,
@@ -655,6 +706,9 @@ pub fn run_study(
         })
         .map(|(i, _)| i)
         .collect();
+    if selected.is_empty() && !grains.items.is_empty() {
+        return Err(empty_selection(&grains, lo, hi, cfg.select.drop_border));
+    }
     if cfg.select.max_grains > 0 {
         selected.truncate(cfg.select.max_grains);
     }
@@ -664,7 +718,8 @@ pub fn run_study(
     let t = Instant::now();
     let pb = progress.stage(selected.len() as u64, "crush");
     let first = selected.first().copied();
-    let jobs: Vec<(usize, Result<(GrainJobResult, bool), String>)> = selected
+    type Job = (usize, Result<(GrainJobResult, bool), String>);
+    let jobs: Vec<Job> = selected
         .par_iter()
         .map(|&i| {
             let (label, _, _, mesh) = &grains.items[i];
@@ -742,6 +797,7 @@ pub fn run_study(
     let lab = crate::lab_input::load_lab(&cfg.lab);
     let mut results = StudyResults {
         spacing_m: grains.spacing_m,
+        voxel_size_source: grains.voxel_source.into(),
         rate_sweep: sweep.curves,
         lab_curves: lab.curves,
         lab_strengths_pa: lab.strengths_pa,
@@ -806,6 +862,8 @@ pub fn run_study(
         "selection_d_range_m": [lo, hi],
         "size_scale": grains.size_scale,
         "box_count_pitch_m": pitch,
+        "voxel_size_m": grains.spacing_m,
+        "voxel_size_source": grains.voxel_source,
         "input_issues": grains.issues,
         "lab_issues": results.lab_issues,
         "stage_seconds": log,

@@ -15,6 +15,9 @@ pub mod volume;
 pub mod voxel;
 
 pub use error::VolumeError;
-pub use io::{read_volume, write_labels, write_volume, Endian, Format, RawSpec, ReadOptions};
+pub use io::{
+    read_volume, read_volume_with_source, write_labels, write_volume, Endian, Format, RawSpec,
+    ReadOptions, SpacingSource,
+};
 pub use volume::{AnyVolume, Volume};
 pub use voxel::{DType, Voxel};

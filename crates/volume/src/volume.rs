@@ -37,7 +37,7 @@ impl<T: Voxel> std::fmt::Debug for Volume<T> {
 }
 
 pub(crate) fn check_geometry(shape: [usize; 3], spacing_m: [f64; 3]) -> Result<usize> {
-    if shape.iter().any(|&n| n == 0) {
+    if shape.contains(&0) {
         return Err(VolumeError::Invalid(format!(
             "zero-size volume (shape {shape:?})"
         )));

@@ -134,6 +134,7 @@ fn labels_round_trip_through_tiff_and_nrrd() {
 
 /// A minimal TIFF writer, as other software lays files out: strips, optional ImageJ
 /// description and resolution tags, either byte order.
+#[allow(clippy::too_many_arguments)] // one knob per TIFF layout choice under test
 fn build_tiff(
     be: bool,
     w: u32,

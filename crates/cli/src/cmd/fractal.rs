@@ -147,7 +147,8 @@ fn print_one(name: &str, r: &Result<BoxCountResult, String>) {
 
 pub fn run(a: Args) -> Result<()> {
     let opts = options(&a)?;
-    let mut objects: Vec<(Option<u32>, Option<usize>, Result<BoxCountResult, String>)> = Vec::new();
+    type Object = (Option<u32>, Option<usize>, Result<BoxCountResult, String>);
+    let mut objects: Vec<Object> = Vec::new();
     let kind;
     let t0 = std::time::Instant::now();
     let mut t_start = t0;

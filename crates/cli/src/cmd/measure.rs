@@ -112,12 +112,31 @@ pub fn run(a: Args) -> Result<()> {
         let mesh = read_closed_mesh(&a.labels)
             .with_context(|| format!("{}: cannot measure this mesh", a.labels.display()))?
             .scaled(unit);
-        let m = measure_mesh(&mesh, &opts)?;
+        // A mesh file may hold several grains: each closed body is measured as its own grain,
+        // numbered 1.. in file order (measuring the pair as one grain gave meaningless axes).
+        let bodies = mesh.bodies();
+        if bodies.len() > 1 {
+            eprintln!(
+                "note: {} holds {} disjoint bodies; measuring each as a grain (labels 1..{})",
+                a.labels.display(),
+                bodies.len(),
+                bodies.len()
+            );
+        }
+        let mut rows = Vec::with_capacity(bodies.len());
+        for (k, body) in bodies.iter().enumerate() {
+            let mut m = measure_mesh(body, &opts)
+                .with_context(|| format!("body {} of {}", k + 1, a.labels.display()))?;
+            m.label = k as u32 + 1;
+            rows.push(m);
+        }
         if let Some(dir) = &a.meshes {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-            write_mesh(dir.join(format!("grain_1.{}", a.mesh_format)), &mesh)?;
+            for (k, body) in bodies.iter().enumerate() {
+                write_mesh(dir.join(format!("grain_{}.{}", k + 1, a.mesh_format)), body)?;
+            }
         }
-        (vec![m], None, "mesh")
+        (rows, None, "mesh")
     } else {
         let (v, _) = load(&a.labels, &a.input)?;
         let origin = v.origin_m();

@@ -253,7 +253,9 @@ fn bonds_on_shared_faces(
             }
         }
     }
-    let mut cands: Vec<(usize, usize, Vec<DVec3>, f64, f64, (u32, u32))> = Vec::new();
+    // (block a, block b, shared polygon, area, face area mismatch, (face of a, face of b)).
+    type Candidate = (usize, usize, Vec<DVec3>, f64, f64, (u32, u32));
+    let mut cands: Vec<Candidate> = Vec::new();
     for list in by_tag.values() {
         for (x, &(i, fi)) in list.iter().enumerate() {
             for &(j, fj) in &list[x + 1..] {

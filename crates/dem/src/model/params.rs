@@ -90,9 +90,15 @@ pub struct Params {
     pub max_closure_ratio: f64,
     /// Hard limit on the number of steps.
     pub max_steps: u64,
-    /// Record a force-displacement row every this many steps; the platen forces of a row (and
-    /// the peak) are averaged over the steps since the previous row.
+    /// Record a force-displacement row every this many steps. Output only: the peak and the
+    /// failure rules are evaluated on every step.
     pub record_every: u64,
+    /// Low-pass of the platen forces read by the peak, the failure rules and the rows: the
+    /// time-weighted mean over this much platen closure (fraction of the initial gap;
+    /// [0, 0.01]). The default, 1.5e-4, is ~50 steps at Table 1's speed on a 1.5 mm grain: it
+    /// averages out contact rattling (periods ~1e-7 s) and is 1/500 of the closure to the
+    /// peak.
+    pub force_window_closure_ratio: f64,
     /// Write a ParaView frame every this many steps (0 = only before and after).
     pub vtk_every: u64,
     /// A fragment is primary when it holds at least this fraction of the grain volume.
@@ -143,6 +149,7 @@ impl Default for Params {
             max_closure_ratio: 0.5,
             max_steps: 5_000_000,
             record_every: 50,
+            force_window_closure_ratio: 1.5e-4,
             vtk_every: 0,
             primary_fragment_ratio: 0.05,
             split_largest_ratio: 0.7,
@@ -224,6 +231,12 @@ impl Params {
             return Err(DemError::param(
                 "bond_friction_angle_deg",
                 format!("{} is outside [0, 90)", self.bond_friction_angle_deg),
+            ));
+        }
+        if !(0.0..=0.01).contains(&self.force_window_closure_ratio) {
+            return Err(DemError::param(
+                "force_window_closure_ratio",
+                format!("{} is outside [0, 0.01]", self.force_window_closure_ratio),
             ));
         }
         if !(self.drop_fraction > 0.0 && self.drop_fraction < 1.0) {

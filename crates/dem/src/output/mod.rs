@@ -12,8 +12,7 @@
 //!   `vtk_every > 0` a `blocks.pvd` time series of `frames/blocks_NNNNNN.vtk`.
 
 use crate::error::DemError;
-use crate::fragments::{fragment_mesh, fragments, Fragment};
-use crate::geometry::polyhedron::polygon_area_vector;
+use crate::fragments::{fragments, Fragment};
 use crate::model::params::Params;
 use crate::model::ModelReport;
 use crate::run::{Crusher, QuasiStatic, StopReason};
@@ -218,6 +217,8 @@ struct FragmentRow {
     a_m: f64,
     b_m: f64,
     c_m: f64,
+    area_m2: f64,
+    si: f64,
     primary: bool,
 }
 
@@ -234,6 +235,8 @@ fn fragment_rows(fr: &[Fragment]) -> Vec<FragmentRow> {
             a_m: f.a_m,
             b_m: f.b_m,
             c_m: f.c_m,
+            area_m2: f.area_m2,
+            si: f.si,
             primary: f.primary,
         })
         .collect()
@@ -398,26 +401,12 @@ pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), 
     let json =
         serde_json::to_string_pretty(&out.summary).map_err(|e| DemError::Config(e.to_string()))?;
     write_atomic(&dir.join("summary.json"), |w| w.write_all(json.as_bytes()))?;
-    // Fragment surfaces: faces fully covered by intact bonds inside the fragment are interior.
+    // Fragment surfaces: the closed union of each fragment's blocks (area = fragments.csv).
     let (pos, rot) = c.poses();
     let fdir = dir.join("fragments");
     std::fs::create_dir_all(&fdir).map_err(io)?;
-    let mut covered: Vec<Vec<f64>> = c
-        .model
-        .blocks
-        .iter()
-        .map(|b| vec![0.0; b.shape.faces.len()])
-        .collect();
-    for (a, b, k) in c.intact_bond_indices() {
-        if out.block_fragment[a] == out.block_fragment[b] {
-            let bd = &c.model.bonds[k];
-            covered[a][bd.face_a as usize] += bd.face_area_m2;
-            covered[b][bd.face_b as usize] += bd.face_area_m2;
-        }
-    }
     for f in &out.fragments {
-        let m = fragment_mesh(&c.model.blocks, &pos, &rot, &f.blocks, &covered);
-        write_ply(&fdir.join(format!("fragment_{:03}.ply", f.id)), &m)?;
+        write_ply(&fdir.join(format!("fragment_{:03}.ply", f.id)), &f.surface)?;
     }
     // ParaView: before and after, then the time series if recorded.
     let (p0, q0): (Vec<DVec3>, Vec<DQuat>) = c.model.blocks.iter().map(|b| (b.x0_m, b.q0)).unzip();
@@ -447,18 +436,4 @@ pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), 
         write_atomic(&dir.join("blocks.pvd"), |w| w.write_all(pvd.as_bytes()))?;
     }
     Ok(())
-}
-
-/// Sum of face areas of a mesh soup (used by tests of fragment surfaces).
-pub fn soup_area(m: &TriMesh) -> f64 {
-    m.triangles
-        .iter()
-        .map(|t| {
-            let p: Vec<DVec3> = t
-                .iter()
-                .map(|&i| DVec3::from(m.vertices[i as usize]))
-                .collect();
-            polygon_area_vector(&p).length()
-        })
-        .sum()
 }

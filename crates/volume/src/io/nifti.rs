@@ -120,7 +120,7 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
         None
     };
     let vox_offset = rd_f32(&h, 108, be);
-    if !(vox_offset >= 348.0) || vox_offset.fract() != 0.0 {
+    if vox_offset.is_nan() || vox_offset < 348.0 || vox_offset.fract() != 0.0 {
         return Err(VolumeError::format(
             path,
             format!("bad vox_offset {vox_offset}"),
