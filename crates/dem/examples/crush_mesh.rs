@@ -19,10 +19,10 @@ fn main() {
     };
     p.n_blocks = n;
     if let Ok(s) = std::env::var("SECTION") {
-        p.bond_section = if s == "pfc" {
-            grainbreak_dem::model::params::BondSection::Pfc
-        } else {
-            grainbreak_dem::model::params::BondSection::Face
+        p.bond_section = match s.as_str() {
+            "pfc" => grainbreak_dem::model::params::BondSection::Pfc,
+            "pfc-area" => grainbreak_dem::model::params::BondSection::PfcArea,
+            _ => grainbreak_dem::model::params::BondSection::Face,
         };
     }
     if let Ok(s) = std::env::var("MAX_STEPS") {

@@ -402,7 +402,7 @@ impl Crusher {
         let kn_wall: Vec<f64> = model
             .blocks
             .iter()
-            .map(|b| std::f64::consts::PI * p.wall_modulus_pa * b.r_eq_m)
+            .map(|b| crate::model::bond::wall_stiffness(b, &p))
             .collect();
         let (group_of, groups) = rigid_groups(&model);
         // Centroid of the rigid body each block moves with.

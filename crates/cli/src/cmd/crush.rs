@@ -42,7 +42,8 @@ pub struct Args {
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Bond cross-section: face (default) or pfc.
+    /// Bond cross-section: face (default), pfc (PFC 7: minimum-enclosing-sphere disc) or
+    /// pfc-area (a disc of the shared face's area).
     #[arg(long, value_name = "face|pfc")]
     pub section: Option<String>,
     /// Rerun at half the platen velocity and half the time step and report the change of the
@@ -109,7 +110,8 @@ fn params(a: &Args) -> Result<Params> {
         p.bond_section = match s.as_str() {
             "face" => BondSection::Face,
             "pfc" => BondSection::Pfc,
-            _ => bail!("--section `{s}`: use face or pfc"),
+            "pfc-area" => BondSection::PfcArea,
+            _ => bail!("--section `{s}`: use face, pfc or pfc-area"),
         };
     }
     p.validate()?;

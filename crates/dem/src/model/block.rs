@@ -19,8 +19,12 @@ pub struct Block {
     /// Initial centroid (m) and orientation (body -> world).
     pub x0_m: DVec3,
     pub q0: DQuat,
-    /// Radius of the ball about the centroid enclosing the block (m).
+    /// Radius of the ball about the centroid enclosing the block (m): a bound for contact
+    /// search and time-step estimates.
     pub r_enclosing_m: f64,
+    /// Radius of the block's minimum enclosing sphere (Welzl; m): PFC 7's rblock radius,
+    /// used by the `pfc` and `pfc-area` sections and their contact stiffnesses.
+    pub r_mes_m: f64,
     /// Volume-equivalent radius (m).
     pub r_eq_m: f64,
     /// Voronoi cell the block was cut from.
@@ -40,6 +44,7 @@ impl Block {
         let verts = shape.vertices();
         Block {
             r_enclosing_m: verts.iter().map(|v| v.length()).fold(0.0, f64::max),
+            r_mes_m: crate::geometry::enclosing_ball::min_enclosing_ball(&verts).1,
             verts,
             shape,
             volume_m3: mp.volume_m3,

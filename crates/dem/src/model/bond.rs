@@ -41,13 +41,29 @@ pub struct Bond {
     pub rigid: bool,
 }
 
-/// PFC linear-contact stiffness between two blocks: kn = pi E* r^2 / (R1 + R2), r = min(R1, R2),
-/// with R the volume-equivalent radius (the paper does not say which block radius PFC uses;
-/// the equivalent radius is the natural size of a polyhedron), ks = kn / kappa.
+/// The block radius the contact models see: PFC 7 hands them the rblock's minimum enclosing
+/// sphere (`pfc`, `pfc-area`); the `face` mode keeps the volume-equivalent radius, the natural
+/// size of a polyhedron (a sliver's enclosing sphere is much larger than the sliver).
+pub fn contact_radius(b: &Block, p: &Params) -> f64 {
+    match p.bond_section {
+        SectionMode::Face => b.r_eq_m,
+        SectionMode::Pfc | SectionMode::PfcArea => b.r_mes_m,
+    }
+}
+
+/// PFC linear-contact stiffness between two blocks (deformability method): kn = A E* / L with
+/// A = pi min(R1, R2)^2 and L = R1 + R2, R from [`contact_radius`]; ks = kn / kappa.
 pub fn linear_stiffness(a: &Block, b: &Block, p: &Params) -> (f64, f64) {
-    let r = a.r_eq_m.min(b.r_eq_m);
-    let kn = std::f64::consts::PI * p.block_modulus_pa * r * r / (a.r_eq_m + b.r_eq_m);
+    let (ra, rb) = (contact_radius(a, p), contact_radius(b, p));
+    let r = ra.min(rb);
+    let kn = std::f64::consts::PI * p.block_modulus_pa * r * r / (ra + rb);
     (kn, kn / p.block_stiffness_ratio)
+}
+
+/// PFC wall (platen) stiffness of a block: kn = A E_w / L with A = pi R^2 and L = R, i.e.
+/// pi E_w R, R from [`contact_radius`].
+pub fn wall_stiffness(b: &Block, p: &Params) -> f64 {
+    std::f64::consts::PI * p.wall_modulus_pa * contact_radius(b, p)
 }
 
 /// Make the bond for the shared face `poly` (world coordinates, CCW around the normal from
@@ -107,9 +123,13 @@ pub fn make_bond(
                 l,
             )
         }
-        SectionMode::Pfc => {
-            let l = a.r_enclosing_m + b.r_enclosing_m;
-            let r = p.bond_radius_multiplier * a.r_enclosing_m.min(b.r_enclosing_m);
+        SectionMode::Pfc | SectionMode::PfcArea => {
+            let l = a.r_mes_m + b.r_mes_m;
+            let r = if p.bond_section == SectionMode::Pfc {
+                p.bond_radius_multiplier * a.r_mes_m.min(b.r_mes_m)
+            } else {
+                p.bond_radius_multiplier * (area / std::f64::consts::PI).sqrt()
+            };
             let kn = p.bond_modulus_pa / l;
             (disc_section(r, kn, kn / p.bond_stiffness_ratio), l)
         }
@@ -142,4 +162,113 @@ pub fn make_bond(
         length_m: length,
         rigid: false,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    //! PFC 7 definitions on hand-built pairs, against the formulas written out here (PFC 7
+    //! manual: linearpbond contact model, deformability method; rblock contact resolution).
+    use super::*;
+    use crate::geometry::polyhedron::{ConvexPolyhedron, FaceTag};
+    use std::f64::consts::PI;
+
+    /// Two unit cubes sharing the face x = 1, and that face CCW around +x (from a to b).
+    fn cubes() -> (Block, Block, u32, u32, Vec<DVec3>) {
+        let tag = FaceTag::Bisector { lo: 0, hi: 1 };
+        let bar =
+            ConvexPolyhedron::from_box(DVec3::ZERO, DVec3::new(2.0, 1.0, 1.0), FaceTag::Other);
+        let left = bar.clip(DVec3::X, 1.0, tag, 1e-12).unwrap();
+        let right = bar.clip(-DVec3::X, -1.0, tag, 1e-12).unwrap();
+        let fa = left.faces.iter().position(|f| f.tag == tag).unwrap() as u32;
+        let fb = right.faces.iter().position(|f| f.tag == tag).unwrap() as u32;
+        let poly = vec![
+            DVec3::new(1.0, 0.0, 0.0),
+            DVec3::new(1.0, 1.0, 0.0),
+            DVec3::new(1.0, 1.0, 1.0),
+            DVec3::new(1.0, 0.0, 1.0),
+        ];
+        (
+            Block::from_world(&left, 2650.0, 0),
+            Block::from_world(&right, 2650.0, 1),
+            fa,
+            fb,
+            poly,
+        )
+    }
+
+    fn params(section: SectionMode) -> Params {
+        Params {
+            bond_section: section,
+            bond_radius_multiplier: 0.75,
+            moment_factor: 0.5,
+            bond_friction_angle_deg: 20.0,
+            ..Params::default()
+        }
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() <= 1e-12 * b.abs()
+    }
+
+    #[test]
+    fn pfc_section_and_stiffnesses_of_two_unit_cubes() {
+        let (a, b, fa, fb, poly) = cubes();
+        let p = params(SectionMode::Pfc);
+        // The rblock radius of a unit cube: its minimum enclosing sphere, sqrt(3) / 2.
+        let r = 3f64.sqrt() / 2.0;
+        assert!(close(a.r_mes_m, r) && close(b.r_mes_m, r));
+        let bd = make_bond(0, 1, (fa, fb), &a, &b, &poly, &p).unwrap();
+        let rb = 0.75 * r; // R_bar = pb_rmul min(R1, R2)
+        let s = &bd.section;
+        assert!(close(s.area_m2, PI * rb * rb));
+        assert!(close(s.i1_m4, PI * rb.powi(4) / 4.0) && close(s.i2_m4, s.i1_m4));
+        assert!(close(s.j_m4, PI * rb.powi(4) / 2.0));
+        assert!(matches!(s.fibres, Fibres::Disc { radius_m } if close(radius_m, rb)));
+        // pb_kn = E_bar / (R1 + R2), pb_ks = pb_kn / kratio.
+        assert!(close(s.kn_pa_m, p.bond_modulus_pa / (2.0 * r)));
+        assert!(close(s.ks_pa_m, s.kn_pa_m / p.bond_stiffness_ratio));
+        assert!(close(bd.length_m, 2.0 * r));
+        // Linear contact: kn = pi E* min(R1, R2)^2 / (R1 + R2); wall: kn = pi E R.
+        assert!(close(
+            bd.kn_lin,
+            PI * p.block_modulus_pa * r * r / (2.0 * r)
+        ));
+        assert!(close(bd.ks_lin, bd.kn_lin / p.block_stiffness_ratio));
+        assert!(close(wall_stiffness(&a, &p), PI * p.wall_modulus_pa * r));
+        // Strength limits: pb_ten, pb_coh, pb_fa as tan, pb_mcf as beta.
+        assert_eq!(bd.strength.tensile_pa, p.bond_tensile_strength_pa);
+        assert_eq!(bd.strength.cohesion_pa, p.bond_cohesion_pa);
+        assert!(close(bd.strength.tan_phi, 20f64.to_radians().tan()));
+        assert_eq!(bd.strength.beta, 0.5);
+    }
+
+    #[test]
+    fn pfc_area_section_is_a_disc_of_the_face_area() {
+        let (a, b, fa, fb, poly) = cubes();
+        let p = params(SectionMode::PfcArea);
+        let r = 3f64.sqrt() / 2.0;
+        let bd = make_bond(0, 1, (fa, fb), &a, &b, &poly, &p).unwrap();
+        // Face area 1: R_bar = pb_rmul sqrt(1 / pi), A = pb_rmul^2.
+        let rb = 0.75 / PI.sqrt();
+        assert!(close(bd.section.area_m2, 0.75 * 0.75));
+        assert!(close(bd.section.i1_m4, PI * rb.powi(4) / 4.0));
+        assert!(close(bd.section.kn_pa_m, p.bond_modulus_pa / (2.0 * r)));
+        assert!(close(bd.kn_lin, PI * p.block_modulus_pa * r / 2.0));
+    }
+
+    #[test]
+    fn face_section_keeps_the_polygon_and_equivalent_radii() {
+        let (a, b, fa, fb, poly) = cubes();
+        let p = params(SectionMode::Face);
+        let bd = make_bond(0, 1, (fa, fb), &a, &b, &poly, &p).unwrap();
+        // The unit square: A = 1, I = 1/12 about both principal axes, J = 1/6, L = 1 (the
+        // centroids are one apart along the normal).
+        assert!(close(bd.section.area_m2, 1.0));
+        assert!(close(bd.section.i1_m4, 1.0 / 12.0) && close(bd.section.i2_m4, 1.0 / 12.0));
+        assert!(close(bd.section.j_m4, 1.0 / 6.0));
+        assert!(close(bd.section.kn_pa_m, p.bond_modulus_pa));
+        let req = (3.0 / (4.0 * PI)).cbrt();
+        assert!(close(bd.kn_lin, PI * p.block_modulus_pa * req / 2.0));
+        assert!(close(wall_stiffness(&a, &p), PI * p.wall_modulus_pa * req));
+    }
 }

@@ -13,10 +13,14 @@ pub enum BondSection {
     /// bond length = distance between the block centroids along the normal (physical default,
     /// as in rigid-body-spring networks).
     Face,
-    /// PFC compatibility: a disc of radius `lambda * min(R1, R2)`, `R_i` the radius of the
-    /// ball about block i's centroid enclosing it; `A = pi R^2`, `I = pi R^4 / 4`, `J = 2 I`,
-    /// bond length `R1 + R2`.
+    /// PFC 7's definition: a disc of radius `pb_rmul * min(R1, R2)`, `R_i` the radius of block
+    /// i's minimum enclosing sphere; `A = pi R^2`, `I = pi R^4 / 4`, `J = 2 I`, bond length
+    /// `R1 + R2`. Linear contacts and walls use the same `R_i`.
     Pfc,
+    /// PFC's `contact-resolution update-area` reading: a disc with the shared face's area
+    /// times `pb_rmul^2` (so `R_bar = pb_rmul sqrt(A_face / pi)`), otherwise as `Pfc`.
+    #[serde(rename = "pfc-area")]
+    PfcArea,
 }
 
 /// Every parameter of a crush (SI units). Serialises to/from TOML; unknown keys are an error.
@@ -310,6 +314,9 @@ mod tests {
         let r = Params::from_toml("n_blocks = 60\nbond_section = \"pfc\"\n").unwrap();
         assert_eq!(r.n_blocks, 60);
         assert_eq!(r.bond_section, BondSection::Pfc);
+        let r = Params::from_toml("bond_section = \"pfc-area\"\n").unwrap();
+        assert_eq!(r.bond_section, BondSection::PfcArea);
+        assert!(Params::from_toml("bond_section = \"pfcarea\"\n").is_err());
         assert_eq!(r.friction, 0.5);
     }
 
