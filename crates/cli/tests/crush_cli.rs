@@ -133,8 +133,10 @@ fn crush_small_grain_end_to_end() {
         "summary.json",
         "bond_breaks.csv",
         "fragments.csv",
-        "blocks_before.vtk",
-        "blocks_after.vtk",
+        "blocks_before.vtu",
+        "blocks_after.vtu",
+        "bonds_after.vtp",
+        "platens_after.vtp",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }

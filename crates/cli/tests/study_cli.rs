@@ -60,6 +60,10 @@ fn small_config(dir: &std::path::Path) -> std::path::PathBuf {
 fn small_study_runs_resumes_and_reports() {
     let d = tempfile::tempdir().unwrap();
     let cfg = small_config(d.path());
+    // A ParaView time series for grain 1 only.
+    let mut text = std::fs::read_to_string(&cfg).unwrap();
+    text.push_str("[paraview]\nlabels = [1]\nevery_steps = 2000\n");
+    std::fs::write(&cfg, text).unwrap();
     let out = d.path().join("out");
     let o = gb(&[
         "study",
@@ -87,6 +91,15 @@ fn small_study_runs_resumes_and_reports() {
     let particles = std::fs::read_to_string(out.join("particles.csv")).unwrap();
     assert_eq!(m["n_crushed"].as_u64().unwrap(), 2, "{particles}");
     assert_eq!(m["n_failed"].as_u64().unwrap(), 0, "{m}");
+    let g1 = out.join("grains/label_00001/crush");
+    let pvd = std::fs::read_to_string(g1.join("crush.pvd")).unwrap();
+    let n_sets = pvd.lines().filter(|l| l.starts_with("<DataSet")).count();
+    assert!(n_sets >= 6 && n_sets % 3 == 0, "{pvd}");
+    assert!(g1.join("blocks_after.vtu").is_file());
+    assert!(!out.join("grains/label_00002/crush/crush.pvd").exists());
+    assert!(out
+        .join("grains/label_00002/crush/blocks_after.vtu")
+        .is_file());
     // The voxel size in effect and where it came from, in the manifest and the report.
     assert_eq!(m["voxel_size_source"], "file", "{m}");
     assert!((m["voxel_size_m"][0].as_f64().unwrap() - 20e-6).abs() < 1e-12);

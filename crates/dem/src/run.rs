@@ -124,6 +124,20 @@ pub struct Frame {
     pub time_s: f64,
     pub pos: Vec<DVec3>,
     pub rot: Vec<DQuat>,
+    /// Fragment of each block at this step: components of the intact-bond graph, numbered
+    /// in the order of their smallest block (stable from frame to frame).
+    pub fragment: Vec<u32>,
+    /// Per bond: 0 intact, 1 broken in tension, 2 broken in shear.
+    pub bond_state: Vec<u8>,
+    /// Per bond: normal (with bending) and shear (with twist) stress of the intact bonds in
+    /// this pose (Pa); 0 for broken ones and rigid links.
+    pub bond_sigma_pa: Vec<f64>,
+    pub bond_tau_pa: Vec<f64>,
+    pub z_top_m: f64,
+    pub z_bot_m: f64,
+    /// Filtered platen forces (N).
+    pub force_top_n: f64,
+    pub force_bottom_n: f64,
 }
 
 /// Why a run ended.
@@ -1413,13 +1427,8 @@ impl Crusher {
         self.record()?;
         loop {
             if self.p.vtk_every > 0 && self.step_count % self.p.vtk_every == 0 {
-                let (pos, rot) = self.poses();
-                self.frames.push(Frame {
-                    step: self.step_count,
-                    time_s: self.time_s,
-                    pos,
-                    rot,
-                });
+                let fr = self.frame_now();
+                self.frames.push(fr);
             }
             let t_before = self.time_s;
             self.step()?;
@@ -1503,6 +1512,13 @@ impl Crusher {
             if let Some(r) = reason {
                 if !at_record {
                     self.record()?;
+                }
+                // The time series runs to the end of the run.
+                if self.p.vtk_every > 0
+                    && self.frames.last().is_none_or(|f| f.step != self.step_count)
+                {
+                    let fr = self.frame_now();
+                    self.frames.push(fr);
                 }
                 return Ok(r);
             }
@@ -1620,6 +1636,47 @@ impl Crusher {
     /// default). The results are the same bit for bit either way; this exists to check that.
     pub fn use_vector_kernels(&mut self, on: bool) {
         self.avx2 = on && crate::bond_lanes::avx2_available();
+    }
+
+    /// The state at this step as a ParaView frame (poses, fragments, bond states and
+    /// stresses, platens).
+    pub fn frame_now(&self) -> Frame {
+        let (pos, rot) = self.poses();
+        let fragment = crate::fragments::components(self.bodies.len(), self.intact_edges(false))
+            .into_iter()
+            .map(|l| l as u32)
+            .collect();
+        let mut bond_state = vec![0u8; self.model.bonds.len()];
+        for e in &self.breaks {
+            bond_state[e.bond] = match e.mode {
+                BreakMode::Tension => 1,
+                BreakMode::Shear => 2,
+            };
+        }
+        let rm: Vec<DMat3> = rot.iter().map(|q| DMat3::from_quat(*q)).collect();
+        let (mut sigma, mut tau) = (vec![0.0; bond_state.len()], vec![0.0; bond_state.len()]);
+        for (k, b) in self.model.bonds.iter().enumerate() {
+            if self.bond_state[k].intact && !b.rigid {
+                let (ia, ib) = (b.a as usize, b.b as usize);
+                [sigma[k], tau[k]] =
+                    self.bond_table
+                        .stress(k, &self.bodies[ia], &self.bodies[ib], &rm[ia], &rm[ib]);
+            }
+        }
+        Frame {
+            step: self.step_count,
+            time_s: self.time_s,
+            pos,
+            rot,
+            fragment,
+            bond_state,
+            bond_sigma_pa: sigma,
+            bond_tau_pa: tau,
+            z_top_m: self.z_top_m,
+            z_bot_m: self.z_bot_m,
+            force_top_n: self.avg_top_n,
+            force_bottom_n: self.avg_bot_n,
+        }
     }
 
     /// Intact bonds as `(block a, block b, bond index)`.

@@ -144,8 +144,9 @@ fn small_grain_fails_with_balanced_platens_and_fragments() {
         "summary.json",
         "bond_breaks.csv",
         "fragments.csv",
-        "blocks_after.vtk",
-        "bonds_after.vtk",
+        "blocks_after.vtu",
+        "bonds_after.vtp",
+        "platens_after.vtp",
     ] {
         assert!(dir.path().join(f).is_file(), "{f} missing");
     }

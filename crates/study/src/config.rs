@@ -33,6 +33,7 @@ pub struct StudyConfig {
     pub strength: StrengthConfig,
     pub lab: LabConfig,
     pub rate_sweep: RateSweepConfig,
+    pub paraview: ParaviewConfig,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -232,6 +233,26 @@ pub struct RateSweepConfig {
     pub label: u32,
 }
 
+/// ParaView time series (VTK XML, `grains/label_NNNNN/crush/crush.pvd`) for chosen grains.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct ParaviewConfig {
+    /// Labels of the grains whose crush is written frame by frame (empty = none; the
+    /// before/after files are written for every grain).
+    pub labels: Vec<u32>,
+    /// A frame every this many steps (1..=10^9), plus the last step.
+    pub every_steps: u64,
+}
+
+impl Default for ParaviewConfig {
+    fn default() -> Self {
+        ParaviewConfig {
+            labels: Vec::new(),
+            every_steps: 1000,
+        }
+    }
+}
+
 impl StudyConfig {
     pub fn from_toml(text: &str) -> Result<StudyConfig, ConfigError> {
         let c: StudyConfig = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
@@ -324,6 +345,12 @@ impl StudyConfig {
                     format!("{v} is not a platen velocity in (0, 10] m/s"),
                 ));
             }
+        }
+        if !(1..=1_000_000_000).contains(&self.paraview.every_steps) {
+            return Err(field(
+                "paraview.every_steps",
+                format!("{} is outside 1..=1000000000", self.paraview.every_steps),
+            ));
         }
         if self.rate_sweep.velocities_m_s.len() > 12 {
             return Err(field(
@@ -521,6 +548,13 @@ peak_drop_fraction = 0.5
 velocities_m_s = []
 # The grain swept: a label, or 0 for the smallest selected grain.
 label = 0
+
+[paraview]
+# Grains whose crush is also written as a ParaView time series (grains/label_NNNNN/crush/crush.pvd:
+# blocks with fragment ids, bonds with state and stresses, platens), e.g. labels = [3, 17].
+labels = []
+# A frame every this many time steps, and the last step.
+every_steps = 1000
 "#;
 
 #[cfg(test)]

@@ -416,11 +416,8 @@ fn write_json(path: &Path, v: &serde_json::Value) -> Result<(), StudyError> {
 }
 
 /// A stable fingerprint of what determines one grain's crush.
-fn fingerprint(cfg: &StudyConfig, mesh: &TriMesh, label: u32) -> String {
-    fingerprint_of(&cfg.crush, cfg, mesh, label)
-}
-
-/// [`fingerprint`] with the crusher parameters given (a rate-sweep run changes the velocity).
+/// Fingerprint of one grain's crush: the crusher parameters used (a rate-sweep run changes the
+/// velocity, a ParaView grain its frame interval), the fractal options, the label and the mesh.
 pub(crate) fn fingerprint_of(
     params: &grainbreak_dem::Params,
     cfg: &StudyConfig,
@@ -724,7 +721,12 @@ pub fn run_study(
         .map(|&i| {
             let (label, _, _, mesh) = &grains.items[i];
             let dir = out.join("grains").join(format!("label_{label:05}"));
-            let fp = fingerprint(cfg, mesh, *label);
+            // The ParaView frames are part of a grain's outputs, so they enter its fingerprint.
+            let mut base = cfg.crush.clone();
+            if cfg.paraview.labels.contains(label) {
+                base.vtk_every = cfg.paraview.every_steps;
+            }
+            let fp = fingerprint_of(&base, cfg, mesh, *label);
             let result_path = dir.join("result.json");
             if opts.resume {
                 if let Some(prev) = std::fs::read_to_string(&result_path)
@@ -737,7 +739,7 @@ pub fn run_study(
                     }
                 }
             }
-            let mut params = cfg.crush.clone();
+            let mut params = base;
             // Each grain its own seed stream, fixed by the label: the same grain gets the same
             // blocks whatever the order or thread count.
             params.seed = cfg.crush.seed.wrapping_add(*label as u64);

@@ -7,20 +7,24 @@
 //!   sigma_f = F_peak / d_platen^2, counts, checks, timings, every parameter and the seed
 //! * `bond_breaks.csv`, `fragments.csv` (strict bond graph) and `fragments_loose.csv`
 //! * `fragments/fragment_NNN.ply`: each fragment's surface
-//! * `blocks_before.vtk`, `blocks_after.vtk` (block faces as polygons with block and fragment
-//!   id and displacement), `bonds_after.vtk` (bonds as lines with state), and with
-//!   `vtk_every > 0` a `blocks.pvd` time series of `frames/blocks_NNNNNN.vtk`.
+//! * ParaView, VTK XML ([`vtk`]): `blocks_before.vtu`, `blocks_after.vtu` (block faces as
+//!   polygon cells with block id, fragment id as in `fragments.csv`, displacement),
+//!   `bonds_after.vtp` (lines with state and stresses), `platens_after.vtp`, and with
+//!   `vtk_every > 0` the time series `crush.pvd` over `frames/{blocks,bonds,platens}_*.{vtu,vtp}`
+//!   to the last step.
 
 use crate::error::DemError;
 use crate::fragments::{fragments, Fragment};
 use crate::model::params::Params;
 use crate::model::ModelReport;
 use crate::run::{Crusher, QuasiStatic, StopReason};
-use glam::{DMat3, DQuat, DVec3};
+use glam::{DQuat, DVec3};
 use grainbreak_morph::TriMesh;
 use serde::Serialize;
 use std::io::Write;
 use std::path::Path;
+
+pub mod vtk;
 
 /// Write `path` atomically through `f`.
 pub fn write_atomic(
@@ -269,121 +273,6 @@ pub fn write_ply(path: &Path, m: &TriMesh) -> Result<(), DemError> {
     })
 }
 
-/// Blocks as VTK legacy polydata: every face a polygon, cell data block id, fragment id and
-/// block displacement magnitude (m).
-pub fn write_blocks_vtk(
-    path: &Path,
-    c: &Crusher,
-    pos: &[DVec3],
-    rot: &[DQuat],
-    frag: &[usize],
-) -> Result<(), DemError> {
-    let blocks = &c.model.blocks;
-    write_atomic(path, |w| {
-        let mut npts = 0usize;
-        let mut nfaces = 0usize;
-        let mut nidx = 0usize;
-        for b in blocks {
-            for f in &b.shape.faces {
-                npts += f.verts.len();
-                nfaces += 1;
-                nidx += f.verts.len() + 1;
-            }
-        }
-        writeln!(
-            w,
-            "# vtk DataFile Version 3.0\ngrainbreak blocks\nASCII\nDATASET POLYDATA"
-        )?;
-        writeln!(w, "POINTS {npts} double")?;
-        for (i, b) in blocks.iter().enumerate() {
-            let r = DMat3::from_quat(rot[i]);
-            for f in &b.shape.faces {
-                for v in &f.verts {
-                    let p = r * *v + pos[i];
-                    writeln!(w, "{:.9e} {:.9e} {:.9e}", p.x, p.y, p.z)?;
-                }
-            }
-        }
-        writeln!(w, "POLYGONS {nfaces} {nidx}")?;
-        let mut k = 0usize;
-        for b in blocks {
-            for f in &b.shape.faces {
-                write!(w, "{}", f.verts.len())?;
-                for _ in &f.verts {
-                    write!(w, " {k}")?;
-                    k += 1;
-                }
-                writeln!(w)?;
-            }
-        }
-        writeln!(
-            w,
-            "CELL_DATA {nfaces}\nSCALARS block_id int 1\nLOOKUP_TABLE default"
-        )?;
-        for (i, b) in blocks.iter().enumerate() {
-            for _ in &b.shape.faces {
-                writeln!(w, "{i}")?;
-            }
-        }
-        writeln!(w, "SCALARS fragment_id int 1\nLOOKUP_TABLE default")?;
-        for (i, b) in blocks.iter().enumerate() {
-            for _ in &b.shape.faces {
-                writeln!(w, "{}", frag.get(i).copied().unwrap_or(0))?;
-            }
-        }
-        writeln!(w, "SCALARS displacement_m double 1\nLOOKUP_TABLE default")?;
-        for (i, b) in blocks.iter().enumerate() {
-            let d = (pos[i] - b.x0_m).length();
-            for _ in &b.shape.faces {
-                writeln!(w, "{d:.6e}")?;
-            }
-        }
-        Ok(())
-    })
-}
-
-/// Bonds as VTK lines between the block centroids; cell data state 0 intact, 1 broken in
-/// tension, 2 broken in shear.
-pub fn write_bonds_vtk(path: &Path, c: &Crusher) -> Result<(), DemError> {
-    let (pos, _) = c.poses();
-    let mut state = vec![0u8; c.model.bonds.len()];
-    for e in &c.breaks {
-        state[e.bond] = match e.mode {
-            crate::law::parallel_bond::BreakMode::Tension => 1,
-            crate::law::parallel_bond::BreakMode::Shear => 2,
-        };
-    }
-    write_atomic(path, |w| {
-        let nb = c.model.bonds.len();
-        writeln!(
-            w,
-            "# vtk DataFile Version 3.0\ngrainbreak bonds\nASCII\nDATASET POLYDATA"
-        )?;
-        writeln!(w, "POINTS {} double", 2 * nb)?;
-        for b in &c.model.bonds {
-            for i in [b.a as usize, b.b as usize] {
-                writeln!(w, "{:.9e} {:.9e} {:.9e}", pos[i].x, pos[i].y, pos[i].z)?;
-            }
-        }
-        writeln!(w, "LINES {nb} {}", 3 * nb)?;
-        for k in 0..nb {
-            writeln!(w, "2 {} {}", 2 * k, 2 * k + 1)?;
-        }
-        writeln!(
-            w,
-            "CELL_DATA {nb}\nSCALARS state int 1\nLOOKUP_TABLE default"
-        )?;
-        for s in &state {
-            writeln!(w, "{s}")?;
-        }
-        writeln!(w, "SCALARS area_m2 double 1\nLOOKUP_TABLE default")?;
-        for b in &c.model.bonds {
-            writeln!(w, "{:.6e}", b.section.area_m2)?;
-        }
-        Ok(())
-    })
-}
-
 /// Write every output of a finished crush into `dir` (created if missing).
 pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), DemError> {
     let io = |e: std::io::Error| DemError::Io {
@@ -408,32 +297,28 @@ pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), 
     for f in &out.fragments {
         write_ply(&fdir.join(format!("fragment_{:03}.ply", f.id)), &f.surface)?;
     }
-    // ParaView: before and after, then the time series if recorded.
+    // ParaView (VTK XML): before and after, then the time series if recorded.
     let (p0, q0): (Vec<DVec3>, Vec<DQuat>) = c.model.blocks.iter().map(|b| (b.x0_m, b.q0)).unzip();
-    let zeros = vec![0usize; c.model.blocks.len()];
-    write_blocks_vtk(&dir.join("blocks_before.vtk"), c, &p0, &q0, &zeros)?;
-    write_blocks_vtk(
-        &dir.join("blocks_after.vtk"),
+    let zeros = vec![0u32; c.model.blocks.len()];
+    vtk::write_blocks_vtu(&dir.join("blocks_before.vtu"), c, &p0, &q0, &zeros)?;
+    // After: fragment ids as in fragments.csv (by decreasing volume).
+    let frag: Vec<u32> = out.block_fragment.iter().map(|&f| f as u32).collect();
+    vtk::write_blocks_vtu(&dir.join("blocks_after.vtu"), c, &pos, &rot, &frag)?;
+    let now = c.frame_now();
+    let bf = vtk::BondFrame {
+        state: &now.bond_state,
+        sigma_pa: &now.bond_sigma_pa,
+        tau_pa: &now.bond_tau_pa,
+    };
+    vtk::write_bonds_vtp(&dir.join("bonds_after.vtp"), c, &pos, &bf)?;
+    vtk::write_platens_vtp(
+        &dir.join("platens_after.vtp"),
         c,
-        &pos,
-        &rot,
-        &out.block_fragment,
+        [now.z_bot_m, now.z_top_m],
+        [now.force_bottom_n, now.force_top_n],
     )?;
-    write_bonds_vtk(&dir.join("bonds_after.vtk"), c)?;
     if !c.frames.is_empty() {
-        let vdir = dir.join("frames");
-        std::fs::create_dir_all(&vdir).map_err(io)?;
-        let mut pvd = String::from("<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n<Collection>\n");
-        for fr in &c.frames {
-            let name = format!("blocks_{:08}.vtk", fr.step);
-            write_blocks_vtk(&vdir.join(&name), c, &fr.pos, &fr.rot, &zeros)?;
-            pvd.push_str(&format!(
-                "<DataSet timestep=\"{:.9e}\" file=\"frames/{name}\"/>\n",
-                fr.time_s
-            ));
-        }
-        pvd.push_str("</Collection>\n</VTKFile>\n");
-        write_atomic(&dir.join("blocks.pvd"), |w| w.write_all(pvd.as_bytes()))?;
+        vtk::write_time_series(dir, c, &c.frames)?;
     }
     Ok(())
 }
