@@ -1,7 +1,9 @@
 //! Crushing one grain of a study and describing its fragments: the per-grain job the runner
 //! runs in parallel. Each job is a plain function of the grain's mesh and the parameters.
 
-use crate::results::{BreakageRendering, CrushOutcome, Curve, FragmentRecord, Morphology};
+use crate::results::{
+    BreakageRendering, CrushOutcome, Curve, FragmentRecord, GrainView, Morphology,
+};
 use glam::{DQuat, DVec3};
 use grainbreak_dem::geometry::pose::pose_grain;
 use grainbreak_dem::model::build_block_model;
@@ -11,6 +13,15 @@ use grainbreak_dem::Params;
 use grainbreak_morph::{box_count, BoxCountOptions, TriMesh};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// A crushed grain: outcome, measured fragments, the Fig. 10 rendering (first grain only)
+/// and the compact 3D view.
+pub type GrainCrush = (
+    CrushOutcome,
+    Vec<FragmentRecord>,
+    Option<BreakageRendering>,
+    Option<GrainView>,
+);
 
 /// What one grain's job leaves in `grains/label_NNNNN/result.json`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -22,6 +33,9 @@ pub struct GrainJobResult {
     pub crush: CrushOutcome,
     pub fragments: Vec<FragmentRecord>,
     pub rendering: Option<BreakageRendering>,
+    /// The compact blocks for the report's 3D view (absent in results of older versions).
+    #[serde(default)]
+    pub view: Option<GrainView>,
 }
 
 fn world_planes(
@@ -107,6 +121,80 @@ fn block_faces(c: &Crusher, pos: &[DVec3], rot: &[DQuat]) -> Vec<Vec<Vec<[f64; 3
         .collect()
 }
 
+/// The compact 3D view of a crushed grain (see [`GrainView`]); None when a block has more than
+/// 255 vertices or faces (never for Voronoi blocks, which have tens) or there are more than
+/// 65,535 fragments.
+pub fn grain_view(c: &Crusher, label: u32, block_fragment: &[usize]) -> Option<GrainView> {
+    use base64::Engine;
+    let (pos, rot) = c.poses();
+    let blocks = &c.model.blocks;
+    let (mut nv, mut nf, mut lens, mut loops) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut before, mut after) = (Vec::new(), Vec::new());
+    for (i, b) in blocks.iter().enumerate() {
+        if b.verts.len() > 255 || b.shape.faces.len() > 255 {
+            return None;
+        }
+        nv.push(b.verts.len() as u8);
+        nf.push(b.shape.faces.len() as u8);
+        for f in &b.shape.faces {
+            lens.push(u8::try_from(f.verts.len()).ok()?);
+            for v in &f.verts {
+                // The block's distinct vertex nearest to this face vertex (they coincide).
+                let k = (0..b.verts.len())
+                    .min_by(|&x, &y| {
+                        (b.verts[x] - *v)
+                            .length_squared()
+                            .total_cmp(&(b.verts[y] - *v).length_squared())
+                    })
+                    .unwrap_or(0);
+                loops.push(k as u8);
+            }
+        }
+        for v in &b.verts {
+            before.push(b.x0_m + b.q0 * *v);
+            after.push(pos[i] + rot[i] * *v);
+        }
+    }
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for p in before.iter().chain(&after) {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    let step = ((hi - lo).max_element() / 65535.0).max(f64::MIN_POSITIVE);
+    let quant = |pts: &[DVec3]| -> Vec<u8> {
+        pts.iter()
+            .flat_map(|p| {
+                let q = ((*p - lo) / step)
+                    .round()
+                    .clamp(DVec3::ZERO, DVec3::splat(65535.0));
+                [q.x as u16, q.y as u16, q.z as u16]
+            })
+            .flat_map(|v| v.to_le_bytes())
+            .collect()
+    };
+    let frag: Vec<u8> = block_fragment
+        .iter()
+        .map(|&f| u16::try_from(f).ok())
+        .collect::<Option<Vec<u16>>>()?
+        .into_iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let b64 = |v: &[u8]| base64::engine::general_purpose::STANDARD.encode(v);
+    Some(GrainView {
+        label,
+        n_blocks: blocks.len(),
+        origin_m: lo.to_array(),
+        step_m: step,
+        block_nverts: b64(&nv),
+        block_nfaces: b64(&nf),
+        loop_lens: b64(&lens),
+        loops: b64(&loops),
+        before: b64(&quant(&before)),
+        after: b64(&quant(&after)),
+        fragment: b64(&frag),
+    })
+}
+
 /// Crush `mesh` (metres, any pose) with `params`, write the crusher's own outputs into
 /// `dir/crush/`, and return the outcome with every fragment measured. `pitch_m` is the
 /// voxelisation pitch of the fragments' box counting.
@@ -118,7 +206,7 @@ pub fn crush_grain(
     bc: &BoxCountOptions,
     render: bool,
     dir: &Path,
-) -> Result<(CrushOutcome, Vec<FragmentRecord>, Option<BreakageRendering>), String> {
+) -> Result<GrainCrush, String> {
     let (posed, _) = pose_grain(mesh);
     let t = std::time::Instant::now();
     let model = build_block_model(&posed, params).map_err(|e| format!("block model: {e}"))?;
@@ -198,5 +286,6 @@ pub fn crush_grain(
             fragment_of_block: out.block_fragment.clone(),
         }
     });
-    Ok((outcome, fragments, rendering))
+    let view = grain_view(&c, label, &out.block_fragment);
+    Ok((outcome, fragments, rendering, view))
 }

@@ -9,6 +9,7 @@ pub mod lab_input;
 pub mod mesh_input;
 pub mod rate_sweep;
 pub mod report;
+pub mod report_view3d;
 pub mod results;
 pub mod runner;
 pub mod tables;

@@ -93,13 +93,14 @@ pub fn run_rate_sweep(
             let r = std::fs::create_dir_all(&dir)
                 .map_err(|e| e.to_string())
                 .and_then(|_| crush_grain(label, mesh, &params, pitch_m, bc, false, &dir))
-                .and_then(|(crush, fragments, _)| {
+                .and_then(|(crush, fragments, _, _)| {
                     let res = GrainJobResult {
                         label,
                         fingerprint: fp,
                         crush,
                         fragments,
                         rendering: None,
+                        view: None,
                     };
                     let s = serde_json::to_string(&res).map_err(|e| e.to_string())?;
                     grainbreak_volume::atomic::write_atomic_bytes(&path, s.as_bytes())

@@ -393,7 +393,7 @@ pub fn write_report(
     );
 
     // Contents.
-    h.push_str("<h2>Contents</h2><ul><li><a href=\"#summary\">Summary</a></li><li><a href=\"#weibull\">Weibull statistics</a></li><li><a href=\"#fits\">Regressions</a></li><li><a href=\"#figures\">Figures</a><ul>");
+    h.push_str("<h2>Contents</h2><ul><li><a href=\"#summary\">Summary</a></li><li><a href=\"#view3d\">3D view</a></li><li><a href=\"#weibull\">Weibull statistics</a></li><li><a href=\"#fits\">Regressions</a></li><li><a href=\"#figures\">Figures</a><ul>");
     for (i, fig) in figures.iter().enumerate() {
         let _ = write!(
             h,
@@ -422,6 +422,7 @@ pub fn write_report(
                 "config" => "the study config (input.voxel_size)",
                 "phantom" => "the phantom (input.phantom_voxel_size)",
                 "median-d/40" => "mesh input: box-counting pitch = median d / 40",
+                "" => "(not recorded)",
                 other => other,
             }
         )),
@@ -480,6 +481,9 @@ pub fn write_report(
         }
     }
     h.push_str("</table>\n");
+
+    // Interactive 3D view of the crushed grains.
+    h.push_str(&crate::report_view3d::section(&results.views));
 
     // Weibull.
     h.push_str("<h2 id=\"weibull\">Weibull statistics</h2>\n");

@@ -189,6 +189,29 @@ pub struct StudyResults {
     pub voxel_size_source: String,
     /// One grain's blocks before and after breakage, for the Fig. 10 rendering.
     pub rendering: Option<BreakageRendering>,
+    /// Every crushed grain's blocks, compact, for the report's interactive 3D view.
+    #[serde(default)]
+    pub views: Vec<GrainView>,
+}
+
+/// Compact block geometry of one crushed grain for the report's 3D view (WebGL). Arrays are
+/// little-endian and base64-encoded: per block the number of distinct vertices and of faces
+/// (u8), per face its loop length (u8) and the loop as block-local vertex indices (u8), the
+/// vertices before and after loading (u16 x, y, z: `origin_m + value * step_m`) and the block's
+/// fragment (u16, numbered as in fragments.csv). Grain frame, loading along z.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct GrainView {
+    pub label: u32,
+    pub n_blocks: usize,
+    pub origin_m: [f64; 3],
+    pub step_m: f64,
+    pub block_nverts: String,
+    pub block_nfaces: String,
+    pub loop_lens: String,
+    pub loops: String,
+    pub before: String,
+    pub after: String,
+    pub fragment: String,
 }
 
 /// Block geometry of one crushed grain: every block as a list of planar faces (polygons of

@@ -748,13 +748,14 @@ pub fn run_study(
                 .and_then(|_| {
                     crush_grain(*label, mesh, &params, pitch, &bc, Some(i) == first, &dir)
                 })
-                .and_then(|(crush, fragments, rendering)| {
+                .and_then(|(crush, fragments, rendering, view)| {
                     let res = GrainJobResult {
                         label: *label,
                         fingerprint: fp,
                         crush,
                         fragments,
                         rendering,
+                        view,
                     };
                     let s = serde_json::to_string(&res).map_err(|e| e.to_string())?;
                     grainbreak_volume::atomic::write_atomic_bytes(&result_path, s.as_bytes())
@@ -829,6 +830,7 @@ pub fn run_study(
                 if job.rendering.is_some() && results.rendering.is_none() {
                     results.rendering = job.rendering;
                 }
+                results.views.extend(job.view);
             }
             Some(Err(e)) => {
                 n_failed += 1;
