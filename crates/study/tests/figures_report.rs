@@ -427,8 +427,8 @@ fn every_figure_is_written_and_readable() {
         (
             "fig08_strength_survival",
             &[
-                "Crushing strength σ_f (MPa)",
-                "Probability of survival P_s",
+                "Crushing strength σ",
+                "Probability of survival P",
                 "Grain / test number",
                 "Weibull: m = ",
             ],
@@ -454,17 +454,13 @@ fn every_figure_is_written_and_readable() {
             "fig12_fd_vs_size",
             &[
                 "Particle size d (mm)",
-                "3D fractal dimension F_D",
+                "3D fractal dimension F",
                 "linear: R² = ",
             ],
         ),
         (
             "fig13_strength_vs_fd",
-            &[
-                "3D fractal dimension F_D",
-                "Crushing strength σ_f (MPa)",
-                "MPa²",
-            ],
+            &["3D fractal dimension F", "Crushing strength σ", "MPa²"],
         ),
         (
             "fig14_shape_vs_fd_before",
@@ -751,4 +747,411 @@ fn report_renders_in_headless_chromium() {
         .unwrap_or_else(|| panic!("no title in the DOM: {}", &dom[..dom.len().min(500)]));
     let want = format!("images decoded: {} of {}", figs.len(), figs.len());
     assert!(title.contains(&want), "title '{title}', want '{want}'");
+}
+
+/// Every `<text>` element of an SVG with its attributes, in document order.
+fn svg_text_nodes(svg: &str) -> Vec<(String, std::collections::HashMap<String, String>)> {
+    let doc = roxmltree::Document::parse(svg).unwrap();
+    doc.descendants()
+        .filter(|n| n.has_tag_name("text"))
+        .map(|n| {
+            (
+                n.descendants()
+                    .filter(|c| c.is_text())
+                    .filter_map(|c| c.text())
+                    .collect::<String>()
+                    .trim()
+                    .to_string(),
+                n.attributes()
+                    .map(|a| (a.name().to_string(), a.value().to_string()))
+                    .collect(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn axis_titles_use_subscripts_not_underscores() {
+    let r = synthetic();
+    let dir = tempfile::tempdir().unwrap();
+    let figs = render_all(&r, dir.path()).unwrap();
+    for f in &figs {
+        let svg = std::fs::read_to_string(&f.svg).unwrap();
+        for (t, _) in svg_text_nodes(&svg) {
+            assert!(!t.contains('_'), "{}: text '{t}' has an underscore", f.id);
+            assert!(!t.contains("sigma"), "{}: text '{t}'", f.id);
+        }
+    }
+    let num = |a: &std::collections::HashMap<String, String>, k: &str| -> f64 {
+        a[k].parse().unwrap_or_else(|_| panic!("{k} = {}", a[k]))
+    };
+    // The subscript is its own element, smaller, starting where its base ends, lowered: for
+    // an upright title a larger y, for the rotated y title (reading upwards) a larger x.
+    let svg = std::fs::read_to_string(dir.path().join("fig13_strength_vs_fd.svg")).unwrap();
+    let nodes = svg_text_nodes(&svg);
+    let check = |base: &str, sub: &str, after: &str, rotated: bool| {
+        let i = nodes
+            .iter()
+            .position(|(t, _)| t == base)
+            .unwrap_or_else(|| panic!("no '{base}' in {:?}", nodes));
+        let (b, s) = (&nodes[i].1, &nodes[i + 1].1);
+        assert_eq!(nodes[i + 1].0, sub);
+        assert_eq!(b["text-anchor"], "end");
+        assert_eq!(s["text-anchor"], "start");
+        let (bs, ss) = (num(b, "font-size"), num(s, "font-size"));
+        assert!(ss < 0.8 * bs && ss > 0.6 * bs, "sizes {bs} {ss}");
+        let (along, across) = if rotated { ("y", "x") } else { ("x", "y") };
+        assert_eq!(
+            num(b, along),
+            num(s, along),
+            "{base}: the subscript starts at the base's end"
+        );
+        assert!(
+            num(s, across) >= num(b, across) + 2.0,
+            "{base}: subscript not lowered: {b:?} {s:?}"
+        );
+        if rotated {
+            assert!(b["transform"].starts_with("rotate(270"), "{b:?}");
+            assert!(s["transform"].starts_with("rotate(270"), "{s:?}");
+        }
+        if !after.is_empty() {
+            let a = &nodes[i + 2];
+            assert_eq!(a.0, after);
+            // After the subscript, further along the reading direction.
+            let sign = if rotated { -1.0 } else { 1.0 };
+            assert!(sign * (num(&a.1, along) - num(s, along)) > 0.0, "{a:?}");
+        }
+    };
+    check("3D fractal dimension F", "D", "", false);
+    check("Crushing strength σ", "f", "(MPa)", true);
+    let svg = std::fs::read_to_string(dir.path().join("fig08_strength_survival.svg")).unwrap();
+    let texts: Vec<String> = svg_text_nodes(&svg).into_iter().map(|t| t.0).collect();
+    let p = texts
+        .iter()
+        .position(|t| t == "Probability of survival P")
+        .unwrap();
+    assert_eq!(texts[p + 1], "s");
+}
+
+/// A study too small for fits: three crushed grains (n = 3 for every relation and for the
+/// Weibull fit), four fragments of at least two blocks plus one single-block fine, a
+/// two-velocity rate sweep and the 18-block rendering.
+fn small() -> StudyResults {
+    let mut rng = Rng(11);
+    let mut r = StudyResults {
+        spacing_m: [22e-6; 3],
+        ..Default::default()
+    };
+    let frags: [&[usize]; 3] = [&[3, 1, 2], &[2], &[4]];
+    for label in 1..=3u32 {
+        let d = 1.2e-3 + 0.2e-3 * label as f64;
+        let m = morph(&mut rng, d, 2.7 - 0.05 * label as f64);
+        let sigma = (30.0 + 10.0 * label as f64) * 1e6;
+        let peak = sigma * m.c_m * m.c_m;
+        let mut c = curve(peak, 0.04 * m.c_m, 6, format!("grain {label}"));
+        c.peak_index = Some(3);
+        r.grains.push(GrainRecord {
+            label,
+            morphology: m.clone(),
+            touches_border: false,
+            selected: true,
+            crush: Some(CrushOutcome {
+                peak_force_n: peak,
+                d_strength_m: m.c_m,
+                sigma_f_pa: sigma,
+                n_blocks: 100,
+                n_bonds: 400,
+                n_bonds_broken: 50,
+                n_primary_fragments: 2,
+                n_fragments: frags[label as usize - 1].len(),
+                curve: c,
+                wall_seconds: 1.0,
+                kinetic_ratio: 1e-4,
+            }),
+            error: None,
+        });
+        for (id, &nb) in frags[label as usize - 1].iter().enumerate() {
+            let dd = 0.3e-3 + 0.1e-3 * id as f64 + 0.05e-3 * label as f64;
+            r.fragments.push(FragmentRecord {
+                parent_label: label,
+                fragment_id: id,
+                n_blocks: nb,
+                morphology: morph(&mut rng, dd, 2.3 + 0.1 * id as f64),
+            });
+        }
+    }
+    let s: Vec<f64> = r
+        .grains
+        .iter()
+        .map(|g| g.crush.as_ref().unwrap().sigma_f_pa)
+        .collect();
+    r.weibull = vec![weibull("simulation", &s)];
+    let sel: Vec<&Morphology> = r.grains.iter().map(|g| &g.morphology).collect();
+    let after: Vec<&Morphology> = r
+        .fragments
+        .iter()
+        .filter(|f| f.n_blocks >= 2)
+        .map(|f| &f.morphology)
+        .collect();
+    let xy = |ms: &[&Morphology], fx: fn(&Morphology) -> f64, fy: fn(&Morphology) -> f64| {
+        ms.iter().map(|m| (fx(m), fy(m))).collect::<Vec<_>>()
+    };
+    let d_mm = |m: &Morphology| m.d_eq_m * 1e3;
+    let fd = |m: &Morphology| m.fd;
+    r.fits.extend(fit(
+        "fd_vs_d_before",
+        "d_mm",
+        "fd",
+        &xy(&sel, d_mm, fd),
+        &[Model::Linear],
+    ));
+    r.fits.extend(fit(
+        "fd_vs_d_after",
+        "d_mm",
+        "fd",
+        &xy(&after, d_mm, fd),
+        &[Model::Linear, Model::Exp],
+    ));
+    let sfd: Vec<(f64, f64)> = r
+        .grains
+        .iter()
+        .map(|g| (g.morphology.fd, g.crush.as_ref().unwrap().sigma_f_pa / 1e6))
+        .collect();
+    r.fits.extend(fit(
+        "strength_vs_fd",
+        "fd",
+        "sigma_f_mpa",
+        &sfd,
+        &[Model::Linear],
+    ));
+    r.fits.extend(fit(
+        "ei_vs_fd_before",
+        "fd",
+        "ei",
+        &xy(&sel, fd, |m| m.ei),
+        &[Model::Linear],
+    ));
+    r.rate_sweep = [0.2, 0.05]
+        .iter()
+        .map(|&v| (v, curve(80.0, 0.05e-3, 5, format!("v = {v} m/s"))))
+        .collect();
+    r.rendering = Some(rendering());
+    r
+}
+
+fn read_csv(p: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let mut rd = csv::Reader::from_path(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let header = rd.headers().unwrap().iter().map(String::from).collect();
+    let rows = rd
+        .records()
+        .map(|r| r.unwrap().iter().map(String::from).collect())
+        .collect();
+    (header, rows)
+}
+
+#[test]
+fn every_figure_has_its_data_as_csv() {
+    let r = small();
+    let (_keep, dir) = out_dir("small");
+    let figs = render_all(&r, &dir).unwrap();
+    let ids: Vec<&str> = figs.iter().map(|f| f.id.as_str()).collect();
+    assert_eq!(
+        ids,
+        [
+            "fig05_loading_rates",
+            "fig09b_force_displacement",
+            "fig08_strength_survival",
+            "fig10_breakage_rendering",
+            "fig11_size_histograms",
+            "fig12_fd_vs_size",
+            "fig13_strength_vs_fd",
+            "fig14_shape_vs_fd_before",
+            "fig15_shape_vs_fd_after",
+        ]
+    );
+    let mut tables = std::collections::HashMap::new();
+    for f in &figs {
+        assert_eq!(f.csv(), dir.join(format!("{}.csv", f.id)));
+        assert!(f.csv().is_file(), "{}", f.id);
+        tables.insert(f.id.clone(), read_csv(&f.csv()));
+    }
+    let t = |id: &str| &tables[id];
+    let f = |s: &str| s.parse::<f64>().unwrap_or_else(|_| panic!("'{s}'"));
+
+    // Curves: every sample (none decimated at this size) plus one peak row per curve.
+    let (h, rows) = t("fig05_loading_rates");
+    assert_eq!(h, &["curve", "kind", "displacement_mm", "force_n"]);
+    assert_eq!(rows.len(), 2 * 5 + 2);
+    let (h, rows) = t("fig09b_force_displacement");
+    assert_eq!(h, &["curve", "kind", "displacement_mm", "force_n"]);
+    assert_eq!(rows.len(), 3 * 6 + 3);
+    for g in &r.grains {
+        let c = &g.crush.as_ref().unwrap().curve;
+        let name = format!("grain {}", g.label);
+        let peak: Vec<&Vec<String>> = rows
+            .iter()
+            .filter(|row| row[0] == name && row[1] == "peak")
+            .collect();
+        assert_eq!(peak.len(), 1, "{name}");
+        assert_eq!(f(&peak[0][2]), c.displacement_m[3] * 1e3);
+        assert_eq!(f(&peak[0][3]), c.force_n[3]);
+    }
+
+    // Strengths: one row per grain (panel a) and per survival probability (panel b).
+    let w = &r.weibull[0];
+    let (h, rows) = t("fig08_strength_survival");
+    assert_eq!(h, &["source", "kind", "number", "sigma_f_mpa", "p_s"]);
+    assert_eq!(rows.len(), 3 + w.survival.len());
+    let surv: Vec<(f64, f64)> = rows
+        .iter()
+        .filter(|row| row[1] == "survival")
+        .map(|row| (f(&row[3]), f(&row[4])))
+        .collect();
+    let want: Vec<(f64, f64)> = w
+        .strengths_pa
+        .iter()
+        .zip(&w.survival)
+        .map(|(s, p)| (s / 1e6, *p))
+        .collect();
+    assert_eq!(surv, want);
+
+    // Rendering: one row per block, with its fragment.
+    let (h, rows) = t("fig10_breakage_rendering");
+    assert_eq!(h[..2], ["block", "fragment"]);
+    assert_eq!(h.len(), 9);
+    assert_eq!(rows.len(), 18);
+    let rd = r.rendering.as_ref().unwrap();
+    for (row, frag) in rows.iter().zip(&rd.fragment_of_block) {
+        assert_eq!(row[1], frag.to_string());
+    }
+    // Block 0 is the cube at (-0.6, -0.6, -0.4) mm of side 0.4 mm: centre (-0.4, -0.4, -0.2).
+    for (k, want) in [(2, -0.4), (3, -0.4), (4, -0.2)] {
+        assert!((f(&rows[0][k]) - want).abs() < 1e-12, "{:?}", rows[0]);
+    }
+
+    // Histograms: contiguous bins whose counts add up to the particles of each set.
+    let (h, rows) = t("fig11_size_histograms");
+    assert_eq!(h, &["set", "bin_lo_mm", "bin_hi_mm", "count"]);
+    for (set, n) in [("before", 3u64), ("after", 4)] {
+        let bins: Vec<&Vec<String>> = rows.iter().filter(|row| row[0] == set).collect();
+        assert!(!bins.is_empty());
+        assert_eq!(
+            bins.iter()
+                .map(|b| b[3].parse::<u64>().unwrap())
+                .sum::<u64>(),
+            n
+        );
+        for p in bins.windows(2) {
+            assert_eq!(p[0][2], p[1][1], "{set}: bins not contiguous");
+        }
+    }
+
+    // Scatter figures: one row per particle (and set), values as plotted.
+    let (h, rows) = t("fig12_fd_vs_size");
+    assert_eq!(h, &["set", "grain", "fragment", "d_mm", "fd"]);
+    assert_eq!(rows.len(), 3 + 4);
+    assert_eq!(rows.iter().filter(|row| row[0] == "after").count(), 4);
+    let g2 = rows
+        .iter()
+        .find(|row| row[0] == "before" && row[1] == "2")
+        .unwrap();
+    assert_eq!(g2[2], "");
+    assert_eq!(f(&g2[3]), r.grains[1].morphology.d_eq_m * 1e3);
+    assert_eq!(f(&g2[4]), r.grains[1].morphology.fd);
+    // The single-block fine (grain 1, fragment 1) is not a particle after breakage.
+    assert!(!rows.iter().any(|row| row[1] == "1" && row[2] == "1"));
+    let (h, rows) = t("fig13_strength_vs_fd");
+    assert_eq!(h, &["grain", "fd", "sigma_f_mpa"]);
+    assert_eq!(rows.len(), 3);
+    assert_eq!(f(&rows[2][2]), 60.0);
+    let (h, rows) = t("fig14_shape_vs_fd_before");
+    assert_eq!(h, &["grain", "fd", "ei", "fi", "si"]);
+    assert_eq!(rows.len(), 3);
+    assert_eq!(f(&rows[0][4]), r.grains[0].morphology.si);
+    let (h, rows) = t("fig15_shape_vs_fd_after");
+    assert_eq!(h, &["grain", "fragment", "fd", "ei", "fi", "si"]);
+    assert_eq!(rows.len(), 4);
+
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let name = e.unwrap().file_name().to_string_lossy().to_string();
+        assert!(!name.ends_with(".tmp"), "{name}");
+    }
+}
+
+/// Stroke colour of the first fit line (Okabe–Ito bluish green) and of the first data set's
+/// Weibull curve (blue), as the SVG backend writes them.
+const FIT_COLOUR: &str = "#009E73";
+const SET_COLOUR: &str = "#0072B2";
+
+fn polylines_with_stroke(svg: &str, colour: &str) -> usize {
+    let doc = roxmltree::Document::parse(svg).unwrap();
+    doc.descendants()
+        .filter(|n| n.has_tag_name("polyline") && n.attribute("stroke") == Some(colour))
+        .count()
+}
+
+#[test]
+fn fits_of_fewer_than_five_points_are_not_drawn_and_say_so() {
+    let small_dir = tempfile::tempdir().unwrap();
+    let figs = render_all(&small(), small_dir.path()).unwrap();
+    let big_dir = tempfile::tempdir().unwrap();
+    render_all(&synthetic(), big_dir.path()).unwrap();
+    let read = |d: &Path, id: &str| std::fs::read_to_string(d.join(format!("{id}.svg"))).unwrap();
+    let texts = |svg: &str| {
+        svg_text_nodes(svg)
+            .into_iter()
+            .map(|t| t.0)
+            .collect::<Vec<_>>()
+    };
+
+    // Fig. 13 with 3 crushed grains: no fit line, no fit legend, and the warning.
+    let s13 = read(small_dir.path(), "fig13_strength_vs_fd");
+    assert_eq!(polylines_with_stroke(&s13, FIT_COLOUR), 0);
+    let t13 = texts(&s13);
+    assert!(!t13.iter().any(|t| t.starts_with("linear: R²")), "{t13:?}");
+    assert!(
+        t13.iter()
+            .any(|t| t == "Warning: linear fit not drawn: n = 3 < 5"),
+        "{t13:?}"
+    );
+    let cap = &figs
+        .iter()
+        .find(|f| f.id == "fig13_strength_vs_fd")
+        .unwrap()
+        .caption;
+    assert!(cap.contains("linear fit not drawn: n = 3 < 5"), "{cap}");
+    // The same figure with 19 grains draws the fit and warns of nothing.
+    let b13 = read(big_dir.path(), "fig13_strength_vs_fd");
+    assert!(
+        polylines_with_stroke(&b13, FIT_COLOUR) >= 2,
+        "fit line and its legend swatch"
+    );
+    assert!(!b13.contains("not drawn"));
+
+    // Fig. 12 (b): two models fitted on 4 fragments, one warning naming both.
+    let t12 = texts(&read(small_dir.path(), "fig12_fd_vs_size"));
+    assert!(
+        t12.iter()
+            .any(|t| t == "Warning: linear, exp fit not drawn: n = 4 < 5"),
+        "{t12:?}"
+    );
+    assert!(t12
+        .iter()
+        .any(|t| t == "Warning: linear fit not drawn: n = 3 < 5"));
+
+    // Fig. 8: the Weibull curve and the sigma_0 line of the 3 strengths are left out, the
+    // survival points are still drawn in panel (b).
+    let s8 = read(small_dir.path(), "fig08_strength_survival");
+    assert_eq!(polylines_with_stroke(&s8, SET_COLOUR), 0);
+    let t8 = texts(&s8);
+    assert!(
+        t8.iter()
+            .any(|t| t == "Warning: simulation Weibull fit not drawn: n = 3 < 5"),
+        "{t8:?}"
+    );
+    assert!(t8.iter().any(|t| t == "(b) probability of survival"));
+    assert!(!t8.iter().any(|t| t.starts_with("Weibull: m =")));
+    let b8 = read(big_dir.path(), "fig08_strength_survival");
+    assert!(polylines_with_stroke(&b8, SET_COLOUR) >= 2);
+    assert!(!b8.contains("not drawn"));
 }

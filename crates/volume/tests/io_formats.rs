@@ -326,6 +326,195 @@ fn hand_written_nifti_with_mm_pixdim() {
     assert_eq!(v.get(1, 2, 3), 230);
 }
 
+fn le_i16(b: &[u8], o: usize) -> i16 {
+    i16::from_le_bytes([b[o], b[o + 1]])
+}
+fn le_f32(b: &[u8], o: usize) -> f32 {
+    f32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]])
+}
+
+/// Anisotropic spacing (z, y, x) = (10, 20, 30) um and a non-zero origin: the written header
+/// must say pixdim = (dx, dy, dz) = (30, 20, 10) um, qform and sform code 1 with identity
+/// rotation, and srow = diag(pixdim) with the origin (x, y, z) in the 4th column, so that
+/// voxel (i, j, k) = (x, y, z index) lies at origin + pixdim * index in every viewer.
+#[test]
+fn nifti_header_places_anisotropic_volume_with_origin() {
+    let d = tempfile::tempdir().unwrap();
+    let (sp, origin) = ([10e-6, 20e-6, 30e-6], [0.5e-3, -1.25e-3, 2e-3]);
+    let shape = [2, 3, 4];
+    let data: Vec<u16> = (0..24).map(|i| 1000 + 37 * i).collect();
+    let v = AnyVolume::U16(Volume::new(shape, sp, data).unwrap().with_origin(origin));
+    for ext in ["nii", "nii.gz"] {
+        let p = d.path().join(format!("aniso.{ext}"));
+        write_volume_with(&p, &v, &WriteOptions::default()).unwrap();
+        let raw = std::fs::read(&p).unwrap();
+        let b = if ext == "nii.gz" {
+            let mut out = Vec::new();
+            std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(&raw[..]), &mut out)
+                .unwrap();
+            out
+        } else {
+            raw
+        };
+        assert_eq!(i32::from_le_bytes([b[0], b[1], b[2], b[3]]), 348);
+        let dims: Vec<i16> = (0..4).map(|i| le_i16(&b, 40 + 2 * i)).collect();
+        assert_eq!(
+            dims,
+            [3, 4, 3, 2],
+            "{ext}: dim[1] is x (fastest), dim[3] is z"
+        );
+        let pixdim: Vec<f32> = (0..4).map(|i| le_f32(&b, 76 + 4 * i)).collect();
+        assert_eq!(
+            pixdim,
+            [1.0, 30.0, 20.0, 10.0],
+            "{ext}: qfac 1, then dx dy dz in um"
+        );
+        assert_eq!(b[123] & 7, 3, "{ext}: xyzt_units micrometre");
+        assert_eq!(le_i16(&b, 252), 1, "{ext}: qform_code");
+        assert_eq!(le_i16(&b, 254), 1, "{ext}: sform_code");
+        let quat: Vec<f32> = (0..6).map(|i| le_f32(&b, 256 + 4 * i)).collect();
+        assert_eq!(
+            quat,
+            [0.0, 0.0, 0.0, 2000.0, -1250.0, 500.0],
+            "{ext}: quatern, qoffset"
+        );
+        let srow: Vec<f32> = (0..12).map(|i| le_f32(&b, 280 + 4 * i)).collect();
+        #[rustfmt::skip]
+        let want = [
+            30.0, 0.0, 0.0, 2000.0,
+            0.0, 20.0, 0.0, -1250.0,
+            0.0, 0.0, 10.0, 500.0,
+        ];
+        assert_eq!(srow, want, "{ext}: srow_x, srow_y, srow_z");
+        // The voxel at NIfTI index (i, j, k) = (3, 2, 1) is grainbreak's (z, y, x) = (1, 2, 3),
+        // and the sform puts it at origin + (3 dx, 2 dy, 1 dz).
+        let vox_offset = le_f32(&b, 108) as usize;
+        let at = vox_offset + 2 * (3 + 4 * (2 + 3));
+        assert_eq!(u16::from_le_bytes([b[at], b[at + 1]]), 1000 + 37 * 23);
+        let world: Vec<f32> = (0..3)
+            .map(|r| srow[4 * r] * 3.0 + srow[4 * r + 1] * 2.0 + srow[4 * r + 2] + srow[4 * r + 3])
+            .collect();
+        assert_eq!(world, [2090.0, -1210.0, 510.0]);
+
+        let (r, src) = read_volume_with_source(&p, &ReadOptions::default()).unwrap();
+        assert_eq!(src, SpacingSource::File);
+        assert!(same_data(&r, &v), "{ext}");
+        assert!(
+            close_spacing(r.spacing_m(), sp),
+            "{ext}: {:?}",
+            r.spacing_m()
+        );
+        let o = r.origin_m();
+        assert!(
+            o.iter().zip(&origin).all(|(a, b)| (a - b).abs() < 1e-12),
+            "{ext}: origin {o:?}"
+        );
+    }
+}
+
+/// A NIfTI header for a 4 x 3 x 2 (x, y, z) uint8 volume with mm units and the given qform /
+/// sform fields, as other tools write them.
+fn nifti_with_xform(qform: Option<([f32; 3], [f32; 3], f32)>, sform: Option<[f32; 12]>) -> Vec<u8> {
+    let mut h = vec![0u8; 352];
+    h[0..4].copy_from_slice(&348i32.to_le_bytes());
+    for (i, v) in [3i16, 4, 3, 2, 1].iter().enumerate() {
+        h[40 + 2 * i..42 + 2 * i].copy_from_slice(&v.to_le_bytes());
+    }
+    h[70..72].copy_from_slice(&2i16.to_le_bytes());
+    h[72..74].copy_from_slice(&8i16.to_le_bytes());
+    let qfac = qform.map(|q| q.2).unwrap_or(1.0);
+    for (i, v) in [qfac, 0.01, 0.02, 0.04].iter().enumerate() {
+        h[76 + 4 * i..80 + 4 * i].copy_from_slice(&v.to_le_bytes());
+    }
+    h[108..112].copy_from_slice(&352f32.to_le_bytes());
+    h[123] = 2; // mm
+    if let Some((quat, off, _)) = qform {
+        h[252..254].copy_from_slice(&1i16.to_le_bytes());
+        for (i, x) in quat.iter().chain(&off).enumerate() {
+            h[256 + 4 * i..260 + 4 * i].copy_from_slice(&x.to_le_bytes());
+        }
+    }
+    if let Some(m) = sform {
+        h[254..256].copy_from_slice(&2i16.to_le_bytes());
+        for (i, x) in m.iter().enumerate() {
+            h[280 + 4 * i..284 + 4 * i].copy_from_slice(&x.to_le_bytes());
+        }
+    }
+    h[344..348].copy_from_slice(b"n+1\0");
+    h.extend((0..24u8).map(|i| i * 10));
+    h
+}
+
+#[test]
+fn nifti_origin_read_from_aligned_sform_or_qform_only() {
+    let d = tempfile::tempdir().unwrap();
+    let read = |name: &str, h: Vec<u8>| {
+        let p = d.path().join(name);
+        std::fs::write(&p, h).unwrap();
+        let v = read_volume(&p, &ReadOptions::default()).unwrap();
+        assert!(
+            close_spacing(v.spacing_m(), [40e-6, 20e-6, 10e-6]),
+            "{name}"
+        );
+        v.origin_m()
+    };
+    let close = |a: [f64; 3], b: [f64; 3]| a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-12);
+    #[rustfmt::skip]
+    let aligned = [
+        0.01, 0.0, 0.0, 1.5,
+        0.0, 0.02, 0.0, -2.0,
+        0.0, 0.0, 0.04, 0.25,
+    ];
+    // sform offsets (x, y, z) in mm -> origin (z, y, x) in m.
+    let o = read("s.nii", nifti_with_xform(None, Some(aligned)));
+    assert!(close(o, [0.25e-3, -2e-3, 1.5e-3]), "{o:?}");
+    // The sform wins over a qform with other offsets.
+    let o = read(
+        "sq.nii",
+        nifti_with_xform(Some(([0.0; 3], [9.0, 9.0, 9.0], 1.0)), Some(aligned)),
+    );
+    assert!(close(o, [0.25e-3, -2e-3, 1.5e-3]), "{o:?}");
+    // qform alone, identity rotation.
+    let o = read(
+        "q.nii",
+        nifti_with_xform(Some(([0.0; 3], [3.0, 4.0, -5.0], 1.0)), None),
+    );
+    assert!(close(o, [-5e-3, 4e-3, 3e-3]), "{o:?}");
+    // Rotated or flipped maps have no (z, y, x) origin: it stays zero.
+    #[rustfmt::skip]
+    let swapped = [
+        0.0, 0.02, 0.0, 1.5,
+        0.01, 0.0, 0.0, -2.0,
+        0.0, 0.0, 0.04, 0.25,
+    ];
+    assert_eq!(
+        read("rot.nii", nifti_with_xform(None, Some(swapped))),
+        [0.0; 3]
+    );
+    let mut flipped = aligned;
+    flipped[0] = -0.01;
+    assert_eq!(
+        read("flip.nii", nifti_with_xform(None, Some(flipped))),
+        [0.0; 3]
+    );
+    assert_eq!(
+        read(
+            "qrot.nii",
+            nifti_with_xform(Some(([0.0, 0.0, 1.0], [3.0, 4.0, -5.0], 1.0)), None)
+        ),
+        [0.0; 3]
+    );
+    assert_eq!(
+        read(
+            "qflip.nii",
+            nifti_with_xform(Some(([0.0; 3], [3.0, 4.0, -5.0], -1.0)), None)
+        ),
+        [0.0; 3]
+    );
+    // Neither set: origin zero, as before.
+    assert_eq!(read("none.nii", nifti_with_xform(None, None)), [0.0; 3]);
+}
+
 #[test]
 fn slice_directory_in_natural_order_and_mixed_sizes_rejected() {
     let d = tempfile::tempdir().unwrap();

@@ -8,6 +8,7 @@ use std::sync::OnceLock;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::FontStyle;
 
 use super::StudyFigureError;
@@ -73,6 +74,73 @@ pub(crate) trait Plot {
     fn size(&self) -> (u32, u32);
     /// Draws onto `root` (already filled white).
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
+    /// The data drawn, one row per plotted point (or bar, or block), for `<id>.csv`.
+    fn table(&self) -> Table;
+}
+
+/// A figure's data as a CSV table. Column names carry their unit as a suffix (`d_mm`,
+/// `sigma_f_mpa`, `force_n`; none for dimensionless `fd`, `ei`, `p_s`), the project's
+/// column-name rule, so the file reads without the figure.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub(crate) struct Table {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+}
+
+impl Table {
+    pub(crate) fn new(header: &[&str]) -> Table {
+        Table {
+            header: header.iter().map(|h| h.to_string()).collect(),
+            rows: Vec::new(),
+        }
+    }
+
+    pub(crate) fn to_csv(&self) -> Result<Vec<u8>, String> {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.write_record(&self.header).map_err(pe)?;
+        for r in &self.rows {
+            if r.len() != self.header.len() {
+                return Err(format!(
+                    "CSV row of {} cells under {} columns",
+                    r.len(),
+                    self.header.len()
+                ));
+            }
+            w.write_record(r).map_err(pe)?;
+        }
+        w.into_inner().map_err(pe)
+    }
+}
+
+/// A number for a CSV cell: the shortest decimal that reads back as the same f64, so the file
+/// holds exactly the plotted value; in exponent form for magnitudes below 1e-4 or from 1e15
+/// on, where plain decimals run to dozens of digits; empty for a non-finite value (no such
+/// point is drawn).
+pub(crate) fn cell(v: f64) -> String {
+    if !v.is_finite() {
+        String::new()
+    } else if v != 0.0 && !(1e-4..1e15).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+/// Fewest points a fitted curve is drawn for. Below it a two- or three-parameter fit has at
+/// most two residual degrees of freedom: its R² says little and a drawn curve would suggest a
+/// relation the points cannot show. The curve is left out and the figure says so in its
+/// warning band (and the caption), rather than drawn dashed, so that no figure can be read
+/// as showing a fit it does not support.
+pub(crate) const MIN_FIT_POINTS: usize = 5;
+
+/// The warning for fits withheld under [`MIN_FIT_POINTS`]: "`what` fit not drawn: n = 3 < 5".
+pub(crate) fn fit_withheld(what: &str, n: usize) -> String {
+    let what = if what.is_empty() {
+        String::new()
+    } else {
+        format!("{what} ")
+    };
+    format!("Warning: {what}fit not drawn: n = {n} < {MIN_FIT_POINTS}")
 }
 
 /// Maps any plotters error to its message (the figure id is attached by the caller).
@@ -80,8 +148,9 @@ pub(crate) fn pe<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
 
-/// Draws `plot` twice, to `<out_dir>/<id>.png` and `<out_dir>/<id>.svg`, each written
-/// atomically (temporary file in the same folder, then rename). Returns (png, svg).
+/// Draws `plot` twice, to `<out_dir>/<id>.png` and `<out_dir>/<id>.svg`, and writes its data
+/// to `<out_dir>/<id>.csv`, each atomically (temporary file in the same folder, then rename).
+/// Returns (png, svg); the CSV path is the same stem (see [`super::Figure::csv`]).
 pub(crate) fn write_plot<P: Plot>(
     plot: &P,
     out_dir: &Path,
@@ -115,8 +184,17 @@ pub(crate) fn write_plot<P: Plot>(
         root.present().map_err(|e| perr(pe(e)))?;
     }
 
+    let csv = plot.table().to_csv().map_err(perr)?;
+
     let png_path = out_dir.join(format!("{id}.png"));
     let svg_path = out_dir.join(format!("{id}.svg"));
+    let csv_path = out_dir.join(format!("{id}.csv"));
+    grainbreak_volume::atomic::write_atomic_bytes(&csv_path, &csv).map_err(|source| {
+        StudyFigureError::Write {
+            path: csv_path.clone(),
+            source,
+        }
+    })?;
     grainbreak_volume::atomic::write_atomic_bytes(&png_path, &png).map_err(|source| {
         StudyFigureError::Write {
             path: png_path.clone(),
@@ -283,6 +361,191 @@ pub(crate) fn font(px: u32) -> TextStyle<'static> {
     (FONT, px as f64).into_font().color(&BLACK)
 }
 
+/// Subscript size and baseline drop as fractions of the base text size (the usual
+/// typographic subscript: about 70 % of the size, lowered by about a fifth of it).
+const SUB_SCALE: f64 = 0.7;
+const SUB_DROP: f64 = 0.18;
+
+/// Splits a label into (text, is_subscript) runs at `_{...}` markers: "σ_{f} (MPa)" is
+/// [("σ", false), ("f", true), (" (MPa)", false)]. An unclosed marker is kept as text.
+pub(crate) fn rich_runs(s: &str) -> Vec<(String, bool)> {
+    let mut runs = Vec::new();
+    let mut rest = s;
+    while let Some(i) = rest.find("_{") {
+        let Some(j) = rest[i + 2..].find('}') else {
+            break;
+        };
+        if i > 0 {
+            runs.push((rest[..i].to_string(), false));
+        }
+        runs.push((rest[i + 2..i + 2 + j].to_string(), true));
+        rest = &rest[i + 3 + j..];
+    }
+    if !rest.is_empty() {
+        runs.push((rest.to_string(), false));
+    }
+    runs
+}
+
+/// Draws `text` with `_{...}` subscripts centred on `at` along its reading direction, with
+/// `vpos` placing it across (as plotters places one text element), upright or rotated by
+/// 270 degrees (reading upwards, as a y-axis title).
+///
+/// plotters draws one font size per text element and has no markup, and neither Unicode nor
+/// the fonts have subscript forms of most letters (no subscript f or D), so each subscript
+/// is its own smaller element, lowered. The run before the first subscript is anchored by its
+/// end and the subscript by its start at the same point, so they touch in the SVG whatever
+/// font the viewer substitutes for "sans-serif"; only the short runs after a subscript are
+/// placed by the embedded font's widths.
+pub(crate) fn draw_rich_text<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    text: &str,
+    at: (i32, i32),
+    size_px: u32,
+    vpos: VPos,
+    rotated: bool,
+) -> Result<(), String> {
+    let runs = rich_runs(text);
+    let sub_px = ((size_px as f64) * SUB_SCALE).round() as u32;
+    let style = |sub: bool, h: HPos| {
+        let st = font(if sub { sub_px } else { size_px }).pos(Pos::new(h, vpos));
+        if rotated {
+            st.transform(FontTransform::Rotate270)
+        } else {
+            st
+        }
+    };
+    // Reading-frame offset (u along the text, v downwards) to screen: Rotate270 maps the
+    // text's (u, v) to (v, -u), as plotters' and SVG's rotation do.
+    let place = |u: i32, v: i32| {
+        if rotated {
+            (at.0 + v, at.1 - u)
+        } else {
+            (at.0 + u, at.1 + v)
+        }
+    };
+    let Some(first_sub) = runs.iter().position(|r| r.1) else {
+        return area
+            .draw_text(text, &style(false, HPos::Center), at)
+            .map_err(pe);
+    };
+    let width = |t: &str, sub: bool| -> Result<i32, String> {
+        area.estimate_text_size(t, &font(if sub { sub_px } else { size_px }))
+            .map(|(w, _)| w as i32)
+            .map_err(pe)
+    };
+    let mut widths = Vec::with_capacity(runs.len());
+    for (t, sub) in &runs {
+        widths.push(width(t, *sub)?);
+    }
+    let total: i32 = widths.iter().sum();
+    // A subscript's anchor, lowered so that its baseline lies SUB_DROP below the base
+    // line's. The two backends put the baseline of a `vpos`-anchored element at different
+    // fractions of its size (bitmap: 0.5 from the top, 0.31 above the bottom; SVG via dy:
+    // 0.61 from the top, 0.22 above the bottom), so the size difference is compensated by
+    // their mean; the residual is under 1 px at 30 px text.
+    let (s_base, s_sub) = (size_px as f64, sub_px as f64);
+    let baseline_frac = match vpos {
+        VPos::Top => 0.556,
+        VPos::Center => 0.16,
+        VPos::Bottom => -0.263,
+    };
+    let dv = (SUB_DROP * s_base + baseline_frac * (s_base - s_sub)).round() as i32;
+    // SVG drops the leading and trailing spaces of a text element, so spaces at a run's
+    // joint are not drawn but turned into an offset of their width.
+    let mut u = -total / 2 + widths[..first_sub].iter().sum::<i32>();
+    if first_sub > 0 {
+        let head: String = runs[..first_sub].iter().map(|r| r.0.as_str()).collect();
+        let trimmed = head.trim_end();
+        let gap = width(&head[trimmed.len()..], false)?;
+        area.draw_text(trimmed, &style(false, HPos::Right), place(u - gap, 0))
+            .map_err(pe)?;
+    }
+    for ((t, sub), w) in runs.iter().zip(&widths).skip(first_sub) {
+        let v = if *sub { dv } else { 0 };
+        let trimmed = t.trim_start();
+        let lead = width(&t[..t.len() - trimmed.len()], *sub)?;
+        area.draw_text(trimmed, &style(*sub, HPos::Left), place(u + lead, v))
+            .map_err(pe)?;
+        u += w;
+    }
+    Ok(())
+}
+
+/// Draws the axis titles of a chart built on `area` with the given label-area sizes, where
+/// plotters' `x_desc` / `y_desc` would put them (x: centred under the axis at the bottom of
+/// its label area; y: rotated, centred beside the axis at the left edge of its label area),
+/// but with `_{...}` subscripts (see [`draw_rich_text`]).
+pub(crate) fn axis_titles<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    plotting: (Range<i32>, Range<i32>),
+    x_title: &str,
+    x_label_area: u32,
+    y_title: &str,
+    y_label_area: u32,
+) -> Result<(), String> {
+    let (bx, by) = area.get_base_pixel();
+    let (px, py) = plotting;
+    draw_rich_text(
+        area,
+        x_title,
+        (
+            (px.start + px.end) / 2 - bx,
+            py.end + x_label_area as i32 - by,
+        ),
+        AXIS_DESC_PX,
+        VPos::Bottom,
+        false,
+    )?;
+    draw_rich_text(
+        area,
+        y_title,
+        (
+            px.start - y_label_area as i32 - bx,
+            (py.start + py.end) / 2 - by,
+        ),
+        AXIS_DESC_PX,
+        VPos::Top,
+        true,
+    )
+}
+
+/// Text size and colour of warnings (fits withheld): dark red, as large as legend text.
+pub(crate) const WARN_PX: u32 = 22;
+pub(crate) const WARN: RGBColor = RGBColor(170, 30, 0);
+
+/// Height of a warning band holding `lines` lines (0 when there are none).
+pub(crate) fn warning_band_px(lines: usize) -> u32 {
+    if lines == 0 {
+        0
+    } else {
+        12 + lines as u32 * (WARN_PX + 10)
+    }
+}
+
+/// Draws `lines` in a band at the bottom of `area`, below the axes, and returns the area
+/// above it: a warning there can hide neither data nor legend.
+pub(crate) fn warning_band<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    lines: &[String],
+    band_px: u32,
+) -> Result<DrawingArea<DB, Shift>, String> {
+    if band_px == 0 {
+        return Ok(area.clone());
+    }
+    let (_, h) = area.dim_in_pixel();
+    let (top, band) = area.split_vertically(h.saturating_sub(band_px));
+    for (i, l) in lines.iter().enumerate() {
+        band.draw(&Text::new(
+            l.clone(),
+            (30, 4 + i as i32 * (WARN_PX as i32 + 10)),
+            font(WARN_PX).color(&WARN),
+        ))
+        .map_err(pe)?;
+    }
+    Ok(top)
+}
+
 /// A panel title such as "(a) before breakage", drawn at the top left of `area`, returning
 /// the area below it.
 pub(crate) fn titled<DB: DrawingBackend>(
@@ -400,6 +663,61 @@ mod tests {
             2
         )
         .is_none());
+    }
+
+    #[test]
+    fn rich_runs_split_subscripts() {
+        let r = |s: &str| rich_runs(s);
+        assert_eq!(
+            r("Crushing strength σ_{f} (MPa)"),
+            vec![
+                ("Crushing strength σ".to_string(), false),
+                ("f".to_string(), true),
+                (" (MPa)".to_string(), false)
+            ]
+        );
+        assert_eq!(
+            r("F_{D}"),
+            vec![("F".to_string(), false), ("D".to_string(), true)]
+        );
+        assert_eq!(
+            r("a_{1}b_{2}"),
+            vec![
+                ("a".to_string(), false),
+                ("1".to_string(), true),
+                ("b".to_string(), false),
+                ("2".to_string(), true)
+            ]
+        );
+        // No marker, or an unclosed one: plain text.
+        assert_eq!(r("Force (N)"), vec![("Force (N)".to_string(), false)]);
+        assert_eq!(r("x_{1"), vec![("x_{1".to_string(), false)]);
+    }
+
+    #[test]
+    fn csv_cells_read_back_exactly() {
+        for v in [
+            0.0,
+            1.5,
+            -2.25,
+            0.1 + 0.2,
+            2.710_505_431_213_761e-20,
+            123456.789,
+            1e300,
+        ] {
+            assert_eq!(cell(v).parse::<f64>().unwrap(), v, "{v}");
+        }
+        assert_eq!(cell(0.5), "0.5");
+        assert_eq!(cell(2.5e-5), "2.5e-5");
+        assert_eq!(cell(f64::NAN), "");
+        let mut t = Table::new(&["curve", "force_n"]);
+        t.rows.push(vec!["v = 0.5 m/s, a".into(), cell(3.0)]);
+        assert_eq!(
+            String::from_utf8(t.to_csv().unwrap()).unwrap(),
+            "curve,force_n\n\"v = 0.5 m/s, a\",3\n"
+        );
+        t.rows.push(vec!["short".into()]);
+        assert!(t.to_csv().is_err());
     }
 
     #[test]

@@ -5,7 +5,7 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::canvas::{self, decimate, font, pe, series_colour, Plot};
+use super::canvas::{self, cell, decimate, font, pe, series_colour, Plot, Table};
 use super::{dropped_note, Planned, StudyFigureError};
 use crate::results::{Curve, StudyResults};
 
@@ -16,6 +16,9 @@ const MAX_POINTS: usize = 1500;
 
 /// One curve in plot units (mm, N) with its peak.
 pub(crate) struct Series {
+    /// The curve's name in the CSV ("v = 0.5 m/s", "grain 3", the lab test's name).
+    pub name: String,
+    /// Its legend entry (name and splitting force).
     pub label: String,
     pub points: Vec<(f64, f64)>,
     pub peak: Option<(f64, f64)>,
@@ -29,7 +32,7 @@ pub struct CurvesPlot {
 /// Converts a curve to (mm, N) points, its peak, and how many samples were not finite.
 /// Errors when the two columns differ in length or the peak index is outside the curve:
 /// a peak drawn at the wrong place would be a silent wrong result.
-fn to_series(c: &Curve, label: String, figure: &str) -> Result<(Series, usize), StudyFigureError> {
+fn to_series(c: &Curve, name: String, figure: &str) -> Result<(Series, usize), StudyFigureError> {
     if c.displacement_m.len() != c.force_n.len() {
         return Err(StudyFigureError::Data {
             figure: figure.into(),
@@ -64,7 +67,8 @@ fn to_series(c: &Curve, label: String, figure: &str) -> Result<(Series, usize), 
     );
     Ok((
         Series {
-            label,
+            label: format!("{name}{}", peak_text(c)),
+            name,
             points: decimate(&pts, MAX_POINTS),
             peak,
         },
@@ -96,6 +100,34 @@ impl Plot for CurvesPlot {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         draw_curves(root, &self.series)
     }
+
+    /// The drawn points of every curve (`kind` = `curve`; decimated as drawn, see
+    /// `MAX_POINTS`; the full curves are in the study results) and its detected splitting
+    /// peak (`kind` = `peak`).
+    fn table(&self) -> Table {
+        let mut t = Table::new(&["curve", "kind", "displacement_mm", "force_n"]);
+        for s in &self.series {
+            for (d, f) in &s.points {
+                t.rows
+                    .push(vec![s.name.clone(), "curve".into(), cell(*d), cell(*f)]);
+            }
+            if let Some((d, f)) = s.peak {
+                t.rows
+                    .push(vec![s.name.clone(), "peak".into(), cell(d), cell(f)]);
+            }
+        }
+        t
+    }
+}
+
+/// Radius and stroke of the ring marking a detected splitting peak, in the plot and in the
+/// legend. The ring alone is the marker (the curve through its centre tells whose peak it
+/// is), so the legend swatch is exactly what the plot shows.
+const PEAK_RING_R: i32 = 11;
+const PEAK_RING_W: u32 = 3;
+
+fn peak_ring<C>(at: C) -> Circle<C, i32> {
+    Circle::new(at, PEAK_RING_R, BLACK.stroke_width(PEAK_RING_W))
 }
 
 pub(crate) fn draw_curves<DB: DrawingBackend>(
@@ -143,21 +175,10 @@ pub(crate) fn draw_curves<DB: DrawingBackend>(
         .collect();
     if !peaks.is_empty() {
         chart
-            .draw_series(
-                peaks
-                    .iter()
-                    .map(|(i, p)| Circle::new(*p, 7, series_colour(*i).filled())),
-            )
-            .map_err(pe)?;
-        chart
-            .draw_series(
-                peaks
-                    .iter()
-                    .map(|(_, p)| Circle::new(*p, 13, BLACK.stroke_width(3))),
-            )
+            .draw_series(peaks.iter().map(|(_, p)| peak_ring(*p)))
             .map_err(pe)?
             .label("detected splitting peak")
-            .legend(|(x, y)| Circle::new((x + 18, y), 11, BLACK.stroke_width(3)));
+            .legend(move |(x, y)| peak_ring((x + 18, y)));
     }
     chart
         .configure_series_labels()
@@ -172,9 +193,11 @@ pub(crate) fn draw_curves<DB: DrawingBackend>(
     Ok(())
 }
 
+/// Legend suffix: the splitting force in words (a legend entry is one plotters text, which
+/// cannot draw the subscript of F_f).
 fn peak_text(c: &Curve) -> String {
     match c.peak_index.and_then(|i| c.force_n.get(i)) {
-        Some(f) => format!(", F_f = {} N", canvas::sig(*f, 3)),
+        Some(f) => format!(", splitting peak {} N", canvas::sig(*f, 3)),
         None => ", no peak detected".into(),
     }
 }
@@ -196,11 +219,7 @@ pub fn rate_sweep_figure(
     let mut dropped = 0;
     for &i in &picks {
         let (v, c) = sweep[i];
-        let (s, d) = to_series(
-            c,
-            format!("v = {} m/s{}", canvas::short(*v, 3), peak_text(c)),
-            ID,
-        )?;
+        let (s, d) = to_series(c, format!("v = {} m/s", canvas::short(*v, 3)), ID)?;
         dropped += d;
         series.push(s);
     }
@@ -248,11 +267,7 @@ pub fn simulated_curves_figure(
     let mut dropped = 0;
     for &i in &picks {
         let (label, c) = crushed[i];
-        let (s, d) = to_series(
-            &c.curve,
-            format!("grain {label}{}", peak_text(&c.curve)),
-            ID,
-        )?;
+        let (s, d) = to_series(&c.curve, format!("grain {label}"), ID)?;
         dropped += d;
         series.push(s);
     }
@@ -296,7 +311,7 @@ pub fn lab_curves_figure(
         if name.is_empty() {
             name = format!("test {}", i + 1);
         }
-        let (s, d) = to_series(c, format!("{name}{}", peak_text(c)), ID)?;
+        let (s, d) = to_series(c, name, ID)?;
         dropped += d;
         series.push(s);
     }

@@ -6,7 +6,7 @@
 //! F_D, and a rendering of one grain before and after breakage with its fragments coloured.
 //!
 //! Every figure is written as PNG (for the report and slides) and SVG (for editing and print),
-//! each atomically. Axes are in researcher units (d in mm, strength in MPa, force in N,
+//! with its data as CSV (to re-plot or check it), each atomically. Axes are in researcher units (d in mm, strength in MPa, force in N,
 //! displacement in mm) converted from the SI values of [`StudyResults`]. A figure whose data
 //! are missing (no lab curves, no rate sweep, no rendering) is skipped: no file, no entry.
 //!
@@ -38,6 +38,14 @@ pub struct Figure {
     pub caption: String,
     pub png: PathBuf,
     pub svg: PathBuf,
+}
+
+impl Figure {
+    /// The figure's data, `<id>.csv` beside its PNG and SVG (written with them by
+    /// [`render_all`]; column names carry their units, see `canvas::Table`).
+    pub fn csv(&self) -> PathBuf {
+        self.svg.with_extension("csv")
+    }
 }
 
 /// Why a figure could not be made.
@@ -90,7 +98,7 @@ fn emit<P: canvas::Plot>(
 }
 
 /// Draws every figure for which `results` holds data into `out_dir` (created if missing), as
-/// `<id>.png` and `<id>.svg`, and returns them in the paper's order. Figures without data are
+/// `<id>.png` and `<id>.svg` with its data in `<id>.csv`, and returns them in the paper's order. Figures without data are
 /// skipped (no file). Deterministic: the same results give byte-identical files.
 pub fn render_all(results: &StudyResults, out_dir: &Path) -> Result<Vec<Figure>, StudyFigureError> {
     std::fs::create_dir_all(out_dir).map_err(|source| StudyFigureError::OutDir {

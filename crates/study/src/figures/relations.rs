@@ -6,9 +6,13 @@
 //! column names), so they are drawn correctly on the mm / MPa axes.
 
 use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
-use super::canvas::{self, column_to_si, fit_curve, font, pe, series_colour, sig, Plot};
+use super::canvas::{
+    self, cell, column_to_si, fit_curve, fit_withheld, font, pe, series_colour, sig, Plot, Table,
+    MIN_FIT_POINTS,
+};
 use super::{dropped_note, fragments_after, grains_before, Planned};
 use crate::results::{FitRecord, Morphology, StudyResults};
 
@@ -18,19 +22,48 @@ pub(crate) struct FitLine {
     pub points: Vec<(f64, f64)>,
 }
 
+/// Which particle a point is: a grain by label, or fragment `fragment` of grain `grain`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(crate) struct PointId {
+    pub grain: u32,
+    pub fragment: Option<usize>,
+}
+
 /// One scatter panel in plot units.
 pub struct ScatterPanel {
     pub(crate) title: String,
+    /// Axis titles, with `_{...}` subscripts (see `canvas::draw_rich_text`).
     pub(crate) x_label: String,
     pub(crate) y_label: String,
     pub(crate) points_label: String,
     pub(crate) points: Vec<(f64, f64)>,
+    /// The particle of each point, in the order of `points`.
+    pub(crate) ids: Vec<PointId>,
+    /// CSV: the particle set ("before", "after", "crushed") and the x and y column names.
+    pub(crate) set: &'static str,
+    pub(crate) x_col: &'static str,
+    pub(crate) y_col: &'static str,
     pub(crate) colour: RGBColor,
     pub(crate) fits: Vec<FitLine>,
+    /// Shown under the panel: fits not drawn (see `canvas::MIN_FIT_POINTS`).
+    pub(crate) warnings: Vec<String>,
 }
 
 pub struct ScatterPlot {
     pub(crate) panels: Vec<ScatterPanel>,
+}
+
+impl ScatterPlot {
+    /// One band height for every panel, so that their axes line up.
+    fn band_px(&self) -> u32 {
+        canvas::warning_band_px(
+            self.panels
+                .iter()
+                .map(|p| p.warnings.len())
+                .max()
+                .unwrap_or(0),
+        )
+    }
 }
 
 impl Plot for ScatterPlot {
@@ -38,17 +71,97 @@ impl Plot for ScatterPlot {
         let titled = self.panels.iter().any(|p| !p.title.is_empty());
         (
             self.panels.len() as u32 * canvas::PANEL_W,
-            canvas::PANEL_H + if titled { 60 } else { 0 },
+            canvas::PANEL_H + if titled { 60 } else { 0 } + self.band_px(),
         )
     }
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         let areas = root.split_evenly((1, self.panels.len()));
+        let band = self.band_px();
         for (p, a) in self.panels.iter().zip(&areas) {
-            draw_scatter(&canvas::titled(a, &p.title)?, p)?;
+            let a = canvas::titled(a, &p.title)?;
+            draw_scatter(&canvas::warning_band(&a, &p.warnings, band)?, p)?;
         }
         Ok(())
     }
+
+    /// One row per particle and set: the panels of one set share their particles and x
+    /// column (Figs. 14, 15: F_D with EI, FI and SI), so their y values go into one row; a
+    /// value not plotted (not finite) is left empty. The `set` column appears only when the
+    /// figure shows several sets, the `fragment` column only when it shows fragments.
+    fn table(&self) -> Table {
+        let mut sets: Vec<&str> = Vec::new();
+        let mut cols: Vec<&str> = Vec::new();
+        for p in &self.panels {
+            if !sets.contains(&p.set) {
+                sets.push(p.set);
+            }
+            for c in [p.x_col, p.y_col] {
+                if !cols.contains(&c) {
+                    cols.push(c);
+                }
+            }
+        }
+        let with_set = sets.len() > 1;
+        let with_fragment = self
+            .panels
+            .iter()
+            .any(|p| p.ids.iter().any(|i| i.fragment.is_some()));
+        let mut header: Vec<&str> = Vec::new();
+        if with_set {
+            header.push("set");
+        }
+        header.push("grain");
+        if with_fragment {
+            header.push("fragment");
+        }
+        header.extend(&cols);
+        let mut t = Table::new(&header);
+        let mut row_of = std::collections::HashMap::new();
+        let mut values: Vec<Vec<f64>> = Vec::new();
+        let mut keys = Vec::new();
+        for p in &self.panels {
+            let (cx, cy) = (
+                cols.iter().position(|c| *c == p.x_col).unwrap_or(0),
+                cols.iter().position(|c| *c == p.y_col).unwrap_or(0),
+            );
+            for (id, q) in p.ids.iter().zip(&p.points) {
+                let r = *row_of.entry((p.set, *id)).or_insert_with(|| {
+                    keys.push((p.set, *id));
+                    values.push(vec![f64::NAN; cols.len()]);
+                    values.len() - 1
+                });
+                values[r][cx] = q.0;
+                values[r][cy] = q.1;
+            }
+        }
+        for ((set, id), v) in keys.iter().zip(&values) {
+            let mut row = Vec::with_capacity(header.len());
+            if with_set {
+                row.push(set.to_string());
+            }
+            row.push(id.grain.to_string());
+            if with_fragment {
+                row.push(id.fragment.map(|f| f.to_string()).unwrap_or_default());
+            }
+            row.extend(v.iter().map(|x| cell(*x)));
+            t.rows.push(row);
+        }
+        t
+    }
+}
+
+/// Dash (length, gap) in pixels of the i-th fit line, `None` for solid: competing fits often
+/// lie on top of each other, so they differ in pattern as well as colour. The legend draws
+/// its swatch with the same pattern.
+const FIT_DASHES: [Option<(i32, i32)>; 3] = [None, Some((16, 10)), Some((5, 9))];
+
+/// Radius of the point markers, in the plot and in the legend.
+const POINT_R: i32 = 7;
+
+/// A point marker at data or legend coordinates.
+fn dot<C>(at: C, col: RGBColor) -> Circle<C, i32> {
+    Circle::new(at, POINT_R, col.mix(0.8).filled())
 }
 
 /// The corner whose box (45 % x 35 % of the axes) holds the fewest points and curve samples:
@@ -104,17 +217,16 @@ fn draw_scatter<DB: DrawingBackend>(
     // Headroom so that the legend has a free band whichever corner it takes.
     let h = yr.end - yr.start;
     let yr = (yr.start - 0.12 * h)..(yr.end + 0.28 * h);
+    const X_AREA: u32 = 80;
+    const Y_AREA: u32 = 110;
     let mut chart = ChartBuilder::on(area)
         .margin(24)
-        .x_label_area_size(80)
-        .y_label_area_size(110)
+        .x_label_area_size(X_AREA)
+        .y_label_area_size(Y_AREA)
         .build_cartesian_2d(xr.clone(), yr.clone())
         .map_err(pe)?;
     chart
         .configure_mesh()
-        .x_desc(p.x_label.as_str())
-        .y_desc(p.y_label.as_str())
-        .axis_desc_style(font(canvas::AXIS_DESC_PX))
         .label_style(font(canvas::TICK_PX))
         .x_label_formatter(&canvas::tick)
         .y_label_formatter(&canvas::tick)
@@ -122,44 +234,38 @@ fn draw_scatter<DB: DrawingBackend>(
         .bold_line_style(RGBColor(215, 215, 215))
         .draw()
         .map_err(pe)?;
+    canvas::axis_titles(
+        area,
+        chart.plotting_area().get_pixel_range(),
+        &p.x_label,
+        X_AREA,
+        &p.y_label,
+        Y_AREA,
+    )?;
     let col = p.colour;
     chart
-        .draw_series(
-            p.points
-                .iter()
-                .map(|q| Circle::new(*q, 7, col.mix(0.8).filled())),
-        )
+        .draw_series(p.points.iter().map(|q| dot(*q, col)))
         .map_err(pe)?
         .label(p.points_label.clone())
-        .legend(move |(x, y)| Circle::new((x + 18, y), 8, col.mix(0.8).filled()));
+        .legend(move |(x, y)| dot((x + 18, y), col));
     for (i, f) in p.fits.iter().enumerate() {
-        // Fit colours skip the two used for points (before / after); the line pattern differs
-        // too, since competing fits often lie on top of each other.
-        let fc = series_colour(i + 2);
-        let style = fc.stroke_width(canvas::LINE_W);
-        let segs: [[i32; 2]; 3] = match i % 3 {
-            0 => [[0, 12], [12, 24], [24, 36]],
-            1 => [[0, 10], [15, 25], [30, 36]],
-            _ => [[0, 4], [14, 18], [28, 32]],
-        };
-        let legend = move |(x, y): (i32, i32)| {
-            EmptyElement::at((x, y))
-                + PathElement::new(vec![(segs[0][0], 0), (segs[0][1], 0)], style)
-                + PathElement::new(vec![(segs[1][0], 0), (segs[1][1], 0)], style)
-                + PathElement::new(vec![(segs[2][0], 0), (segs[2][1], 0)], style)
-        };
+        // Fit colours skip the two used for points (before / after).
+        let style = series_colour(i + 2).stroke_width(canvas::LINE_W);
         let pts = f.points.iter().copied();
-        match i % 3 {
-            0 => chart.draw_series(LineSeries::new(pts, style)).map_err(pe)?,
-            1 => chart
-                .draw_series(DashedLineSeries::new(pts, 16, 10, style))
-                .map_err(pe)?,
-            _ => chart
-                .draw_series(DashedLineSeries::new(pts, 5, 9, style))
-                .map_err(pe)?,
-        }
-        .label(f.label.clone())
-        .legend(legend);
+        match FIT_DASHES[i % FIT_DASHES.len()] {
+            None => chart
+                .draw_series(LineSeries::new(pts, style))
+                .map_err(pe)?
+                .label(f.label.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 36, y)], style)),
+            Some((dash, gap)) => chart
+                .draw_series(DashedLineSeries::new(pts, dash, gap, style))
+                .map_err(pe)?
+                .label(f.label.clone())
+                .legend(move |(x, y)| {
+                    DashedPathElement::new(vec![(x, y), (x + 36, y)], dash, gap, style)
+                }),
+        };
     }
     chart
         .configure_series_labels()
@@ -174,10 +280,12 @@ fn draw_scatter<DB: DrawingBackend>(
     Ok(())
 }
 
-/// An axis: its label, SI factor and unit name (for MSE), and how to read it from a record.
+/// An axis: its title (with `_{...}` subscripts), CSV column name, SI factor and unit name
+/// (for MSE), and how to read it from a record.
 #[derive(Clone, Copy)]
 struct Axis {
     label: &'static str,
+    column: &'static str,
     to_si: f64,
     unit: &'static str,
     get: fn(&Morphology) -> f64,
@@ -185,36 +293,54 @@ struct Axis {
 
 const D_MM: Axis = Axis {
     label: "Particle size d (mm)",
+    column: "d_mm",
     to_si: 1e-3,
     unit: "mm",
     get: |m| m.d_eq_m * 1e3,
 };
 const FD: Axis = Axis {
-    label: "3D fractal dimension F_D",
+    label: "3D fractal dimension F_{D}",
+    column: "fd",
     to_si: 1.0,
     unit: "",
     get: |m| m.fd,
 };
 const EI: Axis = Axis {
     label: "Elongation index EI = b/a",
+    column: "ei",
     to_si: 1.0,
     unit: "",
     get: |m| m.ei,
 };
 const FI: Axis = Axis {
     label: "Flatness index FI = c/b",
+    column: "fi",
     to_si: 1.0,
     unit: "",
     get: |m| m.fi,
 };
 const SI: Axis = Axis {
     label: "Sphericity index SI",
+    column: "si",
     to_si: 1.0,
     unit: "",
     get: |m| m.si,
 };
 
-/// The fits of `relation`, as lines over the x range of `points`, and a caption fragment.
+/// Title and CSV column of the crushing-strength axis (MPa).
+const STRENGTH_LABEL: &str = "Crushing strength σ_{f} (MPa)";
+const STRENGTH_COLUMN: &str = "sigma_f_mpa";
+
+/// The fits of `relation` worth drawing, as lines over the x range of `points`; caption
+/// fragments; and the in-figure warnings for fits of fewer than [`MIN_FIT_POINTS`] points,
+/// which are not drawn (one line per distinct n: "Warning: linear, exp fit not drawn: n = 3
+/// < 5").
+struct Fits {
+    lines: Vec<FitLine>,
+    notes: Vec<String>,
+    warnings: Vec<String>,
+}
+
 fn fits_for(
     r: &StudyResults,
     relation: &str,
@@ -222,19 +348,31 @@ fn fits_for(
     x_to_si: f64,
     y_to_si: f64,
     y_unit: &str,
-) -> (Vec<FitLine>, Vec<String>) {
-    let mut lines = Vec::new();
-    let mut notes = Vec::new();
+) -> Fits {
+    let mut out = Fits {
+        lines: Vec::new(),
+        notes: Vec::new(),
+        warnings: Vec::new(),
+    };
     if points.is_empty() {
-        return (lines, notes);
+        return out;
     }
     let lo = points.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
     let hi = points.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
     if hi <= lo {
-        return (lines, notes);
+        return out;
     }
     let fits: Vec<&FitRecord> = r.fits.iter().filter(|f| f.relation == relation).collect();
+    // Models withheld for too few points, grouped by n (fits of one relation share their n).
+    let mut withheld: Vec<(usize, Vec<&str>)> = Vec::new();
     for f in fits {
+        if f.n < MIN_FIT_POINTS {
+            match withheld.iter_mut().find(|w| w.0 == f.n) {
+                Some(w) => w.1.push(&f.model),
+                None => withheld.push((f.n, vec![&f.model])),
+            }
+            continue;
+        }
         // MSE is in the fit's y unit squared; express it in the axis unit.
         let fy = column_to_si(&f.y) / y_to_si;
         let mse = f.mse * fy * fy;
@@ -252,34 +390,62 @@ fn fits_for(
         );
         match fit_curve(f, x_to_si, y_to_si, lo..hi, 200) {
             Some(points) => {
-                notes.push(format!("{text} (n = {})", f.n));
-                lines.push(FitLine {
+                out.notes.push(format!("{text} (n = {})", f.n));
+                out.lines.push(FitLine {
                     label: text,
                     points,
                 });
             }
-            None => notes.push(format!(
+            None => out.notes.push(format!(
                 "{} fit not drawn (unknown model or bad parameters {:?})",
                 f.model, f.params
             )),
         }
     }
-    (lines, notes)
+    for (n, models) in withheld {
+        let what = models.join(", ");
+        out.notes.push(format!(
+            "{what} fit not drawn: n = {n} < {MIN_FIT_POINTS} points"
+        ));
+        out.warnings.push(fit_withheld(&what, n));
+    }
+    out
+}
+
+/// The finite points of `recs` on axes `x`, `y` with their particles, and how many were not
+/// finite.
+fn points_of(
+    recs: &[(PointId, &Morphology)],
+    x: Axis,
+    y: Axis,
+) -> (Vec<(f64, f64)>, Vec<PointId>, usize) {
+    let (mut points, mut ids, mut dropped) = (Vec::new(), Vec::new(), 0);
+    for (id, m) in recs {
+        let q = ((x.get)(m), (y.get)(m));
+        if q.0.is_finite() && q.1.is_finite() {
+            points.push(q);
+            ids.push(*id);
+        } else {
+            dropped += 1;
+        }
+    }
+    (points, ids, dropped)
 }
 
 #[allow(clippy::too_many_arguments)]
 fn panel(
     r: &StudyResults,
     title: &str,
-    recs: &[&Morphology],
+    recs: &[(PointId, &Morphology)],
+    set: &'static str,
     x: Axis,
     y: Axis,
     relation: &str,
     points_label: &str,
     colour: RGBColor,
 ) -> (ScatterPanel, Vec<String>, usize) {
-    let (points, dropped) = canvas::finite_points(recs.iter().map(|m| ((x.get)(m), (y.get)(m))));
-    let (fits, notes) = fits_for(r, relation, &points, x.to_si, y.to_si, y.unit);
+    let (points, ids, dropped) = points_of(recs, x, y);
+    let fits = fits_for(r, relation, &points, x.to_si, y.to_si, y.unit);
     (
         ScatterPanel {
             title: title.into(),
@@ -287,12 +453,48 @@ fn panel(
             y_label: y.label.into(),
             points_label: format!("{points_label} (n = {})", points.len()),
             points,
+            ids,
+            set,
+            x_col: x.column,
+            y_col: y.column,
             colour,
-            fits,
+            fits: fits.lines,
+            warnings: fits.warnings,
         },
-        notes,
+        fits.notes,
         dropped,
     )
+}
+
+/// The grains selected for crushing and the fragments counted after breakage, with their ids.
+fn before_recs(r: &StudyResults) -> Vec<(PointId, &Morphology)> {
+    grains_before(r)
+        .into_iter()
+        .map(|g| {
+            (
+                PointId {
+                    grain: g.label,
+                    fragment: None,
+                },
+                &g.morphology,
+            )
+        })
+        .collect()
+}
+
+fn after_recs(r: &StudyResults) -> Vec<(PointId, &Morphology)> {
+    fragments_after(r)
+        .into_iter()
+        .map(|f| {
+            (
+                PointId {
+                    grain: f.parent_label,
+                    fragment: Some(f.fragment_id),
+                },
+                &f.morphology,
+            )
+        })
+        .collect()
 }
 
 fn fits_sentence(notes: &[String]) -> String {
@@ -307,14 +509,15 @@ fn fits_sentence(notes: &[String]) -> String {
 /// [`super::MIN_FRAGMENT_BLOCKS`] blocks, each with its fits (`fd_vs_d_before`,
 /// `fd_vs_d_after`). Panels without points are left out; skipped when neither has any.
 pub fn fd_vs_size_figure(r: &StudyResults) -> Option<Planned<ScatterPlot>> {
-    let before: Vec<&Morphology> = grains_before(r).iter().map(|g| &g.morphology).collect();
-    let after: Vec<&Morphology> = fragments_after(r).iter().map(|f| &f.morphology).collect();
+    let before = before_recs(r);
+    let after = after_recs(r);
     let mut panels = Vec::new();
     let mut parts = Vec::new();
     let mut dropped = 0;
-    for (recs, rel, what, name, col) in [
+    for (recs, set, rel, what, name, col) in [
         (
             &before,
+            "before",
             "fd_vs_d_before",
             "before breakage",
             "grains",
@@ -322,6 +525,7 @@ pub fn fd_vs_size_figure(r: &StudyResults) -> Option<Planned<ScatterPlot>> {
         ),
         (
             &after,
+            "after",
             "fd_vs_d_after",
             "after breakage",
             "fragments",
@@ -336,6 +540,7 @@ pub fn fd_vs_size_figure(r: &StudyResults) -> Option<Planned<ScatterPlot>> {
             r,
             &format!("({letter}) {what}"),
             recs,
+            set,
             D_MM,
             FD,
             rel,
@@ -374,15 +579,25 @@ pub fn fd_vs_size_figure(r: &StudyResults) -> Option<Planned<ScatterPlot>> {
 /// Fig. 13: crushing strength sigma_f (MPa) of each crushed grain against its F_D, with the
 /// `strength_vs_fd` fits. Skipped when no grain was crushed.
 pub fn strength_vs_fd_figure(r: &StudyResults) -> Option<Planned<ScatterPlot>> {
-    let (points, dropped) = canvas::finite_points(r.grains.iter().filter_map(|g| {
-        g.crush
-            .as_ref()
-            .map(|c| (g.morphology.fd, c.sigma_f_pa / 1e6))
-    }));
+    let (mut points, mut ids, mut dropped) = (Vec::new(), Vec::new(), 0);
+    for g in &r.grains {
+        let Some(c) = &g.crush else { continue };
+        let q = (g.morphology.fd, c.sigma_f_pa / 1e6);
+        if q.0.is_finite() && q.1.is_finite() {
+            points.push(q);
+            ids.push(PointId {
+                grain: g.label,
+                fragment: None,
+            });
+        } else {
+            dropped += 1;
+        }
+    }
     if points.is_empty() {
         return None;
     }
-    let (fits, notes) = fits_for(r, "strength_vs_fd", &points, 1.0, 1e6, "MPa");
+    let fits = fits_for(r, "strength_vs_fd", &points, 1.0, 1e6, "MPa");
+    let notes = fits.notes;
     let n = points.len();
     Some(Planned {
         id: "fig13_strength_vs_fd",
@@ -398,11 +613,16 @@ pub fn strength_vs_fd_figure(r: &StudyResults) -> Option<Planned<ScatterPlot>> {
             panels: vec![ScatterPanel {
                 title: String::new(),
                 x_label: FD.label.into(),
-                y_label: "Crushing strength σ_f (MPa)".into(),
+                y_label: STRENGTH_LABEL.into(),
                 points_label: format!("crushed grains (n = {n})"),
                 points,
+                ids,
+                set: "crushed",
+                x_col: FD.column,
+                y_col: STRENGTH_COLUMN,
                 colour: canvas::PALETTE[0],
-                fits,
+                fits: fits.lines,
+                warnings: fits.warnings,
             }],
         },
     })
@@ -412,11 +632,7 @@ pub fn strength_vs_fd_figure(r: &StudyResults) -> Option<Planned<ScatterPlot>> {
 /// fragments of at least [`super::MIN_FRAGMENT_BLOCKS`] blocks): EI, FI and SI against F_D in
 /// three panels with the `{ei,fi,si}_vs_fd_{before,after}` fits. Skipped without data.
 pub fn shape_vs_fd_figure(r: &StudyResults, after: bool) -> Option<Planned<ScatterPlot>> {
-    let recs: Vec<&Morphology> = if after {
-        fragments_after(r).iter().map(|f| &f.morphology).collect()
-    } else {
-        grains_before(r).iter().map(|g| &g.morphology).collect()
-    };
+    let recs = if after { after_recs(r) } else { before_recs(r) };
     if recs.is_empty() {
         return None;
     }
@@ -434,6 +650,7 @@ pub fn shape_vs_fd_figure(r: &StudyResults, after: bool) -> Option<Planned<Scatt
             r,
             &format!("({letter}) {}", key.to_uppercase()),
             &recs,
+            suffix,
             FD,
             y,
             &format!("{key}_vs_fd_{suffix}"),

@@ -11,7 +11,7 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::canvas::{self, font, pe, Plot};
+use super::canvas::{self, cell, font, pe, Plot, Table};
 use super::{Planned, StudyFigureError};
 use crate::results::{BreakageRendering, StudyResults};
 
@@ -212,6 +212,19 @@ pub struct RenderPlot {
     pub(crate) frames: [[f64; 4]; 2],
     /// Blocks (after breakage) left out because they lie beyond the frame.
     pub(crate) hidden_after: std::collections::BTreeSet<usize>,
+    /// Per block: its fragment and the mean of its face vertices before and after, m.
+    pub(crate) blocks: Vec<(usize, V3, V3)>,
+}
+
+/// Mean of a block's face vertices (the point its faces are culled against in `project`).
+fn vertex_mean(block: &[Vec<V3>]) -> V3 {
+    let (mut c, mut k) = ([0.0; 3], 0usize);
+    for p in block.iter().flatten() {
+        c = [c[0] + p[0], c[1] + p[1], c[2] + p[2]];
+        k += 1;
+    }
+    let k = k.max(1) as f64;
+    [c[0] / k, c[1] / k, c[2] / k]
 }
 
 const RW: u32 = 900;
@@ -336,6 +349,29 @@ impl Plot for RenderPlot {
         }
         Ok(())
     }
+
+    /// One row per block: its fragment, its position (mean of its face vertices, mm, grain
+    /// frame, z the loading axis) before and after, and whether panel (b) shows it.
+    fn table(&self) -> Table {
+        let mut t = Table::new(&[
+            "block",
+            "fragment",
+            "x_before_mm",
+            "y_before_mm",
+            "z_before_mm",
+            "x_after_mm",
+            "y_after_mm",
+            "z_after_mm",
+            "shown_after",
+        ]);
+        for (i, (f, b, a)) in self.blocks.iter().enumerate() {
+            let mut row = vec![i.to_string(), f.to_string()];
+            row.extend(b.iter().chain(a).map(|v| cell(v * 1e3)));
+            row.push((!self.hidden_after.contains(&i)).to_string());
+            t.rows.push(row);
+        }
+        t
+    }
 }
 
 fn check(r: &BreakageRendering) -> Result<(), String> {
@@ -445,6 +481,12 @@ pub fn breakage_figure(r: &StudyResults) -> Result<Option<Planned<RenderPlot>>, 
             colours_after,
             frames: [frame_before, frame_after],
             hidden_after: clipped,
+            blocks: rd
+                .fragment_of_block
+                .iter()
+                .zip(rd.blocks_before.iter().zip(&rd.blocks_after))
+                .map(|(f, (b, a))| (*f, vertex_mean(b), vertex_mean(a)))
+                .collect(),
             titles: [
                 format!("(a) before breakage: {nb} blocks"),
                 format!("(b) after breakage: {n_frag} fragments"),

@@ -5,7 +5,7 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::canvas::{self, font, pe, sig, Plot};
+use super::canvas::{self, cell, font, pe, sig, Plot, Table};
 use super::{dropped_note, fragments_after, grains_before, Planned, StudyFigureError};
 use crate::results::StudyResults;
 
@@ -50,6 +50,8 @@ pub fn nice_edges(values: &[f64]) -> Vec<f64> {
 /// One histogram panel in plot units (mm).
 pub struct HistPanel {
     pub(crate) title: String,
+    /// CSV: "before" (grains selected for crushing) or "after" (fragments).
+    pub(crate) set: &'static str,
     pub(crate) hist: grainbreak_stats::Histogram,
     pub(crate) n: usize,
     pub(crate) mean_mm: f64,
@@ -74,6 +76,18 @@ impl Plot for SizePlot {
             draw_hist(&canvas::titled(a, &p.title)?, p)?;
         }
         Ok(())
+    }
+
+    /// One row per bar: its bin edges (mm) and count.
+    fn table(&self) -> Table {
+        let mut t = Table::new(&["set", "bin_lo_mm", "bin_hi_mm", "count"]);
+        for p in &self.panels {
+            for (c, w) in p.hist.counts.iter().zip(p.hist.edges.windows(2)) {
+                t.rows
+                    .push(vec![p.set.into(), cell(w[0]), cell(w[1]), c.to_string()]);
+            }
+        }
+        t
     }
 }
 
@@ -118,7 +132,10 @@ fn draw_hist<DB: DrawingBackend>(
         .map_err(pe)?
         .label(format!("n = {}, mean d = {} mm", p.n, sig(p.mean_mm, 3)))
         .legend(move |(x, y)| {
-            Rectangle::new([(x, y - 9), (x + 30, y + 9)], col.mix(0.75).filled())
+            // A bar in small: the same fill and the same 1 px black outline.
+            EmptyElement::at((x, y))
+                + Rectangle::new([(0, -9), (30, 9)], col.mix(0.75).filled())
+                + Rectangle::new([(0, -9), (30, 9)], BLACK.stroke_width(1))
         });
     chart
         .draw_series(
@@ -140,7 +157,12 @@ fn draw_hist<DB: DrawingBackend>(
     Ok(())
 }
 
-fn panel(title: &str, d_mm: &[f64], colour: RGBColor) -> Result<HistPanel, StudyFigureError> {
+fn panel(
+    title: &str,
+    set: &'static str,
+    d_mm: &[f64],
+    colour: RGBColor,
+) -> Result<HistPanel, StudyFigureError> {
     let hist = grainbreak_stats::histogram(d_mm, &nice_edges(d_mm)).map_err(|e| {
         StudyFigureError::Data {
             figure: "fig11_size_histograms".into(),
@@ -149,6 +171,7 @@ fn panel(title: &str, d_mm: &[f64], colour: RGBColor) -> Result<HistPanel, Study
     })?;
     Ok(HistPanel {
         title: title.into(),
+        set,
         hist,
         n: d_mm.len(),
         mean_mm: d_mm.iter().sum::<f64>() / d_mm.len() as f64,
@@ -188,6 +211,7 @@ pub fn size_histogram_figure(
     if !before.is_empty() {
         panels.push(panel(
             &format!("({}) before breakage", (b'a' + panels.len() as u8) as char),
+            "before",
             &before,
             canvas::PALETTE[0],
         )?);
@@ -200,6 +224,7 @@ pub fn size_histogram_figure(
     if !after.is_empty() {
         panels.push(panel(
             &format!("({}) after breakage", (b'a' + panels.len() as u8) as char),
+            "after",
             &after,
             canvas::PALETTE[1],
         )?);

@@ -4,9 +4,12 @@
 //! simulation and laboratory together when both exist.
 
 use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
-use super::canvas::{self, font, pe, series_colour, sig, Plot};
+use super::canvas::{
+    self, cell, fit_withheld, font, pe, series_colour, sig, Plot, Table, MIN_FIT_POINTS,
+};
 use super::{Planned, StudyFigureError};
 use crate::results::{StudyResults, WeibullSummary};
 
@@ -18,13 +21,21 @@ pub(crate) struct StrengthSet {
     /// (strength MPa, survival probability), sorted by strength.
     pub survival: Vec<(f64, f64)>,
     pub estimator: String,
-    /// (m, sigma_0 MPa, m CI, sigma_0 CI MPa) when fitted.
+    /// (m, sigma_0 MPa, m CI, sigma_0 CI MPa) when fitted on at least
+    /// [`MIN_FIT_POINTS`] strengths.
     pub fit: Option<(f64, f64, [f64; 2], [f64; 2])>,
+    /// n of a fit left undrawn (with its sigma_0 line) because n < [`MIN_FIT_POINTS`].
+    pub withheld: Option<usize>,
 }
 
 pub struct StrengthPlot {
     pub(crate) sets: Vec<StrengthSet>,
+    /// Shown in a band under both panels: fits not drawn.
+    pub(crate) warnings: Vec<String>,
 }
+
+/// Dash (length, gap) in pixels of the sigma_0 lines, in the plot and in their legend swatch.
+const S0_DASH: (i32, i32) = (14, 8);
 
 fn ci_text(ci: [f64; 2], digits: usize) -> String {
     if ci.iter().all(|v| v.is_finite()) {
@@ -34,17 +45,30 @@ fn ci_text(ci: [f64; 2], digits: usize) -> String {
     }
 }
 
+impl StrengthPlot {
+    /// Panel (b) is drawn when some data set has survival probabilities, fitted or not.
+    fn two_panels(&self) -> bool {
+        self.sets.iter().any(|s| !s.survival.is_empty())
+    }
+}
+
 impl Plot for StrengthPlot {
     fn size(&self) -> (u32, u32) {
-        if self.sets.iter().any(|s| s.fit.is_some()) {
-            (2 * canvas::PANEL_W, canvas::PANEL_H + 60)
+        let h = canvas::PANEL_H + 60 + canvas::warning_band_px(self.warnings.len());
+        if self.two_panels() {
+            (2 * canvas::PANEL_W, h)
         } else {
-            (canvas::PANEL_W, canvas::PANEL_H + 60)
+            (canvas::PANEL_W, h)
         }
     }
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
-        let two = self.sets.iter().any(|s| s.fit.is_some());
+        let root = canvas::warning_band(
+            root,
+            &self.warnings,
+            canvas::warning_band_px(self.warnings.len()),
+        )?;
+        let two = self.two_panels();
         let (left, right) = if two {
             let (l, r) = root.split_horizontally(canvas::PANEL_W);
             (l, Some(r))
@@ -57,7 +81,41 @@ impl Plot for StrengthPlot {
         }
         Ok(())
     }
+
+    /// Rows `strength` (panel a: grain / test number and strength) and `survival` (panel b:
+    /// strength and probability of survival) of every data set. The fitted curves are not
+    /// repeated: their parameters are in the study results and the caption.
+    fn table(&self) -> Table {
+        let mut t = Table::new(&["source", "kind", "number", "sigma_f_mpa", "p_s"]);
+        for s in &self.sets {
+            for (k, v) in &s.per_grain {
+                t.rows.push(vec![
+                    s.source.clone(),
+                    "strength".into(),
+                    format!("{}", *k as u64),
+                    cell(*v),
+                    String::new(),
+                ]);
+            }
+            for (v, p) in &s.survival {
+                t.rows.push(vec![
+                    s.source.clone(),
+                    "survival".into(),
+                    String::new(),
+                    cell(*v),
+                    cell(*p),
+                ]);
+            }
+        }
+        t
+    }
 }
+
+/// Axis titles with `_{...}` subscripts (see `canvas::draw_rich_text`).
+const STRENGTH_TITLE: &str = "Crushing strength σ_{f} (MPa)";
+const SURVIVAL_TITLE: &str = "Probability of survival P_{s}";
+const X_AREA: u32 = 80;
+const Y_AREA: u32 = 100;
 
 impl StrengthPlot {
     fn draw_per_grain<DB: DrawingBackend>(
@@ -80,15 +138,12 @@ impl StrengthPlot {
         let yr = yr.start..(yr.end * 1.3);
         let mut chart = ChartBuilder::on(area)
             .margin(24)
-            .x_label_area_size(80)
-            .y_label_area_size(100)
+            .x_label_area_size(X_AREA)
+            .y_label_area_size(Y_AREA)
             .build_cartesian_2d(0.0..(n_max + 1.0), yr)
             .map_err(pe)?;
         chart
             .configure_mesh()
-            .x_desc("Grain / test number")
-            .y_desc("Crushing strength σ_f (MPa)")
-            .axis_desc_style(font(canvas::AXIS_DESC_PX))
             .label_style(font(canvas::TICK_PX))
             .x_label_formatter(&canvas::tick)
             .y_label_formatter(&canvas::tick)
@@ -96,6 +151,14 @@ impl StrengthPlot {
             .bold_line_style(RGBColor(215, 215, 215))
             .draw()
             .map_err(pe)?;
+        canvas::axis_titles(
+            area,
+            chart.plotting_area().get_pixel_range(),
+            "Grain / test number",
+            X_AREA,
+            STRENGTH_TITLE,
+            Y_AREA,
+        )?;
         for (i, s) in self.sets.iter().enumerate() {
             let col = series_colour(i);
             chart
@@ -104,17 +167,23 @@ impl StrengthPlot {
                 .label(format!("{} (n = {})", s.source, s.per_grain.len()))
                 .legend(move |(x, y)| marker(i, (x + 18, y), col));
             if let Some((_, s0, _, _)) = s.fit {
+                let (dash, gap) = S0_DASH;
                 chart
                     .draw_series(DashedLineSeries::new(
                         vec![(0.0, s0), (n_max + 1.0, s0)],
-                        14,
-                        8,
+                        dash,
+                        gap,
                         col.stroke_width(2),
                     ))
                     .map_err(pe)?
                     .label(format!("{} σ₀ = {} MPa", s.source, sig(s0, 4)))
                     .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 36, y)], col.stroke_width(2))
+                        DashedPathElement::new(
+                            vec![(x, y), (x + 36, y)],
+                            dash,
+                            gap,
+                            col.stroke_width(2),
+                        )
                     });
             }
         }
@@ -133,15 +202,12 @@ impl StrengthPlot {
         let xr = xr.start..(xr.end * 1.1);
         let mut chart = ChartBuilder::on(area)
             .margin(24)
-            .x_label_area_size(80)
-            .y_label_area_size(100)
+            .x_label_area_size(X_AREA)
+            .y_label_area_size(Y_AREA)
             .build_cartesian_2d(xr.clone(), 0.0..1.05)
             .map_err(pe)?;
         chart
             .configure_mesh()
-            .x_desc("Crushing strength σ_f (MPa)")
-            .y_desc("Probability of survival P_s")
-            .axis_desc_style(font(canvas::AXIS_DESC_PX))
             .label_style(font(canvas::TICK_PX))
             .x_label_formatter(&canvas::tick)
             .y_label_formatter(&canvas::tick)
@@ -149,6 +215,14 @@ impl StrengthPlot {
             .bold_line_style(RGBColor(215, 215, 215))
             .draw()
             .map_err(pe)?;
+        canvas::axis_titles(
+            area,
+            chart.plotting_area().get_pixel_range(),
+            STRENGTH_TITLE,
+            X_AREA,
+            SURVIVAL_TITLE,
+            Y_AREA,
+        )?;
         for (i, s) in self.sets.iter().enumerate() {
             let col = series_colour(i);
             if s.survival.is_empty() {
@@ -219,6 +293,7 @@ fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
         .map_err(pe)
 }
 
+/// The summary's fit in MPa when its parameters are usable (whatever its n).
 fn summary_fit(w: &WeibullSummary) -> Option<(f64, f64, [f64; 2], [f64; 2])> {
     (w.m.is_finite() && w.m > 0.0 && w.sigma0_pa.is_finite() && w.sigma0_pa > 0.0).then(|| {
         (
@@ -284,12 +359,15 @@ pub fn strength_figure(
             )
             .0
         };
+        let fit = summary_fit(w);
+        let few = w.n < MIN_FIT_POINTS;
         sets.push(StrengthSet {
             source: w.source.clone(),
             per_grain,
             survival,
             estimator: w.estimator.clone(),
-            fit: summary_fit(w),
+            fit: fit.filter(|_| !few),
+            withheld: (fit.is_some() && few).then_some(w.n),
         });
     }
     if !sets.iter().any(|s| s.source == "simulation") && !grain_pts.is_empty() {
@@ -301,6 +379,7 @@ pub fn strength_figure(
                 survival: vec![],
                 estimator: String::new(),
                 fit: None,
+                withheld: None,
             },
         );
     }
@@ -328,8 +407,15 @@ pub fn strength_figure(
             })
         })
         .collect();
-    if fitted.is_empty() {
+    let withheld: Vec<(String, usize)> = sets
+        .iter()
+        .filter_map(|s| s.withheld.map(|n| (s.source.clone(), n)))
+        .collect();
+    let two = sets.iter().any(|s| !s.survival.is_empty());
+    if fitted.is_empty() && !two {
         caption.push_str(" No Weibull fit was available, so panel (b) is not drawn.");
+    } else if fitted.is_empty() {
+        caption.push_str(" (b) Probability of survival of each strength (estimator as named); no Weibull curve is drawn.");
     } else {
         let methods: Vec<String> = r
             .weibull
@@ -344,11 +430,20 @@ pub fn strength_figure(
             fitted.join("; ")
         ));
     }
+    for (source, n) in &withheld {
+        caption.push_str(&format!(
+            " The {source} Weibull fit and its σ₀ are not drawn: n = {n} < {MIN_FIT_POINTS} strengths."
+        ));
+    }
     caption.push_str(&super::dropped_note(dropped));
+    let warnings = withheld
+        .iter()
+        .map(|(source, n)| fit_withheld(&format!("{source} Weibull"), *n))
+        .collect();
     Ok(Some(Planned {
         id: ID,
         title: "Crushing strength and probability of survival".into(),
         caption,
-        plot: StrengthPlot { sets },
+        plot: StrengthPlot { sets, warnings },
     }))
 }

@@ -1,8 +1,15 @@
 //! NIfTI-1 single-file volumes (`.nii`, `.nii.gz`). The 348-byte header is read directly: only
-//! dim, datatype, pixdim, vox_offset, the scaling fields and xyzt_units matter for CT.
+//! dim, datatype, pixdim, vox_offset, the scaling fields, xyzt_units and the qform/sform
+//! offsets matter for CT.
 //!
 //! Spacing unit from xyzt_units (metre, mm, um); unknown units are taken as mm, the NIfTI
 //! world convention.
+//!
+//! Axes: grainbreak stores (z, y, x) with x fastest; NIfTI's dim[1] (index i) is the fastest
+//! varying one, so NIfTI i = x, j = y, k = z, pixdim[1..=3] = (dx, dy, dz) and the data bytes
+//! need no reordering. The written voxel-to-world map is that diagonal with the volume's origin
+//! as offset (qform and sform both, code 1), so viewers that honour either (ITK-SNAP, 3D
+//! Slicer, nibabel, FSL) place and scale the volume as grainbreak does.
 
 use crate::error::{Result, VolumeError};
 use crate::volume::{each, AnyVolume, Volume};
@@ -162,7 +169,55 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
     } else {
         v
     };
+    let mut v = v;
+    if let Some(o) = aligned_origin(&h, be, unit) {
+        v.set_origin(o);
+    }
     Ok((v, spacing))
+}
+
+/// Header offsets of the orientation fields (NIfTI-1: qform_code, sform_code, quatern_b..d,
+/// qoffset_x..z, srow_x..z).
+const QFORM_CODE: usize = 252;
+const SFORM_CODE: usize = 254;
+const QUATERN_B: usize = 256;
+const QOFFSET_X: usize = 268;
+const SROW_X: usize = 280;
+
+/// The world position of voxel (0, 0, 0) as grainbreak's origin (z, y, x) in metres, when the
+/// file's voxel-to-world map is axis-aligned with grainbreak's axes (i = x, j = y, k = z, no
+/// flip or rotation): from the sform when its code is set, else from the qform. For any other
+/// map the offsets are positions along rotated or flipped world axes, which an (z, y, x)
+/// origin cannot express, so the origin stays zero. Spacing is always pixdim (the NIfTI voxel
+/// size, which the qform uses by definition).
+fn aligned_origin(h: &[u8], be: bool, unit: f64) -> Option<[f64; 3]> {
+    let finite = |a: &[f32]| a.iter().all(|x| x.is_finite());
+    if rd_i16(h, SFORM_CODE, be) > 0 {
+        let row = |r: usize| -> [f32; 4] {
+            std::array::from_fn(|c| rd_f32(h, SROW_X + 16 * r + 4 * c, be))
+        };
+        let m = [row(0), row(1), row(2)];
+        if !m.iter().all(|r| finite(r)) {
+            return None;
+        }
+        // Aligned: positive diagonal, off-diagonal terms below 1e-6 of the largest step
+        // (float32 rounding of a computed identity rotation).
+        let scale = (0..3).map(|i| m[i][i].abs()).fold(0f32, f32::max);
+        let aligned = (0..3)
+            .all(|i| m[i][i] > 0.0 && (0..3).all(|j| i == j || m[i][j].abs() <= 1e-6 * scale));
+        return aligned.then(|| [m[2][3], m[1][3], m[0][3]].map(|x| x as f64 * unit));
+    }
+    if rd_i16(h, QFORM_CODE, be) > 0 {
+        let q: [f32; 3] = std::array::from_fn(|i| rd_f32(h, QUATERN_B + 4 * i, be));
+        let off: [f32; 3] = std::array::from_fn(|i| rd_f32(h, QOFFSET_X + 4 * i, be));
+        // qfac = pixdim[0]; -1 flips k, and NIfTI reads 0 as 1.
+        let qfac = rd_f32(h, 76, be);
+        if !finite(&q) || !finite(&off) || q.iter().any(|&b| b.abs() > 1e-6) || qfac < 0.0 {
+            return None;
+        }
+        return Some([off[2], off[1], off[0]].map(|x| x as f64 * unit));
+    }
+    None
 }
 
 pub(crate) fn write_nifti(w: &mut dyn Write, v: &AnyVolume, gz: bool) -> std::io::Result<()> {
@@ -205,6 +260,30 @@ pub(crate) fn write_nifti(w: &mut dyn Write, v: &AnyVolume, gz: bool) -> std::io
     h[108..112].copy_from_slice(&352f32.to_le_bytes());
     h[112..116].copy_from_slice(&1f32.to_le_bytes());
     h[123] = 3;
+    // Voxel-to-world map in the same micrometres: i = x, j = y, k = z (see the module
+    // comment), diagonal pixdim with the origin as offset. qform: identity rotation
+    // (quatern b = c = d = 0, qfac = pixdim[0] = 1) and qoffset = origin; sform: the same map
+    // written out. Code 1 (scanner) for both, so readers that prefer either agree.
+    let o = v.origin_m();
+    let off = [
+        (o[2] * 1e6) as f32,
+        (o[1] * 1e6) as f32,
+        (o[0] * 1e6) as f32,
+    ];
+    h[QFORM_CODE..QFORM_CODE + 2].copy_from_slice(&1i16.to_le_bytes());
+    h[SFORM_CODE..SFORM_CODE + 2].copy_from_slice(&1i16.to_le_bytes());
+    for (i, x) in off.iter().enumerate() {
+        h[QOFFSET_X + 4 * i..QOFFSET_X + 4 * i + 4].copy_from_slice(&x.to_le_bytes());
+    }
+    for r in 0..3 {
+        let mut row = [0f32; 4];
+        row[r] = pixdim[r + 1];
+        row[3] = off[r];
+        for (c, x) in row.iter().enumerate() {
+            let at = SROW_X + 16 * r + 4 * c;
+            h[at..at + 4].copy_from_slice(&x.to_le_bytes());
+        }
+    }
     h[344..348].copy_from_slice(b"n+1\0");
     let write_all = |w: &mut dyn Write| -> std::io::Result<()> {
         w.write_all(&h)?;
