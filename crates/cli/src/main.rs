@@ -51,6 +51,8 @@ enum Command {
     Crush(cmd::crush::Args),
     /// Scale the bond strengths until the simulated Weibull sigma_0 matches a target.
     Calibrate(cmd::calibrate::Args),
+    /// Convergence of the crush strength with N_c over seeds, grains and section modes.
+    Convergence(cmd::convergence::Args),
 }
 
 fn main() {
@@ -59,6 +61,7 @@ fn main() {
         Command::Info(a) => cmd::info::run(a),
         Command::Crush(a) => cmd::crush::run(a),
         Command::Calibrate(a) => cmd::calibrate::run(a),
+        Command::Convergence(a) => cmd::convergence::run(a),
         Command::Convert(a) => cmd::convert::run(a),
         Command::Phantom(a) => cmd::phantom::run(a),
         Command::Segment(a) => cmd::segment::run(a),

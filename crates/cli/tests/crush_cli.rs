@@ -3,6 +3,8 @@
 use std::path::Path;
 use std::process::Command;
 
+mod common;
+
 /// Ellipsoid surface as an OBJ (octahedron subdivided twice, projected), semi-axes in m.
 fn write_ellipsoid_obj(path: &Path, r: [f64; 3], open: bool) {
     let mut v: Vec<[f64; 3]> = vec![
@@ -305,4 +307,81 @@ fn crush_a_grain_of_a_label_volume() {
         .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--label"));
+}
+
+/// `grainbreak convergence` on a small box grain: one row per run, the summary per level,
+/// the verdict table, and a rerun that resumes every run from the cache (same numbers).
+#[test]
+fn convergence_runs_summarises_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let stl = dir.path().join("box.stl");
+    common::box_stl(&stl, [0.0; 3], [0.7, 0.6, 0.5], false);
+    let out = dir.path().join("conv");
+    let run = || {
+        bin()
+            .args([
+                "convergence",
+                stl.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .args([
+                "--blocks",
+                "20,30",
+                "--seeds",
+                "1,2",
+                "--sections",
+                "face",
+                "--quiet",
+            ])
+            .args(["--scale-to-d", "1.2mm"])
+            .output()
+            .unwrap()
+    };
+    let o = run();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("convergence.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 4, "{csv}");
+    let summary = std::fs::read_to_string(out.join("convergence_summary.csv")).unwrap();
+    assert_eq!(summary.lines().count(), 1 + 2, "{summary}");
+    let md = std::fs::read_to_string(out.join("convergence.md")).unwrap();
+    assert!(md.contains("| box | face | 20 | 2 |"), "{md}");
+    assert!(md.contains("| box | face | n/a | n/a |"), "{md}");
+    // Every mean is the mean of its two runs.
+    let rows: Vec<Vec<String>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    let mean20: f64 = rows
+        .iter()
+        .filter(|r| r[2] == "20")
+        .map(|r| r[6].parse::<f64>().unwrap())
+        .sum::<f64>()
+        / 2.0;
+    let line20 = summary.lines().nth(1).unwrap();
+    let got: f64 = line20.split(',').nth(4).unwrap().parse().unwrap();
+    assert!((got - mean20).abs() <= 1e-9 * mean20);
+    // Resume: the cache answers, the tables are byte-identical.
+    let t = std::time::Instant::now();
+    let o = run();
+    assert!(o.status.success());
+    assert_eq!(
+        std::fs::read_to_string(out.join("convergence.csv")).unwrap(),
+        csv
+    );
+    assert!(t.elapsed().as_secs_f64() < 5.0);
+    // Bad input: an unknown section mode is refused before any work.
+    let o = bin()
+        .args([
+            "convergence",
+            stl.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(["--sections", "disc"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("use face, pfc or pfc-area"));
 }

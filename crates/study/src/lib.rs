@@ -3,6 +3,7 @@
 
 pub mod calibrate;
 pub mod config;
+pub mod convergence;
 pub mod figures;
 pub mod grain_crush;
 pub mod lab_input;

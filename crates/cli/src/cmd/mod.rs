@@ -1,5 +1,6 @@
 pub mod calibrate;
 pub mod common;
+pub mod convergence;
 pub mod convert;
 pub mod crush;
 pub mod demo;
