@@ -1,5 +1,6 @@
 //! End-to-end: `info`, `convert`, `phantom` through the real binary, including bad input.
 
+use grainbreak_volume::{write_labels, Volume};
 use std::path::Path;
 use std::process::Command;
 
@@ -193,4 +194,136 @@ fn bad_input_exits_nonzero_with_a_message() {
         "forbidden",
     );
     assert!(!Path::new(&p("ph")).join("grey.tif").exists());
+}
+
+/// Issue 16 item 1: an output that is (or resolves to) an input is refused before anything
+/// is written, and the input is left byte for byte as it was.
+#[test]
+fn outputs_never_overwrite_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let tif = dir.path().join("labels.tif");
+    let v = Volume::new([4, 8, 8], [1e-5; 3], vec![1u32; 256]).unwrap();
+    write_labels(&tif, &v).unwrap();
+    let before = std::fs::read(&tif).unwrap();
+    let link = dir.path().join("link.tif");
+    std::os::unix::fs::symlink(&tif, &link).unwrap();
+    let t = tif.to_str().unwrap();
+    let dotted = format!("{}/./labels.tif", dir.path().display());
+    for args in [
+        vec!["measure", t, "--out", t],
+        vec!["measure", t, "--out", link.to_str().unwrap()],
+        vec!["measure", t, "--out", &dotted],
+        vec!["measure", t, "--grey", t, "--out", t],
+        vec!["segment", t, "--out", t],
+        vec!["stitch", t, "--out", t],
+        vec!["convert", t, t],
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_grainbreak"))
+            .args(&args)
+            .output()
+            .unwrap();
+        assert!(!o.status.success(), "{args:?} succeeded");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("refusing to overwrite"), "{args:?}: {err}");
+        assert_eq!(
+            std::fs::read(&tif).unwrap(),
+            before,
+            "{args:?} changed the input"
+        );
+    }
+}
+
+/// Issue 16 item 6: parameters that ran for minutes are refused at once with their range.
+#[test]
+fn absurd_parameters_are_refused_up_front() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("s.csv");
+    std::fs::write(&csv, "sigma_f_mpa\n10\n12\n14\n15\n18\n20\n").unwrap();
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(&cfg, "timestep_safety = 1e-30\n").unwrap();
+    let stl = dir.path().join("none.stl");
+    let out = dir.path().join("o");
+    let (c, s, p, o) = (
+        cfg.to_str().unwrap(),
+        stl.to_str().unwrap(),
+        csv.to_str().unwrap(),
+        out.to_str().unwrap(),
+    );
+    for (args, want) in [
+        (
+            vec![
+                "phantom", "--out", o, "--shape", "16x16x16", "--grains", "100000",
+            ],
+            "does not fit",
+        ),
+        (
+            vec!["crush", s, "--out", o, "--threads", "5000"],
+            "--threads 5000 is outside",
+        ),
+        (
+            vec!["crush", s, "--out", o, "--config", c],
+            "timestep_safety",
+        ),
+        (
+            vec!["weibull", p, "--method", "lsq", "--bootstrap", "1000000000"],
+            "at most 100000",
+        ),
+    ] {
+        let t = std::time::Instant::now();
+        let r = gb(&args);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!r.status.success(), "{args:?}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert!(
+            t.elapsed().as_secs_f64() < 5.0,
+            "{args:?} took {:?}",
+            t.elapsed()
+        );
+    }
+}
+
+/// Issue 16 item 3: raw shapes and headers whose byte count wraps around 64 bits are errors,
+/// not 4.6e18-voxel volumes or panics.
+#[test]
+fn raw_sizes_that_overflow_are_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("r.raw");
+    std::fs::write(&raw, b"12345678").unwrap();
+    let r = raw.to_str().unwrap();
+    for extra in [
+        vec![
+            "--shape",
+            "1x2x2305843009213693952",
+            "--dtype",
+            "f32",
+            "--header-bytes",
+            "8",
+        ],
+        vec![
+            "--shape",
+            "1x2x2305843009213693952",
+            "--dtype",
+            "f32",
+            "--header-bytes",
+            "8",
+            "--endian",
+            "big",
+        ],
+        vec![
+            "--shape",
+            "1x1x8",
+            "--dtype",
+            "u8",
+            "--header-bytes",
+            "18446744073709551615",
+        ],
+    ] {
+        let mut args = vec!["info", r];
+        args.extend(extra.iter().copied());
+        let o = gb(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains("does not fit in 64 bits"), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
 }

@@ -568,6 +568,14 @@ pub fn weibull_bootstrap_ci(
             reason: "need at least 100 for a percentile interval".into(),
         });
     }
+    // 1e5 resamples fix a 95 % percentile to ~0.1 % of its width; more only costs time.
+    if replicates > 100_000 {
+        return Err(StatsError::InvalidParameter {
+            name: "bootstrap replicates",
+            value: replicates.to_string(),
+            reason: "at most 100000 (the percentiles are settled long before)".into(),
+        });
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n = strengths.len();
     let mut sample = vec![0.0; n];

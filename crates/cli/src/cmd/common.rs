@@ -62,6 +62,60 @@ pub fn load(path: &Path, args: &InputArgs) -> Result<(AnyVolume, SpacingSource)>
     Ok((v, src))
 }
 
+/// Where `p` resolves to: through links when it exists, else its resolved folder plus its
+/// name (an output that does not exist yet).
+fn resolved(p: &Path) -> Option<std::path::PathBuf> {
+    if let Ok(c) = p.canonicalize() {
+        return Some(c);
+    }
+    let parent = match p.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.canonicalize().ok()?,
+        _ => std::env::current_dir().ok()?,
+    };
+    Some(parent.join(p.file_name()?))
+}
+
+/// Refuse to run when an output is one of the inputs (directly, through a link, or with a
+/// different spelling of the path): a command never overwrites or deletes what it reads.
+/// An output folder that is an input folder's parent is refused too (folder outputs write
+/// fixed names into it).
+pub fn refuse_overwrite(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
+    for o in outputs {
+        let Some(ro) = resolved(o) else { continue };
+        for i in inputs {
+            let Some(ri) = resolved(i) else { continue };
+            if ri == ro {
+                bail!(
+                    "output {} is the input {}: refusing to overwrite what this command reads; choose another output path",
+                    o.display(),
+                    i.display()
+                );
+            }
+            if ri.starts_with(&ro) && ro.is_dir() && ri != ro && ri.is_dir() {
+                bail!(
+                    "output folder {} holds the input folder {}: choose another output path",
+                    o.display(),
+                    i.display()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `--threads` must be 1 to 8x the machine's cores (at least 64): every worker has its own
+/// stack and the crusher's per-step loops hand work to all of them, so thousands of threads
+/// only add start-up and hand-off cost (5000 ran for minutes on a 2-core machine).
+pub fn check_threads(t: usize) -> Result<()> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let max = (8 * cores).max(64);
+    anyhow::ensure!(
+        (1..=max).contains(&t),
+        "--threads {t} is outside 1..={max} (8x the {cores} cores here, at least 64)"
+    );
+    Ok(())
+}
+
 /// Physical spacing printed for people, in micrometres.
 pub fn spacing_um(s: [f64; 3]) -> String {
     format!(

@@ -90,6 +90,9 @@ pub fn run(a: Args) -> Result<()> {
     let n =
         (spec.grains.len() * spec.sections.len() * spec.n_cells.len() * spec.seeds.len()) as u64;
     let pb = crate::cmd::common::progress(n, "crushes", a.quiet);
+    if let Some(t) = a.threads {
+        crate::cmd::common::check_threads(t)?;
+    }
     let threads = a.threads.unwrap_or(0);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)

@@ -26,6 +26,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    crate::cmd::common::refuse_overwrite(&[&a.input], &[&a.output])?;
     let (v, _) = load(&a.input, &a.read)?;
     let o = WriteOptions {
         tiff_compression: match a.compression.as_str() {

@@ -157,9 +157,7 @@ pub fn run(a: Args) -> Result<()> {
             .map(|n| n.get())
             .unwrap_or(1)
     });
-    if threads == 0 {
-        bail!("--threads must be at least 1");
-    }
+    crate::cmd::common::check_threads(threads)?;
     // Running inside the pool keeps every per-step parallel loop on the pool's own workers
     // (no cross-thread hand-off per loop; that cost ~30 % at one thread).
     let pool = rayon::ThreadPoolBuilder::new()

@@ -143,6 +143,7 @@ fn train_typed<T: Grey + grainbreak_volume::Voxel>(
 
 pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
+    common::refuse_overwrite(&[&a.volume], &[&a.out])?;
     let (vol, _) = common::load(&a.volume, &a.input)?;
     let shape = vol.shape();
     let slices = a

@@ -87,6 +87,11 @@ const EXTRA: [&str; 13] = [
 ];
 
 pub fn run(a: Args) -> Result<()> {
+    let mut inputs: Vec<&std::path::Path> = vec![&a.labels];
+    inputs.extend(a.grey.as_deref());
+    let mut outputs: Vec<&std::path::Path> = vec![&a.out];
+    outputs.extend(a.meshes.as_deref());
+    crate::cmd::common::refuse_overwrite(&inputs, &outputs)?;
     let opts = MeasureOptions {
         smooth_sigma_vox: a.smooth,
         taubin_iterations: a.taubin,

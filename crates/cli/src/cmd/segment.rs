@@ -226,6 +226,7 @@ fn solid_typed<T: Grey + grainbreak_volume::Voxel>(
 }
 
 pub fn run(a: Args) -> Result<()> {
+    crate::cmd::common::refuse_overwrite(&[&a.volume], &[&a.out])?;
     if a.method == "sam" {
         if a.fg_model.is_some() {
             bail!("--fg-model replaces the threshold of --method watershed or components; SAM does not use it");

@@ -59,6 +59,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
+    common::refuse_overwrite(&[&a.slice_labels], &[&a.out])?;
     let (v, _) = common::load(&a.slice_labels, &a.input)?;
     let v = v
         .into_labels()

@@ -29,7 +29,7 @@ pub struct Args {
 
 pub fn set_threads(threads: Option<usize>) -> Result<()> {
     if let Some(t) = threads {
-        anyhow::ensure!(t >= 1, "--threads must be at least 1");
+        crate::cmd::common::check_threads(t)?;
         let _ = rayon::ThreadPoolBuilder::new()
             .num_threads(t)
             .build_global();

@@ -178,53 +178,102 @@ impl Params {
 
     /// Reject parameters outside their physical range with a message naming the parameter.
     pub fn validate(&self) -> Result<(), DemError> {
-        let pos = |name: &'static str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(DemError::param(
-                    name,
-                    format!("{v} must be a positive finite number"),
-                ))
-            }
-        };
-        let nonneg = |name: &'static str, v: f64| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(DemError::param(
-                    name,
-                    format!("{v} must be a non-negative finite number"),
-                ))
-            }
-        };
         if self.n_blocks < 10 || self.n_blocks > 100_000 {
             return Err(DemError::param(
                 "n_blocks",
                 format!("{} is outside 10..=100000", self.n_blocks),
             ));
         }
-        pos("density_kg_m3", self.density_kg_m3)?;
-        pos("bond_modulus_pa", self.bond_modulus_pa)?;
-        pos("bond_stiffness_ratio", self.bond_stiffness_ratio)?;
-        pos("bond_tensile_strength_pa", self.bond_tensile_strength_pa)?;
-        pos("bond_cohesion_pa", self.bond_cohesion_pa)?;
-        pos("block_modulus_pa", self.block_modulus_pa)?;
-        pos("block_stiffness_ratio", self.block_stiffness_ratio)?;
-        pos("wall_modulus_pa", self.wall_modulus_pa)?;
-        pos("wall_stiffness_ratio", self.wall_stiffness_ratio)?;
-        pos("bond_radius_multiplier", self.bond_radius_multiplier)?;
-        pos("platen_velocity_m_s", self.platen_velocity_m_s)?;
-        pos("timestep_safety", self.timestep_safety)?;
-        pos("max_closure_ratio", self.max_closure_ratio)?;
-        pos("contact_margin_ratio", self.contact_margin_ratio)?;
-        nonneg("friction", self.friction)?;
-        nonneg("moment_factor", self.moment_factor)?;
-        nonneg("ramp_time_s", self.ramp_time_s)?;
-        nonneg("gravity_m_s2", self.gravity_m_s2)?;
-        nonneg("post_drop_closure_ratio", self.post_drop_closure_ratio)?;
-        nonneg("min_bond_area_ratio", self.min_bond_area_ratio)?;
-        nonneg("loose_bond_ratio", self.loose_bond_ratio)?;
+        // Every real parameter has a documented range (README of this crate): beyond it a
+        // run is either meaningless (a 1e30 kg/m^3 grain) or never ends (a 1e-30 safety
+        // factor), so it is refused before any work.
+        let within = |name: &'static str, v: f64, lo: f64, hi: f64, lo_open: bool| {
+            let ok = v.is_finite() && v <= hi && if lo_open { v > lo } else { v >= lo };
+            if ok {
+                Ok(())
+            } else {
+                let l = if lo_open { "(" } else { "[" };
+                Err(DemError::param(
+                    name,
+                    format!("{v} is outside {l}{lo:e}, {hi:e}]"),
+                ))
+            }
+        };
+        within("density_kg_m3", self.density_kg_m3, 100.0, 3e4, false)?;
+        for (name, v) in [
+            ("bond_modulus_pa", self.bond_modulus_pa),
+            ("block_modulus_pa", self.block_modulus_pa),
+            ("wall_modulus_pa", self.wall_modulus_pa),
+        ] {
+            within(name, v, 1e3, 1e13, false)?;
+        }
+        for (name, v) in [
+            ("bond_tensile_strength_pa", self.bond_tensile_strength_pa),
+            ("bond_cohesion_pa", self.bond_cohesion_pa),
+        ] {
+            within(name, v, 1.0, 1e11, false)?;
+        }
+        for (name, v) in [
+            ("bond_stiffness_ratio", self.bond_stiffness_ratio),
+            ("block_stiffness_ratio", self.block_stiffness_ratio),
+            ("wall_stiffness_ratio", self.wall_stiffness_ratio),
+        ] {
+            within(name, v, 0.1, 100.0, false)?;
+        }
+        within(
+            "bond_radius_multiplier",
+            self.bond_radius_multiplier,
+            0.0,
+            2.0,
+            true,
+        )?;
+        within(
+            "platen_velocity_m_s",
+            self.platen_velocity_m_s,
+            0.0,
+            10.0,
+            true,
+        )?;
+        within("timestep_safety", self.timestep_safety, 0.01, 1.0, false)?;
+        within("max_closure_ratio", self.max_closure_ratio, 0.0, 0.95, true)?;
+        within(
+            "contact_margin_ratio",
+            self.contact_margin_ratio,
+            0.0,
+            1.0,
+            true,
+        )?;
+        within("friction", self.friction, 0.0, 10.0, false)?;
+        within("moment_factor", self.moment_factor, 0.0, 1.0, false)?;
+        within("ramp_time_s", self.ramp_time_s, 0.0, 0.01, false)?;
+        within("gravity_m_s2", self.gravity_m_s2, 0.0, 100.0, false)?;
+        within(
+            "post_drop_closure_ratio",
+            self.post_drop_closure_ratio,
+            0.0,
+            0.5,
+            false,
+        )?;
+        within(
+            "min_bond_area_ratio",
+            self.min_bond_area_ratio,
+            0.0,
+            1.0,
+            false,
+        )?;
+        within("loose_bond_ratio", self.loose_bond_ratio, 0.0, 1.0, false)?;
+        if self.lloyd_iterations > 1000 {
+            return Err(DemError::param(
+                "lloyd_iterations",
+                format!("{} is outside 0..=1000", self.lloyd_iterations),
+            ));
+        }
+        if self.max_steps > 1_000_000_000 {
+            return Err(DemError::param(
+                "max_steps",
+                format!("{} is outside 1..=1000000000", self.max_steps),
+            ));
+        }
         if !(0.0..1.0).contains(&self.local_damping) {
             return Err(DemError::param(
                 "local_damping",
@@ -261,17 +310,8 @@ impl Params {
                 format!("{} is outside (0, 1)", self.primary_fragment_ratio),
             ));
         }
-        if self.timestep_safety > 1.0 {
-            return Err(DemError::param(
-                "timestep_safety",
-                format!(
-                    "{} > 1 would exceed the critical time step",
-                    self.timestep_safety
-                ),
-            ));
-        }
         if let Some(dt) = self.dt_s {
-            pos("dt_s", dt)?;
+            within("dt_s", dt, 0.0, 1e-3, true)?;
         }
         if self.record_every == 0 {
             return Err(DemError::param("record_every", "must be at least 1"));
@@ -328,5 +368,22 @@ mod tests {
         assert!(Params::from_toml("timestep_safety = 2.0").is_err());
         assert!(Params::from_toml("no_such_key = 1").is_err());
         assert!(Params::from_toml("bond_tensile_strength_pa = nan").is_err());
+        // The reproducers of issue 16: each ran for minutes or gave a 0 N peak with exit 0.
+        for (toml, key) in [
+            ("density_kg_m3 = 1e30", "density_kg_m3"),
+            ("platen_velocity_m_s = 1e30", "platen_velocity_m_s"),
+            ("timestep_safety = 1e-30", "timestep_safety"),
+            ("ramp_time_s = 1e30", "ramp_time_s"),
+            ("lloyd_iterations = 4294967295", "lloyd_iterations"),
+            ("max_steps = 18446744073709551615", "max_steps"),
+            ("dt_s = 1.0", "dt_s"),
+            ("bond_radius_multiplier = 0.0", "bond_radius_multiplier"),
+        ] {
+            let e = Params::from_toml(toml).unwrap_err().to_string();
+            assert!(e.contains(key), "{toml}: {e}");
+        }
+        // The edges of the ranges are valid.
+        assert!(Params::from_toml("timestep_safety = 1.0\nplaten_velocity_m_s = 10.0").is_ok());
+        assert!(Params::from_toml("density_kg_m3 = 100.0\nramp_time_s = 0.0").is_ok());
     }
 }

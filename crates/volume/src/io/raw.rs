@@ -42,13 +42,24 @@ fn typed<T: Voxel>(path: &Path, spec: &RawSpec, spacing: [f64; 3]) -> Result<Vol
 /// mismatch almost always means a wrong `--shape` or `--dtype`, which would otherwise give a
 /// garbled volume.
 pub(crate) fn read_raw(path: &Path, spec: &RawSpec, spacing: [f64; 3]) -> Result<AnyVolume> {
-    crate::volume::check_geometry(spec.shape, spacing)?;
+    let n = crate::volume::check_geometry(spec.shape, spacing)?;
     let len = std::fs::metadata(path)
         .map_err(|e| VolumeError::io(path, e))?
-        .len() as usize;
-    let n: usize = spec.shape.iter().product();
-    let need = spec.offset + n * spec.dtype.size();
-    if len != need {
+        .len();
+    // Checked: a declared shape whose byte count wraps around must not match a small file.
+    let need = n
+        .checked_mul(spec.dtype.size())
+        .and_then(|b| b.checked_add(spec.offset))
+        .ok_or_else(|| {
+            VolumeError::format(
+                path,
+                format!(
+                    "shape {}x{}x{} of {} with a {}-byte header does not fit in 64 bits",
+                    spec.shape[0], spec.shape[1], spec.shape[2], spec.dtype, spec.offset
+                ),
+            )
+        })?;
+    if len != need as u64 {
         return Err(VolumeError::format(
             path,
             format!(

@@ -135,6 +135,16 @@ fn validate(p: &PhantomParams) -> Result<()> {
     if p.n_grains == 0 || p.n_grains > 100_000 {
         return bad(format!("grain count {} must be 1..=100000", p.n_grains));
     }
+    // A grain needs a few voxels across to exist at all: at most one per 4^3 voxels.
+    let room = p.shape.iter().product::<usize>() / 64;
+    if p.n_grains > room.max(1) {
+        return bad(format!(
+            "grain count {} does not fit in {:?} voxels (at most {} grains, one per 4^3 voxels)",
+            p.n_grains,
+            p.shape,
+            room.max(1)
+        ));
+    }
     if !(p.d_min_m > 0.0 && p.d_max_m >= p.d_min_m && p.d_max_m.is_finite()) {
         return bad(format!(
             "diameter range {}..{} m is not valid",
