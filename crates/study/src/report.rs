@@ -294,6 +294,54 @@ pub fn escape(s: &str) -> String {
     o
 }
 
+/// HTML-escapes report text and writes its subscripts as `<sub>`: the figures' `_{x}`
+/// markers, `_x` where it joins a one-letter symbol to a one-character subscript (F_D, σ_f,
+/// P_s, F_f: the character before `_` is a letter starting a word and the one after ends
+/// it), and the Unicode subscript digits (σ₀). Words with underscores (CSV column names such
+/// as sigma_f_mpa or d_mm, relation names such as fd_vs_d_before) are kept as they are, so it
+/// is safe on captions that name columns. For text the report controls (captions, titles,
+/// headings), never for data such as error messages.
+pub fn rich_html(s: &str) -> String {
+    let c: Vec<char> = s.chars().collect();
+    let word = |i: usize| {
+        c.get(i)
+            .is_some_and(|ch| ch.is_alphanumeric() || *ch == '_')
+    };
+    let mut o = String::with_capacity(s.len() + 16);
+    let mut i = 0;
+    while i < c.len() {
+        let ch = c[i];
+        if ch == '_' && c.get(i + 1) == Some(&'{') {
+            if let Some(j) = c[i + 2..].iter().position(|&x| x == '}') {
+                let inner: String = c[i + 2..i + 2 + j].iter().collect();
+                let _ = write!(o, "<sub>{}</sub>", escape(&inner));
+                i += j + 3;
+                continue;
+            }
+        }
+        if ch == '_'
+            && i > 0
+            && c[i - 1].is_alphabetic()
+            && (i < 2 || !word(i - 2))
+            && c.get(i + 1).is_some_and(|x| x.is_alphanumeric())
+            && !word(i + 2)
+        {
+            let _ = write!(o, "<sub>{}</sub>", escape(&c[i + 1].to_string()));
+            i += 2;
+            continue;
+        }
+        match ch {
+            '₀'..='₉' => {
+                let d = (ch as u32 - '₀' as u32) as u8;
+                let _ = write!(o, "<sub>{d}</sub>");
+            }
+            _ => o.push_str(&escape(&ch.to_string())),
+        }
+        i += 1;
+    }
+    o
+}
+
 fn f(v: f64, decimals: usize) -> String {
     if v.is_finite() {
         format!("{v:.decimals$}")
@@ -332,8 +380,10 @@ fn paper_figure(id: &str) -> Option<String> {
     Some(format!("{n}{}", &code[digits.len()..]))
 }
 
+/// A row of the summary table: `th` is report text (escaped, subscripts as `<sub>`), `td`
+/// ready HTML.
 fn row(h: &mut String, th: &str, td: &str) {
-    let _ = writeln!(h, "<tr><th>{}</th><td>{}</td></tr>", escape(th), td);
+    let _ = writeln!(h, "<tr><th>{}</th><td>{}</td></tr>", rich_html(th), td);
 }
 
 fn range_text(r: &Option<Range3>, d: usize, unit: &str) -> String {
@@ -400,7 +450,7 @@ pub fn write_report(
             "<li><a href=\"#{}\">Figure {}: {}</a></li>",
             escape(&fig.id),
             i + 1,
-            escape(&fig.title)
+            rich_html(&fig.title)
         );
     }
     h.push_str("</ul></li><li><a href=\"#quasistatic\">Quasi-static checks</a></li><li><a href=\"#failures\">Failures</a></li><li><a href=\"#config\">Configuration</a></li></ul>\n");
@@ -467,7 +517,7 @@ pub fn write_report(
         "primary fragments per grain",
         &escape(&range_text(&s.primary_fragments, 1, "")),
     );
-    h.push_str("</table>\n<table><tr><th>mean shape</th><th>n</th><th>EI</th><th>FI</th><th>SI</th><th>F_D</th><th>convexity</th></tr>\n");
+    h.push_str("</table>\n<table><tr><th>mean shape</th><th>n</th><th>EI</th><th>FI</th><th>SI</th><th>F<sub>D</sub></th><th>convexity</th></tr>\n");
     for (name, m) in [
         ("selected grains (before breakage)", &s.shape_before),
         ("fragments (after breakage)", &s.shape_after),
@@ -490,7 +540,7 @@ pub fn write_report(
     if s.weibull.is_empty() {
         h.push_str("<p>No Weibull fit (fewer than two strengths).</p>\n");
     } else {
-        h.push_str("<table><tr><th>data</th><th>n</th><th>method</th><th>P_s estimator</th><th>m</th><th>m interval</th><th>σ₀ (MPa)</th><th>σ₀ interval (MPa)</th></tr>\n");
+        h.push_str("<table><tr><th>data</th><th>n</th><th>method</th><th>P<sub>s</sub> estimator</th><th>m</th><th>m interval</th><th>σ<sub>0</sub> (MPa)</th><th>σ<sub>0</sub> interval (MPa)</th></tr>\n");
         for w in &s.weibull {
             let _ = writeln!(
                 h,
@@ -498,7 +548,7 @@ pub fn write_report(
                 escape(&w.source), w.n, escape(&w.method), escape(&w.estimator), f(w.m, 3), ci(w.m_ci, 3), f(w.sigma0_mpa, 2), ci(w.sigma0_ci_mpa, 2)
             );
         }
-        h.push_str("</table>\n<p class=\"note\">P_s = exp(−(σ/σ₀)^m) (paper Eq. 4). The paper reports σ₀ = 50.65 MPa, m = 2.21 (experiment) and σ₀ = 51.38 MPa, m = 3.15 (simulation).</p>\n");
+        h.push_str("</table>\n<p class=\"note\">P<sub>s</sub> = exp(−(σ/σ<sub>0</sub>)<sup>m</sup>) (paper Eq. 4). The paper reports σ<sub>0</sub> = 50.65 MPa, m = 2.21 (experiment) and σ<sub>0</sub> = 51.38 MPa, m = 3.15 (simulation).</p>\n");
     }
 
     // Fits.
@@ -511,22 +561,22 @@ pub fn write_report(
             let params: Vec<String> = fit.params.iter().map(|p| g(*p)).collect();
             let _ = writeln!(
                 h,
-                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                "<tr><td><code>{}</code></td><td><code>{}</code></td><td><code>{}</code></td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
                 escape(&fit.relation), escape(&fit.x), escape(&fit.y), escape(&fit.model), escape(&params.join(", ")), f(fit.r2, 4), g(fit.mse), fit.n
             );
         }
-        h.push_str("</table>\n<p class=\"note\">R² = 1 − SS_res/SS_tot and MSE = SS_res/n on the original y scale, in the units of the column names (d_mm in mm, sigma_f_mpa in MPa). Models: linear y = a + b x; exp y = a e^(bx) by nonlinear least squares; exp-loglin the same by least squares of ln y; exp-offset y = a e^(bx) + c; power y = a x^b. The paper reports F_D vs d linear before breakage (R² = 0.625), exponential after (R² = 0.931), σ_f vs F_D linear (MSE = 73.091 MPa²).</p>\n");
+        h.push_str("</table>\n<p class=\"note\">R² = 1 − SS<sub>res</sub>/SS<sub>tot</sub> and MSE = SS<sub>res</sub>/n on the original y scale, in the units of the column names (<code>d_mm</code> in mm, <code>sigma_f_mpa</code> in MPa). Models: linear y = a + b x; exp y = a e<sup>bx</sup> by nonlinear least squares; exp-loglin the same by least squares of ln y; exp-offset y = a e<sup>bx</sup> + c; power y = a x<sup>b</sup>. The paper reports F<sub>D</sub> vs d linear before breakage (R² = 0.625), exponential after (R² = 0.931), σ<sub>f</sub> vs F<sub>D</sub> linear (MSE = 73.091 MPa²).</p>\n");
     }
     if !s.comparisons.is_empty() {
         h.push_str("<h3>Before against after breakage</h3>\n<table><tr><th>relation</th><th>model</th><th>F</th><th>df</th><th>p</th><th>grains</th><th>fragments</th></tr>\n");
         for c in &s.comparisons {
             let _ = writeln!(
                 h,
-                "<tr><td>{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}, {}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                "<tr><td><code>{}</code></td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}, {}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
                 escape(&c.relation), escape(&c.model), g(c.f_statistic), c.df_num, c.df_den, g(c.p_value), c.n_before, c.n_after
             );
         }
-        h.push_str("</table>\n<p class=\"note\">Chow's F test of equal line parameters for grains (before) and fragments of at least two blocks (after): a small p means the relation changes with breakage, as the paper finds for F_D against size and the shape indexes.</p>\n");
+        h.push_str("</table>\n<p class=\"note\">Chow's F test of equal line parameters for grains (before) and fragments of at least two blocks (after): a small p means the relation changes with breakage, as the paper finds for F<sub>D</sub> against size and the shape indexes.</p>\n");
     }
 
     // Figures.
@@ -542,16 +592,17 @@ pub fn write_report(
         let b64 = base64::engine::general_purpose::STANDARD.encode(&png);
         let _ = writeln!(
             h,
-            "<figure id=\"{id}\"><img alt=\"{title}\" src=\"data:image/png;base64,{b64}\">\
+            "<figure id=\"{id}\"><img alt=\"{alt}\" src=\"data:image/png;base64,{b64}\">\
              <figcaption><b>Figure {n}{paper}. {title}.</b> {caption} <span class=\"note\">(vector version: \
              <a href=\"{svg}\">{svg}</a>)</span></figcaption></figure>",
             id = escape(&fig.id),
-            title = escape(&fig.title),
+            alt = escape(&fig.title),
+            title = rich_html(&fig.title),
             n = i + 1,
             paper = paper_figure(&fig.id)
                 .map(|p| format!(" (cf. paper Fig. {p})"))
                 .unwrap_or_default(),
-            caption = escape(&fig.caption),
+            caption = rich_html(&fig.caption),
             svg = escape(&rel(&fig.svg, out_dir)),
         );
     }
@@ -583,7 +634,7 @@ pub fn write_report(
                 .map(g)
                 .unwrap_or_else(|| "n/a".into())
         );
-        h.push_str("<table><tr><th>grain</th><th>kinetic / strain energy</th><th>peak force (N)</th><th>d for strength (mm)</th><th>σ_f (MPa)</th><th>blocks</th><th>bonds broken</th><th>primary fragments</th><th>wall time (s)</th></tr>\n");
+        h.push_str("<table><tr><th>grain</th><th>kinetic / strain energy</th><th>peak force (N)</th><th>d for strength (mm)</th><th>σ<sub>f</sub> (MPa)</th><th>blocks</th><th>bonds broken</th><th>primary fragments</th><th>wall time (s)</th></tr>\n");
         for gr in &crushed {
             let c = gr.crush.as_ref().expect("filtered on crush");
             let warn = above_limit(c.kinetic_ratio);
@@ -697,6 +748,33 @@ mod tests {
             escape("a<b & \"c\" 'd'>"),
             "a&lt;b &amp; &quot;c&quot; &#39;d&#39;&gt;"
         );
+    }
+
+    #[test]
+    fn subscripts_become_sub_elements() {
+        assert_eq!(
+            rich_html("σ_f = F_f / d², F_D and P_s"),
+            "σ<sub>f</sub> = F<sub>f</sub> / d², F<sub>D</sub> and P<sub>s</sub>"
+        );
+        assert_eq!(
+            rich_html("Crushing strength σ_{f} (MPa) <a & b>"),
+            "Crushing strength σ<sub>f</sub> (MPa) &lt;a &amp; b&gt;"
+        );
+        assert_eq!(rich_html("(σ/σ₀)^m"), "(σ/σ<sub>0</sub>)^m");
+        assert_eq!(rich_html("x_{<}"), "x<sub>&lt;</sub>");
+        // Names with underscores stay: column and relation names, a leading or trailing `_`.
+        for name in [
+            "sigma_f_mpa",
+            "d_mm",
+            "fd_vs_d_before",
+            "ei_vs_fd_after",
+            "_x",
+            "F_",
+            "x_{1",
+            "SS_res",
+        ] {
+            assert_eq!(rich_html(name), escape(name), "{name}");
+        }
     }
 
     #[test]

@@ -192,6 +192,39 @@ pub struct StudyResults {
     /// Every crushed grain's blocks, compact, for the report's interactive 3D view.
     #[serde(default)]
     pub views: Vec<GrainView>,
+    /// A few CT slices with the segmentation's labels, for the segmentation check figure;
+    /// `None` when the study had no grey volume (label or mesh input).
+    #[serde(default)]
+    pub segmentation: Option<SegmentationSlices>,
+}
+
+/// A few z-slices of the grey volume and of its labels, downsampled in-plane, for the
+/// segmentation check figure (built by `figures::sample_segmentation_slices`).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct SegmentationSlices {
+    /// Shape of the full volume, voxels (z, y, x).
+    pub volume_shape: [usize; 3],
+    /// Voxel size of the full volume, m (z, y, x).
+    pub spacing_m: [f64; 3],
+    /// In-plane downsampling: one slice pixel covers `step` x `step` voxels (1 = none).
+    pub step: usize,
+    /// Grey values mapped to 0 and 255 (the 1st and 99th percentiles of the chosen slices'
+    /// voxels), in the volume's grey units.
+    pub grey_window: [f64; 2],
+    pub slices: Vec<SliceSample>,
+}
+
+/// One downsampled z-slice: `height` x `width` pixels, row-major (y, then x).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct SliceSample {
+    /// z index of the slice in the full volume.
+    pub z: usize,
+    pub height: usize,
+    pub width: usize,
+    /// Windowed grey value of each pixel (the mean of its voxels, mapped through the window).
+    pub grey: Vec<u8>,
+    /// Label of each pixel (that of its block's centre voxel; 0 = background).
+    pub labels: Vec<u32>,
 }
 
 /// Compact block geometry of one crushed grain for the report's 3D view (WebGL). Arrays are

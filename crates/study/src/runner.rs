@@ -135,6 +135,9 @@ struct Grains {
     /// Where `spacing_m` came from: "file", "config" (input.voxel_size), "phantom"
     /// (input.phantom_voxel_size) or, for meshes, "config" / "median-d/40" for the pitch.
     voxel_source: &'static str,
+    /// Slices of the grey volume and its labels for the segmentation check (None without a
+    /// grey volume).
+    slices: Option<crate::results::SegmentationSlices>,
 }
 
 fn measure_opts(cfg: &StudyConfig) -> MeasureOptions {
@@ -248,6 +251,7 @@ fn reconstruct(
             } else {
                 "median-d/40"
             },
+            slices: None,
         });
     }
     let mut size_scale = 1.0;
@@ -283,6 +287,7 @@ fn reconstruct(
         };
     log.push(("input".into(), t.elapsed().as_secs_f64()));
     progress.stage_done();
+    let mut slices = None;
     let labels = match labels {
         Some(l) => l,
         None => {
@@ -304,6 +309,7 @@ fn reconstruct(
                 Volume::new(f.shape(), sp, lab).map_err(|e| stage("segment")(e.to_string()))?;
             grainbreak_volume::write_labels(&out.join("labels.tif"), &lv)
                 .map_err(|e| stage("segment")(e.to_string()))?;
+            slices = crate::figures::sample_segmentation_slices(f.data(), lv.data(), f.shape(), sp);
             let mut j = serde_json::to_value(&summary).unwrap_or_default();
             if let Some(tr) = &truth {
                 if let Ok(s) = grainbreak_segment::score::score(
@@ -357,6 +363,7 @@ fn reconstruct(
         pitch_m,
         issues: Vec::new(),
         voxel_source,
+        slices,
     })
 }
 
@@ -807,6 +814,7 @@ pub fn run_study(
         lab_issues: lab.issues,
         input_issues: grains.issues.clone(),
         rate_sweep_errors: sweep.errors,
+        segmentation: grains.slices.clone(),
         ..Default::default()
     };
     let mut by_index: std::collections::HashMap<usize, Result<(GrainJobResult, bool), String>> =

@@ -637,7 +637,7 @@ fn report_holds_every_figure_and_the_numbers() {
     for f in &figs {
         assert!(html.contains(&format!("id=\"{}\"", f.id)), "{}", f.id);
         assert!(
-            html.contains(&grainbreak_study::report::escape(&f.caption)),
+            html.contains(&grainbreak_study::report::rich_html(&f.caption)),
             "caption of {}",
             f.id
         );
@@ -700,6 +700,74 @@ fn report_holds_every_figure_and_the_numbers() {
         assert_eq!(j["png"], format!("figures/{}.png", f.id));
         assert!(dir.join(j["svg"].as_str().unwrap()).is_file());
     }
+}
+
+/// The report's text as a reader sees it: without the `<script>`, `<style>` and `<pre>`
+/// (the configuration as run) elements and without `<code>` (column and relation names as the
+/// CSV files spell them), tags and their attributes removed.
+fn visible_prose(html: &str) -> String {
+    let mut h = html.to_string();
+    for tag in ["script", "style", "pre", "code"] {
+        let (open, close) = (format!("<{tag}>"), format!("</{tag}>"));
+        while let Some(i) = h.find(&open) {
+            let j = h[i..].find(&close).expect("closed element") + i + close.len();
+            h.replace_range(i..j, " ");
+        }
+    }
+    let mut text = String::with_capacity(h.len());
+    let mut in_tag = false;
+    for c in h.chars() {
+        match c {
+            '<' => in_tag = true,
+            '>' => in_tag = false,
+            _ if !in_tag => text.push(c),
+            _ => {}
+        }
+    }
+    text
+}
+
+#[test]
+fn report_symbols_have_real_subscripts() {
+    let (_keep, dir, _r, figs) = report_for("report_subscripts");
+    let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    // Table headers and summary rows.
+    for th in [
+        "<th>F<sub>D</sub></th>",
+        "<th>σ<sub>f</sub> (MPa)</th>",
+        "<th>P<sub>s</sub> estimator</th>",
+        "<th>σ<sub>0</sub> (MPa)</th>",
+        "<th>peak force F<sub>f</sub></th>",
+        "<th>strength σ<sub>f</sub></th>",
+    ] {
+        assert!(html.contains(th), "{th}");
+    }
+    // Notes and captions: the figures' `σ_f = F_f / d²` and `F_D` pass through as <sub>.
+    let fig13 = figs
+        .iter()
+        .find(|f| f.id == "fig13_strength_vs_fd")
+        .unwrap();
+    assert!(fig13.caption.contains("σ_f = F_f / d²") && fig13.caption.contains("F_D"));
+    assert!(html.contains("σ<sub>f</sub> = F<sub>f</sub> / d²"));
+    assert!(html.contains("P<sub>s</sub> = exp(−(σ/σ<sub>0</sub>)<sup>m</sup>)"));
+    // Nothing a reader sees spells a symbol with an underscore or a Unicode subscript.
+    let prose = visible_prose(&html);
+    assert!(
+        prose.contains("Jaeger crushing strength σf = Ff / d²"),
+        "tags stripped"
+    );
+    for bad in [
+        "sigma_f", "sigma_0", "sigma0", "F_D", "F_f", "P_s", "σ_f", "σ₀", "_{",
+    ] {
+        if let Some(i) = prose.find(bad) {
+            let ctx: String = prose[i.saturating_sub(80)..].chars().take(160).collect();
+            panic!("'{bad}' in the report's text: ...{ctx}...");
+        }
+    }
+    // Column and relation names stay as the CSV files spell them, marked as code.
+    assert!(html.contains("<td><code>sigma_f_mpa</code></td>"));
+    assert!(html.contains("<td><code>fd_vs_d_before</code></td>"));
+    assert!(html.contains("(<code>d_mm</code> in mm, <code>sigma_f_mpa</code> in MPa)"));
 }
 
 /// Loads report.html in headless Chromium and reads back, through the page title set by an

@@ -76,6 +76,92 @@ pub(crate) trait Plot {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
     /// The data drawn, one row per plotted point (or bar, or block), for `<id>.csv`.
     fn table(&self) -> Table;
+    /// Images laid under the drawing (CT slices). plotters' SVG backend draws a bitmap as one
+    /// `<rect>` per pixel, so [`write_plot`] places them itself: painted into the PNG's buffer
+    /// and embedded in the SVG as PNG `<image>` elements, both before `draw`.
+    fn rasters(&self) -> Vec<Raster> {
+        Vec::new()
+    }
+}
+
+/// An RGB image of `width` x `height` pixels (row-major) shown nearest-neighbour in the
+/// canvas rectangle at (`left`, `top`) of `screen_w` x `screen_h` pixels.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Raster {
+    pub left: i32,
+    pub top: i32,
+    pub screen_w: u32,
+    pub screen_h: u32,
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<u8>,
+}
+
+impl Raster {
+    /// Paints the raster into an RGB buffer of `w` x `h` pixels, clipped to it. Screen pixel
+    /// i takes source pixel floor((i + 1/2) width / screen_w): with an integer scale every
+    /// source pixel becomes exactly k x k screen pixels.
+    fn paint(&self, buf: &mut [u8], w: u32, h: u32) {
+        if self.width == 0 || self.height == 0 || self.screen_w == 0 || self.screen_h == 0 {
+            return;
+        }
+        for j in 0..self.screen_h {
+            let y = self.top + j as i32;
+            if y < 0 || y >= h as i32 {
+                continue;
+            }
+            let sy =
+                ((2 * j as u64 + 1) * self.height as u64 / (2 * self.screen_h as u64)) as usize;
+            for i in 0..self.screen_w {
+                let x = self.left + i as i32;
+                if x < 0 || x >= w as i32 {
+                    continue;
+                }
+                let sx =
+                    ((2 * i as u64 + 1) * self.width as u64 / (2 * self.screen_w as u64)) as usize;
+                let s = 3 * (sy * self.width as usize + sx);
+                let d = 3 * (y as usize * w as usize + x as usize);
+                buf[d..d + 3].copy_from_slice(&self.rgb[s..s + 3]);
+            }
+        }
+    }
+
+    /// The raster as an SVG `<image>` holding it as a PNG at its own resolution, scaled by
+    /// the viewer without smoothing (`image-rendering: pixelated`), as in the PNG figure.
+    fn svg_element(&self) -> Result<String, String> {
+        use base64::Engine as _;
+        let img = image::RgbImage::from_raw(self.width, self.height, self.rgb.clone())
+            .ok_or_else(|| "raster buffer has the wrong length".to_string())?;
+        let mut png = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .map_err(|e| format!("PNG encoding of a raster: {e}"))?;
+        Ok(format!(
+            "<image x=\"{}\" y=\"{}\" width=\"{}\" height=\"{}\" preserveAspectRatio=\"none\" \
+             style=\"image-rendering:pixelated;image-rendering:crisp-edges\" \
+             href=\"data:image/png;base64,{}\"/>\n",
+            self.left,
+            self.top,
+            self.screen_w,
+            self.screen_h,
+            base64::engine::general_purpose::STANDARD.encode(&png)
+        ))
+    }
+}
+
+/// Puts `elements` into plotters' SVG right after its first element, the white background
+/// `<rect>` that `write_plot` fills first, so they lie above it and below everything drawn.
+fn insert_after_background(svg: &mut String, elements: &str) -> Result<(), String> {
+    let at = svg
+        .find("<rect")
+        .and_then(|i| svg[i..].find("/>").map(|j| i + j + 2))
+        .ok_or_else(|| "SVG without a background rectangle".to_string())?;
+    let at = if svg[at..].starts_with('\n') {
+        at + 1
+    } else {
+        at
+    };
+    svg.insert_str(at, elements);
+    Ok(())
 }
 
 /// A figure's data as a CSV table. Column names carry their unit as a suffix (`d_mm`,
@@ -163,10 +249,17 @@ pub(crate) fn write_plot<P: Plot>(
         message,
     };
 
+    let rasters = plot.rasters();
+    // White, then the rasters, then the drawing: the buffer starts white, so no fill.
     let mut rgb = vec![255u8; (w as usize) * (h as usize) * 3];
+    for r in &rasters {
+        if r.rgb.len() != 3 * r.width as usize * r.height as usize {
+            return Err(perr("raster buffer has the wrong length".into()));
+        }
+        r.paint(&mut rgb, w, h);
+    }
     {
         let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| perr(pe(e)))?;
         plot.draw(&root).map_err(perr)?;
         root.present().map_err(|e| perr(pe(e)))?;
     }
@@ -182,6 +275,13 @@ pub(crate) fn write_plot<P: Plot>(
         root.fill(&WHITE).map_err(|e| perr(pe(e)))?;
         plot.draw(&root).map_err(perr)?;
         root.present().map_err(|e| perr(pe(e)))?;
+    }
+    if !rasters.is_empty() {
+        let mut images = String::new();
+        for r in &rasters {
+            images.push_str(&r.svg_element().map_err(perr)?);
+        }
+        insert_after_background(&mut svg, &images).map_err(perr)?;
     }
 
     let csv = plot.table().to_csv().map_err(perr)?;

@@ -3,22 +3,25 @@
 //! force–displacement curves with the detected splitting peak, curves at several loading
 //! rates, strengths and survival probability with the fitted Weibull curve, size histograms
 //! before and after breakage, F_D against size, strength against F_D, shape indexes against
-//! F_D, and a rendering of one grain before and after breakage with its fragments coloured.
+//! F_D, and a rendering of one grain before and after breakage with its fragments coloured;
+//! first of all, a check of the segmentation: CT slices with the grain outlines over them.
 //!
 //! Every figure is written as PNG (for the report and slides) and SVG (for editing and print),
 //! with its data as CSV (to re-plot or check it), each atomically. Axes are in researcher units (d in mm, strength in MPa, force in N,
 //! displacement in mm) converted from the SI values of [`StudyResults`]. A figure whose data
-//! are missing (no lab curves, no rate sweep, no rendering) is skipped: no file, no entry.
+//! are missing (no lab curves, no rate sweep, no rendering,
+//! no grey volume for the segmentation check) is skipped: no file, no entry.
 //!
-//! One file per figure family: `curves` (Figs. 5, 6, 9b), `strength` (Figs. 8, 9a),
-//! `sizes` (Fig. 11), `relations` (Figs. 12-15), `rendering` (Fig. 10); `canvas` holds
-//! the shared drawing and output code.
+//! One file per figure family: `slices` (the segmentation check), `curves` (Figs. 5, 6, 9b),
+//! `strength` (Figs. 8, 9a), `sizes` (Fig. 11), `relations` (Figs. 12-15), `rendering`
+//! (Fig. 10); `canvas` holds the shared drawing and output code.
 
 pub(crate) mod canvas;
 pub(crate) mod curves;
 pub(crate) mod relations;
 pub(crate) mod rendering;
 pub(crate) mod sizes;
+pub(crate) mod slices;
 pub(crate) mod strength;
 
 use std::path::{Path, PathBuf};
@@ -26,6 +29,11 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::results::StudyResults;
+
+pub use slices::{
+    label_colour, outline, sample_segmentation_slices, slice_indices, MAX_SLICE_SIDE,
+    SLICE_FRACTIONS,
+};
 
 /// One written figure.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -107,6 +115,7 @@ pub fn render_all(results: &StudyResults, out_dir: &Path) -> Result<Vec<Figure>,
     })?;
     canvas::ensure_font()?;
     let mut figs = Vec::new();
+    emit(slices::segmentation_figure(results)?, out_dir, &mut figs)?;
     emit(curves::rate_sweep_figure(results)?, out_dir, &mut figs)?;
     emit(
         curves::simulated_curves_figure(results)?,

@@ -249,7 +249,7 @@ fn bbox<'a>(faces: impl IntoIterator<Item = &'a ScreenFace>) -> [f64; 4] {
 }
 
 /// Scale-bar length: 1, 2 or 5 x 10^k mm, about a quarter of `width_mm`.
-fn scale_bar_mm(width_mm: f64) -> f64 {
+pub(crate) fn scale_bar_mm(width_mm: f64) -> f64 {
     let raw = (width_mm / 4.0).max(1e-9);
     let p = 10f64.powf(raw.log10().floor());
     [5.0, 2.0, 1.0]
