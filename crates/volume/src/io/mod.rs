@@ -65,6 +65,34 @@ pub struct ReadOptions {
     pub voxel_size_m: Option<[f64; 3]>,
 }
 
+/// Read `r` to its end after the voxels: a gzip stream checks its CRC-32 and length there (a
+/// flipped bit in the payload otherwise passes as changed voxel values), and bytes left after
+/// the declared payload mean the header does not describe the file.
+pub(crate) fn expect_end(path: &Path, r: &mut dyn std::io::Read, what: &str) -> Result<()> {
+    let mut buf = [0u8; 4096];
+    let mut extra = 0u64;
+    loop {
+        match r.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => extra += n as u64,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => {
+                return Err(VolumeError::format(
+                    path,
+                    format!("{what} compressed data is corrupt ({e})"),
+                ))
+            }
+        }
+    }
+    if extra > 0 {
+        return Err(VolumeError::format(
+            path,
+            format!("{what} file has {extra} bytes after the declared voxel data"),
+        ));
+    }
+    Ok(())
+}
+
 /// Where a volume's spacing came from, so commands can warn when it was guessed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]

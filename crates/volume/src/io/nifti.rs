@@ -161,6 +161,11 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
         DType::U32 => AnyVolume::U32(load(&mut r, shape, sp, be).map_err(trunc)?),
         DType::F32 => AnyVolume::F32(load(&mut r, shape, sp, be).map_err(trunc)?),
     };
+    // A .nii.gz is read to its end so that the gzip trailer (CRC-32 and length) is checked;
+    // an uncompressed .nii may carry padding after the voxels, which is allowed.
+    if gz {
+        crate::io::expect_end(path, &mut r, "NIfTI")?;
+    }
     // Stored values are scaled by scl_slope/scl_inter; apply them so grey values mean what the
     // writer meant (the result is float, as nibabel does).
     let v = if scaled {

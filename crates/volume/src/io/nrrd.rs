@@ -210,6 +210,7 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
         DType::U32 => AnyVolume::U32(load(path, &mut payload, shape, sp, endian)?),
         DType::F32 => AnyVolume::F32(load(path, &mut payload, shape, sp, endian)?),
     };
+    crate::io::expect_end(path, &mut payload, "NRRD")?;
     Ok((v, spacing))
 }
 
