@@ -71,3 +71,47 @@ fn bytes_after_the_nrrd_payload_are_an_error() {
         "{e}"
     );
 }
+
+/// NIfTI scaling that would silently turn every voxel into NaN or infinity, and spacings no
+/// scanner has, are errors naming the field.
+#[test]
+fn nifti_scaling_and_absurd_spacings_are_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("v.nii");
+    write_volume(&p, &volume()).unwrap();
+    let good = std::fs::read(&p).unwrap();
+    let patch = |at: usize, v: f32| {
+        let mut b = good.clone();
+        b[at..at + 4].copy_from_slice(&v.to_le_bytes());
+        std::fs::write(&p, &b).unwrap();
+        read_volume(&p, &Default::default())
+    };
+    // scl_slope at 112, scl_inter at 116.
+    let e = {
+        let mut b = good.clone();
+        b[112..116].copy_from_slice(&2.0f32.to_le_bytes());
+        b[116..120].copy_from_slice(&f32::NAN.to_le_bytes());
+        std::fs::write(&p, &b).unwrap();
+        read_volume(&p, &Default::default())
+            .unwrap_err()
+            .to_string()
+    };
+    assert!(e.contains("scl_inter"), "{e}");
+    let e = patch(112, 1e38).unwrap_err().to_string();
+    assert!(e.contains("outside f32"), "{e}");
+    // A zero slope means no scaling (NIfTI, nibabel): the voxels read as written.
+    let v = patch(112, 0.0).unwrap();
+    assert_eq!(v.to_f32().data(), volume().to_f32().data());
+    // pixdim[1] (x spacing, in um here) of 1e35: 1e29 m.
+    let e = patch(80, 1e35).unwrap_err().to_string();
+    assert!(e.contains("outside 0.1 nm to 1 m"), "{e}");
+    // NRRD with spacings of 1e297 mm.
+    let n = dir.path().join("s.nrrd");
+    let mut b = b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 2 2 2\nspacings: 1e297 1 1\nencoding: raw\n\n".to_vec();
+    b.extend_from_slice(&[7u8; 8]);
+    std::fs::write(&n, &b).unwrap();
+    let e = read_volume(&n, &Default::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("outside 0.1 nm to 1 m"), "{e}");
+}

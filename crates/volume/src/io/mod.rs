@@ -213,6 +213,17 @@ pub fn read_volume_with_source(
         v.set_spacing(s)?;
         SpacingSource::Override
     } else if let Some(s) = spacing {
+        // The same bounds as --voxel-size: a header saying 1e297 m (or 1e-30 m) is wrong, and
+        // every physical number would silently inherit it.
+        if s.iter().any(|x| !(1e-10..=1.0).contains(x)) {
+            return Err(VolumeError::format(
+                path,
+                format!(
+                    "the file declares a voxel size of {s:?} m, outside 0.1 nm to 1 m: the \
+                     header is wrong; pass --voxel-size (e.g. 20um) to override it"
+                ),
+            ));
+        }
         v.set_spacing(s)?;
         SpacingSource::File
     } else {

@@ -137,7 +137,15 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
     r.read_exact(&mut skip).map_err(trunc)?;
     let slope = rd_f32(&h, 112, be);
     let inter = rd_f32(&h, 116, be);
+    // nibabel's reading: a zero or non-finite slope means "no scaling"; a valid slope with a
+    // non-finite intercept would make every voxel NaN, so it is an error.
     let scaled = slope.is_finite() && slope != 0.0 && (slope != 1.0 || inter != 0.0);
+    if scaled && !inter.is_finite() {
+        return Err(VolumeError::format(
+            path,
+            format!("scl_inter is {inter} with scl_slope {slope}: every voxel would be NaN"),
+        ));
+    }
     let shape = [nz, ny, nx];
     let sp = spacing.unwrap_or([1.0; 3]);
     fn load<T: Voxel>(
@@ -169,8 +177,14 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
     // Stored values are scaled by scl_slope/scl_inter; apply them so grey values mean what the
     // writer meant (the result is float, as nibabel does).
     let v = if scaled {
-        let f = v.to_f32();
-        AnyVolume::F32(f.map(|x| x * slope + inter))
+        let f = v.to_f32().map(|x| x * slope + inter);
+        if let Some(x) = f.data().iter().find(|x| !x.is_finite()) {
+            return Err(VolumeError::format(
+                path,
+                format!("scaling by scl_slope {slope}, scl_inter {inter} gives {x}: outside f32"),
+            ));
+        }
+        AnyVolume::F32(f)
     } else {
         v
     };
