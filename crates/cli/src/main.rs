@@ -12,8 +12,16 @@ use clap::{Parser, Subcommand};
     about = "Micro-CT sand grains: reconstruct, measure, crush, analyse"
 )]
 struct Cli {
+    /// Most memory one volume's voxels may take (e.g. 8GiB, 500MB); a file declaring more is
+    /// refused before anything is allocated. Default: three quarters of physical memory.
+    #[arg(long, global = true, value_parser = parse_memory_limit)]
+    memory_limit: Option<u64>,
     #[command(subcommand)]
     command: Command,
+}
+
+fn parse_memory_limit(s: &str) -> Result<u64, String> {
+    grainbreak_volume::budget::parse_bytes(s)
 }
 
 // The variants are parsed once per process; boxing the large ones would buy nothing.
@@ -57,6 +65,9 @@ enum Command {
 
 fn main() {
     let cli = Cli::parse();
+    if let Some(b) = cli.memory_limit {
+        grainbreak_volume::budget::set_memory_limit(b);
+    }
     let result: anyhow::Result<()> = match cli.command {
         Command::Info(a) => cmd::info::run(a),
         Command::Crush(a) => cmd::crush::run(a),

@@ -5,6 +5,7 @@
 //! in metres per axis in the same `(z, y, x)` order.
 
 pub mod atomic;
+pub mod budget;
 pub mod error;
 pub mod io;
 pub mod phantom;

@@ -133,8 +133,31 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
             format!("bad vox_offset {vox_offset}"),
         ));
     }
-    let mut skip = vec![0u8; vox_offset as usize - 348];
-    r.read_exact(&mut skip).map_err(trunc)?;
+    let shape = [nz, ny, nx];
+    // Declared sizes are checked before anything is allocated or skipped (crate::budget).
+    let need = crate::budget::check_voxels(path, shape, dtype.size(), "NIfTI header")?;
+    if !gz {
+        let len = std::fs::metadata(path)
+            .map_err(|e| VolumeError::io(path, e))?
+            .len();
+        if vox_offset as f64 > len as f64 {
+            return Err(VolumeError::format(
+                path,
+                format!("vox_offset {vox_offset} is past the end of the {len}-byte file"),
+            ));
+        }
+        crate::budget::check_in_file(path, vox_offset as u64, need, len, "NIfTI header")?;
+    } else if vox_offset as f64 > crate::budget::memory_limit() as f64 {
+        return Err(VolumeError::format(
+            path,
+            format!("vox_offset {vox_offset} is implausibly large"),
+        ));
+    }
+    let skip = vox_offset as u64 - 348;
+    let skipped = std::io::copy(&mut (&mut r).take(skip), &mut std::io::sink()).map_err(trunc)?;
+    if skipped != skip {
+        return Err(VolumeError::format(path, "NIfTI file is truncated"));
+    }
     let slope = rd_f32(&h, 112, be);
     let inter = rd_f32(&h, 116, be);
     // nibabel's reading: a zero or non-finite slope means "no scaling"; a valid slope with a
@@ -146,7 +169,6 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
             format!("scl_inter is {inter} with scl_slope {slope}: every voxel would be NaN"),
         ));
     }
-    let shape = [nz, ny, nx];
     let sp = spacing.unwrap_or([1.0; 3]);
     fn load<T: Voxel>(
         r: &mut dyn Read,

@@ -47,11 +47,17 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
     let mut fields = std::collections::HashMap::new();
     loop {
         line.clear();
-        let n = r
+        // A header line longer than 64 KiB is not NRRD; bounding it keeps a binary file
+        // misnamed .nrrd from being read into one string.
+        let n = (&mut r)
+            .take(1 << 16)
             .read_line(&mut line)
             .map_err(|e| VolumeError::io(path, e))?;
         if n == 0 {
             break; // detached header files may end here
+        }
+        if n == 1 << 16 && !line.ends_with('\n') {
+            return Err(VolumeError::format(path, "NRRD header line over 64 KiB"));
         }
         let l = line.trim_end_matches(['\n', '\r']);
         if l.is_empty() {
@@ -105,6 +111,19 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
             format!("NRRD with dimension {dim} and sizes {sizes:?}: only 2D and 3D scalar volumes"),
         ));
     }
+    // Only scalar samples are voxels: an RGB or vector axis read as space would give a volume
+    // three (or N) voxels wide that looks plausible.
+    if let Some(kinds) = fields.get("kinds") {
+        for k in kinds.split_whitespace() {
+            let k = k.to_ascii_lowercase();
+            if !matches!(k.as_str(), "domain" | "space" | "none" | "???") {
+                return Err(VolumeError::unsupported(
+                    path,
+                    format!("NRRD axis kind `{k}` (kinds: {kinds}): only scalar volumes, whose axes are all domain/space"),
+                ));
+            }
+        }
+    }
     // NRRD lists the fastest axis first.
     let shape = if dim == 3 {
         [sizes[2], sizes[1], sizes[0]]
@@ -152,15 +171,27 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
         _ => None,
     };
     let encoding = get("encoding")?.to_string();
-    let mut payload: Box<dyn Read> =
-        if let Some(df) = fields.get("data file").or(fields.get("datafile")) {
-            let p = path.parent().unwrap_or(Path::new(".")).join(df);
-            Box::new(BufReader::new(
-                std::fs::File::open(&p).map_err(|e| VolumeError::io(&p, e))?,
-            ))
-        } else {
-            Box::new(r)
-        };
+    // Declared sizes are checked before anything is allocated (crate::budget): against the
+    // budget always, and for raw encoding against the length of the file holding the data.
+    let need = crate::budget::check_voxels(path, shape, dtype.size(), "NRRD header")?;
+    let data_file = fields
+        .get("data file")
+        .or(fields.get("datafile"))
+        .map(|df| path.parent().unwrap_or(Path::new(".")).join(df));
+    if encoding == "raw" {
+        let p = data_file.as_deref().unwrap_or(path);
+        let len = std::fs::metadata(p)
+            .map_err(|e| VolumeError::io(p, e))?
+            .len();
+        crate::budget::check_in_file(p, 0, need, len, "NRRD header")?;
+    }
+    let mut payload: Box<dyn Read> = if let Some(p) = data_file {
+        Box::new(BufReader::new(
+            std::fs::File::open(&p).map_err(|e| VolumeError::io(&p, e))?,
+        ))
+    } else {
+        Box::new(r)
+    };
     if let Some(skip) = fields.get("byte skip") {
         let n: u64 = skip
             .parse()

@@ -25,9 +25,10 @@ fn typed<T: Voxel>(path: &Path, spec: &RawSpec, spacing: [f64; 3]) -> Result<Vol
         let map = unsafe { memmap2::Mmap::map(&f) }.map_err(|e| VolumeError::io(path, e))?;
         return Volume::from_map(spec.shape, spacing, Arc::new(map), spec.offset);
     }
+    // Copied (byte-swapped or misaligned): the copy must fit the memory budget.
+    crate::budget::check_voxels(path, spec.shape, spec.dtype.size(), "raw shape")?;
     let mut r = std::io::BufReader::new(f);
-    let mut skip = vec![0u8; spec.offset];
-    r.read_exact(&mut skip)
+    std::io::copy(&mut (&mut r).take(spec.offset as u64), &mut std::io::sink())
         .map_err(|e| VolumeError::io(path, e))?;
     let mut data = vec![T::default(); n];
     r.read_exact(bytemuck::cast_slice_mut(&mut data))

@@ -132,7 +132,11 @@ pub(crate) fn read_slice_dir(dir: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)
     }
     let nz: usize = parts.iter().map(|p| p.shape()[0]).sum();
     let shape = [nz, ny, nx];
-    let sp = spacing.unwrap_or([1.0; 3]);
+    crate::budget::check_voxels(dir, shape, dtype.size(), "slice folder")?;
+    // A bad file spacing travels on to the caller's bounds check (which an override skips).
+    let sp = spacing
+        .filter(|s| s.iter().all(|x| x.is_finite() && *x > 0.0))
+        .unwrap_or([1.0; 3]);
     macro_rules! cat {
         ($var:ident) => {{
             let mut data = Vec::with_capacity(nz * ny * nx);

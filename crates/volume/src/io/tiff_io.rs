@@ -132,7 +132,10 @@ fn read_spacing<R: Read + Seek>(d: &mut Decoder<R>) -> Option<[f64; 3]> {
             if let Some((k, v)) = line.split_once('=') {
                 match k.trim() {
                     "unit" => unit_m = unit_to_m(v),
-                    "spacing" => z_spacing = v.trim().parse::<f64>().ok().filter(|s| *s > 0.0),
+                    // Kept as written, even negative or unparsable (NaN): the caller's bounds
+                    // check then refuses it, where replacing it by the in-plane spacing would
+                    // give a plausible but wrong z size.
+                    "spacing" => z_spacing = Some(v.trim().parse::<f64>().unwrap_or(f64::NAN)),
                     _ => {}
                 }
             }
@@ -207,7 +210,12 @@ pub(crate) fn read_tiff_from<R: Read + Seek>(
     d.seek_to_image(0).map_err(|e| tiff_err(path, e))?;
     let (w, h) = (first.width as usize, first.height as usize);
     let shape = [pages, h, w];
-    let sp = spacing.unwrap_or([1.0; 3]);
+    // Pages may all point at one small strip (a 2.5 MB file can declare 84 GB): the stack's
+    // size is checked against the budget before the buffer is allocated.
+    crate::budget::check_voxels(path, shape, first.dtype.size(), "TIFF stack")?;
+    let sp = spacing
+        .filter(|s| s.iter().all(|x| x.is_finite() && *x > 0.0))
+        .unwrap_or([1.0; 3]);
     let vol = match first.dtype {
         DType::U8 => AnyVolume::U8(Volume::new(
             shape,

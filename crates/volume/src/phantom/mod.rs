@@ -115,7 +115,8 @@ pub struct Phantom {
     pub params: PhantomParams,
 }
 
-fn validate(p: &PhantomParams) -> Result<()> {
+/// The checks [`generate`] makes before any work: shape, memory, sizes, counts.
+pub fn validate(p: &PhantomParams) -> Result<()> {
     let bad = |m: String| Err(VolumeError::Argument(m));
     if p.shape.iter().any(|&n| n < 8) {
         return bad(format!(
@@ -123,8 +124,20 @@ fn validate(p: &PhantomParams) -> Result<()> {
             p.shape
         ));
     }
-    if p.shape.iter().product::<usize>() > 2_000_000_000 {
+    // Checked: a shape such as 4294967296x4294967296x8 wraps to 0 in a plain product.
+    let voxels = p.shape.iter().try_fold(1usize, |a, &n| a.checked_mul(n));
+    if voxels.is_none_or(|v| v > 2_000_000_000) {
         return bad(format!("phantom shape {:?} is over 2e9 voxels", p.shape));
+    }
+    // Grey (f32), coverage fraction (f32) and labels (u32) are held at once.
+    let bytes = voxels.unwrap_or(0) as u64 * 12;
+    if bytes > crate::budget::memory_limit() {
+        return bad(format!(
+            "phantom shape {:?} needs {} of memory, more than the budget of {} (--memory-limit)",
+            p.shape,
+            crate::budget::format_bytes(bytes),
+            crate::budget::format_bytes(crate::budget::memory_limit())
+        ));
     }
     if !(p.voxel_size_m > 0.0 && p.voxel_size_m < 1e-2) {
         return bad(format!(
@@ -366,8 +379,21 @@ pub fn touching_fraction(labels: &Volume<u32>) -> f64 {
 
 /// Write `grey.tif`, `labels.tif` and `grains.csv` into `dir` (created if missing), each
 /// atomically.
+///
+/// The three files appear together or not at all: when one fails, those written before it in
+/// this call are removed (a grey.tif without its labels.tif would pass for a phantom).
 pub fn write_dir(ph: &Phantom, dir: &std::path::Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| VolumeError::io(dir, e))?;
+    let r = write_files(ph, dir);
+    if r.is_err() {
+        for name in ["grey.tif", "labels.tif", "grains.csv"] {
+            let _ = std::fs::remove_file(dir.join(name));
+        }
+    }
+    r
+}
+
+fn write_files(ph: &Phantom, dir: &std::path::Path) -> Result<()> {
     crate::io::write_volume_with(
         &dir.join("grey.tif"),
         &crate::AnyVolume::U16(ph.grey.clone()),
