@@ -199,15 +199,12 @@ pub fn write_state_dict(path: &Path, tensors: &[(String, Tensor)]) -> Result<()>
     write_atomic(path, &bytes)
 }
 
-/// Writes bytes to `path` through a temporary file in the same directory and a rename.
+/// Writes bytes to `path` through grainbreak_volume's atomic writer (synced, temp removed on
+/// failure).
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp{}",
-        path.extension().and_then(|e| e.to_str()).unwrap_or(""),
-        std::process::id()
-    ));
-    std::fs::write(&tmp, bytes).map_err(|e| SamError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| SamError::io(path, e))
+    use std::io::Write;
+    grainbreak_volume::atomic::write_atomic_io(path, |w| w.write_all(bytes))
+        .map_err(|e| SamError::io(path, e))
 }
 
 #[cfg(test)]

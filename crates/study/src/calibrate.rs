@@ -50,6 +50,31 @@ impl Default for CalibrateOptions {
     }
 }
 
+impl CalibrateOptions {
+    /// The checks [`calibrate`] makes before any work, for callers that must validate before
+    /// they create output folders.
+    pub fn validate(&self, n_grains: usize, base: &Params) -> Result<(), CalibrateError> {
+        if !(self.target_sigma0_pa.is_finite() && self.target_sigma0_pa > 0.0) {
+            return Err(bad(format!(
+                "target sigma_0 must be a positive stress, not {} Pa",
+                self.target_sigma0_pa
+            )));
+        }
+        if !(self.tolerance > 0.0 && self.tolerance < 0.5) {
+            return Err(bad("tolerance must be in (0, 0.5)"));
+        }
+        if self.max_rounds == 0 || self.max_rounds > 20 {
+            return Err(bad("max_rounds must be in 1..=20"));
+        }
+        if n_grains < 2 {
+            return Err(bad(format!(
+                "{n_grains} grain(s): a Weibull sigma_0 needs at least 2"
+            )));
+        }
+        base.validate().map_err(|e| bad(e.to_string()))
+    }
+}
+
 /// One round: the factor tried and the Weibull fit of the strengths it gave.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Round {
@@ -224,25 +249,7 @@ pub fn calibrate(
     work: &Path,
     tick: &(dyn Fn() + Sync),
 ) -> Result<Calibration, CalibrateError> {
-    if !(opts.target_sigma0_pa.is_finite() && opts.target_sigma0_pa > 0.0) {
-        return Err(bad(format!(
-            "target sigma_0 must be a positive stress, not {} Pa",
-            opts.target_sigma0_pa
-        )));
-    }
-    if !(opts.tolerance > 0.0 && opts.tolerance < 0.5) {
-        return Err(bad("tolerance must be in (0, 0.5)"));
-    }
-    if opts.max_rounds == 0 || opts.max_rounds > 20 {
-        return Err(bad("max_rounds must be in 1..=20"));
-    }
-    if grains.len() < 2 {
-        return Err(bad(format!(
-            "{} grain(s): a Weibull sigma_0 needs at least 2",
-            grains.len()
-        )));
-    }
-    base.validate().map_err(|e| bad(e.to_string()))?;
+    opts.validate(grains.len(), base)?;
     let target = opts.target_sigma0_pa;
     let mut rounds: Vec<Round> = Vec::new();
     let mut k = 1.0;

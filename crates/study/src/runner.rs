@@ -104,7 +104,29 @@ impl Progress {
 }
 
 /// Check that the inputs exist before any work starts.
+/// The built-in phantom's parameters from `[input]`, validated.
+fn phantom_params(
+    cfg: &StudyConfig,
+) -> Result<grainbreak_volume::phantom::PhantomParams, StudyError> {
+    let p = grainbreak_volume::phantom::PhantomParams {
+        shape: units::parse_shape(&cfg.input.phantom_shape)
+            .map_err(|e| stage("input.phantom_shape")(e.to_string()))?,
+        voxel_size_m: units::parse_length_m(&cfg.input.phantom_voxel_size)
+            .map_err(|e| stage("input.phantom_voxel_size")(e.to_string()))?,
+        n_grains: cfg.input.phantom_grains,
+        seed: cfg.input.phantom_seed,
+        ..Default::default()
+    };
+    grainbreak_volume::phantom::validate(&p).map_err(|e| stage("input.phantom")(e.to_string()))?;
+    Ok(p)
+}
+
+/// Checks made before anything is written: the input paths exist and the phantom (when it is
+/// the input) is valid, so a bad configuration leaves no output folder behind.
 pub fn check_inputs(cfg: &StudyConfig) -> Result<(), StudyError> {
+    if cfg.input.volume.is_none() && cfg.input.labels.is_none() && cfg.input.meshes.is_none() {
+        phantom_params(cfg)?;
+    }
     for (name, p) in [
         ("input.volume", &cfg.input.volume),
         ("input.labels", &cfg.input.labels),
@@ -268,15 +290,7 @@ fn reconstruct(
             (Some(read_scan(cfg, p, &mut voxel_source)?), None)
         } else {
             voxel_source = "phantom";
-            let p = grainbreak_volume::phantom::PhantomParams {
-                shape: units::parse_shape(&cfg.input.phantom_shape)
-                    .map_err(|e| stage("input.phantom_shape")(e.to_string()))?,
-                voxel_size_m: units::parse_length_m(&cfg.input.phantom_voxel_size)
-                    .map_err(|e| stage("input.phantom_voxel_size")(e.to_string()))?,
-                n_grains: cfg.input.phantom_grains,
-                seed: cfg.input.phantom_seed,
-                ..Default::default()
-            };
+            let p = phantom_params(cfg)?;
             let ph = grainbreak_volume::phantom::generate(&p)
                 .map_err(|e| stage("phantom")(e.to_string()))?;
             grainbreak_volume::phantom::write_dir(&ph, &out.join("phantom"))
@@ -683,6 +697,14 @@ pub fn run_study(
     let out = &opts.out;
     std::fs::create_dir_all(out.join("grains"))
         .map_err(|e| stage("output")(format!("{}: {e}", out.display())))?;
+    // manifest.json is the study's completion mark: the old one goes before anything is
+    // rewritten and the new one is written last, so a folder without it is incomplete.
+    match std::fs::remove_file(out.join("manifest.json")) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            return Err(stage("output")(format!("{}: {e}", out.display())))
+        }
+        _ => {}
+    }
     grainbreak_volume::atomic::write_atomic_bytes(&out.join("config.toml"), cfg_text.as_bytes())
         .map_err(|e| stage("output")(e.to_string()))?;
     let mut log = Vec::new();

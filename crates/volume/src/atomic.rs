@@ -19,27 +19,35 @@ pub fn write_atomic_seek<F>(path: &Path, write: F) -> Result<()>
 where
     F: FnOnce(&mut BufWriter<std::fs::File>) -> std::io::Result<()>,
 {
+    write_atomic_io(path, write).map_err(|e| VolumeError::io(path, e))
+}
+
+/// The one atomic writer of the workspace, with plain `std::io` errors so that every crate can
+/// map them into its own error type. Invariants: the temporary file lies in the destination's
+/// folder (a rename across file systems would not be atomic), it is synced before the rename
+/// (a crash after the rename cannot leave an empty file), and it is removed on every error
+/// path, the failed rename included.
+pub fn write_atomic_io<F>(path: &Path, write: F) -> std::io::Result<()>
+where
+    F: FnOnce(&mut BufWriter<std::fs::File>) -> std::io::Result<()>,
+{
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
     if !dir.is_dir() {
-        return Err(VolumeError::io(
-            path,
-            std::io::Error::new(
-                std::io::ErrorKind::NotFound,
-                "output directory does not exist",
-            ),
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::NotFound,
+            "output directory does not exist",
         ));
     }
     let name = path
         .file_name()
-        .ok_or_else(|| VolumeError::Argument(format!("{}: not a file path", path.display())))?;
-    let tmp = dir.join(format!(
-        ".{}.{}.tmp",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
+        .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file path"))?;
+    let mut tmp_name = std::ffi::OsString::from(".");
+    tmp_name.push(name);
+    tmp_name.push(format!(".{}.tmp", std::process::id()));
+    let tmp = dir.join(tmp_name);
     let result = (|| -> std::io::Result<()> {
         let f = std::fs::File::create(&tmp)?;
         let mut w = BufWriter::with_capacity(1 << 20, f);
@@ -48,11 +56,10 @@ where
         f.sync_all()?;
         std::fs::rename(&tmp, path)
     })();
-    if let Err(e) = result {
+    if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
-        return Err(VolumeError::io(path, e));
     }
-    Ok(())
+    result
 }
 
 /// Atomically write a byte buffer or string.
@@ -77,6 +84,25 @@ mod tests {
         assert_eq!(
             std::fs::read_dir(d.path()).unwrap().count(),
             0,
+            "temp file left behind"
+        );
+    }
+
+    #[test]
+    fn failed_rename_leaves_no_temp_file() {
+        // The destination is a non-empty folder: the rename fails after the data was written.
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("out");
+        std::fs::create_dir(&p).unwrap();
+        std::fs::write(p.join("keep"), b"x").unwrap();
+        assert!(write_atomic_io(&p, |w| w.write_all(b"data")).is_err());
+        let names: Vec<_> = std::fs::read_dir(d.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(
+            names,
+            vec![std::ffi::OsString::from("out")],
             "temp file left behind"
         );
     }

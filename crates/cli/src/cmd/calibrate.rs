@@ -98,7 +98,8 @@ pub fn run(a: Args) -> Result<()> {
         max_rounds: a.max_rounds,
         platen_gap,
     };
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    opts.validate(grains.len(), &params)?;
+    crate::cmd::common::prepare_out_dir(&a.out)?;
     let pb = if a.quiet || a.json {
         indicatif::ProgressBar::hidden()
     } else {

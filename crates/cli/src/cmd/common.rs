@@ -103,6 +103,22 @@ pub fn refuse_overwrite(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
     Ok(())
 }
 
+/// Make sure `dir` can take a command's results before any work starts: it is a folder (made if
+/// missing) in which a file can be created. Commands call this after validating their inputs
+/// and parameters, so a bad flag leaves nothing behind and a long run never fails at the end on
+/// an unwritable output.
+pub fn prepare_out_dir(dir: &Path) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        bail!("--out {} exists and is not a folder", dir.display());
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating --out {}", dir.display()))?;
+    let probe = dir.join(format!(".grainbreak-probe.{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("--out {} is not writable", dir.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
 /// `--threads` must be 1 to 8x the machine's cores (at least 64): every worker has its own
 /// stack and the crusher's per-step loops hand work to all of them, so thousands of threads
 /// only add start-up and hand-off cost (5000 ran for minutes on a 2-core machine).

@@ -174,6 +174,7 @@ fn run_in_pool(a: Args, threads: usize) -> Result<()> {
         let d_m = units::parse_length_m(d).with_context(|| format!("--scale-to-d `{d}`"))?;
         mesh = scale_to_d_eq(&mesh, d_m)?;
     }
+    crate::cmd::common::prepare_out_dir(&a.out)?;
     let (posed, _) = pose_grain(&mesh);
     let t = Instant::now();
     let model = build_block_model(&posed, &p).context("building the bonded-block model")?;

@@ -26,35 +26,16 @@ use std::path::Path;
 
 pub mod vtk;
 
-/// Write `path` atomically through `f`.
+/// Write `path` atomically through `f` (grainbreak_volume's writer: temp file, sync, rename;
+/// the temp file is removed on every error path).
 pub fn write_atomic(
     path: &Path,
     f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), DemError> {
-    let io = |e: std::io::Error| DemError::Io {
+    grainbreak_volume::atomic::write_atomic_io(path, |w| f(w)).map_err(|e| DemError::Io {
         path: path.display().to_string(),
         source: e,
-    };
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let file = std::fs::File::create(&tmp).map_err(io)?;
-    let mut w = std::io::BufWriter::new(file);
-    let res = f(&mut w)
-        .and_then(|_| w.flush())
-        .and_then(|_| w.get_ref().sync_all());
-    if let Err(e) = res {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io(e));
-    }
-    drop(w);
-    std::fs::rename(&tmp, path).map_err(io)
+    })
 }
 
 /// Fragment counts of one definition.
@@ -280,6 +261,12 @@ pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), 
         source: e,
     };
     std::fs::create_dir_all(dir).map_err(io)?;
+    // summary.json is the run's completion mark: an older one is removed first and the new
+    // one written last, so a folder whose files are from a crashed write has none.
+    match std::fs::remove_file(dir.join("summary.json")) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io(e)),
+        _ => {}
+    }
     write_csv(&dir.join("force_displacement.csv"), &c.rows)?;
     write_csv(&dir.join("bond_breaks.csv"), &c.breaks)?;
     write_csv(&dir.join("fragments.csv"), &fragment_rows(&out.fragments))?;
@@ -287,9 +274,6 @@ pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), 
         &dir.join("fragments_loose.csv"),
         &fragment_rows(&out.fragments_loose),
     )?;
-    let json =
-        serde_json::to_string_pretty(&out.summary).map_err(|e| DemError::Config(e.to_string()))?;
-    write_atomic(&dir.join("summary.json"), |w| w.write_all(json.as_bytes()))?;
     // Fragment surfaces: the closed union of each fragment's blocks (area = fragments.csv).
     let (pos, rot) = c.poses();
     let fdir = dir.join("fragments");
@@ -320,5 +304,7 @@ pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), 
     if !c.frames.is_empty() {
         vtk::write_time_series(dir, c, &c.frames)?;
     }
-    Ok(())
+    let json =
+        serde_json::to_string_pretty(&out.summary).map_err(|e| DemError::Config(e.to_string()))?;
+    write_atomic(&dir.join("summary.json"), |w| w.write_all(json.as_bytes()))
 }

@@ -14,7 +14,7 @@ mod stl;
 use crate::error::MeshError;
 use crate::TriMesh;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Mesh file formats.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -98,39 +98,15 @@ pub fn write_mesh(path: impl AsRef<Path>, mesh: &TriMesh) -> Result<(), MeshErro
     })
 }
 
-/// Writes through a temporary file in the destination folder and renames it into place, so
-/// a crash never leaves a truncated mesh behind.
+/// Writes through grainbreak_volume's atomic writer, so a crash never leaves a truncated mesh.
 pub(crate) fn write_atomic(
     path: &Path,
     f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), MeshError> {
-    let io = |source| MeshError::Io {
+    grainbreak_volume::atomic::write_atomic_io(path, |w| f(w)).map_err(|source| MeshError::Io {
         path: path.into(),
         source,
-    };
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .ok_or_else(|| io(std::io::Error::other("no file name")))?;
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(name);
-    tmp_name.push(format!(".{}.tmp", std::process::id()));
-    let tmp: PathBuf = dir.join(tmp_name);
-    let result = (|| {
-        let file = std::fs::File::create(&tmp)?;
-        let mut w = std::io::BufWriter::new(file);
-        f(&mut w)?;
-        let file = w.into_inner().map_err(|e| e.into_error())?;
-        file.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
+    })
 }
 
 pub(crate) fn parse_err(format: &'static str, path: &Path, msg: impl Into<String>) -> MeshError {
