@@ -144,6 +144,10 @@ pub struct BoxCountResult {
     pub r2: f64,
     /// Number of sizes in the fit.
     pub n_fit: usize,
+    /// Sizes larger than the object's extent (counted, not fitted).
+    pub n_beyond_object: usize,
+    /// The object's largest bounding-box extent, voxels.
+    pub object_extent_vox: usize,
 }
 
 /// Box-counting dimension of the non-zero voxels of `mask` ((z, y, x), C order), in voxel
@@ -209,10 +213,14 @@ pub fn box_count(
     let pts: Vec<(f64, f64)> = sizes
         .iter()
         .zip(&counts)
-        .filter(|(s, c)| **s >= a && **s <= b && **c > 0)
+        // Invariant: only boxes no larger than the object are fitted. A larger box covers it
+        // with one to eight boxes whatever its size, so such points lie on a flat line and drag
+        // F_D towards 0 (sizes 1, 2, 1e8 gave 0.37); their counts are still reported.
+        .filter(|(s, c)| **s >= a && **s <= b && **s <= max_ext && **c > 0)
         .map(|(s, c)| (-(*s as f64).ln(), (*c as f64).ln()))
         .collect();
     let (fd, r2) = fit_line(&pts);
+    let n_beyond_object = sizes.iter().filter(|&&s| s > max_ext).count();
     Ok(BoxCountResult {
         sizes_vox: sizes,
         counts,
@@ -220,6 +228,8 @@ pub fn box_count(
         fd,
         r2,
         n_fit: pts.len(),
+        n_beyond_object,
+        object_extent_vox: max_ext,
     })
 }
 
@@ -341,6 +351,22 @@ mod tests {
         let p2 = box_count(&m, [n; 3], &BoxCountOptions::default()).unwrap();
         assert_eq!(p2.sizes_vox, vec![1, 2, 4, 8, 16, 32]);
         assert!((p2.fd - 2.506).abs() < 0.001, "pow2 {}", p2.fd);
+    }
+
+    #[test]
+    fn sizes_beyond_the_object_are_not_fitted() {
+        // A 10^3 cube: sizes 1 and 2 give F_D 3; a box of 1e8 voxels would count 1 and pull
+        // the fit towards 0.
+        let m = vec![1u8; 1000];
+        let opts = |l: Vec<usize>| BoxCountOptions {
+            sizes: SizeLadder::List(l),
+            ..Default::default()
+        };
+        let ok = box_count(&m, [10; 3], &opts(vec![1, 2, 5])).unwrap();
+        assert!((ok.fd - 3.0).abs() < 1e-12, "{}", ok.fd);
+        let r = box_count(&m, [10; 3], &opts(vec![1, 2, 100_000_000])).unwrap();
+        assert_eq!((r.counts[2], r.n_fit, r.n_beyond_object), (1, 2, 1));
+        assert!((r.fd - 3.0).abs() < 1e-12, "{}", r.fd);
     }
 
     #[test]

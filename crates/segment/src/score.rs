@@ -24,17 +24,19 @@
 use crate::error::{Result, SegmentError};
 use crate::grid::{check_shape, Connectivity, Shape};
 use rayon::prelude::*;
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 
 /// Sparse contingency table of two label volumes.
 #[derive(Clone, Debug)]
 pub struct Contingency {
     /// ((pred label, gt label), voxel count), sorted by key.
     pub pairs: Vec<((u32, u32), u64)>,
-    /// Voxels per predicted label (index = label, 0 = background).
-    pub pred_sizes: HashMap<u32, u64>,
+    /// Voxels per predicted label (0 = background). Ordered maps: the scores sum over them,
+    /// and a hash map's per-process random order changed mean_iou in the 9th digit from one
+    /// run to the next (floating-point sums depend on their order).
+    pub pred_sizes: BTreeMap<u32, u64>,
     /// Voxels per ground-truth label.
-    pub gt_sizes: HashMap<u32, u64>,
+    pub gt_sizes: BTreeMap<u32, u64>,
     /// Total voxels.
     pub n: u64,
 }
@@ -74,8 +76,8 @@ pub fn contingency(pred: &[u32], gt: &[u32]) -> Result<Contingency> {
         });
     let mut pairs: Vec<((u32, u32), u64)> = map.into_iter().filter(|p| p.1 > 0).collect();
     pairs.sort_unstable();
-    let mut pred_sizes = HashMap::new();
-    let mut gt_sizes = HashMap::new();
+    let mut pred_sizes = BTreeMap::new();
+    let mut gt_sizes = BTreeMap::new();
     for &((p, g), c) in &pairs {
         *pred_sizes.entry(p).or_default() += c;
         *gt_sizes.entry(g).or_default() += c;
@@ -377,6 +379,32 @@ mod tests {
         );
         // Label permutation does not matter.
         assert_eq!(s(&[5, 5, 9, 9], &[0, 0, 1, 1]).ari, 1.0);
+    }
+
+    /// Issue 16 item 8: the same inputs give bit-identical scores (the sums over labels run
+    /// in label order). 300 grains of sizes 1..300 voxels, each predicted with one voxel
+    /// moved to the background: 300 different IoUs whose float sum depends on the order.
+    #[test]
+    fn scores_are_bit_identical_from_call_to_call() {
+        let (mut gt, mut pred) = (vec![], vec![]);
+        for g in 1..=300u32 {
+            for i in 0..g {
+                gt.push(g);
+                pred.push(if i == 0 { 0 } else { g + 1000 });
+            }
+        }
+        let first = s(&pred, &gt);
+        let want: f64 = (1..=300).map(|g| (g - 1) as f64 / g as f64).sum::<f64>() / 300.0;
+        assert!((first.mean_iou.unwrap() - want).abs() < 1e-12);
+        for _ in 0..20 {
+            let r = s(&pred, &gt);
+            assert_eq!(
+                r.mean_iou.unwrap().to_bits(),
+                first.mean_iou.unwrap().to_bits()
+            );
+            assert_eq!(r.vi_split.to_bits(), first.vi_split.to_bits());
+            assert_eq!(r.vi_merge.to_bits(), first.vi_merge.to_bits());
+        }
     }
 
     #[test]

@@ -343,7 +343,7 @@ fn finish(
     p: &[f64],
     iterations: usize,
     converged: bool,
-) -> RegressionFit {
+) -> Result<RegressionFit> {
     let se = match model {
         Model::ExpLoglin => {
             let ly: Vec<f64> = y.iter().map(|v| v.ln()).collect();
@@ -356,7 +356,21 @@ fn finish(
     let ss_res = sse(model, x, y, p);
     let my = y.iter().sum::<f64>() / n;
     let ss_tot: f64 = y.iter().map(|v| (v - my).powi(2)).sum();
-    RegressionFit {
+    // Invariant: a fit is reported only with finite coefficients, SSE and R^2. Data whose
+    // squares overflow f64 (|y| or |x| near 1e154 and beyond) give inf/NaN here; printing them
+    // as coefficients would pass for a result.
+    if !(p.iter().all(|v| v.is_finite()) && ss_res.is_finite() && ss_tot.is_finite()) {
+        return Err(StatsError::NoConvergence {
+            what: "regression",
+            detail: format!(
+                "{}: the fit overflows double precision (coefficients {p:?}, SSE {ss_res:e}); \
+                 rescale x or y (e.g. other units)",
+                model.name()
+            ),
+        });
+    }
+    let se = se.filter(|v| v.iter().all(|e| e.is_finite()));
+    Ok(RegressionFit {
         model,
         formula: model.formula().to_string(),
         a: p[0],
@@ -369,7 +383,7 @@ fn finish(
         iterations,
         converged,
         se,
-    }
+    })
 }
 
 /// Fits `model` to (x, y); see the module docs. Needs one more point than parameters.
@@ -379,12 +393,12 @@ pub fn fit_model(model: Model, x: &[f64], y: &[f64]) -> Result<RegressionFit> {
     match model {
         Model::Linear => {
             let (a, b) = ols(x, y)?;
-            Ok(finish(model, x, y, &[a, b], 0, true))
+            finish(model, x, y, &[a, b], 0, true)
         }
         Model::ExpLoglin => {
             let ly: Vec<f64> = y.iter().map(|v| v.ln()).collect();
             let (la, b) = ols(x, &ly)?;
-            Ok(finish(model, x, y, &[la.exp(), b], 0, true))
+            finish(model, x, y, &[la.exp(), b], 0, true)
         }
         Model::Exp => {
             let mut starts = vec![];
@@ -463,7 +477,7 @@ fn best_of(model: Model, x: &[f64], y: &[f64], starts: &[Vec<f64>]) -> Result<Re
         what: "nonlinear least squares",
         detail: format!("{}: every start overflowed", model.name()),
     })?;
-    Ok(finish(model, x, y, &p, it, conv))
+    finish(model, x, y, &p, it, conv)
 }
 
 /// Fits every model of [`Model::ALL`]; a model that cannot be fitted (e.g. `power` with

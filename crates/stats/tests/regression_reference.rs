@@ -226,3 +226,35 @@ fn chow_test_matches_scipy() {
     assert!(compare_two_groups(Model::ExpLoglin, (&X, &Y), (&x3, &y3)).is_err());
     assert!(compare_two_groups(Model::Linear, (&X, &Y), (&x3[..2], &y3[..2])).is_err());
 }
+
+/// Issue 16 item 5: data whose squares overflow f64 gave "R^2 = NaN, MSE = inf" and infinite
+/// standard errors as if they were a fit; every model must now either fit with finite numbers
+/// or say why not.
+#[test]
+fn overflowing_data_is_an_error_never_nan_coefficients() {
+    let cases: [(&[f64], &[f64]); 3] = [
+        (&[1.0, 2.0, 3.0, 4.0], &[1e300, 1e-300, 1e308, 5.0]),
+        (&[1000.0, 2000.0, 3000.0, 4000.0], &[1.0, 2.0, 3.0, 1e300]),
+        (&[1e300, 2e300, 3e300, 4e300], &[1.0, 2.0, 3.0, 5.0]),
+    ];
+    for (x, y) in cases {
+        for (m, r) in fit_all(x, y) {
+            if let Ok(f) = r {
+                let finite = f.a.is_finite()
+                    && f.b.is_finite()
+                    && f.c.is_none_or(f64::is_finite)
+                    && f.r2.is_none_or(f64::is_finite)
+                    && f.mse.is_finite()
+                    && f.se
+                        .as_ref()
+                        .is_none_or(|s| s.iter().all(|v| v.is_finite()));
+                assert!(finite, "{m:?} on {y:?}: {f:?}");
+            }
+        }
+    }
+    // The first case's linear fit is the one that printed NaN: now an error naming overflow.
+    let e = fit_model(Model::Linear, cases[0].0, cases[0].1)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("overflows"), "{e}");
+}

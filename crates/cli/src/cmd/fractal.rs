@@ -118,6 +118,7 @@ fn to_json(
     match r {
         Ok(r) => serde_json::json!({
             "label": label, "n_voxels": n_voxels, "fd": r.fd, "r2": r.r2, "n_fit": r.n_fit,
+            "n_beyond_object": r.n_beyond_object, "object_extent_vox": r.object_extent_vox,
             "sizes_vox": r.sizes_vox, "counts": r.counts, "local_slopes": r.local_slopes,
         }),
         Err(e) => serde_json::json!({ "label": label, "n_voxels": n_voxels, "error": e }),
@@ -131,6 +132,12 @@ fn print_one(name: &str, r: &Result<BoxCountResult, String>) {
                 "{name}: F_D = {:.4}, R^2 = {:.4} ({} sizes fitted)",
                 r.fd, r.r2, r.n_fit
             );
+            if r.n_beyond_object > 0 {
+                println!(
+                    "  {} size(s) larger than the object's extent of {} voxels: counted, not fitted",
+                    r.n_beyond_object, r.object_extent_vox
+                );
+            }
             println!("  {:>8} {:>12} {:>12}", "r (vox)", "N(r)", "local slope");
             for (i, (s, n)) in r.sizes_vox.iter().zip(&r.counts).enumerate() {
                 let slope = if i == 0 {
@@ -225,6 +232,20 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     let compute_s = t_start.elapsed().as_secs_f64();
+    // One object without a dimension is an error, not a NaN printed as a result.
+    if let [(_, _, Ok(r))] = objects.as_slice() {
+        if !r.fd.is_finite() {
+            bail!(
+                "{}: fewer than two box sizes to fit ({} of {} are larger than the object's \
+                 extent of {} voxels); give sizes up to {}",
+                a.input.display(),
+                r.n_beyond_object,
+                r.sizes_vox.len(),
+                r.object_extent_vox,
+                r.object_extent_vox
+            );
+        }
+    }
     if a.json {
         let objs: Vec<serde_json::Value> =
             objects.iter().map(|(l, n, r)| to_json(*l, *n, r)).collect();

@@ -164,6 +164,9 @@ pub fn run(a: Args) -> Result<()> {
         if n_labels == 0 {
             bail!("{}: no grains (every voxel is 0)", a.labels.display());
         }
+        if let Some(w) = grey_as_labels_warning(labels.data(), n_labels) {
+            eprintln!("warning: {}: {w}", a.labels.display());
+        }
         let pb = progress(n_labels as u64, "measure", a.json);
         let tick = || pb.inc(1);
         let t0 = std::time::Instant::now();
@@ -332,4 +335,35 @@ fn write_table(
         Ok(())
     })
     .with_context(|| format!("writing {}", path.display()))
+}
+
+/// A label volume has background (0) between its grains; a CT grey image has hardly any zero
+/// voxels and thousands of distinct values. Measuring one as labels gives thousands of "grains"
+/// of a few voxels each, so the mix-up is named (a warning: a fully packed label volume is legal).
+fn grey_as_labels_warning(labels: &[u32], n_labels: usize) -> Option<String> {
+    let zeros = labels.iter().filter(|&&l| l == 0).count();
+    let frac = zeros as f64 / labels.len().max(1) as f64;
+    (frac < 0.01 && n_labels > 1000).then(|| {
+        format!(
+            "{n_labels} labels and only {:.2} % background voxels: this looks like a grey-value \
+             image, not a label volume (segment it first: grainbreak segment)",
+            100.0 * frac
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::grey_as_labels_warning;
+
+    #[test]
+    fn grey_images_are_told_apart_from_labels() {
+        let grey: Vec<u32> = (0..100_000u32).map(|i| 1 + (i * 7919) % 20_000).collect();
+        assert!(grey_as_labels_warning(&grey, 20_000).is_some());
+        let mut labels = vec![0u32; 100_000];
+        for (i, l) in labels.iter_mut().enumerate().skip(50_000) {
+            *l = 1 + (i as u32 / 40);
+        }
+        assert!(grey_as_labels_warning(&labels, 1250).is_none());
+    }
 }
