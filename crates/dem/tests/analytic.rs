@@ -43,7 +43,9 @@ fn quiet_params() -> Params {
     Params {
         local_damping: 0.0,
         // Negligible linear part so that the bond alone sets the stiffness.
-        block_modulus_pa: 1.0,
+        // The smallest modulus Params::validate accepts: 1.9e9 / 1e3 leaves the linear part
+        // under 1e-6 of the bond stiffness.
+        block_modulus_pa: 1e3,
         ..Params::default()
     }
 }
@@ -179,9 +181,12 @@ fn bonded_column_stiffness_matches_e_a_over_l() {
     // platen springs pi E_w R_eq.
     let a = 1e-4;
     let p = Params {
-        bond_tensile_strength_pa: 1e12,
-        bond_cohesion_pa: 1e12,
-        block_modulus_pa: 1.0,
+        // Unbreakable here (the largest strengths Params::validate accepts).
+        bond_tensile_strength_pa: 1e11,
+        bond_cohesion_pa: 1e11,
+        // The smallest modulus Params::validate accepts: 1.9e9 / 1e3 leaves the linear part
+        // under 1e-6 of the bond stiffness.
+        block_modulus_pa: 1e3,
         ramp_time_s: 1e-6,
         // Long enough for the ring-down after the ramp to leave the secant: at 2e-3 the run
         // was ~220 steps with the contact-following time step, and the secant read +4.2 %
