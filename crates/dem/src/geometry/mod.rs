@@ -2,6 +2,7 @@
 
 pub mod cut;
 pub mod enclosing_ball;
+pub mod gap;
 pub mod inside;
 pub mod polyhedron;
 pub mod pose;

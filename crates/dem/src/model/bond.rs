@@ -11,7 +11,8 @@ use glam::{DMat3, DQuat, DVec3};
 pub struct Bond {
     pub a: u32,
     pub b: u32,
-    /// Index of the face of each block that carries the bond (in `Block::shape.faces`).
+    /// Index of the face of each block that carries the bond (in `Block::shape.faces`);
+    /// `u32::MAX` for a bond on an edge or vertex contact ([`make_gap_bond`]).
     pub face_a: u32,
     pub face_b: u32,
     /// Bond frame in A's body frame: normal (A -> B) and principal in-plane axes.
@@ -28,7 +29,9 @@ pub struct Bond {
     /// Linear (frictional) part stiffness, N/m.
     pub kn_lin: f64,
     pub ks_lin: f64,
-    /// Shared face polygon at bonding time (world) and its area/centroid/normal.
+    /// Shared face polygon at bonding time (world) and its area/centroid/normal; for an edge or
+    /// vertex contact the points of the touching feature, area 0, its midpoint and the
+    /// centroid-to-centroid direction.
     pub face_world: Vec<DVec3>,
     pub face_area_m2: f64,
     pub centroid0_m: DVec3,
@@ -82,8 +85,6 @@ pub fn make_bond(
         return None;
     }
     let n = crate::geometry::polyhedron::polygon_area_vector(poly).normalize();
-    let ra = DMat3::from_quat(a.q0);
-    let rb = DMat3::from_quat(b.q0);
     let (u, v) = plane_basis(n);
     let (iuu, ivv, iuv) = polygon_second_moments(poly, c, u, v);
     // Principal in-plane axes of the 2x2 second-moment tensor.
@@ -134,8 +135,78 @@ pub fn make_bond(
             (disc_section(r, kn, kn / p.bond_stiffness_ratio), l)
         }
     };
+    Some(glued_bond(
+        (ia, ib),
+        faces,
+        (a, b),
+        (n, e1, e2),
+        c,
+        section,
+        length,
+        (poly, area),
+        p,
+    ))
+}
+
+/// Make the bond for blocks `a`, `b` that touch only along an edge or at a vertex (or within
+/// `Params::bond_gap_ratio` of it): `feature` are the points of the touching feature, `point`
+/// its midpoint (`geometry::gap::Touch`). The bond normal is the centroid-to-centroid direction
+/// (a to b), the bond point the midpoint. Such a contact has no shared area, so only the `pfc`
+/// section (a disc of `pb_rmul min(R1, R2)` whatever the contact) makes a bond; `face` and
+/// `pfc-area`, whose sections are the shared area, return `None`. See the crate README.
+pub fn make_gap_bond(
+    ia: u32,
+    ib: u32,
+    a: &Block,
+    b: &Block,
+    point: DVec3,
+    feature: &[DVec3],
+    p: &Params,
+) -> Option<Bond> {
+    if p.bond_section != SectionMode::Pfc {
+        return None;
+    }
+    let d = b.x0_m - a.x0_m;
+    if !(d.length() > 0.0) {
+        return None;
+    }
+    let n = d.normalize();
+    let (e1, e2) = plane_basis(n);
+    let l = a.r_mes_m + b.r_mes_m;
+    let r = p.bond_radius_multiplier * a.r_mes_m.min(b.r_mes_m);
+    let kn = p.bond_modulus_pa / l;
+    let section = disc_section(r, kn, kn / p.bond_stiffness_ratio);
+    Some(glued_bond(
+        (ia, ib),
+        (u32::MAX, u32::MAX),
+        (a, b),
+        (n, e1, e2),
+        point,
+        section,
+        l,
+        (feature, 0.0),
+        p,
+    ))
+}
+
+/// The bond with frame `(n, e1, e2)` (world) at `c`, glued to both blocks in their initial
+/// poses.
+#[allow(clippy::too_many_arguments)]
+fn glued_bond(
+    (ia, ib): (u32, u32),
+    faces: (u32, u32),
+    (a, b): (&Block, &Block),
+    (n, e1, e2): (DVec3, DVec3, DVec3),
+    c: DVec3,
+    section: BondSection,
+    length: f64,
+    (poly, area): (&[DVec3], f64),
+    p: &Params,
+) -> Bond {
+    let ra = DMat3::from_quat(a.q0);
+    let rb = DMat3::from_quat(b.q0);
     let (kn_lin, ks_lin) = linear_stiffness(a, b, p);
-    Some(Bond {
+    Bond {
         a: ia,
         b: ib,
         face_a: faces.0,
@@ -161,7 +232,7 @@ pub fn make_bond(
         normal0: n,
         length_m: length,
         rigid: false,
-    })
+    }
 }
 
 #[cfg(test)]

@@ -5,21 +5,25 @@ pub mod bond;
 pub mod merge;
 pub mod params;
 
+use crate::contact::broad::sweep_and_prune;
+use crate::contact::narrow::sat_separation;
 use crate::error::DemError;
 use crate::fragments::UnionFind;
 use crate::geometry::cut::{cut_cells, CutReport, Piece};
+use crate::geometry::gap::touch;
 use crate::geometry::inside::InsideTester;
 use crate::geometry::polyhedron::{intersect_coplanar, polygon_area_vector, FaceTag};
 use crate::geometry::pose::{solid_mass_props, validate_mesh};
 use crate::geometry::seeds::generate_seeds;
 use crate::geometry::voronoi::voronoi_cells;
 use block::Block;
-use bond::{make_bond, Bond};
+use bond::{make_bond, make_gap_bond, Bond};
 use glam::DVec3;
 use grainbreak_morph::TriMesh;
+use params::BondSection;
 use params::Params;
 use serde::Serialize;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashSet};
 
 /// Consistency figures of a block model (reported with every run).
 #[derive(Clone, Debug, Default, Serialize)]
@@ -34,6 +38,13 @@ pub struct ModelReport {
     pub n_bonds: usize,
     /// Bonds that are rigid links inside a rigid body of glued blocks (`model::merge`).
     pub n_rigid_links: usize,
+    /// With `Params::bond_gap_ratio`: bonds on shared faces below `min_bond_area_ratio`, and
+    /// bonds on edge or vertex contacts (`bond::make_gap_bond`), among `n_bonds`. Left out of
+    /// the JSON when zero (always without the option).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub n_small_face_bonds: usize,
+    #[serde(skip_serializing_if = "is_zero")]
+    pub n_edge_vertex_bonds: usize,
     /// Blocks glued to a neighbour, and the number of rigid bodies that move independently.
     pub glued_blocks: usize,
     pub n_bodies: usize,
@@ -51,6 +62,18 @@ pub struct ModelReport {
     pub mean_faces_interior: f64,
     pub min_block_volume_m3: f64,
     pub max_block_volume_m3: f64,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// Which rule made a bond (`bonds_on_shared_faces`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum BondKind {
+    Face,
+    SmallFace,
+    EdgeVertex,
 }
 
 /// The assembly of blocks and bonds ready to be crushed (blocks in the posed frame).
@@ -103,7 +126,7 @@ pub fn build_block_model(mesh: &TriMesh, p: &Params) -> Result<BlockModel, DemEr
         .iter()
         .map(|pc| Block::from_world(&pc.poly, p.density_kg_m3, pc.cell))
         .collect();
-    let (mut bonds, match_stats) = bonds_on_shared_faces(&pieces, &blocks, p);
+    let (mut bonds, mut kinds, match_stats) = bonds_on_shared_faces(&pieces, &blocks, p);
 
     // Keep the largest bond-connected set of blocks; any other is loose material (a piece cut
     // off by a thin surface feature) that cannot take part in the test.
@@ -135,7 +158,11 @@ pub fn build_block_model(mesh: &TriMesh, p: &Params) -> Result<BlockModel, DemEr
         }
     }
     blocks = nb;
-    bonds.retain(|b| keep[b.a as usize]);
+    let kept: Vec<bool> = bonds.iter().map(|b| keep[b.a as usize]).collect();
+    let mut k = kept.iter();
+    bonds.retain(|_| *k.next().unwrap());
+    let mut k = kept.iter();
+    kinds.retain(|_| *k.next().unwrap());
     for b in &mut bonds {
         b.a = remap[b.a as usize];
         b.b = remap[b.b as usize];
@@ -164,6 +191,8 @@ pub fn build_block_model(mesh: &TriMesh, p: &Params) -> Result<BlockModel, DemEr
         n_blocks: blocks.len(),
         n_bonds: bonds.len(),
         n_rigid_links: n_rigid,
+        n_small_face_bonds: kinds.iter().filter(|&&k| k == BondKind::SmallFace).count(),
+        n_edge_vertex_bonds: kinds.iter().filter(|&&k| k == BondKind::EdgeVertex).count(),
         glued_blocks: glued,
         n_bodies: blocks.len() - glued,
         cut: cut_rep,
@@ -214,7 +243,7 @@ pub fn assemble(pieces: &[Piece], p: &Params) -> BlockModel {
         .iter()
         .map(|pc| Block::from_world(&pc.poly, p.density_kg_m3, pc.cell))
         .collect();
-    let (bonds, stats) = bonds_on_shared_faces(pieces, &blocks, p);
+    let (bonds, kinds, stats) = bonds_on_shared_faces(pieces, &blocks, p);
     let v: f64 = blocks.iter().map(|b| b.volume_m3).sum();
     let report = ModelReport {
         grain_volume_m3: v,
@@ -222,6 +251,8 @@ pub fn assemble(pieces: &[Piece], p: &Params) -> BlockModel {
         n_cells: pieces.len(),
         n_blocks: blocks.len(),
         n_bonds: bonds.len(),
+        n_small_face_bonds: kinds.iter().filter(|&&k| k == BondKind::SmallFace).count(),
+        n_edge_vertex_bonds: kinds.iter().filter(|&&k| k == BondKind::EdgeVertex).count(),
         n_bodies: blocks.len(),
         unmatched_face_area_ratio: stats.0,
         max_interior_face_mismatch: stats.1,
@@ -235,13 +266,16 @@ pub fn assemble(pieces: &[Piece], p: &Params) -> BlockModel {
 }
 
 /// Bonds between blocks whose faces lie on the same bisector or split plane with opposite
-/// normals; the bond face is the intersection of the two face polygons. Returns the bonds and
-/// (unmatched face area ratio, max interior face mismatch).
+/// normals; the bond face is the intersection of the two face polygons. With
+/// `Params::bond_gap_ratio` also the faces below `min_bond_area_ratio` and every other pair of
+/// blocks within the gap tolerance (edge and vertex contacts, after the face bonds, in pair
+/// order). Returns the bonds, what made each, and (unmatched face area ratio, max interior
+/// face mismatch).
 fn bonds_on_shared_faces(
     pieces: &[Piece],
     blocks: &[Block],
     p: &Params,
-) -> (Vec<Bond>, (f64, f64)) {
+) -> (Vec<Bond>, Vec<BondKind>, (f64, f64)) {
     // plane tag -> (piece, face index); BTreeMap keeps the bond order deterministic.
     let mut by_tag: BTreeMap<FaceTag, Vec<(usize, usize)>> = BTreeMap::new();
     let mut internal_area = 0.0;
@@ -294,6 +328,7 @@ fn bonds_on_shared_faces(
     }
     let mean_area = cands.iter().map(|c| c.3).sum::<f64>() / cands.len().max(1) as f64;
     let mut bonds = Vec::with_capacity(cands.len());
+    let mut kinds = Vec::with_capacity(cands.len());
     let mut bonded_area = 0.0;
     let mut max_mismatch: f64 = 0.0;
     // Whole Voronoi cells on both sides must have identical faces; cut or split cells need not.
@@ -305,7 +340,8 @@ fn bonds_on_shared_faces(
             .any(|f| matches!(f.tag, FaceTag::Surface | FaceTag::Split(_)))
     };
     for (a, b, poly, area, mism, fids) in cands {
-        if area < p.min_bond_area_ratio * mean_area {
+        let small = area < p.min_bond_area_ratio * mean_area;
+        if small && p.bond_gap_ratio.is_none() {
             continue;
         }
         if let Some(bd) = make_bond(a as u32, b as u32, fids, &blocks[a], &blocks[b], &poly, p) {
@@ -314,6 +350,36 @@ fn bonds_on_shared_faces(
                 max_mismatch = max_mismatch.max(mism);
             }
             bonds.push(bd);
+            kinds.push(if small {
+                BondKind::SmallFace
+            } else {
+                BondKind::Face
+            });
+        }
+    }
+    // Edge and vertex contacts: only the `pfc` section bonds them (the others' section is the
+    // shared area, zero here; `make_gap_bond`).
+    if let (Some(g), BondSection::Pfc) = (p.bond_gap_ratio, p.bond_section) {
+        let r_mean = blocks.iter().map(|b| b.r_eq_m).sum::<f64>() / blocks.len().max(1) as f64;
+        let tol = (g + 1e-9) * r_mean;
+        let bonded: HashSet<(u32, u32)> = bonds.iter().map(|b| (b.a, b.b)).collect();
+        let (lo, hi): (Vec<DVec3>, Vec<DVec3>) = pieces.iter().map(|pc| pc.poly.aabb()).unzip();
+        for (i, j) in sweep_and_prune(&lo, &hi, 2.0 * tol) {
+            if bonded.contains(&(i, j)) {
+                continue;
+            }
+            let (pa, pb) = (&pieces[i as usize].poly, &pieces[j as usize].poly);
+            if sat_separation(pa, pb) > tol {
+                continue;
+            }
+            let Some(t) = touch(pa, pb, tol) else {
+                continue;
+            };
+            let (ba, bb) = (&blocks[i as usize], &blocks[j as usize]);
+            if let Some(bd) = make_gap_bond(i, j, ba, bb, t.midpoint(), &t.points, p) {
+                bonds.push(bd);
+                kinds.push(BondKind::EdgeVertex);
+            }
         }
     }
     let unmatched = if internal_area > 0.0 {
@@ -321,12 +387,13 @@ fn bonds_on_shared_faces(
     } else {
         0.0
     };
-    (bonds, (unmatched, max_mismatch))
+    (bonds, kinds, (unmatched, max_mismatch))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::polyhedron::ConvexPolyhedron;
     use crate::geometry::pose::tests::box_mesh;
     use glam::DMat3;
 
@@ -364,5 +431,112 @@ mod tests {
         let bm2 = build_block_model(&m, &p).unwrap();
         assert_eq!(bm2.bonds.len(), bm.bonds.len());
         assert_eq!(bm2.blocks[7].x0_m, bm.blocks[7].x0_m);
+    }
+
+    /// A box whose faces are `Surface` except those with the given outward normals.
+    fn tagged_box(lo: DVec3, hi: DVec3, cell: u32, tags: &[(DVec3, FaceTag)]) -> Piece {
+        let mut poly = ConvexPolyhedron::from_box(lo, hi, FaceTag::Surface);
+        for f in &mut poly.faces {
+            if let Some((_, t)) = tags.iter().find(|(n, _)| f.normal.dot(*n) > 0.999) {
+                f.tag = *t;
+            }
+        }
+        Piece { poly, cell }
+    }
+
+    /// Unit cubes A = [0,1]^3 and B = A + x (sharing the face x = 1, area 1) and a cube F at
+    /// x, y in [1, 2], z in [z0, z0 + 1], whose face y = 1 overlaps B's over z in [z0, 1]
+    /// (area 1 - z0) and which touches A only along the edge x = y = 1, z in [z0, 1]; F is
+    /// moved by `dx` along x (a gap of dx to A).
+    fn three_cubes(z0: f64, dx: f64) -> Vec<Piece> {
+        let ab = FaceTag::Bisector { lo: 0, hi: 1 };
+        let bf = FaceTag::Bisector { lo: 1, hi: 2 };
+        vec![
+            tagged_box(DVec3::ZERO, DVec3::ONE, 0, &[(DVec3::X, ab)]),
+            tagged_box(
+                DVec3::X,
+                DVec3::new(2.0, 1.0, 1.0),
+                1,
+                &[(-DVec3::X, ab), (DVec3::Y, bf)],
+            ),
+            tagged_box(
+                DVec3::new(1.0 + dx, 1.0, z0),
+                DVec3::new(2.0 + dx, 2.0, z0 + 1.0),
+                2,
+                &[(-DVec3::Y, bf)],
+            ),
+        ]
+    }
+
+    #[test]
+    fn bond_gap_ratio_bonds_small_faces_and_edge_contacts() {
+        let params = |section, gap| Params {
+            bond_section: section,
+            bond_gap_ratio: gap,
+            // Faces below half the mean bond area (here B-F, 0.1 against 0.55) are "small".
+            min_bond_area_ratio: 0.5,
+            bond_radius_multiplier: 0.75,
+            ..Params::default()
+        };
+        let pairs = |m: &BlockModel| -> Vec<(u32, u32)> {
+            let mut v: Vec<_> = m.bonds.iter().map(|b| (b.a, b.b)).collect();
+            v.sort();
+            v
+        };
+        let pieces = three_cubes(0.9, 0.0);
+        // Without the option: the one large face only, whatever the section.
+        for sec in [BondSection::Face, BondSection::Pfc, BondSection::PfcArea] {
+            let m = assemble(&pieces, &params(sec, None));
+            assert_eq!(pairs(&m), vec![(0, 1)], "{sec:?}");
+            assert_eq!(
+                m.report.n_small_face_bonds + m.report.n_edge_vertex_bonds,
+                0
+            );
+        }
+        // pfc with the option: also the small face B-F and the edge contact A-F.
+        let p = params(BondSection::Pfc, Some(0.0));
+        let m = assemble(&pieces, &p);
+        assert_eq!(pairs(&m), vec![(0, 1), (0, 2), (1, 2)]);
+        assert_eq!(m.report.n_small_face_bonds, 1);
+        assert_eq!(m.report.n_edge_vertex_bonds, 1);
+        let e = m.bonds.iter().find(|b| (b.a, b.b) == (0, 2)).unwrap();
+        // Normal: centroid to centroid, (0.5, 0.5, 0.5) -> (1.5, 1.5, 1.4); point: the middle
+        // of the touching segment x = y = 1, z in [0.9, 1].
+        let n = DVec3::new(1.0, 1.0, 0.9).normalize();
+        assert!((e.normal0 - n).length() < 1e-12, "{:?}", e.normal0);
+        assert!((e.centroid0_m - DVec3::new(1.0, 1.0, 0.95)).length() < 1e-12);
+        assert_eq!(
+            (e.face_a, e.face_b, e.face_area_m2),
+            (u32::MAX, u32::MAX, 0.0)
+        );
+        // The PFC disc: R_bar = pb_rmul min(R1, R2) = 0.75 sqrt(3) / 2, length R1 + R2.
+        let r = 3f64.sqrt() / 2.0;
+        let rb = 0.75 * r;
+        assert!((e.section.area_m2 - std::f64::consts::PI * rb * rb).abs() < 1e-12);
+        assert!((e.length_m - 2.0 * r).abs() < 1e-12);
+        // The frame is glued to both blocks: the bond point relative to each centroid.
+        let ra = DMat3::from_quat(m.blocks[0].q0);
+        assert!((ra * e.p_a - (e.centroid0_m - m.blocks[0].x0_m)).length() < 1e-12);
+        assert!((ra * e.n_a - n).length() < 1e-12);
+        // face and pfc-area: the small face is bonded, the edge (no shared area) is not.
+        for sec in [BondSection::Face, BondSection::PfcArea] {
+            let m = assemble(&pieces, &params(sec, Some(0.0)));
+            assert_eq!(pairs(&m), vec![(0, 1), (1, 2)], "{sec:?}");
+            assert_eq!(m.report.n_small_face_bonds, 1);
+            assert_eq!(m.report.n_edge_vertex_bonds, 0);
+        }
+        // F moved 0.01 away from A: not touching; within a gap of 0.02 r_eq (r_eq of a unit
+        // cube 0.62, so 0.0124) it is bonded again, at the middle of the gap.
+        let pieces = three_cubes(0.0, 0.01);
+        let m = assemble(&pieces, &params(BondSection::Pfc, Some(0.0)));
+        assert_eq!(pairs(&m), vec![(0, 1), (1, 2)]);
+        let m = assemble(&pieces, &params(BondSection::Pfc, Some(0.02)));
+        assert_eq!(pairs(&m), vec![(0, 1), (0, 2), (1, 2)]);
+        let e = m.bonds.iter().find(|b| (b.a, b.b) == (0, 2)).unwrap();
+        assert!((e.centroid0_m - DVec3::new(1.005, 1.0, 0.5)).length() < 1e-12);
+        // A pair that shares a face is not bonded twice.
+        let m = assemble(&three_cubes(0.0, 0.0), &params(BondSection::Pfc, Some(0.0)));
+        assert_eq!(pairs(&m), vec![(0, 1), (0, 2), (1, 2)]);
+        assert_eq!(m.report.n_edge_vertex_bonds, 1);
     }
 }

@@ -38,8 +38,15 @@ pub struct Params {
     pub cut: CutParams,
     /// Faces whose shared area is below this fraction of the mean bond area are not bonded
     /// (the "gap limitation": only face-to-face neighbours are bonded, never edge or vertex
-    /// contacts).
+    /// contacts), unless `bond_gap_ratio` is set.
     pub min_bond_area_ratio: f64,
+    /// Bond every contact, not only shared faces (PFC's `bond gap` reading): when set, every
+    /// pair of blocks whose gap is at most this fraction of the mean volume-equivalent block
+    /// radius (plus 1e-9 of it for rounding; 0 = touching) is bonded: shared faces below
+    /// `min_bond_area_ratio` and blocks that touch only along an edge or at a vertex
+    /// (`model::bond::make_gap_bond`). Unset (the default): shared faces only. Range [0, 0.1].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bond_gap_ratio: Option<f64>,
 
     // --- Table 1 ---
     /// Particle density (kg/m^3). Table 1: 2650.
@@ -128,6 +135,7 @@ impl Default for Params {
             lloyd_iterations: 8,
             cut: CutParams::default(),
             min_bond_area_ratio: 1e-3,
+            bond_gap_ratio: None,
             density_kg_m3: 2650.0,
             local_damping: 0.5,
             friction: 0.5,
@@ -262,6 +270,9 @@ impl Params {
             false,
         )?;
         within("loose_bond_ratio", self.loose_bond_ratio, 0.0, 1.0, false)?;
+        if let Some(g) = self.bond_gap_ratio {
+            within("bond_gap_ratio", g, 0.0, 0.1, false)?;
+        }
         if self.lloyd_iterations > 1000 {
             return Err(DemError::param(
                 "lloyd_iterations",
@@ -358,6 +369,16 @@ mod tests {
         assert_eq!(r.bond_section, BondSection::PfcArea);
         assert!(Params::from_toml("bond_section = \"pfcarea\"\n").is_err());
         assert_eq!(r.friction, 0.5);
+        // The edge/vertex bond option: off by default and absent from the default TOML (so
+        // existing configurations and outputs are unchanged), on with a gap tolerance.
+        assert_eq!(p.bond_gap_ratio, None);
+        assert!(!p.to_toml().contains("bond_gap_ratio"));
+        let g = Params::from_toml("bond_gap_ratio = 0.0\n").unwrap();
+        assert_eq!(g.bond_gap_ratio, Some(0.0));
+        assert_eq!(
+            Params::from_toml(&g.to_toml()).unwrap().bond_gap_ratio,
+            Some(0.0)
+        );
     }
 
     #[test]
@@ -378,6 +399,8 @@ mod tests {
             ("max_steps = 18446744073709551615", "max_steps"),
             ("dt_s = 1.0", "dt_s"),
             ("bond_radius_multiplier = 0.0", "bond_radius_multiplier"),
+            ("bond_gap_ratio = 0.5", "bond_gap_ratio"),
+            ("bond_gap_ratio = -1e-3", "bond_gap_ratio"),
         ] {
             let e = Params::from_toml(toml).unwrap_err().to_string();
             assert!(e.contains(key), "{toml}: {e}");
