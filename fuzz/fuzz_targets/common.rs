@@ -1,0 +1,26 @@
+//! Shared by the fuzz targets: the readers take paths, so each input is written to a file of
+//! this process (in /dev/shm where it exists: no disk wear) before it is read.
+
+use std::path::PathBuf;
+
+/// A per-process scratch folder, created once.
+pub fn scratch() -> PathBuf {
+    let base = if std::path::Path::new("/dev/shm").is_dir() {
+        PathBuf::from("/dev/shm")
+    } else {
+        std::env::temp_dir()
+    };
+    let d = base.join(format!("grainbreak-fuzz-{}", std::process::id()));
+    std::fs::create_dir_all(&d).expect("scratch folder");
+    // A budget far below libFuzzer's 2 GB RSS limit: a header declaring more than this must
+    // be refused with an error, never allocated (an allocation past the RSS limit is a crash).
+    grainbreak_volume::budget::set_memory_limit(256 << 20);
+    d
+}
+
+/// Write `data` to `name` in the scratch folder and return its path.
+pub fn file(name: &str, data: &[u8]) -> PathBuf {
+    let p = scratch().join(name);
+    std::fs::write(&p, data).expect("scratch write");
+    p
+}
