@@ -19,6 +19,7 @@ pub fn scratch() -> PathBuf {
 }
 
 /// Write `data` to `name` in the scratch folder and return its path.
+#[allow(dead_code)] // the slices target writes its own folder
 pub fn file(name: &str, data: &[u8]) -> PathBuf {
     let p = scratch().join(name);
     std::fs::write(&p, data).expect("scratch write");

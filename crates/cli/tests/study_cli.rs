@@ -123,6 +123,7 @@ fn small_study_runs_resumes_and_reports() {
         "each crushed grain has at least one fragment"
     );
     let particles_before = std::fs::read_to_string(out.join("particles.csv")).unwrap();
+    let summary_before = std::fs::read_to_string(out.join("summary.json")).unwrap();
 
     // Resume: nothing is redone and the tables are identical.
     let o = gb(&[
@@ -140,6 +141,12 @@ fn small_study_runs_resumes_and_reports() {
     assert_eq!(
         particles_before,
         std::fs::read_to_string(out.join("particles.csv")).unwrap()
+    );
+    // Issue 16 item 8: the fits recomputed from cached results are bit-identical (the cache
+    // round-trips f64 exactly), so the whole summary is byte for byte the same.
+    assert_eq!(
+        summary_before,
+        std::fs::read_to_string(out.join("summary.json")).unwrap()
     );
 }
 

@@ -302,6 +302,14 @@ fn check_xy(model: Model, x: &[f64], y: &[f64]) -> Result<()> {
     }
     check_finite(x, "regression x")?;
     check_finite(y, "regression y")?;
+    // No model's x-dependence can be identified without variation in x (power gave b = 0,
+    // R^2 = 0 as if it were a fit).
+    if x.iter().all(|&v| v == x[0]) {
+        return Err(StatsError::Degenerate {
+            what: "regression x values",
+            value: x[0],
+        });
+    }
     if model == Model::Power {
         crate::error::check_positive(x, "power-law x")?;
     }

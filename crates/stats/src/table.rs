@@ -54,6 +54,16 @@ impl Table {
                 detail: "empty file or empty header row".to_string(),
             });
         }
+        // Columns are looked up by name (case-insensitive): with two of the same name the first
+        // would be read silently, and which one the user meant is unknowable.
+        for (i, h) in headers.iter().enumerate() {
+            if !h.is_empty() && headers[..i].iter().any(|g| g.eq_ignore_ascii_case(h)) {
+                return Err(StatsError::Csv {
+                    source_name: source_name.to_string(),
+                    detail: format!("column `{h}` appears twice in the header row"),
+                });
+            }
+        }
         let mut rows = Vec::new();
         let mut lines = Vec::new();
         for rec in rdr.records() {
@@ -156,6 +166,13 @@ mod tests {
             t.numeric_column("force_n"),
             Err(StatsError::MissingColumn { .. })
         ));
+    }
+
+    #[test]
+    fn duplicated_column_names_are_an_error() {
+        let e = Table::from_reader("x,y,X\n1,2,3\n".as_bytes(), "d.csv").unwrap_err();
+        assert!(e.to_string().contains("`X` appears twice"), "{e}");
+        assert!(Table::from_reader("x,y\n1,2\n".as_bytes(), "d.csv").is_ok());
     }
 
     #[test]

@@ -258,3 +258,16 @@ fn overflowing_data_is_an_error_never_nan_coefficients() {
         .to_string();
     assert!(e.contains("overflows"), "{e}");
 }
+
+/// Without variation in x no model is identifiable: every model refuses it (power used to
+/// report b = 0, R^2 = 0).
+#[test]
+fn constant_x_is_refused_by_every_model() {
+    let (x, y) = ([1.0; 4], [1.0, 2.0, 3.0, 4.0]);
+    for (m, r) in fit_all(&x, &y) {
+        let e = r
+            .expect_err(&format!("{m:?} fitted constant x"))
+            .to_string();
+        assert!(e.contains("all values are equal"), "{m:?}: {e}");
+    }
+}

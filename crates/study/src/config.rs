@@ -339,10 +339,11 @@ impl StudyConfig {
             return Err(field("lab.peak_drop_fraction", "must be in (0, 1)"));
         }
         for &v in &self.rate_sweep.velocities_m_s {
-            if !(v > 0.0 && v <= 10.0) {
+            // The crusher's own range (Params::validate): below 1 mm/s a crush takes hours.
+            if !(1e-3..=10.0).contains(&v) {
                 return Err(field(
                     "rate_sweep.velocities_m_s",
-                    format!("{v} is not a platen velocity in (0, 10] m/s"),
+                    format!("{v} is not a platen velocity in [0.001, 10] m/s"),
                 ));
             }
         }

@@ -175,6 +175,7 @@ pub fn run_convergence(
 
 fn crush_one(name: &str, mesh: &TriMesh, p: &Params, fp: String) -> Result<ConvergenceRun, String> {
     let (posed, _) = pose_grain(mesh);
+    grainbreak_dem::geometry::pose::check_grain_size(&posed).map_err(|e| e.to_string())?;
     let model = build_block_model(&posed, p).map_err(|e| format!("block model: {e}"))?;
     let mut c = Crusher::new(model, p.clone()).map_err(|e| e.to_string())?;
     let t = std::time::Instant::now();

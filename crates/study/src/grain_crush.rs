@@ -209,6 +209,7 @@ pub fn crush_grain(
 ) -> Result<GrainCrush, String> {
     let (posed, _) = pose_grain(mesh);
     let t = std::time::Instant::now();
+    grainbreak_dem::geometry::pose::check_grain_size(&posed).map_err(|e| e.to_string())?;
     let model = build_block_model(&posed, params).map_err(|e| format!("block model: {e}"))?;
     let mut c = Crusher::new(model, params.clone()).map_err(|e| format!("crusher: {e}"))?;
     let stop = c.run(|_| {}).map_err(|e| format!("crush: {e}"))?;

@@ -46,37 +46,8 @@ fn curve_files(p: &Path) -> Result<Vec<PathBuf>, String> {
     Ok(files)
 }
 
-/// Natural order: digit runs compare as numbers.
-pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
-    let (mut a, mut b) = (a.as_bytes(), b.as_bytes());
-    loop {
-        match (a.first(), b.first()) {
-            (None, None) => return std::cmp::Ordering::Equal,
-            (None, _) => return std::cmp::Ordering::Less,
-            (_, None) => return std::cmp::Ordering::Greater,
-            (Some(x), Some(y)) if x.is_ascii_digit() && y.is_ascii_digit() => {
-                let na = a.iter().take_while(|c| c.is_ascii_digit()).count();
-                let nb = b.iter().take_while(|c| c.is_ascii_digit()).count();
-                let (da, db) = (&a[..na], &b[..nb]);
-                let strip = |d: &[u8]| -> usize { d.iter().take_while(|c| **c == b'0').count() };
-                let (ta, tb) = (&da[strip(da)..], &db[strip(db)..]);
-                let o = ta.len().cmp(&tb.len()).then(ta.cmp(tb));
-                if o != std::cmp::Ordering::Equal {
-                    return o;
-                }
-                a = &a[na..];
-                b = &b[nb..];
-            }
-            (Some(x), Some(y)) => {
-                if x != y {
-                    return x.cmp(y);
-                }
-                a = &a[1..];
-                b = &b[1..];
-            }
-        }
-    }
-}
+/// Natural order (digit runs compare as numbers): the one definition, shared with slice folders.
+pub use grainbreak_volume::io::slices::natural_cmp;
 
 /// Load the lab data named in `cfg` (nothing when neither file is given).
 pub fn load_lab(cfg: &LabConfig) -> LabData {

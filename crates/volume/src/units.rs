@@ -30,6 +30,13 @@ pub fn parse_length_m(s: &str) -> Result<f64> {
             "length `{s}` is over 1 m: voxel sizes are given in metres or with a unit such as 20um"
         )));
     }
+    // The same lower bound as a file's declared spacing: below 0.1 nm is no voxel (1e-300 m
+    // passed and overflowed the phantom's grid).
+    if m < 1e-10 {
+        return Err(VolumeError::Argument(format!(
+            "length `{s}` is under 0.1 nm: give it in metres or with a unit such as 20um"
+        )));
+    }
     Ok(m)
 }
 

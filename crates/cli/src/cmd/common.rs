@@ -103,6 +103,32 @@ pub fn refuse_overwrite(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
     Ok(())
 }
 
+/// Whether two paths name the same file (after resolving links and spellings).
+pub fn same_path(a: &Path, b: &Path) -> bool {
+    matches!((resolved(a), resolved(b)), (Some(x), Some(y)) if x == y)
+}
+
+/// Refuse to run when an input lies inside `out_dir`, a folder whose file names the command
+/// chooses (crush's summary.json, measure's grain_<label>.stl): the input could be one of them
+/// and be replaced (`crush g.stl --out d --config d/summary.json` overwrote its own config).
+pub fn refuse_inputs_inside(inputs: &[&Path], out_dir: &Path, flag: &str) -> Result<()> {
+    let Some(ro) = resolved(out_dir) else {
+        return Ok(());
+    };
+    for i in inputs {
+        let Some(ri) = resolved(i) else { continue };
+        if ri.starts_with(&ro) {
+            bail!(
+                "input {} is inside the output folder {} ({flag}), whose files this command \
+                 writes: move the input or choose another {flag}",
+                i.display(),
+                out_dir.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Make sure `dir` can take a command's results before any work starts: it is a folder (made if
 /// missing) in which a file can be created. Commands call this after validating their inputs
 /// and parameters, so a bad flag leaves nothing behind and a long run never fails at the end on

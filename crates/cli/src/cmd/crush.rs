@@ -168,12 +168,16 @@ pub fn run(a: Args) -> Result<()> {
 }
 
 fn run_in_pool(a: Args, threads: usize) -> Result<()> {
+    let mut inputs: Vec<&std::path::Path> = vec![&a.geometry];
+    inputs.extend(a.config.as_deref());
+    crate::cmd::common::refuse_inputs_inside(&inputs, &a.out, "--out")?;
     let p = params(&a)?;
     let mut mesh = load_grain(&a)?;
     if let Some(d) = &a.scale_to_d {
         let d_m = units::parse_length_m(d).with_context(|| format!("--scale-to-d `{d}`"))?;
         mesh = scale_to_d_eq(&mesh, d_m)?;
     }
+    grainbreak_dem::geometry::pose::check_grain_size(&mesh)?;
     crate::cmd::common::prepare_out_dir(&a.out)?;
     let (posed, _) = pose_grain(&mesh);
     let t = Instant::now();

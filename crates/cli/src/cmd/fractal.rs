@@ -232,6 +232,17 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     let compute_s = t_start.elapsed().as_secs_f64();
+    // Nothing counted at all is an error (each label's reason is the same option problem).
+    if !objects.is_empty() && objects.iter().all(|(_, _, r)| r.is_err()) {
+        let (l, _, r) = &objects[0];
+        bail!(
+            "{}: no object could be box-counted ({} of them); the first{}: {}",
+            a.input.display(),
+            objects.len(),
+            l.map_or(String::new(), |l| format!(" (label {l})")),
+            r.as_ref().err().map_or("", |e| e.as_str())
+        );
+    }
     // One object without a dimension is an error, not a NaN printed as a result.
     if let [(_, _, Ok(r))] = objects.as_slice() {
         if !r.fd.is_finite() {

@@ -92,6 +92,9 @@ pub fn run(a: Args) -> Result<()> {
     let mut outputs: Vec<&std::path::Path> = vec![&a.out];
     outputs.extend(a.meshes.as_deref());
     crate::cmd::common::refuse_overwrite(&inputs, &outputs)?;
+    if let Some(m) = &a.meshes {
+        crate::cmd::common::refuse_inputs_inside(&inputs, m, "--meshes")?;
+    }
     let opts = MeasureOptions {
         smooth_sigma_vox: a.smooth,
         taubin_iterations: a.taubin,

@@ -226,7 +226,15 @@ fn solid_typed<T: Grey + grainbreak_volume::Voxel>(
 }
 
 pub fn run(a: Args) -> Result<()> {
-    crate::cmd::common::refuse_overwrite(&[&a.volume], &[&a.out])?;
+    let mut outputs: Vec<&std::path::Path> = vec![&a.out];
+    outputs.extend(a.summary.as_deref());
+    crate::cmd::common::refuse_overwrite(&[&a.volume], &outputs)?;
+    if a.summary
+        .as_deref()
+        .is_some_and(|s| crate::cmd::common::same_path(s, &a.out))
+    {
+        bail!("--summary and --out are the same file");
+    }
     if a.method == "sam" {
         if a.fg_model.is_some() {
             bail!("--fg-model replaces the threshold of --method watershed or components; SAM does not use it");

@@ -106,6 +106,23 @@ pub fn validate_mesh(mesh: &TriMesh) -> Result<(), DemError> {
     Ok(())
 }
 
+/// A grain's volume-equivalent diameter must lie between a micrometre and a metre. Outside
+/// that a mesh is almost always in the wrong unit (an STL in mm read as m), and Table 1's
+/// physics would be applied to a 1 pm or a 1000 km particle (the first ran into max_steps with
+/// a 0 N peak, the second reported 184 MPa). Called by the entry points that take a user's
+/// mesh (the CLI's crush, the study); the block-model builder itself is unit-agnostic.
+pub fn check_grain_size(mesh: &TriMesh) -> Result<(), DemError> {
+    let v = solid_mass_props(mesh).volume_m3;
+    let d_eq = (6.0 * v / std::f64::consts::PI).cbrt();
+    if !(1e-6..=1.0).contains(&d_eq) {
+        return Err(DemError::Geometry(format!(
+            "volume-equivalent diameter {d_eq:.3e} m is outside 1 um to 1 m: is the mesh unit \
+             right (--mesh-unit, e.g. 1mm), or rescale it (--scale-to-d 1.5mm)?"
+        )));
+    }
+    Ok(())
+}
+
 /// Rotation whose rows are the principal axes of the solid's covariance in descending order of
 /// size (so `rot * (x - c)` puts the major axis on x and the minor on z), right-handed.
 pub fn principal_rotation(cov: DMat3) -> (DMat3, [f64; 3]) {

@@ -235,12 +235,14 @@ impl Params {
             2.0,
             true,
         )?;
+        // Below 1 mm/s a crush to 40 % closure takes ~1e8 steps (hours): a slip of the unit,
+        // not a study (the paper's range is 0.01-0.5 m/s).
         within(
             "platen_velocity_m_s",
             self.platen_velocity_m_s,
-            0.0,
+            1e-3,
             10.0,
-            true,
+            false,
         )?;
         within("timestep_safety", self.timestep_safety, 0.01, 1.0, false)?;
         within("max_closure_ratio", self.max_closure_ratio, 0.0, 0.95, true)?;
@@ -393,6 +395,7 @@ mod tests {
         for (toml, key) in [
             ("density_kg_m3 = 1e30", "density_kg_m3"),
             ("platen_velocity_m_s = 1e30", "platen_velocity_m_s"),
+            ("platen_velocity_m_s = 1e-30", "platen_velocity_m_s"),
             ("timestep_safety = 1e-30", "timestep_safety"),
             ("ramp_time_s = 1e30", "ramp_time_s"),
             ("lloyd_iterations = 4294967295", "lloyd_iterations"),

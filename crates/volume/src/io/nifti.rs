@@ -117,15 +117,14 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
         3 => 1e-6,
         _ => 1e-3,
     };
-    let spacing = if pix.iter().all(|p| p.is_finite() && *p > 0.0) {
-        Some([
-            pix[2] as f64 * unit,
-            pix[1] as f64 * unit,
-            pix[0] as f64 * unit,
-        ])
-    } else {
-        None
-    };
+    // Kept as written, even zero, negative or NaN: read_volume_with_source refuses a spacing
+    // outside 0.1 nm to 1 m with a message naming --voxel-size (a silent fallback to "missing"
+    // hid a broken header). The volume itself is built with a placeholder until then.
+    let spacing = Some([
+        pix[2] as f64 * unit,
+        pix[1] as f64 * unit,
+        pix[0] as f64 * unit,
+    ]);
     let vox_offset = rd_f32(&h, 108, be);
     if vox_offset.is_nan() || vox_offset < 348.0 || vox_offset.fract() != 0.0 {
         return Err(VolumeError::format(
@@ -169,7 +168,9 @@ pub(crate) fn read_nifti(path: &Path, gz: bool) -> Result<(AnyVolume, Option<[f6
             format!("scl_inter is {inter} with scl_slope {slope}: every voxel would be NaN"),
         ));
     }
-    let sp = spacing.unwrap_or([1.0; 3]);
+    let sp = spacing
+        .filter(|s| s.iter().all(|x| x.is_finite() && *x > 0.0))
+        .unwrap_or([1.0; 3]);
     fn load<T: Voxel>(
         r: &mut dyn Read,
         shape: [usize; 3],

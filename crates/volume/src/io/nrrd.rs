@@ -12,6 +12,12 @@ use std::io::{BufRead, BufReader, Read, Write};
 use std::path::Path;
 
 fn parse_vec(path: &Path, s: &str) -> Result<Vec<f64>> {
+    if !(s.starts_with('(') && s.ends_with(')')) {
+        return Err(VolumeError::format(
+            path,
+            format!("bad vector `{s}` (expected `(x,y,z)`)"),
+        ));
+    }
     s.trim_matches(|c| c == '(' || c == ')')
         .split(',')
         .map(|t| {
@@ -143,8 +149,14 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
     if let Some(s) = fields.get("spacings") {
         sp_xyz = Some(
             s.split_whitespace()
-                .map(|t| t.parse::<f64>().unwrap_or(f64::NAN))
-                .collect(),
+                .map(|t| {
+                    // "nan" is NRRD's "unknown"; anything else that is not a number is a
+                    // broken header.
+                    t.parse::<f64>().map_err(|_| {
+                        VolumeError::format(path, format!("bad number `{t}` in spacings `{s}`"))
+                    })
+                })
+                .collect::<Result<Vec<f64>>>()?,
         );
     } else if let Some(s) = fields.get("space directions") {
         let mut v = Vec::new();
@@ -161,7 +173,10 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
         sp_xyz = Some(v);
     }
     let spacing = match sp_xyz {
-        Some(v) if v.len() >= dim && v.iter().take(dim).all(|s| s.is_finite() && *s > 0.0) => {
+        // NaN is NRRD's "unknown" (the volume then has no spacing, with the usual warning);
+        // any other value is kept as written, so that zero, negative or infinite spacings are
+        // refused by read_volume_with_source's bounds check instead of passing for missing.
+        Some(v) if v.len() >= dim && !v.iter().take(dim).any(|s| s.is_nan()) => {
             if dim == 3 {
                 Some([v[2] * unit, v[1] * unit, v[0] * unit])
             } else {
@@ -192,6 +207,14 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
     } else {
         Box::new(r)
     };
+    // Line skips (ASCII header lines before a detached payload) are not supported; ignoring
+    // one would read header text as voxels.
+    if let Some(ls) = fields.get("line skip").filter(|v| v.trim() != "0") {
+        return Err(VolumeError::unsupported(
+            path,
+            format!("NRRD `line skip: {ls}` (only byte skip is supported)"),
+        ));
+    }
     if let Some(skip) = fields.get("byte skip") {
         let n: u64 = skip
             .parse()
@@ -209,7 +232,9 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
             ))
         }
     };
-    let sp = spacing.unwrap_or([1.0; 3]);
+    let sp = spacing
+        .filter(|s| s.iter().all(|x| x.is_finite() && *x > 0.0))
+        .unwrap_or([1.0; 3]);
     fn load<T: Voxel>(
         path: &Path,
         r: &mut dyn Read,

@@ -77,6 +77,31 @@ fn page_info<R: Read + Seek>(path: &Path, d: &mut Decoder<R>, page: usize) -> Re
             ));
         }
     };
+    // Uncompressed pages must hold their declared bytes: with StripByteCounts short of
+    // width x height x sample size the decoder read what the counts say and returned the
+    // page anyway (part of it then is not the file's data).
+    let compression = d
+        .find_tag_unsigned::<u16>(Tag::Compression)
+        .map_err(|e| tiff_err(path, e))?
+        .unwrap_or(1);
+    if compression == 1 {
+        if let Some(counts) = d
+            .find_tag_unsigned_vec::<u64>(Tag::StripByteCounts)
+            .map_err(|e| tiff_err(path, e))?
+        {
+            let have: u64 = counts.iter().fold(0u64, |a, &c| a.saturating_add(c));
+            let need = (width as u64) * (height as u64) * dtype.size() as u64;
+            if have < need {
+                return Err(VolumeError::format(
+                    path,
+                    format!(
+                        "page {page}: strips hold {have} bytes, an uncompressed {width}x{height} \
+                         page needs {need}: truncated or corrupt"
+                    ),
+                ));
+            }
+        }
+    }
     Ok(PageInfo {
         width,
         height,
@@ -182,6 +207,18 @@ fn decode_into<T: Voxel, R: Read + Seek>(
     Ok(data)
 }
 
+/// The decoder's limits: one page's buffer within the memory budget, and tag values (strip
+/// tables, descriptions) up to 64 MiB. A flipped byte in a tag's count otherwise makes the
+/// decoder allocate what the count says (53 GB for an XResolution of 1677721601 values).
+fn tiff_limits() -> Limits {
+    let budget = usize::try_from(crate::budget::memory_limit()).unwrap_or(usize::MAX);
+    let mut l = Limits::default();
+    l.decoding_buffer_size = budget;
+    l.intermediate_buffer_size = budget.min(1 << 30);
+    l.ifd_value_size = 64 << 20;
+    l
+}
+
 /// Read a multi-page TIFF stack from a reader (used for single files and slice directories).
 pub(crate) fn read_tiff_from<R: Read + Seek>(
     path: &Path,
@@ -189,7 +226,7 @@ pub(crate) fn read_tiff_from<R: Read + Seek>(
 ) -> Result<(AnyVolume, Option<[f64; 3]>)> {
     let mut d = Decoder::new(r)
         .map_err(|e| tiff_err(path, e))?
-        .with_limits(Limits::unlimited());
+        .with_limits(tiff_limits());
     let first = page_info(path, &mut d, 0)?;
     let spacing = read_spacing(&mut d);
     let mut pages = 1usize;

@@ -139,9 +139,11 @@ pub fn validate(p: &PhantomParams) -> Result<()> {
             crate::budget::format_bytes(crate::budget::memory_limit())
         ));
     }
-    if !(p.voxel_size_m > 0.0 && p.voxel_size_m < 1e-2) {
+    // Below 0.1 nm the grain radii underflow towards 0 and the packing grid's cell count
+    // overflows (1e-300 m panicked with "capacity overflow").
+    if !(p.voxel_size_m >= 1e-10 && p.voxel_size_m < 1e-2) {
         return bad(format!(
-            "voxel size {} m must be in (0, 10 mm)",
+            "voxel size {} m must be in [0.1 nm, 10 mm)",
             p.voxel_size_m
         ));
     }
