@@ -27,6 +27,7 @@
 use crate::bond_kernel::{
     event, BondForces, BondHist, BondState, BondTable, HotBond, LANE_HIST, LANE_OUT,
 };
+use crate::cpu::Avx2;
 use crate::law::parallel_bond::BreakMode;
 use crate::motion::integrate::Body;
 use glam::DMat3;
@@ -127,18 +128,6 @@ impl BodySoa {
     }
 }
 
-/// Whether this CPU runs the AVX2 build of [`BondTable::eval4`].
-pub(crate) fn avx2_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
 /// What [`BondTable::eval4`] writes for one block of four bonds: the history block
 /// ([`LANE_HIST`] values, read and updated), the output block ([`LANE_OUT`] values), the event
 /// bits of the four bonds ([`event`]) and, for bonds that fail, their stresses
@@ -164,7 +153,7 @@ impl BondTable {
     /// Evaluate the bonds of block `c` (bonds `4c..4c + 4`; `states` holds the states of
     /// those that exist, fewer than four in the last block). A bond released to the contact
     /// detection, a rigid link or a padding lane gives zero output and keeps its history.
-    /// `avx2` selects the vector build (pass true only when [`avx2_available`]).
+    /// With an [`Avx2`] token the vector build runs, else the scalar one (bit for bit equal).
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn eval4(
         &self,
@@ -174,14 +163,14 @@ impl BondTable {
         rot: &[DMat3],
         soa: &BodySoa,
         mu: f64,
-        avx2: bool,
+        avx2: Option<Avx2>,
         lanes: Lanes,
     ) {
         let k0 = 4 * c;
         let (active, intact) = self.lane_masks(k0, states);
         #[cfg(target_arch = "x86_64")]
-        if avx2 {
-            // SAFETY: the caller has checked that the CPU supports AVX2.
+        if avx2.is_some() {
+            // SAFETY: an Avx2 token exists only where the CPU has AVX2 (crate::cpu).
             unsafe { avx::eval4(self, k0, active, intact, soa, mu, lanes) };
             return;
         }
@@ -240,7 +229,7 @@ impl BondTable {
         rot: &[DMat3],
         soa: &BodySoa,
         mu: f64,
-        avx2: bool,
+        avx2: Option<Avx2>,
         lanes: Lanes,
     ) {
         let n = lanes.events.len() / 4;
@@ -252,8 +241,8 @@ impl BondTable {
                 && states.len() + 4 > 4 * n
         );
         #[cfg(target_arch = "x86_64")]
-        if avx2 {
-            // SAFETY: the caller has checked that the CPU supports AVX2.
+        if avx2.is_some() {
+            // SAFETY: an Avx2 token exists only where the CPU has AVX2 (crate::cpu).
             unsafe { avx::eval_blocks(self, c0, states, soa, mu, lanes) };
             return;
         }
@@ -670,11 +659,7 @@ mod tests {
             let mut hist = [hist0.clone(), hist0.clone()];
             let mut ev = [vec![9u8; 4 * nc], vec![9u8; 4 * nc]];
             let mut sg = [vec![[-1.0; 2]; 4 * nc], vec![[-1.0; 2]; 4 * nc]];
-            let paths: &[bool] = if avx2_available() {
-                &[false, true]
-            } else {
-                &[false, false]
-            };
+            let paths = [None, Avx2::detect()];
             for (w, &avx2) in paths.iter().enumerate() {
                 for c in 0..nc {
                     let st = &states[4 * c..(4 * c + 4).min(nb)];

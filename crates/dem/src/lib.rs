@@ -23,6 +23,7 @@
 mod bond_kernel;
 mod bond_lanes;
 pub mod contact;
+pub mod cpu;
 pub mod error;
 pub mod force_filter;
 pub mod fragment_surface;

@@ -202,8 +202,8 @@ pub struct Crusher {
     bond_events: Vec<u8>,
     /// Normal and shear stress of each bond when it failed (Pa).
     bond_stress: Vec<[f64; 2]>,
-    /// The CPU runs the AVX2 build of the bond lanes.
-    avx2: bool,
+    /// Where the CPU has AVX2 (and `use_vector_kernels` left it on): the vector lanes run.
+    avx2: Option<crate::cpu::Avx2>,
     /// Block poses by field for the vector bond evaluation, refreshed every step.
     body_soa: crate::bond_lanes::BodySoa,
     near: Vec<NearPair>,
@@ -606,7 +606,7 @@ impl Crusher {
             bond_out: vec![0.0; LANE_OUT * nb.div_ceil(4)],
             bond_events: vec![0; 4 * nb.div_ceil(4)],
             bond_stress: vec![[0.0; 2]; 4 * nb.div_ceil(4)],
-            avx2: crate::bond_lanes::avx2_available(),
+            avx2: crate::cpu::Avx2::detect(),
             body_soa: Default::default(),
             world: model
                 .blocks
@@ -888,7 +888,7 @@ impl Crusher {
             let bodies = &self.bodies;
             let table = &self.bond_table;
             // The lanes form the rotation matrices themselves; the scalar path reads them.
-            if self.avx2 {
+            if self.avx2.is_some() {
                 self.body_soa.refresh(bodies);
             } else {
                 self.rot
@@ -1635,7 +1635,7 @@ impl Crusher {
     /// AVX2 lanes (`on = false`), or the lanes where the CPU has AVX2 (`on = true`, the
     /// default). The results are the same bit for bit either way; this exists to check that.
     pub fn use_vector_kernels(&mut self, on: bool) {
-        self.avx2 = on && crate::bond_lanes::avx2_available();
+        self.avx2 = crate::cpu::Avx2::detect().filter(|_| on);
     }
 
     /// The state at this step as a ParaView frame (poses, fragments, bond states and

@@ -89,8 +89,8 @@ fn sat_reference(
 /// are those of a scalar loop; a minimum of finite values does not depend on the order).
 fn face_minima(x: &ConvexPolyhedron, yv: &[DVec3]) -> Vec<f64> {
     #[cfg(target_arch = "x86_64")]
-    if !yv.is_empty() && yv.len() <= 64 && std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: AVX2 was detected just above.
+    if !yv.is_empty() && yv.len() <= 64 && crate::cpu::Avx2::detect().is_some() {
+        // SAFETY: the token says the CPU has AVX2 (crate::cpu).
         return unsafe { face_minima_avx2(x, yv) };
     }
     x.faces

@@ -11,12 +11,13 @@
 //! quaternion exponential of a large rotation (beyond the series) runs per lane through the
 //! scalar [`rot_exp`].
 
+use crate::cpu::Avx2;
 use crate::motion::integrate::{rot_exp, Body};
 use glam::DVec3;
 
 /// Advance the bodies of `bodies` (at most four) whose `mask` entry is set by one step under
-/// `forces` and `torques` (same length as `bodies`). `avx2` selects the vector build (pass
-/// true only when `bond_lanes::avx2_available`).
+/// `forces` and `torques` (same length as `bodies`). With an [`Avx2`] token the vector build
+/// runs (bit for bit the scalar one).
 pub fn step4(
     bodies: &mut [Body],
     forces: &[DVec3],
@@ -24,12 +25,12 @@ pub fn step4(
     mask: [bool; 4],
     dt: f64,
     alpha: f64,
-    avx2: bool,
+    avx2: Option<Avx2>,
 ) {
     assert!(bodies.len() <= 4 && forces.len() == bodies.len() && torques.len() == bodies.len());
     #[cfg(target_arch = "x86_64")]
-    if avx2 && bodies.len() == 4 {
-        // SAFETY: the caller has checked that the CPU supports AVX2.
+    if avx2.is_some() && bodies.len() == 4 {
+        // SAFETY: an Avx2 token exists only where the CPU has AVX2 (crate::cpu).
         unsafe { avx::step4(bodies, forces, torques, mask, dt, alpha) };
         return;
     }
@@ -206,9 +207,9 @@ mod tests {
     /// equal `Body::step` bit for bit.
     #[test]
     fn lanes_match_scalar_bit_for_bit() {
-        if !crate::bond_lanes::avx2_available() {
+        let Some(avx2) = Avx2::detect() else {
             return;
-        }
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let mut r = move |s: f64| rng.random_range(-1.0..1.0) * s;
         let mut large = 0;
@@ -235,7 +236,7 @@ mod tests {
                 }
             }
             large += (want[0].w.length() * 4e-8 > 1e-3) as usize;
-            step4(&mut bodies, &f, &t, mask, 4e-8, 0.5, true);
+            step4(&mut bodies, &f, &t, mask, 4e-8, 0.5, Some(avx2));
             for (a, b) in bodies.iter().zip(&want) {
                 let bits = |v: [f64; 4]| v.map(f64::to_bits);
                 assert_eq!(bits(a.q.to_array()), bits(b.q.to_array()), "trial {trial}");
