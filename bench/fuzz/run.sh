@@ -17,8 +17,6 @@ if [ ${#targets[@]} -eq 0 ]; then
     targets=(tiff nrrd nifti raw slices mesh toml_configs lab_csv)
     [ "${SAM_FUZZ:-0}" = 1 ] && targets+=(sam_checkpoint)
 fi
-features=()
-[ "${SAM_FUZZ:-0}" = 1 ] && features=(--features sam)
 mkdir -p dict
 printf '"NRRD0004"\n"type:"\n"dimension:"\n"sizes:"\n"spacings:"\n"encoding:"\n"raw"\n"gzip"\n"ascii"\n"endian:"\n"big"\n"kinds:"\n"space directions:"\n"uint16"\n"float"\n"data file:"\n' > dict/nrrd.dict
 printf '"ImageJ="\n"spacing="\n"unit="\n"micron"\n"images="\n"slices="\n"II*\\x00"\n"MM\\x00*"\n' > dict/tiff.dict
@@ -29,6 +27,10 @@ for t in "${targets[@]}"; do
     dict=()
     [ -f "dict/$t.dict" ] && dict=(-dict="dict/$t.dict")
     mkdir -p "corpus/$t"
+    # The SAM target pulls in candle: its own feature and target folder, so that switching
+    # between it and the others does not rebuild the workspace each time.
+    features=()
+    [ "$t" = sam_checkpoint ] && features=(--features sam --target-dir target-sam)
     echo "== $t: ${secs} s"
     # rss_limit 2 GB: an allocation beyond it is a crash (the readers' budget is 256 MiB).
     if ! cargo +nightly fuzz run "${features[@]}" "$t" "corpus/$t" -- \
