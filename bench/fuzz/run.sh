@@ -7,7 +7,7 @@
 # suite's generators are not needed; libFuzzer starts from empty inputs and the per-target
 # dictionaries below give it the format keywords. Crashes land in fuzz/artifacts/<target>/ and
 # the script exits non-zero; turn each into a regression test (crates/*/tests/).
-# SAM_FUZZ=1 adds the SAM checkpoint target (builds candle: ~15 min cold on 2 cores).
+# SAM_FUZZ=1 adds the SAM checkpoint target (builds candle: 28 min cold here, 2 busy cores).
 set -euo pipefail
 cd "$(dirname "$0")/../../fuzz"
 secs=${1:-30}

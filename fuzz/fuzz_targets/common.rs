@@ -3,8 +3,13 @@
 
 use std::path::PathBuf;
 
-/// A per-process scratch folder, created once.
+/// A per-process scratch folder, created (and the budget set) on the first call only.
 pub fn scratch() -> PathBuf {
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(make_scratch).clone()
+}
+
+fn make_scratch() -> PathBuf {
     let base = if std::path::Path::new("/dev/shm").is_dir() {
         PathBuf::from("/dev/shm")
     } else {

@@ -1,9 +1,11 @@
 //! Soak (issue 16): many crushes of random grains, seeds and parameters inside the valid
 //! ranges; no panic, no NaN, no unstable run, every fragment set adding up to the grain.
 //!
-//! Ignored by default (about 10 minutes for 1000 runs on one core):
+//! Ignored by default (1000 runs took 21 minutes here on a loaded 2-core machine):
 //! `GRAINBREAK_SOAK_N=1000 cargo test --release -p grainbreak-dem --test soak -- --ignored --nocapture`
 //! The default test suite runs the first 12 runs of the same sequence (`soak_sample`).
+
+mod common;
 
 use grainbreak_dem::geometry::pose::pose_grain;
 use grainbreak_dem::model::build_block_model;
@@ -35,10 +37,7 @@ fn random_grain(rng: &mut ChaCha8Rng) -> TriMesh {
             (k, rng.random_range(0.0..std::f64::consts::TAU), bump / 3.0)
         })
         .collect();
-    let (mut v, mut t) = octahedron();
-    for _ in 0..3 {
-        (v, t) = subdivide(&v, &t);
-    }
+    let (v, t) = common::unit_sphere(3);
     let v = v
         .iter()
         .map(|p| {
@@ -51,56 +50,6 @@ fn random_grain(rng: &mut ChaCha8Rng) -> TriMesh {
         })
         .collect();
     TriMesh::new(v, t)
-}
-
-fn octahedron() -> (Vec<[f64; 3]>, Vec<[u32; 3]>) {
-    let v = vec![
-        [1.0, 0.0, 0.0],
-        [-1.0, 0.0, 0.0],
-        [0.0, 1.0, 0.0],
-        [0.0, -1.0, 0.0],
-        [0.0, 0.0, 1.0],
-        [0.0, 0.0, -1.0],
-    ];
-    let t = vec![
-        [0, 2, 4],
-        [2, 1, 4],
-        [1, 3, 4],
-        [3, 0, 4],
-        [2, 0, 5],
-        [1, 2, 5],
-        [3, 1, 5],
-        [0, 3, 5],
-    ];
-    (v, t)
-}
-
-/// One loop subdivision step, new vertices projected onto the unit sphere.
-fn subdivide(v: &[[f64; 3]], t: &[[u32; 3]]) -> (Vec<[f64; 3]>, Vec<[u32; 3]>) {
-    let mut v = v.to_vec();
-    let mut mid = std::collections::BTreeMap::new();
-    let mut m = |a: u32, b: u32, v: &mut Vec<[f64; 3]>| -> u32 {
-        *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
-            let (p, q) = (v[a as usize], v[b as usize]);
-            let s = [p[0] + q[0], p[1] + q[1], p[2] + q[2]];
-            let n = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
-            v.push([s[0] / n, s[1] / n, s[2] / n]);
-            v.len() as u32 - 1
-        })
-    };
-    let mut nt = Vec::with_capacity(4 * t.len());
-    for tr in t {
-        let ab = m(tr[0], tr[1], &mut v);
-        let bc = m(tr[1], tr[2], &mut v);
-        let ca = m(tr[2], tr[0], &mut v);
-        nt.extend_from_slice(&[
-            [tr[0], ab, ca],
-            [ab, tr[1], bc],
-            [ca, bc, tr[2]],
-            [ab, bc, ca],
-        ]);
-    }
-    (v, nt)
 }
 
 /// Parameters drawn inside the documented ranges (`Params::validate`), kept cheap: few

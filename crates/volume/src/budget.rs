@@ -37,7 +37,13 @@ pub fn default_memory_limit() -> u64 {
     physical_memory().map_or(8 << 30, |m| m / 4 * 3)
 }
 
+/// Read once per process: every reader (each slice of a folder) asks for the budget.
 fn physical_memory() -> Option<u64> {
+    static MEM: std::sync::OnceLock<Option<u64>> = std::sync::OnceLock::new();
+    *MEM.get_or_init(read_physical_memory)
+}
+
+fn read_physical_memory() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/meminfo").ok()?;
     let line = s.lines().find(|l| l.starts_with("MemTotal:"))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;

@@ -2,6 +2,11 @@
 
 use crate::error::{Result, VolumeError};
 
+/// The lengths grainbreak accepts as a voxel size, from the command line or a file's header:
+/// 0.1 nm to 1 m. Outside, a value is a unit slip or a broken header (1e-300 m overflowed the
+/// phantom's grid, 1e297 m passed into every physical number).
+pub const VOXEL_SIZE_RANGE_M: std::ops::RangeInclusive<f64> = 1e-10..=1.0;
+
 /// Parse a length into metres. Accepts a bare number (metres) or a number with a unit suffix:
 /// `m`, `mm`, `um` (also `µm`, `micron`), `nm`. Examples: `20um`, `0.02mm`, `2e-5`.
 pub fn parse_length_m(s: &str) -> Result<f64> {
@@ -25,14 +30,14 @@ pub fn parse_length_m(s: &str) -> Result<f64> {
             "length `{s}` must be positive and finite"
         )));
     }
-    if m > 1.0 {
+    if m > *VOXEL_SIZE_RANGE_M.end() {
         return Err(VolumeError::Argument(format!(
             "length `{s}` is over 1 m: voxel sizes are given in metres or with a unit such as 20um"
         )));
     }
     // The same lower bound as a file's declared spacing: below 0.1 nm is no voxel (1e-300 m
     // passed and overflowed the phantom's grid).
-    if m < 1e-10 {
+    if m < *VOXEL_SIZE_RANGE_M.start() {
         return Err(VolumeError::Argument(format!(
             "length `{s}` is under 0.1 nm: give it in metres or with a unit such as 20um"
         )));

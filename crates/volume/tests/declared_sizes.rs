@@ -117,25 +117,26 @@ fn nrrd_sizes_larger_than_the_file_or_budget_are_errors() {
     let p = dir.path().join("wrap.nrrd");
     std::fs::write(&p, &b).unwrap();
     let e = err(&p);
-    assert!(!e.is_empty());
+    assert!(e.contains("overflows 64 bits"), "{e}");
 }
 
-/// A little-endian TIFF whose `n` pages all declare 2048x2048 8-bit and point at one 16-byte
-/// strip: 2.5 MB on disk for n = 20,000, 84 GB declared.
-fn many_ifd_tiff(n: usize) -> Vec<u8> {
+/// A little-endian TIFF whose `n` pages all declare 2048x2048 8-bit, one strip of
+/// `strip_bytes` each (4 MiB: what a page needs), all pointing at the same 16 bytes at offset 8: 2.5 MB on disk for n = 20,000,
+/// 84 GB declared.
+fn many_ifd_tiff(n: usize, strip_bytes: u32) -> Vec<u8> {
     let mut b = Vec::new();
     b.extend_from_slice(b"II*\0");
     b.extend_from_slice(&24u32.to_le_bytes()); // first IFD after the strip
     b.extend_from_slice(&[0u8; 16]); // the strip, bytes 8..24
     let entries: [(u16, u16, u32); 8] = [
-        (256, 4, 2048), // ImageWidth, LONG
-        (257, 4, 2048), // ImageLength
-        (258, 3, 8),    // BitsPerSample, SHORT
-        (259, 3, 1),    // Compression: none
-        (262, 3, 1),    // Photometric: black is zero
-        (273, 4, 8),    // StripOffsets
-        (278, 4, 2048), // RowsPerStrip
-        (279, 4, 16),   // StripByteCounts
+        (256, 4, 2048),        // ImageWidth, LONG
+        (257, 4, 2048),        // ImageLength
+        (258, 3, 8),           // BitsPerSample, SHORT
+        (259, 3, 1),           // Compression: none
+        (262, 3, 1),           // Photometric: black is zero
+        (273, 4, 8),           // StripOffsets
+        (278, 4, 2048),        // RowsPerStrip
+        (279, 4, strip_bytes), // StripByteCounts
     ];
     let ifd_len = 2 + entries.len() * 12 + 4;
     for i in 0..n {
@@ -162,14 +163,14 @@ fn many_ifd_tiff(n: usize) -> Vec<u8> {
 fn tiff_pages_declaring_more_than_the_budget_are_an_error() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("ifds.tif");
-    std::fs::write(&p, many_ifd_tiff(20_000)).unwrap();
+    std::fs::write(&p, many_ifd_tiff(20_000, 2048 * 2048)).unwrap();
     let e = err(&p);
-    // Refused before the 84 GB buffer: by the budget (default 3/4 of memory), or by the strip
-    // being shorter than a page (whichever the reader meets first).
-    assert!(
-        e.contains("memory") || e.contains("strip") || e.contains("TIFF"),
-        "{e}"
-    );
+    // Refused by the budget (default 3/4 of memory) before the 84 GB buffer is allocated.
+    assert!(e.contains("memory budget"), "{e}");
+    // The same pages declaring 16-byte strips are refused as short strips.
+    std::fs::write(&p, many_ifd_tiff(3, 16)).unwrap();
+    let e = err(&p);
+    assert!(e.contains("strips hold 16 bytes"), "{e}");
 }
 
 #[test]

@@ -215,7 +215,9 @@ pub fn read_volume_with_source(
     } else if let Some(s) = spacing {
         // The same bounds as --voxel-size: a header saying 1e297 m (or 1e-30 m) is wrong, and
         // every physical number would silently inherit it.
-        if s.iter().any(|x| !(1e-10..=1.0).contains(x)) {
+        if s.iter()
+            .any(|x| !crate::units::VOXEL_SIZE_RANGE_M.contains(x))
+        {
             return Err(VolumeError::format(
                 path,
                 format!(

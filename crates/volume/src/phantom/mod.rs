@@ -141,7 +141,7 @@ pub fn validate(p: &PhantomParams) -> Result<()> {
     }
     // Below 0.1 nm the grain radii underflow towards 0 and the packing grid's cell count
     // overflows (1e-300 m panicked with "capacity overflow").
-    if !(p.voxel_size_m >= 1e-10 && p.voxel_size_m < 1e-2) {
+    if !(p.voxel_size_m >= *crate::units::VOXEL_SIZE_RANGE_M.start() && p.voxel_size_m < 1e-2) {
         return bad(format!(
             "voxel size {} m must be in [0.1 nm, 10 mm)",
             p.voxel_size_m
