@@ -22,7 +22,7 @@ def crush(gb, grain, out, extra_toml="", section="face"):
     with open(cfg, "w") as f:
         f.write(extra_toml)
     cmd = [gb, "crush", grain["path"], "--blocks", "500", "--seed", "1", "--section", section,
-           "--config", cfg, "--out", os.path.join(out, "run"), "--json"] + grain["args"]
+           "--config", cfg, "--out", os.path.join(out, "run"), "--json", "--threads", "1"] + grain["args"]
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
         return None, r.stderr.strip().splitlines()[-1] if r.stderr else "failed"
@@ -47,6 +47,8 @@ def main():
     ap.add_argument("--out", default="bench/dem/out")
     ap.add_argument("--only", choices=["dt", "rate"])
     ap.add_argument("--grainbreak", default=os.path.join(ROOT, "target", "release", "grainbreak"))
+    ap.add_argument("--section", default="face", help="section mode of the rate study")
+    ap.add_argument("--extra", default="", help="TOML lines added to every rate-study crush")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     work = tempfile.mkdtemp(prefix="fidelity")
@@ -82,13 +84,14 @@ def main():
             for reading, factor in [("per-platen", 1.0), ("relative", 0.5)]:
                 f = []
                 for v in vs:
-                    j, err = crush(a.grainbreak, g, work, f"platen_velocity_m_s = {v * factor}\n")
+                    j, err = crush(a.grainbreak, g, work,
+                                   f"platen_velocity_m_s = {v * factor}\n{a.extra}\n", a.section)
                     f.append(j["peak_force_n"] if j else float("nan"))
                 rel = [100 * (x / f[0] - 1) for x in f]
                 print(f"{g['name']} | {reading} | " + " | ".join(f"{x:.3f}" for x in f), flush=True)
                 print(f"{g['name']} | {reading} | " + " | ".join(f"{x:+.2f}%" for x in rel), flush=True)
                 rows.append([g["name"], reading] + f)
-        with open(os.path.join(a.out, "fidelity_rate.csv"), "w", newline="") as fh:
+        with open(os.path.join(a.out, f"fidelity_rate_{a.section}.csv"), "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["grain", "reading"] + [f"peak_n_at_{v}_m_s" for v in vs])
             w.writerows(rows)

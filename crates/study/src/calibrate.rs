@@ -16,12 +16,12 @@
 //! interrupted calibration resumes without crushing a grain twice: the factor sequence is a
 //! deterministic function of the results.
 
-use crate::mesh_input::MeshGrain;
 use grainbreak_dem::geometry::pose::pose_grain;
 use grainbreak_dem::model::build_block_model;
 use grainbreak_dem::output::finish;
 use grainbreak_dem::run::Crusher;
 use grainbreak_dem::Params;
+use grainbreak_morph::TriMesh;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -109,17 +109,32 @@ fn bad(s: impl Into<String>) -> CalibrateError {
     CalibrateError::Bad(s.into())
 }
 
+/// One grain's cached strength; `fingerprint` covers everything the strength depends on
+/// (parameters after scaling, mesh, label, diameter rule), so a cache left by another
+/// configuration in the same folder is recomputed, never reused.
 #[derive(Serialize, Deserialize)]
 struct Cached {
     sigma_f_pa: f64,
+    fingerprint: String,
+}
+
+fn fingerprint(p: &Params, mesh: &TriMesh, label: u32, platen_gap: bool) -> String {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    serde_json::to_string(p).unwrap_or_default().hash(&mut h);
+    label.hash(&mut h);
+    platen_gap.hash(&mut h);
+    for v in &mesh.vertices {
+        for c in v {
+            c.to_bits().hash(&mut h);
+        }
+    }
+    mesh.triangles.hash(&mut h);
+    format!("{:016x}", h.finish())
 }
 
 /// Crush one grain with `params` and return its strength, Pa.
-fn strength(
-    mesh: &grainbreak_morph::TriMesh,
-    params: &Params,
-    platen_gap: bool,
-) -> Result<f64, String> {
+fn strength(mesh: &TriMesh, params: &Params, platen_gap: bool) -> Result<f64, String> {
     let (posed, _) = pose_grain(mesh);
     grainbreak_dem::geometry::pose::check_grain_size(&posed).map_err(|e| e.to_string())?;
     let model = build_block_model(&posed, params).map_err(|e| format!("block model: {e}"))?;
@@ -135,10 +150,14 @@ fn strength(
     }
 }
 
+/// A grain to calibrate on: its label (which fixes its block seed, as in a study) and its
+/// mesh in metres.
+pub type CalGrain<'a> = (u32, &'a TriMesh);
+
 /// Crush every grain with the bond strengths scaled by `k`; per-grain results are cached in
 /// `cache/k_<k>/label_<l>.json`.
 fn round(
-    grains: &[MeshGrain],
+    grains: &[CalGrain],
     base: &Params,
     k: f64,
     opts: &CalibrateOptions,
@@ -152,21 +171,27 @@ fn round(
     std::fs::create_dir_all(&dir).map_err(|e| bad(format!("{}: {e}", dir.display())))?;
     let results: Vec<Result<f64, String>> = grains
         .par_iter()
-        .map(|g| {
-            let f = dir.join(format!("label_{:05}.json", g.label));
+        .map(|&(label, mesh)| {
+            let mut gp = p.clone();
+            // Each grain its own blocks, fixed by its label, identical in every round.
+            gp.seed = base.seed.wrapping_add(label as u64);
+            let fp = fingerprint(&gp, mesh, label, opts.platen_gap);
+            let f = dir.join(format!("label_{label:05}.json"));
             if let Some(c) = std::fs::read_to_string(&f)
                 .ok()
                 .and_then(|s| serde_json::from_str::<Cached>(&s).ok())
+                .filter(|c| c.fingerprint == fp)
             {
                 tick();
                 return Ok(c.sigma_f_pa);
             }
-            let mut gp = p.clone();
-            // Each grain its own blocks, fixed by its label, identical in every round.
-            gp.seed = base.seed.wrapping_add(g.label as u64);
-            let r = strength(&g.mesh, &gp, opts.platen_gap);
+            let r = strength(mesh, &gp, opts.platen_gap);
             if let Ok(s) = r {
-                let text = serde_json::to_string(&Cached { sigma_f_pa: s }).unwrap_or_default();
+                let c = Cached {
+                    sigma_f_pa: s,
+                    fingerprint: fp,
+                };
+                let text = serde_json::to_string(&c).unwrap_or_default();
                 let _ = grainbreak_volume::atomic::write_atomic_bytes(&f, text.as_bytes());
             }
             tick();
@@ -244,7 +269,7 @@ fn next_factor(rounds: &[Round], target: f64) -> f64 {
 /// simulated strengths of `grains` is within `opts.tolerance` of the target. `work` holds
 /// the per-round cache (resumable). `tick` is called once per grain crushed or read back.
 pub fn calibrate(
-    grains: &[MeshGrain],
+    grains: &[CalGrain],
     base: &Params,
     opts: &CalibrateOptions,
     work: &Path,

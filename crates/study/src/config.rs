@@ -34,6 +34,34 @@ pub struct StudyConfig {
     pub lab: LabConfig,
     pub rate_sweep: RateSweepConfig,
     pub paraview: ParaviewConfig,
+    pub calibrate: CalibrateConfig,
+}
+
+/// Optional calibration of the bond strengths before the crush stage, on part of the
+/// selected grains, the rest validating it (`calibrate_stage`).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct CalibrateConfig {
+    /// Target Weibull sigma_0 ("51.38MPa"); unset = no calibration, `[crush]` as given.
+    pub target_sigma0: Option<String>,
+    /// Which selected grains calibrate, by rank of size (smallest first): "odd" (ranks
+    /// 1, 3, 5, ...; the even ranks validate), "even", or "all" (no validation half).
+    pub grains: String,
+    /// Stop when sigma_0 is within this relative tolerance of the target.
+    pub tolerance: f64,
+    /// At most this many rounds (each crushes every calibration grain).
+    pub max_rounds: usize,
+}
+
+impl Default for CalibrateConfig {
+    fn default() -> Self {
+        CalibrateConfig {
+            target_sigma0: None,
+            grains: "odd".into(),
+            tolerance: 0.02,
+            max_rounds: 6,
+        }
+    }
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -49,6 +77,10 @@ pub struct InputConfig {
     pub mesh_unit: String,
     /// Rescale every mesh grain to this volume-equivalent diameter ("1.5mm"); none = as read.
     pub mesh_scale_to_d: Option<String>,
+    /// Map the folder's volume-equivalent diameters onto this range (["1.2mm", "1.8mm"]),
+    /// smallest to the lower end, largest to the upper, keeping the relative sizes
+    /// (`mesh_input::range_scale_factors`); exclusive with `mesh_scale_to_d`.
+    pub mesh_scale_to_range: Option<[String; 2]>,
     /// Voxel size overriding the file's ("20um", "0.02mm", metres).
     pub voxel_size: Option<String>,
     /// Raw files only.
@@ -62,6 +94,37 @@ pub struct InputConfig {
     pub phantom_seed: u64,
 }
 
+impl InputConfig {
+    /// The sizing of mesh grains these fields ask for, checked.
+    pub fn mesh_scale(&self) -> Result<crate::mesh_input::MeshScale, ConfigError> {
+        use crate::mesh_input::MeshScale;
+        let len = |name: &'static str, s: &str| {
+            grainbreak_volume::units::parse_length_m(s).map_err(|e| field(name, e.to_string()))
+        };
+        match (&self.mesh_scale_to_d, &self.mesh_scale_to_range) {
+            (Some(_), Some(_)) => Err(field(
+                "input.mesh_scale_to_range",
+                "give mesh_scale_to_d or mesh_scale_to_range, not both",
+            )),
+            (Some(d), None) => Ok(MeshScale::ToD(len("input.mesh_scale_to_d", d)?)),
+            (None, Some([lo, hi])) => {
+                let (lo, hi) = (
+                    len("input.mesh_scale_to_range", lo)?,
+                    len("input.mesh_scale_to_range", hi)?,
+                );
+                if !(lo > 0.0 && hi >= lo) {
+                    return Err(field(
+                        "input.mesh_scale_to_range",
+                        format!("[{lo} m, {hi} m]: need 0 < lower <= upper"),
+                    ));
+                }
+                Ok(MeshScale::ToRange(lo, hi))
+            }
+            (None, None) => Ok(MeshScale::AsRead),
+        }
+    }
+}
+
 impl Default for InputConfig {
     fn default() -> Self {
         InputConfig {
@@ -70,6 +133,7 @@ impl Default for InputConfig {
             meshes: None,
             mesh_unit: "1mm".into(),
             mesh_scale_to_d: None,
+            mesh_scale_to_range: None,
             voxel_size: None,
             raw_shape: None,
             raw_dtype: None,
@@ -368,6 +432,24 @@ impl StudyConfig {
             grainbreak_volume::units::parse_length_m(d)
                 .map_err(|e| field("input.mesh_scale_to_d", e.to_string()))?;
         }
+        self.input.mesh_scale()?;
+        one_of(
+            "calibrate.grains",
+            &self.calibrate.grains,
+            &["odd", "even", "all"],
+        )?;
+        if let Some(t) = &self.calibrate.target_sigma0 {
+            let pa = grainbreak_volume::units::parse_stress_pa(t)
+                .map_err(|e| field("calibrate.target_sigma0", e.to_string()))?;
+            let opts = crate::calibrate::CalibrateOptions {
+                target_sigma0_pa: pa,
+                tolerance: self.calibrate.tolerance,
+                max_rounds: self.calibrate.max_rounds,
+                platen_gap: self.strength.diameter == "platen-gap",
+            };
+            opts.validate(2, &self.crush)
+                .map_err(|e| field("calibrate", e.to_string()))?;
+        }
         let inputs = [&self.input.volume, &self.input.meshes]
             .iter()
             .filter(|p| p.is_some())
@@ -473,6 +555,9 @@ pub const DEFAULT_CONFIG_TOML: &str = r#"# grainbreak study configuration. Every
 mesh_unit = "1mm"
 # Rescale every mesh grain to this volume-equivalent diameter (e.g. "1.5mm"); unset = as read.
 # mesh_scale_to_d = "1.5mm"
+# Or map the folder's sizes onto a range, smallest to the lower end, largest to the upper,
+# keeping the relative sizes (log-affine); the paper's grains are 1.2-1.8 mm.
+# mesh_scale_to_range = ["1.2mm", "1.8mm"]
 # Box counting of mesh grains uses voxel_size as the pitch when given, else 1/40 of the
 # median grain diameter.
 # Voxel size overriding the file's: metres, or with a unit ("20um", "0.02mm").
@@ -556,6 +641,19 @@ label = 0
 labels = []
 # A frame every this many time steps, and the last step.
 every_steps = 1000
+
+[calibrate]
+# Scale the bond strengths (tensile strength and cohesion, their ratio kept) until the
+# Weibull sigma_0 of the calibration grains matches this target, then crush every selected
+# grain with the calibrated strengths (the paper calibrated to its lab: 50.65 MPa measured,
+# 51.38 MPa simulated). Unset = the [crush] strengths as given. E.g. target_sigma0 = "51.38MPa"
+# Which selected grains calibrate, by rank of size (smallest first): "odd" (ranks 1, 3, 5, ...;
+# the even ranks validate: both halves span the same sizes), "even", or "all" (no validation).
+grains = "odd"
+# Stop when sigma_0 is within this relative tolerance of the target.
+tolerance = 0.02
+# At most this many rounds; each crushes every calibration grain.
+max_rounds = 6
 "#;
 
 #[cfg(test)]

@@ -197,7 +197,9 @@ pub fn grain_view(c: &Crusher, label: u32, block_fragment: &[usize]) -> Option<G
 
 /// Crush `mesh` (metres, any pose) with `params`, write the crusher's own outputs into
 /// `dir/crush/`, and return the outcome with every fragment measured. `pitch_m` is the
-/// voxelisation pitch of the fragments' box counting.
+/// voxelisation pitch of the fragments' box counting; `d_eq_strength` puts the grain's
+/// volume-equivalent diameter instead of the platen gap in sigma_f = F / d^2.
+#[allow(clippy::too_many_arguments)]
 pub fn crush_grain(
     label: u32,
     mesh: &TriMesh,
@@ -205,6 +207,7 @@ pub fn crush_grain(
     pitch_m: f64,
     bc: &BoxCountOptions,
     render: bool,
+    d_eq_strength: bool,
     dir: &Path,
 ) -> Result<GrainCrush, String> {
     let (posed, _) = pose_grain(mesh);
@@ -237,8 +240,16 @@ pub fn crush_grain(
     let kinetic_ratio = s.quasi_static.max_kinetic_strain_ratio;
     let outcome = CrushOutcome {
         peak_force_n: s.peak_force_n,
-        d_strength_m: s.d_platen_m,
-        sigma_f_pa: s.sigma_f_pa,
+        d_strength_m: if d_eq_strength {
+            s.d_eq_m
+        } else {
+            s.d_platen_m
+        },
+        sigma_f_pa: if d_eq_strength {
+            s.peak_force_n / (s.d_eq_m * s.d_eq_m)
+        } else {
+            s.sigma_f_pa
+        },
         n_blocks: s.n_blocks,
         n_bonds: s.n_bonds,
         n_bonds_broken: s.n_broken,

@@ -2,6 +2,7 @@
 //! configuration, the resumable parallel runner, the study tables, figures and the report.
 
 pub mod calibrate;
+pub mod calibrate_stage;
 pub mod config;
 pub mod convergence;
 pub mod figures;
@@ -10,6 +11,7 @@ pub mod lab_input;
 pub mod mesh_input;
 pub mod rate_sweep;
 pub mod report;
+pub mod report_paper;
 pub mod report_view3d;
 pub mod results;
 pub mod runner;

@@ -45,15 +45,55 @@ pub fn mesh_files(dir: &Path) -> Result<Vec<PathBuf>, String> {
     Ok(files)
 }
 
+/// How the grains of a mesh folder are sized before they are measured and crushed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MeshScale {
+    /// The file's coordinates times the mesh unit.
+    AsRead,
+    /// Every grain rescaled to this volume-equivalent diameter, m (for
+    /// meshes in arbitrary units, like `grainbreak crush --scale-to-d`).
+    ToD(f64),
+    /// The folder's diameters mapped onto [lo, hi], m, by [`range_scale_factors`]: the
+    /// smallest grain becomes lo, the largest hi, and the order and the ratios of the sizes
+    /// in between are kept (up to one common power).
+    ToRange(f64, f64),
+}
+
+fn d_eq(m: &TriMesh) -> f64 {
+    (6.0 * m.signed_volume().abs() / std::f64::consts::PI).cbrt()
+}
+
+/// Per-grain scale factors that map diameters `d` onto [lo, hi] keeping their relative
+/// sizes: ln d' is an affine function of ln d, so d' = lo (d / d_min)^p with
+/// p = ln(hi / lo) / ln(d_max / d_min). A size ratio r between two grains becomes r^p: the
+/// order and the relative spacing in log size are kept (p = 1, ratios exactly kept, when the
+/// folder already spans hi/lo). When every grain has the same size they all go to
+/// sqrt(lo hi). Decision (docs/decisions.md): a log-affine map rather than one common
+/// factor, because a folder collected from several sources rarely spans the target range.
+pub fn range_scale_factors(d: &[f64], lo: f64, hi: f64) -> Vec<f64> {
+    let dmin = d.iter().copied().fold(f64::INFINITY, f64::min);
+    let dmax = d.iter().copied().fold(0.0, f64::max);
+    let spread = (dmax / dmin).ln();
+    d.iter()
+        .map(|&di| {
+            let target = if spread > 1e-12 {
+                lo * ((di / dmin).ln() * (hi / lo).ln() / spread).exp()
+            } else {
+                (lo * hi).sqrt()
+            };
+            target / di
+        })
+        .collect()
+}
+
 /// Read and measure every mesh of `dir`; `mesh_unit_m` scales the file's coordinates to
-/// metres (STL has no unit: 1e-3 for millimetre files); `scale_to_d_m` then rescales each
-/// grain about its centroid to that volume-equivalent diameter (for meshes in arbitrary
-/// units, like `grainbreak crush --scale-to-d`). Returns the grains, the pitch used
-/// for box counting, and one message per file that could not be used (open mesh, unreadable).
+/// metres (STL has no unit: 1e-3 for millimetre files); `scale` then sizes the grains.
+/// Returns the grains, the pitch used for box counting, and one message per file that could
+/// not be used (open mesh, unreadable).
 pub fn load_meshes(
     dir: &Path,
     mesh_unit_m: f64,
-    scale_to_d_m: Option<f64>,
+    scale: MeshScale,
     voxel_size_m: Option<f64>,
     opts: &MeasureOptions,
 ) -> Result<(Vec<MeshGrain>, f64, Vec<String>), String> {
@@ -68,18 +108,9 @@ pub fn load_meshes(
                         *c *= mesh_unit_m;
                     }
                 }
-                if let Some(d) = scale_to_d_m {
-                    let d0 = (6.0 * m.signed_volume().abs() / std::f64::consts::PI).cbrt();
-                    if !(d0 > 0.0) {
-                        issues.push(format!("{}: zero volume", f.display()));
-                        continue;
-                    }
-                    let k = d / d0;
-                    for v in &mut m.vertices {
-                        for c in v.iter_mut() {
-                            *c *= k;
-                        }
-                    }
+                if !(d_eq(&m) > 0.0) {
+                    issues.push(format!("{}: zero volume", f.display()));
+                    continue;
                 }
                 read.push((i as u32 + 1, f.clone(), m));
             }
@@ -93,10 +124,21 @@ pub fn load_meshes(
             issues.join("; ")
         ));
     }
-    let mut d: Vec<f64> = read
-        .iter()
-        .map(|(_, _, m)| (6.0 * m.signed_volume().abs() / std::f64::consts::PI).cbrt())
-        .collect();
+    let ds: Vec<f64> = read.iter().map(|(_, _, m)| d_eq(m)).collect();
+    let factors: Vec<f64> = match scale {
+        MeshScale::AsRead => vec![1.0; ds.len()],
+        MeshScale::ToD(d) => ds.iter().map(|di| d / di).collect(),
+        MeshScale::ToRange(lo, hi) => range_scale_factors(&ds, lo, hi),
+    };
+    for ((_, _, m), k) in read.iter_mut().zip(&factors) {
+        // About the origin: every later stage poses the grain itself, so only the size matters.
+        for v in &mut m.vertices {
+            for c in v.iter_mut() {
+                *c *= k;
+            }
+        }
+    }
+    let mut d: Vec<f64> = read.iter().map(|(_, _, m)| d_eq(m)).collect();
     d.sort_by(f64::total_cmp);
     let pitch = voxel_size_m.unwrap_or(d[d.len() / 2] / DEFAULT_VOXELS_PER_D);
     let no_count = MeasureOptions {
@@ -130,4 +172,32 @@ pub fn load_meshes(
         });
     }
     Ok((grains, pitch, issues))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn range_map_hits_the_ends_and_keeps_log_spacing() {
+        // 0.4, 0.5657 (geometric middle), 0.8 mm onto 1.2-1.8 mm: the ends go to the ends,
+        // the geometric middle to the geometric middle sqrt(1.2 * 1.8) = 1.46969 mm.
+        let d = [0.4e-3, (0.4e-3f64 * 0.8e-3).sqrt(), 0.8e-3];
+        let k = range_scale_factors(&d, 1.2e-3, 1.8e-3);
+        let out: Vec<f64> = d.iter().zip(&k).map(|(a, b)| a * b).collect();
+        assert!((out[0] - 1.2e-3).abs() < 1e-15, "{out:?}");
+        assert!((out[2] - 1.8e-3).abs() < 1e-15, "{out:?}");
+        assert!(
+            (out[1] - (1.2e-3f64 * 1.8e-3).sqrt()).abs() < 1e-15,
+            "{out:?}"
+        );
+        // A folder already spanning hi/lo = 1.5 keeps its ratios exactly: one common factor.
+        let d = [1.0, 1.2, 1.5];
+        let k = range_scale_factors(&d, 1.2e-3, 1.8e-3);
+        assert!(k.iter().all(|x| (x / k[0] - 1.0).abs() < 1e-12), "{k:?}");
+        assert!((k[0] - 1.2e-3).abs() < 1e-15);
+        // Equal sizes: all to the geometric middle.
+        let k = range_scale_factors(&[2.0, 2.0], 1.2e-3, 1.8e-3);
+        assert!((2.0 * k[1] - (1.2e-3f64 * 1.8e-3).sqrt()).abs() < 1e-15);
+    }
 }

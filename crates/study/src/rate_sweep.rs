@@ -92,7 +92,18 @@ pub fn run_rate_sweep(
             }
             let r = std::fs::create_dir_all(&dir)
                 .map_err(|e| e.to_string())
-                .and_then(|_| crush_grain(label, mesh, &params, pitch_m, bc, false, &dir))
+                .and_then(|_| {
+                    crush_grain(
+                        label,
+                        mesh,
+                        &params,
+                        pitch_m,
+                        bc,
+                        false,
+                        cfg.strength.diameter == "d-eq",
+                        &dir,
+                    )
+                })
                 .and_then(|(crush, fragments, _, _)| {
                     let res = GrainJobResult {
                         label,

@@ -177,6 +177,10 @@ pub struct Summary {
     pub lab_issues: Vec<String>,
     pub rate_sweep_errors: Vec<String>,
     pub figures: Vec<FigureJson>,
+    /// Every number and trend of the paper next to this study's (`report_paper`).
+    pub paper_comparison: Vec<crate::report_paper::PaperRow>,
+    /// The calibration stage, when the study had one.
+    pub calibration: Option<crate::calibrate_stage::StudyCalibration>,
 }
 
 fn rel(p: &Path, base: &Path) -> String {
@@ -275,6 +279,8 @@ pub fn summarise(r: &StudyResults, figures: &[Figure], out_dir: &Path) -> Summar
                 svg: rel(&f.svg, out_dir),
             })
             .collect(),
+        paper_comparison: crate::report_paper::paper_comparison(r),
+        calibration: r.calibration.clone(),
     }
 }
 
@@ -443,7 +449,7 @@ pub fn write_report(
     );
 
     // Contents.
-    h.push_str("<h2>Contents</h2><ul><li><a href=\"#summary\">Summary</a></li><li><a href=\"#view3d\">3D view</a></li><li><a href=\"#weibull\">Weibull statistics</a></li><li><a href=\"#fits\">Regressions</a></li><li><a href=\"#figures\">Figures</a><ul>");
+    h.push_str("<h2>Contents</h2><ul><li><a href=\"#summary\">Summary</a></li><li><a href=\"#view3d\">3D view</a></li><li><a href=\"#weibull\">Weibull statistics</a></li><li><a href=\"#paper\">The paper vs this study</a></li><li><a href=\"#fits\">Regressions</a></li><li><a href=\"#figures\">Figures</a><ul>");
     for (i, fig) in figures.iter().enumerate() {
         let _ = write!(
             h,
@@ -550,6 +556,8 @@ pub fn write_report(
         }
         h.push_str("</table>\n<p class=\"note\">P<sub>s</sub> = exp(−(σ/σ<sub>0</sub>)<sup>m</sup>) (paper Eq. 4). The paper reports σ<sub>0</sub> = 50.65 MPa, m = 2.21 (experiment) and σ<sub>0</sub> = 51.38 MPa, m = 3.15 (simulation).</p>\n");
     }
+
+    h.push_str(&crate::report_paper::section(results));
 
     // Fits.
     h.push_str("<h2 id=\"fits\">Regressions</h2>\n");

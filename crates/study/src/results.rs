@@ -196,6 +196,9 @@ pub struct StudyResults {
     /// `None` when the study had no grey volume (label or mesh input).
     #[serde(default)]
     pub segmentation: Option<SegmentationSlices>,
+    /// The calibration stage's outcome and halves, when `[calibrate]` set a target.
+    #[serde(default)]
+    pub calibration: Option<crate::calibrate_stage::StudyCalibration>,
 }
 
 /// A few z-slices of the grey volume and of its labels, downsampled in-plane, for the

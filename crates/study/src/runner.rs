@@ -235,13 +235,10 @@ fn reconstruct(
     if let Some(dir) = &cfg.input.meshes {
         let unit = units::parse_length_m(&cfg.input.mesh_unit)
             .map_err(|e| stage("input.mesh_unit")(e.to_string()))?;
-        let to_d = cfg
+        let scale = cfg
             .input
-            .mesh_scale_to_d
-            .as_deref()
-            .map(units::parse_length_m)
-            .transpose()
-            .map_err(|e| stage("input.mesh_scale_to_d")(e.to_string()))?;
+            .mesh_scale()
+            .map_err(|e| stage("input")(e.to_string()))?;
         let voxel = cfg
             .input
             .voxel_size
@@ -252,7 +249,7 @@ fn reconstruct(
         let (grains, pitch, issues) = crate::mesh_input::load_meshes(
             dir,
             unit,
-            to_d,
+            scale,
             voxel.map(|v| v * cfg.fractal.pitch_ratio),
             &measure_opts(cfg),
         )
@@ -453,6 +450,7 @@ pub(crate) fn fingerprint_of(
     serde_json::to_string(&cfg.fractal)
         .unwrap_or_default()
         .hash(&mut h);
+    cfg.strength.diameter.hash(&mut h);
     label.hash(&mut h);
     for v in &mesh.vertices {
         for c in v {
@@ -549,6 +547,20 @@ pub fn analyse(r: &mut StudyResults, cfg: &StudyConfig) {
         }
     };
     add("simulation", &strengths);
+    if let Some(c) = r.calibration.clone() {
+        let of = |labels: &[u32]| -> Vec<f64> {
+            r.grains
+                .iter()
+                .filter(|g| labels.contains(&g.label))
+                .filter_map(|g| g.crush.as_ref())
+                .map(|c| c.sigma_f_pa)
+                .filter(|s| s.is_finite() && *s > 0.0)
+                .collect()
+        };
+        let (cal, val) = (of(&c.calibration_labels), of(&c.validation_labels));
+        add("calibration half", &cal);
+        add("validation half", &val);
+    }
     let lab = r.lab_strengths_pa.clone();
     add("lab", &lab);
     let crushed: Vec<&GrainRecord> = r.grains.iter().filter(|g| g.crush.is_some()).collect();
@@ -715,7 +727,8 @@ pub fn run_study(
     } else {
         3
     } + 2
-        + (!cfg.rate_sweep.velocities_m_s.is_empty()) as u64;
+        + (!cfg.rate_sweep.velocities_m_s.is_empty()) as u64
+        + cfg.calibrate.target_sigma0.is_some() as u64;
     let progress = Progress::new(opts.quiet, stages);
     let grains = reconstruct(cfg, out, &progress, &mut log)?;
     // Selection.
@@ -740,6 +753,30 @@ pub fn run_study(
     }
     let pitch = grains.pitch_m;
     let bc = box_opts(cfg);
+    // Optional calibration on part of the selection; every later stage then uses the
+    // calibrated strengths (the crush, the rate sweep, the fingerprints).
+    let t = Instant::now();
+    let candidates: Vec<(u32, f64, &TriMesh)> = selected
+        .iter()
+        .map(|&i| {
+            let (label, m, _, mesh) = &grains.items[i];
+            (*label, m.d_eq_m, mesh)
+        })
+        .collect();
+    let calibrated = crate::calibrate_stage::run_calibration(cfg, &candidates, out, &progress)?;
+    let calibrated_cfg;
+    let (cfg, calibration) = match calibrated {
+        Some((params, c)) => {
+            log.push(("calibrate".into(), t.elapsed().as_secs_f64()));
+            progress.stage_done();
+            calibrated_cfg = StudyConfig {
+                crush: params,
+                ..cfg.clone()
+            };
+            (&calibrated_cfg, Some(c))
+        }
+        None => (cfg, None),
+    };
     // Crushing, in parallel over grains; each grain's folder is complete or absent.
     let t = Instant::now();
     let pb = progress.stage(selected.len() as u64, "crush");
@@ -775,7 +812,16 @@ pub fn run_study(
             let r = std::fs::create_dir_all(&dir)
                 .map_err(|e| e.to_string())
                 .and_then(|_| {
-                    crush_grain(*label, mesh, &params, pitch, &bc, Some(i) == first, &dir)
+                    crush_grain(
+                        *label,
+                        mesh,
+                        &params,
+                        pitch,
+                        &bc,
+                        Some(i) == first,
+                        cfg.strength.diameter == "d-eq",
+                        &dir,
+                    )
                 })
                 .and_then(|(crush, fragments, rendering, view)| {
                     let res = GrainJobResult {
@@ -809,13 +855,7 @@ pub fn run_study(
     let t = Instant::now();
     let sweep = crate::rate_sweep::run_rate_sweep(
         cfg,
-        &selected
-            .iter()
-            .map(|&i| {
-                let (label, m, _, mesh) = &grains.items[i];
-                (*label, m.d_eq_m, mesh)
-            })
-            .collect::<Vec<_>>(),
+        &candidates,
         pitch,
         &bc,
         out,
@@ -837,6 +877,7 @@ pub fn run_study(
         input_issues: grains.issues.clone(),
         rate_sweep_errors: sweep.errors,
         segmentation: grains.slices.clone(),
+        calibration,
         ..Default::default()
     };
     let mut by_index: std::collections::HashMap<usize, Result<(GrainJobResult, bool), String>> =

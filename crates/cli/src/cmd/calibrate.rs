@@ -29,8 +29,12 @@ pub struct Args {
     #[arg(long, default_value = "1mm")]
     pub mesh_unit: String,
     /// Rescale every grain to this volume-equivalent diameter, e.g. 1.5mm.
-    #[arg(long, value_name = "LENGTH")]
+    #[arg(long, value_name = "LENGTH", conflicts_with = "scale_to_range")]
     pub scale_to_d: Option<String>,
+    /// Map the grains' sizes onto this range, keeping their relative sizes: 1.2mm,1.8mm
+    /// (the smallest grain becomes the lower end, the largest the upper; log-affine).
+    #[arg(long, value_name = "LO,HI")]
+    pub scale_to_range: Option<String>,
     /// Stop when sigma_0 is within this relative tolerance of the target.
     #[arg(long, default_value_t = 0.02)]
     pub tolerance: f64,
@@ -71,16 +75,11 @@ pub fn run(a: Args) -> Result<()> {
     }
     params.validate().context("crusher parameters")?;
     let unit = units::parse_length_m(&a.mesh_unit).context("--mesh-unit")?;
-    let to_d = a
-        .scale_to_d
-        .as_deref()
-        .map(units::parse_length_m)
-        .transpose()
-        .context("--scale-to-d")?;
+    let scale = super::common::mesh_scale(a.scale_to_d.as_deref(), a.scale_to_range.as_deref())?;
     let (grains, _, issues) = grainbreak_study::mesh_input::load_meshes(
         &a.grains,
         unit,
-        to_d,
+        scale,
         None,
         &grainbreak_morph::MeasureOptions {
             boxcount: None,
@@ -113,7 +112,8 @@ pub fn run(a: Args) -> Result<()> {
         pb
     };
     let tick = || pb.inc(1);
-    let c = calibrate(&grains, &params, &opts, &a.out.join("cache"), &tick)?;
+    let cal: Vec<_> = grains.iter().map(|g| (g.label, &g.mesh)).collect();
+    let c = calibrate(&cal, &params, &opts, &a.out.join("cache"), &tick)?;
     pb.finish_and_clear();
     let mut calibrated = params.clone();
     calibrated.bond_tensile_strength_pa = c.bond_tensile_strength_pa;

@@ -184,3 +184,30 @@ pub fn progress(len: u64, msg: &str, quiet: bool) -> indicatif::ProgressBar {
     pb.set_message(msg.to_string());
     pb
 }
+
+/// The grain sizing asked for by `--scale-to-d D` or `--scale-to-range LO,HI`.
+pub fn mesh_scale(
+    to_d: Option<&str>,
+    to_range: Option<&str>,
+) -> Result<grainbreak_study::mesh_input::MeshScale> {
+    use grainbreak_study::mesh_input::MeshScale;
+    match (to_d, to_range) {
+        (Some(_), Some(_)) => bail!("give --scale-to-d or --scale-to-range, not both"),
+        (Some(d), None) => Ok(MeshScale::ToD(
+            units::parse_length_m(d).context("--scale-to-d")?,
+        )),
+        (None, Some(r)) => {
+            let parts: Vec<&str> = r.split(',').map(str::trim).collect();
+            let [lo, hi] = parts[..] else {
+                bail!("--scale-to-range `{r}`: give two lengths, LO,HI (e.g. 1.2mm,1.8mm)")
+            };
+            let lo = units::parse_length_m(lo).context("--scale-to-range")?;
+            let hi = units::parse_length_m(hi).context("--scale-to-range")?;
+            if !(lo > 0.0 && hi >= lo) {
+                bail!("--scale-to-range `{r}`: need 0 < LO <= HI");
+            }
+            Ok(MeshScale::ToRange(lo, hi))
+        }
+        (None, None) => Ok(MeshScale::AsRead),
+    }
+}
