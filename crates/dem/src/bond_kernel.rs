@@ -68,7 +68,7 @@ impl BondHist {
 
 impl BondForces {
     /// Lane `j` of an output block (see [`LANE_OUT`]).
-    #[cfg(test)]
+    #[inline]
     pub(crate) fn get(block: &[f64], j: usize) -> BondForces {
         let v = |f: usize| {
             DVec3::new(
