@@ -24,6 +24,7 @@ mod bond_kernel;
 mod bond_lanes;
 pub mod contact;
 pub mod cpu;
+pub mod crush;
 pub mod error;
 pub mod force_filter;
 pub mod fragment_surface;
@@ -37,5 +38,6 @@ pub mod run;
 #[cfg(target_arch = "x86_64")]
 mod simd;
 
+pub use crush::{crush, CrushError, CrushRun};
 pub use error::DemError;
 pub use model::params::Params;

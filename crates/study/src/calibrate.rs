@@ -16,10 +16,6 @@
 //! interrupted calibration resumes without crushing a grain twice: the factor sequence is a
 //! deterministic function of the results.
 
-use grainbreak_dem::geometry::pose::pose_grain;
-use grainbreak_dem::model::build_block_model;
-use grainbreak_dem::output::finish;
-use grainbreak_dem::run::Crusher;
 use grainbreak_dem::Params;
 use grainbreak_morph::TriMesh;
 use rayon::prelude::*;
@@ -135,12 +131,8 @@ fn fingerprint(p: &Params, mesh: &TriMesh, label: u32, platen_gap: bool) -> Stri
 
 /// Crush one grain with `params` and return its strength, Pa.
 fn strength(mesh: &TriMesh, params: &Params, platen_gap: bool) -> Result<f64, String> {
-    let (posed, _) = pose_grain(mesh);
-    grainbreak_dem::geometry::pose::check_grain_size(&posed).map_err(|e| e.to_string())?;
-    let model = build_block_model(&posed, params).map_err(|e| format!("block model: {e}"))?;
-    let mut c = Crusher::new(model, params.clone()).map_err(|e| format!("crusher: {e}"))?;
-    let stop = c.run(|_| {}).map_err(|e| format!("crush: {e}"))?;
-    let s = finish(&c, stop, 0.0, 1).summary;
+    let run = grainbreak_dem::crush(mesh, params, |_| {}).map_err(|e| e.to_string())?;
+    let s = run.outcome.summary;
     let d = if platen_gap { s.d_platen_m } else { s.d_eq_m };
     let sf = s.peak_force_n / (d * d);
     if sf.is_finite() && sf > 0.0 {

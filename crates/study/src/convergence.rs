@@ -9,11 +9,7 @@
 //! `runs/` under a fingerprint of exactly those, written atomically, so an interrupted study
 //! resumes without redoing finished runs and the tables do not depend on the thread count.
 
-use grainbreak_dem::geometry::pose::pose_grain;
-use grainbreak_dem::model::build_block_model;
 use grainbreak_dem::model::params::BondSection;
-use grainbreak_dem::output::finish;
-use grainbreak_dem::run::Crusher;
 use grainbreak_dem::Params;
 use grainbreak_morph::TriMesh;
 use rayon::prelude::*;
@@ -174,13 +170,8 @@ pub fn run_convergence(
 }
 
 fn crush_one(name: &str, mesh: &TriMesh, p: &Params, fp: String) -> Result<ConvergenceRun, String> {
-    let (posed, _) = pose_grain(mesh);
-    grainbreak_dem::geometry::pose::check_grain_size(&posed).map_err(|e| e.to_string())?;
-    let model = build_block_model(&posed, p).map_err(|e| format!("block model: {e}"))?;
-    let mut c = Crusher::new(model, p.clone()).map_err(|e| e.to_string())?;
-    let t = std::time::Instant::now();
-    let stop = c.run(|_| {}).map_err(|e| e.to_string())?;
-    let out = finish(&c, stop, t.elapsed().as_secs_f64(), 1);
+    let run = grainbreak_dem::crush(mesh, p, |_| {}).map_err(|e| e.to_string())?;
+    let (c, out) = (&run.crusher, &run.outcome);
     let s = &out.summary;
     Ok(ConvergenceRun {
         grain: name.to_string(),

@@ -5,9 +5,7 @@ use crate::results::{
     BreakageRendering, CrushOutcome, Curve, FragmentRecord, GrainView, Morphology,
 };
 use glam::{DQuat, DVec3};
-use grainbreak_dem::geometry::pose::pose_grain;
-use grainbreak_dem::model::build_block_model;
-use grainbreak_dem::output::{finish, write_outputs};
+use grainbreak_dem::output::write_outputs;
 use grainbreak_dem::run::Crusher;
 use grainbreak_dem::Params;
 use grainbreak_morph::{box_count, BoxCountOptions, TriMesh};
@@ -210,16 +208,9 @@ pub fn crush_grain(
     d_eq_strength: bool,
     dir: &Path,
 ) -> Result<GrainCrush, String> {
-    let (posed, _) = pose_grain(mesh);
-    let t = std::time::Instant::now();
-    grainbreak_dem::geometry::pose::check_grain_size(&posed).map_err(|e| e.to_string())?;
-    let model = build_block_model(&posed, params).map_err(|e| format!("block model: {e}"))?;
-    let mut c = Crusher::new(model, params.clone()).map_err(|e| format!("crusher: {e}"))?;
-    let stop = c.run(|_| {}).map_err(|e| format!("crush: {e}"))?;
-    let wall = t.elapsed().as_secs_f64();
-    let out = finish(&c, stop, wall, rayon::current_num_threads());
-    write_outputs(&dir.join("crush"), &c, &out)
-        .map_err(|e| format!("writing crush outputs: {e}"))?;
+    let run = grainbreak_dem::crush(mesh, params, |_| {}).map_err(|e| e.to_string())?;
+    let (c, out, wall) = (&run.crusher, &run.outcome, run.wall_s);
+    write_outputs(&dir.join("crush"), c, out).map_err(|e| format!("writing crush outputs: {e}"))?;
     let s = &out.summary;
     let force_n: Vec<f64> = c
         .rows
@@ -265,7 +256,7 @@ pub fn crush_grain(
         .iter()
         .map(|f| {
             let area = f.area_m2;
-            let (fd, fd_r2) = fragment_fd(&c, &pos, &rot, &f.blocks, pitch_m, bc);
+            let (fd, fd_r2) = fragment_fd(c, &pos, &rot, &f.blocks, pitch_m, bc);
             let v = f.volume_m3;
             FragmentRecord {
                 parent_label: label,
@@ -293,11 +284,11 @@ pub fn crush_grain(
             c.model.blocks.iter().map(|b| (b.x0_m, b.q0)).unzip();
         BreakageRendering {
             label,
-            blocks_before: block_faces(&c, &p0, &q0),
-            blocks_after: block_faces(&c, &pos, &rot),
+            blocks_before: block_faces(c, &p0, &q0),
+            blocks_after: block_faces(c, &pos, &rot),
             fragment_of_block: out.block_fragment.clone(),
         }
     });
-    let view = grain_view(&c, label, &out.block_fragment);
+    let view = grain_view(c, label, &out.block_fragment);
     Ok((outcome, fragments, rendering, view))
 }

@@ -3,10 +3,9 @@
 
 use crate::cmd::common::{load, InputArgs};
 use anyhow::{bail, Context, Result};
-use grainbreak_dem::geometry::pose::{pose_grain, scale_to_d_eq};
-use grainbreak_dem::model::build_block_model;
+use grainbreak_dem::geometry::pose::scale_to_d_eq;
 use grainbreak_dem::model::params::BondSection;
-use grainbreak_dem::output::{finish, write_atomic, write_outputs};
+use grainbreak_dem::output::{write_atomic, write_outputs};
 use grainbreak_dem::run::Crusher;
 use grainbreak_dem::Params;
 use grainbreak_morph::{label_to_mesh, read_closed_mesh, MeshFormat, TriMesh};
@@ -118,13 +117,8 @@ fn params(a: &Args) -> Result<Params> {
     Ok(p)
 }
 
-fn crush_once(
-    model: grainbreak_dem::model::BlockModel,
-    p: Params,
-    quiet: bool,
-    label: &str,
-) -> Result<(Crusher, grainbreak_dem::run::StopReason, f64)> {
-    let mut c = Crusher::new(model, p)?;
+/// Run a prepared crusher to the end with a progress bar.
+fn crush_once(c: Crusher, quiet: bool, label: &str) -> Result<grainbreak_dem::CrushRun> {
     let max_closure = c.p.max_closure_ratio;
     let pb = if quiet {
         indicatif::ProgressBar::hidden()
@@ -139,8 +133,7 @@ fn crush_once(
         .progress_chars("=> "),
     );
     pb.set_prefix(label.to_string());
-    let t = Instant::now();
-    let stop = c.run(|pr| {
+    let run = grainbreak_dem::crush::run(c, |pr| {
         pb.set_position(((pr.closure_ratio / max_closure) * 1000.0).clamp(0.0, 1000.0) as u64);
         pb.set_message(format!(
             "step {} F {:.2} N peak {:.2} N broken {}",
@@ -148,7 +141,7 @@ fn crush_once(
         ));
     })?;
     pb.finish_and_clear();
-    Ok((c, stop, t.elapsed().as_secs_f64()))
+    Ok(run)
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -164,10 +157,10 @@ pub fn run(a: Args) -> Result<()> {
         .num_threads(threads)
         .build()
         .context("starting worker threads")?;
-    pool.install(|| run_in_pool(a, threads))
+    pool.install(|| run_in_pool(a))
 }
 
-fn run_in_pool(a: Args, threads: usize) -> Result<()> {
+fn run_in_pool(a: Args) -> Result<()> {
     let mut inputs: Vec<&std::path::Path> = vec![&a.geometry];
     inputs.extend(a.config.as_deref());
     crate::cmd::common::refuse_inputs_inside(&inputs, &a.out, "--out")?;
@@ -179,12 +172,11 @@ fn run_in_pool(a: Args, threads: usize) -> Result<()> {
     }
     grainbreak_dem::geometry::pose::check_grain_size(&mesh)?;
     crate::cmd::common::prepare_out_dir(&a.out)?;
-    let (posed, _) = pose_grain(&mesh);
     let t = Instant::now();
-    let model = build_block_model(&posed, &p).context("building the bonded-block model")?;
+    let c = grainbreak_dem::crush::prepare(&mesh, &p)?;
     let build_s = t.elapsed().as_secs_f64();
     if !a.json {
-        let r = &model.report;
+        let r = &c.model.report;
         eprintln!(
             "block model: {} blocks, {} bonds from {} cells in {:.2} s; volume error {:+.3} %; unmatched face area {:.3} %",
             r.n_blocks,
@@ -195,23 +187,25 @@ fn run_in_pool(a: Args, threads: usize) -> Result<()> {
             100.0 * r.unmatched_face_area_ratio
         );
     }
-    let model2 = if a.check_rate {
-        Some(model.clone())
-    } else {
-        None
-    };
-    let (c, stop, wall) = crush_once(model, p.clone(), a.json, "crush")?;
-    let out = finish(&c, stop, wall, threads);
-    write_outputs(&a.out, &c, &out)?;
+    let run = crush_once(c, a.json, "crush")?;
+    let (c, out) = (&run.crusher, &run.outcome);
+    write_outputs(&a.out, c, out)?;
     let mut rate = None;
-    if let Some(m2) = model2 {
+    if a.check_rate {
+        // The same block model (built again: deterministic) at half the speed and half the
+        // smallest step of the first run.
         let p2 = Params {
             platen_velocity_m_s: 0.5 * p.platen_velocity_m_s,
             ramp_time_s: 2.0 * p.ramp_time_s,
             dt_s: Some(0.5 * c.dt_min_s),
             ..p.clone()
         };
-        let (c2, _, _) = crush_once(m2, p2, a.json, "half-rate")?;
+        let run2 = crush_once(
+            grainbreak_dem::crush::prepare(&mesh, &p2)?,
+            a.json,
+            "half-rate",
+        )?;
+        let c2 = &run2.crusher;
         let change = (c2.peak_force_n - c.peak_force_n) / c.peak_force_n;
         let j = serde_json::json!({
             "peak_force_n": c.peak_force_n,
