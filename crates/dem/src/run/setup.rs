@@ -64,6 +64,193 @@ fn rigid_groups(model: &BlockModel) -> (Vec<u32>, Vec<RigidGroup>) {
     (group_of, groups)
 }
 
+/// The time-step analysis of a model: the bond-only stiffness of each rigid body, the
+/// per-block limits with a platen anywhere on the block, and the critical step of the bonded
+/// assembly (its leapfrog limit `2 / omega_max` from power iteration, with the platens' worst
+/// case added for `dt_crit`; PFC's per-body bound where no bond joins two bodies).
+pub(super) struct TimestepAnalysis {
+    pub body_k: Vec<BodyStiffness>,
+    pub dt_block: Vec<[f64; 2]>,
+    pub lambda_bonds: f64,
+    pub lambda_iters: usize,
+    pub dt_crit: f64,
+    pub dt_bonds_crit: f64,
+}
+
+fn timestep_analysis(
+    model: &BlockModel,
+    p: &Params,
+    kn_wall: &[f64],
+    group_of: &[u32],
+    groups: &[RigidGroup],
+) -> Result<TimestepAnalysis, DemError> {
+    let n = model.blocks.len();
+    // Centroid of the rigid body each block moves with.
+    let body_x: Vec<DVec3> = (0..n)
+        .map(|i| match group_of[i] {
+            u32::MAX => model.blocks[i].x0_m,
+            g => groups[g as usize].body.x,
+        })
+        .collect();
+    // Time step from the stiffness matrices of each rigid body (bonds with their linear
+    // part, platens anywhere on the enclosing ball of each of its blocks).
+    let n_groups = groups.len();
+    let body_index = |i: usize| match group_of[i] {
+        u32::MAX => n_groups + i,
+        g => g as usize,
+    };
+    let mut k = vec![BodyStiffness::default(); n_groups + n];
+    for b in model.bonds.iter().filter(|b| !b.rigid) {
+        let kn = b.section.kn_pa_m * b.section.area_m2 + b.kn_lin;
+        let ks = b.section.ks_pa_m * b.section.area_m2 + b.ks_lin;
+        let ra = DMat3::from_quat(model.blocks[b.a as usize].q0);
+        let (e1, e2) = (ra * b.e1_a, ra * b.e2_a);
+        for i in [b.a as usize, b.b as usize] {
+            let arm = b.centroid0_m - body_x[i];
+            let kb = &mut k[body_index(i)];
+            kb.add_spring(b.normal0, kn, ks, arm);
+            kb.add_rot(e1, b.section.kn_pa_m * b.section.i1_m4);
+            kb.add_rot(e2, b.section.kn_pa_m * b.section.i2_m4);
+            kb.add_rot(b.normal0, b.section.ks_pa_m * b.section.j_m4);
+        }
+    }
+    // The same springs between rigid bodies, for the assembly's highest frequency.
+    let mut links = Vec::new();
+    for b in model.bonds.iter().filter(|b| !b.rigid) {
+        let (ba, bb) = (body_index(b.a as usize), body_index(b.b as usize));
+        if ba == bb {
+            continue;
+        }
+        let kn = b.section.kn_pa_m * b.section.area_m2 + b.kn_lin;
+        let ks = b.section.ks_pa_m * b.section.area_m2 + b.ks_lin;
+        let ra = DMat3::from_quat(model.blocks[b.a as usize].q0);
+        let (n, e1, e2) = (b.normal0, ra * b.e1_a, ra * b.e2_a);
+        let outer = |u: DVec3, v: DVec3| DMat3::from_cols(u * v.x, u * v.y, u * v.z);
+        links.push(Link {
+            a: ba,
+            b: bb,
+            point_m: b.centroid0_m,
+            k_trans: outer(n, n) * kn + (outer(e1, e1) + outer(e2, e2)) * ks,
+            k_rot: outer(n, n) * (b.section.ks_pa_m * b.section.j_m4)
+                + outer(e1, e1) * (b.section.kn_pa_m * b.section.i1_m4)
+                + outer(e2, e2) * (b.section.kn_pa_m * b.section.i2_m4),
+        });
+    }
+    // Bond-only stiffness and limit of each rigid body: the platens' share is added each
+    // step for the bodies that touch them (`auto_timestep`).
+    let body_k = k.clone();
+    let body_mass_inertia = |bi: usize| -> (f64, DVec3, DMat3) {
+        if bi < n_groups {
+            let gb = &groups[bi].body;
+            (gb.mass_kg, gb.inv_inertia.recip(), DMat3::from_quat(gb.q))
+        } else {
+            let b = &model.blocks[bi - n_groups];
+            (b.mass_kg, b.inertia_kg_m2, DMat3::from_quat(b.q0))
+        }
+    };
+    let masses: Vec<BodyMass> = (0..n_groups + n)
+        .map(|bi| {
+            let (m, inertia, r) = body_mass_inertia(bi);
+            let x_m = if bi < n_groups {
+                groups[bi].body.x
+            } else {
+                model.blocks[bi - n_groups].x0_m
+            };
+            BodyMass {
+                mass_kg: m,
+                inertia_kg_m2: inertia,
+                rot: r,
+                x_m,
+            }
+        })
+        .collect();
+    let (lambda_power, lambda_iters) = assembly_lambda_max(&masses, &links, 1e-6, 2000);
+    let dt_bonds_crit = (0..n_groups + n)
+        .filter(|&bi| bi < n_groups || group_of[bi - n_groups] == u32::MAX)
+        .map(|bi| {
+            let (m, inertia, r) = body_mass_inertia(bi);
+            let l = body_limits(m, inertia, r, &body_k[bi]);
+            l[0].min(l[1])
+        })
+        .fold(f64::INFINITY, f64::min);
+    let mut k_platen = vec![BodyStiffness::default(); n_groups + n];
+    for (i, blk) in model.blocks.iter().enumerate() {
+        let kw = kn_wall[i];
+        // Any point of the block's enclosing ball may touch a platen: its lever arm about
+        // the body's centroid is at most |x_i - X| + r.
+        let r = blk.r_enclosing_m + (blk.x0_m - body_x[i]).length();
+        for kb in [&mut k[body_index(i)], &mut k_platen[body_index(i)]] {
+            kb.add_spring(DVec3::Z, kw, kw / p.wall_stiffness_ratio, DVec3::ZERO);
+            for e in [DVec3::X, DVec3::Y, DVec3::Z] {
+                kb.add_rot(e, kw.max(kw / p.wall_stiffness_ratio) * r * r);
+            }
+        }
+    }
+    // The platens' worst case on any body, as an eigenvalue bound (see `auto_timestep`).
+    let lambda_platen_all = (0..n_groups + n)
+        .filter(|&bi| bi < n_groups || group_of[bi - n_groups] == u32::MAX)
+        .map(|bi| {
+            let (m, inertia, r) = body_mass_inertia(bi);
+            platen_lambda(body_limits(m, inertia, r, &k_platen[bi]))
+        })
+        .fold(0.0, f64::max);
+    let dt_block: Vec<[f64; 2]> = (0..n)
+        .map(|i| match group_of[i] {
+            u32::MAX => {
+                let b = &model.blocks[i];
+                body_limits(
+                    b.mass_kg,
+                    b.inertia_kg_m2,
+                    DMat3::from_quat(b.q0),
+                    &k[n_groups + i],
+                )
+            }
+            g => {
+                let gb = &groups[g as usize].body;
+                body_limits(
+                    gb.mass_kg,
+                    gb.inv_inertia.recip(),
+                    DMat3::from_quat(gb.q),
+                    &k[g as usize],
+                )
+            }
+        })
+        .collect();
+    // The largest body frequency (neighbours fixed) is a Rayleigh quotient of the same
+    // operator, so it bounds omega_max^2 from below too: taking the larger of the two keeps
+    // the estimate safe should the power iteration stop short of convergence.
+    let lambda_bonds = if lambda_power > 0.0 && dt_bonds_crit.is_finite() {
+        lambda_power.max(1.0 / (dt_bonds_crit * dt_bonds_crit))
+    } else {
+        lambda_power
+    };
+    // The leapfrog limit 2 / omega_max of the bonded assembly, with the platens' worst
+    // case added (`motion::assembly_frequency`); PFC's per-body bound where there are no
+    // bonds between bodies.
+    let (dt_crit, dt_bonds_crit) = if lambda_bonds > 0.0 {
+        (
+            2.0 / (lambda_bonds + lambda_platen_all).sqrt(),
+            2.0 / lambda_bonds.sqrt(),
+        )
+    } else {
+        let dt_crit = critical_timestep(&dt_block);
+        (dt_crit, dt_bonds_crit.max(dt_crit))
+    };
+    if !(dt_crit.is_finite() && dt_crit > 0.0) {
+        return Err(DemError::Model(format!(
+            "critical time step {dt_crit} is not usable"
+        )));
+    }
+    Ok(TimestepAnalysis {
+        body_k,
+        dt_block,
+        lambda_bonds,
+        lambda_iters,
+        dt_crit,
+        dt_bonds_crit,
+    })
+}
+
 impl Crusher {
     /// Set up a crush of `model`: bodies at rest in the posed frame, platens touching the
     /// highest and lowest block vertices, the time step from the stiffness sums.
@@ -94,162 +281,14 @@ impl Crusher {
             .map(|b| crate::model::bond::wall_stiffness(b, &p))
             .collect();
         let (group_of, groups) = rigid_groups(&model);
-        // Centroid of the rigid body each block moves with.
-        let body_x: Vec<DVec3> = (0..n)
-            .map(|i| match group_of[i] {
-                u32::MAX => model.blocks[i].x0_m,
-                g => groups[g as usize].body.x,
-            })
-            .collect();
-        // Time step from the stiffness matrices of each rigid body (bonds with their linear
-        // part, platens anywhere on the enclosing ball of each of its blocks).
-        let n_groups = groups.len();
-        let body_index = |i: usize| match group_of[i] {
-            u32::MAX => n_groups + i,
-            g => g as usize,
-        };
-        let mut k = vec![BodyStiffness::default(); n_groups + n];
-        for b in model.bonds.iter().filter(|b| !b.rigid) {
-            let kn = b.section.kn_pa_m * b.section.area_m2 + b.kn_lin;
-            let ks = b.section.ks_pa_m * b.section.area_m2 + b.ks_lin;
-            let ra = DMat3::from_quat(model.blocks[b.a as usize].q0);
-            let (e1, e2) = (ra * b.e1_a, ra * b.e2_a);
-            for i in [b.a as usize, b.b as usize] {
-                let arm = b.centroid0_m - body_x[i];
-                let kb = &mut k[body_index(i)];
-                kb.add_spring(b.normal0, kn, ks, arm);
-                kb.add_rot(e1, b.section.kn_pa_m * b.section.i1_m4);
-                kb.add_rot(e2, b.section.kn_pa_m * b.section.i2_m4);
-                kb.add_rot(b.normal0, b.section.ks_pa_m * b.section.j_m4);
-            }
-        }
-        // The same springs between rigid bodies, for the assembly's highest frequency.
-        let mut links = Vec::new();
-        for b in model.bonds.iter().filter(|b| !b.rigid) {
-            let (ba, bb) = (body_index(b.a as usize), body_index(b.b as usize));
-            if ba == bb {
-                continue;
-            }
-            let kn = b.section.kn_pa_m * b.section.area_m2 + b.kn_lin;
-            let ks = b.section.ks_pa_m * b.section.area_m2 + b.ks_lin;
-            let ra = DMat3::from_quat(model.blocks[b.a as usize].q0);
-            let (n, e1, e2) = (b.normal0, ra * b.e1_a, ra * b.e2_a);
-            let outer = |u: DVec3, v: DVec3| DMat3::from_cols(u * v.x, u * v.y, u * v.z);
-            links.push(Link {
-                a: ba,
-                b: bb,
-                point_m: b.centroid0_m,
-                k_trans: outer(n, n) * kn + (outer(e1, e1) + outer(e2, e2)) * ks,
-                k_rot: outer(n, n) * (b.section.ks_pa_m * b.section.j_m4)
-                    + outer(e1, e1) * (b.section.kn_pa_m * b.section.i1_m4)
-                    + outer(e2, e2) * (b.section.kn_pa_m * b.section.i2_m4),
-            });
-        }
-        // Bond-only stiffness and limit of each rigid body: the platens' share is added each
-        // step for the bodies that touch them (`auto_timestep`).
-        let body_k = k.clone();
-        let body_mass_inertia = |bi: usize| -> (f64, DVec3, DMat3) {
-            if bi < n_groups {
-                let gb = &groups[bi].body;
-                (gb.mass_kg, gb.inv_inertia.recip(), DMat3::from_quat(gb.q))
-            } else {
-                let b = &model.blocks[bi - n_groups];
-                (b.mass_kg, b.inertia_kg_m2, DMat3::from_quat(b.q0))
-            }
-        };
-        let masses: Vec<BodyMass> = (0..n_groups + n)
-            .map(|bi| {
-                let (m, inertia, r) = body_mass_inertia(bi);
-                let x_m = if bi < n_groups {
-                    groups[bi].body.x
-                } else {
-                    model.blocks[bi - n_groups].x0_m
-                };
-                BodyMass {
-                    mass_kg: m,
-                    inertia_kg_m2: inertia,
-                    rot: r,
-                    x_m,
-                }
-            })
-            .collect();
-        let (lambda_power, lambda_iters) = assembly_lambda_max(&masses, &links, 1e-6, 2000);
-        let dt_bonds_crit = (0..n_groups + n)
-            .filter(|&bi| bi < n_groups || group_of[bi - n_groups] == u32::MAX)
-            .map(|bi| {
-                let (m, inertia, r) = body_mass_inertia(bi);
-                let l = body_limits(m, inertia, r, &body_k[bi]);
-                l[0].min(l[1])
-            })
-            .fold(f64::INFINITY, f64::min);
-        let mut k_platen = vec![BodyStiffness::default(); n_groups + n];
-        for (i, blk) in model.blocks.iter().enumerate() {
-            let kw = kn_wall[i];
-            // Any point of the block's enclosing ball may touch a platen: its lever arm about
-            // the body's centroid is at most |x_i - X| + r.
-            let r = blk.r_enclosing_m + (blk.x0_m - body_x[i]).length();
-            for kb in [&mut k[body_index(i)], &mut k_platen[body_index(i)]] {
-                kb.add_spring(DVec3::Z, kw, kw / p.wall_stiffness_ratio, DVec3::ZERO);
-                for e in [DVec3::X, DVec3::Y, DVec3::Z] {
-                    kb.add_rot(e, kw.max(kw / p.wall_stiffness_ratio) * r * r);
-                }
-            }
-        }
-        // The platens' worst case on any body, as an eigenvalue bound (see `auto_timestep`).
-        let lambda_platen_all = (0..n_groups + n)
-            .filter(|&bi| bi < n_groups || group_of[bi - n_groups] == u32::MAX)
-            .map(|bi| {
-                let (m, inertia, r) = body_mass_inertia(bi);
-                platen_lambda(body_limits(m, inertia, r, &k_platen[bi]))
-            })
-            .fold(0.0, f64::max);
-        let dt_block: Vec<[f64; 2]> = (0..n)
-            .map(|i| match group_of[i] {
-                u32::MAX => {
-                    let b = &model.blocks[i];
-                    body_limits(
-                        b.mass_kg,
-                        b.inertia_kg_m2,
-                        DMat3::from_quat(b.q0),
-                        &k[n_groups + i],
-                    )
-                }
-                g => {
-                    let gb = &groups[g as usize].body;
-                    body_limits(
-                        gb.mass_kg,
-                        gb.inv_inertia.recip(),
-                        DMat3::from_quat(gb.q),
-                        &k[g as usize],
-                    )
-                }
-            })
-            .collect();
-        // The largest body frequency (neighbours fixed) is a Rayleigh quotient of the same
-        // operator, so it bounds omega_max^2 from below too: taking the larger of the two keeps
-        // the estimate safe should the power iteration stop short of convergence.
-        let lambda_bonds = if lambda_power > 0.0 && dt_bonds_crit.is_finite() {
-            lambda_power.max(1.0 / (dt_bonds_crit * dt_bonds_crit))
-        } else {
-            lambda_power
-        };
-        // The leapfrog limit 2 / omega_max of the bonded assembly, with the platens' worst
-        // case added (`motion::assembly_frequency`); PFC's per-body bound where there are no
-        // bonds between bodies.
-        let (dt_crit, dt_bonds_crit) = if lambda_bonds > 0.0 {
-            (
-                2.0 / (lambda_bonds + lambda_platen_all).sqrt(),
-                2.0 / lambda_bonds.sqrt(),
-            )
-        } else {
-            let dt_crit = critical_timestep(&dt_block);
-            (dt_crit, dt_bonds_crit.max(dt_crit))
-        };
-        if !(dt_crit.is_finite() && dt_crit > 0.0) {
-            return Err(DemError::Model(format!(
-                "critical time step {dt_crit} is not usable"
-            )));
-        }
+        let TimestepAnalysis {
+            body_k,
+            dt_block,
+            lambda_bonds,
+            lambda_iters,
+            dt_crit,
+            dt_bonds_crit,
+        } = timestep_analysis(&model, &p, &kn_wall, &group_of, &groups)?;
         let dt = match p.dt_s {
             Some(dt) if dt > dt_crit => {
                 return Err(DemError::param(
