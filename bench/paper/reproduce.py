@@ -36,6 +36,7 @@ def main():
     ap.add_argument("--population", required=True)
     ap.add_argument("--convergence")
     ap.add_argument("--rate", nargs="*", default=[])
+    ap.add_argument("--bracket", help="summary.csv of bench/dem/bracket.py")
     ap.add_argument("--write")
     a = ap.parse_args()
     s = json.load(open(os.path.join(a.study, "summary.json")))
@@ -139,6 +140,16 @@ def main():
             i01, i04 = vs.index("0.01"), vs.index("0.04")
             w(f"| {r[0]} | {r[1]} | " + " | ".join(f"{x:.2f}" for x in f) +
               f" | {100 * (f[i04] / f[i01] - 1):+.2f} % |")
+        w("")
+    if a.bracket and os.path.exists(a.bracket):
+        w("## Bracket of the unstated parameters (`bench/dem/bracket.py`, 10 grains, Table 1 unchanged)\n")
+        w("| configuration | n | σ₀ MPa | vs 51.38 | m | primary 2-4 | mean platen mismatch |")
+        w("|---|---|---|---|---|---|---|")
+        for r in csv.DictReader(open(a.bracket)):
+            sig = float(r["sigma_0_mpa"]) if r["sigma_0_mpa"] else float("nan")
+            m = float(r["m"]) if r["m"] else float("nan")
+            w(f"| {r['config']} | {r['n']} | {sig:.1f} | {100 * (sig / 51.38 - 1):+.1f} % | {m:.2f} | "
+              f"{r['primary_2_4']}/{r['n']} | {float(r['mean_mismatch']):.3f} |")
         w("")
     text = "\n".join(L) + "\n"
     print(text)

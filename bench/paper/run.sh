@@ -11,6 +11,9 @@
 #    validating; Weibull intervals at 90 %.
 # 3. bench/paper/reproduce.py: docs/paper-reproduction.md from the study's summary.json and the
 #    crusher checks (bench/dem: convergence, rate, bracket) where their outputs exist.
+# With CHECKS=1 it also runs the crusher checks the document reports (hours on 2 cores): the
+# N_c convergence (`grainbreak convergence`, pfc, N_c 125-1000, 3 seeds, 3 grains) and the
+# loading-rate study (bench/dem/fidelity.py --only rate, pfc, pb_rmul 0.5, both readings).
 # Resumable: rerunning skips finished crushes. Env: GB (binary), OUT (work folder), THREADS.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
@@ -49,5 +52,15 @@ tolerance = 0.02
 max_rounds = 5
 TOML
 "$GB" study "$OUT/study.toml" --out "$OUT/study" --resume "${THREADS_ARG[@]}"
+SHARED="$(dirname "$ROOT")/shared/data"
+if [[ "${CHECKS:-0}" == 1 ]]; then
+  "$GB" convergence "$SHARED/sand-grain-mesh/sand_finer.stl" "$SHARED/rock-blocks/STL/SP2A.stl" \
+    "$SHARED/rock-blocks/STL/SP3A.stl" --out "$OUT/convergence" --sections pfc \
+    --blocks 125,250,500,1000 "${THREADS_ARG[@]}"
+  python3 "$ROOT/bench/dem/fidelity.py" --only rate --section pfc \
+    --extra "bond_radius_multiplier = 0.5" --grainbreak "$GB" --out "$OUT/rate"
+fi
 python3 "$ROOT/bench/paper/reproduce.py" --study "$OUT/study" --population "$OUT/population" \
+  --convergence "$OUT/convergence" --rate "$OUT/rate/fidelity_rate_pfc.csv" \
+  --bracket "$ROOT/bench/out/bracket/summary.csv" \
   --write "$ROOT/docs/paper-reproduction.md"
