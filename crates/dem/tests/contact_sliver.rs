@@ -44,7 +44,9 @@ fn face_contact_at_an_acute_edge_has_the_mean_thickness_as_depth() {
         let (av, bv) = (a.vertices(), b.vertices());
         let (gap, axis) = sat_axis(&a, &av, &b, &bv);
         assert!((gap + eps).abs() < 1e-12 && (axis - DVec3::Z).length() < 1e-12);
-        let c = contact_or_gap(&a, &av, &b, &bv).expect("the blocks overlap");
+        let c = contact_or_gap(&a, &av, &b, &bv)
+            .touching()
+            .expect("the blocks overlap");
         let vol = 2.0 * (y1 * eps - eps * eps / (2.0 * k));
         let depth = vol / (2.0 * y1);
         assert!((c.normal - DVec3::Z).length() < 1e-12);
@@ -65,7 +67,9 @@ fn face_contact_at_an_acute_edge_has_the_mean_thickness_as_depth() {
         ConvexPolyhedron::from_box(DVec3::splat(-1.0), DVec3::new(1.0, y1, eps), FaceTag::Other)
             .transformed(rot, t);
     let bt = b.transformed(rot, t);
-    let c = contact_or_gap(&a, &a.vertices(), &bt, &bt.vertices()).unwrap();
+    let c = contact_or_gap(&a, &a.vertices(), &bt, &bt.vertices())
+        .touching()
+        .unwrap();
     let depth = (y1 * eps - eps * eps / (2.0 * k)) / y1;
     assert!(
         (c.overlap_m - depth).abs() < 1e-6 * depth,
@@ -137,7 +141,9 @@ fn grain_52_pair_before_the_blow_up() {
     let (av, bv) = (a.vertices(), b.vertices());
     let (gap, _) = sat_axis(&a, &av, &b, &bv);
     assert!((gap + 6.221e-7).abs() < 1e-10, "{gap}");
-    let c = contact_or_gap(&a, &av, &b, &bv).expect("the blocks overlap");
+    let c = contact_or_gap(&a, &av, &b, &bv)
+        .touching()
+        .expect("the blocks overlap");
     // Mean thickness of the overlap sliver: its volume over its projection, at most the
     // penetration.
     assert!((c.volume_m3 - 3.0324e-21).abs() < 1e-24, "{c:?}");

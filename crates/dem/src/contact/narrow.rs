@@ -144,7 +144,25 @@ unsafe fn face_minima_avx2(x: &ConvexPolyhedron, yv: &[DVec3]) -> Vec<f64> {
 
 /// Contact between convex polyhedra `a` and `b` in world coordinates (see module docs).
 pub fn convex_convex(a: &ConvexPolyhedron, b: &ConvexPolyhedron) -> Option<ContactGeom> {
-    contact_or_gap(a, &a.vertices(), b, &b.vertices()).ok()
+    contact_or_gap(a, &a.vertices(), b, &b.vertices()).touching()
+}
+
+/// Whether two blocks overlap: the contact geometry, or a lower bound of the gap between
+/// them (a normal outcome of the narrow phase, not an error).
+#[derive(Clone, Copy, Debug)]
+pub enum Proximity {
+    Touching(ContactGeom),
+    Apart { gap_m: f64 },
+}
+
+impl Proximity {
+    /// The contact geometry when the blocks overlap.
+    pub fn touching(self) -> Option<ContactGeom> {
+        match self {
+            Proximity::Touching(g) => Some(g),
+            Proximity::Apart { .. } => None,
+        }
+    }
 }
 
 /// Like [`convex_convex`] with the distinct vertices given; when there is no contact returns a
@@ -155,14 +173,14 @@ pub fn contact_or_gap(
     av: &[DVec3],
     b: &ConvexPolyhedron,
     bv: &[DVec3],
-) -> Result<ContactGeom, f64> {
+) -> Proximity {
     let (gap, axis, (from_a, reference)) = sat_reference(a, av, b, bv);
     if gap >= 0.0 {
-        return Err(gap);
+        return Proximity::Apart { gap_m: gap };
     }
     let size = a.extent().max(b.extent());
     if gap > -1e-9 * size {
-        return Err(0.0);
+        return Proximity::Apart { gap_m: 0.0 };
     }
     let tol = 1e-12 * size;
     // P = A ∩ B: the block that owns the reference face clips the other, the reference plane
@@ -185,7 +203,11 @@ pub fn contact_or_gap(
             .flat_map(|g| g.verts.iter())
             .any(|v| f.normal.dot(*v) - f.offset > tol);
         if out {
-            p = p.clip(f.normal, f.offset, FaceTag::Probe, tol).ok_or(0.0)?;
+            // Clipped to nothing: only the exact intersection proved the separation.
+            match p.clip(f.normal, f.offset, FaceTag::Probe, tol) {
+                Some(q) => p = q,
+                None => return Proximity::Apart { gap_m: 0.0 },
+            }
         }
     }
     let mp = p.mass_props();
@@ -197,9 +219,9 @@ pub fn contact_or_gap(
     s *= 0.5;
     // Also rejects NaN from a degenerate clip.
     if !(s > 0.0 && mp.volume_m3 > 0.0) {
-        return Err(0.0);
+        return Proximity::Apart { gap_m: 0.0 };
     }
-    Ok(ContactGeom {
+    Proximity::Touching(ContactGeom {
         normal: axis,
         point: mp.centroid_m,
         overlap_m: (mp.volume_m3 / s).min(-gap),

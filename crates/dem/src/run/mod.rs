@@ -31,7 +31,7 @@ pub use crate::bond_kernel::BondState;
 use crate::bond_kernel::{event, BondTable, LANE_HIST, LANE_OUT};
 use crate::bond_lanes::Lanes;
 use crate::contact::broad::sweep_and_prune;
-use crate::contact::narrow::{contact_or_gap, half_space, sat_axis, ContactGeom};
+use crate::contact::narrow::{contact_or_gap, half_space, sat_axis, ContactGeom, Proximity};
 use crate::error::DemError;
 use crate::force_filter::ForceFilter;
 use crate::geometry::polyhedron::ConvexPolyhedron;

@@ -274,10 +274,12 @@ impl Crusher {
                     _ => {
                         let (sa, sb) = (&shapes[a], &shapes[b]);
                         match contact_or_gap(&sa.0, &sa.1, &sb.0, &sb.1) {
-                            Ok(g) => (g, psum),
+                            Proximity::Touching(g) => (g, psum),
                             // Not in contact: sleep until the blocks may have moved by the
                             // gap, and at least by the geometry refresh distance (see `wake`).
-                            Err(gap) => return apart(psum + gap.max(refresh), None, 0.0),
+                            Proximity::Apart { gap_m } => {
+                                return apart(psum + gap_m.max(refresh), None, 0.0)
+                            }
                         }
                     }
                 };
