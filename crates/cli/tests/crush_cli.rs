@@ -362,6 +362,25 @@ fn convergence_runs_summarises_and_resumes() {
     let line20 = summary.lines().nth(1).unwrap();
     let got: f64 = line20.split(',').nth(4).unwrap().parse().unwrap();
     assert!((got - mean20).abs() <= 1e-9 * mean20);
+    // The figure: PNG and SVG, and its data table holds the same means (MPa).
+    let png = std::fs::read(out.join("convergence_figure.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    assert!(std::fs::read_to_string(out.join("convergence_figure.svg"))
+        .unwrap()
+        .contains("<svg"));
+    // The runs table is not overwritten by the figure's data.
+    assert_eq!(
+        std::fs::read_to_string(out.join("convergence.csv")).unwrap(),
+        csv
+    );
+    let figdata = std::fs::read_to_string(out.join("convergence_figure.csv")).unwrap();
+    let row20 = figdata.lines().find(|l| l.contains(",20")).unwrap();
+    // series ("box, face", quoted), n_cells, mean, sd: the mean is the second field from the end.
+    let fig_mean: f64 = row20.rsplit(',').nth(1).unwrap().parse().unwrap();
+    assert!(
+        (fig_mean - mean20 * 1e-6).abs() <= 1e-6 * mean20 * 1e-6,
+        "{row20}"
+    );
     // Resume: the cache answers, the tables are byte-identical.
     let t = std::time::Instant::now();
     let o = run();

@@ -16,7 +16,7 @@ pub struct Args {
     /// Grain meshes (STL, PLY, OBJ), one or more.
     #[arg(required = true)]
     pub grains: Vec<PathBuf>,
-    /// Output directory: convergence.csv (every run), convergence_summary.csv, convergence.md,
+    /// Output directory: convergence.csv (every run), convergence_summary.csv, convergence.md, convergence_figure.png/.svg (mean sigma_f against N_c),
     /// runs/ (the resumable cache).
     #[arg(long)]
     pub out: PathBuf,
@@ -146,6 +146,8 @@ pub fn run(a: Args) -> Result<()> {
     write("convergence_summary.csv", &cells)?;
     let md = markdown(&c);
     write("convergence.md", &md)?;
+    grainbreak_study::figures::convergence::write_convergence_figure(&c, &a.out)
+        .context("drawing convergence_figure.png")?;
     println!("{md}");
     Ok(())
 }

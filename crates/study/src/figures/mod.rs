@@ -17,6 +17,7 @@
 //! (Fig. 10); `canvas` holds the shared drawing and output code.
 
 pub(crate) mod canvas;
+pub mod convergence;
 pub(crate) mod curves;
 pub(crate) mod relations;
 pub(crate) mod rendering;
