@@ -190,11 +190,7 @@ fn results_do_not_depend_on_thread_count() {
 #[test]
 fn vector_kernels_equal_the_scalar_paths() {
     // Without AVX2 both runs would take the scalar paths: nothing to compare.
-    #[cfg(target_arch = "x86_64")]
-    let avx2 = std::arch::is_x86_feature_detected!("avx2");
-    #[cfg(not(target_arch = "x86_64"))]
-    let avx2 = false;
-    if !avx2 {
+    if grainbreak_dem::cpu::Avx2::detect().is_none() {
         return;
     }
     let run = |vector: bool| {

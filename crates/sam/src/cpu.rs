@@ -975,8 +975,8 @@ macro_rules! dispatch {
         #[allow(clippy::too_many_arguments)]
         pub(crate) fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2 (checked just above).
+            if grainbreak_volume::cpu::Avx2::detect().is_some() {
+                // SAFETY: the CPU supports AVX2 (the token was just made).
                 unsafe { $avx($($arg),*) };
                 return;
             }
@@ -1035,14 +1035,11 @@ pub(crate) fn upscale(
     sc: &mut Scratch,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if g == Gelu::Erf
-        && std::is_x86_feature_detected!("avx2")
-        && std::is_x86_feature_detected!("fma")
-        && !portable_only()
-    {
-        // SAFETY: AVX2 and FMA are available (checked just above).
-        unsafe { fma::upscale_erf(y, stats, fold, up, hyper, out, sc) };
-        return;
+    if g == Gelu::Erf && !portable_only() {
+        if let Some(t) = grainbreak_volume::cpu::Avx2Fma::detect() {
+            fma::upscale_erf(t, y, stats, fold, up, hyper, out, sc);
+            return;
+        }
     }
     upscale_portable(y, stats, fold, up, hyper, g, out, sc)
 }
@@ -1138,9 +1135,9 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn fma_upscale_matches_the_portable_loops() {
-        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+        let Some(t) = grainbreak_volume::cpu::Avx2Fma::detect() else {
             return;
-        }
+        };
         let s = &mut 0x9e37_79b9_7f4a_7c15u64;
         let (n0, n1) = (norm(EMBED, s), norm(EMBED, s));
         let fold = Fold::new(
@@ -1169,7 +1166,7 @@ mod tests {
         let mut a = vec![f32::NAN; 3 * P];
         let mut b = vec![f32::NAN; 3 * P];
         upscale_portable(&y, &stats, &fold, &up, &hyper, Gelu::Erf, &mut a, &mut sc);
-        unsafe { fma::upscale_erf(&y, &stats, &fold, &up, &hyper, &mut b, &mut sc) };
+        fma::upscale_erf(t, &y, &stats, &fold, &up, &hyper, &mut b, &mut sc);
         let scale = a.iter().fold(0f32, |m, x| m.max(x.abs()));
         let d = a
             .iter()

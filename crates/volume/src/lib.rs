@@ -6,6 +6,7 @@
 
 pub mod atomic;
 pub mod budget;
+pub mod cpu;
 pub mod error;
 pub mod io;
 pub mod phantom;

@@ -72,13 +72,28 @@ unsafe fn gelu8(x: __m256) -> __m256 {
     _mm256_fmadd_ps(hx, erf, hx)
 }
 
-/// See [`super::upscale_impl`]; the erf GELU only.
-///
+/// See [`super::upscale_impl`]; the erf GELU only. Safe: the token proves the CPU runs
+/// AVX2 and FMA.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn upscale_erf(
+    _cpu: grainbreak_volume::cpu::Avx2Fma,
+    y: &[f32],
+    stats: &[f32],
+    fold: &Fold,
+    up: &Upscale,
+    hyper: &[f32],
+    out: &mut [f32],
+    sc: &mut Scratch,
+) {
+    // SAFETY: an Avx2Fma token exists only where the CPU has AVX2 and FMA.
+    unsafe { upscale_erf_avx2_fma(y, stats, fold, up, hyper, out, sc) }
+}
+
 /// # Safety
 /// The CPU must support AVX2 and FMA.
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2,fma")]
-pub(crate) unsafe fn upscale_erf(
+unsafe fn upscale_erf_avx2_fma(
     y: &[f32],
     stats: &[f32],
     fold: &Fold,
