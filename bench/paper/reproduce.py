@@ -104,6 +104,18 @@ def main():
         ag = {True: "yes", False: "**no**", None: "—"}[r["agrees"]]
         w(f"| {r['quantity']} | {r['paper']} | {r['study']} | {ag} |")
     w("")
+    bad = [r for r in s["paper_comparison"] if r["agrees"] is False]
+    if bad:
+        w("Not reproduced: " + "; ".join(r["quantity"] for r in bad) + ".")
+        if any("F_D vs d" in r["quantity"] for r in bad):
+            w(" At one box-counting pitch for every object, mass box counting rises with the "
+              "object's size in voxels (solid spheres of 4-64 voxels radius: F_D 2.27-2.77, "
+              "../shared/design/analysis.md), so grainbreak's F_D grows with d; the paper reports "
+              "the opposite sign and does not state its counting pitch, size ladder or mode. "
+              "grainbreak counts grains and fragments at one pitch (the median d / 40 for a mesh "
+              "folder) so that they are comparable; a size-normalised count "
+              "(`grainbreak fractal --normalise`) separates shape from size.")
+        w("")
     w("Weibull fits (maximum likelihood, 90 % likelihood-ratio intervals):\n")
     w("| data | n | m | m interval | σ₀ MPa | σ₀ interval |\n|---|---|---|---|---|---|")
     for x in s["weibull"]:
