@@ -92,7 +92,7 @@ fn main() {
         c.step_count,
         wall,
         c.step_count as f64 / wall,
-        c.interaction_updates as f64 / wall
+        c.counters.interaction_updates as f64 / wall
     );
     println!(
         "peak {:.2} N at closure {:.4} mm; sigma_f {:.2} MPa; broken t {} s {}; rebuilds {}",
@@ -101,7 +101,7 @@ fn main() {
         c.peak_force_n / c.gap0_m.powi(2) / 1e6,
         c.n_tension,
         c.n_shear,
-        c.rebuilds
+        c.counters.rebuilds
     );
     println!("{:?}", c.quasi_static());
     let out = grainbreak_dem::output::finish(&c, r.expect("crush"), wall, 1);
@@ -114,8 +114,8 @@ fn main() {
     }
     println!(
         "pair evals/step {:.1} (exact {:.2}), platen evals/step {:.1}",
-        c.pair_evals as f64 / c.step_count as f64,
-        c.exact_pair_evals as f64 / c.step_count as f64,
-        c.platen_evals as f64 / c.step_count as f64
+        c.counters.pair_evals as f64 / c.step_count as f64,
+        c.counters.exact_pair_evals as f64 / c.step_count as f64,
+        c.counters.platen_evals as f64 / c.step_count as f64
     );
 }

@@ -48,7 +48,7 @@ fn touching_pair_at_rest_is_not_recomputed_every_step() {
         c.step().unwrap();
     }
     // One exact evaluation (zero gap: no contact), then the pair sleeps: its blocks do not move.
-    assert_eq!(c.exact_pair_evals, 1);
+    assert_eq!(c.counters.exact_pair_evals, 1);
     assert_eq!(c.strain_j, 0.0);
     assert_eq!(c.kinetic_j(), 0.0);
 }
@@ -68,7 +68,7 @@ fn approaching_block_is_found_within_the_refresh_travel() {
     c.dt_s = dt;
     // A first step at rest: the pair is seen touching and goes to sleep.
     c.step().unwrap();
-    assert_eq!(c.exact_pair_evals, 1);
+    assert_eq!(c.counters.exact_pair_evals, 1);
     let refresh = 0.01 * c.margin_m;
     let v = 0.04;
     c.bodies[1].v = DVec3::new(-v, 0.0, 0.0);
@@ -98,8 +98,8 @@ fn approaching_block_is_found_within_the_refresh_travel() {
         c.strain_j
     );
     assert!(
-        c.exact_pair_evals <= 3,
+        c.counters.exact_pair_evals <= 3,
         "{} exact evaluations",
-        c.exact_pair_evals
+        c.counters.exact_pair_evals
     );
 }

@@ -68,7 +68,7 @@ fn small_grain_fails_with_balanced_platens_and_fragments() {
     let qs = c.quasi_static();
     eprintln!(
         "steps {} peak {} rebuilds {} qs {qs:?}",
-        c.step_count, c.peak_force_n, c.rebuilds
+        c.step_count, c.peak_force_n, c.counters.rebuilds
     );
     // A 30-block grain at 5x the paper's speed is coarse and fast; the 500-block figures at
     // 0.04 m/s are reported by the ignored full run. Still bounded here.

@@ -181,6 +181,50 @@ pub struct Progress {
     pub broken: usize,
 }
 
+/// Work counters of a run (for speed figures; never part of the results).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StepCounters {
+    /// Verlet list rebuilds.
+    pub rebuilds: u64,
+    /// Narrow-phase evaluations of unbonded pairs and of platen contacts.
+    pub pair_evals: u64,
+    /// Exact narrow-phase evaluations (separating axes + clipping) of unbonded pairs; the other
+    /// awake pairs are advanced incrementally.
+    pub exact_pair_evals: u64,
+    pub platen_evals: u64,
+    /// Interaction evaluations (bonds + contacts + platen contacts).
+    pub interaction_updates: u64,
+    /// Wall time spent in each stage of `step`, s (varies from run to run).
+    pub stage_seconds: StageSeconds,
+}
+
+/// Cumulative wall time of each stage of [`Crusher::step`], s.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct StageSeconds {
+    pub timestep: f64,
+    pub bonds: f64,
+    pub wake: f64,
+    pub world_shapes: f64,
+    pub narrow_phase: f64,
+    pub platens: f64,
+    pub accumulate: f64,
+    pub breaks: f64,
+    pub integrate: f64,
+    pub platen_motion: f64,
+    pub verlet: f64,
+}
+
+/// Lap timer of the stages: each `lap` adds the time since the previous one to a stage.
+struct StageClock(std::time::Instant);
+
+impl StageClock {
+    fn lap(&mut self, stage: &mut f64) {
+        let now = std::time::Instant::now();
+        *stage += (now - self.0).as_secs_f64();
+        self.0 = now;
+    }
+}
+
 /// The crusher state (see module docs).
 pub struct Crusher {
     pub model: BlockModel,
@@ -299,15 +343,8 @@ pub struct Crusher {
     /// of the grain volume then (the check reruns only when bonds have broken since).
     split_checked_broken: usize,
     largest_fragment_ratio: f64,
-    pub rebuilds: u64,
-    /// Narrow-phase evaluations of unbonded pairs and of platen contacts so far.
-    pub pair_evals: u64,
-    /// Exact narrow-phase evaluations (separating axes + clipping) of unbonded pairs so far;
-    /// the other awake pairs are advanced incrementally.
-    pub exact_pair_evals: u64,
-    pub platen_evals: u64,
-    /// Interaction evaluations so far (bonds + contacts + platen contacts), for speed figures.
-    pub interaction_updates: u64,
+    /// Work done and wall time per stage so far (speed figures; not part of the results).
+    pub counters: StepCounters,
     /// Platens move and act (off in analytic tests of the bonds alone).
     pub platens_enabled: bool,
     /// Recorded poses every `vtk_every` steps.
@@ -340,18 +377,30 @@ impl Crusher {
 
     /// One cycle (see module docs).
     pub fn step(&mut self) -> Result<(), DemError> {
+        let mut clock = StageClock(std::time::Instant::now());
         let dt = self.choose_timestep();
+        clock.lap(&mut self.counters.stage_seconds.timestep);
         self.evaluate_bonds();
+        clock.lap(&mut self.counters.stage_seconds.bonds);
         let travel = self.platen_travel_m();
         let candidates = self.wake(travel);
+        clock.lap(&mut self.counters.stage_seconds.wake);
         self.refresh_world_shapes(&candidates.involved);
+        clock.lap(&mut self.counters.stage_seconds.world_shapes);
         self.narrow_phase(&candidates.awake, dt);
+        clock.lap(&mut self.counters.stage_seconds.narrow_phase);
         let platen_hits = self.platen_contacts(&candidates, travel, dt);
+        clock.lap(&mut self.counters.stage_seconds.platens);
         self.accumulate(&platen_hits, candidates.awake.len());
+        clock.lap(&mut self.counters.stage_seconds.accumulate);
         let released = self.apply_bond_events();
+        clock.lap(&mut self.counters.stage_seconds.breaks);
         self.integrate(dt);
+        clock.lap(&mut self.counters.stage_seconds.integrate);
         self.advance_platens(dt);
+        clock.lap(&mut self.counters.stage_seconds.platen_motion);
         self.refresh_verlet(released);
+        clock.lap(&mut self.counters.stage_seconds.verlet);
         Ok(())
     }
 }

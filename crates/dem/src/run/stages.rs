@@ -168,7 +168,7 @@ impl Crusher {
                 if q.geom.is_none() || path - q.geom_path > refresh {
                     involved[q.a as usize] = true;
                     involved[q.b as usize] = true;
-                    self.exact_pair_evals += 1;
+                    self.counters.exact_pair_evals += 1;
                 }
             } else {
                 q.fs = DVec3::ZERO;
@@ -205,8 +205,8 @@ impl Crusher {
                 }
             }
         }
-        self.pair_evals += awake.len() as u64;
-        self.platen_evals += (near_top.len() + near_bot.len()) as u64;
+        self.counters.pair_evals += awake.len() as u64;
+        self.counters.platen_evals += (near_top.len() + near_bot.len()) as u64;
         Candidates {
             involved,
             awake,
@@ -467,7 +467,7 @@ impl Crusher {
         self.force_top_n = ft;
         self.force_bottom_n = fb;
         self.strain_j = strain;
-        self.interaction_updates +=
+        self.counters.interaction_updates +=
             (self.n_live_bonds + n_awake + hits.top.len() + hits.bot.len()) as u64;
     }
 

@@ -76,7 +76,7 @@ impl Crusher {
         self.verlet_x = self.bodies.iter().map(|b| b.x).collect();
         self.verlet_q = self.bodies.iter().map(|b| b.q).collect();
         self.verlet_path.clone_from(&self.path_m);
-        self.rebuilds += 1;
+        self.counters.rebuilds += 1;
     }
 
     pub(super) fn verlet_stale(&self) -> bool {
