@@ -154,6 +154,20 @@ pub struct BoxCountResult {
 /// units (isotropic voxels assumed: with anisotropic ones re-voxelise first, e.g. through
 /// [`crate::mesh_to_voxels`]). Voxels outside the array count as background. Errors on an
 /// empty object, a size ladder with no admissible size, or bad parameters.
+///
+/// F_D is the slope of ln N(r) against ln(1/r) over the box sizes r (the paper's Eq. 5).
+///
+/// # Examples
+///
+/// A solid 16^3 cube: N(r) = (16 / r)^3 for r = 1, 2, 4, 8, so F_D = 3 exactly.
+///
+/// ```
+/// use grainbreak_morph::{box_count, BoxCountOptions};
+/// let mask = vec![1u8; 16 * 16 * 16];
+/// let r = box_count(&mask, [16, 16, 16], &BoxCountOptions::default()).unwrap();
+/// assert_eq!(r.counts[..4], [4096, 512, 64, 8]);
+/// assert!((r.fd - 3.0).abs() < 1e-12 && (r.r2 - 1.0).abs() < 1e-12);
+/// ```
 pub fn box_count(
     mask: &[u8],
     shape: [usize; 3],

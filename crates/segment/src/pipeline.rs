@@ -221,6 +221,37 @@ impl Clock<'_> {
 
 /// Segments a grey volume into grains. `progress` is called with the name of each step as it
 /// starts (for a CLI progress display). Returns the u32 label volume (0 = pore) and a summary.
+///
+/// The classical pipeline of scikit-image / spam: denoise, threshold (Otsu by default),
+/// Euclidean distance transform, markers at its maxima (h-maxima by default), marker-based
+/// watershed on the negated distance (Meyer's flooding), small-grain clean-up.
+///
+/// # Examples
+///
+/// Two bright balls of radius 8 voxels, 6 voxels apart, on a dark background: two grains,
+/// each of about (4/3) pi 8^3 = 2145 voxels.
+///
+/// ```
+/// use grainbreak_segment::pipeline::{segment, SegmentParams};
+/// let shape = [24, 24, 48];
+/// let mut grey = vec![20u8; 24 * 24 * 48];
+/// for z in 0..24 {
+///     for y in 0..24 {
+///         for x in 0..48 {
+///             let d = |cx: f64| ((z as f64 - 11.5).powi(2) + (y as f64 - 11.5).powi(2)
+///                 + (x as f64 - cx).powi(2)).sqrt();
+///             if d(12.0) < 8.0 || d(34.0) < 8.0 {
+///                 grey[(z * 24 + y) * 48 + x] = 200;
+///             }
+///         }
+///     }
+/// }
+/// let (labels, summary) =
+///     segment(&grey, shape, [1.0; 3], &SegmentParams::default(), &|_| {}).unwrap();
+/// assert_eq!(summary.n_grains, 2);
+/// let n1 = labels.iter().filter(|&&l| l == labels[(12 * 24 + 12) * 48 + 12]).count();
+/// assert!((n1 as f64 / 2145.0 - 1.0).abs() < 0.05, "{n1}");
+/// ```
 pub fn segment<T: Grey>(
     grey: &[T],
     shape: Shape,

@@ -622,6 +622,31 @@ pub(crate) fn quantile(v: &mut [f64], p: f64) -> f64 {
 
 /// Fits a two-parameter Weibull with `opts` and, if `opts.confidence` is set, computes
 /// intervals. This is what the CLI and the study call; see the module docs for methods.
+/// The survival probability is P_s = exp(-(sigma / sigma_0)^m) (the paper's Eq. 4).
+///
+/// # Examples
+///
+/// Strengths placed exactly on a Weibull line at the mean-rank plotting positions
+/// P_s,i = 1 - i / (n + 1): least squares returns its m and sigma_0.
+///
+/// ```
+/// use grainbreak_stats::{weibull_fit, SurvivalEstimator, WeibullMethod, WeibullOptions};
+/// let n = 6;
+/// let s: Vec<f64> = (1..=n)
+///     .map(|i| {
+///         let p = 1.0 - i as f64 / (n as f64 + 1.0);
+///         50e6 * (-p.ln()).powf(1.0 / 3.0)
+///     })
+///     .collect();
+/// let opts = WeibullOptions {
+///     method: WeibullMethod::Lsq,
+///     estimator: SurvivalEstimator::MeanRank,
+///     confidence: None,
+///     ..WeibullOptions::default()
+/// };
+/// let w = weibull_fit(&s, &opts).unwrap();
+/// assert!((w.m - 3.0).abs() < 1e-9 && (w.sigma0 / 50e6 - 1.0).abs() < 1e-12);
+/// ```
 pub fn weibull_fit(strengths: &[f64], opts: &WeibullOptions) -> Result<WeibullFit> {
     validate_sample(strengths)?;
     if opts.unbiased && opts.method != WeibullMethod::Mle {
