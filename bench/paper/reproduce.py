@@ -34,7 +34,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--study", required=True)
     ap.add_argument("--population", required=True)
-    ap.add_argument("--convergence")
+    ap.add_argument("--convergence", nargs="*", default=[],
+                    help="output folders of grainbreak convergence")
     ap.add_argument("--rate", nargs="*", default=[])
     ap.add_argument("--bracket", help="summary.csv of bench/dem/bracket.py")
     ap.add_argument("--write")
@@ -135,9 +136,16 @@ def main():
             p = ", ".join(f"{v:.4g}" for v in f["params"])
             w(f"| {f['relation']} | {f['model']} | {p} | {f['r2']:.3f} | {f['mse']:.4g} | {f['n']} |")
     w("")
-    if a.convergence and os.path.exists(os.path.join(a.convergence, "convergence.md")):
-        w("## N_c convergence (`grainbreak convergence`)\n")
-        w(open(os.path.join(a.convergence, "convergence.md")).read().replace("\n# ", "\n### "))
+    for cdir in a.convergence:
+        md = os.path.join(cdir, "convergence.md")
+        if not os.path.exists(md):
+            continue
+        w(f"## N_c convergence (`grainbreak convergence`, {os.path.basename(os.path.normpath(cdir))})\n")
+        w("Table 1 as given with the crusher settings of that run (bench/dem/README.md); "
+          "\"first converged N_c\" is the first level whose next level changes the mean by < 5 %.\n")
+        text = open(md).read()
+        body = text.split("\n", 1)[1] if text.startswith("# ") else text
+        w(body.replace("\n## ", "\n### "))
     for path in a.rate:
         if not os.path.exists(path):
             continue
