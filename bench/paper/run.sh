@@ -57,12 +57,15 @@ if [[ "${CHECKS:-0}" == 1 ]]; then
   "$GB" convergence "$SHARED/sand-grain-mesh/sand_finer.stl" "$SHARED/rock-blocks/STL/SP2A.stl" \
     "$SHARED/rock-blocks/STL/SP3A.stl" --out "$OUT/convergence" --sections pfc \
     --blocks 125,250,500,1000 "${THREADS_ARG[@]}"
+  "$GB" convergence "$SHARED/sand-grain-mesh/sand_finer.stl" "$SHARED/rock-blocks/STL/SP2A.stl" \
+    "$SHARED/rock-blocks/STL/SP3A.stl" --out "$OUT/convergence_face_pfc_area" \
+    --sections face,pfc-area --blocks 125,250,500,1000 "${THREADS_ARG[@]}"
   "$GB" convergence "$SHARED/sand-grain-mesh/sand_finer.stl" --out "$OUT/convergence_sand" \
     --sections pfc "${THREADS_ARG[@]}"
   python3 "$ROOT/bench/dem/fidelity.py" --only rate --section pfc \
     --extra "bond_radius_multiplier = 0.5" --grainbreak "$GB" --out "$OUT/rate"
 fi
 python3 "$ROOT/bench/paper/reproduce.py" --study "$OUT/study" --population "$OUT/population" \
-  --convergence "$OUT/convergence" "$OUT/convergence_sand" --rate "$OUT/rate/fidelity_rate_pfc.csv" \
+  --convergence "$OUT/convergence" "$OUT/convergence_sand" "$OUT/convergence_face_pfc_area" --rate "$OUT/rate/fidelity_rate_pfc.csv" \
   --bracket "$ROOT/bench/out/bracket/summary.csv" \
   --write "$ROOT/docs/paper-reproduction.md"
