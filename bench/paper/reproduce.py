@@ -45,7 +45,12 @@ def main():
     pop = json.load(open(os.path.join(a.population, "population.json")))
     cal = s.get("calibration") or {}
     calc = cal.get("calibration", {})
-    crush = cfg.get("crush", {})
+    # The full crusher parameters the study ran with (defaults included) are in
+    # crush_calibrated.toml when it calibrated; otherwise only the keys config.toml sets.
+    full = os.path.join(a.study, "calibration", "crush_calibrated.toml")
+    crush = tomllib.load(open(full, "rb")) if os.path.exists(full) else cfg.get("crush", {})
+    bracket = {r["config"]: r for r in csv.DictReader(open(a.bracket))} \
+        if a.bracket and os.path.exists(a.bracket) else {}
     L = []
     w = L.append
     try:
@@ -70,27 +75,33 @@ def main():
     w("| Table 1 | paper | used |\n|---|---|---|")
     for name, val, unit, key, f in TABLE1:
         used = crush.get(key)
-        if key in ("bond_tensile_strength_pa", "bond_cohesion_pa") and calc:
-            used = calc[key]
+        if used is None:
+            txt = "grainbreak's default (Table 1; not recorded by this study)"
+        elif key in ("bond_tensile_strength_pa", "bond_cohesion_pa") and calc:
             txt = f"{used * f:.4g} {unit} (Table 1 × {calc['factor']:.4f}, calibrated)"
         else:
-            if used is None:
-                from_default = {"density_kg_m3": 2650, "local_damping": 0.5, "friction": 0.5,
-                                "bond_modulus_pa": 1.9e9, "bond_stiffness_ratio": 2.5,
-                                "bond_tensile_strength_pa": 29e6, "bond_cohesion_pa": 28.5e6,
-                                "block_modulus_pa": 1.9e9, "block_stiffness_ratio": 2.5,
-                                "wall_modulus_pa": 1.9e9, "wall_stiffness_ratio": 1.0}
-                used = from_default[key]
             txt = f"{used * f:.4g} {unit}"
         w(f"| {name} | {val} {unit} | {txt} |")
     w("")
     w("| not stated by the paper | assumed | why |\n|---|---|---|")
     w(f"| bond section | `{crush.get('bond_section', 'face')}`: PFC 7's disc R = pb_rmul min(R1, R2) of "
       "the blocks' minimum enclosing spheres | the paper used PFC 7 rblocks (crates/dem/README.md) |")
-    w(f"| pb_rmul | {crush.get('bond_radius_multiplier', 1.0)} | closest of the bracket to 51.38 MPa with "
-      "Table 1's strengths (bench/dem/README.md: sigma_0 ∝ pb_rmul²) |")
-    w("| pb_mcf (moment contribution) | 1 (PFC default) | without it sigma_0 is 2.2x higher (bracket) |")
-    w("| bonds on | shared faces | edge/vertex bonds change sigma_0 by 1.2 % (bracket) |")
+    def vs_base(cfg_name):
+        """sigma_0 of a bracket configuration against the base one, as text (from summary.csv)."""
+        try:
+            r, b = float(bracket[cfg_name]["sigma_0_mpa"]), float(bracket["base"]["sigma_0_mpa"])
+            return f"{r / b:.2f}x the base sigma_0 in the bracket"
+        except (KeyError, ValueError):
+            return "see the bracket (bench/dem/README.md)"
+    rmul = crush.get("bond_radius_multiplier", 1.0)
+    rm = bracket.get(f"rmul{rmul:g}")
+    why = (f"bracket with Table 1's strengths: {float(rm['sigma_0_mpa']):.1f} MPa "
+           f"({100 * (float(rm['sigma_0_mpa']) / 51.38 - 1):+.1f} % of 51.38); the strengths are "
+           "then calibrated") if rm else "the strengths are calibrated at it"
+    w(f"| pb_rmul | {rmul} | {why} |")
+    w(f"| pb_mcf (moment contribution) | {crush.get('moment_factor', 1.0)} (PFC default) | "
+      f"pb_mcf 0: {vs_base('mcf0')} |")
+    w(f"| bonds on | shared faces | also edge/vertex contacts: {vs_base('gap')} |")
     w(f"| N_c | {crush.get('n_blocks', 500)} | the paper |")
     w(f"| platen speed | {crush.get('platen_velocity_m_s', 0.04)} m/s each platen | the paper's 0.04 m/s, "
       "read as each platen's speed (the rate study compares both readings) |")

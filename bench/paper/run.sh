@@ -6,7 +6,7 @@
 # 1. bench/paper/population.py: 36 real grain shapes (35 grains of the furan CT crop segmented
 #    by grainbreak, the real sand-grain mesh), sizes mapped onto the paper's 1.2-1.8 mm.
 # 2. grainbreak study: N_c = 500, 0.04 m/s per platen, PFC 7 bond definitions (`pfc`) with
-#    pb_rmul = 0.5 (the bracket's closest setting, bench/dem/README.md); the bond strengths
+#    pb_rmul = 0.5 (-8 % of 51.38 MPa in the bracket, bench/dem/README.md); the bond strengths
 #    calibrated on the odd size ranks to the lab's 50.65 MPa (as the paper did), the even ranks
 #    validating; Weibull intervals at 90 %.
 # 3. bench/paper/reproduce.py: docs/paper-reproduction.md from the study's summary.json and the

@@ -26,16 +26,16 @@ fn weibull<'a>(s: &'a serde_json::Value, source: &str) -> &'a serde_json::Value 
         .unwrap_or_else(|| panic!("no {source} Weibull in {s}"))
 }
 
-fn study(dir: &std::path::Path, meshes: &std::path::Path, calibrate: &str) -> std::path::PathBuf {
+/// Runs a study of the mesh folder `meshes` with 16 blocks; `extra` (TOML) follows the
+/// `[input]` lines.
+fn study(dir: &std::path::Path, meshes: &std::path::Path, extra: &str) -> std::path::PathBuf {
     let cfg = dir.join("study.toml");
     std::fs::write(
         &cfg,
         format!(
-            "[input]\nmeshes = \"{}\"\nmesh_unit = \"1mm\"\n\
-             mesh_scale_to_range = [\"1.2mm\", \"1.8mm\"]\n\
+            "[input]\nmeshes = \"{}\"\nmesh_unit = \"1mm\"\n{extra}\n\
              [select]\nd_min_mm = 0.1\nd_max_mm = 5.0\n\
-             [crush]\nn_blocks = 16\nseed = 2\n\
-             [calibrate]\n{calibrate}\n",
+             [crush]\nn_blocks = 16\nseed = 2\n",
             meshes.display()
         ),
     )
@@ -50,6 +50,11 @@ fn study(dir: &std::path::Path, meshes: &std::path::Path, calibrate: &str) -> st
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     out
+}
+
+/// The size range (an `[input]` line) and a `[calibrate]` section.
+fn range_and_calibrate(calibrate: &str) -> String {
+    format!("mesh_scale_to_range = [\"1.2mm\", \"1.8mm\"]\n[calibrate]\n{calibrate}")
 }
 
 #[test]
@@ -76,7 +81,7 @@ fn size_range_calibration_halves_and_paper_table() {
     let out = study(
         d.path(),
         &meshes,
-        "target_sigma0 = \"1kPa\"\nmax_rounds = 1",
+        &range_and_calibrate("target_sigma0 = \"1kPa\"\nmax_rounds = 1"),
     );
     let c = json(&out.join("calibration").join("calibration.json"));
     assert_eq!(c["converged"], false, "{c}");
@@ -98,12 +103,11 @@ fn size_range_calibration_halves_and_paper_table() {
         .iter()
         .map(|x| x.as_f64().unwrap())
         .collect();
-    let mut half: Vec<f64> = weibull(&s, "calibration half")["sigma0_pa"]
+    let half = weibull(&s, "calibration half")["sigma0_pa"]
         .as_f64()
-        .into_iter()
-        .collect();
-    half.push(c["rounds"][0]["sigma0_pa"].as_f64().unwrap());
-    assert_eq!(half[0], half[1], "study and calibration disagree: {s}");
+        .unwrap();
+    let round1 = c["rounds"][0]["sigma0_pa"].as_f64().unwrap();
+    assert_eq!(half, round1, "study and calibration disagree: {s}");
     assert_eq!(round.len(), 3);
     assert_eq!(weibull(&s, "validation half")["n"].as_u64().unwrap(), 3);
     assert_eq!(weibull(&s, "simulation")["n"].as_u64().unwrap(), 6);
@@ -141,7 +145,10 @@ fn size_range_calibration_halves_and_paper_table() {
     let out = study(
         d.path(),
         &meshes,
-        &format!("target_sigma0 = \"{}\"\ntolerance = 0.05", 0.7 * s1),
+        &range_and_calibrate(&format!(
+            "target_sigma0 = \"{}\"\ntolerance = 0.05",
+            0.7 * s1
+        )),
     );
     let c = json(&out.join("calibration").join("calibration.json"));
     assert_eq!(c["converged"], true, "{c}");
@@ -243,25 +250,7 @@ fn d_eq_strength_diameter_is_used() {
     std::fs::create_dir(&meshes).unwrap();
     octahedron_stl(&meshes.join("a.stl"), [0.5, 0.4, 0.3]);
     octahedron_stl(&meshes.join("b.stl"), [0.45, 0.42, 0.32]);
-    let cfg = d.path().join("s.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[input]\nmeshes = \"{}\"\n[select]\nd_min_mm = 0.1\nd_max_mm = 5.0\n\
-             [crush]\nn_blocks = 16\n[strength]\ndiameter = \"d-eq\"\n",
-            meshes.display()
-        ),
-    )
-    .unwrap();
-    let out = d.path().join("out");
-    let o = gb(&[
-        "study",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = study(d.path(), &meshes, "[strength]\ndiameter = \"d-eq\"");
     let t = std::fs::read_to_string(out.join("strengths.csv")).unwrap();
     let hdr: Vec<&str> = t.lines().next().unwrap().split(',').collect();
     let at = |n: &str| hdr.iter().position(|h| *h == n).unwrap();

@@ -112,13 +112,7 @@ impl InputConfig {
                     len("input.mesh_scale_to_range", lo)?,
                     len("input.mesh_scale_to_range", hi)?,
                 );
-                if !(lo > 0.0 && hi >= lo) {
-                    return Err(field(
-                        "input.mesh_scale_to_range",
-                        format!("[{lo} m, {hi} m]: need 0 < lower <= upper"),
-                    ));
-                }
-                Ok(MeshScale::ToRange(lo, hi))
+                MeshScale::range(lo, hi).map_err(|e| field("input.mesh_scale_to_range", e))
             }
             (None, None) => Ok(MeshScale::AsRead),
         }
@@ -428,10 +422,6 @@ impl StudyConfig {
             .map_err(|e| field("crush", e.to_string()))?;
         grainbreak_volume::units::parse_length_m(&self.input.mesh_unit)
             .map_err(|e| field("input.mesh_unit", e.to_string()))?;
-        if let Some(d) = &self.input.mesh_scale_to_d {
-            grainbreak_volume::units::parse_length_m(d)
-                .map_err(|e| field("input.mesh_scale_to_d", e.to_string()))?;
-        }
         self.input.mesh_scale()?;
         one_of(
             "calibrate.grains",

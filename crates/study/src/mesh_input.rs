@@ -59,8 +59,19 @@ pub enum MeshScale {
     ToRange(f64, f64),
 }
 
+impl MeshScale {
+    /// [`MeshScale::ToRange`] after checking 0 < lo <= hi (both finite).
+    pub fn range(lo: f64, hi: f64) -> Result<MeshScale, String> {
+        if lo > 0.0 && hi >= lo && hi.is_finite() {
+            Ok(MeshScale::ToRange(lo, hi))
+        } else {
+            Err(format!("[{lo} m, {hi} m]: need 0 < lower <= upper"))
+        }
+    }
+}
+
 fn d_eq(m: &TriMesh) -> f64 {
-    (6.0 * m.signed_volume().abs() / std::f64::consts::PI).cbrt()
+    grainbreak_dem::geometry::pose::d_eq(m.signed_volume().abs())
 }
 
 /// Per-grain scale factors that map diameters `d` onto [lo, hi] keeping their relative

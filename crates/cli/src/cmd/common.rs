@@ -203,10 +203,7 @@ pub fn mesh_scale(
             };
             let lo = units::parse_length_m(lo).context("--scale-to-range")?;
             let hi = units::parse_length_m(hi).context("--scale-to-range")?;
-            if !(lo > 0.0 && hi >= lo) {
-                bail!("--scale-to-range `{r}`: need 0 < LO <= HI");
-            }
-            Ok(MeshScale::ToRange(lo, hi))
+            MeshScale::range(lo, hi).map_err(|e| anyhow::anyhow!("--scale-to-range: {e}"))
         }
         (None, None) => Ok(MeshScale::AsRead),
     }
