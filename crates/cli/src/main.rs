@@ -1,7 +1,7 @@
 //! `grainbreak`: the command-line front end. Argument parsing and printing only; every
 //! computation lives in the library crates.
 
-mod cmd;
+use grainbreak::cmd;
 
 use clap::{Parser, Subcommand};
 

@@ -60,9 +60,21 @@ pub fn prepare(mesh: &TriMesh, p: &Params) -> Result<Crusher, CrushError> {
 
 /// Run a prepared crusher to its end and collect the outcome; `progress` is called at every
 /// recorded row.
-pub fn run(mut c: Crusher, progress: impl FnMut(&Progress)) -> Result<CrushRun, CrushError> {
+pub fn run(c: Crusher, mut progress: impl FnMut(&Progress)) -> Result<CrushRun, CrushError> {
+    run_until(c, |p| {
+        progress(p);
+        true
+    })
+}
+
+/// [`run`] with a callback that may stop the crush by returning `false`
+/// ([`DemError::Interrupted`] inside [`CrushError::Run`]).
+pub fn run_until(
+    mut c: Crusher,
+    progress: impl FnMut(&Progress) -> bool,
+) -> Result<CrushRun, CrushError> {
     let t = std::time::Instant::now();
-    let stop = c.run(progress).map_err(CrushError::Run)?;
+    let stop = c.run_until(progress).map_err(CrushError::Run)?;
     let wall_s = t.elapsed().as_secs_f64();
     let outcome = finish(&c, stop, wall_s, rayon::current_num_threads());
     Ok(CrushRun {

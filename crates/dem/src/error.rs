@@ -25,6 +25,9 @@ pub enum DemError {
         #[source]
         source: std::io::Error,
     },
+    /// The caller's progress callback asked the run to stop (e.g. Ctrl-C in Python).
+    #[error("interrupted at step {step}")]
+    Interrupted { step: u64 },
     /// Parsing a configuration file.
     #[error("configuration: {0}")]
     Config(String),

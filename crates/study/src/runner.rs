@@ -19,7 +19,15 @@ pub enum StudyError {
     Config(#[from] crate::config::ConfigError),
     #[error("{stage}: {msg}")]
     Stage { stage: &'static str, msg: String },
+    /// The observer given to [`run_study_observed`] asked the study to stop.
+    #[error("interrupted before stage {0}")]
+    Interrupted(String),
 }
+
+/// Told each stage's name as it starts and each grain's crush as it ends (stage name,
+/// fraction of the stage done); returning `false` stops the study at the next stage
+/// boundary with [`StudyError::Interrupted`] (the Python package's Ctrl-C and progress).
+pub type Observer = std::sync::Arc<dyn Fn(&str, Option<f64>) -> bool + Send + Sync>;
 
 fn stage(stage: &'static str) -> impl Fn(String) -> StudyError {
     move |msg| StudyError::Stage { stage, msg }
@@ -50,6 +58,8 @@ pub struct Progress {
     mp: indicatif::MultiProgress,
     overall: indicatif::ProgressBar,
     quiet: bool,
+    observer: Option<Observer>,
+    stopped: std::sync::atomic::AtomicBool,
 }
 
 fn style() -> indicatif::ProgressStyle {
@@ -77,11 +87,18 @@ impl Progress {
             .progress_chars("##-"),
         );
         overall.set_message("study");
-        Progress { mp, overall, quiet }
+        Progress {
+            mp,
+            overall,
+            quiet,
+            observer: None,
+            stopped: std::sync::atomic::AtomicBool::new(false),
+        }
     }
 
     /// A bar for one stage of `len` steps, shown above the overall bar.
     pub fn stage(&self, len: u64, msg: &str) -> indicatif::ProgressBar {
+        self.observe(msg, Some(0.0));
         if self.quiet {
             return indicatif::ProgressBar::hidden();
         }
@@ -93,9 +110,33 @@ impl Progress {
         pb
     }
 
-    /// One more stage finished.
-    pub fn stage_done(&self) {
+    /// Tell the observer, remembering a stop request.
+    pub fn observe(&self, stage: &str, fraction: Option<f64>) {
+        if let Some(o) = &self.observer {
+            if !self.stopped.load(std::sync::atomic::Ordering::Relaxed) && !o(stage, fraction) {
+                self.stopped
+                    .store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// Whether the observer asked to stop.
+    pub fn is_stopped(&self) -> bool {
+        self.stopped.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// One more stage finished; an error if the observer asked to stop.
+    pub fn stage_done(&self) -> Result<(), StudyError> {
         self.overall.inc(1);
+        self.observe("stage done", None);
+        if self.stopped.load(std::sync::atomic::Ordering::Relaxed) {
+            return Err(StudyError::Interrupted(format!(
+                "{} of {}",
+                self.overall.position() + 1,
+                self.overall.length().unwrap_or(0)
+            )));
+        }
+        Ok(())
     }
 
     pub fn finish(&self) {
@@ -255,7 +296,7 @@ fn reconstruct(
         )
         .map_err(stage("input.meshes"))?;
         log.push(("input+measure".into(), t.elapsed().as_secs_f64()));
-        progress.stage_done();
+        progress.stage_done()?;
         return Ok(Grains {
             items: grains
                 .into_iter()
@@ -297,7 +338,7 @@ fn reconstruct(
             (Some(AnyVolume::U16(ph.grey)), None)
         };
     log.push(("input".into(), t.elapsed().as_secs_f64()));
-    progress.stage_done();
+    progress.stage_done()?;
     let mut slices = None;
     let labels = match labels {
         Some(l) => l,
@@ -334,7 +375,7 @@ fn reconstruct(
             }
             write_json(&out.join("segmentation.json"), &j)?;
             log.push(("segment".into(), t.elapsed().as_secs_f64()));
-            progress.stage_done();
+            progress.stage_done()?;
             lv
         }
     };
@@ -356,7 +397,7 @@ fn reconstruct(
     .map_err(|e| stage("measure")(e.to_string()))?;
     pb.finish_and_clear();
     log.push(("measure".into(), t.elapsed().as_secs_f64()));
-    progress.stage_done();
+    progress.stage_done()?;
     let items = measured
         .into_iter()
         .filter_map(|(m, mesh)| mesh.map(|mesh| (m.label, morph_of(&m), m.touches_border, mesh)))
@@ -703,6 +744,16 @@ pub fn run_study(
     cfg_text: &str,
     opts: &RunOptions,
 ) -> Result<StudyOutput, StudyError> {
+    run_study_observed(cfg, cfg_text, opts, None)
+}
+
+/// [`run_study`] telling `observer` the stages and grains as they go (see [`Observer`]).
+pub fn run_study_observed(
+    cfg: &StudyConfig,
+    cfg_text: &str,
+    opts: &RunOptions,
+    observer: Option<Observer>,
+) -> Result<StudyOutput, StudyError> {
     cfg.validate()?;
     check_inputs(cfg)?;
     let t0 = Instant::now();
@@ -729,7 +780,8 @@ pub fn run_study(
     } + 2
         + (!cfg.rate_sweep.velocities_m_s.is_empty()) as u64
         + cfg.calibrate.target_sigma0.is_some() as u64;
-    let progress = Progress::new(opts.quiet, stages);
+    let mut progress = Progress::new(opts.quiet, stages);
+    progress.observer = observer;
     let grains = reconstruct(cfg, out, &progress, &mut log)?;
     // Selection.
     let (lo, hi) = (
@@ -768,7 +820,7 @@ pub fn run_study(
     let (cfg, calibration) = match calibrated {
         Some((params, c)) => {
             log.push(("calibrate".into(), t.elapsed().as_secs_f64()));
-            progress.stage_done();
+            progress.stage_done()?;
             calibrated_cfg = StudyConfig {
                 crush: params,
                 ..cfg.clone()
@@ -785,6 +837,10 @@ pub fn run_study(
     let jobs: Vec<Job> = selected
         .par_iter()
         .map(|&i| {
+            // Asked to stop: the grains not started are left for a resumed run.
+            if progress.is_stopped() {
+                return (i, Err("interrupted".into()));
+            }
             let (label, _, _, mesh) = &grains.items[i];
             let dir = out.join("grains").join(format!("label_{label:05}"));
             // The ParaView frames are part of a grain's outputs, so they enter its fingerprint.
@@ -845,12 +901,16 @@ pub fn run_study(
                 );
             }
             pb.inc(1);
+            progress.observe(
+                "crush",
+                Some(pb.position() as f64 / selected.len().max(1) as f64),
+            );
             (i, r)
         })
         .collect();
     pb.finish_and_clear();
     log.push(("crush".into(), t.elapsed().as_secs_f64()));
-    progress.stage_done();
+    progress.stage_done()?;
     // The optional loading-rate sweep (Fig. 5) on one selected grain.
     let t = Instant::now();
     let sweep = crate::rate_sweep::run_rate_sweep(
@@ -864,7 +924,7 @@ pub fn run_study(
     );
     if !cfg.rate_sweep.velocities_m_s.is_empty() {
         log.push(("rate sweep".into(), t.elapsed().as_secs_f64()));
-        progress.stage_done();
+        progress.stage_done()?;
     }
     let lab = crate::lab_input::load_lab(&cfg.lab);
     let mut results = StudyResults {
@@ -920,7 +980,7 @@ pub fn run_study(
         .map_err(|e| stage("report")(e.to_string()))
         .map(|_| out.join("report.html"))?;
     log.push(("analyse+report".into(), t.elapsed().as_secs_f64()));
-    progress.stage_done();
+    progress.stage_done()?;
     progress.finish();
     let wall_s = t0.elapsed().as_secs_f64();
     let manifest = serde_json::json!({

@@ -91,7 +91,7 @@ fn load_grain(a: &Args) -> Result<TriMesh> {
 }
 
 fn params(a: &Args) -> Result<Params> {
-    let mut p = match &a.config {
+    let p = match &a.config {
         Some(path) => {
             let t = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
@@ -99,6 +99,13 @@ fn params(a: &Args) -> Result<Params> {
         }
         None => Params::default(),
     };
+    params_from(p, a)
+}
+
+/// `base` with this command line's overrides (`--blocks`, `--seed`, `--section`), validated.
+/// The Python package builds `base` from its keywords and calls this too.
+pub fn params_from(base: Params, a: &Args) -> Result<Params> {
+    let mut p = base;
     if let Some(n) = a.blocks {
         p.n_blocks = n;
     }

@@ -46,7 +46,8 @@ pub struct Args {
     pub json: bool,
 }
 
-fn options(a: &Args) -> Result<BoxCountOptions> {
+/// The library's box-counting options for these arguments.
+pub fn options(a: &Args) -> Result<BoxCountOptions> {
     let mode = match a.mode.as_str() {
         "boundary" => CountMode::Boundary,
         "outline" => CountMode::Outline,
@@ -110,7 +111,8 @@ fn options(a: &Args) -> Result<BoxCountOptions> {
     })
 }
 
-fn to_json(
+/// One object's result as `--json` writes it.
+pub fn to_json(
     label: Option<u32>,
     n_voxels: Option<usize>,
     r: &Result<BoxCountResult, String>,

@@ -52,7 +52,8 @@ pub struct Args {
     pub json: bool,
 }
 
-const COLUMNS: [&str; 16] = [
+/// The columns of the measurement table, in file order (then [`EXTRA`]).
+pub const COLUMNS: [&str; 16] = [
     "label",
     "n_voxels",
     "volume_m3",
@@ -70,7 +71,8 @@ const COLUMNS: [&str; 16] = [
     "fd_r2",
     "touches_border",
 ];
-const EXTRA: [&str; 13] = [
+/// Further columns of the measurement table, after [`COLUMNS`].
+pub const EXTRA: [&str; 13] = [
     "extent_a_m",
     "extent_b_m",
     "extent_c_m",
@@ -86,16 +88,9 @@ const EXTRA: [&str; 13] = [
     "std_grey",
 ];
 
-pub fn run(a: Args) -> Result<()> {
-    let mut inputs: Vec<&std::path::Path> = vec![&a.labels];
-    inputs.extend(a.grey.as_deref());
-    let mut outputs: Vec<&std::path::Path> = vec![&a.out];
-    outputs.extend(a.meshes.as_deref());
-    crate::cmd::common::refuse_overwrite(&inputs, &outputs)?;
-    if let Some(m) = &a.meshes {
-        crate::cmd::common::refuse_inputs_inside(&inputs, m, "--meshes")?;
-    }
-    let opts = MeasureOptions {
+/// The library's measurement options for these arguments.
+pub fn options(a: &Args) -> MeasureOptions {
+    MeasureOptions {
         smooth_sigma_vox: a.smooth,
         taubin_iterations: a.taubin,
         axes: if a.axes == "ellipsoid" {
@@ -106,7 +101,51 @@ pub fn run(a: Args) -> Result<()> {
         boxcount: (!a.no_fd).then(BoxCountOptions::default),
         normalise_vox: a.normalise,
         convexity: !a.no_convexity,
-    };
+    }
+}
+
+/// Every grain of a label volume measured as `run` measures it (meshes kept when asked), with a
+/// progress bar unless `quiet`. `name` names the volume in messages. Refuses a volume with no
+/// grains. The Python package calls this with the same `Args`.
+pub fn measure_labels(
+    labels: &grainbreak_volume::Volume<u32>,
+    a: &Args,
+    keep_meshes: bool,
+    quiet: bool,
+    name: &str,
+) -> Result<Vec<(ParticleMeasures, Option<grainbreak_morph::TriMesh>)>> {
+    let shape = labels.shape();
+    let n_labels = grainbreak_morph::label_boxes(labels.data(), shape).len();
+    if n_labels == 0 {
+        bail!("{name}: no grains (every voxel is 0)");
+    }
+    if let Some(w) = grey_as_labels_warning(labels.data(), n_labels) {
+        eprintln!("warning: {name}: {w}");
+    }
+    let pb = progress(n_labels as u64, "measure", quiet);
+    let tick = || pb.inc(1);
+    let out = measure_labels_meshes(
+        labels.data(),
+        shape,
+        labels.spacing_m(),
+        &options(a),
+        keep_meshes,
+        Some(&tick),
+    )?;
+    pb.finish_and_clear();
+    Ok(out)
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let mut inputs: Vec<&std::path::Path> = vec![&a.labels];
+    inputs.extend(a.grey.as_deref());
+    let mut outputs: Vec<&std::path::Path> = vec![&a.out];
+    outputs.extend(a.meshes.as_deref());
+    crate::cmd::common::refuse_overwrite(&inputs, &outputs)?;
+    if let Some(m) = &a.meshes {
+        crate::cmd::common::refuse_inputs_inside(&inputs, m, "--meshes")?;
+    }
+    let opts = options(&a);
     let is_mesh = MeshFormat::from_path(&a.labels).is_some();
     let mut grey_stats: Option<Vec<(u32, usize, f64, f64)>> = None;
     // Seconds spent measuring (reading and writing excluded), reported in --json.
@@ -163,25 +202,14 @@ pub fn run(a: Args) -> Result<()> {
             }
             grey_stats = Some(label_grey_stats(labels.data(), gv.to_f32().data())?);
         }
-        let n_labels = grainbreak_morph::label_boxes(labels.data(), shape).len();
-        if n_labels == 0 {
-            bail!("{}: no grains (every voxel is 0)", a.labels.display());
-        }
-        if let Some(w) = grey_as_labels_warning(labels.data(), n_labels) {
-            eprintln!("warning: {}: {w}", a.labels.display());
-        }
-        let pb = progress(n_labels as u64, "measure", a.json);
-        let tick = || pb.inc(1);
         let t0 = std::time::Instant::now();
-        let out = measure_labels_meshes(
-            labels.data(),
-            shape,
-            sp,
-            &opts,
+        let out = measure_labels(
+            &labels,
+            &a,
             a.meshes.is_some(),
-            Some(&tick),
+            a.json,
+            &a.labels.display().to_string(),
         )?;
-        pb.finish_and_clear();
         compute_s = t0.elapsed().as_secs_f64();
         // Vertices are relative to voxel (0, 0, 0); the volume's origin (z, y, x) moves them
         // into scanner coordinates.
@@ -276,24 +304,64 @@ pub fn run(a: Args) -> Result<()> {
     Ok(())
 }
 
+/// One cell of the measurement table, typed: `Num` is written in full precision, `Ratio`
+/// to 6 decimals, a non-finite number as an empty cell.
+#[derive(Clone, Copy, Debug)]
+pub enum Cell {
+    Int(i64),
+    Num(f64),
+    Ratio(f64),
+    Bool(bool),
+}
+
+/// The cells of one grain's row, in the order of [`COLUMNS`] then [`EXTRA`]; `grey` is the
+/// grain's (label, voxels, mean, std) of the grey volume, if one was given.
+pub fn row_cells(m: &ParticleMeasures, grey: Option<(u32, usize, f64, f64)>) -> Vec<Cell> {
+    use Cell::*;
+    vec![
+        Int(i64::from(m.label)),
+        Int(m.n_voxels as i64),
+        Num(m.volume_m3),
+        Num(m.mesh_volume_m3),
+        Num(m.area_m2),
+        Num(m.d_eq_m),
+        Num(m.a_m),
+        Num(m.b_m),
+        Num(m.c_m),
+        Ratio(m.ei),
+        Ratio(m.fi),
+        Ratio(m.si),
+        Ratio(m.convexity),
+        Ratio(m.fd),
+        Ratio(m.fd_r2),
+        Bool(m.touches_border),
+        Num(m.extent_a_m),
+        Num(m.extent_b_m),
+        Num(m.extent_c_m),
+        Num(m.ellipsoid_a_m),
+        Num(m.ellipsoid_b_m),
+        Num(m.ellipsoid_c_m),
+        Num(m.centroid_m[0]),
+        Num(m.centroid_m[1]),
+        Num(m.centroid_m[2]),
+        Int(m.euler),
+        Bool(m.smoothed),
+        Ratio(grey.map_or(f64::NAN, |g| g.2)),
+        Ratio(grey.map_or(f64::NAN, |g| g.3)),
+    ]
+}
+
 fn write_table(
     path: &Path,
     rows: &[ParticleMeasures],
     grey: Option<&[(u32, usize, f64, f64)]>,
 ) -> Result<()> {
-    let num = |x: f64| {
-        if x.is_finite() {
-            format!("{x:e}")
-        } else {
-            String::new()
-        }
-    };
-    let ratio = |x: f64| {
-        if x.is_finite() {
-            format!("{x:.6}")
-        } else {
-            String::new()
-        }
+    let text = |c: &Cell| match *c {
+        Cell::Int(i) => i.to_string(),
+        Cell::Bool(b) => b.to_string(),
+        Cell::Num(x) if x.is_finite() => format!("{x:e}"),
+        Cell::Ratio(x) if x.is_finite() => format!("{x:.6}"),
+        _ => String::new(),
     };
     grainbreak_volume::atomic::write_atomic(path, |w| {
         let mut c = csv::Writer::from_writer(w);
@@ -301,37 +369,7 @@ fn write_table(
         c.write_record(&header)?;
         for m in rows {
             let g = grey.and_then(|g| g.binary_search_by_key(&m.label, |r| r.0).ok().map(|i| g[i]));
-            let rec = vec![
-                m.label.to_string(),
-                m.n_voxels.to_string(),
-                num(m.volume_m3),
-                num(m.mesh_volume_m3),
-                num(m.area_m2),
-                num(m.d_eq_m),
-                num(m.a_m),
-                num(m.b_m),
-                num(m.c_m),
-                ratio(m.ei),
-                ratio(m.fi),
-                ratio(m.si),
-                ratio(m.convexity),
-                ratio(m.fd),
-                ratio(m.fd_r2),
-                m.touches_border.to_string(),
-                num(m.extent_a_m),
-                num(m.extent_b_m),
-                num(m.extent_c_m),
-                num(m.ellipsoid_a_m),
-                num(m.ellipsoid_b_m),
-                num(m.ellipsoid_c_m),
-                num(m.centroid_m[0]),
-                num(m.centroid_m[1]),
-                num(m.centroid_m[2]),
-                m.euler.to_string(),
-                m.smoothed.to_string(),
-                g.map(|g| format!("{:.6}", g.2)).unwrap_or_default(),
-                g.map(|g| format!("{:.6}", g.3)).unwrap_or_default(),
-            ];
+            let rec: Vec<String> = row_cells(m, g).iter().map(text).collect();
             c.write_record(&rec)?;
         }
         c.flush()?;
@@ -340,9 +378,6 @@ fn write_table(
     .with_context(|| format!("writing {}", path.display()))
 }
 
-/// A label volume has background (0) between its grains; a CT grey image has hardly any zero
-/// voxels and thousands of distinct values. Measuring one as labels gives thousands of "grains"
-/// of a few voxels each, so the mix-up is named (a warning: a fully packed label volume is legal).
 fn grey_as_labels_warning(labels: &[u32], n_labels: usize) -> Option<String> {
     let zeros = labels.iter().filter(|&&l| l == 0).count();
     let frac = zeros as f64 / labels.len().max(1) as f64;

@@ -84,6 +84,20 @@ fn crop(data: &[u32], shape: [usize; 3], r: &[(usize, usize)]) -> Result<(Vec<u3
     Ok((out, s))
 }
 
+/// The library's scoring options for these arguments.
+pub fn options(a: &Args) -> Result<ScoreOptions> {
+    Ok(ScoreOptions {
+        gt_is_mask: if a.gt_mask {
+            Some(true)
+        } else if a.gt_labels {
+            Some(false)
+        } else {
+            None
+        },
+        mask_connectivity: Connectivity::from_number(a.mask_connectivity)?,
+    })
+}
+
 pub fn run(a: Args) -> Result<()> {
     let pred = load_labels(&a.pred, &a.input)?;
     let gt = load_labels(&a.gt, &InputArgs::default())?;
@@ -108,16 +122,7 @@ pub fn run(a: Args) -> Result<()> {
     if ps != gs {
         bail!("prediction {:?} and ground truth {:?} differ in shape (z, y, x); use --slice / --gt-crop", ps, gs);
     }
-    let opts = ScoreOptions {
-        gt_is_mask: if a.gt_mask {
-            Some(true)
-        } else if a.gt_labels {
-            Some(false)
-        } else {
-            None
-        },
-        mask_connectivity: Connectivity::from_number(a.mask_connectivity)?,
-    };
+    let opts = options(&a)?;
     let s = score(&p, &g, ps, opts)?;
     if a.json {
         let mut v = serde_json::to_value(&s)?;

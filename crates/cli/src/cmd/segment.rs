@@ -130,7 +130,8 @@ pub struct Args {
     pub json: bool,
 }
 
-fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
+/// The library's parameters for these arguments (`spacing` resolves sigmas given in metres).
+pub fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
     let normalize = match &a.normalize {
         None => None,
         Some(s) => {
@@ -225,6 +226,74 @@ fn solid_typed<T: Grey + grainbreak_volume::Voxel>(
     })
 }
 
+/// The segmentation `run` performs, on a volume in memory: the solid (threshold or `--fg-model`),
+/// then components or markers and watershed. `params` is `params(a, spacing)`; `cb` is told each
+/// step's name. Consumes the grey volume so that it is freed before the memory-heavy steps.
+/// The Python package calls this with the same `Args`, so both give the same labels.
+pub fn segment_volume(
+    vol: AnyVolume,
+    a: &Args,
+    p: &SegmentParams,
+    cb: &(dyn Fn(&str) + Sync),
+) -> Result<(Vec<u32>, SegmentSummary)> {
+    if a.method == "sam" {
+        bail!("--method sam runs through the command line (`grainbreak segment --method sam`)");
+    }
+    let shape = vol.shape();
+    let spacing = vol.spacing_m();
+    let model = match &a.fg_model {
+        Some(path) => Some(FgModel::load(path).map_err(anyhow::Error::msg)?),
+        None => None,
+    };
+    let (mask, summary) = match &vol {
+        AnyVolume::U8(v) => solid_typed(v, p, model.as_ref(), cb)?,
+        AnyVolume::U16(v) => solid_typed(v, p, model.as_ref(), cb)?,
+        AnyVolume::U32(v) => solid_typed(v, p, model.as_ref(), cb)?,
+        AnyVolume::F32(v) => solid_typed(v, p, model.as_ref(), cb)?,
+    };
+    // The grey volume is not needed any more: free it before the memory-heavy steps.
+    drop(vol);
+    if a.method == "components" {
+        // The no-splitting baseline: one label per connected component of the solid.
+        let mut s = summary;
+        cb("components");
+        let t = Instant::now();
+        let (cc, n) = grainbreak_segment::label::label(&mask, shape, p.connectivity)?;
+        s.n_grains = n;
+        s.n_markers = n;
+        s.timings.push(StepTime {
+            step: "components".into(),
+            seconds: t.elapsed().as_secs_f64(),
+        });
+        Ok((cc, s))
+    } else {
+        Ok(segment_solid(mask, shape, spacing, p, summary, cb)?)
+    }
+}
+
+/// What the segmentation decided and found (grain count, thresholds, markers, removals,
+/// warnings, step timings), as `--json` and the Python package report it.
+pub fn summary_json(summary: &SegmentSummary, p: &SegmentParams) -> serde_json::Value {
+    serde_json::json!({
+        "n_grains": summary.n_grains,
+        "solid_fraction": summary.solid_fraction,
+        "threshold": summary.thresholds.first(),
+        "thresholds": summary.thresholds,
+        "class_means": summary.class_means,
+        "window": summary.window,
+        "n_markers": summary.n_markers,
+        "holes_filled": summary.holes_filled,
+        "small_objects_removed": summary.small_objects_removed,
+        "border_grains_removed": summary.border_grains_removed,
+        "small_grains_removed": summary.small_grains_removed,
+        "merge_over": p.merge_over,
+        "merged": summary.merged,
+        "resplit": summary.resplit,
+        "warnings": summary.warnings,
+        "timings_s": summary.timings.iter().map(|t| serde_json::json!({"step": t.step, "seconds": t.seconds})).collect::<Vec<_>>(),
+    })
+}
+
 pub fn run(a: Args) -> Result<()> {
     let mut outputs: Vec<&std::path::Path> = vec![&a.out];
     outputs.extend(a.summary.as_deref());
@@ -248,41 +317,12 @@ pub fn run(a: Args) -> Result<()> {
     let spacing = vol.spacing_m();
     let origin = vol.origin_m();
     let p = params(&a, spacing)?;
-    let model = match &a.fg_model {
-        Some(path) => Some(FgModel::load(path).map_err(anyhow::Error::msg)?),
-        None => None,
-    };
-    let components = a.method == "components";
-    let quiet = a.json;
-    let pb = common::progress(12, "segment", quiet);
+    let pb = common::progress(12, "segment", a.json);
     let cb = |step: &str| {
         pb.set_message(step.to_string());
         pb.inc(1);
     };
-    let (mask, summary) = match &vol {
-        AnyVolume::U8(v) => solid_typed(v, &p, model.as_ref(), &cb)?,
-        AnyVolume::U16(v) => solid_typed(v, &p, model.as_ref(), &cb)?,
-        AnyVolume::U32(v) => solid_typed(v, &p, model.as_ref(), &cb)?,
-        AnyVolume::F32(v) => solid_typed(v, &p, model.as_ref(), &cb)?,
-    };
-    // The grey volume is not needed any more: free it before the memory-heavy steps.
-    drop(vol);
-    let (labels, mut summary) = if components {
-        // The no-splitting baseline: one label per connected component of the solid.
-        let mut s = summary;
-        cb("components");
-        let t = Instant::now();
-        let (cc, n) = grainbreak_segment::label::label(&mask, shape, p.connectivity)?;
-        s.n_grains = n;
-        s.n_markers = n;
-        s.timings.push(StepTime {
-            step: "components".into(),
-            seconds: t.elapsed().as_secs_f64(),
-        });
-        (cc, s)
-    } else {
-        segment_solid(mask, shape, spacing, &p, summary, &cb)?
-    };
+    let (labels, mut summary) = segment_volume(vol, &a, &p, &cb)?;
     pb.finish_and_clear();
     let tw = Instant::now();
     let out = Volume::new(shape, spacing, labels)?.with_origin(origin);
@@ -300,32 +340,21 @@ pub fn run(a: Args) -> Result<()> {
         seconds: tw.elapsed().as_secs_f64(),
     });
     let total = t0.elapsed().as_secs_f64();
-    let json = serde_json::json!({
+    let mut json = serde_json::json!({
         "input": a.volume.display().to_string(),
         "output": a.out.display().to_string(),
         "method": a.method,
         "fg_model": a.fg_model.as_ref().map(|p| p.display().to_string()),
         "shape": shape,
         "voxel_size_um": spacing.map(|s| s * 1e6),
-        "n_grains": summary.n_grains,
-        "solid_fraction": summary.solid_fraction,
-        "threshold": summary.thresholds.first(),
-        "thresholds": summary.thresholds,
-        "class_means": summary.class_means,
-        "window": summary.window,
-        "n_markers": summary.n_markers,
-        "holes_filled": summary.holes_filled,
-        "small_objects_removed": summary.small_objects_removed,
-        "border_grains_removed": summary.border_grains_removed,
-        "small_grains_removed": summary.small_grains_removed,
-        "merge_over": p.merge_over,
-        "merged": summary.merged,
-        "resplit": summary.resplit,
-        "warnings": summary.warnings,
-        "timings_s": summary.timings.iter().map(|t| serde_json::json!({"step": t.step, "seconds": t.seconds})).collect::<Vec<_>>(),
         "total_s": total,
         "threads": rayon::current_num_threads(),
     });
+    if let (Some(j), serde_json::Value::Object(f)) =
+        (json.as_object_mut(), summary_json(&summary, &p))
+    {
+        j.extend(f);
+    }
     if let Some(path) = &a.summary {
         let text = serde_json::to_string_pretty(&json)?;
         grainbreak_volume::atomic::write_atomic_bytes(path, text.as_bytes())?;

@@ -255,6 +255,50 @@ fn read_strengths(args: &Args) -> Result<Strengths> {
 }
 
 /// Runs the command.
+/// The fit `run` makes of `values` under these arguments, as its `--json` object without the
+/// input's description: m, sigma0 and their intervals, the options used, and the sorted
+/// strengths with their P_s under `--ps` (`points`). The Python package returns the same.
+pub fn fit_json(
+    args: &Args,
+    values: &[f64],
+) -> Result<(grainbreak_stats::WeibullFit, serde_json::Value)> {
+    if !(args.no_ci || (args.ci > 0.0 && args.ci < 1.0)) {
+        bail!(
+            "--ci must be strictly between 0 and 1 (e.g. 0.95), got {}",
+            args.ci
+        );
+    }
+    if values.len() < 2 {
+        bail!(
+            "{} strength value(s); a Weibull fit needs at least 2",
+            values.len()
+        );
+    }
+    let ci_method = args.ci_method.unwrap_or(match args.method {
+        WeibullMethod::Mle => CiMethod::LikelihoodRatio,
+        WeibullMethod::Lsq => CiMethod::Bootstrap,
+    });
+    let opts = WeibullOptions {
+        method: args.method,
+        estimator: args.estimator,
+        unbiased: args.unbiased,
+        confidence: (!args.no_ci).then_some(args.ci),
+        ci_method,
+        bootstrap_replicates: args.bootstrap,
+        seed: args.seed,
+    };
+    let fit = weibull_fit(values, &opts).context("Weibull fit")?;
+    let (sorted, ps) = survival_probabilities(values, args.estimator)?;
+    let mut v = serde_json::to_value(&fit)?;
+    let o = v.as_object_mut().expect("a struct serialises to an object");
+    o.insert("points_estimator".into(), args.estimator.name().into());
+    o.insert(
+        "points".into(),
+        serde_json::json!({ "strength": sorted, "ps": ps }),
+    );
+    Ok((fit, v))
+}
+
 pub fn run(args: Args) -> Result<()> {
     if !(args.no_ci || (args.ci > 0.0 && args.ci < 1.0)) {
         bail!(
@@ -272,35 +316,16 @@ pub fn run(args: Args) -> Result<()> {
             s.origin
         );
     }
-    let ci_method = args.ci_method.unwrap_or(match args.method {
-        WeibullMethod::Mle => CiMethod::LikelihoodRatio,
-        WeibullMethod::Lsq => CiMethod::Bootstrap,
-    });
-    let opts = WeibullOptions {
-        method: args.method,
-        estimator: args.estimator,
-        unbiased: args.unbiased,
-        confidence: (!args.no_ci).then_some(args.ci),
-        ci_method,
-        bootstrap_replicates: args.bootstrap,
-        seed: args.seed,
-    };
-    let fit = weibull_fit(&s.values, &opts).context("Weibull fit")?;
+    let (fit, v) = fit_json(&args, &s.values)?;
     let text = if args.json {
-        let (sorted, ps) = survival_probabilities(&s.values, args.estimator)?;
-        let mut v = serde_json::to_value(&fit)?;
+        let mut v = v;
         let o = v.as_object_mut().expect("a struct serialises to an object");
         o.insert("unit".into(), s.unit.map(|u| u.name).into());
         o.insert("source".into(), args.file.display().to_string().into());
         o.insert("input".into(), s.origin.clone().into());
-        o.insert("points_estimator".into(), args.estimator.name().into());
         if let Some(lab) = &s.lab {
             o.insert("lab".into(), lab.clone());
         }
-        o.insert(
-            "points".into(),
-            serde_json::json!({ "strength": sorted, "ps": ps }),
-        );
         serde_json::to_string_pretty(&v)? + "\n"
     } else {
         human(&args, &s, &fit)

@@ -193,24 +193,26 @@ fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<(), DemError> {
     write_atomic(path, |w| w.write_all(&buf))
 }
 
+/// One row of `fragments.csv`.
 #[derive(Serialize)]
-struct FragmentRow {
-    id: usize,
-    blocks: usize,
-    volume_m3: f64,
-    d_eq_m: f64,
-    centroid_x_m: f64,
-    centroid_y_m: f64,
-    centroid_z_m: f64,
-    a_m: f64,
-    b_m: f64,
-    c_m: f64,
-    area_m2: f64,
-    si: f64,
-    primary: bool,
+pub struct FragmentRow {
+    pub id: usize,
+    pub blocks: usize,
+    pub volume_m3: f64,
+    pub d_eq_m: f64,
+    pub centroid_x_m: f64,
+    pub centroid_y_m: f64,
+    pub centroid_z_m: f64,
+    pub a_m: f64,
+    pub b_m: f64,
+    pub c_m: f64,
+    pub area_m2: f64,
+    pub si: f64,
+    pub primary: bool,
 }
 
-fn fragment_rows(fr: &[Fragment]) -> Vec<FragmentRow> {
+/// The rows of `fragments.csv` for these fragments.
+pub fn fragment_rows(fr: &[Fragment]) -> Vec<FragmentRow> {
     fr.iter()
         .map(|f| FragmentRow {
             id: f.id,

@@ -65,6 +65,18 @@ impl Crusher {
     /// Run until failure, the closure limit or the step limit; `progress` is called at every
     /// recorded row.
     pub fn run(&mut self, mut progress: impl FnMut(&Progress)) -> Result<StopReason, DemError> {
+        self.run_until(|p| {
+            progress(p);
+            true
+        })
+    }
+
+    /// [`Crusher::run`] with a callback that may stop the run: returning `false` ends it with
+    /// [`DemError::Interrupted`] (a user's Ctrl-C; the crusher is then mid-run, not finished).
+    pub fn run_until(
+        &mut self,
+        mut progress: impl FnMut(&Progress) -> bool,
+    ) -> Result<StopReason, DemError> {
         self.record()?;
         loop {
             if self.p.vtk_every > 0 && self.step_count % self.p.vtk_every == 0 {
@@ -102,13 +114,18 @@ impl Crusher {
             let at_record = self.step_count % self.p.record_every == 0;
             if at_record {
                 self.record()?;
-                progress(&Progress {
+                let go_on = progress(&Progress {
                     step: self.step_count,
                     closure_ratio: closure / self.gap0_m,
                     force_n: f,
                     peak_n: self.peak_force_n,
                     broken: self.n_tension + self.n_shear,
                 });
+                if !go_on {
+                    return Err(DemError::Interrupted {
+                        step: self.step_count,
+                    });
+                }
             }
             // The failure rules (fragment graphs: costlier than a step) are evaluated once per
             // filter window of closure, a physical cadence independent of the output.
