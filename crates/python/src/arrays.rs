@@ -31,9 +31,11 @@ fn not_an_array(what: &str, a: &Bound<'_, PyAny>) -> PyErr {
 fn take<T: Element + Copy>(a: &Bound<'_, PyAny>) -> Option<(Vec<T>, Vec<usize>)> {
     let ro = a.extract::<PyReadonlyArrayDyn<'_, T>>().ok()?;
     let shape = ro.shape().to_vec();
+    // `as_slice` also succeeds for Fortran order (memory order, not (z, y, x)): only a
+    // C-contiguous array is taken as one block.
     let data = match ro.as_slice() {
-        Ok(s) => s.to_vec(),
-        Err(_) => ro.as_array().iter().copied().collect(),
+        Ok(s) if ro.is_c_contiguous() => s.to_vec(),
+        _ => ro.as_array().iter().copied().collect(),
     };
     Some((data, shape))
 }

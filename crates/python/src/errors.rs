@@ -111,8 +111,15 @@ fn classify(e: &anyhow::Error) -> Kind {
         if c.downcast_ref::<std::io::Error>().is_some() {
             return Kind::Input;
         }
+        if c.downcast_ref::<grainbreak_study::runner::StudyError>()
+            .is_some()
+        {
+            return Kind::Run;
+        }
     }
-    Kind::Run
+    // What is left are the command line's own checks of the data (`no grains`, shapes that
+    // differ, too few values): input errors.
+    Kind::Input
 }
 
 impl Failure {

@@ -222,7 +222,7 @@ def crush(vertices: np.ndarray, faces: np.ndarray, *, progress: Progress = None,
     vertices: (n, 3) in metres (or ``mesh_unit``), faces: (m, 3) vertex indices; a closed mesh.
     Options: the CLI's (``blocks``, ``seed``, ``section``, ``scale_to_d="1.5mm"``,
     ``mesh_unit``, ``threads``, ``config`` = a TOML file) and every crusher parameter under
-    its study.toml ``[crush]`` name (``pb_rmul=0.5``, ``platen_velocity_m_s=0.04``, ...).
+    its study.toml ``[crush]`` name (``bond_radius_multiplier=0.5``, ``platen_velocity_m_s=0.04``, ...).
     """
     d = _native.crush(vertices, faces, progress=progress, **options)
     return CrushResult(
