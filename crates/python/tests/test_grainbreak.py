@@ -10,6 +10,7 @@ import json
 import math
 import os
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -385,3 +386,38 @@ def write_binary_stl(path, v, f):
 def mesh_volume(v, f):
     a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
     return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+MEMORY_PROBE = """
+import sys, numpy as np, grainbreak as gb
+def hwm():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM"):
+            return int(line.split()[1]) * 1024
+a = np.ones((100, 512, 1024), dtype=np.uint32, order=sys.argv[1])  # 210 MB
+h0 = hwm()
+gb.write_volume(sys.argv[2], a, 1e-5)
+print((hwm() - h0) / a.nbytes)
+"""
+
+
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_an_array_is_copied_once_on_the_way_in(tmp_path, order):
+    if not Path("/proc/self/status").exists():
+        pytest.skip("needs /proc (Linux)")
+    r = subprocess.run([sys.executable, "-c", MEMORY_PROBE, order, str(tmp_path / "v.tif")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    growth = float(r.stdout)
+    # One copy of the array (plus the writer's small buffers); two copies would be >= 2.
+    assert 0.9 < growth < 1.3, growth
+
+
+def test_quickstart_runs(tmp_path):
+    pytest.importorskip("matplotlib")
+    script = ROOT / "examples" / "python" / "quickstart.py"
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count("crush     label") == 3 and "weibull   m" in r.stdout
+    png = (tmp_path / "survival.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
