@@ -146,9 +146,10 @@ impl Failure {
 /// does not run the panic hook, so nothing is printed.
 struct Stop;
 
-/// Progress reporting and Ctrl-C for a call running without the GIL: `tell` takes the GIL,
-/// checks for signals, calls the user's callback (stage name, fraction done or None), and
-/// answers whether to go on. The first exception is kept and raised when the call returns.
+/// Progress reporting and Ctrl-C for a call running without the GIL: `tell` answers whether
+/// to go on (no once a Ctrl-C was seen by [`detach`] or the callback raised) and calls the
+/// user's callback (stage name, fraction done or None) with the GIL. The first exception is
+/// kept and raised when the call returns.
 pub struct Progress {
     callback: Option<Py<PyAny>>,
     error: Mutex<Option<PyErr>>,
@@ -167,7 +168,6 @@ impl Progress {
             return false;
         }
         let r = Python::attach(|py| -> PyResult<()> {
-            py.check_signals()?;
             if let Some(cb) = &self.callback {
                 cb.call1(py, (stage, fraction))?;
             }
@@ -192,6 +192,13 @@ impl Progress {
         }
     }
 
+    /// Stop at the next progress point with `e` (a KeyboardInterrupt seen by [`detach`]).
+    fn stop_with(&self, e: PyErr) {
+        if let Ok(mut slot) = self.error.lock() {
+            slot.get_or_insert(e);
+        }
+    }
+
     fn take_error(&self) -> Option<PyErr> {
         self.error.lock().ok().and_then(|mut e| e.take())
     }
@@ -199,12 +206,52 @@ impl Progress {
 
 /// Run `f` without the GIL (other Python threads go on), turning its failure, a stop asked by
 /// `progress`, or a panic into the Python exception it stands for.
+///
+/// The work runs on a thread of its own while the calling thread waits without the GIL and
+/// checks for signals every 50 ms: Python runs signal handlers only on its main thread, so a
+/// Ctrl-C is seen here and handed to `progress`, which stops the work at its next progress
+/// point (without `progress`, the work finishes and the KeyboardInterrupt is raised then).
 pub fn detach<T: Send>(
     py: Python<'_>,
     progress: Option<&Progress>,
     f: impl FnOnce() -> Result<T> + Send,
 ) -> PyResult<T> {
-    let r = py.detach(|| std::panic::catch_unwind(AssertUnwindSafe(f)));
+    let mut signal: Option<PyErr> = None;
+    let r = std::thread::scope(|s| {
+        let (tx, rx) = std::sync::mpsc::channel();
+        // Locked only by this thread; the mutex makes the receiver shareable with `detach`.
+        let rx = Mutex::new(rx);
+        let worker = s.spawn(move || {
+            let r = std::panic::catch_unwind(AssertUnwindSafe(f));
+            let _ = tx.send(());
+            r
+        });
+        loop {
+            let done = py.detach(|| {
+                let rx = rx.lock().expect("only this thread locks it");
+                !matches!(
+                    rx.recv_timeout(std::time::Duration::from_millis(50)),
+                    Err(std::sync::mpsc::RecvTimeoutError::Timeout)
+                )
+            });
+            if done {
+                break;
+            }
+            if let Err(e) = py.check_signals() {
+                match progress {
+                    Some(p) => p.stop_with(e),
+                    None => {
+                        signal.get_or_insert(e);
+                    }
+                }
+            }
+        }
+        // The worker catches its own panics, so joining it cannot fail.
+        worker.join().unwrap_or_else(Err)
+    });
+    if let Some(e) = signal {
+        return Err(e);
+    }
     let stopped = |fallback: PyErr| progress.and_then(|p| p.take_error()).unwrap_or(fallback);
     match r {
         Ok(Ok(v)) => Ok(v),

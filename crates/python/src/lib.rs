@@ -58,6 +58,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(api_stats::fit, m)?)?;
     m.add_function(wrap_pyfunction!(api_study::study, m)?)?;
     m.add_function(wrap_pyfunction!(options_help, m)?)?;
+    m.add_function(wrap_pyfunction!(_panic_for_test, m)?)?;
     Ok(())
 }
 
@@ -79,5 +80,14 @@ fn options_help(function: &str) -> PyResult<String> {
                 "no options table for `{other}`"
             )))
         }
+    })
+}
+
+/// Panics inside the boundary guard, for the test suite: a Rust panic must reach Python as
+/// `GrainbreakError`, never as `PanicException`.
+#[pyfunction]
+fn _panic_for_test(py: Python<'_>) -> PyResult<()> {
+    errors::detach(py, None, || -> errors::Result<()> {
+        panic!("deliberate panic of the test suite")
     })
 }

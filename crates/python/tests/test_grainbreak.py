@@ -252,6 +252,28 @@ def test_a_progress_exception_stops_the_crush_and_is_raised(grain):
         gb.segment(np.zeros((8, 16, 16), np.uint8) + 1, 1e-5, progress=bad)
 
 
+def test_ctrl_c_stops_a_crush_soon(grain):
+    import signal
+
+    v, f = grain
+    t0 = time.time()
+    full = gb.crush(v, f, blocks=120, seed=1, threads=1)
+    full_s = time.time() - t0
+    timer = threading.Timer(0.2 * full_s, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    t0 = time.time()
+    with pytest.raises(KeyboardInterrupt):
+        gb.crush(v, f, blocks=120, seed=1, threads=1)
+    timer.join()
+    assert full.summary["steps"] > 0
+    assert time.time() - t0 < 0.6 * full_s, "the crush ran on after Ctrl-C"
+
+
+def test_a_panic_is_a_grainbreak_error():
+    with pytest.raises(gb.GrainbreakError, match="internal error"):
+        gb._native._panic_for_test()
+
+
 # ---------------------------------------------------------------- statistics
 
 def test_weibull_glass_fibre_reference():
