@@ -36,9 +36,20 @@ pub struct Args {
     /// slice to that grain (branches of non-convex grains).
     #[arg(long, default_value_t = 0.7)]
     pub attach_fraction: f64,
+    /// Attach a piece only if its volume is at most this fraction of the grain it joins (a
+    /// lobe of a non-convex grain is small; a grain under another's overhang is not).
+    #[arg(long, default_value_t = 0.1)]
+    pub attach_max_volume_ratio: f64,
     /// Disable piece attachment.
     #[arg(long)]
     pub no_attach: bool,
+    /// Cut a track where its section area falls below this fraction of the largest area on
+    /// both sides (two grains stacked in z, linked cap to cap), in (0, 1).
+    #[arg(long, default_value_t = 0.5)]
+    pub valley_ratio: f64,
+    /// Disable the valley cut.
+    #[arg(long)]
+    pub no_valley: bool,
     /// Minimum z-extent of a kept grain, in slices.
     #[arg(long, default_value_t = 2)]
     pub min_z: usize,
@@ -86,7 +97,9 @@ pub fn run(a: Args) -> Result<()> {
         } else {
             Some(a.attach_fraction)
         },
+        attach_max_volume_ratio: a.attach_max_volume_ratio,
         min_z: a.min_z,
+        valley_ratio: (!a.no_valley).then_some(a.valley_ratio),
     };
     let pb = common::progress(3, "stitch", a.json);
     let input = if a.split_pieces {

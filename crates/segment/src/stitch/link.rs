@@ -29,8 +29,16 @@ pub struct StitchOptions {
     pub fill_gaps: bool,
     /// Piece attachment threshold on the piece's own area; `None` disables it.
     pub attach_fraction: Option<f64>,
+    /// A piece is attached only if its volume is at most this fraction of the grain it joins
+    /// (a lobe or branch of a non-convex grain is a small part of it; a grain resting on
+    /// another under its overhang is not). 1 or more attaches regardless of size.
+    pub attach_max_volume_ratio: f64,
     /// Minimum z-extent of a kept grain, in slices (1 keeps everything).
     pub min_z: usize,
+    /// Valley cut: a track is cut where its section area falls below this fraction of the
+    /// largest area on both sides (two grains stacked in z meet cap to cap; a convex grain's
+    /// area rises and falls once). `None` disables it.
+    pub valley_ratio: Option<f64>,
 }
 
 impl Default for StitchOptions {
@@ -43,7 +51,9 @@ impl Default for StitchOptions {
             max_gap: 2,
             fill_gaps: true,
             attach_fraction: Some(0.7),
+            attach_max_volume_ratio: 0.1,
             min_z: 2,
+            valley_ratio: Some(0.5),
         }
     }
 }
@@ -66,6 +76,8 @@ pub struct StitchReport {
     pub gap_pixels_filled: u64,
     /// Track pieces attached to a neighbouring grain.
     pub pieces_attached: u64,
+    /// Tracks cut at an area valley (two grains meeting cap to cap).
+    pub valley_cuts: u64,
     /// Tracks dropped for spanning fewer than `min_z` slices.
     pub objects_dropped: u64,
     /// Voxels of the dropped tracks.
@@ -131,6 +143,68 @@ fn greedy(
     acc
 }
 
+/// Cut every track at its deep area valleys: a section whose area is below `ratio` times the
+/// largest area before it and the largest after it on the same track. The link cut is the one
+/// beside the valley section with the smaller IoU (where the two grains' caps meet). Repeats
+/// on the pieces until no valley is left. Returns the number of cuts.
+fn valley_cuts(
+    s: &Sections,
+    shared: &HashMap<(usize, usize), u64>,
+    ratio: f64,
+    succ: &mut [Option<usize>],
+    pred: &mut [Option<usize>],
+) -> u64 {
+    let mut cuts = 0;
+    let mut stack: Vec<usize> = (0..succ.len()).filter(|&g| pred[g].is_none()).collect();
+    // Work on tracks by their first section; a cut pushes the second piece's start.
+    while let Some(start) = stack.pop() {
+        let mut track = vec![start];
+        while let Some(n) = succ[*track.last().expect("non-empty")] {
+            track.push(n);
+        }
+        if track.len() < 3 {
+            continue;
+        }
+        let area: Vec<f64> = track.iter().map(|&g| s.area[g] as f64).collect();
+        let n = area.len();
+        let mut left = vec![0.0f64; n];
+        let mut right = vec![0.0f64; n];
+        for i in 1..n {
+            left[i] = left[i - 1].max(area[i - 1]);
+        }
+        for i in (0..n - 1).rev() {
+            right[i] = right[i + 1].max(area[i + 1]);
+        }
+        // The deepest valley first (relative to the smaller side), ties by position.
+        let deepest = (1..n - 1)
+            .filter(|&i| area[i] < ratio * left[i].min(right[i]))
+            .min_by(|&i, &j| {
+                (area[i] / left[i].min(right[i]))
+                    .total_cmp(&(area[j] / left[j].min(right[j])))
+                    .then(i.cmp(&j))
+            });
+        let Some(i) = deepest else { continue };
+        let link_iou = |a: usize, b: usize| {
+            iou(
+                s.area[a],
+                s.area[b],
+                shared.get(&(a, b)).copied().unwrap_or(0),
+            )
+        };
+        let (a, b) = if link_iou(track[i - 1], track[i]) <= link_iou(track[i], track[i + 1]) {
+            (track[i - 1], track[i])
+        } else {
+            (track[i], track[i + 1])
+        };
+        succ[a] = None;
+        pred[b] = None;
+        cuts += 1;
+        stack.push(start);
+        stack.push(b);
+    }
+    cuts
+}
+
 fn check(o: &StitchOptions) -> Result<()> {
     let bad = |name, reason: String| Err(SegmentError::BadParam { name, reason });
     if !(o.min_overlap.is_finite() && o.min_overlap > 0.0 && o.min_overlap <= 1.0) {
@@ -152,6 +226,17 @@ fn check(o: &StitchOptions) -> Result<()> {
         if !(a.is_finite() && a > 0.0 && a <= 1.0) {
             return bad("attach_fraction", format!("{a} must be in (0, 1]"));
         }
+    }
+    if let Some(v) = o.valley_ratio {
+        if !(v.is_finite() && v > 0.0 && v < 1.0) {
+            return bad("valley_ratio", format!("{v} must be in (0, 1)"));
+        }
+    }
+    if !(o.attach_max_volume_ratio.is_finite() && o.attach_max_volume_ratio > 0.0) {
+        return bad(
+            "attach_max_volume_ratio",
+            format!("{} must be positive", o.attach_max_volume_ratio),
+        );
     }
     if o.min_z == 0 {
         return bad("min_z", "must be >= 1 slice".into());
@@ -231,6 +316,17 @@ pub fn stitch(labels: &[u32], shape: Shape, o: &StitchOptions) -> Result<(Vec<u3
     }
     rep.gaps_closed = gap_links.len() as u64;
 
+    if let Some(v) = o.valley_ratio {
+        let shared: HashMap<(usize, usize), u64> = tables
+            .iter()
+            .flatten()
+            .flatten()
+            .map(|e| ((e.a, e.b), e.pixels))
+            .collect();
+        rep.valley_cuts = valley_cuts(&s, &shared, v, &mut succ, &mut pred);
+        gap_links.retain(|&(a, b)| succ[a] == Some(b));
+    }
+
     let mut parent: Vec<usize> = (0..ns).collect();
     for (a, b) in succ.iter().enumerate() {
         if let Some(b) = *b {
@@ -263,11 +359,25 @@ pub fn stitch(labels: &[u32], shape: Shape, o: &StitchOptions) -> Result<(Vec<u3
                 best_above[e.a] = Some((e.pixels, e.b));
             }
         }
+        // Track volumes (pixels), kept per root as pieces join.
+        let mut vol = vec![0u64; ns];
+        for g in 0..ns {
+            let r = find(&mut parent, g);
+            vol[r] += s.area[g];
+        }
         for g in 0..ns {
             for (c, other) in [best_below[g], best_above[g]].into_iter().flatten() {
-                if c as f64 >= af * s.area[g] as f64 && union(&mut parent, g, other) {
-                    rep.pieces_attached += 1;
+                let (rg, ro) = (find(&mut parent, g), find(&mut parent, other));
+                if rg == ro || (c as f64) < af * s.area[g] as f64 {
+                    continue;
                 }
+                if vol[rg] as f64 > o.attach_max_volume_ratio * vol[ro] as f64 {
+                    continue;
+                }
+                let total = vol[rg] + vol[ro];
+                union(&mut parent, g, other);
+                vol[find(&mut parent, g)] = total;
+                rep.pieces_attached += 1;
             }
         }
     }

@@ -19,15 +19,20 @@
 //!    (1 <= g <= `max_gap` missing slices) by the same greedy one-to-one rule on the table of
 //!    slices z, z + 1 + g, smaller gaps first. With `fill_gaps` the missing sections are drawn
 //!    as the intersection of the two end sections, on unlabelled pixels only.
-//! 4. **Piece attachment** (optional): a track starting at z whose first section lies mostly
+//! 4. **Valley cut**: a track whose section area falls below `valley_ratio` of its largest
+//!    area on both sides is two grains met cap to cap (a convex grain's area rises and falls
+//!    once along z; the overlap rule accepts a small cap inside the next grain's section), so
+//!    it is cut at the link beside the valley with the smaller IoU.
+//! 5. **Piece attachment** (optional): a track starting at z whose first section lies mostly
 //!    (>= `attach_fraction` of its area) inside one section of z-1 is a second branch of a
 //!    non-convex grain (Y-shaped in z) and joins that grain; mirrored for track ends. The same
-//!    geometry occurs where a grain rests on another, which is why it is a documented option:
-//!    the design notes measure ~4 % merged grains with it and +90 % count without it on dense
-//!    packings when linking uses IoU only.
-//! 5. **Minimum z-extent**: tracks spanning fewer than `min_z` slices are dropped (spurious
+//!    geometry occurs where a grain rests under another's overhang, so a piece joins only if
+//!    its volume is at most `attach_max_volume_ratio` of the grain's (a lobe is a small part
+//!    of its grain; a neighbour is not). On the independent phantom of bench/segment the
+//!    unlimited rule merged 91 of 848 grains that way.
+//! 6. **Minimum z-extent**: tracks spanning fewer than `min_z` slices are dropped (spurious
 //!    single-slice masks).
-//! 6. Optional [`refine::refine_watershed`]: 3D seeded watershed of the distance map of the
+//! 7. Optional [`refine::refine_watershed`]: 3D seeded watershed of the distance map of the
 //!    solid with the cores of the stitched grains as markers.
 //!
 //! Output grains are numbered 1..=n in order of their first section (z, then input label value).

@@ -205,11 +205,19 @@ fn non_convex_piece_attaches_and_min_z_drops_specks() {
     v[(2 * 20 + 18) * 40 + 38] = 4;
     let (_, rep) = stitch(&v, shape, &plain()).unwrap();
     assert_eq!(rep.n_grains, 3);
+    // The second arm is 14 % of the grain's volume: above the default size limit of a piece
+    // (0.1, chosen on the independent phantom of bench/segment where larger "pieces" were
+    // mostly other grains), so by default it stays a grain of its own ...
+    let (_, rep) = stitch(&v, shape, &StitchOptions::default()).unwrap();
+    assert_eq!(rep.n_grains, 2, "{rep:?}");
+    assert_eq!(rep.pieces_attached, 0);
+    // ... and with the limit lifted it joins the U.
     let (out, rep) = stitch(
         &v,
         shape,
         &StitchOptions {
             min_z: 2,
+            attach_max_volume_ratio: 0.2,
             ..StitchOptions::default()
         },
     )
@@ -416,4 +424,36 @@ fn deterministic_across_thread_counts() {
             .install(|| stitch(&sl, shape, &StitchOptions::default()).unwrap().0)
     };
     assert_eq!(run(1), run(3));
+}
+
+#[test]
+fn two_grains_stacked_cap_to_cap_are_cut_at_the_area_valley() {
+    // Two balls of radius 6 stacked in z, touching at one point: the overlap rule links the
+    // lower ball's last small section to the upper ball's first (one-to-one allows it), so
+    // the track's area profile rises, falls to a cap and rises again.
+    let shape = [26, 20, 20];
+    let mut v = vec![0u32; 26 * 20 * 20];
+    for (zc, l) in [(6.5f64, 1u32), (19.0, 1)] {
+        for z in 0..26 {
+            let dz = z as f64 - zc;
+            let r2 = 36.0 - dz * dz;
+            if r2 > 0.0 {
+                disc(&mut v, shape, z, 10.0, 10.0, r2.sqrt(), l);
+            }
+        }
+    }
+    let no_valley = StitchOptions {
+        valley_ratio: None,
+        ..plain()
+    };
+    let (_, rep) = stitch(&v, shape, &no_valley).unwrap();
+    assert_eq!(
+        rep.n_grains, 1,
+        "without the cut the stack is one grain: {rep:?}"
+    );
+    let (out, rep) = stitch(&v, shape, &plain()).unwrap();
+    assert_eq!(rep.n_grains, 2, "{rep:?}");
+    assert_eq!(rep.valley_cuts, 1);
+    // Each ball keeps its own centre slice.
+    assert_ne!(at(&out, shape, 6, 10, 10), at(&out, shape, 19, 10, 10));
 }
