@@ -25,7 +25,8 @@ use crate::markers::{h_maxima, label_markers, peak_local_max, peaks_to_labels, P
 use crate::median::median_filter;
 use crate::normalize::normalize_percentile;
 use crate::postprocess::{
-    merge_over_segmented, remove_border_labels, remove_small_labels, resplit_under_segmented,
+    merge_by_saddle, merge_over_segmented, remove_border_labels, remove_small_labels,
+    resplit_under_segmented,
 };
 use crate::smooth::{bilateral_filter, gaussian_filter, Sigma};
 use crate::threshold::{binarize, threshold_multiotsu, threshold_otsu, threshold_otsu_level};
@@ -128,6 +129,9 @@ pub struct SegmentParams {
     /// Merge grains whose spam over-segmentation coefficient exceeds this (default
     /// [`DEFAULT_MERGE_OVER`]; `None` = the bare spam watershed).
     pub merge_over: Option<f64>,
+    /// Merge neighbouring grains whose boundary saddle on the distance map reaches this
+    /// fraction of the smaller grain's maximum ([`merge_by_saddle`]); `None` = off.
+    pub merge_saddle: Option<f64>,
     /// Re-split grains whose spam under-segmentation coefficient exceeds this.
     pub resplit_under: Option<f64>,
     /// h (voxels) of the re-split markers.
@@ -151,6 +155,7 @@ impl Default for SegmentParams {
             remove_border: false,
             min_grain_voxels: 0,
             merge_over: Some(DEFAULT_MERGE_OVER),
+            merge_saddle: None,
             resplit_under: None,
             resplit_h: 0.5,
         }
@@ -611,7 +616,6 @@ fn mask_to_labels(
             rel_spacing: rel,
         },
     )?;
-    drop(dist);
     clock.stop("watershed");
     // Solid components without a marker (possible with peak_local_max and exclude_border)
     // stay 0 in the flood; give each its own label rather than losing solid.
@@ -644,9 +648,16 @@ fn mask_to_labels(
         ));
     }
     drop(mask);
+    if let Some(r) = params.merge_saddle {
+        clock.start("merge_by_saddle");
+        dist.par_iter_mut().for_each(|d| *d = -*d);
+        summary.merged += merge_by_saddle(&mut labels, &dist, shape, r)?;
+        clock.stop("merge_by_saddle");
+    }
+    drop(dist);
     if let Some(t) = params.merge_over {
         clock.start("merge_over_segmented");
-        summary.merged = merge_over_segmented(&mut labels, shape, spacing, t)?;
+        summary.merged += merge_over_segmented(&mut labels, shape, spacing, t)?;
         clock.stop("merge_over_segmented");
     }
     if let Some(t) = params.resplit_under {

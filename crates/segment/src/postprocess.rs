@@ -486,6 +486,39 @@ mod tests {
         }
     }
 
+    /// Two balls of radius 8 whose centres are `gap` apart, split at the mid-plane x = 20
+    /// into labels 1 and 2, with the distance map of their union.
+    fn two_balls(gap: f64) -> (Vec<u32>, Vec<f32>, Shape) {
+        let shape = [24, 24, 40];
+        let mut l = vec![0u32; 24 * 24 * 40];
+        ball(shape, [12.0, 12.0, 20.0 - gap / 2.0], 8.0, 1, &mut l);
+        ball(shape, [12.0, 12.0, 20.0 + gap / 2.0], 8.0, 1, &mut l);
+        let mask: Vec<bool> = l.iter().map(|&v| v != 0).collect();
+        let d = distance_transform_edt(&mask, shape, [1.0; 3]).unwrap();
+        for (i, v) in l.iter_mut().enumerate() {
+            if *v != 0 && i % 40 >= 20 {
+                *v = 2;
+            }
+        }
+        (l, d, shape)
+    }
+
+    #[test]
+    fn saddle_merge_joins_a_cut_grain_and_keeps_a_neck() {
+        // Centres 4 apart: one thick body cut through (saddle 7.75 of max 8, ratio ~0.97).
+        let (mut l, d, shape) = two_balls(4.0);
+        assert_eq!(merge_by_saddle(&mut l, &d, shape, 0.8).unwrap(), 1);
+        assert_eq!(l.iter().copied().max(), Some(1));
+        // Centres 14 apart: two balls meeting at a neck of radius sqrt(64 - 49) = 3.9
+        // (saddle ~3.4 of max 8, ratio ~0.45): two grains stay.
+        let (mut l, d, shape) = two_balls(14.0);
+        assert_eq!(merge_by_saddle(&mut l, &d, shape, 0.8).unwrap(), 0);
+        assert_eq!(l.iter().copied().max(), Some(2));
+        // The same neck merges when the ratio asked is below its own.
+        assert_eq!(merge_by_saddle(&mut l, &d, shape, 0.3).unwrap(), 1);
+        assert!(merge_by_saddle(&mut l, &d, shape, 1.5).is_err());
+    }
+
     #[test]
     fn border_and_small_labels_are_removed() {
         let mut l = vec![0u32; 5 * 5 * 5];
@@ -548,4 +581,121 @@ mod tests {
         assert_eq!(two.iter().cloned().max().unwrap(), 2);
         assert_ne!(two[(12 * 25 + 12) * 45 + 11], two[(12 * 25 + 12) * 45 + 31]);
     }
+}
+
+/// Merge neighbouring grains whose shared boundary is not a neck: with `dist` the distance map
+/// of the solid, two regions a, b touching across faces (6-neighbours) are merged when the
+/// highest distance on their boundary (the saddle, min of the two voxels' distances) reaches
+/// `ratio` times the smaller of their maxima. Two grains in contact meet at a neck (the saddle
+/// is well below both centres); one grain cut in two by a spurious marker is cut through its
+/// body (the saddle is near the smaller piece's maximum). The relative test does not depend on
+/// the grain size in voxels, unlike an absolute h. Pairs are merged by decreasing ratio with
+/// the maxima of merged groups updated, so a chain of pieces merges step by step. Labels are
+/// renumbered 1..n. Returns the number of merges.
+pub fn merge_by_saddle(
+    labels: &mut [u32],
+    dist: &[f32],
+    shape: Shape,
+    ratio: f64,
+) -> Result<usize> {
+    check_shape(labels.len(), shape)?;
+    check_shape(dist.len(), shape)?;
+    if !(ratio.is_finite() && ratio > 0.0 && ratio <= 1.0) {
+        return Err(SegmentError::BadParam {
+            name: "merge_saddle",
+            reason: format!("{ratio} must be in (0, 1]"),
+        });
+    }
+    let n = labels.par_iter().copied().max().unwrap_or(0) as usize;
+    if n < 2 {
+        return Ok(0);
+    }
+    let [nz, ny, nx] = shape;
+    let plane = ny * nx;
+    // Per-slab maxima and boundary saddles, merged in slab order (deterministic).
+    type Found = (Vec<f32>, std::collections::HashMap<(u32, u32), f32>);
+    let slabs: Vec<Found> = (0..nz)
+        .into_par_iter()
+        .map(|z| {
+            let mut maxd = vec![0f32; n + 1];
+            let mut sad: std::collections::HashMap<(u32, u32), f32> = Default::default();
+            let mut see = |p: usize, q: usize| {
+                let (a, b) = (labels[p], labels[q]);
+                if a != 0 && b != 0 && a != b {
+                    let s = dist[p].min(dist[q]);
+                    let e = sad.entry((a.min(b), a.max(b))).or_insert(0.0);
+                    *e = e.max(s);
+                }
+            };
+            for y in 0..ny {
+                for x in 0..nx {
+                    let p = z * plane + y * nx + x;
+                    let l = labels[p] as usize;
+                    if l != 0 {
+                        maxd[l] = maxd[l].max(dist[p]);
+                    }
+                    if x + 1 < nx {
+                        see(p, p + 1);
+                    }
+                    if y + 1 < ny {
+                        see(p, p + nx);
+                    }
+                    if z + 1 < nz {
+                        see(p, p + plane);
+                    }
+                }
+            }
+            (maxd, sad)
+        })
+        .collect();
+    let mut maxd = vec![0f32; n + 1];
+    let mut sad: std::collections::HashMap<(u32, u32), f32> = Default::default();
+    for (m, s) in slabs {
+        for (a, b) in maxd.iter_mut().zip(m) {
+            *a = a.max(b);
+        }
+        for (k, v) in s {
+            let e = sad.entry(k).or_insert(0.0);
+            *e = e.max(v);
+        }
+    }
+    let rel = |a: usize, b: usize, s: f32, maxd: &[f32]| {
+        let m = maxd[a].min(maxd[b]);
+        if m > 0.0 {
+            f64::from(s) / f64::from(m)
+        } else {
+            0.0
+        }
+    };
+    let mut pairs: Vec<(f64, u32, u32, f32)> = sad
+        .iter()
+        .map(|(&(a, b), &s)| (rel(a as usize, b as usize, s, &maxd), a, b, s))
+        .filter(|p| p.0 >= ratio)
+        .collect();
+    pairs.sort_by(|x, y| y.0.total_cmp(&x.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+    let mut parent: Vec<u32> = (0..=n as u32).collect();
+    fn root(p: &mut [u32], mut a: u32) -> u32 {
+        while p[a as usize] != a {
+            p[a as usize] = p[p[a as usize] as usize];
+            a = p[a as usize];
+        }
+        a
+    }
+    let mut merges = 0;
+    for (_, a, b, s) in pairs {
+        let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
+        if ra == rb || rel(ra as usize, rb as usize, s, &maxd) < ratio {
+            continue;
+        }
+        let (keep, gone) = (ra.min(rb), ra.max(rb));
+        parent[gone as usize] = keep;
+        maxd[keep as usize] = maxd[keep as usize].max(maxd[gone as usize]);
+        merges += 1;
+    }
+    if merges > 0 {
+        let map: Vec<u32> = (0..=n as u32).map(|l| root(&mut parent, l)).collect();
+        labels.par_iter_mut().for_each(|l| *l = map[*l as usize]);
+        crate::label::relabel_sequential(labels);
+    }
+    Ok(merges)
 }

@@ -116,6 +116,10 @@ pub struct Args {
     /// --connectivity 6` the scikit-image pipeline).
     #[arg(long)]
     pub no_merge: bool,
+    /// Merge neighbouring grains whose boundary on the distance map is no neck: the saddle
+    /// reaches this fraction of the smaller grain's maximum distance, in (0, 1].
+    #[arg(long, value_name = "RATIO")]
+    pub merge_saddle: Option<f64>,
     /// Re-split grains whose spam under-segmentation coefficient (convex / actual volume) exceeds this (e.g. 1.15).
     #[arg(long)]
     pub resplit_under: Option<f64>,
@@ -207,6 +211,7 @@ pub fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
         remove_border: a.remove_border,
         min_grain_voxels: a.min_grain,
         merge_over: (!a.no_merge).then_some(a.merge_over),
+        merge_saddle: a.merge_saddle,
         resplit_under: a.resplit_under,
         resplit_h: a.resplit_h,
     })
