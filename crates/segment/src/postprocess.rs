@@ -466,123 +466,6 @@ pub fn resplit_under_segmented(
     Ok(splits)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn ball(shape: Shape, c: [f64; 3], r: f64, lab: u32, out: &mut [u32]) {
-        let [nz, ny, nx] = shape;
-        for z in 0..nz {
-            for y in 0..ny {
-                for x in 0..nx {
-                    let d2 = (z as f64 - c[0]).powi(2)
-                        + (y as f64 - c[1]).powi(2)
-                        + (x as f64 - c[2]).powi(2);
-                    if d2 <= r * r {
-                        out[(z * ny + y) * nx + x] = lab;
-                    }
-                }
-            }
-        }
-    }
-
-    /// Two balls of radius 8 whose centres are `gap` apart, split at the mid-plane x = 20
-    /// into labels 1 and 2, with the distance map of their union.
-    fn two_balls(gap: f64) -> (Vec<u32>, Vec<f32>, Shape) {
-        let shape = [24, 24, 40];
-        let mut l = vec![0u32; 24 * 24 * 40];
-        ball(shape, [12.0, 12.0, 20.0 - gap / 2.0], 8.0, 1, &mut l);
-        ball(shape, [12.0, 12.0, 20.0 + gap / 2.0], 8.0, 1, &mut l);
-        let mask: Vec<bool> = l.iter().map(|&v| v != 0).collect();
-        let d = distance_transform_edt(&mask, shape, [1.0; 3]).unwrap();
-        for (i, v) in l.iter_mut().enumerate() {
-            if *v != 0 && i % 40 >= 20 {
-                *v = 2;
-            }
-        }
-        (l, d, shape)
-    }
-
-    #[test]
-    fn saddle_merge_joins_a_cut_grain_and_keeps_a_neck() {
-        // Centres 4 apart: one thick body cut through (saddle 7.75 of max 8, ratio ~0.97).
-        let (mut l, d, shape) = two_balls(4.0);
-        assert_eq!(merge_by_saddle(&mut l, &d, shape, 0.8).unwrap(), 1);
-        assert_eq!(l.iter().copied().max(), Some(1));
-        // Centres 14 apart: two balls meeting at a neck of radius sqrt(64 - 49) = 3.9
-        // (saddle ~3.4 of max 8, ratio ~0.45): two grains stay.
-        let (mut l, d, shape) = two_balls(14.0);
-        assert_eq!(merge_by_saddle(&mut l, &d, shape, 0.8).unwrap(), 0);
-        assert_eq!(l.iter().copied().max(), Some(2));
-        // The same neck merges when the ratio asked is below its own.
-        assert_eq!(merge_by_saddle(&mut l, &d, shape, 0.3).unwrap(), 1);
-        assert!(merge_by_saddle(&mut l, &d, shape, 1.5).is_err());
-    }
-
-    #[test]
-    fn border_and_small_labels_are_removed() {
-        let mut l = vec![0u32; 5 * 5 * 5];
-        l[0] = 1; // corner: border
-        l[2 * 25 + 2 * 5 + 2] = 2; // centre, 1 voxel
-        l[2 * 25 + 2 * 5 + 1] = 3;
-        l[2 * 25 + 5 + 1] = 3;
-        assert_eq!(remove_border_labels(&mut l, [5, 5, 5]).unwrap(), 1);
-        assert_eq!(l[0], 0);
-        assert_eq!(remove_small_labels(&mut l, 2), 1);
-        assert_eq!(l.iter().filter(|&&v| v == 3).count(), 2);
-        assert_eq!(l.iter().filter(|&&v| v == 2).count(), 0);
-    }
-
-    #[test]
-    fn contact_area_of_two_boxes_honours_spacing() {
-        // Label 1 at x < 3, label 2 at x >= 3 in a 2x4x6 block: 8 shared x-faces.
-        let shape = [2, 4, 6];
-        let l: Vec<u32> = (0..48).map(|i| if i % 6 < 3 { 1 } else { 2 }).collect();
-        let c = contact_areas(&l, shape, [2.0, 3.0, 5.0]).unwrap();
-        assert_eq!(c, vec![((1, 2), 8.0 * 6.0)]);
-    }
-
-    #[test]
-    fn halves_of_a_sphere_are_over_segmented_and_a_pair_of_spheres_is_under_segmented() {
-        let shape = [25, 25, 45];
-        let n = 25 * 25 * 45;
-        // Sphere r = 10 cut in half at x = 12: coefficient close to the analytic 1.19.
-        let mut l = vec![0u32; n];
-        ball(shape, [12.0, 12.0, 12.0], 10.0, 1, &mut l);
-        for (i, v) in l.iter_mut().enumerate() {
-            if *v == 1 && i % 45 > 12 {
-                *v = 2;
-            }
-        }
-        let o = over_segmentation(&l, shape, [1.0; 3]).unwrap();
-        assert!(o[1].0 > 1.0 && o[1].0 < 1.4, "{:?}", o[1]);
-        assert_eq!(o[1].1, 2);
-        assert_eq!(
-            merge_over_segmented(&mut l, shape, [1.0; 3], 0.8).unwrap(),
-            1
-        );
-        assert_eq!(l.iter().cloned().max().unwrap(), 1);
-        // One sphere is (nearly) convex; two overlapping spheres under one label are not.
-        let u = under_segmentation(&l, shape).unwrap();
-        assert!((u[1] - 1.0).abs() < 0.02, "{}", u[1]);
-        let mut two = vec![0u32; n];
-        ball(shape, [12.0, 12.0, 11.0], 9.0, 1, &mut two);
-        ball(shape, [12.0, 12.0, 31.0], 9.0, 1, &mut two);
-        for x in 19..24 {
-            two[(12 * 25 + 12) * 45 + x] = 1; // thin bridge keeps them one label
-            two[(12 * 25 + 13) * 45 + x] = 1;
-        }
-        let u = under_segmentation(&two, shape).unwrap();
-        assert!(u[1] > 1.2, "{}", u[1]);
-        assert_eq!(
-            resplit_under_segmented(&mut two, shape, [1.0; 3], 1.1, 0.5, 50).unwrap(),
-            1
-        );
-        assert_eq!(two.iter().cloned().max().unwrap(), 2);
-        assert_ne!(two[(12 * 25 + 12) * 45 + 11], two[(12 * 25 + 12) * 45 + 31]);
-    }
-}
-
 /// Merge neighbouring grains whose shared boundary is not a neck: with `dist` the distance map
 /// of the solid, two regions a, b touching across faces (6-neighbours) are merged when the
 /// highest distance on their boundary (the saddle, min of the two voxels' distances) reaches
@@ -698,4 +581,121 @@ pub fn merge_by_saddle(
         crate::label::relabel_sequential(labels);
     }
     Ok(merges)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ball(shape: Shape, c: [f64; 3], r: f64, lab: u32, out: &mut [u32]) {
+        let [nz, ny, nx] = shape;
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let d2 = (z as f64 - c[0]).powi(2)
+                        + (y as f64 - c[1]).powi(2)
+                        + (x as f64 - c[2]).powi(2);
+                    if d2 <= r * r {
+                        out[(z * ny + y) * nx + x] = lab;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Two balls of radius 8 whose centres are `gap` apart, split at the mid-plane x = 20
+    /// into labels 1 and 2, with the distance map of their union.
+    fn two_balls(gap: f64) -> (Vec<u32>, Vec<f32>, Shape) {
+        let shape = [24, 24, 40];
+        let mut l = vec![0u32; 24 * 24 * 40];
+        ball(shape, [12.0, 12.0, 20.0 - gap / 2.0], 8.0, 1, &mut l);
+        ball(shape, [12.0, 12.0, 20.0 + gap / 2.0], 8.0, 1, &mut l);
+        let mask: Vec<bool> = l.iter().map(|&v| v != 0).collect();
+        let d = distance_transform_edt(&mask, shape, [1.0; 3]).unwrap();
+        for (i, v) in l.iter_mut().enumerate() {
+            if *v != 0 && i % 40 >= 20 {
+                *v = 2;
+            }
+        }
+        (l, d, shape)
+    }
+
+    #[test]
+    fn saddle_merge_joins_a_cut_grain_and_keeps_a_neck() {
+        // Centres 4 apart: one thick body cut through (saddle 7.75 of max 8, ratio ~0.97).
+        let (mut l, d, shape) = two_balls(4.0);
+        assert_eq!(merge_by_saddle(&mut l, &d, shape, 0.8).unwrap(), 1);
+        assert_eq!(l.iter().copied().max(), Some(1));
+        // Centres 14 apart: two balls meeting at a neck of radius sqrt(64 - 49) = 3.9
+        // (saddle ~3.4 of max 8, ratio ~0.45): two grains stay.
+        let (mut l, d, shape) = two_balls(14.0);
+        assert_eq!(merge_by_saddle(&mut l, &d, shape, 0.8).unwrap(), 0);
+        assert_eq!(l.iter().copied().max(), Some(2));
+        // The same neck merges when the ratio asked is below its own.
+        assert_eq!(merge_by_saddle(&mut l, &d, shape, 0.3).unwrap(), 1);
+        assert!(merge_by_saddle(&mut l, &d, shape, 1.5).is_err());
+    }
+
+    #[test]
+    fn border_and_small_labels_are_removed() {
+        let mut l = vec![0u32; 5 * 5 * 5];
+        l[0] = 1; // corner: border
+        l[2 * 25 + 2 * 5 + 2] = 2; // centre, 1 voxel
+        l[2 * 25 + 2 * 5 + 1] = 3;
+        l[2 * 25 + 5 + 1] = 3;
+        assert_eq!(remove_border_labels(&mut l, [5, 5, 5]).unwrap(), 1);
+        assert_eq!(l[0], 0);
+        assert_eq!(remove_small_labels(&mut l, 2), 1);
+        assert_eq!(l.iter().filter(|&&v| v == 3).count(), 2);
+        assert_eq!(l.iter().filter(|&&v| v == 2).count(), 0);
+    }
+
+    #[test]
+    fn contact_area_of_two_boxes_honours_spacing() {
+        // Label 1 at x < 3, label 2 at x >= 3 in a 2x4x6 block: 8 shared x-faces.
+        let shape = [2, 4, 6];
+        let l: Vec<u32> = (0..48).map(|i| if i % 6 < 3 { 1 } else { 2 }).collect();
+        let c = contact_areas(&l, shape, [2.0, 3.0, 5.0]).unwrap();
+        assert_eq!(c, vec![((1, 2), 8.0 * 6.0)]);
+    }
+
+    #[test]
+    fn halves_of_a_sphere_are_over_segmented_and_a_pair_of_spheres_is_under_segmented() {
+        let shape = [25, 25, 45];
+        let n = 25 * 25 * 45;
+        // Sphere r = 10 cut in half at x = 12: coefficient close to the analytic 1.19.
+        let mut l = vec![0u32; n];
+        ball(shape, [12.0, 12.0, 12.0], 10.0, 1, &mut l);
+        for (i, v) in l.iter_mut().enumerate() {
+            if *v == 1 && i % 45 > 12 {
+                *v = 2;
+            }
+        }
+        let o = over_segmentation(&l, shape, [1.0; 3]).unwrap();
+        assert!(o[1].0 > 1.0 && o[1].0 < 1.4, "{:?}", o[1]);
+        assert_eq!(o[1].1, 2);
+        assert_eq!(
+            merge_over_segmented(&mut l, shape, [1.0; 3], 0.8).unwrap(),
+            1
+        );
+        assert_eq!(l.iter().cloned().max().unwrap(), 1);
+        // One sphere is (nearly) convex; two overlapping spheres under one label are not.
+        let u = under_segmentation(&l, shape).unwrap();
+        assert!((u[1] - 1.0).abs() < 0.02, "{}", u[1]);
+        let mut two = vec![0u32; n];
+        ball(shape, [12.0, 12.0, 11.0], 9.0, 1, &mut two);
+        ball(shape, [12.0, 12.0, 31.0], 9.0, 1, &mut two);
+        for x in 19..24 {
+            two[(12 * 25 + 12) * 45 + x] = 1; // thin bridge keeps them one label
+            two[(12 * 25 + 13) * 45 + x] = 1;
+        }
+        let u = under_segmentation(&two, shape).unwrap();
+        assert!(u[1] > 1.2, "{}", u[1]);
+        assert_eq!(
+            resplit_under_segmented(&mut two, shape, [1.0; 3], 1.1, 0.5, 50).unwrap(),
+            1
+        );
+        assert_eq!(two.iter().cloned().max().unwrap(), 2);
+        assert_ne!(two[(12 * 25 + 12) * 45 + 11], two[(12 * 25 + 12) * 45 + 31]);
+    }
 }
