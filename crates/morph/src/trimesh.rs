@@ -5,7 +5,7 @@ use crate::error::MeshError;
 
 /// Indexed triangle mesh. Vertices are in metres; triangles are counter-clockwise seen from
 /// outside (outward normals by the right-hand rule) when the mesh is closed and oriented.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TriMesh {
     pub vertices: Vec<[f64; 3]>,
     pub triangles: Vec<[u32; 3]>,

@@ -55,6 +55,7 @@ pub fn study<'py>(
         out: out.clone(),
         resume,
         quiet,
+        ..Default::default()
     };
     let o = detach(py, Some(&pr), || {
         crate::in_pool(threads, || {

@@ -41,6 +41,25 @@ pub struct RunOptions {
     pub resume: bool,
     /// No progress bars.
     pub quiet: bool,
+    /// What part of the study to run (all of it by default; see [`Part`]).
+    pub part: Part,
+}
+
+/// Which part of a study a run does. A sharded study is one `Plan` run (the shared stages
+/// once: reconstruction, measurement, selection, calibration), `Shard` runs that each crush
+/// their share of the selected grains (any order, any machine sharing the folder), and one
+/// `Merge` run that finds every grain crushed and writes the tables, figures and report,
+/// exactly as one local run would.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Part {
+    #[default]
+    All,
+    /// The shared stages, then `shards.json` (which selected grains each of n shards crushes).
+    Plan { shards: usize },
+    /// Crush the grains of shard `index` (0-based) of `shards`.
+    Shard { index: usize, shards: usize },
+    /// The stages after the crush, refusing to start while a selected grain is not crushed.
+    Merge,
 }
 
 /// What a finished study leaves on disk and in memory.
@@ -185,6 +204,7 @@ pub fn check_inputs(cfg: &StudyConfig) -> Result<(), StudyError> {
     Ok(())
 }
 
+#[derive(serde::Serialize, serde::Deserialize)]
 struct Grains {
     /// (label, morphology, touches_border, mesh)
     items: Vec<(u32, Morphology, bool, TriMesh)>,
@@ -197,7 +217,7 @@ struct Grains {
     issues: Vec<String>,
     /// Where `spacing_m` came from: "file", "config" (input.voxel_size), "phantom"
     /// (input.phantom_voxel_size) or, for meshes, "config" / "median-d/40" for the pitch.
-    voxel_source: &'static str,
+    voxel_source: String,
     /// Slices of the grey volume and its labels for the segmentation check (None without a
     /// grey volume).
     slices: Option<crate::results::SegmentationSlices>,
@@ -310,7 +330,8 @@ fn reconstruct(
                 "config"
             } else {
                 "median-d/40"
-            },
+            }
+            .into(),
             slices: None,
         });
     }
@@ -414,7 +435,7 @@ fn reconstruct(
         size_scale,
         pitch_m,
         issues: Vec::new(),
-        voxel_source,
+        voxel_source: voxel_source.into(),
         slices,
     })
 }
@@ -738,6 +759,103 @@ fn empty_selection(grains: &Grains, lo: f64, hi: f64, drop_border: bool) -> Stud
     ))
 }
 
+/// The error a merge gives a selected grain without a result (it never crushes one).
+const NOT_CRUSHED: &str = "not crushed: its shard has not run";
+
+/// Stages `reconstruct` counts on the overall bar.
+fn reconstruct_stages(cfg: &StudyConfig) -> usize {
+    if cfg.input.meshes.is_some() {
+        1
+    } else if cfg.input.labels.is_some() {
+        2
+    } else {
+        3
+    }
+}
+
+/// What the reconstructed grains depend on; a cache with another key is stale.
+fn grains_key(cfg: &StudyConfig) -> String {
+    serde_json::to_string(&(
+        env!("CARGO_PKG_VERSION"),
+        &cfg.input,
+        &cfg.segment,
+        &cfg.measure,
+        &cfg.fractal,
+    ))
+    .unwrap_or_default()
+}
+
+const GRAINS_CACHE: &str = "shards/grains.json";
+
+/// The shared stages' result for the shards and the merge (lossless: float_roundtrip).
+fn write_grains_cache(cfg: &StudyConfig, out: &Path, g: &Grains) -> Result<(), StudyError> {
+    let path = out.join(GRAINS_CACHE);
+    std::fs::create_dir_all(out.join("shards")).map_err(|e| stage("plan")(e.to_string()))?;
+    let text =
+        serde_json::to_string(&(grains_key(cfg), g)).map_err(|e| stage("plan")(e.to_string()))?;
+    grainbreak_volume::atomic::write_atomic_bytes(&path, text.as_bytes())
+        .map_err(|e| stage("plan")(format!("{}: {e}", path.display())))
+}
+
+fn read_grains_cache(cfg: &StudyConfig, out: &Path) -> Result<Grains, StudyError> {
+    let path = out.join(GRAINS_CACHE);
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        stage("shards")(format!(
+            "{}: {e}; plan the study first (grainbreak study CONFIG --out DIR --shards N)",
+            path.display()
+        ))
+    })?;
+    let (key, g): (String, Grains) = serde_json::from_str(&text)
+        .map_err(|e| stage("shards")(format!("{}: {e}", path.display())))?;
+    if key != grains_key(cfg) {
+        return Err(stage("shards")(format!(
+            "{} was planned with another configuration or grainbreak version; plan again",
+            path.display()
+        )));
+    }
+    Ok(g)
+}
+
+/// `shards.json`: which selected grains (labels) each shard crushes, round robin in the
+/// selection's order.
+fn write_plan(
+    out: &Path,
+    grains: &Grains,
+    selected: &[usize],
+    shards: usize,
+    t0: Instant,
+) -> Result<StudyOutput, StudyError> {
+    if shards == 0 {
+        return Err(stage("plan")(
+            "the number of shards must be at least 1".into(),
+        ));
+    }
+    let lists: Vec<Vec<u32>> = (0..shards)
+        .map(|k| {
+            selected
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| j % shards == k)
+                .map(|(_, &i)| grains.items[i].0)
+                .collect()
+        })
+        .collect();
+    let plan = serde_json::json!({
+        "n_shards": shards,
+        "n_selected": selected.len(),
+        "shards": lists,
+    });
+    write_json(&out.join("shards.json"), &plan)?;
+    Ok(StudyOutput {
+        results: StudyResults::default(),
+        n_crushed: 0,
+        n_failed: 0,
+        n_resumed: 0,
+        wall_s: t0.elapsed().as_secs_f64(),
+        report: None,
+    })
+}
+
 /// Run a whole study into `opts.out`.
 pub fn run_study(
     cfg: &StudyConfig,
@@ -768,8 +886,14 @@ pub fn run_study_observed(
         }
         _ => {}
     }
-    grainbreak_volume::atomic::write_atomic_bytes(&out.join("config.toml"), cfg_text.as_bytes())
+    // A shard or a merge runs on the planned study's own config.toml: it is read, not rewritten.
+    if !matches!(opts.part, Part::Shard { .. } | Part::Merge) {
+        grainbreak_volume::atomic::write_atomic_bytes(
+            &out.join("config.toml"),
+            cfg_text.as_bytes(),
+        )
         .map_err(|e| stage("output")(e.to_string()))?;
+    }
     let mut log = Vec::new();
     let stages = if cfg.input.meshes.is_some() {
         1
@@ -782,7 +906,21 @@ pub fn run_study_observed(
         + cfg.calibrate.target_sigma0.is_some() as u64;
     let mut progress = Progress::new(opts.quiet, stages);
     progress.observer = observer;
-    let grains = reconstruct(cfg, out, &progress, &mut log)?;
+    let grains = match opts.part {
+        Part::All => reconstruct(cfg, out, &progress, &mut log)?,
+        Part::Plan { .. } => {
+            let g = reconstruct(cfg, out, &progress, &mut log)?;
+            write_grains_cache(cfg, out, &g)?;
+            g
+        }
+        Part::Shard { .. } | Part::Merge => {
+            let g = read_grains_cache(cfg, out)?;
+            for _ in 0..reconstruct_stages(cfg) {
+                progress.stage_done()?;
+            }
+            g
+        }
+    };
     // Selection.
     let (lo, hi) = (
         cfg.select.d_min_mm * 1e-3 * grains.size_scale,
@@ -829,12 +967,26 @@ pub fn run_study_observed(
         }
         None => (cfg, None),
     };
+    let first = selected.first().copied();
+    if let Part::Plan { shards } = opts.part {
+        return write_plan(out, &grains, &selected, shards, t0);
+    }
+    // A shard crushes every `shards`-th selected grain (the same split `write_plan` wrote).
+    let to_crush: Vec<usize> = match opts.part {
+        Part::Shard { index, shards } => selected
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| k % shards == index)
+            .map(|(_, &i)| i)
+            .collect(),
+        _ => selected.clone(),
+    };
+    let resume = opts.resume || matches!(opts.part, Part::Shard { .. } | Part::Merge);
     // Crushing, in parallel over grains; each grain's folder is complete or absent.
     let t = Instant::now();
-    let pb = progress.stage(selected.len() as u64, "crush");
-    let first = selected.first().copied();
+    let pb = progress.stage(to_crush.len() as u64, "crush");
     type Job = (usize, Result<(GrainJobResult, bool), String>);
-    let jobs: Vec<Job> = selected
+    let jobs: Vec<Job> = to_crush
         .par_iter()
         .map(|&i| {
             // Asked to stop: the grains not started are left for a resumed run.
@@ -850,7 +1002,7 @@ pub fn run_study_observed(
             }
             let fp = fingerprint_of(&base, cfg, mesh, *label);
             let result_path = dir.join("result.json");
-            if opts.resume {
+            if resume {
                 if let Some(prev) = std::fs::read_to_string(&result_path)
                     .ok()
                     .and_then(|s| serde_json::from_str::<GrainJobResult>(&s).ok())
@@ -860,6 +1012,9 @@ pub fn run_study_observed(
                         return (i, Ok((prev, true)));
                     }
                 }
+            }
+            if opts.part == Part::Merge {
+                return (i, Err(NOT_CRUSHED.into()));
             }
             let mut params = base;
             // Each grain its own seed stream, fixed by the label: the same grain gets the same
@@ -911,6 +1066,38 @@ pub fn run_study_observed(
     pb.finish_and_clear();
     log.push(("crush".into(), t.elapsed().as_secs_f64()));
     progress.stage_done()?;
+    if opts.part == Part::Merge {
+        let missing: Vec<u32> = jobs
+            .iter()
+            .filter(|(_, r)| matches!(r, Err(e) if e == NOT_CRUSHED))
+            .map(|(i, _)| grains.items[*i].0)
+            .collect();
+        if !missing.is_empty() {
+            return Err(stage("merge")(format!(
+                "{} of {} selected grains are not crushed yet (labels {:?}); run their shards \
+                 (shards.json) first",
+                missing.len(),
+                selected.len(),
+                missing
+            )));
+        }
+    }
+    if let Part::Shard { .. } = opts.part {
+        let n_failed = jobs.iter().filter(|(_, r)| r.is_err()).count();
+        let n_resumed = jobs
+            .iter()
+            .filter(|(_, r)| matches!(r, Ok((_, true))))
+            .count();
+        progress.finish();
+        return Ok(StudyOutput {
+            results: StudyResults::default(),
+            n_crushed: jobs.len() - n_failed,
+            n_failed,
+            n_resumed,
+            wall_s: t0.elapsed().as_secs_f64(),
+            report: None,
+        });
+    }
     // The optional loading-rate sweep (Fig. 5) on one selected grain.
     let t = Instant::now();
     let sweep = crate::rate_sweep::run_rate_sweep(
@@ -929,7 +1116,7 @@ pub fn run_study_observed(
     let lab = crate::lab_input::load_lab(&cfg.lab);
     let mut results = StudyResults {
         spacing_m: grains.spacing_m,
-        voxel_size_source: grains.voxel_source.into(),
+        voxel_size_source: grains.voxel_source.clone(),
         rate_sweep: sweep.curves,
         lab_curves: lab.curves,
         lab_strengths_pa: lab.strengths_pa,

@@ -248,6 +248,7 @@ fn phantom_study_has_the_segmentation_figure() {
             out: out.clone(),
             resume: false,
             quiet: true,
+            ..Default::default()
         },
     )
     .unwrap();

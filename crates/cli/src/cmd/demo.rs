@@ -71,6 +71,7 @@ pub fn run(a: Args) -> Result<()> {
             out: a.out.clone(),
             resume: a.resume,
             quiet: a.quiet,
+            ..Default::default()
         },
     )?;
     super::study::print_outcome(&o, &a.out);

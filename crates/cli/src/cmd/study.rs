@@ -8,11 +8,24 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Study configuration (TOML). Every field is optional; see --print-config.
+    /// Study configuration (TOML). Every field is optional; see --print-config. With
+    /// --run-shard or --merge: the study folder of the planning run (its config.toml is used).
     pub config: Option<PathBuf>,
     /// Output directory.
-    #[arg(long, required_unless_present = "print_config")]
+    #[arg(long, required_unless_present_any = ["print_config", "run_shard", "merge"])]
     pub out: Option<PathBuf>,
+    /// Plan a sharded study: run the shared stages (reconstruction, measurement, selection,
+    /// calibration) once, write shards.json and stop. Then run `study DIR --run-shard K` for
+    /// K = 0..N-1 (any machines sharing DIR, any order) and `study DIR --merge`.
+    #[arg(long, value_name = "N", conflicts_with_all = ["run_shard", "merge"])]
+    pub shards: Option<usize>,
+    /// Crush the grains of shard K (0-based) of a planned study; finished grains are kept.
+    #[arg(long, value_name = "K", conflicts_with = "merge")]
+    pub run_shard: Option<usize>,
+    /// Merge a planned study whose shards have all run: tables, figures and report, the same
+    /// as one local run. Refuses while a selected grain is not crushed.
+    #[arg(long)]
+    pub merge: bool,
     /// Keep grains already finished by an earlier run of the same study.
     #[arg(long)]
     pub resume: bool,
@@ -100,17 +113,65 @@ pub fn run(a: Args) -> Result<()> {
         return Ok(());
     }
     set_threads(a.threads)?;
-    let text = match &a.config {
+    use grainbreak_study::runner::Part;
+    let folder_part = a.run_shard.is_some() || a.merge;
+    // A shard or a merge reads the planned study's own configuration from its folder.
+    let (config_path, out) = if folder_part {
+        let dir = a
+            .config
+            .clone()
+            .context("--run-shard / --merge need the study folder: grainbreak study DIR --merge")?;
+        if a.out.as_ref().is_some_and(|o| o != &dir) {
+            anyhow::bail!(
+                "--out differs from the study folder {}; give the folder only",
+                dir.display()
+            );
+        }
+        (Some(dir.join("config.toml")), dir)
+    } else {
+        (
+            a.config.clone(),
+            a.out.clone().expect("clap requires --out"),
+        )
+    };
+    let part = match (a.shards, a.run_shard, a.merge) {
+        (Some(n), _, _) => {
+            anyhow::ensure!((1..=100_000).contains(&n), "--shards {n}: use 1..=100000");
+            Part::Plan { shards: n }
+        }
+        (_, Some(k), _) => {
+            let plan = out.join("shards.json");
+            let text = std::fs::read_to_string(&plan).with_context(|| {
+                format!(
+                    "reading {}: plan the study first (study CONFIG --out DIR --shards N)",
+                    plan.display()
+                )
+            })?;
+            let v: serde_json::Value =
+                serde_json::from_str(&text).with_context(|| plan.display().to_string())?;
+            let n = v["n_shards"]
+                .as_u64()
+                .with_context(|| format!("{}: no n_shards", plan.display()))?
+                as usize;
+            anyhow::ensure!(k < n, "--run-shard {k}: the study has shards 0..{}", n - 1);
+            Part::Shard {
+                index: k,
+                shards: n,
+            }
+        }
+        (_, _, true) => Part::Merge,
+        _ => Part::All,
+    };
+    let text = match &config_path {
         Some(p) => {
             std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
         }
         None => String::new(),
     };
-    let cfg = StudyConfig::from_toml(&text).with_context(|| match &a.config {
+    let cfg = StudyConfig::from_toml(&text).with_context(|| match &config_path {
         Some(p) => format!("in {}", p.display()),
         None => "default configuration".into(),
     })?;
-    let out = a.out.expect("clap requires --out");
     let o = run_study(
         &cfg,
         &text,
@@ -118,8 +179,28 @@ pub fn run(a: Args) -> Result<()> {
             out: out.clone(),
             resume: a.resume,
             quiet: a.quiet,
+            part,
         },
     )?;
+    match part {
+        Part::Plan { shards } => {
+            println!(
+                "planned   {} ({shards} shards, shards.json); now run `grainbreak study {} --run-shard K` for K = 0..{}, then --merge",
+                out.display(),
+                out.display(),
+                shards - 1
+            );
+            return Ok(());
+        }
+        Part::Shard { index, .. } => {
+            println!(
+                "shard {index}  {} crushed ({} kept from an earlier run), {} failed, {:.1} s",
+                o.n_crushed, o.n_resumed, o.n_failed, o.wall_s
+            );
+            return Ok(());
+        }
+        _ => {}
+    }
     print_outcome(&o, &out);
     Ok(())
 }
