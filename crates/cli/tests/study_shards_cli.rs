@@ -1,6 +1,7 @@
 //! A study run in shards (plan, shards in any order, merge) gives the files of one local run,
 //! timings aside; a merge before every shard has run is refused, as is a shard of an
-//! unplanned folder.
+//! unplanned folder. The same through a single-node Slurm (`--slurm`) when one is running:
+//! `eval "$(bench/cluster/slurm-local.sh start)"` sets SLURM_CONF (.ci/run does it).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -125,8 +126,14 @@ fn sharded_study_equals_the_local_run() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("(2 kept"));
     ok(&["study", s, "--merge", "--quiet"]);
 
-    let lf = files(&local);
-    let sf: Vec<PathBuf> = files(&sharded)
+    assert_same_study(&local, &sharded);
+}
+
+/// Every file of the local study `local` is in `other` with the same content, timings and
+/// resume bookkeeping aside (report.html, which prints the wall time, is not compared).
+fn assert_same_study(local: &Path, sharded: &Path) {
+    let lf = files(local);
+    let sf: Vec<PathBuf> = files(sharded)
         .into_iter()
         .filter(|p| !p.starts_with("shards") && p != Path::new("shards.json"))
         .collect();
@@ -159,4 +166,59 @@ fn sharded_study_equals_the_local_run() {
         compared += 1;
     }
     assert!(compared > 40, "{compared} files compared");
+}
+fn study_toml(dir: &Path, grains: usize, max_grains: usize) -> PathBuf {
+    let cfg = dir.join("study.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[input]\nphantom_shape = \"48x128x128\"\nphantom_grains = {grains}\nphantom_seed = 4\n\
+             [select]\nd_min_mm = 0.0\nd_max_mm = 10.0\nmax_grains = {max_grains}\ndrop_border = false\n\
+             [crush]\nn_blocks = 20\n"
+        ),
+    )
+    .unwrap();
+    cfg
+}
+
+#[test]
+fn slurm_study_equals_the_local_run() {
+    let slurm_up = std::env::var_os("SLURM_CONF").is_some()
+        && Command::new("sinfo")
+            .args(["-h", "-o", "%a"])
+            .output()
+            .is_ok_and(|o| o.status.success() && String::from_utf8_lossy(&o.stdout).contains("up"));
+    if !slurm_up {
+        eprintln!(
+            "skipped: no Slurm running (start one with eval \"$(bench/cluster/slurm-local.sh start)\")"
+        );
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    let cfg = study_toml(t.path(), 16, 12);
+    let (local, slurm) = (t.path().join("local"), t.path().join("slurm"));
+    let (c, l, s) = (
+        cfg.to_str().unwrap(),
+        local.to_str().unwrap(),
+        slurm.to_str().unwrap(),
+    );
+    ok(&["study", c, "--out", l, "--quiet"]);
+    ok(&[
+        "study",
+        c,
+        "--out",
+        s,
+        "--slurm",
+        "--array-size",
+        "4",
+        "--quiet",
+    ]);
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(slurm.join("shards.json")).unwrap()).unwrap();
+    assert_eq!(plan["n_selected"], 12);
+    assert_eq!(plan["n_shards"], 4);
+    for k in 0..4 {
+        assert!(slurm.join(format!("shards/done_{k}.json")).exists());
+    }
+    assert_same_study(&local, &slurm);
 }

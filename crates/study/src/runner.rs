@@ -830,6 +830,8 @@ fn write_plan(
             "the number of shards must be at least 1".into(),
         ));
     }
+    // No empty shards: at most one per selected grain.
+    let shards = shards.min(selected.len()).max(1);
     let lists: Vec<Vec<u32>> = (0..shards)
         .map(|k| {
             selected
@@ -1014,7 +1016,11 @@ pub fn run_study_observed(
                 }
             }
             if opts.part == Part::Merge {
-                return (i, Err(NOT_CRUSHED.into()));
+                // A grain its shard failed on is a failed grain, as in a local run; one
+                // without any trace was never crushed.
+                let why = std::fs::read_to_string(dir.join("error.txt"))
+                    .unwrap_or_else(|_| NOT_CRUSHED.into());
+                return (i, Err(why));
             }
             let mut params = base;
             // Each grain its own seed stream, fixed by the label: the same grain gets the same

@@ -9,6 +9,7 @@ pub mod info;
 pub mod phantom;
 pub mod score;
 pub mod segment;
+pub mod slurm;
 pub mod stitch;
 pub mod study;
 

@@ -26,6 +26,28 @@ pub struct Args {
     /// as one local run. Refuses while a selected grain is not crushed.
     #[arg(long)]
     pub merge: bool,
+    /// Run the study on Slurm: plan, one `sbatch --array` job of --array-size shards, wait
+    /// (polling squeue), resubmit unfinished shards, merge. See docs/cluster.md.
+    #[arg(long, conflicts_with_all = ["shards", "run_shard", "merge"], requires = "out")]
+    pub slurm: bool,
+    /// Slurm: shards in the job array (at most one per selected grain).
+    #[arg(long, value_name = "N", default_value_t = 32)]
+    pub array_size: usize,
+    /// Slurm: partition of the job.
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// Slurm: time limit of each task (sbatch --time, e.g. 02:00:00).
+    #[arg(long)]
+    pub time: Option<String>,
+    /// Slurm: further sbatch arguments, e.g. "--account=geo --mem=8G".
+    #[arg(long, value_name = "ARGS", allow_hyphen_values = true)]
+    pub sbatch_args: Option<String>,
+    /// Slurm: resubmissions of shards that did not finish.
+    #[arg(long, default_value_t = 2)]
+    pub max_resubmit: usize,
+    /// Slurm: return after submitting; collect later with `study DIR --merge`.
+    #[arg(long, requires = "slurm")]
+    pub submit_only: bool,
     /// Keep grains already finished by an earlier run of the same study.
     #[arg(long)]
     pub resume: bool,
@@ -134,7 +156,12 @@ pub fn run(a: Args) -> Result<()> {
             a.out.clone().expect("clap requires --out"),
         )
     };
-    let part = match (a.shards, a.run_shard, a.merge) {
+    let shards = if a.slurm {
+        Some(a.array_size)
+    } else {
+        a.shards
+    };
+    let part = match (shards, a.run_shard, a.merge) {
         (Some(n), _, _) => {
             anyhow::ensure!((1..=100_000).contains(&n), "--shards {n}: use 1..=100000");
             Part::Plan { shards: n }
@@ -183,16 +210,64 @@ pub fn run(a: Args) -> Result<()> {
         },
     )?;
     match part {
-        Part::Plan { shards } => {
+        Part::Plan { .. } if a.slurm => {
+            let plan: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(out.join("shards.json"))?)?;
+            let n = plan["n_shards"].as_u64().unwrap_or(0) as usize;
+            let so = crate::cmd::slurm::SlurmOptions {
+                partition: a.partition.clone(),
+                time: a.time.clone(),
+                sbatch_args: a.sbatch_args.clone(),
+                max_resubmit: a.max_resubmit,
+                quiet: a.quiet,
+            };
+            if a.submit_only {
+                let todo = crate::cmd::slurm::unfinished(&out, n);
+                let job = crate::cmd::slurm::submit(&out, &todo, &so)?;
+                println!(
+                    "submitted job {job} ({} shards); collect with `grainbreak study {} --merge`",
+                    todo.len(),
+                    out.display()
+                );
+                return Ok(());
+            }
+            crate::cmd::slurm::run_all(&out, n, &so)?;
+            let o = run_study(
+                &cfg,
+                &text,
+                &RunOptions {
+                    out: out.clone(),
+                    resume: false,
+                    quiet: a.quiet,
+                    part: Part::Merge,
+                },
+            )?;
+            print_outcome(&o, &out);
+            return Ok(());
+        }
+        Part::Plan { .. } => {
+            // The plan has at most one shard per selected grain.
+            let plan: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(out.join("shards.json"))?)?;
+            let n = plan["n_shards"].as_u64().unwrap_or(1);
             println!(
-                "planned   {} ({shards} shards, shards.json); now run `grainbreak study {} --run-shard K` for K = 0..{}, then --merge",
+                "planned   {} ({n} shards, shards.json); now run `grainbreak study {} --run-shard K` for K = 0..{}, then --merge",
                 out.display(),
                 out.display(),
-                shards - 1
+                n - 1
             );
             return Ok(());
         }
         Part::Shard { index, .. } => {
+            // The shard's completion mark for a scheduler driving the array (--slurm).
+            let done = serde_json::json!({
+                "shard": index, "n_crushed": o.n_crushed, "n_resumed": o.n_resumed,
+                "n_failed": o.n_failed, "wall_s": o.wall_s,
+            });
+            grainbreak_volume::atomic::write_atomic_bytes(
+                &crate::cmd::slurm::done_marker(&out, index),
+                done.to_string().as_bytes(),
+            )?;
             println!(
                 "shard {index}  {} crushed ({} kept from an earlier run), {} failed, {:.1} s",
                 o.n_crushed, o.n_resumed, o.n_failed, o.wall_s
