@@ -6,8 +6,9 @@ mod nrrd;
 mod raw;
 pub mod slices;
 mod tiff_io;
+pub mod zarr;
 
-pub use tiff_io::TiffCompression;
+pub use tiff_io::{TiffCompression, TiffPages};
 
 use crate::atomic::{write_atomic, write_atomic_seek};
 use crate::error::{Result, VolumeError};
@@ -54,6 +55,8 @@ pub enum Format {
     Nrrd,
     Nifti,
     NiftiGz,
+    /// A Zarr folder (v3, or v2 to read; OME-Zarr voxel size).
+    Zarr,
 }
 
 /// Options for [`read_volume`].
@@ -124,6 +127,9 @@ fn ext_lower(path: &Path) -> String {
 pub fn detect_format(path: &Path, raw: bool) -> Result<Format> {
     let meta = std::fs::metadata(path).map_err(|e| VolumeError::io(path, e))?;
     if meta.is_dir() {
+        if zarr::is_zarr(path) {
+            return Ok(Format::Zarr);
+        }
         return Ok(Format::SliceDir);
     }
     if raw {
@@ -201,6 +207,7 @@ pub fn read_volume_with_source(
         Format::Nrrd => nrrd::read_nrrd(path)?,
         Format::Nifti => nifti::read_nifti(path, false)?,
         Format::NiftiGz => nifti::read_nifti(path, true)?,
+        Format::Zarr => zarr::read_zarr(path)?,
         Format::Raw => {
             let spec = opts.raw.as_ref().expect("raw spec checked");
             (
@@ -248,8 +255,9 @@ pub fn output_format(path: &Path) -> Result<Format> {
         "nii" => Ok(Format::Nifti),
         "nii.gz" => Ok(Format::NiftiGz),
         "raw" | "bin" => Ok(Format::Raw),
+        "zarr" => Ok(Format::Zarr),
         e => Err(VolumeError::Argument(format!(
-            "{}: cannot write `.{e}` files (use .tif, .nrrd, .nii, .nii.gz or .raw)",
+            "{}: cannot write `.{e}` files (use .tif, .nrrd, .nii, .nii.gz, .raw or .zarr)",
             path.display()
         ))),
     }
@@ -287,6 +295,7 @@ pub fn write_volume_with(path: &Path, v: &AnyVolume, o: &WriteOptions) -> Result
                 |w| crate::volume::each!(v, x => raw::write_raw_data(w, x, e)),
             )
         }
+        Format::Zarr => zarr::write_zarr(path, v),
         Format::SliceDir | Format::Png => unreachable!("not an output format"),
     }
 }

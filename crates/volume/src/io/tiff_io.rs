@@ -377,3 +377,72 @@ pub(crate) fn write_tiff_to<W: std::io::Write + Seek>(
 pub(crate) fn nbytes(v: &AnyVolume) -> usize {
     each!(v, x => x.len() * x.dtype().size())
 }
+
+/// A multi-page TIFF read a slab of pages at a time (for [`crate::io::zarr`]'s streaming
+/// write): the stack's shape, type and spacing from its pages' headers, then pages on demand.
+pub struct TiffPages {
+    path: std::path::PathBuf,
+    d: Decoder<BufReader<std::fs::File>>,
+    pub shape: [usize; 3],
+    pub dtype: DType,
+    pub spacing: Option<[f64; 3]>,
+}
+
+impl TiffPages {
+    pub fn open(path: &Path) -> Result<TiffPages> {
+        let f = std::fs::File::open(path).map_err(|e| VolumeError::io(path, e))?;
+        let mut d = Decoder::new(BufReader::with_capacity(1 << 20, f))
+            .map_err(|e| tiff_err(path, e))?
+            .with_limits(tiff_limits());
+        let first = page_info(path, &mut d, 0)?;
+        let spacing = read_spacing(&mut d);
+        let mut pages = 1usize;
+        while d.more_images() {
+            d.next_image().map_err(|e| tiff_err(path, e))?;
+            let info = page_info(path, &mut d, pages)?;
+            if (info.width, info.height) != (first.width, first.height) || info.dtype != first.dtype
+            {
+                return Err(VolumeError::format(
+                    path,
+                    format!("page {pages} differs from page 0 in size or type"),
+                ));
+            }
+            pages += 1;
+        }
+        Ok(TiffPages {
+            path: path.to_path_buf(),
+            d,
+            shape: [pages, first.height as usize, first.width as usize],
+            dtype: first.dtype,
+            spacing,
+        })
+    }
+
+    fn fill<T: Voxel>(&mut self, z0: usize, buf: &mut [T]) -> Result<()> {
+        let plane = self.shape[1] * self.shape[2];
+        for (k, page) in buf.chunks_mut(plane).enumerate() {
+            self.d
+                .seek_to_image(z0 + k)
+                .map_err(|e| tiff_err(&self.path, e))?;
+            self.d
+                .read_image_bytes(bytemuck::cast_slice_mut(page))
+                .map_err(|e| tiff_err(&self.path, e))?;
+        }
+        Ok(())
+    }
+}
+
+impl crate::io::zarr::SliceSource for TiffPages {
+    fn fill_u8(&mut self, z0: usize, buf: &mut [u8]) -> Result<()> {
+        self.fill(z0, buf)
+    }
+    fn fill_u16(&mut self, z0: usize, buf: &mut [u16]) -> Result<()> {
+        self.fill(z0, buf)
+    }
+    fn fill_u32(&mut self, z0: usize, buf: &mut [u32]) -> Result<()> {
+        self.fill(z0, buf)
+    }
+    fn fill_f32(&mut self, z0: usize, buf: &mut [f32]) -> Result<()> {
+        self.fill(z0, buf)
+    }
+}
