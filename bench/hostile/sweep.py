@@ -78,6 +78,7 @@ FAMILIES = [
     "mesh",
     "csv",
     "toml",
+    "zarr",
     "flags",
     "dataloss",
     "control",
@@ -2438,6 +2439,75 @@ def main():
     return 1 if bad else 0
 
 
+def fam_zarr(ctx):
+    """Zarr folders (issue 19): a valid uncompressed v3 array and its corruptions, OME-Zarr
+    groups with bad paths or scales, and the sharded-study flags."""
+    import json as _json
+    C = []
+
+    def meta(**over):
+        m = {"zarr_format": 3, "node_type": "array", "shape": [2, 4, 4], "data_type": "uint16",
+             "chunk_grid": {"name": "regular", "configuration": {"chunk_shape": [2, 4, 4]}},
+             "chunk_key_encoding": {"name": "default", "configuration": {"separator": "/"}},
+             "fill_value": 0, "codecs": [{"name": "bytes", "configuration": {"endian": "little"}}]}
+        m.update(over)
+        return _json.dumps(m)
+
+    chunk = struct.pack("<32H", *range(32))
+
+    def add(name, files, expect="fail", argv=None):
+        C.append(Case("zarr", name, argv or ["info", "x.zarr"], files, expect))
+
+    ok = {"x.zarr/zarr.json": meta(), "x.zarr/c/0/0/0": chunk}
+    add("valid-array", ok, "ok")
+    add("valid-convert-to-tiff", ok, "ok", ["convert", "x.zarr", "out.tif"])
+    add("chunk-truncated", {**ok, "x.zarr/c/0/0/0": chunk[:31]})
+    add("chunk-too-long", {**ok, "x.zarr/c/0/0/0": chunk + b"xx"})
+    add("metadata-not-json", {**ok, "x.zarr/zarr.json": "{not json"})
+    add("metadata-empty", {**ok, "x.zarr/zarr.json": ""})
+    add("shape-huge", {**ok, "x.zarr/zarr.json": meta(shape=[1000000, 1000000, 1000000])})
+    add("shape-u64-max", {**ok, "x.zarr/zarr.json": meta(shape=[18446744073709551615, 4, 4])})
+    add("shape-negative", {**ok, "x.zarr/zarr.json": meta(shape=[-2, 4, 4])})
+    add("shape-strings", {**ok, "x.zarr/zarr.json": meta(shape=["2", "4", "4"])})
+    add("shape-4d", {**ok, "x.zarr/zarr.json": meta(shape=[2, 2, 4, 4], chunk_grid={"name": "regular", "configuration": {"chunk_shape": [2, 2, 4, 4]}})})
+    add("shape-1d", {**ok, "x.zarr/zarr.json": meta(shape=[32], chunk_grid={"name": "regular", "configuration": {"chunk_shape": [32]}})})
+    add("chunk-shape-zero", {**ok, "x.zarr/zarr.json": meta(chunk_grid={"name": "regular", "configuration": {"chunk_shape": [0, 4, 4]}})})
+    add("chunk-shape-mismatch-rank", {**ok, "x.zarr/zarr.json": meta(chunk_grid={"name": "regular", "configuration": {"chunk_shape": [4, 4]}})})
+    add("dtype-int64", {**ok, "x.zarr/zarr.json": meta(data_type="int64")})
+    add("dtype-unknown", {**ok, "x.zarr/zarr.json": meta(data_type="quaternion")})
+    add("codec-unknown", {**ok, "x.zarr/zarr.json": meta(codecs=[{"name": "bytes", "configuration": {"endian": "little"}}, {"name": "mystery"}])})
+    add("zstd-garbage-chunk", {**ok, "x.zarr/zarr.json": meta(codecs=[{"name": "bytes", "configuration": {"endian": "little"}}, {"name": "zstd", "configuration": {"level": 3, "checksum": False}}])})
+    add("missing-chunk-is-fill", {"x.zarr/zarr.json": meta()}, "any")
+    add("empty-folder", {"x.zarr/.keep": b""})
+
+    def group(ms):
+        return _json.dumps({"zarr_format": 3, "node_type": "group", "attributes": {"ome": {"version": "0.5", "multiscales": ms}}})
+
+    def ms(path="0", scale=(20.0, 20.0, 20.0), unit="micrometer"):
+        return [{"axes": [{"name": n, "type": "space", "unit": unit} for n in "zyx"],
+                 "datasets": [{"path": path, "coordinateTransformations": [{"type": "scale", "scale": list(scale)}]}]}]
+
+    arr = {"x.zarr/0/zarr.json": meta(), "x.zarr/0/c/0/0/0": chunk}
+    add("ome-valid", {"x.zarr/zarr.json": group(ms()), **arr}, "ok")
+    add("ome-no-multiscales", {"x.zarr/zarr.json": _json.dumps({"zarr_format": 3, "node_type": "group", "attributes": {}}), **arr})
+    add("ome-path-missing", {"x.zarr/zarr.json": group(ms(path="9")), **arr})
+    add("ome-path-escape", {"x.zarr/zarr.json": group(ms(path="../../../etc")), **arr})
+    add("ome-scale-zero", {"x.zarr/zarr.json": group(ms(scale=(0.0, 20.0, 20.0))), **arr})
+    add("ome-scale-negative", {"x.zarr/zarr.json": group(ms(scale=(-20.0, 20.0, 20.0))), **arr})
+    add("ome-scale-huge", {"x.zarr/zarr.json": group(ms(scale=(1e300, 20.0, 20.0))), **arr})
+    add("ome-scale-short", {"x.zarr/zarr.json": group(ms(scale=(20.0,))), **arr}, "any")
+    add("ome-unit-unknown", {"x.zarr/zarr.json": group(ms(unit="parsec")), **arr}, "any")
+    add("ome-multiscales-not-list", {"x.zarr/zarr.json": _json.dumps({"zarr_format": 3, "node_type": "group", "attributes": {"ome": {"multiscales": 7}}}), **arr})
+    # sharded studies
+    add("study-shards-zero", {"s.toml": ""}, "fail", ["study", "s.toml", "--out", "st", "--shards", "0", "--quiet"])
+    add("study-run-shard-unplanned", {"d/.keep": b""}, "fail", ["study", "d", "--run-shard", "0", "--quiet"])
+    add("study-merge-unplanned", {"d/.keep": b""}, "fail", ["study", "d", "--merge", "--quiet"])
+    add("study-run-shard-out-of-range", {"d/shards.json": '{"n_shards": 2}', "d/config.toml": ""}, "fail", ["study", "d", "--run-shard", "5", "--quiet"])
+    add("study-shards-json-garbage", {"d/shards.json": "{{{", "d/config.toml": ""}, "fail", ["study", "d", "--run-shard", "0", "--quiet"])
+    add("study-grains-cache-garbage", {"d/shards.json": '{"n_shards": 1}', "d/config.toml": "", "d/shards/grains.json": "[1,2"}, "fail", ["study", "d", "--run-shard", "0", "--quiet"])
+    return C
+
+
 BUILDERS += [
     ("tiff", fam_tiff),
     ("nrrd", fam_nrrd),
@@ -2446,6 +2516,7 @@ BUILDERS += [
     ("mesh", fam_mesh),
     ("csv", fam_csv),
     ("toml", fam_toml),
+    ("zarr", fam_zarr),
     ("flags", fam_flags),
     ("dataloss", fam_dataloss),
     ("control", fam_control),

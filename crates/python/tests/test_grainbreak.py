@@ -60,6 +60,16 @@ def test_tiff_round_trip_keeps_values_and_spacing(tmp_path):
         assert sp == pytest.approx((2e-5, 1e-5, 1e-5), rel=1e-6)
 
 
+def test_zarr_round_trip_keeps_values_and_spacing(tmp_path):
+    a = np.arange(40 * 50 * 60, dtype=np.uint16).reshape(40, 50, 60)
+    p = tmp_path / "v.zarr"
+    gb.write_volume(p, a, (2e-5, 1e-5, 1e-5))
+    assert (p / "zarr.json").exists() and (p / "0" / "zarr.json").exists()
+    b, sp = gb.read_volume(p)
+    assert b.dtype == np.uint16 and np.array_equal(a, b)
+    assert sp == pytest.approx((2e-5, 1e-5, 1e-5), rel=1e-12)
+
+
 def test_read_volume_voxel_size_override_and_missing_warning(tmp_path):
     p = tmp_path / "v.raw"
     np.arange(2 * 3 * 4, dtype=np.uint16).tofile(p)
