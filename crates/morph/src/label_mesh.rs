@@ -115,8 +115,23 @@ pub(crate) fn mesh_label_box(
     bbox: &LabelBox,
     sigma_vox: f64,
 ) -> (TriMesh, bool) {
+    mesh_label_box_at(labels, shape, spacing_m, bbox, sigma_vox, [0; 3])
+}
+
+/// [`mesh_label_box`] of a crop whose voxel (0, 0, 0) is voxel `origin` of the whole volume:
+/// the vertices are where the whole volume's meshing puts them, to the bit (the offset is
+/// added in integers before the one conversion to metres).
+pub(crate) fn mesh_label_box_at(
+    labels: &[u32],
+    shape: [usize; 3],
+    spacing_m: [f64; 3],
+    bbox: &LabelBox,
+    sigma_vox: f64,
+    origin: [usize; 3],
+) -> (TriMesh, bool) {
     let margin = crop_margin(sigma_vox);
     let (mut mask, cs, lo) = crop_mask(labels, shape, bbox, margin);
+    let lo: [i64; 3] = std::array::from_fn(|k| lo[k] + origin[k] as i64);
     let raw = if sigma_vox > 0.0 {
         Some(mask.clone())
     } else {

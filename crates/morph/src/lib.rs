@@ -43,8 +43,8 @@ pub use mass::{
 };
 pub use meshio::{read_closed_mesh, read_mesh, write_mesh, MeshFormat};
 pub use shape::{
-    measure_labels, measure_labels_meshes, measure_mesh, sphericity, AxesMode, MeasureOptions,
-    ParticleMeasures,
+    measure_label_crop, measure_labels, measure_labels_meshes, measure_mesh, sphericity, AxesMode,
+    MeasureOptions, ParticleMeasures,
 };
 pub use smooth::{gaussian_filter, taubin_smooth};
 pub use trimesh::{Topology, TriMesh};

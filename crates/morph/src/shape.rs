@@ -5,7 +5,7 @@
 
 use crate::boxcount::{box_count, BoxCountOptions};
 use crate::error::{check_grid, MeshError, MorphError};
-use crate::label_mesh::{check_sigma, crop_mask, label_boxes, mesh_label_box, LabelBox};
+use crate::label_mesh::{check_sigma, crop_mask, label_boxes, LabelBox};
 use crate::mass::{mass_properties_unchecked, principal_axes, MassProperties, PrincipalAxes};
 use crate::smooth::taubin_smooth;
 use crate::TriMesh;
@@ -163,6 +163,36 @@ fn check_options(opts: &MeasureOptions) -> Result<(), MorphError> {
     Ok(())
 }
 
+/// Measure one grain given only the labels inside its bounding box: `crop` is the sub-volume
+/// `b.lo..=b.hi` (C order) of a label volume of `full_shape`, `b` the grain's box in the whole
+/// volume. The result equals what [`measure_labels_meshes`] gives for this grain on the whole
+/// volume (the measurement never looks outside the box), so a volume too large for memory can
+/// be measured grain by grain from a chunked store.
+pub fn measure_label_crop(
+    crop: &[u32],
+    b: &LabelBox,
+    full_shape: [usize; 3],
+    spacing_m: [f64; 3],
+    opts: &MeasureOptions,
+) -> Result<(ParticleMeasures, TriMesh), MorphError> {
+    let cs: [usize; 3] = std::array::from_fn(|k| b.hi[k] - b.lo[k] + 1);
+    check_grid(crop.len(), cs, spacing_m)?;
+    check_options(opts)?;
+    if (0..3).any(|k| b.lo[k] > b.hi[k] || b.hi[k] >= full_shape[k]) {
+        return Err(MorphError::BadParameter {
+            name: "bounding box",
+            msg: format!("{:?}..={:?} outside the volume {full_shape:?}", b.lo, b.hi),
+        });
+    }
+    let local = LabelBox {
+        label: b.label,
+        lo: [0; 3],
+        hi: std::array::from_fn(|k| cs[k] - 1),
+        n_voxels: b.n_voxels,
+    };
+    measure_box_at(crop, cs, spacing_m, &local, opts, b.lo, full_shape)
+}
+
 fn measure_box(
     labels: &[u32],
     shape: [usize; 3],
@@ -170,7 +200,27 @@ fn measure_box(
     b: &LabelBox,
     opts: &MeasureOptions,
 ) -> Result<(ParticleMeasures, TriMesh), MorphError> {
-    let (mut mesh, smoothed) = mesh_label_box(labels, shape, spacing_m, b, opts.smooth_sigma_vox);
+    measure_box_at(labels, shape, spacing_m, b, opts, [0; 3], shape)
+}
+
+/// `measure_box` of a crop at `origin` of a volume of `full_shape` (see [`measure_label_crop`]).
+fn measure_box_at(
+    labels: &[u32],
+    shape: [usize; 3],
+    spacing_m: [f64; 3],
+    b: &LabelBox,
+    opts: &MeasureOptions,
+    origin: [usize; 3],
+    full_shape: [usize; 3],
+) -> Result<(ParticleMeasures, TriMesh), MorphError> {
+    let (mut mesh, smoothed) = crate::label_mesh::mesh_label_box_at(
+        labels,
+        shape,
+        spacing_m,
+        b,
+        opts.smooth_sigma_vox,
+        origin,
+    );
     taubin_smooth(&mut mesh, opts.taubin_iterations, 0.5, -0.53);
     let voxel_volume = spacing_m[0] * spacing_m[1] * spacing_m[2];
     let (fd, fd_r2) = match &opts.boxcount {
@@ -188,7 +238,8 @@ fn measure_box(
             r.map(|r| (r.fd, r.r2)).unwrap_or((f64::NAN, f64::NAN))
         }
     };
-    let touches = (0..3).any(|k| b.lo[k] == 0 || b.hi[k] + 1 == shape[k]);
+    let touches =
+        (0..3).any(|k| b.lo[k] + origin[k] == 0 || b.hi[k] + origin[k] + 1 == full_shape[k]);
     let m = measures_from_mesh(
         &mesh,
         b.label,

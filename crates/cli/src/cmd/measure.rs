@@ -50,6 +50,11 @@ pub struct Args {
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Zarr labels: measure grain by grain from the store (memory: one slab of slices, then
+    /// one grain's box per thread) instead of loading the volume. Used by itself when the
+    /// volume is larger than --memory-limit. The table is the same as the in-memory one.
+    #[arg(long)]
+    pub stream: bool,
 }
 
 /// The columns of the measurement table, in file order (then [`EXTRA`]).
@@ -136,6 +141,93 @@ pub fn measure_labels(
     Ok(out)
 }
 
+/// The Zarr label store to stream from: with --stream, or when the volume declares more
+/// voxel data than the memory limit.
+fn stream_source(a: &Args) -> Result<Option<grainbreak_volume::io::zarr::ZarrLabels>> {
+    use grainbreak_volume::io::zarr::{is_zarr, ZarrLabels};
+    if !is_zarr(&a.labels) {
+        if a.stream {
+            bail!(
+                "--stream reads Zarr label volumes; {} is not one",
+                a.labels.display()
+            );
+        }
+        return Ok(None);
+    }
+    let z = ZarrLabels::open(&a.labels)?;
+    let bytes = z.shape.iter().map(|&d| d as u128).product::<u128>() * 4;
+    let over = bytes > u128::from(grainbreak_volume::budget::memory_limit());
+    if over && !a.stream {
+        eprintln!(
+            "note: {} is larger than the memory limit; measuring grain by grain (--stream)",
+            a.labels.display()
+        );
+    }
+    Ok((a.stream || over).then_some(z))
+}
+
+type Streamed = (Vec<(ParticleMeasures, grainbreak_morph::TriMesh)>, [f64; 3]);
+
+/// Every grain of a Zarr label store measured from its own box (see
+/// `grainbreak_morph::measure_label_crop`): one pass over slabs for the boxes, then the boxes.
+fn measure_streamed(
+    a: &Args,
+    z: &grainbreak_volume::io::zarr::ZarrLabels,
+    opts: &grainbreak_morph::MeasureOptions,
+) -> Result<Streamed> {
+    use rayon::prelude::*;
+    let shape = z.shape;
+    let sp = match &a.input.voxel_size {
+        Some(s) => units::parse_voxel_size(s)?,
+        None => z.spacing_m.unwrap_or_else(|| {
+            eprintln!(
+                "warning: {} carries no voxel size; using 1 m per voxel. Pass --voxel-size (e.g. 20um) for physical results.",
+                a.labels.display()
+            );
+            [1.0; 3]
+        }),
+    };
+    let h = z.slab_height();
+    let mut boxes: std::collections::BTreeMap<u32, grainbreak_morph::LabelBox> = Default::default();
+    let mut z0 = 0;
+    while z0 < shape[0] {
+        let z1 = (z0 + h).min(shape[0]) - 1;
+        let slab = z.read_box([z0, 0, 0], [z1, shape[1] - 1, shape[2] - 1])?;
+        for b in grainbreak_morph::label_boxes(&slab, [z1 - z0 + 1, shape[1], shape[2]]) {
+            let e = boxes.entry(b.label).or_insert(grainbreak_morph::LabelBox {
+                label: b.label,
+                lo: [b.lo[0] + z0, b.lo[1], b.lo[2]],
+                hi: [b.hi[0] + z0, b.hi[1], b.hi[2]],
+                n_voxels: 0,
+            });
+            for k in 0..3 {
+                let off = if k == 0 { z0 } else { 0 };
+                e.lo[k] = e.lo[k].min(b.lo[k] + off);
+                e.hi[k] = e.hi[k].max(b.hi[k] + off);
+            }
+            e.n_voxels += b.n_voxels;
+        }
+        z0 = z1 + 1;
+    }
+    if boxes.is_empty() {
+        bail!("{}: no grains (every voxel is 0)", a.labels.display());
+    }
+    let boxes: Vec<grainbreak_morph::LabelBox> = boxes.into_values().collect();
+    let pb = progress(boxes.len() as u64, "measure", a.json);
+    let out: Result<Vec<_>> = boxes
+        .par_iter()
+        .map(|b| {
+            let crop = z.read_box(b.lo, b.hi)?;
+            let r = grainbreak_morph::measure_label_crop(&crop, b, shape, sp, opts)
+                .with_context(|| format!("label {}", b.label));
+            pb.inc(1);
+            r
+        })
+        .collect();
+    pb.finish_and_clear();
+    Ok((out?, sp))
+}
+
 pub fn run(a: Args) -> Result<()> {
     let mut inputs: Vec<&std::path::Path> = vec![&a.labels];
     inputs.extend(a.grey.as_deref());
@@ -184,6 +276,27 @@ pub fn run(a: Args) -> Result<()> {
             }
         }
         (rows, None, "mesh")
+    } else if let Some(z) = stream_source(&a)? {
+        if a.grey.is_some() {
+            bail!("--grey is not read in streamed measurement; leave it out or load the volume (no --stream)");
+        }
+        let t0 = std::time::Instant::now();
+        let (out, sp) = measure_streamed(&a, &z, &opts)?;
+        compute_s = t0.elapsed().as_secs_f64();
+        if let Some(dir) = &a.meshes {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            for (m, mesh) in &out {
+                write_mesh(
+                    dir.join(format!("grain_{}.{}", m.label, a.mesh_format)),
+                    mesh,
+                )?;
+            }
+        }
+        (
+            out.into_iter().map(|(m, _)| m).collect(),
+            Some(sp),
+            "zarr-streamed",
+        )
     } else {
         let (v, _) = load(&a.labels, &a.input)?;
         let origin = v.origin_m();

@@ -376,3 +376,117 @@ fn copy<T: Copy>(
 pub fn write_zarr(path: &Path, v: &AnyVolume) -> Result<()> {
     write_zarr_from_slices(path, v.shape(), v.dtype(), v.spacing_m(), &mut InMemory(v))
 }
+
+/// A Zarr label volume read piece by piece (for measuring volumes larger than memory):
+/// slabs of whole slices and boxes, as u32 labels.
+pub struct ZarrLabels {
+    path: PathBuf,
+    array: Array<FilesystemStore>,
+    /// (z, y, x) voxels.
+    pub shape: [usize; 3],
+    /// Voxel size (z, y, x), m, if the metadata give one.
+    pub spacing_m: Option<[f64; 3]>,
+    /// Leading axes of length 1 (t, c) before (z, y, x).
+    lead: usize,
+    dtype: DType,
+}
+
+impl ZarrLabels {
+    pub fn open(path: &Path) -> Result<ZarrLabels> {
+        let store = Arc::new(FilesystemStore::new(path).map_err(|e| zerr(path, e))?);
+        let (array_path, spacing) = match zarrs::group::Group::open(store.clone(), "/") {
+            Ok(g) => match ome(g.attributes()) {
+                Some((p, s)) => (format!("/{}", p.trim_start_matches('/')), s),
+                None => {
+                    return Err(VolumeError::unsupported(
+                        path,
+                        "a Zarr group without OME-Zarr multiscales: give the array's folder",
+                    ))
+                }
+            },
+            Err(_) => ("/".to_string(), None),
+        };
+        let array = Array::open(store, &array_path).map_err(|e| zerr(path, e))?;
+        let spacing = spacing.or_else(|| {
+            array
+                .attributes()
+                .get("grainbreak")
+                .and_then(|g| g.get("spacing_m"))
+                .and_then(|s| serde_json::from_value::<[f64; 3]>(s.clone()).ok())
+        });
+        let shape: Vec<u64> = array.shape().to_vec();
+        let n = shape.len();
+        if n < 3 || shape[..n - 3].iter().any(|&d| d != 1) {
+            return Err(VolumeError::unsupported(
+                path,
+                format!("Zarr array of shape {shape:?}: a 3D (z, y, x) label volume is needed"),
+            ));
+        }
+        let s3: [usize; 3] = std::array::from_fn(|k| shape[n - 3 + k] as usize);
+        let dt = array.data_type();
+        let dtype = if *dt == data_type::uint8() {
+            DType::U8
+        } else if *dt == data_type::uint16() {
+            DType::U16
+        } else if *dt == data_type::uint32() {
+            DType::U32
+        } else {
+            return Err(VolumeError::unsupported(
+                path,
+                format!("Zarr data type {dt:?}: labels are uint8, uint16 or uint32"),
+            ));
+        };
+        Ok(ZarrLabels {
+            path: path.to_path_buf(),
+            array,
+            shape: s3,
+            spacing_m: spacing,
+            lead: n - 3,
+            dtype,
+        })
+    }
+
+    /// Slices per slab that keeps to the array's chunking (whole chunk rows per read).
+    pub fn slab_height(&self) -> usize {
+        let lead = vec![0u64; self.lead + 3];
+        self.array
+            .chunk_shape(&lead)
+            .ok()
+            .and_then(|c| c.get(self.lead).map(|v| v.get() as usize))
+            .unwrap_or(32)
+            .clamp(1, self.shape[0].max(1))
+    }
+
+    /// The labels of the box `lo..=hi` (z, y, x), C order.
+    pub fn read_box(&self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<u32>> {
+        if (0..3).any(|k| lo[k] > hi[k] || hi[k] >= self.shape[k]) {
+            return Err(VolumeError::Argument(format!(
+                "box {lo:?}..={hi:?} outside {:?}",
+                self.shape
+            )));
+        }
+        let mut subset: Vec<std::ops::Range<u64>> = vec![0..1; self.lead];
+        subset.extend((0..3).map(|k| lo[k] as u64..hi[k] as u64 + 1));
+        let p = &self.path;
+        Ok(match self.dtype {
+            DType::U8 => self
+                .array
+                .retrieve_array_subset::<Vec<u8>>(&subset)
+                .map_err(|e| zerr(p, e))?
+                .into_iter()
+                .map(u32::from)
+                .collect(),
+            DType::U16 => self
+                .array
+                .retrieve_array_subset::<Vec<u16>>(&subset)
+                .map_err(|e| zerr(p, e))?
+                .into_iter()
+                .map(u32::from)
+                .collect(),
+            _ => self
+                .array
+                .retrieve_array_subset::<Vec<u32>>(&subset)
+                .map_err(|e| zerr(p, e))?,
+        })
+    }
+}
