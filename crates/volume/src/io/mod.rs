@@ -7,6 +7,7 @@ mod raw;
 pub mod slices;
 mod tiff_io;
 pub mod zarr;
+pub mod zarr_box;
 
 pub use tiff_io::{TiffCompression, TiffPages};
 

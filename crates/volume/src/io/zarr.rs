@@ -23,7 +23,7 @@ use zarrs::filesystem::FilesystemStore;
 /// Chunk shape of written arrays (z, y, x), clamped to the volume.
 pub const CHUNK: [usize; 3] = [32, 256, 256];
 
-fn zerr(path: &Path, e: impl std::fmt::Display) -> VolumeError {
+pub(crate) fn zerr(path: &Path, e: impl std::fmt::Display) -> VolumeError {
     VolumeError::format(path, format!("Zarr: {e}"))
 }
 
@@ -48,7 +48,9 @@ fn unit_m(unit: &str) -> Option<f64> {
 
 /// The OME-Zarr level-0 dataset path and voxel size (z, y, x) in metres, from a group's
 /// attributes (0.4: `multiscales` at the top; 0.5: under `ome`).
-fn ome(attrs: &serde_json::Map<String, serde_json::Value>) -> Option<(String, Option<[f64; 3]>)> {
+pub(crate) fn ome(
+    attrs: &serde_json::Map<String, serde_json::Value>,
+) -> Option<(String, Option<[f64; 3]>)> {
     let ms = attrs
         .get("ome")
         .and_then(|o| o.get("multiscales"))
@@ -199,7 +201,7 @@ pub trait SliceSource {
     }
 }
 
-fn temp_sibling(path: &Path, tag: &str) -> PathBuf {
+pub(crate) fn temp_sibling(path: &Path, tag: &str) -> PathBuf {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().to_string())
@@ -239,13 +241,15 @@ pub fn write_zarr_from_slices(
     Ok(())
 }
 
-fn write_into(
+/// An OME-Zarr 0.5 group in `dir` with one array `0` of `shape`, `dtype` and `chunk` (clamped
+/// to the volume), zstd level 3, the voxel size in micrometres and in `grainbreak.spacing_m`.
+pub(crate) fn create_array(
     dir: &Path,
     shape: [usize; 3],
     dtype: DType,
     sp: [f64; 3],
-    src: &mut dyn SliceSource,
-) -> Result<()> {
+    chunk: [usize; 3],
+) -> Result<Array<FilesystemStore>> {
     let store = Arc::new(FilesystemStore::new(dir).map_err(|e| zerr(dir, e))?);
     let um: Vec<f64> = sp.iter().map(|s| s * 1e6).collect();
     let attrs = serde_json::json!({
@@ -272,7 +276,7 @@ fn write_into(
         .store_metadata()
         .map_err(|e| zerr(dir, e))?;
     let chunk: Vec<u64> = (0..3)
-        .map(|k| CHUNK[k].min(shape[k]).max(1) as u64)
+        .map(|k| chunk[k].min(shape[k]).max(1) as u64)
         .collect();
     let dims: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
     let dt = match dtype {
@@ -299,6 +303,20 @@ fn write_into(
     );
     let array = b.build(store, "/0").map_err(|e| zerr(dir, e))?;
     array.store_metadata().map_err(|e| zerr(dir, e))?;
+    Ok(array)
+}
+
+fn write_into(
+    dir: &Path,
+    shape: [usize; 3],
+    dtype: DType,
+    sp: [f64; 3],
+    src: &mut dyn SliceSource,
+) -> Result<()> {
+    let array = create_array(dir, shape, dtype, sp, CHUNK)?;
+    let chunk: Vec<u64> = (0..3)
+        .map(|k| CHUNK[k].min(shape[k]).max(1) as u64)
+        .collect();
     let plane = shape[1] * shape[2];
     let slab = chunk[0] as usize;
     let mut z0 = 0;

@@ -12,6 +12,7 @@
 pub mod packing;
 pub mod render;
 pub mod shape;
+pub mod spheres;
 
 use crate::error::{Result, VolumeError};
 use crate::polytope::{scale, Solid, V3};

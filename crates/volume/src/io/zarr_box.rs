@@ -1,0 +1,265 @@
+//! Zarr volumes read and written box by box, for the chunked segmentation of volumes larger
+//! than memory: [`ZarrBoxReader`] reads any box of a grey volume in its own data type,
+//! [`ZarrBoxWriter`] builds a label volume box by box under a temporary name and renames it
+//! when [`ZarrBoxWriter::finish`] is called (an interrupted run leaves no folder that looks
+//! complete; the temporary folder is removed when the writer is dropped unfinished).
+
+use super::zarr::{create_array, ome, temp_sibling, zerr};
+use crate::error::{Result, VolumeError};
+use crate::voxel::DType;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use zarrs::array::{data_type, Array};
+use zarrs::filesystem::FilesystemStore;
+
+/// A Zarr volume (array or OME-Zarr group) read box by box.
+pub struct ZarrBoxReader {
+    path: PathBuf,
+    array: Array<FilesystemStore>,
+    /// (z, y, x) voxels.
+    pub shape: [usize; 3],
+    /// Voxel size (z, y, x), m, if the metadata give one.
+    pub spacing_m: Option<[f64; 3]>,
+    /// Stored data type.
+    pub dtype: DType,
+    lead: usize,
+}
+
+impl ZarrBoxReader {
+    /// Open the volume at `path` (metadata only).
+    pub fn open(path: &Path) -> Result<ZarrBoxReader> {
+        let store = Arc::new(FilesystemStore::new(path).map_err(|e| zerr(path, e))?);
+        let (array_path, spacing) = match zarrs::group::Group::open(store.clone(), "/") {
+            Ok(g) => match ome(g.attributes()) {
+                Some((p, s)) => (format!("/{}", p.trim_start_matches('/')), s),
+                None => {
+                    return Err(VolumeError::unsupported(
+                        path,
+                        "a Zarr group without OME-Zarr multiscales: give the array's folder",
+                    ))
+                }
+            },
+            Err(_) => ("/".to_string(), None),
+        };
+        let array = Array::open(store, &array_path).map_err(|e| zerr(path, e))?;
+        let spacing = spacing.or_else(|| {
+            array
+                .attributes()
+                .get("grainbreak")
+                .and_then(|g| g.get("spacing_m"))
+                .and_then(|s| serde_json::from_value::<[f64; 3]>(s.clone()).ok())
+        });
+        let shape: Vec<u64> = array.shape().to_vec();
+        let n = shape.len();
+        if n < 3 || shape[..n - 3].iter().any(|&d| d != 1) {
+            return Err(VolumeError::unsupported(
+                path,
+                format!("Zarr array of shape {shape:?}: a 3D (z, y, x) volume is needed"),
+            ));
+        }
+        let mut s3 = [0usize; 3];
+        for k in 0..3 {
+            s3[k] = usize::try_from(shape[n - 3 + k])
+                .map_err(|_| zerr(path, "dimension beyond usize"))?;
+        }
+        let dt = array.data_type();
+        let dtype = if *dt == data_type::uint8() {
+            DType::U8
+        } else if *dt == data_type::uint16() {
+            DType::U16
+        } else if *dt == data_type::uint32() {
+            DType::U32
+        } else if *dt == data_type::float32() {
+            DType::F32
+        } else {
+            return Err(VolumeError::unsupported(
+                path,
+                format!(
+                    "Zarr data type {dt:?}: grainbreak reads uint8, uint16, uint32 and float32"
+                ),
+            ));
+        };
+        Ok(ZarrBoxReader {
+            path: path.to_path_buf(),
+            array,
+            shape: s3,
+            spacing_m: spacing,
+            dtype,
+            lead: n - 3,
+        })
+    }
+
+    fn subset(&self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<std::ops::Range<u64>>> {
+        if (0..3).any(|k| lo[k] >= hi[k] || hi[k] > self.shape[k]) {
+            return Err(VolumeError::Argument(format!(
+                "box {lo:?}..{hi:?} outside {:?}",
+                self.shape
+            )));
+        }
+        let mut s: Vec<std::ops::Range<u64>> = vec![0..1; self.lead];
+        s.extend((0..3).map(|k| lo[k] as u64..hi[k] as u64));
+        Ok(s)
+    }
+
+    /// The box `lo..hi` (half-open), C order, of a `uint8` volume.
+    pub fn read_box_u8(&self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<u8>> {
+        self.typed(DType::U8)?;
+        let s = self.subset(lo, hi)?;
+        self.array
+            .retrieve_array_subset::<Vec<u8>>(&s)
+            .map_err(|e| zerr(&self.path, e))
+    }
+    /// As [`Self::read_box_u8`], `uint16`.
+    pub fn read_box_u16(&self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<u16>> {
+        self.typed(DType::U16)?;
+        let s = self.subset(lo, hi)?;
+        self.array
+            .retrieve_array_subset::<Vec<u16>>(&s)
+            .map_err(|e| zerr(&self.path, e))
+    }
+    /// As [`Self::read_box_u8`], `uint32`.
+    pub fn read_box_u32(&self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<u32>> {
+        self.typed(DType::U32)?;
+        let s = self.subset(lo, hi)?;
+        self.array
+            .retrieve_array_subset::<Vec<u32>>(&s)
+            .map_err(|e| zerr(&self.path, e))
+    }
+    /// As [`Self::read_box_u8`], `float32`.
+    pub fn read_box_f32(&self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<f32>> {
+        self.typed(DType::F32)?;
+        let s = self.subset(lo, hi)?;
+        self.array
+            .retrieve_array_subset::<Vec<f32>>(&s)
+            .map_err(|e| zerr(&self.path, e))
+    }
+
+    fn typed(&self, want: DType) -> Result<()> {
+        if self.dtype != want {
+            return Err(VolumeError::Argument(format!(
+                "{}: read as {want:?} but stored as {:?}",
+                self.path.display(),
+                self.dtype
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// A `uint32` label volume written box by box as OME-Zarr 0.5 (module docs).
+pub struct ZarrBoxWriter {
+    path: PathBuf,
+    tmp: PathBuf,
+    array: Option<Array<FilesystemStore>>,
+    shape: [usize; 3],
+    spacing_m: [f64; 3],
+}
+
+impl ZarrBoxWriter {
+    /// Start the volume that [`Self::finish`] puts at `path`, with chunks of `chunk` voxels.
+    pub fn create(
+        path: &Path,
+        shape: [usize; 3],
+        spacing_m: [f64; 3],
+        chunk: [usize; 3],
+    ) -> Result<ZarrBoxWriter> {
+        crate::budget::check_voxels(path, chunk, 4, "Zarr chunk")?;
+        let tmp = temp_sibling(path, "tmp");
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(|e| VolumeError::io(&tmp, e))?;
+        }
+        std::fs::create_dir_all(&tmp).map_err(|e| VolumeError::io(&tmp, e))?;
+        let array = match create_array(&tmp, shape, DType::U32, spacing_m, chunk) {
+            Ok(a) => a,
+            Err(e) => {
+                let _ = std::fs::remove_dir_all(&tmp);
+                return Err(e);
+            }
+        };
+        Ok(ZarrBoxWriter {
+            path: path.to_path_buf(),
+            tmp,
+            array: Some(array),
+            shape,
+            spacing_m,
+        })
+    }
+
+    /// Start again, empty, with chunks of `chunk` voxels.
+    pub fn reset(&mut self, chunk: [usize; 3]) -> Result<()> {
+        crate::budget::check_voxels(&self.path, chunk, 4, "Zarr chunk")?;
+        self.array = None;
+        std::fs::remove_dir_all(&self.tmp).map_err(|e| VolumeError::io(&self.tmp, e))?;
+        std::fs::create_dir_all(&self.tmp).map_err(|e| VolumeError::io(&self.tmp, e))?;
+        self.array = Some(create_array(
+            &self.tmp,
+            self.shape,
+            DType::U32,
+            self.spacing_m,
+            chunk,
+        )?);
+        Ok(())
+    }
+
+    fn subset(
+        &self,
+        lo: [usize; 3],
+        hi: [usize; 3],
+        len: usize,
+    ) -> Result<Vec<std::ops::Range<u64>>> {
+        let n: usize = (0..3).map(|k| hi[k].saturating_sub(lo[k])).product();
+        if (0..3).any(|k| lo[k] >= hi[k] || hi[k] > self.shape[k]) || n != len {
+            return Err(VolumeError::Argument(format!(
+                "box {lo:?}..{hi:?} of {len} voxels does not fit {:?}",
+                self.shape
+            )));
+        }
+        Ok((0..3).map(|k| lo[k] as u64..hi[k] as u64).collect())
+    }
+
+    fn array(&self) -> &Array<FilesystemStore> {
+        self.array
+            .as_ref()
+            .expect("an unfinished writer holds its array")
+    }
+
+    /// Store the box `lo..hi` (half-open), C order.
+    pub fn write_box(&self, lo: [usize; 3], hi: [usize; 3], data: &[u32]) -> Result<()> {
+        let s = self.subset(lo, hi, data.len())?;
+        self.array()
+            .store_array_subset(&s, data)
+            .map_err(|e| zerr(&self.tmp, e))
+    }
+
+    /// The box `lo..hi` as last written (0 where nothing was).
+    pub fn read_box(&self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<u32>> {
+        let n = (0..3).map(|k| hi[k].saturating_sub(lo[k])).product();
+        let s = self.subset(lo, hi, n)?;
+        self.array()
+            .retrieve_array_subset::<Vec<u32>>(&s)
+            .map_err(|e| zerr(&self.tmp, e))
+    }
+
+    /// Put the finished volume at its path (replacing an older one only now).
+    pub fn finish(mut self) -> Result<()> {
+        self.array = None;
+        let old = temp_sibling(&self.path, "old");
+        let had_old = self.path.exists();
+        if had_old {
+            std::fs::rename(&self.path, &old).map_err(|e| VolumeError::io(&self.path, e))?;
+        }
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| VolumeError::io(&self.path, e))?;
+        if had_old {
+            std::fs::remove_dir_all(&old).map_err(|e| VolumeError::io(&old, e))?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for ZarrBoxWriter {
+    fn drop(&mut self) {
+        if self.array.is_some() {
+            let _ = std::fs::remove_dir_all(&self.tmp);
+        }
+    }
+}
