@@ -11,6 +11,7 @@
 //! `spacing = [dz, dy, dx]` in metres, scikit-image style; [`pipeline::segment`] chains them.
 
 pub mod binary;
+pub mod chunked;
 pub mod edt;
 pub mod error;
 pub mod features;

@@ -205,13 +205,20 @@ pub struct SegmentSummary {
     pub timings: Vec<StepTime>,
 }
 
-struct Clock<'a> {
+pub(crate) struct Clock<'a> {
     t: Instant,
-    timings: Vec<StepTime>,
+    pub(crate) timings: Vec<StepTime>,
     progress: &'a (dyn Fn(&str) + Sync),
 }
 
-impl Clock<'_> {
+impl<'a> Clock<'a> {
+    pub(crate) fn new(progress: &'a (dyn Fn(&str) + Sync)) -> Self {
+        Clock {
+            t: Instant::now(),
+            timings: Vec::new(),
+            progress,
+        }
+    }
     fn start(&mut self, step: &str) {
         (self.progress)(step);
         self.t = Instant::now();
@@ -500,7 +507,7 @@ fn threshold_step<U: Grey>(
     Ok(mask)
 }
 
-fn clean_mask(
+pub(crate) fn clean_mask(
     mut mask: Vec<bool>,
     shape: Shape,
     spacing: [f64; 3],
@@ -534,33 +541,32 @@ fn clean_mask(
     Ok(mask)
 }
 
-fn mask_to_labels(
-    mask: Vec<bool>,
+/// The solid's distance map, its markers and the marker-controlled watershed: `labels` are
+/// the flooded markers numbered 1..=n_markers in raster order of their first voxel (solid
+/// regions without a marker follow, numbered in raster order too), `neg_dist` the negated
+/// distance map the flood ran on. Shared by [`segment`] and the chunked pipeline, which must
+/// make the same per-voxel decisions.
+pub(crate) struct Flood {
+    pub(crate) labels: Vec<u32>,
+    pub(crate) neg_dist: Vec<f32>,
+    pub(crate) n_markers: u32,
+    /// With `want_seeds`: for label l, `seeds[l - 1]` is the raster index of its marker's first
+    /// voxel (of its first voxel for a solid region without a marker).
+    pub(crate) seeds: Vec<usize>,
+}
+
+pub(crate) fn flood(
+    mask: &[bool],
     shape: Shape,
     spacing: [f64; 3],
     params: &SegmentParams,
     clock: &mut Clock,
     summary: &mut SegmentSummary,
-) -> Result<Vec<u32>> {
+    want_seeds: bool,
+) -> Result<Flood> {
     let (rel, _) = relative_spacing(spacing);
-    let n_solid = mask.par_iter().filter(|&&m| m).count();
-    if n_solid == 0 {
-        summary
-            .warnings
-            .push("no solid voxel after thresholding: the output has no grain".into());
-        return Ok(vec![0u32; mask.len()]);
-    }
-    if n_solid == mask.len() {
-        summary.warnings.push(
-            "no pore voxel: the distance map is undefined, the whole volume is one grain".into(),
-        );
-        let (lab, n) = label(&mask, shape, params.connectivity)?;
-        summary.n_grains = n;
-        summary.n_markers = n;
-        return Ok(lab);
-    }
     clock.start("edt");
-    let mut dist = distance_transform_edt(&mask, shape, rel)?;
+    let mut dist = distance_transform_edt(mask, shape, rel)?;
     clock.stop("edt");
     if let Some(s) = params.edt_sigma {
         clock.start("edt_smooth");
@@ -581,7 +587,7 @@ fn mask_to_labels(
     clock.start("markers");
     let (mut labels, n_markers) = match params.markers {
         Markers::HMaxima { h } => {
-            let mk = h_maxima(&dist, Some(&mask), shape, h, params.connectivity)?;
+            let mk = h_maxima(&dist, Some(mask), shape, h, params.connectivity)?;
             label_markers(&mk, shape, params.connectivity)?
         }
         Markers::PeakLocalMax {
@@ -590,7 +596,7 @@ fn mask_to_labels(
         } => {
             let peaks = peak_local_max(
                 &dist,
-                Some(&mask),
+                Some(mask),
                 shape,
                 PeakOptions {
                     min_distance,
@@ -601,14 +607,22 @@ fn mask_to_labels(
             peaks_to_labels(&peaks, mask.len())?
         }
     };
-    summary.n_markers = n_markers;
+    let mut seeds = Vec::new();
+    if want_seeds {
+        seeds = vec![usize::MAX; n_markers as usize];
+        for (i, &l) in labels.iter().enumerate() {
+            if l != 0 && seeds[l as usize - 1] == usize::MAX {
+                seeds[l as usize - 1] = i;
+            }
+        }
+    }
     clock.stop("markers");
     clock.start("watershed");
     dist.par_iter_mut().for_each(|d| *d = -*d);
     watershed_in_place(
         &dist,
         &mut labels,
-        Some(&mask),
+        Some(mask),
         shape,
         WatershedOptions {
             connectivity: params.connectivity,
@@ -643,10 +657,58 @@ fn mask_to_labels(
                     *l = n_markers + e
                 }
             });
+        if want_seeds {
+            let first = seeds.len();
+            seeds.resize(first + k as usize, usize::MAX);
+            for (i, &e) in extra.iter().enumerate() {
+                if e != 0 && seeds[first + e as usize - 1] == usize::MAX {
+                    seeds[first + e as usize - 1] = i;
+                }
+            }
+        }
         summary.warnings.push(format!(
             "{k} solid regions had no marker and became grains of their own"
         ));
     }
+    Ok(Flood {
+        labels,
+        neg_dist: dist,
+        n_markers,
+        seeds,
+    })
+}
+
+fn mask_to_labels(
+    mask: Vec<bool>,
+    shape: Shape,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    clock: &mut Clock,
+    summary: &mut SegmentSummary,
+) -> Result<Vec<u32>> {
+    let n_solid = mask.par_iter().filter(|&&m| m).count();
+    if n_solid == 0 {
+        summary
+            .warnings
+            .push("no solid voxel after thresholding: the output has no grain".into());
+        return Ok(vec![0u32; mask.len()]);
+    }
+    if n_solid == mask.len() {
+        summary.warnings.push(
+            "no pore voxel: the distance map is undefined, the whole volume is one grain".into(),
+        );
+        let (lab, n) = label(&mask, shape, params.connectivity)?;
+        summary.n_grains = n;
+        summary.n_markers = n;
+        return Ok(lab);
+    }
+    let Flood {
+        mut labels,
+        neg_dist: mut dist,
+        n_markers,
+        ..
+    } = flood(&mask, shape, spacing, params, clock, summary, false)?;
+    summary.n_markers = n_markers;
     drop(mask);
     if let Some(r) = params.merge_saddle {
         clock.start("merge_by_saddle");

@@ -90,6 +90,31 @@ pub fn contingency(pred: &[u32], gt: &[u32]) -> Result<Contingency> {
     })
 }
 
+/// The contingency table of two volumes from the tables of their pieces (slabs of the same
+/// z ranges): the scores of a volume too large to hold, streamed piece by piece.
+pub fn merge_contingency(parts: impl IntoIterator<Item = Contingency>) -> Contingency {
+    let mut pairs: BTreeMap<(u32, u32), u64> = BTreeMap::new();
+    let mut n = 0;
+    for t in parts {
+        n += t.n;
+        for (k, c) in t.pairs {
+            *pairs.entry(k).or_default() += c;
+        }
+    }
+    let mut pred_sizes = BTreeMap::new();
+    let mut gt_sizes = BTreeMap::new();
+    for (&(p, g), &c) in &pairs {
+        *pred_sizes.entry(p).or_default() += c;
+        *gt_sizes.entry(g).or_default() += c;
+    }
+    Contingency {
+        pairs: pairs.into_iter().collect(),
+        pred_sizes,
+        gt_sizes,
+        n,
+    }
+}
+
 /// All scores of a comparison; serialises to the JSON of `grainbreak score`.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Score {

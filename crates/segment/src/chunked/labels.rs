@@ -1,0 +1,243 @@
+//! Pass 2: each chunk segmented with its halo; the core's labels stored with chunk-local
+//! numbers and the tables (names, sizes, border contact, face contacts) summed.
+
+use super::plan::{box_shape, chunks, Chunk};
+use super::threshold::{denoise_box, Denoised};
+use super::{src_err, store_err, BlockSource, ChunkPlan, ChunkProgress, LabelStore};
+use crate::error::Result;
+use crate::grey::{check_finite, Grey};
+use crate::pipeline::{clean_mask, flood, Clock, Flood, SegmentParams, SegmentSummary, StepTime};
+use crate::threshold::binarize;
+use rayon::prelude::*;
+use std::collections::{HashMap, HashSet};
+
+/// What the labels pass leaves: per chunk, the name of each chunk-local label; per name, the
+/// voxel count and whether it touches the volume's faces; face contacts between names.
+pub(super) struct Tables {
+    pub(super) chunk_keys: Vec<Vec<u64>>,
+    pub(super) sizes: HashMap<u64, u64>,
+    pub(super) border: HashSet<u64>,
+    pub(super) contacts: HashMap<(u64, u64), [u64; 3]>,
+    pub(super) n_solid: u64,
+}
+
+/// The cleaned solid mask of a chunk's halo box (denoise, threshold, fill holes, small
+/// objects, opening), as the in-memory pipeline makes it.
+fn chunk_mask<T: Grey>(
+    src: &dyn BlockSource<T>,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    c: &Chunk,
+    thr: f64,
+    clock: &mut Clock,
+    summary: &mut SegmentSummary,
+) -> Result<Vec<bool>> {
+    let es = box_shape(c.elo, c.ehi);
+    let grey = src.read_box(c.elo, c.ehi).map_err(src_err)?;
+    check_finite(&grey)?;
+    let mut mask = match denoise_box(grey, es, spacing, params)? {
+        Denoised::Grey(v) => binarize(&v, thr),
+        Denoised::F32(v) => binarize(&v, thr),
+    };
+    if params.dark_solid {
+        mask.par_iter_mut().for_each(|m| *m = !*m);
+    }
+    clean_mask(mask, es, spacing, params, clock, summary)
+}
+
+/// The largest distance to the pore in the cores of `n` chunks spread over the volume (the
+/// first, the last and evenly between): the halo's first guess, so that the labels pass
+/// rarely has to run again.
+pub(super) fn sample_inscribed_radius<T: Grey>(
+    src: &dyn BlockSource<T>,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    pl: &ChunkPlan,
+    thr: f64,
+    n: usize,
+) -> Result<f64> {
+    let cs = chunks(src.shape(), pl.core, pl.halo);
+    let noop = |_: &str| {};
+    let mut clock = Clock::new(&noop);
+    let (rel, _) = crate::grid::relative_spacing(spacing);
+    let mut r_max = 0f64;
+    let picks: Vec<usize> = if cs.len() <= n {
+        (0..cs.len()).collect()
+    } else {
+        (0..n)
+            .map(|k| k * (cs.len() - 1) / (n - 1).max(1))
+            .collect()
+    };
+    for &ci in &picks {
+        let c = &cs[ci];
+        let mut sum = SegmentSummary::default();
+        let mask = chunk_mask(src, spacing, params, c, thr, &mut clock, &mut sum)?;
+        if mask.iter().all(|&m| m) || !mask.iter().any(|&m| m) {
+            continue;
+        }
+        let es = box_shape(c.elo, c.ehi);
+        let dist = crate::edt::distance_transform_edt(&mask, es, rel)?;
+        let off: [usize; 3] = std::array::from_fn(|k| c.lo[k] - c.elo[k]);
+        for z in 0..c.hi[0] - c.lo[0] {
+            for y in 0..c.hi[1] - c.lo[1] {
+                let row = ((z + off[0]) * es[1] + y + off[1]) * es[2] + off[2];
+                for &d in &dist[row..row + c.hi[2] - c.lo[2]] {
+                    r_max = r_max.max(d as f64);
+                }
+            }
+        }
+    }
+    Ok(r_max)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn labels_pass<T: Grey>(
+    src: &dyn BlockSource<T>,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    pl: &ChunkPlan,
+    thr: f64,
+    store: &mut dyn LabelStore,
+    summary: &mut SegmentSummary,
+    progress: ChunkProgress,
+) -> Result<(Tables, f64, Vec<StepTime>)> {
+    let shape = src.shape();
+    let [_, ny, nx] = shape;
+    let cs = chunks(shape, pl.core, pl.halo);
+    let mut t = Tables {
+        chunk_keys: Vec::with_capacity(cs.len()),
+        sizes: HashMap::new(),
+        border: HashSet::new(),
+        contacts: HashMap::new(),
+        n_solid: 0,
+    };
+    let mut r_max = 0f64;
+    let noop = |_: &str| {};
+    let mut clock = Clock::new(&noop);
+    for (ci, c) in cs.iter().enumerate() {
+        progress("labels", ci, cs.len());
+        let es = box_shape(c.elo, c.ehi);
+        let mut cs_sum = SegmentSummary::default();
+        let mask = chunk_mask(src, spacing, params, c, thr, &mut clock, &mut cs_sum)?;
+        let off: [usize; 3] = std::array::from_fn(|k| c.lo[k] - c.elo[k]);
+        let core = box_shape(c.lo, c.hi);
+        let eidx =
+            |z: usize, y: usize, x: usize| ((z + off[0]) * es[1] + y + off[1]) * es[2] + x + off[2];
+        let n_ext_solid = mask.par_iter().filter(|&&m| m).count();
+        // Names: the global raster index of each label's marker's first voxel (the order in
+        // which the in-memory pipeline numbers its markers).
+        let ext_global = |i: usize| -> u64 {
+            let (z, r) = (i / (es[1] * es[2]), i % (es[1] * es[2]));
+            let (y, x) = (r / es[2], r % es[2]);
+            (((c.elo[0] + z) * ny + c.elo[1] + y) * nx + c.elo[2] + x) as u64
+        };
+        let (lab, name): (Vec<u32>, Vec<u64>) = if n_ext_solid == 0 {
+            (vec![0; mask.len()], vec![u64::MAX])
+        } else if n_ext_solid == mask.len() {
+            summary.warnings.push(
+                "a chunk with its halo is all solid: its grain is cut at the chunk's borders \
+                 (a larger --memory-limit gives larger chunks)"
+                    .into(),
+            );
+            (vec![1; mask.len()], vec![u64::MAX, ext_global(0)])
+        } else {
+            let Flood {
+                labels,
+                neg_dist,
+                seeds,
+                ..
+            } = flood(&mask, es, spacing, params, &mut clock, &mut cs_sum, true)?;
+            for z in 0..core[0] {
+                for y in 0..core[1] {
+                    for x in 0..core[2] {
+                        r_max = r_max.max(-neg_dist[eidx(z, y, x)] as f64);
+                    }
+                }
+            }
+            let name = std::iter::once(u64::MAX)
+                .chain(seeds.iter().map(|&i| ext_global(i)))
+                .collect();
+            (labels, name)
+        };
+        summary.holes_filled += cs_sum.holes_filled;
+        summary.small_objects_removed += cs_sum.small_objects_removed;
+        for w in cs_sum.warnings {
+            if !summary.warnings.contains(&w) {
+                summary.warnings.push(w);
+            }
+        }
+        drop(mask);
+        let n_lab = name.len() - 1;
+        // Core: chunk-local numbers, sizes, border contact, face contacts.
+        let mut local = vec![0u32; n_lab + 1];
+        let mut keys: Vec<u64> = Vec::new();
+        let mut sizes: Vec<u64> = Vec::new();
+        let mut out = vec![0u32; core[0] * core[1] * core[2]];
+        let mut contacts: HashMap<(u64, u64), [u64; 3]> = HashMap::new();
+        let mut k = 0;
+        for z in 0..core[0] {
+            let gz = c.lo[0] + z;
+            for y in 0..core[1] {
+                let gy = c.lo[1] + y;
+                for x in 0..core[2] {
+                    let gx = c.lo[2] + x;
+                    let i = eidx(z, y, x);
+                    let l = lab[i];
+                    if l != 0 {
+                        if local[l as usize] == 0 {
+                            keys.push(name[l as usize]);
+                            sizes.push(0);
+                            local[l as usize] = keys.len() as u32;
+                        }
+                        let li = local[l as usize];
+                        sizes[li as usize - 1] += 1;
+                        out[k] = li;
+                        let a = name[l as usize];
+                        if gz == 0
+                            || gz + 1 == shape[0]
+                            || gy == 0
+                            || gy + 1 == ny
+                            || gx == 0
+                            || gx + 1 == nx
+                        {
+                            t.border.insert(a);
+                        }
+                        let mut touch = |j: usize, axis: usize| {
+                            let m = lab[j];
+                            if m != 0 && m != l {
+                                let b = name[m as usize];
+                                if a != b {
+                                    contacts.entry((a.min(b), a.max(b))).or_default()[axis] += 1;
+                                }
+                            }
+                        };
+                        if gx + 1 < nx {
+                            touch(i + 1, 2);
+                        }
+                        if gy + 1 < ny {
+                            touch(i + es[2], 1);
+                        }
+                        if gz + 1 < shape[0] {
+                            touch(i + es[1] * es[2], 0);
+                        }
+                    }
+                    k += 1;
+                }
+            }
+        }
+        for (key, s) in keys.iter().zip(&sizes) {
+            *t.sizes.entry(*key).or_default() += s;
+            t.n_solid += s;
+        }
+        for (p, v) in contacts {
+            let e = t.contacts.entry(p).or_default();
+            for ax in 0..3 {
+                e[ax] += v[ax];
+            }
+        }
+        t.chunk_keys.push(keys);
+        store.write_box(c.lo, c.hi, &out).map_err(store_err)?;
+    }
+    progress("labels", cs.len(), cs.len());
+    Ok((t, r_max, clock.timings))
+}

@@ -1,0 +1,201 @@
+//! Pass 1: the global threshold from the denoised cores' histograms.
+
+use super::plan::{box_shape, chunks, Chunk};
+use super::{copy_box, src_err, BlockSource, ChunkPlan, ChunkProgress};
+use crate::error::{Result, SegmentError};
+use crate::grey::{check_finite, Grey};
+use crate::grid::{relative_spacing, Shape};
+use crate::median::median_filter;
+use crate::pipeline::{Denoise, SegmentParams, SegmentSummary, Threshold};
+use crate::smooth::{bilateral_filter, gaussian_filter, Sigma};
+use crate::threshold::{class_means, otsu_from_histogram};
+use std::collections::HashMap;
+
+/// A denoised box in the type the in-memory pipeline would threshold.
+pub(super) enum Denoised<T> {
+    Grey(Vec<T>),
+    F32(Vec<f32>),
+}
+
+pub(super) fn denoise_box<T: Grey>(
+    grey: Vec<T>,
+    shape: Shape,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+) -> Result<Denoised<T>> {
+    Ok(match params.denoise {
+        Denoise::None => Denoised::Grey(grey),
+        Denoise::Median(size) => Denoised::Grey(median_filter(&grey, shape, size)?),
+        Denoise::Gaussian(sigma) => Denoised::F32(gaussian_filter(&grey, shape, spacing, sigma)?),
+        Denoise::Bilateral {
+            sigma_spatial,
+            sigma_range,
+        } => Denoised::F32(bilateral_filter(
+            &grey,
+            shape,
+            spacing,
+            sigma_spatial,
+            sigma_range,
+        )?),
+    })
+}
+
+/// Voxels the denoising filter reaches beyond a voxel (its halo need).
+pub(super) fn denoise_reach(params: &SegmentParams, spacing: [f64; 3]) -> usize {
+    let (rel, _) = relative_spacing(spacing);
+    match params.denoise {
+        Denoise::None => 0,
+        Denoise::Median(s) => s / 2,
+        Denoise::Gaussian(Sigma::Voxels(s)) => s
+            .iter()
+            .map(|v| (4.0 * v + 0.5) as usize)
+            .max()
+            .unwrap_or(0),
+        Denoise::Gaussian(Sigma::Metres(m)) => (0..3)
+            .map(|k| (4.0 * m / spacing[k] + 0.5) as usize)
+            .max()
+            .unwrap_or(0),
+        Denoise::Bilateral { sigma_spatial, .. } => (0..3)
+            .map(|k| (4.0 * sigma_spatial / rel[k]).ceil() as usize)
+            .max()
+            .unwrap_or(0),
+    }
+}
+
+/// The threshold the in-memory pipeline would compute on the whole denoised volume.
+pub(super) fn global_threshold<T: Grey>(
+    src: &dyn BlockSource<T>,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    pl: &ChunkPlan,
+    reach: usize,
+    summary: &mut SegmentSummary,
+    progress: ChunkProgress,
+) -> Result<f64> {
+    if let Threshold::Manual(t) = params.threshold {
+        if !t.is_finite() {
+            return Err(SegmentError::BadParam {
+                name: "threshold",
+                reason: format!("{t} is not finite"),
+            });
+        }
+        summary.thresholds = vec![t];
+        return Ok(t);
+    }
+    if let Threshold::OtsuLevel(level) = params.threshold {
+        if !(level.is_finite() && level > 0.0 && level < 1.0) {
+            return Err(SegmentError::BadParam {
+                name: "iso level",
+                reason: format!(
+                    "{level} must be strictly between 0 (the lower class mean) and 1 (the upper)"
+                ),
+            });
+        }
+    }
+    let shape = src.shape();
+    let cs = chunks(shape, pl.core, reach);
+    // Sweep 1: range, and exact integer counts while they stay few.
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    let mut ints: Option<HashMap<i64, u64>> = Some(HashMap::new());
+    let mut integer = true;
+    for (ci, c) in cs.iter().enumerate() {
+        progress("threshold", ci, cs.len());
+        let core = denoised_core(src, spacing, params, c)?;
+        let (vals, is_int): (Vec<f64>, bool) = match core {
+            Denoised::Grey(v) => (v.iter().map(|x| x.to_f64()).collect(), T::INTEGER),
+            Denoised::F32(v) => (v.iter().map(|&x| x as f64).collect(), false),
+        };
+        integer = is_int;
+        for &v in &vals {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+        if let (true, Some(m)) = (is_int, ints.as_mut()) {
+            for &v in &vals {
+                *m.entry(v as i64).or_default() += 1;
+            }
+            if m.len() > 1 << 20 {
+                ints = None;
+            }
+        } else {
+            ints = None;
+        }
+    }
+    progress("threshold", cs.len(), cs.len());
+    if lo == hi {
+        return Err(SegmentError::Constant(lo));
+    }
+    let per_int = integer && (hi - lo) < (1 << 20) as f64;
+    let (counts, centres) = if per_int {
+        let m = ints.unwrap_or_default();
+        let nb = (hi - lo) as usize + 1;
+        let mut counts = vec![0u64; nb];
+        for (v, c) in m {
+            counts[(v as f64 - lo) as usize] += c;
+        }
+        (counts, (0..nb).map(|i| lo + i as f64).collect::<Vec<_>>())
+    } else {
+        // As `threshold::histogram`: 256 bins for floats; integer data this wide get 2.
+        let nb = if integer { 2 } else { 256 };
+        let mut counts = vec![0u64; nb];
+        for c in &cs {
+            let vals: Vec<f64> = match denoised_core(src, spacing, params, c)? {
+                Denoised::Grey(v) => v.iter().map(|x| x.to_f64()).collect(),
+                Denoised::F32(v) => v.iter().map(|&x| x as f64).collect(),
+            };
+            for v in vals {
+                counts[(((v - lo) / (hi - lo) * nb as f64) as usize).min(nb - 1)] += 1;
+            }
+        }
+        let width = (hi - lo) / nb as f64;
+        (
+            counts,
+            (0..nb).map(|i| lo + (i as f64 + 0.5) * width).collect(),
+        )
+    };
+    let otsu = otsu_from_histogram(&counts, &centres);
+    Ok(match params.threshold {
+        Threshold::OtsuLevel(level) => {
+            let f = if params.dark_solid {
+                1.0 - level
+            } else {
+                level
+            };
+            let (m0, m1) =
+                class_means(&counts, &centres, otsu).ok_or_else(|| SegmentError::BadParam {
+                    name: "iso level",
+                    reason: "Otsu's split left a class empty".into(),
+                })?;
+            let t = m0 + f * (m1 - m0);
+            summary.thresholds = vec![t];
+            summary.class_means = Some((m0, m1));
+            t
+        }
+        _ => {
+            summary.thresholds = vec![otsu];
+            otsu
+        }
+    })
+}
+
+/// The denoised core of `c` (its halo box read, filtered, cut back to the core).
+pub(super) fn denoised_core<T: Grey>(
+    src: &dyn BlockSource<T>,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    c: &Chunk,
+) -> Result<Denoised<T>> {
+    let es = box_shape(c.elo, c.ehi);
+    let grey = src.read_box(c.elo, c.ehi).map_err(src_err)?;
+    check_finite(&grey)?;
+    let off: [usize; 3] = std::array::from_fn(|k| c.lo[k] - c.elo[k]);
+    let cut = |lo: [usize; 3]| -> ([usize; 3], [usize; 3]) {
+        (lo, std::array::from_fn(|k| lo[k] + c.hi[k] - c.lo[k]))
+    };
+    let (a, b) = cut(off);
+    Ok(match denoise_box(grey, es, spacing, params)? {
+        Denoised::Grey(v) => Denoised::Grey(copy_box(&v, es, a, b)),
+        Denoised::F32(v) => Denoised::F32(copy_box(&v, es, a, b)),
+    })
+}
