@@ -166,7 +166,7 @@ fn stream_source(a: &Args) -> Result<Option<grainbreak_volume::io::zarr::ZarrLab
     Ok((a.stream || over).then_some(z))
 }
 
-type Streamed = (Vec<(ParticleMeasures, grainbreak_morph::TriMesh)>, [f64; 3]);
+type Streamed = (Vec<ParticleMeasures>, [f64; 3]);
 
 /// Every grain of a Zarr label store measured from its own box (see
 /// `grainbreak_morph::measure_label_crop`): one pass over slabs for the boxes, then the boxes.
@@ -214,16 +214,72 @@ fn measure_streamed(
     }
     let boxes: Vec<grainbreak_morph::LabelBox> = boxes.into_values().collect();
     let pb = progress(boxes.len() as u64, "measure", a.json);
-    let out: Result<Vec<_>> = boxes
-        .par_iter()
-        .map(|b| {
-            let crop = z.read_box(b.lo, b.hi)?;
-            let r = grainbreak_morph::measure_label_crop(&crop, b, shape, sp, opts)
-                .with_context(|| format!("label {}", b.label));
-            pb.inc(1);
-            r
-        })
-        .collect();
+    if let Some(dir) = &a.meshes {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    // Each mesh is written (with --meshes) and dropped as soon as it is made: holding the
+    // meshes of every grain of a large volume would take more memory than its labels.
+    let measure_one = |b: &grainbreak_morph::LabelBox, crop: &[u32]| -> Result<ParticleMeasures> {
+        let (m, mesh) = grainbreak_morph::measure_label_crop(crop, b, shape, sp, opts)
+            .with_context(|| format!("label {}", b.label))?;
+        if let Some(dir) = &a.meshes {
+            write_mesh(
+                dir.join(format!("grain_{}.{}", m.label, a.mesh_format)),
+                &mesh,
+            )?;
+        }
+        pb.inc(1);
+        Ok(m)
+    };
+    // Grains are measured band by band: the grains whose boxes start in the same slab are cut
+    // from one read of the slices they span. Reading each grain's box from the store instead
+    // decompresses every stored chunk it touches once per grain (several chunks of 8 MB for
+    // a grain of 25 voxels): 18 min for 176,728 grains on bench/scale. Where a band's slices
+    // would take more than half the memory limit, its grains are read one box at a time.
+    let plane = shape[1] * shape[2];
+    let mut order: Vec<usize> = (0..boxes.len()).collect();
+    order.sort_by_key(|&i| (boxes[i].lo[0], boxes[i].label));
+    let mut out: Vec<ParticleMeasures> = Vec::with_capacity(boxes.len());
+    let mut k = 0;
+    while k < order.len() {
+        let z0 = boxes[order[k]].lo[0];
+        let mut end = k;
+        let mut z1 = z0;
+        while end < order.len() && boxes[order[end]].lo[0] < z0 + h {
+            z1 = z1.max(boxes[order[end]].hi[0]);
+            end += 1;
+        }
+        let band: Vec<&grainbreak_morph::LabelBox> =
+            order[k..end].iter().map(|&i| &boxes[i]).collect();
+        let bytes = ((z1 - z0 + 1) * plane * 4) as u64;
+        let part: Result<Vec<ParticleMeasures>> = if bytes
+            <= grainbreak_volume::budget::memory_limit() / 2
+        {
+            let win = z.read_box([z0, 0, 0], [z1, shape[1] - 1, shape[2] - 1])?;
+            band.par_iter()
+                .map(|b| {
+                    let mut crop = Vec::with_capacity(
+                        (b.hi[0] - b.lo[0] + 1) * (b.hi[1] - b.lo[1] + 1) * (b.hi[2] - b.lo[2] + 1),
+                    );
+                    for zz in b.lo[0]..=b.hi[0] {
+                        for y in b.lo[1]..=b.hi[1] {
+                            let i = (zz - z0) * plane + y * shape[2];
+                            crop.extend_from_slice(&win[i + b.lo[2]..=i + b.hi[2]]);
+                        }
+                    }
+                    measure_one(b, &crop)
+                })
+                .collect()
+        } else {
+            band.par_iter()
+                .map(|b| measure_one(b, &z.read_box(b.lo, b.hi)?))
+                .collect()
+        };
+        out.extend(part?);
+        k = end;
+    }
+    out.sort_by_key(|m| m.label);
+    let out: Result<Vec<ParticleMeasures>> = Ok(out);
     pb.finish_and_clear();
     Ok((out?, sp))
 }
@@ -283,20 +339,7 @@ pub fn run(a: Args) -> Result<()> {
         let t0 = std::time::Instant::now();
         let (out, sp) = measure_streamed(&a, &z, &opts)?;
         compute_s = t0.elapsed().as_secs_f64();
-        if let Some(dir) = &a.meshes {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-            for (m, mesh) in &out {
-                write_mesh(
-                    dir.join(format!("grain_{}.{}", m.label, a.mesh_format)),
-                    mesh,
-                )?;
-            }
-        }
-        (
-            out.into_iter().map(|(m, _)| m).collect(),
-            Some(sp),
-            "zarr-streamed",
-        )
+        (out, Some(sp), "zarr-streamed")
     } else {
         let (v, _) = load(&a.labels, &a.input)?;
         let origin = v.origin_m();

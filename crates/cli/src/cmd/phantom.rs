@@ -12,6 +12,11 @@ pub struct Args {
     pub out: PathBuf,
     #[command(flatten)]
     pub p: PhantomArgs,
+    /// Touching spheres instead of angular grains, written slab by slab as `grey.zarr` and
+    /// `labels.zarr` in --out (for volumes larger than memory: bench/scale). Uses --shape,
+    /// --voxel-size, --sizes (diameters), --noise and --seed.
+    #[arg(long)]
+    pub spheres: bool,
     /// Print the summary as one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -131,12 +136,101 @@ pub fn print_summary(j: &serde_json::Value) {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    if a.spheres {
+        return run_spheres(&a);
+    }
     let p = a.p.params()?;
     let (_, j) = make(&a.out, &p)?;
     if a.json {
         println!("{}", serde_json::to_string(&j)?);
     } else {
         print_summary(&j);
+    }
+    Ok(())
+}
+
+/// Slabs of a sphere packing for the streamed Zarr writer.
+struct SphereSlabs<'a> {
+    pack: &'a phantom::spheres::SpherePack,
+    pb: indicatif::ProgressBar,
+}
+
+impl grainbreak_volume::io::zarr::SliceSource for SphereSlabs<'_> {
+    fn fill_u16(
+        &mut self,
+        z0: usize,
+        buf: &mut [u16],
+    ) -> Result<(), grainbreak_volume::VolumeError> {
+        self.pack.render(z0, None, Some(buf));
+        self.pb
+            .inc((buf.len() / (self.pack.shape[1] * self.pack.shape[2])) as u64);
+        Ok(())
+    }
+    fn fill_u32(
+        &mut self,
+        z0: usize,
+        buf: &mut [u32],
+    ) -> Result<(), grainbreak_volume::VolumeError> {
+        self.pack.render(z0, Some(buf), None);
+        self.pb
+            .inc((buf.len() / (self.pack.shape[1] * self.pack.shape[2])) as u64);
+        Ok(())
+    }
+}
+
+fn run_spheres(a: &Args) -> Result<()> {
+    use grainbreak_volume::io::zarr::write_zarr_from_slices;
+    let t = std::time::Instant::now();
+    let shape = units::parse_shape(&a.p.shape)?;
+    let vox = units::parse_length_m(&a.p.voxel_size)?;
+    let Some((lo, hi)) = a.p.sizes.split_once(':') else {
+        bail!(
+            "--sizes `{}`: give MIN:MAX diameters, e.g. 0.36mm:0.44mm",
+            a.p.sizes
+        )
+    };
+    let (dlo, dhi) = (units::parse_length_m(lo)?, units::parse_length_m(hi)?);
+    let sp = phantom::spheres::SphereParams {
+        shape,
+        r_min: dlo / vox / 2.0,
+        r_max: dhi / vox / 2.0,
+        contact: 0.9,
+        solid_fraction: 0.45,
+        noise: a.p.noise,
+        seed: a.p.seed,
+    };
+    let pack = phantom::spheres::pack(&sp)?;
+    std::fs::create_dir_all(&a.out)?;
+    for (name, dtype) in [
+        ("grey.zarr", grainbreak_volume::DType::U16),
+        ("labels.zarr", grainbreak_volume::DType::U32),
+    ] {
+        let pb = super::common::progress(shape[0] as u64, name, a.json);
+        let mut src = SphereSlabs { pack: &pack, pb };
+        write_zarr_from_slices(&a.out.join(name), shape, dtype, [vox; 3], &mut src)?;
+        src.pb.finish_and_clear();
+    }
+    let j = serde_json::json!({
+        "out": a.out,
+        "shape": shape,
+        "voxel_size_m": vox,
+        "n_grains": pack.centres.len(),
+        "r_vox_min": sp.r_min,
+        "r_vox_max": sp.r_max,
+        "contact": sp.contact,
+        "seed": sp.seed,
+        "seconds": t.elapsed().as_secs_f64(),
+    });
+    if a.json {
+        println!("{}", serde_json::to_string(&j)?);
+    } else {
+        println!(
+            "{} touching spheres (d {} .. {}) in {}/grey.zarr (u16) and labels.zarr (u32 truth)",
+            pack.centres.len(),
+            lo,
+            hi,
+            a.out.display()
+        );
     }
     Ok(())
 }

@@ -32,6 +32,10 @@ pub struct Args {
     pub mask_connectivity: u32,
     #[command(flatten)]
     pub input: InputArgs,
+    /// Two Zarr label volumes compared slab by slab (automatic when they need more than
+    /// --memory-limit); --slice, --gt-crop and --gt-mask need the volumes in memory.
+    #[arg(long)]
+    pub stream: bool,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -98,7 +102,59 @@ pub fn options(a: &Args) -> Result<ScoreOptions> {
     })
 }
 
+/// The contingency table of two Zarr label volumes, slab by slab; `None` when they are not
+/// both Zarr or fit in memory without --stream.
+fn streamed(a: &Args) -> Result<Option<grainbreak_segment::score::Contingency>> {
+    use grainbreak_volume::io::zarr::{is_zarr, ZarrLabels};
+    if !(is_zarr(&a.pred) && is_zarr(&a.gt)) {
+        if a.stream {
+            bail!("--stream compares two Zarr label volumes");
+        }
+        return Ok(None);
+    }
+    let (p, g) = (ZarrLabels::open(&a.pred)?, ZarrLabels::open(&a.gt)?);
+    let bytes = p.shape.iter().map(|&d| d as u128).product::<u128>() * 8;
+    let over = bytes > u128::from(grainbreak_volume::budget::memory_limit());
+    if !(a.stream || over) {
+        return Ok(None);
+    }
+    if a.slice.is_some() || a.gt_crop.is_some() || a.gt_mask {
+        bail!("--slice, --gt-crop and --gt-mask are not available when comparing slab by slab");
+    }
+    if p.shape != g.shape {
+        bail!(
+            "prediction {:?} and ground truth {:?} differ in shape (z, y, x)",
+            p.shape,
+            g.shape
+        );
+    }
+    let s = p.shape;
+    let h = p.slab_height();
+    let pb = common::progress(s[0] as u64, "score", a.json);
+    let mut parts = Vec::new();
+    let mut z0 = 0;
+    while z0 < s[0] {
+        let z1 = (z0 + h).min(s[0]) - 1;
+        let hi = [z1, s[1] - 1, s[2] - 1];
+        let (ps, gs) = (p.read_box([z0, 0, 0], hi)?, g.read_box([z0, 0, 0], hi)?);
+        parts.push(grainbreak_segment::score::contingency(&ps, &gs)?);
+        // Merge as we go: the table of a slab is small, the slabs' labels are not kept.
+        if parts.len() >= 8 {
+            let m = grainbreak_segment::score::merge_contingency(parts.drain(..));
+            parts.push(m);
+        }
+        pb.inc((z1 + 1 - z0) as u64);
+        z0 = z1 + 1;
+    }
+    pb.finish_and_clear();
+    Ok(Some(grainbreak_segment::score::merge_contingency(parts)))
+}
+
 pub fn run(a: Args) -> Result<()> {
+    if let Some(t) = streamed(&a)? {
+        let s = grainbreak_segment::score::score_table(&t, false);
+        return print_score(&a, &s);
+    }
     let pred = load_labels(&a.pred, &a.input)?;
     let gt = load_labels(&a.gt, &InputArgs::default())?;
     let (mut g, mut gs) = (gt.data().to_vec(), gt.shape());
@@ -124,8 +180,12 @@ pub fn run(a: Args) -> Result<()> {
     }
     let opts = options(&a)?;
     let s = score(&p, &g, ps, opts)?;
+    print_score(&a, &s)
+}
+
+fn print_score(a: &Args, s: &grainbreak_segment::score::Score) -> Result<()> {
     if a.json {
-        let mut v = serde_json::to_value(&s)?;
+        let mut v = serde_json::to_value(s)?;
         v["pred"] = a.pred.display().to_string().into();
         v["gt"] = a.gt.display().to_string().into();
         v["slice"] = serde_json::to_value(a.slice)?;

@@ -17,6 +17,9 @@ use std::time::Instant;
 #[path = "segment_sam.rs"]
 mod sam_cli;
 
+#[path = "segment_chunked.rs"]
+pub mod chunked_cli;
+
 #[derive(clap::Args, Clone, Debug)]
 pub struct Args {
     /// Input grey volume (TIFF stack, slice directory, NRRD, NIfTI, raw with --shape/--dtype).
@@ -126,6 +129,18 @@ pub struct Args {
     /// h-maxima height used when re-splitting.
     #[arg(long, default_value_t = 0.5)]
     pub resplit_h: f64,
+    /// Segment chunk by chunk with halos (automatic for a Zarr volume that needs more than
+    /// --memory-limit in memory; the labels go to a Zarr folder). See docs/cluster.md.
+    #[arg(long)]
+    pub chunked: bool,
+    /// Halo around each chunk, voxels (implies --chunked; default: 4 x the largest inscribed
+    /// radius, which the run measures and widens to).
+    #[arg(long, value_name = "VOXELS")]
+    pub halo: Option<usize>,
+    /// Core box of each chunk, ZxYxX voxels (implies --chunked; default: the largest that keeps
+    /// a chunk with its halo within --memory-limit).
+    #[arg(long, value_name = "ZxYxX")]
+    pub chunk: Option<String>,
     /// Also write the JSON summary to this file.
     #[arg(long)]
     pub summary: Option<PathBuf>,
@@ -316,6 +331,9 @@ pub fn run(a: Args) -> Result<()> {
         return sam_cli::run(&a);
     }
     let t0 = Instant::now();
+    if let Some(()) = run_chunked(&a, t0)? {
+        return Ok(());
+    }
     let (vol, _) = common::load(&a.volume, &a.input)?;
     let t_read = t0.elapsed().as_secs_f64();
     let shape = vol.shape();
@@ -344,6 +362,19 @@ pub fn run(a: Args) -> Result<()> {
         step: "write".into(),
         seconds: tw.elapsed().as_secs_f64(),
     });
+    report(&a, &p, shape, spacing, &summary, t0, None)
+}
+
+/// The summary (JSON file, stdout) of a finished segmentation.
+fn report(
+    a: &Args,
+    p: &SegmentParams,
+    shape: [usize; 3],
+    spacing: [f64; 3],
+    summary: &SegmentSummary,
+    t0: Instant,
+    chunked: Option<&grainbreak_segment::chunked::ChunkedSummary>,
+) -> Result<()> {
     let total = t0.elapsed().as_secs_f64();
     let mut json = serde_json::json!({
         "input": a.volume.display().to_string(),
@@ -355,8 +386,22 @@ pub fn run(a: Args) -> Result<()> {
         "total_s": total,
         "threads": rayon::current_num_threads(),
     });
+    if let (Some(c), Some(j)) = (chunked, json.as_object_mut()) {
+        j.insert(
+            "chunked".into(),
+            serde_json::json!({
+                "core": c.plan.core,
+                "halo": c.plan.halo,
+                "grid": c.plan.grid,
+                "chunk_bytes": c.plan.chunk_bytes,
+                "memory_limit_bytes": grainbreak_volume::budget::memory_limit(),
+                "max_inscribed_radius_vox": c.max_inscribed_radius,
+                "halo_restarts": c.halo_restarts,
+            }),
+        );
+    }
     if let (Some(j), serde_json::Value::Object(f)) =
-        (json.as_object_mut(), summary_json(&summary, &p))
+        (json.as_object_mut(), summary_json(summary, p))
     {
         j.extend(f);
     }
@@ -396,4 +441,89 @@ pub fn run(a: Args) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Chunk-by-chunk segmentation when asked for (--chunked, --halo, --chunk) or when a Zarr
+/// input needs more memory than the limit; `None` when the volume is segmented in memory.
+fn run_chunked(a: &Args, t0: Instant) -> Result<Option<()>> {
+    use grainbreak_volume::io::zarr::is_zarr;
+    use grainbreak_volume::io::zarr_box::ZarrBoxReader;
+    let asked = a.chunked || a.halo.is_some() || a.chunk.is_some();
+    let zarr = is_zarr(&a.volume);
+    let over = if zarr {
+        let r = ZarrBoxReader::open(&a.volume)?;
+        let voxels = r.shape.iter().map(|&d| d as u128).product::<u128>();
+        let need = chunked_cli::in_memory_bytes(voxels, r.dtype.size());
+        let over = need > u128::from(grainbreak_volume::budget::memory_limit());
+        if over && !asked {
+            eprintln!(
+                "note: {} needs about {} in memory, more than the limit of {}; segmenting chunk by chunk",
+                a.volume.display(),
+                grainbreak_volume::budget::format_bytes(need.min(u64::MAX as u128) as u64),
+                grainbreak_volume::budget::format_bytes(grainbreak_volume::budget::memory_limit())
+            );
+        }
+        over
+    } else {
+        false
+    };
+    if !(asked || over) {
+        return Ok(None);
+    }
+    if a.method != "watershed" {
+        bail!(
+            "chunk-by-chunk segmentation runs the watershed method only (--method {})",
+            a.method
+        );
+    }
+    if a.fg_model.is_some() {
+        bail!("--fg-model is not available chunk by chunk");
+    }
+    let c = chunked_cli::Chunking {
+        halo: a.halo,
+        core: a
+            .chunk
+            .as_deref()
+            .map(chunked_cli::parse_core)
+            .transpose()?,
+    };
+    if zarr {
+        if !is_zarr_out(&a.out) {
+            bail!(
+                "a Zarr volume segmented chunk by chunk is written as Zarr: give --out LABELS.zarr (not {})",
+                a.out.display()
+            );
+        }
+        // The parameters need the voxel size; the reader gives it before any voxel is read.
+        let r = ZarrBoxReader::open(&a.volume)?;
+        let sp = match &a.input.voxel_size {
+            Some(s) => units::parse_voxel_size(s)?,
+            None => r.spacing_m.unwrap_or([1.0; 3]),
+        };
+        let p = params(a, sp)?;
+        let (s, shape, spacing) = chunked_cli::run_zarr(
+            &a.volume,
+            &a.out,
+            a.input.voxel_size.as_deref(),
+            &p,
+            &c,
+            a.json,
+        )?;
+        report(a, &p, shape, spacing, &s.summary, t0, Some(&s))?;
+    } else {
+        let (vol, _) = common::load(&a.volume, &a.input)?;
+        let (shape, spacing) = (vol.shape(), vol.spacing_m());
+        let p = params(a, spacing)?;
+        let (s, labels) = chunked_cli::run_in_memory(&vol, &p, &c, a.json)?;
+        drop(vol);
+        grainbreak_volume::write_labels(&a.out, &labels)
+            .with_context(|| format!("writing {}", a.out.display()))?;
+        report(a, &p, shape, spacing, &s.summary, t0, Some(&s))?;
+    }
+    Ok(Some(()))
+}
+
+fn is_zarr_out(p: &std::path::Path) -> bool {
+    p.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("zarr"))
 }
