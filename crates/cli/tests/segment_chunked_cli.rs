@@ -193,3 +193,91 @@ fn a_zarr_volume_over_the_memory_limit_is_segmented_chunk_by_chunk_as_in_memory(
         assert!(!name.starts_with(".x.zarr"), "left behind: {name}");
     }
 }
+
+/// A chunked run killed midway (SIGKILL: no clean-up runs) leaves its finished chunks next to
+/// the output; the same command again resumes from them and gives the labels an
+/// uninterrupted run gives. Other parameters start afresh.
+#[test]
+fn a_killed_chunked_run_resumes_from_its_finished_chunks() {
+    let t = tempfile::tempdir().unwrap();
+    let p = |n: &str| t.path().join(n).to_str().unwrap().to_string();
+    ok(&[
+        "phantom",
+        "--spheres",
+        "--shape",
+        "64x192x192",
+        "--sizes",
+        "0.2mm:0.26mm",
+        "--seed",
+        "6",
+        "--out",
+        &p("ph"),
+    ]);
+    let grey = p("ph/grey.zarr");
+    let args = |out: &str| -> Vec<String> {
+        [
+            "segment", &grey, "--out", out, "--chunk", "16x32x32", "--halo", "28", "--json",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let (whole, _) = ok(&args(&p("whole.zarr"))
+        .iter()
+        .map(|s| s.as_str())
+        .collect::<Vec<_>>());
+    let whole = json(&whole);
+    assert_eq!(whole["chunked"]["resumed_chunks"], 0);
+    // 4 x 6 x 6 = 144 chunks: kill the run once a few are recorded.
+    let journal = t.path().join(".run.zarr.resume");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_grainbreak"))
+        .args(args(&p("run.zarr")))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    let recorded = || {
+        std::fs::read_dir(&journal).map_or(0, |d| {
+            d.filter(|e| {
+                e.as_ref()
+                    .is_ok_and(|e| e.file_name().to_string_lossy().starts_with("labels-"))
+            })
+            .count()
+        })
+    };
+    while recorded() < 3 {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before it could be interrupted"
+        );
+        assert!(
+            start.elapsed().as_secs() < 120,
+            "no chunk recorded in 120 s"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        !t.path().join("run.zarr").exists(),
+        "a killed run left an output"
+    );
+    assert!(t.path().join(".run.zarr.partial").is_dir());
+    let (out, err) = ok(&args(&p("run.zarr"))
+        .iter()
+        .map(|s| s.as_str())
+        .collect::<Vec<_>>());
+    assert!(err.contains("resuming"), "{err}");
+    let s = json(&out);
+    let resumed = s["chunked"]["resumed_chunks"].as_u64().unwrap();
+    assert!((3..144).contains(&resumed), "{s}");
+    assert_eq!(s["n_grains"], whole["n_grains"]);
+    let (out, _) = ok(&["score", &p("run.zarr"), &p("whole.zarr"), "--json"]);
+    let agree = json(&out);
+    assert_eq!(agree["ari"].as_f64().unwrap(), 1.0, "{agree}");
+    assert_eq!(agree["n_pred"], agree["n_gt"]);
+    // Finished: no partial labels or records are left.
+    assert!(!t.path().join(".run.zarr.partial").exists());
+    assert!(!journal.exists());
+}

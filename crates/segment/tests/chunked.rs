@@ -221,3 +221,106 @@ fn options_that_need_the_whole_volume_are_refused() {
     .to_string();
     assert!(e.contains("memory-limit"), "{e}");
 }
+
+/// A store that fails at its `fail_at`-th write (counting from 0), after writing the first
+/// half of that box: a run killed in the middle of a write.
+struct Crashing {
+    inner: VecStore,
+    writes: usize,
+    fail_at: usize,
+}
+
+impl grainbreak_segment::chunked::LabelStore for Crashing {
+    fn write_box(&mut self, lo: [usize; 3], hi: [usize; 3], data: &[u32]) -> Result<(), String> {
+        let n = self.writes;
+        self.writes += 1;
+        if n == self.fail_at {
+            let half_z = lo[0] + (hi[0] - lo[0]).div_ceil(2);
+            let len = (half_z - lo[0]) * (hi[1] - lo[1]) * (hi[2] - lo[2]);
+            self.inner
+                .write_box(lo, [half_z, hi[1], hi[2]], &data[..len])?;
+            return Err("killed".into());
+        }
+        self.inner.write_box(lo, hi, data)
+    }
+    fn read_box(&mut self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<u32>, String> {
+        self.inner.read_box(lo, hi)
+    }
+    fn begin(&mut self, core: [usize; 3]) -> Result<(), String> {
+        self.inner.begin(core)
+    }
+    fn load_record(&mut self, name: &str) -> Result<Option<String>, String> {
+        self.inner.load_record(name)
+    }
+    fn save_record(&mut self, name: &str, text: &str) -> Result<(), String> {
+        self.inner.save_record(name, text)
+    }
+}
+
+#[test]
+fn an_interrupted_run_resumes_to_the_uninterrupted_labels() {
+    use grainbreak_segment::chunked::LabelStore;
+    let shape = [48, 96, 96];
+    let (grey, sp, _) = phantom(shape, 60, 5);
+    let params = SegmentParams {
+        min_grain_voxels: 300,
+        ..SegmentParams::default()
+    };
+    let core = Some([24, 48, 48]); // 2 x 2 x 2 = 8 chunks
+    let (want, ws) = chunked(&grey, shape, sp, &params, core, None);
+    assert!(ws.summary.n_grains > 20, "{}", ws.summary.n_grains);
+    assert_eq!(ws.halo_restarts, 0);
+    let opts = ChunkOptions {
+        memory_limit: 1 << 34,
+        halo: None,
+        core,
+        align: [1; 3],
+    };
+    let src = SliceSource { data: &grey, shape };
+    // Killed in the labels pass (5th chunk), in the renumbering (3rd core), and at the last
+    // write; each time the same store is handed to a second run.
+    for fail_at in [4, 8 + 2, 15] {
+        let mut st = Crashing {
+            inner: VecStore::new(shape),
+            writes: 0,
+            fail_at,
+        };
+        let e = segment_chunked(&src, sp, &params, &opts, &mut st, &|_, _, _| {}).unwrap_err();
+        assert!(e.to_string().contains("killed"), "{e}");
+        st.fail_at = usize::MAX;
+        st.writes = 0;
+        let s = segment_chunked(&src, sp, &params, &opts, &mut st, &|_, _, _| {}).unwrap();
+        assert_eq!(s.summary.n_grains, ws.summary.n_grains, "fail at {fail_at}");
+        assert_eq!(
+            s.summary.border_grains_removed,
+            ws.summary.border_grains_removed
+        );
+        let diff = want
+            .iter()
+            .zip(&st.inner.labels)
+            .filter(|(a, b)| a != b)
+            .count();
+        assert_eq!(
+            diff, 0,
+            "{diff} voxels differ after resuming from write {fail_at}"
+        );
+        // The chunks done before the kill are not segmented again.
+        let done = fail_at.min(8);
+        assert_eq!(s.resumed_chunks, done, "fail at {fail_at}");
+        // Writes of the resumed run: the labels of the chunks not done, one core recomputed
+        // if the kill hit a renumbering write, and the cores not yet renumbered.
+        let renumbered = fail_at.saturating_sub(8);
+        let recomputed = usize::from(fail_at >= 8);
+        assert_eq!(st.writes, (8 - done) + recomputed + (8 - renumbered));
+    }
+    // A store holding another run's records is refused, not reused.
+    let mut st = VecStore::new(shape);
+    segment_chunked(&src, sp, &params, &opts, &mut st, &|_, _, _| {}).unwrap();
+    let other = SegmentParams {
+        min_grain_voxels: 200,
+        ..SegmentParams::default()
+    };
+    let e = segment_chunked(&src, sp, &other, &opts, &mut st, &|_, _, _| {}).unwrap_err();
+    assert!(e.to_string().contains("other inputs or parameters"), "{e}");
+    assert!(st.load_record("threshold").unwrap().is_some());
+}

@@ -130,7 +130,9 @@ pub struct Args {
     #[arg(long, default_value_t = 0.5)]
     pub resplit_h: f64,
     /// Segment chunk by chunk with halos (automatic for a Zarr volume that needs more than
-    /// --memory-limit in memory; the labels go to a Zarr folder). See docs/cluster.md.
+    /// --memory-limit in memory; the labels go to a Zarr folder). A run that is interrupted
+    /// (killed, out of time) resumes from its finished chunks when the same command is run
+    /// again. See docs/cluster.md.
     #[arg(long)]
     pub chunked: bool,
     /// Halo around each chunk, voxels (implies --chunked; default: 4 x the largest inscribed
@@ -397,6 +399,7 @@ fn report(
                 "memory_limit_bytes": grainbreak_volume::budget::memory_limit(),
                 "max_inscribed_radius_vox": c.max_inscribed_radius,
                 "halo_restarts": c.halo_restarts,
+                "resumed_chunks": c.resumed_chunks,
             }),
         );
     }

@@ -7,10 +7,11 @@ use grainbreak_segment::chunked::{
     segment_chunked, BlockSource, ChunkOptions, ChunkedSummary, LabelStore, SliceSource, VecStore,
 };
 use grainbreak_segment::pipeline::SegmentParams;
+use grainbreak_volume::atomic::write_atomic_bytes;
 use grainbreak_volume::io::zarr::CHUNK;
 use grainbreak_volume::io::zarr_box::{ZarrBoxReader, ZarrBoxWriter};
 use grainbreak_volume::{units, AnyVolume, DType, Volume};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// A Zarr grey volume as the chunked pipeline's source, in one stored type.
 struct ZarrGrey<'a>(&'a ZarrBoxReader);
@@ -32,18 +33,90 @@ zarr_source!(u16, read_box_u16);
 zarr_source!(u32, read_box_u32);
 zarr_source!(f32, read_box_f32);
 
-struct ZarrStore(ZarrBoxWriter);
+/// The labels under construction (the writer's partial folder) and the records that let an
+/// interrupted run resume, one file each in `journal` (written atomically, after the labels
+/// they describe).
+struct ZarrStore {
+    w: ZarrBoxWriter,
+    journal: PathBuf,
+    /// Chunk records saved by this run or found from an earlier one: work worth keeping.
+    chunks_kept: usize,
+}
 
 impl LabelStore for ZarrStore {
     fn write_box(&mut self, lo: [usize; 3], hi: [usize; 3], data: &[u32]) -> Result<(), String> {
-        self.0.write_box(lo, hi, data).map_err(|e| e.to_string())
+        self.w.write_box(lo, hi, data).map_err(|e| e.to_string())
     }
     fn read_box(&mut self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<u32>, String> {
-        self.0.read_box(lo, hi).map_err(|e| e.to_string())
+        self.w.read_box(lo, hi).map_err(|e| e.to_string())
     }
     fn begin(&mut self, core: [usize; 3]) -> Result<(), String> {
-        self.0.reset(store_chunk(core)).map_err(|e| e.to_string())
+        self.w.reset(store_chunk(core)).map_err(|e| e.to_string())
     }
+    fn load_record(&mut self, name: &str) -> Result<Option<String>, String> {
+        match std::fs::read_to_string(self.journal.join(name)) {
+            Ok(t) => {
+                if name.starts_with("labels-") {
+                    self.chunks_kept += 1;
+                }
+                Ok(Some(t))
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(format!("{}: {e}", self.journal.join(name).display())),
+        }
+    }
+    fn save_record(&mut self, name: &str, text: &str) -> Result<(), String> {
+        if name.starts_with("labels-") {
+            self.chunks_kept += 1;
+        }
+        write_atomic_bytes(&self.journal.join(name), text.as_bytes()).map_err(|e| e.to_string())
+    }
+}
+
+/// What the records of an interrupted run must have been made from: the input (its path,
+/// metadata, and the number, sizes and latest modification of its files) and the output's
+/// shape and voxel size (the caller adds the parameters).
+fn input_fingerprint(input: &Path, shape: [usize; 3], spacing: [f64; 3]) -> Result<String> {
+    let canon = input
+        .canonicalize()
+        .with_context(|| format!("reading {}", input.display()))?;
+    let (mut files, mut bytes, mut newest) = (0u64, 0u64, 0u128);
+    let mut stack = vec![canon.clone()];
+    let mut meta = String::new();
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).with_context(|| format!("reading {}", d.display()))? {
+            let e = e?;
+            let m = e.metadata()?;
+            if m.is_dir() {
+                stack.push(e.path());
+            } else {
+                files += 1;
+                bytes += m.len();
+                if let Ok(t) = m.modified() {
+                    let ns = t
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map_or(0, |d| d.as_nanos());
+                    newest = newest.max(ns);
+                }
+                if e.file_name() == "zarr.json" {
+                    meta.push_str(&std::fs::read_to_string(e.path()).unwrap_or_default());
+                }
+            }
+        }
+    }
+    Ok(format!(
+        "{}\n{files} files, {bytes} bytes, newest {newest} ns\n{shape:?} {spacing:?}\n{meta}",
+        canon.display()
+    ))
+}
+
+/// The folder of records next to the output `out`.
+pub fn journal_path(out: &Path) -> PathBuf {
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "labels.zarr".into());
+    out.with_file_name(format!(".{name}.resume"))
 }
 
 /// Stored chunk shape for cores of `core` voxels: per axis the largest divisor of the core
@@ -116,7 +189,40 @@ pub fn run_zarr(
             [1.0; 3]
         }),
     };
-    let mut store = ZarrStore(ZarrBoxWriter::create(out, shape, spacing, CHUNK)?);
+    // An interrupted run on the same input (and, the library checks, the same parameters)
+    // left its labels and records next to the output: go on from them.
+    let journal = journal_path(out);
+    let fp = format!(
+        "{}\n{p:?}\n{:?} {:?} {}",
+        input_fingerprint(input, shape, spacing)?,
+        c.halo,
+        c.core,
+        env!("CARGO_PKG_VERSION")
+    );
+    let fp_file = journal.join("input");
+    let same_input = std::fs::read_to_string(&fp_file).is_ok_and(|t| t == fp);
+    let (w, resumed) = ZarrBoxWriter::create_resumable(out, shape, spacing, CHUNK, same_input)?;
+    if !resumed {
+        if journal.exists() {
+            std::fs::remove_dir_all(&journal)
+                .with_context(|| format!("removing {}", journal.display()))?;
+        }
+        std::fs::create_dir_all(&journal)
+            .with_context(|| format!("creating {}", journal.display()))?;
+        write_atomic_bytes(&fp_file, fp.as_bytes())?;
+    } else {
+        // On stderr also with --json: a resumed run should never pass unnoticed.
+        eprintln!(
+            "resuming the interrupted run whose work is kept in {} and {}",
+            grainbreak_volume::io::zarr_box::partial_path(out).display(),
+            journal.display()
+        );
+    }
+    let mut store = ZarrStore {
+        w,
+        journal: journal.clone(),
+        chunks_kept: 0,
+    };
     let pb = super::common::progress(1, "chunks", quiet);
     let cb = progress_cb(&pb);
     let g = ZarrGrey(&r);
@@ -126,12 +232,32 @@ pub fn run_zarr(
         DType::U16 => segment_chunked::<u16>(&g, spacing, p, &o, &mut store, &cb),
         DType::U32 => segment_chunked::<u32>(&g, spacing, p, &o, &mut store, &cb),
         DType::F32 => segment_chunked::<f32>(&g, spacing, p, &o, &mut store, &cb),
-    }?;
+    };
     pb.finish_and_clear();
+    let s = match s {
+        Ok(s) => s,
+        Err(e) if store.chunks_kept > 0 => {
+            return Err(anyhow::Error::new(e).context(format!(
+                "segmenting {} chunk by chunk (the chunks done are kept in {} and {}: run the \
+                 same command again to resume)",
+                input.display(),
+                grainbreak_volume::io::zarr_box::partial_path(out).display(),
+                journal.display()
+            )))
+        }
+        Err(e) => {
+            store.w.keep_partial(false);
+            drop(store);
+            let _ = std::fs::remove_dir_all(&journal);
+            return Err(e.into());
+        }
+    };
     store
-        .0
+        .w
         .finish()
         .with_context(|| format!("writing {}", out.display()))?;
+    // The output is complete: its records have served.
+    std::fs::remove_dir_all(&journal).with_context(|| format!("removing {}", journal.display()))?;
     Ok((s, shape, spacing))
 }
 

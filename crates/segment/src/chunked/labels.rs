@@ -90,6 +90,169 @@ pub(super) fn sample_inscribed_radius<T: Grey>(
     Ok(r_max)
 }
 
+/// What one chunk adds to the [`Tables`], kept as a record in the store so that a resumed
+/// run need not segment the chunk again (its labels are already stored).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub(super) struct ChunkRecord {
+    /// The name of each chunk-local label 1..=n.
+    keys: Vec<u64>,
+    /// Core voxels per chunk-local label.
+    sizes: Vec<u64>,
+    /// Names touching the volume's faces in this core.
+    border: Vec<u64>,
+    /// (name, name, face contacts along z, y, x) from this core, sorted.
+    contacts: Vec<(u64, u64, [u64; 3])>,
+    /// The largest distance to the pore in this core, voxels.
+    r_max: f64,
+    holes_filled: usize,
+    small_objects_removed: usize,
+    warnings: Vec<String>,
+}
+
+/// Name of the record of chunk `ci` in a labels pass with halo `halo`: a pass with another
+/// halo stores other labels, so its records must not be taken for this one's.
+fn record_name(halo: usize, ci: usize) -> String {
+    format!("labels-h{halo}-c{ci}")
+}
+
+/// Segments chunk `c` with its halo: the core's labels with chunk-local numbers, and the
+/// chunk's record. Deterministic, so that renumbering can recompute a core that an
+/// interruption left half written.
+pub(super) fn label_chunk<T: Grey>(
+    src: &dyn BlockSource<T>,
+    spacing: [f64; 3],
+    params: &SegmentParams,
+    c: &Chunk,
+    thr: f64,
+    clock: &mut Clock,
+) -> Result<(Vec<u32>, ChunkRecord)> {
+    let shape = src.shape();
+    let [_, ny, nx] = shape;
+    let es = box_shape(c.elo, c.ehi);
+    let mut cs_sum = SegmentSummary::default();
+    let mask = chunk_mask(src, spacing, params, c, thr, clock, &mut cs_sum)?;
+    let off: [usize; 3] = std::array::from_fn(|k| c.lo[k] - c.elo[k]);
+    let core = box_shape(c.lo, c.hi);
+    let eidx =
+        |z: usize, y: usize, x: usize| ((z + off[0]) * es[1] + y + off[1]) * es[2] + x + off[2];
+    let n_ext_solid = mask.par_iter().filter(|&&m| m).count();
+    // Names: the global raster index of each label's marker's first voxel (the order in
+    // which the in-memory pipeline numbers its markers).
+    let ext_global = |i: usize| -> u64 {
+        let (z, r) = (i / (es[1] * es[2]), i % (es[1] * es[2]));
+        let (y, x) = (r / es[2], r % es[2]);
+        (((c.elo[0] + z) * ny + c.elo[1] + y) * nx + c.elo[2] + x) as u64
+    };
+    let mut r_max = 0f64;
+    let (lab, name): (Vec<u32>, Vec<u64>) = if n_ext_solid == 0 {
+        (vec![0; mask.len()], vec![u64::MAX])
+    } else if n_ext_solid == mask.len() {
+        cs_sum.warnings.push(
+            "a chunk with its halo is all solid: its grain is cut at the chunk's borders \
+             (a larger --memory-limit gives larger chunks)"
+                .into(),
+        );
+        (vec![1; mask.len()], vec![u64::MAX, ext_global(0)])
+    } else {
+        let Flood {
+            labels,
+            neg_dist,
+            seeds,
+            ..
+        } = flood(&mask, es, spacing, params, clock, &mut cs_sum, true)?;
+        for z in 0..core[0] {
+            for y in 0..core[1] {
+                for x in 0..core[2] {
+                    r_max = r_max.max(-neg_dist[eidx(z, y, x)] as f64);
+                }
+            }
+        }
+        let name = std::iter::once(u64::MAX)
+            .chain(seeds.iter().map(|&i| ext_global(i)))
+            .collect();
+        (labels, name)
+    };
+    drop(mask);
+    let n_lab = name.len() - 1;
+    // Core: chunk-local numbers, sizes, border contact, face contacts.
+    let mut local = vec![0u32; n_lab + 1];
+    let mut keys: Vec<u64> = Vec::new();
+    let mut sizes: Vec<u64> = Vec::new();
+    let mut border: HashSet<u64> = HashSet::new();
+    let mut out = vec![0u32; core[0] * core[1] * core[2]];
+    let mut contacts: HashMap<(u64, u64), [u64; 3]> = HashMap::new();
+    let mut k = 0;
+    for z in 0..core[0] {
+        let gz = c.lo[0] + z;
+        for y in 0..core[1] {
+            let gy = c.lo[1] + y;
+            for x in 0..core[2] {
+                let gx = c.lo[2] + x;
+                let i = eidx(z, y, x);
+                let l = lab[i];
+                if l != 0 {
+                    if local[l as usize] == 0 {
+                        keys.push(name[l as usize]);
+                        sizes.push(0);
+                        local[l as usize] = keys.len() as u32;
+                    }
+                    let li = local[l as usize];
+                    sizes[li as usize - 1] += 1;
+                    out[k] = li;
+                    let a = name[l as usize];
+                    if gz == 0
+                        || gz + 1 == shape[0]
+                        || gy == 0
+                        || gy + 1 == ny
+                        || gx == 0
+                        || gx + 1 == nx
+                    {
+                        border.insert(a);
+                    }
+                    let mut touch = |j: usize, axis: usize| {
+                        let m = lab[j];
+                        if m != 0 && m != l {
+                            let b = name[m as usize];
+                            if a != b {
+                                contacts.entry((a.min(b), a.max(b))).or_default()[axis] += 1;
+                            }
+                        }
+                    };
+                    if gx + 1 < nx {
+                        touch(i + 1, 2);
+                    }
+                    if gy + 1 < ny {
+                        touch(i + es[2], 1);
+                    }
+                    if gz + 1 < shape[0] {
+                        touch(i + es[1] * es[2], 0);
+                    }
+                }
+                k += 1;
+            }
+        }
+    }
+    let mut border: Vec<u64> = border.into_iter().collect();
+    border.sort_unstable();
+    let mut contacts: Vec<(u64, u64, [u64; 3])> =
+        contacts.into_iter().map(|((a, b), v)| (a, b, v)).collect();
+    contacts.sort_unstable_by_key(|&(a, b, _)| (a, b));
+    let rec = ChunkRecord {
+        keys,
+        sizes,
+        border,
+        contacts,
+        r_max,
+        holes_filled: cs_sum.holes_filled,
+        small_objects_removed: cs_sum.small_objects_removed,
+        warnings: cs_sum.warnings,
+    };
+    Ok((out, rec))
+}
+
+/// Segments every chunk into `store` and sums the tables. A chunk whose record the store
+/// already holds for this halo (an interrupted run, resumed) is taken from the record: its
+/// labels were stored before the record was.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn labels_pass<T: Grey>(
     src: &dyn BlockSource<T>,
@@ -100,10 +263,8 @@ pub(super) fn labels_pass<T: Grey>(
     store: &mut dyn LabelStore,
     summary: &mut SegmentSummary,
     progress: ChunkProgress,
-) -> Result<(Tables, f64, Vec<StepTime>)> {
-    let shape = src.shape();
-    let [_, ny, nx] = shape;
-    let cs = chunks(shape, pl.core, pl.halo);
+) -> Result<(Tables, f64, usize, Vec<StepTime>)> {
+    let cs = chunks(src.shape(), pl.core, pl.halo);
     let mut t = Tables {
         chunk_keys: Vec::with_capacity(cs.len()),
         sizes: HashMap::new(),
@@ -112,132 +273,51 @@ pub(super) fn labels_pass<T: Grey>(
         n_solid: 0,
     };
     let mut r_max = 0f64;
+    let mut resumed = 0;
     let noop = |_: &str| {};
     let mut clock = Clock::new(&noop);
     for (ci, c) in cs.iter().enumerate() {
         progress("labels", ci, cs.len());
-        let es = box_shape(c.elo, c.ehi);
-        let mut cs_sum = SegmentSummary::default();
-        let mask = chunk_mask(src, spacing, params, c, thr, &mut clock, &mut cs_sum)?;
-        let off: [usize; 3] = std::array::from_fn(|k| c.lo[k] - c.elo[k]);
-        let core = box_shape(c.lo, c.hi);
-        let eidx =
-            |z: usize, y: usize, x: usize| ((z + off[0]) * es[1] + y + off[1]) * es[2] + x + off[2];
-        let n_ext_solid = mask.par_iter().filter(|&&m| m).count();
-        // Names: the global raster index of each label's marker's first voxel (the order in
-        // which the in-memory pipeline numbers its markers).
-        let ext_global = |i: usize| -> u64 {
-            let (z, r) = (i / (es[1] * es[2]), i % (es[1] * es[2]));
-            let (y, x) = (r / es[2], r % es[2]);
-            (((c.elo[0] + z) * ny + c.elo[1] + y) * nx + c.elo[2] + x) as u64
-        };
-        let (lab, name): (Vec<u32>, Vec<u64>) = if n_ext_solid == 0 {
-            (vec![0; mask.len()], vec![u64::MAX])
-        } else if n_ext_solid == mask.len() {
-            summary.warnings.push(
-                "a chunk with its halo is all solid: its grain is cut at the chunk's borders \
-                 (a larger --memory-limit gives larger chunks)"
-                    .into(),
-            );
-            (vec![1; mask.len()], vec![u64::MAX, ext_global(0)])
-        } else {
-            let Flood {
-                labels,
-                neg_dist,
-                seeds,
-                ..
-            } = flood(&mask, es, spacing, params, &mut clock, &mut cs_sum, true)?;
-            for z in 0..core[0] {
-                for y in 0..core[1] {
-                    for x in 0..core[2] {
-                        r_max = r_max.max(-neg_dist[eidx(z, y, x)] as f64);
-                    }
-                }
+        let rname = record_name(pl.halo, ci);
+        let kept = store
+            .load_record(&rname)
+            .map_err(store_err)?
+            .and_then(|text| serde_json::from_str::<ChunkRecord>(&text).ok())
+            .filter(|r| r.keys.len() == r.sizes.len());
+        let rec = match kept {
+            Some(r) => {
+                resumed += 1;
+                r
             }
-            let name = std::iter::once(u64::MAX)
-                .chain(seeds.iter().map(|&i| ext_global(i)))
-                .collect();
-            (labels, name)
+            None => {
+                let (out, r) = label_chunk(src, spacing, params, c, thr, &mut clock)?;
+                store.write_box(c.lo, c.hi, &out).map_err(store_err)?;
+                let text = serde_json::to_string(&r).map_err(|e| store_err(e.to_string()))?;
+                store.save_record(&rname, &text).map_err(store_err)?;
+                r
+            }
         };
-        summary.holes_filled += cs_sum.holes_filled;
-        summary.small_objects_removed += cs_sum.small_objects_removed;
-        for w in cs_sum.warnings {
+        r_max = r_max.max(rec.r_max);
+        summary.holes_filled += rec.holes_filled;
+        summary.small_objects_removed += rec.small_objects_removed;
+        for w in rec.warnings {
             if !summary.warnings.contains(&w) {
                 summary.warnings.push(w);
             }
         }
-        drop(mask);
-        let n_lab = name.len() - 1;
-        // Core: chunk-local numbers, sizes, border contact, face contacts.
-        let mut local = vec![0u32; n_lab + 1];
-        let mut keys: Vec<u64> = Vec::new();
-        let mut sizes: Vec<u64> = Vec::new();
-        let mut out = vec![0u32; core[0] * core[1] * core[2]];
-        let mut contacts: HashMap<(u64, u64), [u64; 3]> = HashMap::new();
-        let mut k = 0;
-        for z in 0..core[0] {
-            let gz = c.lo[0] + z;
-            for y in 0..core[1] {
-                let gy = c.lo[1] + y;
-                for x in 0..core[2] {
-                    let gx = c.lo[2] + x;
-                    let i = eidx(z, y, x);
-                    let l = lab[i];
-                    if l != 0 {
-                        if local[l as usize] == 0 {
-                            keys.push(name[l as usize]);
-                            sizes.push(0);
-                            local[l as usize] = keys.len() as u32;
-                        }
-                        let li = local[l as usize];
-                        sizes[li as usize - 1] += 1;
-                        out[k] = li;
-                        let a = name[l as usize];
-                        if gz == 0
-                            || gz + 1 == shape[0]
-                            || gy == 0
-                            || gy + 1 == ny
-                            || gx == 0
-                            || gx + 1 == nx
-                        {
-                            t.border.insert(a);
-                        }
-                        let mut touch = |j: usize, axis: usize| {
-                            let m = lab[j];
-                            if m != 0 && m != l {
-                                let b = name[m as usize];
-                                if a != b {
-                                    contacts.entry((a.min(b), a.max(b))).or_default()[axis] += 1;
-                                }
-                            }
-                        };
-                        if gx + 1 < nx {
-                            touch(i + 1, 2);
-                        }
-                        if gy + 1 < ny {
-                            touch(i + es[2], 1);
-                        }
-                        if gz + 1 < shape[0] {
-                            touch(i + es[1] * es[2], 0);
-                        }
-                    }
-                    k += 1;
-                }
-            }
-        }
-        for (key, s) in keys.iter().zip(&sizes) {
+        for (key, s) in rec.keys.iter().zip(&rec.sizes) {
             *t.sizes.entry(*key).or_default() += s;
             t.n_solid += s;
         }
-        for (p, v) in contacts {
-            let e = t.contacts.entry(p).or_default();
+        t.border.extend(rec.border);
+        for (a, b, v) in rec.contacts {
+            let e = t.contacts.entry((a, b)).or_default();
             for ax in 0..3 {
                 e[ax] += v[ax];
             }
         }
-        t.chunk_keys.push(keys);
-        store.write_box(c.lo, c.hi, &out).map_err(store_err)?;
+        t.chunk_keys.push(rec.keys);
     }
     progress("labels", cs.len(), cs.len());
-    Ok((t, r_max, clock.timings))
+    Ok((t, r_max, resumed, clock.timings))
 }

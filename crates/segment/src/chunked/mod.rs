@@ -32,6 +32,13 @@
 //! than the halo (filled in memory, not in a chunk), and grains longer than the halo.
 //! `tests/chunked.rs` measures the agreement (ARI, grain count).
 //!
+//! **Resuming.** A store that keeps records ([`LabelStore::save_record`]) lets an interrupted
+//! run go on where it stopped: the threshold, the halo, and for every chunk whose labels are
+//! stored the chunk's contribution to the tables are saved as records after the labels they
+//! describe, and a run handed the same store takes them instead of recomputing. A core
+//! interrupted while being renumbered is recomputed (the labels pass is deterministic)
+//! before it is renumbered again. The result equals an uninterrupted run's.
+//!
 //! Not supported chunk by chunk (an error names the option): percentile normalisation,
 //! multi-level Otsu, peak_local_max markers, `merge_saddle` and `resplit_under`.
 
@@ -43,14 +50,15 @@ mod threshold;
 pub use plan::plan;
 
 use decide::decide;
-use labels::{labels_pass, sample_inscribed_radius};
+use labels::{label_chunk, labels_pass, sample_inscribed_radius};
 use plan::chunks;
 use threshold::{denoise_reach, global_threshold};
 
 use crate::error::{Result, SegmentError};
 use crate::grey::Grey;
 use crate::grid::{check_spacing, Shape};
-use crate::pipeline::{Markers, SegmentParams, SegmentSummary, StepTime, Threshold};
+use crate::pipeline::{Clock, Markers, SegmentParams, SegmentSummary, StepTime, Threshold};
+use rayon::prelude::*;
 use std::collections::BTreeMap;
 
 /// A grey volume read box by box.
@@ -79,6 +87,17 @@ pub trait LabelStore {
     fn begin(&mut self, _core: [usize; 3]) -> std::result::Result<(), String> {
         Ok(())
     }
+    /// The record saved under `name` by an earlier, interrupted run into this store; `None`
+    /// where there is none (a store that keeps no records cannot resume).
+    fn load_record(&mut self, _name: &str) -> std::result::Result<Option<String>, String> {
+        Ok(None)
+    }
+    /// Keep a small text record with the labels; a record is saved only after the labels it
+    /// describes are stored, so that a record found on resume vouches for them. Records
+    /// outlive [`LabelStore::begin`].
+    fn save_record(&mut self, _name: &str, _text: &str) -> std::result::Result<(), String> {
+        Ok(())
+    }
 }
 
 /// A grey volume in memory as a [`BlockSource`].
@@ -104,6 +123,9 @@ pub struct VecStore {
     pub labels: Vec<u32>,
     /// (z, y, x).
     pub shape: Shape,
+    /// Records by name ([`LabelStore::save_record`]): a run handed the same store after an
+    /// error resumes.
+    pub records: BTreeMap<String, String>,
 }
 
 impl VecStore {
@@ -112,6 +134,7 @@ impl VecStore {
         VecStore {
             labels: vec![0; shape[0] * shape[1] * shape[2]],
             shape,
+            records: BTreeMap::new(),
         }
     }
 }
@@ -141,6 +164,13 @@ impl LabelStore for VecStore {
         hi: [usize; 3],
     ) -> std::result::Result<Vec<u32>, String> {
         Ok(copy_box(&self.labels, self.shape, lo, hi))
+    }
+    fn load_record(&mut self, name: &str) -> std::result::Result<Option<String>, String> {
+        Ok(self.records.get(name).cloned())
+    }
+    fn save_record(&mut self, name: &str, text: &str) -> std::result::Result<(), String> {
+        self.records.insert(name.to_string(), text.to_string());
+        Ok(())
     }
 }
 
@@ -177,6 +207,20 @@ pub struct ChunkOptions {
     pub align: [usize; 3],
 }
 
+/// Record names ([`LabelStore::save_record`]) of the run's inputs and parameters, the global threshold, the halo chosen and
+/// the plan of the labels pass the stored labels belong to.
+const RUN_RECORD: &str = "run";
+const THRESHOLD_RECORD: &str = "threshold";
+const HALO_RECORD: &str = "halo";
+const PASS_RECORD: &str = "pass";
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct ThresholdRecord {
+    threshold: f64,
+    thresholds: Vec<f64>,
+    class_means: Option<(f64, f64)>,
+}
+
 /// Share of the memory limit the chunk buffers are planned to use.
 pub const BUDGET_FRACTION: f64 = 0.6;
 /// First halo of the automatic choice, voxels.
@@ -208,6 +252,8 @@ pub struct ChunkedSummary {
     pub max_inscribed_radius: f64,
     /// Labels passes run again with a wider halo.
     pub halo_restarts: usize,
+    /// Chunks of the last labels pass taken from the records of an interrupted run.
+    pub resumed_chunks: usize,
 }
 
 /// Bytes per voxel of a chunk at its peak: the grey box and its denoised copy, then mask,
@@ -323,7 +369,48 @@ pub fn segment_chunked<T: Grey>(
     // Pass 1: the global threshold.
     let t0 = std::time::Instant::now();
     let p0 = plan(shape, grey_bytes, reach, opts)?;
-    let thr = global_threshold(src, spacing, params, &p0, reach, &mut summary, progress)?;
+    // The records of a store describe one run: a store holding another run's records would
+    // otherwise lend it their threshold and labels.
+    let run = format!(
+        "{} {shape:?} {spacing:?} {grey_bytes} {params:?} {:?} {:?} {:?}",
+        env!("CARGO_PKG_VERSION"),
+        opts.halo,
+        opts.core,
+        opts.align
+    );
+    match store.load_record(RUN_RECORD).map_err(store_err)? {
+        Some(r) if r != run => {
+            return Err(store_err(
+                "the label store holds the records of a run with other inputs or parameters".into(),
+            ))
+        }
+        Some(_) => {}
+        None => store.save_record(RUN_RECORD, &run).map_err(store_err)?,
+    }
+    let kept = store
+        .load_record(THRESHOLD_RECORD)
+        .map_err(store_err)?
+        .and_then(|t| serde_json::from_str::<ThresholdRecord>(&t).ok());
+    let thr = match kept {
+        Some(r) => {
+            summary.thresholds = r.thresholds;
+            summary.class_means = r.class_means;
+            r.threshold
+        }
+        None => {
+            let thr = global_threshold(src, spacing, params, &p0, reach, &mut summary, progress)?;
+            let r = ThresholdRecord {
+                threshold: thr,
+                thresholds: summary.thresholds.clone(),
+                class_means: summary.class_means,
+            };
+            let text = serde_json::to_string(&r).map_err(|e| store_err(e.to_string()))?;
+            store
+                .save_record(THRESHOLD_RECORD, &text)
+                .map_err(store_err)?;
+            thr
+        }
+    };
     add_time(
         &mut timings,
         &mut step_order,
@@ -335,11 +422,20 @@ pub fn segment_chunked<T: Grey>(
 
     // The halo's first guess from a few chunks, then pass 2: labels, again with a wider
     // halo if the grains turn out wider than it.
-    if opts.halo.is_none() {
+    let kept_halo = store
+        .load_record(HALO_RECORD)
+        .map_err(store_err)?
+        .and_then(|t| t.trim().parse::<usize>().ok());
+    if let Some(h) = kept_halo.filter(|_| opts.halo.is_none()) {
+        halo = halo.max(h);
+    } else if opts.halo.is_none() {
         let t1 = std::time::Instant::now();
         let pl = plan(shape, grey_bytes, halo, opts)?;
         let r = sample_inscribed_radius(src, spacing, params, &pl, thr, HALO_SAMPLES)?;
         halo = halo.max((4.0 * r).ceil() as usize + 2);
+        store
+            .save_record(HALO_RECORD, &halo.to_string())
+            .map_err(store_err)?;
         add_time(
             &mut timings,
             &mut step_order,
@@ -350,11 +446,22 @@ pub fn segment_chunked<T: Grey>(
         );
     }
     let mut restarts = 0;
-    let (tables, pl, r_max) = loop {
+    let (tables, pl, r_max, resumed) = loop {
         let pl = plan(shape, grey_bytes, halo, opts)?;
-        store.begin(pl.core).map_err(store_err)?;
+        // A pass of the same plan as the interrupted run's keeps its stored labels; any
+        // other starts the store afresh (its records of other halos are then ignored).
+        let pass = format!("{:?} {}", pl.core, pl.halo);
+        if store
+            .load_record(PASS_RECORD)
+            .map_err(store_err)?
+            .as_deref()
+            != Some(pass.as_str())
+        {
+            store.begin(pl.core).map_err(store_err)?;
+            store.save_record(PASS_RECORD, &pass).map_err(store_err)?;
+        }
         let mut chunk_summary = SegmentSummary::default();
-        let (tables, r_max, t) = labels_pass(
+        let (tables, r_max, resumed, t) = labels_pass(
             src,
             spacing,
             params,
@@ -368,6 +475,9 @@ pub fn segment_chunked<T: Grey>(
         if opts.halo.is_none() && need > halo && restarts < 2 {
             halo = need.max(reach);
             restarts += 1;
+            store
+                .save_record(HALO_RECORD, &halo.to_string())
+                .map_err(store_err)?;
             continue;
         }
         add_time(&mut timings, &mut step_order, &t);
@@ -385,7 +495,7 @@ pub fn segment_chunked<T: Grey>(
                 summary.warnings.push(w);
             }
         }
-        break (tables, pl, r_max);
+        break (tables, pl, r_max, resumed);
     };
     summary.solid_fraction = tables.n_solid as f64 / n_total as f64;
     if tables.n_solid == 0 {
@@ -398,8 +508,24 @@ pub fn segment_chunked<T: Grey>(
     let t3 = std::time::Instant::now();
     let (final_of_key, n) = decide(&tables, shape, spacing, params, &mut summary)?;
     let cs = chunks(shape, pl.core, pl.halo);
+    let noop = |_: &str| {};
+    let mut clock = Clock::new(&noop);
     for (ci, c) in cs.iter().enumerate() {
         progress("renumber", ci, cs.len());
+        let (started, done) = (
+            format!("renumber-start-c{ci}"),
+            format!("renumber-done-c{ci}"),
+        );
+        if store.load_record(&done).map_err(store_err)?.is_some() {
+            continue;
+        }
+        if store.load_record(&started).map_err(store_err)?.is_some() {
+            // Interrupted while writing this core: part of it may hold final numbers and part
+            // chunk-local ones, which cannot be told apart. Its chunk-local labels again.
+            let (out, _) = label_chunk(src, spacing, params, c, thr, &mut clock)?;
+            store.write_box(c.lo, c.hi, &out).map_err(store_err)?;
+        }
+        store.save_record(&started, "").map_err(store_err)?;
         let keys = &tables.chunk_keys[ci];
         let map: Vec<u32> = std::iter::once(0)
             .chain(
@@ -408,10 +534,18 @@ pub fn segment_chunked<T: Grey>(
             )
             .collect();
         let mut lab = store.read_box(c.lo, c.hi).map_err(store_err)?;
-        for l in lab.iter_mut() {
-            *l = map[*l as usize];
+        // A label beyond the chunk's table means stored labels that no labels pass wrote
+        // (a damaged partial store): an error, not a panic or a silent 0.
+        if let Some(&bad) = lab.iter().find(|&&l| l as usize >= map.len()) {
+            return Err(store_err(format!(
+                "the stored labels of chunk {ci} hold label {bad}, beyond its {} labels: the \
+                 partial labels are damaged (remove them and run again)",
+                map.len() - 1
+            )));
         }
+        lab.par_iter_mut().for_each(|l| *l = map[*l as usize]);
         store.write_box(c.lo, c.hi, &lab).map_err(store_err)?;
+        store.save_record(&done, "").map_err(store_err)?;
     }
     progress("renumber", cs.len(), cs.len());
     add_time(
@@ -435,6 +569,7 @@ pub fn segment_chunked<T: Grey>(
         plan: pl,
         max_inscribed_radius: r_max,
         halo_restarts: restarts,
+        resumed_chunks: resumed,
     })
 }
 

@@ -153,9 +153,74 @@ pub struct ZarrBoxWriter {
     array: Option<Array<FilesystemStore>>,
     shape: [usize; 3],
     spacing_m: [f64; 3],
+    /// Leave the temporary folder in place when dropped unfinished (a resumable run).
+    keep: bool,
+}
+
+/// The temporary folder of a resumable writer for `path`: a fixed name (no process id), so
+/// that the next run finds it.
+pub fn partial_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "volume.zarr".into());
+    path.with_file_name(format!(".{name}.partial"))
 }
 
 impl ZarrBoxWriter {
+    /// Like [`Self::create`], under [`partial_path`] instead of a per-process name. With
+    /// `resume`, a partial volume of the same shape found there is opened as it is (the labels
+    /// an interrupted run stored) and `true` returned; otherwise it is started afresh.
+    pub fn create_resumable(
+        path: &Path,
+        shape: [usize; 3],
+        spacing_m: [f64; 3],
+        chunk: [usize; 3],
+        resume: bool,
+    ) -> Result<(ZarrBoxWriter, bool)> {
+        crate::budget::check_voxels(path, chunk, 4, "Zarr chunk")?;
+        let tmp = partial_path(path);
+        if resume && tmp.is_dir() {
+            let opened = FilesystemStore::new(&tmp)
+                .map_err(|e| zerr(&tmp, e))
+                .and_then(|st| Array::open(Arc::new(st), "/0").map_err(|e| zerr(&tmp, e)));
+            if let Ok(array) = opened {
+                let same = array.shape() == shape.map(|d| d as u64).as_slice()
+                    && array.data_type() == &data_type::uint32();
+                if same {
+                    let w = ZarrBoxWriter {
+                        path: path.to_path_buf(),
+                        tmp,
+                        array: Some(array),
+                        shape,
+                        spacing_m,
+                        keep: true,
+                    };
+                    return Ok((w, true));
+                }
+            }
+        }
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(|e| VolumeError::io(&tmp, e))?;
+        }
+        std::fs::create_dir_all(&tmp).map_err(|e| VolumeError::io(&tmp, e))?;
+        let array = create_array(&tmp, shape, DType::U32, spacing_m, chunk)?;
+        let w = ZarrBoxWriter {
+            path: path.to_path_buf(),
+            tmp,
+            array: Some(array),
+            shape,
+            spacing_m,
+            keep: true,
+        };
+        Ok((w, false))
+    }
+
+    /// Whether the temporary folder stays when the writer is dropped unfinished.
+    pub fn keep_partial(&mut self, keep: bool) {
+        self.keep = keep;
+    }
+
     /// Start the volume that [`Self::finish`] puts at `path`, with chunks of `chunk` voxels.
     pub fn create(
         path: &Path,
@@ -182,6 +247,7 @@ impl ZarrBoxWriter {
             array: Some(array),
             shape,
             spacing_m,
+            keep: false,
         })
     }
 
@@ -258,7 +324,7 @@ impl ZarrBoxWriter {
 
 impl Drop for ZarrBoxWriter {
     fn drop(&mut self) {
-        if self.array.is_some() {
+        if self.array.is_some() && !self.keep {
             let _ = std::fs::remove_dir_all(&self.tmp);
         }
     }
