@@ -8,60 +8,7 @@ use glam::{DMat3, DQuat, DVec3};
 use grainbreak_morph::TriMesh;
 use serde::Serialize;
 
-/// Disjoint-set forest with path halving and union by size.
-#[derive(Clone, Debug)]
-pub struct UnionFind {
-    parent: Vec<usize>,
-    size: Vec<usize>,
-}
-
-impl UnionFind {
-    pub fn new(n: usize) -> Self {
-        UnionFind {
-            parent: (0..n).collect(),
-            size: vec![1; n],
-        }
-    }
-    pub fn find(&mut self, mut x: usize) -> usize {
-        while self.parent[x] != x {
-            self.parent[x] = self.parent[self.parent[x]];
-            x = self.parent[x];
-        }
-        x
-    }
-    pub fn union(&mut self, a: usize, b: usize) {
-        let (mut ra, mut rb) = (self.find(a), self.find(b));
-        if ra == rb {
-            return;
-        }
-        if self.size[ra] < self.size[rb] {
-            std::mem::swap(&mut ra, &mut rb);
-        }
-        self.parent[rb] = ra;
-        self.size[ra] += self.size[rb];
-    }
-}
-
-/// Component label of each node (labels 0.. in order of the smallest node of each component),
-/// given the edges.
-pub fn components(n: usize, edges: impl IntoIterator<Item = (usize, usize)>) -> Vec<usize> {
-    let mut uf = UnionFind::new(n);
-    for (a, b) in edges {
-        uf.union(a, b);
-    }
-    let mut label = vec![usize::MAX; n];
-    let mut root_label = vec![usize::MAX; n];
-    let mut next = 0;
-    for i in 0..n {
-        let r = uf.find(i);
-        if root_label[r] == usize::MAX {
-            root_label[r] = next;
-            next += 1;
-        }
-        label[i] = root_label[r];
-    }
-    label
-}
+pub use grainbreak_volume::union_find::{components, UnionFind};
 
 /// A block whose fraction of broken bonds reaches this lies on a fracture surface (a block on
 /// a planar crack loses the bonds crossing it, about a third of its ~14 faces).
@@ -307,21 +254,5 @@ mod tests {
         let all = vec![true; m];
         let e = loose_edges(36, &bonds, &all, &no, &no);
         assert!(components(36, e.iter().copied()).iter().all(|&x| x == 0));
-    }
-
-    #[test]
-    fn union_find_components_on_hand_built_graphs() {
-        // 0-1-2, 3-4, 5 alone, 6-7-8-6 cycle.
-        let l = components(9, [(0, 1), (1, 2), (3, 4), (6, 7), (7, 8), (8, 6)]);
-        assert_eq!(l, vec![0, 0, 0, 1, 1, 2, 3, 3, 3]);
-        // Chain given backwards still one component.
-        let l = components(5, [(4, 3), (3, 2), (2, 1), (1, 0)]);
-        assert!(l.iter().all(|&x| x == 0));
-        // No edges: every node its own fragment.
-        let l = components(4, []);
-        assert_eq!(l, vec![0, 1, 2, 3]);
-        // Self-loops and duplicate edges change nothing.
-        let l = components(3, [(0, 0), (1, 2), (2, 1)]);
-        assert_eq!(l, vec![0, 1, 1]);
     }
 }

@@ -9,29 +9,8 @@
 
 use crate::error::{Result, SegmentError};
 use crate::grid::{check_shape, Connectivity, Shape, SyncPtr};
+use grainbreak_volume::union_find::{find, union};
 use rayon::prelude::*;
-
-#[inline]
-fn find(parent: &mut [u32], mut a: u32) -> u32 {
-    while parent[a as usize] != a {
-        let g = parent[parent[a as usize] as usize];
-        parent[a as usize] = g; // path halving
-        a = g;
-    }
-    a
-}
-
-#[inline]
-fn union(parent: &mut [u32], a: u32, b: u32) {
-    let ra = find(parent, a);
-    let rb = find(parent, b);
-    // The smaller provisional id stays root so the root is the component's first voxel.
-    if ra < rb {
-        parent[rb as usize] = ra;
-    } else if rb < ra {
-        parent[ra as usize] = rb;
-    }
-}
 
 /// Labels the connected components of `mask` (true = object) with `conn` connectivity.
 /// Returns the label volume (0 = background, objects numbered 1..=n in raster order of their

@@ -12,6 +12,7 @@ pub mod io;
 pub mod phantom;
 pub mod polytope;
 pub mod stats;
+pub mod union_find;
 pub mod units;
 pub mod volume;
 pub mod voxel;

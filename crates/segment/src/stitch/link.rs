@@ -3,16 +3,21 @@
 use super::slices::{iou, overlap_fraction, pair_table, sections, Overlap, Sections};
 use crate::error::{Result, SegmentError};
 use crate::grid::{check_shape, Shape};
+use grainbreak_volume::union_find::{find, union};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// Which number a candidate link must reach to be accepted.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
 pub enum LinkWeight {
     /// shared / union (Cellpose's stitch3D rule). Rejects a grain's small polar section
     /// against the larger next one, so caps become separate objects.
     Iou,
     /// shared / area of the smaller section (micro-sam's overlap rule). Accepts polar sections.
+    #[serde(rename = "overlap")]
+    #[cfg_attr(feature = "clap", value(name = "overlap"))]
     OverlapFraction,
 }
 
@@ -86,28 +91,6 @@ pub struct StitchReport {
     pub sections_per_slice: Vec<u64>,
     /// Grains present in each output slice.
     pub grains_per_slice: Vec<u64>,
-}
-
-fn find(p: &mut [usize], mut a: usize) -> usize {
-    while p[a] != a {
-        p[a] = p[p[a]];
-        a = p[a];
-    }
-    a
-}
-
-fn union(p: &mut [usize], a: usize, b: usize) -> bool {
-    let (ra, rb) = (find(p, a), find(p, b));
-    if ra == rb {
-        return false;
-    }
-    // Smaller root wins: the root is the track's earliest section, independent of order.
-    if ra < rb {
-        p[rb] = ra;
-    } else {
-        p[ra] = rb;
-    }
-    true
 }
 
 /// Greedy one-to-one acceptance of candidate links: by decreasing IoU, ties by (a, b).
