@@ -136,3 +136,31 @@ fn corrupt_or_oversized_zarr_is_an_error() {
     let e = read_zarr(&big).unwrap_err().to_string();
     assert!(e.contains("memory budget"), "{e}");
 }
+
+#[test]
+fn a_box_read_in_pieces_equals_the_box_read_whole() {
+    // 70 x 300 x 40 u32 labels: more than two stored chunks along z (32) and y (256), so
+    // pieces cross chunk boundaries in both, with ragged ends.
+    let t = tempfile::tempdir().unwrap();
+    let p = t.path().join("l.zarr");
+    let shape = [70, 300, 40];
+    let data = ramp(70 * 300 * 40, |i| {
+        (i as u32).wrapping_mul(2_654_435_761) >> 8
+    });
+    let v = Volume::new(shape, [1e-5; 3], data).unwrap();
+    write_zarr(&p, &AnyVolume::U32(v)).unwrap();
+    let z = grainbreak_volume::io::zarr::ZarrLabels::open(&p).unwrap();
+    for (lo, hi) in [
+        ([0, 0, 0], [69, 299, 39]),
+        ([5, 17, 3], [66, 290, 30]),
+        ([31, 255, 0], [33, 257, 39]),
+        ([40, 0, 7], [40, 299, 7]),
+    ] {
+        let whole = z.read_box(lo, hi).unwrap();
+        for piece in [1, 4_000, 100_000, 1 << 30] {
+            let parts = z.read_box_in_pieces(lo, hi, piece).unwrap();
+            assert_eq!(parts, whole, "box {lo:?}..={hi:?}, pieces of {piece} bytes");
+        }
+    }
+    assert!(z.read_box_in_pieces([0, 0, 0], [70, 0, 0], 1000).is_err());
+}

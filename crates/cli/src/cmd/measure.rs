@@ -1,6 +1,6 @@
 //! `grainbreak measure`: size, shape indexes and fractal dimension of every grain.
 
-use super::common::{load, progress, InputArgs};
+use super::common::{load, progress, InputArgs, ValueName};
 use anyhow::{bail, Context, Result};
 use grainbreak_morph::{
     label_grey_stats, measure_labels_meshes, measure_mesh, read_closed_mesh, write_mesh, AxesMode,
@@ -22,8 +22,8 @@ pub struct Args {
     /// Write each grain's mesh to this directory (grain_<label>.<mesh-format>).
     #[arg(long)]
     pub meshes: Option<PathBuf>,
-    #[arg(long, default_value = "stl", value_parser = ["stl", "ply", "obj"])]
-    pub mesh_format: String,
+    #[arg(long, value_enum, default_value_t = MeshFormat::Stl)]
+    pub mesh_format: MeshFormat,
     /// Gaussian pre-smoothing of each grain before marching cubes, voxels (0 = none).
     #[arg(long, default_value_t = 0.75)]
     pub smooth: f64,
@@ -31,8 +31,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub taubin: usize,
     /// a, b, c as extents along the principal axes or as equivalent-ellipsoid axes.
-    #[arg(long, default_value = "extents", value_parser = ["extents", "ellipsoid"])]
-    pub axes: String,
+    #[arg(long, value_enum, default_value_t = AxesMode::Extents)]
+    pub axes: AxesMode,
     /// Box counting on each grain re-voxelised to N voxels across (size-normalised F_D).
     #[arg(long, value_name = "N")]
     pub normalise: Option<usize>,
@@ -98,11 +98,7 @@ pub fn options(a: &Args) -> MeasureOptions {
     MeasureOptions {
         smooth_sigma_vox: a.smooth,
         taubin_iterations: a.taubin,
-        axes: if a.axes == "ellipsoid" {
-            AxesMode::Ellipsoid
-        } else {
-            AxesMode::Extents
-        },
+        axes: a.axes,
         boxcount: (!a.no_fd).then(BoxCountOptions::default),
         normalise_vox: a.normalise,
         convexity: !a.no_convexity,
@@ -188,11 +184,13 @@ fn measure_streamed(
         }),
     };
     let h = z.slab_height();
+    // Reads go in pieces of 1/16 of the limit: a read holds its decoded bytes and their copy.
+    let piece = (grainbreak_volume::budget::memory_limit() / 16) as usize;
     let mut boxes: std::collections::BTreeMap<u32, grainbreak_morph::LabelBox> = Default::default();
     let mut z0 = 0;
     while z0 < shape[0] {
         let z1 = (z0 + h).min(shape[0]) - 1;
-        let slab = z.read_box([z0, 0, 0], [z1, shape[1] - 1, shape[2] - 1])?;
+        let slab = z.read_box_in_pieces([z0, 0, 0], [z1, shape[1] - 1, shape[2] - 1], piece)?;
         for b in grainbreak_morph::label_boxes(&slab, [z1 - z0 + 1, shape[1], shape[2]]) {
             let e = boxes.entry(b.label).or_insert(grainbreak_morph::LabelBox {
                 label: b.label,
@@ -224,7 +222,7 @@ fn measure_streamed(
             .with_context(|| format!("label {}", b.label))?;
         if let Some(dir) = &a.meshes {
             write_mesh(
-                dir.join(format!("grain_{}.{}", m.label, a.mesh_format)),
+                dir.join(format!("grain_{}.{}", m.label, a.mesh_format.name())),
                 &mesh,
             )?;
         }
@@ -255,7 +253,7 @@ fn measure_streamed(
         let part: Result<Vec<ParticleMeasures>> = if bytes
             <= grainbreak_volume::budget::memory_limit() / 2
         {
-            let win = z.read_box([z0, 0, 0], [z1, shape[1] - 1, shape[2] - 1])?;
+            let win = z.read_box_in_pieces([z0, 0, 0], [z1, shape[1] - 1, shape[2] - 1], piece)?;
             band.par_iter()
                 .map(|b| {
                     let mut crop = Vec::with_capacity(
@@ -328,7 +326,10 @@ pub fn run(a: Args) -> Result<()> {
         if let Some(dir) = &a.meshes {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             for (k, body) in bodies.iter().enumerate() {
-                write_mesh(dir.join(format!("grain_{}.{}", k + 1, a.mesh_format)), body)?;
+                write_mesh(
+                    dir.join(format!("grain_{}.{}", k + 1, a.mesh_format.name())),
+                    body,
+                )?;
             }
         }
         (rows, None, "mesh")
@@ -380,7 +381,7 @@ pub fn run(a: Args) -> Result<()> {
                     shift,
                 );
                 write_mesh(
-                    dir.join(format!("grain_{}.{}", m.label, a.mesh_format)),
+                    dir.join(format!("grain_{}.{}", m.label, a.mesh_format.name())),
                     &moved,
                 )?;
             }
@@ -435,11 +436,13 @@ pub fn run(a: Args) -> Result<()> {
         n_border
     );
     if is_mesh {
-        println!("input     closed mesh (V, A and axes from the polyhedron; F_D on {} voxels across), axes {}", a.normalise.unwrap_or(64), a.axes);
+        println!("input     closed mesh (V, A and axes from the polyhedron; F_D on {} voxels across), axes {}", a.normalise.unwrap_or(64), a.axes.name());
     } else {
         println!(
             "smoothing sigma {} voxels, Taubin {} iterations, axes {}",
-            a.smooth, a.taubin, a.axes
+            a.smooth,
+            a.taubin,
+            a.axes.name()
         );
     }
     println!(

@@ -507,4 +507,60 @@ impl ZarrLabels {
                 .map_err(|e| zerr(p, e))?,
         })
     }
+
+    /// Like [`Self::read_box`], but read in pieces of at most `piece_bytes` (rounded up to
+    /// whole stored chunk rows) copied into the result: a read of a box holds its decoded
+    /// bytes and the converted copy at once, so one large read of a band of slices peaks at
+    /// twice its size (measured: 1948 MiB under a 2 GB limit on bench/scale); pieces keep the
+    /// peak at the box plus twice one piece.
+    pub fn read_box_in_pieces(
+        &self,
+        lo: [usize; 3],
+        hi: [usize; 3],
+        piece_bytes: usize,
+    ) -> Result<Vec<u32>> {
+        if (0..3).any(|k| lo[k] > hi[k] || hi[k] >= self.shape[k]) {
+            return Err(VolumeError::Argument(format!(
+                "box {lo:?}..={hi:?} outside {:?}",
+                self.shape
+            )));
+        }
+        let lead = vec![0u64; self.lead + 3];
+        let chunk: [usize; 3] = self
+            .array
+            .chunk_shape(&lead)
+            .ok()
+            .map(|c| std::array::from_fn(|k| c[self.lead + k].get() as usize))
+            .unwrap_or(CHUNK);
+        let n: [usize; 3] = std::array::from_fn(|k| hi[k] - lo[k] + 1);
+        let row_bytes = n[2] * 4;
+        // Rows per piece: whole chunk rows of y where that fits, at least one chunk row.
+        let rows = (piece_bytes / (row_bytes * chunk[0].min(n[0])).max(1))
+            .max(1)
+            .div_ceil(chunk[1])
+            .max(1)
+            * chunk[1];
+        let mut out = vec![0u32; n[0] * n[1] * n[2]];
+        let mut z = lo[0];
+        while z <= hi[0] {
+            // Up to the next chunk boundary in z, so that no chunk is decoded twice per column.
+            let ze = ((z / chunk[0] + 1) * chunk[0] - 1).min(hi[0]);
+            let mut y = lo[1];
+            while y <= hi[1] {
+                let ye = (((y / chunk[1]) * chunk[1] + rows) - 1).min(hi[1]);
+                let part = self.read_box([z, y, lo[2]], [ze, ye, hi[2]])?;
+                let (pz, py) = (ze - z + 1, ye - y + 1);
+                for dz in 0..pz {
+                    for dy in 0..py {
+                        let src = (dz * py + dy) * n[2];
+                        let dst = ((z - lo[0] + dz) * n[1] + (y - lo[1] + dy)) * n[2];
+                        out[dst..dst + n[2]].copy_from_slice(&part[src..src + n[2]]);
+                    }
+                }
+                y = ye + 1;
+            }
+            z = ze + 1;
+        }
+        Ok(out)
+    }
 }
