@@ -464,3 +464,55 @@ fn issue_bad_input_list() {
     let err = fails_cleanly(seg(&b, "x.tif").args(["--iso-level", "0.3", "--threshold", "2000"]));
     assert!(err.contains("--iso-level"), "{err}");
 }
+
+/// Option values are one enum each (issue 17): an unknown value is refused before anything is
+/// read, naming the allowed spellings; the older spellings of the marker rules still work.
+#[test]
+fn option_values_are_checked_and_spelled_once() {
+    for (args, allowed) in [
+        (
+            vec!["segment", "x.tif", "--out", "y.tif", "--markers", "peak"],
+            vec!["h-maxima", "peak-local-max"],
+        ),
+        (
+            vec!["segment", "x.tif", "--out", "y.tif", "--denoise", "wiener"],
+            vec!["median", "bilateral"],
+        ),
+        (
+            vec!["fractal", "x.tif", "--mode", "volume"],
+            vec!["mass", "boundary", "outline"],
+        ),
+        (
+            vec!["stitch", "x.tif", "--out", "y.tif", "--weight", "dice"],
+            vec!["overlap", "iou"],
+        ),
+        (
+            vec!["convert", "x.tif", "y.raw", "--out-endian", "middle"],
+            vec!["little", "big"],
+        ),
+    ] {
+        let out = bin().args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        for a in allowed {
+            assert!(err.contains(a), "{args:?}: {err}");
+        }
+    }
+    // The old marker spellings parse (and fail later, on the missing input file).
+    for old in ["hmaxima", "peaks", "h-maxima", "peak-local-max"] {
+        let out = bin()
+            .args([
+                "segment",
+                "/nonexistent/x.tif",
+                "--out",
+                "/tmp/y.tif",
+                "--markers",
+                old,
+            ])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "--markers {old}: {err}");
+        assert!(err.contains("nonexistent"), "--markers {old}: {err}");
+    }
+}

@@ -16,7 +16,8 @@ use crate::box_occupancy::{min_box_count, PackedRegion, Scratch};
 use crate::error::{check_grid, MorphError};
 
 /// What a box must contain to be counted.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum CountMode {
     /// At least one object voxel (the paper's reading; Moisy's boxcount.m).
@@ -49,10 +50,14 @@ pub enum MaxSize {
 }
 
 /// Where the box grid starts.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
 pub enum Anchor {
     /// At the object's bounding-box corner, so the result does not depend on where the
     /// object sits in the volume (default).
+    #[serde(rename = "bbox")]
+    #[cfg_attr(feature = "clap", value(name = "bbox"))]
     BoundingBox,
     /// At voxel (0, 0, 0) of the array (PoreSpy, Moisy).
     Array,

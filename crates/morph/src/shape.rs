@@ -12,7 +12,8 @@ use crate::TriMesh;
 use rayon::prelude::*;
 
 /// Which principal dimensions feed a, b, c (and so EI, FI).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum AxesMode {
     /// Extents of the grain along its principal axes (the oriented box the paper's "aligned

@@ -43,7 +43,7 @@ pub fn segment<'py>(
         SEGMENT_REFUSED,
     )
     .map_err(|e| e.into_pyerr())?;
-    if a.method == "sam" {
+    if a.method == segment_cmd::Method::Sam {
         return Err(crate::errors::InvalidParameter::new_err(
             "method='sam' runs through the command line (`grainbreak segment --method sam`, a \
              build with the sam feature); the Python package has the classical pipeline",

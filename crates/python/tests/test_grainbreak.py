@@ -106,7 +106,7 @@ def test_segment_options_change_the_result_as_on_the_cli(ph, ph_dir, tmp_path):
     cli("segment", ph_dir / "grey.tif", "--out", out, "--markers", "peaks", "--min-distance", 4,
         "--no-merge")
     cli_labels, _ = gb.read_volume(out)
-    labels = gb.segment(ph["grey"], ph["spacing_m"], markers="peaks", min_distance=4, no_merge=True)
+    labels = gb.segment(ph["grey"], ph["spacing_m"], markers="peak-local-max", min_distance=4, no_merge=True)
     assert np.array_equal(labels, cli_labels)
 
 

@@ -80,6 +80,36 @@ pub enum Markers {
     },
 }
 
+/// The marker rule by name, as the command line, study.toml and Python spell it (kebab-case;
+/// the older command-line spellings `hmaxima` and `peaks` are still read).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum MarkerRule {
+    /// [`Markers::HMaxima`].
+    #[serde(alias = "hmaxima")]
+    #[cfg_attr(feature = "clap", value(alias = "hmaxima"))]
+    HMaxima,
+    /// [`Markers::PeakLocalMax`].
+    #[serde(alias = "peaks")]
+    #[cfg_attr(feature = "clap", value(alias = "peaks"))]
+    PeakLocalMax,
+}
+
+impl MarkerRule {
+    /// The rule with its parameter: `h` for h-maxima, `min_distance` and `exclude_border`
+    /// for peak_local_max.
+    pub fn with(self, h: f64, min_distance: usize, exclude_border: bool) -> Markers {
+        match self {
+            MarkerRule::HMaxima => Markers::HMaxima { h },
+            MarkerRule::PeakLocalMax => Markers::PeakLocalMax {
+                min_distance,
+                exclude_border,
+            },
+        }
+    }
+}
+
 /// Default over-segmentation merge threshold of [`SegmentParams`].
 ///
 /// h-maxima with h = 1 voxel (spam's default) puts two seeds in a grain whose distance map has

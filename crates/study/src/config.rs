@@ -2,7 +2,19 @@
 //! is a valid study of the built-in phantom; `grainbreak study --print-config` prints
 //! [`DEFAULT_CONFIG_TOML`], the same defaults with a comment on every field.
 
+pub use grainbreak_morph::CountMode;
+pub use grainbreak_segment::pipeline::MarkerRule;
 use serde::{Deserialize, Serialize};
+
+/// `segment.method`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SegmentMethod {
+    /// The classical 3D pipeline (no model weights).
+    Watershed,
+    /// input.labels as they are.
+    Labels,
+}
 use std::path::PathBuf;
 
 #[derive(Debug, thiserror::Error)]
@@ -144,13 +156,13 @@ impl Default for InputConfig {
 #[serde(default, deny_unknown_fields)]
 pub struct SegmentConfig {
     /// "watershed" (default), or "labels" to use input.labels as they are.
-    pub method: String,
+    pub method: SegmentMethod,
     /// Median filter edge in voxels (0 or 1 = none).
     pub median: usize,
     /// "otsu" or a number (manual threshold in grey units).
     pub threshold: String,
-    /// "h-maxima" (spam) or "peak-local-max" (scikit-image).
-    pub markers: String,
+    /// "h-maxima" (spam) or "peak-local-max" (scikit-image), as `grainbreak segment --markers`.
+    pub markers: MarkerRule,
     /// h of the h-maxima, voxels.
     pub h: f64,
     /// min_distance of peak-local-max, voxels.
@@ -162,10 +174,10 @@ pub struct SegmentConfig {
 impl Default for SegmentConfig {
     fn default() -> Self {
         SegmentConfig {
-            method: "watershed".into(),
+            method: SegmentMethod::Watershed,
             median: 3,
             threshold: "otsu".into(),
-            markers: "h-maxima".into(),
+            markers: MarkerRule::HMaxima,
             h: 1.0,
             min_distance: 5,
             min_grain_voxels: 27,
@@ -215,8 +227,8 @@ impl Default for MeasureConfig {
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct FractalConfig {
-    /// "mass" (paper), "boundary" or "outline".
-    pub mode: String,
+    /// "mass" (paper), "boundary" or "outline", as `grainbreak fractal --mode`.
+    pub mode: CountMode,
     /// Fragments and grains are voxelised at this pitch, as a fraction of the scan voxel size
     /// (1 = same resolution as the scan).
     pub pitch_ratio: f64,
@@ -225,7 +237,7 @@ pub struct FractalConfig {
 impl Default for FractalConfig {
     fn default() -> Self {
         FractalConfig {
-            mode: "mass".into(),
+            mode: CountMode::Mass,
             pitch_ratio: 1.0,
         }
     }
@@ -330,16 +342,6 @@ impl StudyConfig {
                 ))
             }
         };
-        one_of(
-            "segment.method",
-            &self.segment.method,
-            &["watershed", "labels"],
-        )?;
-        one_of(
-            "segment.markers",
-            &self.segment.markers,
-            &["h-maxima", "peak-local-max"],
-        )?;
         if self.segment.threshold != "otsu" && self.segment.threshold.parse::<f64>().is_err() {
             return Err(field(
                 "segment.threshold",
@@ -349,7 +351,7 @@ impl StudyConfig {
         if !(self.segment.h > 0.0 && self.segment.h.is_finite()) {
             return Err(field("segment.h", "must be positive"));
         }
-        if self.segment.method == "labels" && self.input.labels.is_none() {
+        if self.segment.method == SegmentMethod::Labels && self.input.labels.is_none() {
             return Err(field(
                 "input.labels",
                 "segment.method = \"labels\" needs input.labels",
@@ -367,11 +369,6 @@ impl StudyConfig {
                 "must be in [0, 5] voxels",
             ));
         }
-        one_of(
-            "fractal.mode",
-            &self.fractal.mode,
-            &["mass", "boundary", "outline"],
-        )?;
         if !(self.fractal.pitch_ratio > 0.05 && self.fractal.pitch_ratio <= 4.0) {
             return Err(field("fractal.pitch_ratio", "must be in (0.05, 4]"));
         }
@@ -682,5 +679,41 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("crush"), "{e}");
+        // Typed options: serde names the value, the allowed ones and the line.
+        let e = StudyConfig::from_toml("[segment]\nmarkers = \"peak\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("markers") && e.contains("peak-local-max") && e.contains("h-maxima"),
+            "{e}"
+        );
+        let e = StudyConfig::from_toml("[fractal]\nmode = \"volume\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("mode") && e.contains("boundary"), "{e}");
+        let e = StudyConfig::from_toml("[segment]\nthreshold = \"high\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("segment.threshold"), "{e}");
+    }
+
+    #[test]
+    fn one_spelling_per_option_in_cli_and_study_toml() {
+        // study.toml and the command line read the same names (and the old CLI spellings).
+        for (text, want) in [
+            ("h-maxima", MarkerRule::HMaxima),
+            ("peak-local-max", MarkerRule::PeakLocalMax),
+            ("hmaxima", MarkerRule::HMaxima),
+            ("peaks", MarkerRule::PeakLocalMax),
+        ] {
+            let c = StudyConfig::from_toml(&format!("[segment]\nmarkers = \"{text}\"\n")).unwrap();
+            assert_eq!(c.segment.markers, want);
+        }
+        // Written back in the canonical spelling.
+        let c = StudyConfig::from_toml("[segment]\nmarkers = \"peaks\"\n").unwrap();
+        let j = serde_json::to_value(&c).unwrap();
+        assert_eq!(j["segment"]["markers"], "peak-local-max");
+        assert_eq!(j["fractal"]["mode"], "mass");
+        assert_eq!(j["segment"]["method"], "watershed");
     }
 }

@@ -5,9 +5,7 @@
 use crate::config::StudyConfig;
 use crate::grain_crush::{crush_grain, GrainJobResult};
 use crate::results::{FitRecord, GrainRecord, Morphology, StudyResults, WeibullSummary};
-use grainbreak_morph::{
-    measure_labels_meshes, BoxCountOptions, CountMode, MeasureOptions, TriMesh,
-};
+use grainbreak_morph::{measure_labels_meshes, BoxCountOptions, MeasureOptions, TriMesh};
 use grainbreak_volume::{units, AnyVolume, Volume};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -233,39 +231,39 @@ fn measure_opts(cfg: &StudyConfig) -> MeasureOptions {
 
 fn box_opts(cfg: &StudyConfig) -> BoxCountOptions {
     BoxCountOptions {
-        mode: match cfg.fractal.mode.as_str() {
-            "boundary" => CountMode::Boundary,
-            "outline" => CountMode::Outline,
-            _ => CountMode::Mass,
-        },
+        mode: cfg.fractal.mode,
         ..BoxCountOptions::default()
     }
 }
 
-fn segment_params(cfg: &StudyConfig) -> grainbreak_segment::pipeline::SegmentParams {
-    use grainbreak_segment::pipeline::{Denoise, Markers, SegmentParams, Threshold};
+/// The segmentation parameters of `cfg`; a threshold that is neither `otsu` nor a number is an
+/// error (never a silent Otsu).
+fn segment_params(
+    cfg: &StudyConfig,
+) -> Result<grainbreak_segment::pipeline::SegmentParams, StudyError> {
+    use grainbreak_segment::pipeline::{Denoise, SegmentParams, Threshold};
     let s = &cfg.segment;
-    SegmentParams {
+    let threshold = if s.threshold == "otsu" {
+        Threshold::Otsu
+    } else {
+        Threshold::Manual(s.threshold.parse::<f64>().map_err(|_| {
+            stage("segment")(format!(
+                "segment.threshold `{}` is not `otsu` or a number",
+                s.threshold
+            ))
+        })?)
+    };
+    Ok(SegmentParams {
         denoise: if s.median >= 3 {
             Denoise::Median(s.median | 1)
         } else {
             Denoise::None
         },
-        threshold: match s.threshold.parse::<f64>() {
-            Ok(t) => Threshold::Manual(t),
-            Err(_) => Threshold::Otsu,
-        },
-        markers: if s.markers == "peak-local-max" {
-            Markers::PeakLocalMax {
-                min_distance: s.min_distance,
-                exclude_border: false,
-            }
-        } else {
-            Markers::HMaxima { h: s.h }
-        },
+        threshold,
+        markers: s.markers.with(s.h, s.min_distance, false),
         min_grain_voxels: s.min_grain_voxels,
         ..SegmentParams::default()
-    }
+    })
 }
 
 pub(crate) fn morph_of(m: &grainbreak_morph::ParticleMeasures) -> Morphology {
@@ -373,7 +371,7 @@ fn reconstruct(
                 f.data(),
                 f.shape(),
                 sp,
-                &segment_params(cfg),
+                &segment_params(cfg)?,
                 &|s: &str| pb.set_message(s.to_string()),
             )
             .map_err(|e| stage("segment")(e.to_string()))?;

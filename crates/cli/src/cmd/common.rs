@@ -208,3 +208,17 @@ pub fn mesh_scale(
         (None, None) => Ok(MeshScale::AsRead),
     }
 }
+
+/// The command-line name of an option's value (`Method::Watershed` -> `watershed`), for
+/// messages: one spelling, clap's.
+pub trait ValueName {
+    fn name(&self) -> String;
+}
+
+impl<T: clap::ValueEnum> ValueName for T {
+    fn name(&self) -> String {
+        self.to_possible_value()
+            .map(|v| v.get_name().to_string())
+            .unwrap_or_default()
+    }
+}

@@ -16,14 +16,14 @@ pub struct Args {
     #[command(flatten)]
     pub read: InputArgs,
     /// TIFF output compression.
-    #[arg(long, default_value = "none", value_parser = ["none", "lzw", "deflate"])]
-    pub compression: String,
+    #[arg(long, value_enum, default_value_t = TiffCompression::None)]
+    pub compression: TiffCompression,
     /// NRRD output without gzip.
     #[arg(long)]
     pub nrrd_raw: bool,
     /// Raw output byte order.
-    #[arg(long, default_value = "little", value_parser = ["little", "big"])]
-    pub out_endian: String,
+    #[arg(long, value_enum, default_value_t = Endian::Little)]
+    pub out_endian: Endian,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -68,13 +68,9 @@ pub fn run(a: Args) -> Result<()> {
     }
     let (v, _) = load(&a.input, &a.read)?;
     let o = WriteOptions {
-        tiff_compression: match a.compression.as_str() {
-            "lzw" => TiffCompression::Lzw,
-            "deflate" => TiffCompression::Deflate,
-            _ => TiffCompression::None,
-        },
+        tiff_compression: a.compression,
         nrrd_raw: a.nrrd_raw,
-        raw_endian: Endian::parse(&a.out_endian),
+        raw_endian: Some(a.out_endian),
     };
     write_volume_with(&a.output, &v, &o)
         .with_context(|| format!("writing {}", a.output.display()))?;

@@ -1,7 +1,7 @@
 //! `grainbreak fractal`: 3D box-counting dimension of a binary volume, of every label of a
 //! label volume, or of a closed mesh.
 
-use super::common::{load, progress, InputArgs};
+use super::common::{load, progress, InputArgs, ValueName};
 use anyhow::{bail, Context, Result};
 use grainbreak_morph::{
     box_count, box_count_labels, box_count_mesh, read_closed_mesh, Anchor, BoxCountOptions,
@@ -14,8 +14,8 @@ pub struct Args {
     /// Binary volume (non-zero = object), label volume (one result per label) or mesh file.
     pub input: PathBuf,
     /// Count boxes holding object voxels (mass), both phases (boundary) or outline voxels.
-    #[arg(long, default_value = "mass", value_parser = ["mass", "boundary", "outline"])]
-    pub mode: String,
+    #[arg(long, value_enum, default_value_t = CountMode::Mass)]
+    pub mode: CountMode,
     /// Box sizes in voxels: pow2 (1, 2, 4, ...), geom:F (round(F^k)) or a list like 1,3,9,27.
     #[arg(long, default_value = "pow2")]
     pub sizes: String,
@@ -33,8 +33,8 @@ pub struct Args {
     #[arg(long, value_name = "N")]
     pub normalise: Option<usize>,
     /// Grid anchored at each object's bounding box (default) or at the array's first voxel.
-    #[arg(long, default_value = "bbox", value_parser = ["bbox", "array"])]
-    pub anchor: String,
+    #[arg(long, value_enum, default_value_t = Anchor::BoundingBox)]
+    pub anchor: Anchor,
     /// Treat an integer volume as binary (all non-zero voxels one object) even if it has
     /// several labels.
     #[arg(long)]
@@ -48,11 +48,7 @@ pub struct Args {
 
 /// The library's box-counting options for these arguments.
 pub fn options(a: &Args) -> Result<BoxCountOptions> {
-    let mode = match a.mode.as_str() {
-        "boundary" => CountMode::Boundary,
-        "outline" => CountMode::Outline,
-        _ => CountMode::Mass,
-    };
+    let mode = a.mode;
     let sizes = if a.sizes == "pow2" {
         SizeLadder::Pow2
     } else if let Some(f) = a.sizes.strip_prefix("geom:") {
@@ -101,11 +97,7 @@ pub fn options(a: &Args) -> Result<BoxCountOptions> {
         mode,
         sizes,
         max_size,
-        anchor: if a.anchor == "array" {
-            Anchor::Array
-        } else {
-            Anchor::BoundingBox
-        },
+        anchor: a.anchor,
         offsets: a.offsets,
         fit_range,
     })
@@ -272,7 +264,11 @@ pub fn run(a: Args) -> Result<()> {
     }
     println!(
         "box counting: mode {}, sizes {}, max {}, offsets {}, anchor {} (sizes in voxels)",
-        a.mode, a.sizes, a.max_size, a.offsets, a.anchor
+        a.mode.name(),
+        a.sizes,
+        a.max_size,
+        a.offsets,
+        a.anchor.name()
     );
     for (l, n, r) in &objects {
         let name = match (l, n) {

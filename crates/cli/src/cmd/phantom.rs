@@ -33,8 +33,8 @@ pub struct PhantomArgs {
     /// Number of grains placed (heavily cut ones are dropped).
     #[arg(long, default_value_t = 100)]
     pub grains: usize,
-    #[arg(long, default_value = "dense", value_parser = ["dense", "sparse"])]
-    pub packing: String,
+    #[arg(long, value_enum, default_value_t = Packing::Dense)]
+    pub packing: Packing,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Point-spread blur sigma, voxels.
@@ -63,11 +63,7 @@ impl PhantomArgs {
             shape: units::parse_shape(&self.shape)?,
             voxel_size_m: units::parse_length_m(&self.voxel_size)?,
             n_grains: self.grains,
-            packing: if self.packing == "sparse" {
-                Packing::Sparse
-            } else {
-                Packing::Dense
-            },
+            packing: self.packing,
             seed: self.seed,
             d_min_m: units::parse_length_m(lo)?,
             d_max_m: units::parse_length_m(hi)?,

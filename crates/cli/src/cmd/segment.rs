@@ -1,10 +1,10 @@
 //! `grainbreak segment`: classical 3D grain segmentation of a CT volume (no model weights).
 
-use super::common::{self, InputArgs};
+use super::common::{self, InputArgs, ValueName};
 use anyhow::{bail, Context, Result};
 use grainbreak_segment::grey::Grey;
 use grainbreak_segment::pipeline::{
-    segment_solid, solid, solid_from_model, Denoise, Markers, SegmentParams, SegmentSummary,
+    segment_solid, solid, solid_from_model, Denoise, MarkerRule, SegmentParams, SegmentSummary,
     StepTime, Threshold,
 };
 use grainbreak_segment::pixel_classifier::FgModel;
@@ -13,6 +13,25 @@ use grainbreak_segment::Connectivity;
 use grainbreak_volume::{units, AnyVolume, Volume};
 use std::path::PathBuf;
 use std::time::Instant;
+
+/// `--method`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    Watershed,
+    Components,
+    Sam,
+}
+
+/// `--denoise`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DenoiseFilter {
+    Median,
+    Gaussian,
+    Bilateral,
+    None,
+}
 
 #[path = "segment_sam.rs"]
 mod sam_cli;
@@ -34,14 +53,14 @@ pub struct Args {
     /// Segmentation method: `watershed` (EDT + markers + watershed), `components` (connected
     /// components of the solid, the no-splitting baseline) or `sam` (the paper's Segment
     /// Anything slices stitched along z; needs --checkpoint and a build with `--features sam`).
-    #[arg(long, default_value = "watershed", value_parser = ["watershed", "components", "sam"])]
-    pub method: String,
+    #[arg(long, value_enum, default_value_t = Method::Watershed)]
+    pub method: Method,
     /// Percentile window LOW:HIGH mapped to 0..1 before denoising (e.g. 0.5:99.5); off by default.
     #[arg(long, value_name = "LOW:HIGH")]
     pub normalize: Option<String>,
     /// Denoising filter.
-    #[arg(long, default_value = "median", value_parser = ["median", "gaussian", "bilateral", "none"])]
-    pub denoise: String,
+    #[arg(long, value_enum, default_value_t = DenoiseFilter::Median)]
+    pub denoise: DenoiseFilter,
     /// Median window edge in voxels (odd).
     #[arg(long, default_value_t = 3)]
     pub median_size: usize,
@@ -86,9 +105,10 @@ pub struct Args {
     /// Gaussian smoothing of the distance map before the marker search (voxels; SNOW uses 0.4).
     #[arg(long)]
     pub edt_sigma: Option<f64>,
-    /// Marker rule: `hmaxima` (spam) or `peaks` (scikit-image peak_local_max).
-    #[arg(long, default_value = "hmaxima", value_parser = ["hmaxima", "peaks"])]
-    pub markers: String,
+    /// Marker rule: `h-maxima` (spam) or `peak-local-max` (scikit-image; `hmaxima` and
+    /// `peaks` are read too).
+    #[arg(long, value_enum, default_value_t = MarkerRule::HMaxima)]
+    pub markers: MarkerRule,
     /// h-maxima height in voxels of the finest axis.
     #[arg(long, default_value_t = 1.0)]
     pub h: f64,
@@ -172,11 +192,11 @@ pub fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
             Ok(Sigma::Metres(units::parse_length_m(s)?))
         }
     };
-    let denoise = match a.denoise.as_str() {
-        "none" => Denoise::None,
-        "median" => Denoise::Median(a.median_size),
-        "gaussian" => Denoise::Gaussian(sigma_vox(&a.sigma)?),
-        "bilateral" => {
+    let denoise = match a.denoise {
+        DenoiseFilter::None => Denoise::None,
+        DenoiseFilter::Median => Denoise::Median(a.median_size),
+        DenoiseFilter::Gaussian => Denoise::Gaussian(sigma_vox(&a.sigma)?),
+        DenoiseFilter::Bilateral => {
             let ss = match sigma_vox(&a.sigma)? {
                 Sigma::Voxels(v) => v[2],
                 Sigma::Metres(m) => m / spacing.iter().cloned().fold(f64::INFINITY, f64::min),
@@ -189,7 +209,6 @@ pub fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
                 sigma_range: r,
             }
         }
-        _ => unreachable!(),
     };
     let threshold = match a.threshold.as_str() {
         "otsu" => match a.iso_level {
@@ -206,13 +225,7 @@ pub fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
                 .with_context(|| format!("--threshold `{t}`: use otsu, multiotsu or a number"))?,
         ),
     };
-    let markers = match a.markers.as_str() {
-        "hmaxima" => Markers::HMaxima { h: a.h },
-        _ => Markers::PeakLocalMax {
-            min_distance: a.min_distance,
-            exclude_border: a.exclude_border,
-        },
-    };
+    let markers = a.markers.with(a.h, a.min_distance, a.exclude_border);
     Ok(SegmentParams {
         normalize,
         denoise,
@@ -258,7 +271,7 @@ pub fn segment_volume(
     p: &SegmentParams,
     cb: &(dyn Fn(&str) + Sync),
 ) -> Result<(Vec<u32>, SegmentSummary)> {
-    if a.method == "sam" {
+    if a.method == Method::Sam {
         bail!("--method sam runs through the command line (`grainbreak segment --method sam`)");
     }
     let shape = vol.shape();
@@ -275,7 +288,7 @@ pub fn segment_volume(
     };
     // The grey volume is not needed any more: free it before the memory-heavy steps.
     drop(vol);
-    if a.method == "components" {
+    if a.method == Method::Components {
         // The no-splitting baseline: one label per connected component of the solid.
         let mut s = summary;
         cb("components");
@@ -326,7 +339,7 @@ pub fn run(a: Args) -> Result<()> {
     {
         bail!("--summary and --out are the same file");
     }
-    if a.method == "sam" {
+    if a.method == Method::Sam {
         if a.fg_model.is_some() {
             bail!("--fg-model replaces the threshold of --method watershed or components; SAM does not use it");
         }
@@ -473,10 +486,10 @@ fn run_chunked(a: &Args, t0: Instant) -> Result<Option<()>> {
     if !(asked || over) {
         return Ok(None);
     }
-    if a.method != "watershed" {
+    if a.method != Method::Watershed {
         bail!(
             "chunk-by-chunk segmentation runs the watershed method only (--method {})",
-            a.method
+            a.method.name()
         );
     }
     if a.fg_model.is_some() {

@@ -7,6 +7,14 @@ use super::Args;
 use anyhow::Result;
 use std::path::PathBuf;
 
+/// `--prompts`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Prompts {
+    Grid,
+    Seeds,
+}
+
 /// Options of `--method sam` (ignored by the other methods).
 #[derive(clap::Args, Clone, Debug)]
 pub struct SamArgs {
@@ -20,8 +28,8 @@ pub struct SamArgs {
     /// Prompt placement: `grid` (the paper's n x n points) or `seeds` (1 to
     /// --seed-points-per-section points per 2D section of a classical segmentation, at its
     /// distance-map maxima: a few dozen prompts per slice instead of 1024).
-    #[arg(long, default_value = "grid", value_parser = ["grid", "seeds"])]
-    pub prompts: String,
+    #[arg(long, value_enum, default_value_t = Prompts::Grid)]
+    pub prompts: Prompts,
     /// Seed mode: at most this many prompts per grain section.
     #[arg(long, default_value_t = 3)]
     pub seed_points_per_section: usize,
@@ -64,8 +72,8 @@ pub struct SamArgs {
     #[arg(long, default_value_t = 0.5)]
     pub min_overlap: f64,
     /// Stitching: link weight `overlap` (shared / smaller section) or `iou`.
-    #[arg(long, default_value = "overlap", value_parser = ["overlap", "iou"])]
-    pub link_weight: String,
+    #[arg(long, value_enum, default_value_t = grainbreak_segment::stitch::LinkWeight::OverlapFraction)]
+    pub link_weight: grainbreak_segment::stitch::LinkWeight,
     /// Stitching: missing slices bridged by gap closing.
     #[arg(long, default_value_t = 2)]
     pub max_gap: usize,
@@ -100,10 +108,10 @@ pub fn run(_a: &Args) -> Result<()> {
 
 #[cfg(feature = "sam")]
 pub fn run(a: &Args) -> Result<()> {
-    use super::super::common;
+    use super::super::common::{self, ValueName};
     use anyhow::{bail, Context};
     use grainbreak_sam::{segment_volume, DeviceChoice, PromptMode, SamModel, SamVolumeOptions};
-    use grainbreak_segment::stitch::{LinkWeight, RefineOptions};
+    use grainbreak_segment::stitch::RefineOptions;
     use grainbreak_volume::{AnyVolume, Volume};
     use std::time::Instant;
 
@@ -128,7 +136,7 @@ pub fn run(a: &Args) -> Result<()> {
         ..Default::default()
     };
     o.amg.points_per_side = s.points_per_side;
-    if s.prompts == "seeds" {
+    if s.prompts == Prompts::Seeds {
         if s.seed_points_per_section == 0 {
             bail!("--seed-points-per-section must be >= 1");
         }
@@ -148,11 +156,7 @@ pub fn run(a: &Args) -> Result<()> {
     o.policy.max_area_fraction = s.max_mask_fraction;
     o.policy.min_area = s.min_section_area;
     o.stitch.min_overlap = s.min_overlap;
-    o.stitch.weight = if s.link_weight == "iou" {
-        LinkWeight::Iou
-    } else {
-        LinkWeight::OverlapFraction
-    };
+    o.stitch.weight = s.link_weight;
     o.stitch.max_gap = s.max_gap;
     o.stitch.min_z = s.min_z;
     if s.no_attach {
@@ -167,7 +171,7 @@ pub fn run(a: &Args) -> Result<()> {
     let (shape, spacing, origin) = (vol.shape(), vol.spacing_m(), vol.origin_m());
     // Seed mode: the classical labels whose sections receive the prompts.
     let t_seeds = Instant::now();
-    let seeds: Option<Vec<u32>> = if s.prompts != "seeds" {
+    let seeds: Option<Vec<u32>> = if s.prompts != Prompts::Seeds {
         None
     } else if let Some(path) = &s.seed_labels {
         let (sv, _) = common::load(path, &a.input)?;
@@ -257,7 +261,7 @@ pub fn run(a: &Args) -> Result<()> {
         "  window {:.4}..{:.4} (input grey units) | {} prompts, {:.1} prompts/slice",
         summary.window[0],
         summary.window[1],
-        s.prompts,
+        s.prompts.name(),
         n_prompts as f64 / shape[0].max(1) as f64
     );
     println!(

@@ -24,8 +24,8 @@ pub struct Args {
     pub min_overlap: f64,
     /// Link weight: `overlap` (shared / smaller section; links a grain's small polar sections)
     /// or `iou` (shared / union, Cellpose's stitch3D rule; leaves caps apart).
-    #[arg(long, default_value = "overlap", value_parser = ["overlap", "iou"])]
-    pub weight: String,
+    #[arg(long, value_enum, default_value_t = LinkWeight::OverlapFraction)]
+    pub weight: LinkWeight,
     /// Missing slices bridged by gap closing (0 = none, at most 8).
     #[arg(long, default_value_t = 2)]
     pub max_gap: usize,
@@ -83,12 +83,8 @@ pub fn run(a: Args) -> Result<()> {
             shape[0]
         );
     }
-    let weight = match a.weight.as_str() {
-        "iou" => LinkWeight::Iou,
-        _ => LinkWeight::OverlapFraction,
-    };
     let o = StitchOptions {
-        weight,
+        weight: a.weight,
         min_overlap: a.min_overlap,
         max_gap: a.max_gap,
         fill_gaps: !a.no_fill_gaps,

@@ -17,7 +17,9 @@ use std::io::Write;
 use std::path::Path;
 
 /// Mesh file formats.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
 pub enum MeshFormat {
     Stl,
     Ply,

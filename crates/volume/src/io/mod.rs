@@ -18,10 +18,15 @@ use crate::voxel::DType;
 use std::io::Read;
 use std::path::Path;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Endian {
+    #[serde(alias = "le")]
+    #[cfg_attr(feature = "clap", value(alias = "le"))]
     Little,
+    #[serde(alias = "be")]
+    #[cfg_attr(feature = "clap", value(alias = "be"))]
     Big,
 }
 

@@ -15,7 +15,9 @@ use tiff::tags::Tag;
 use tiff::ColorType;
 
 /// Compression used when writing TIFF stacks.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
 pub enum TiffCompression {
     #[default]
     None,

@@ -19,7 +19,8 @@ use crate::polytope::{scale, Solid, V3};
 use crate::volume::Volume;
 use rand::{Rng, SeedableRng};
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Packing {
     /// Grains pressed together: most touch neighbours along contact faces.
