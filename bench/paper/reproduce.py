@@ -63,7 +63,7 @@ def main():
       "below comes from that run's files, nothing is typed in by hand except the paper's values. "
       "Paper: *Fractal Analysis of Particle Size and Morphology in Single-Particle Breakage Based on 3D "
       "Images* (../shared/paper). The study report (`report.html` of the same run) has the same "
-      "\"paper vs this study\" table (one definition: `crates/study/src/report_paper.rs`).\n")
+      "\"paper vs this study\" table (one definition: `crates/study/src/report/paper.rs`).\n")
     w("## Population\n")
     w(f"{len(pop['grains'])} grains: {pop['n_ct']} grains of the real furan-sand CT crop "
       f"(segmented by grainbreak; {pop['ct_whole_grains_available']} whole grains of at least 0.40 mm were "

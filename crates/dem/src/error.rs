@@ -11,23 +11,38 @@ pub enum DemError {
     Geometry(String),
     /// A parameter is out of its physical range (negative modulus, absurd block count ...).
     #[error("invalid parameter `{name}`: {reason}")]
-    Param { name: &'static str, reason: String },
+    InvalidParameter {
+        /// The parameter's name.
+        name: &'static str,
+        /// Why the value is refused.
+        reason: String,
+    },
     /// The block model failed one of its consistency checks (volume sum, shared faces).
     #[error("block model check failed: {0}")]
     Model(String),
     /// The simulation became unstable (non-finite state or energy blow-up).
     #[error("simulation unstable at step {step}: {reason}")]
-    Unstable { step: u64, reason: String },
+    Unstable {
+        /// The step it happened at.
+        step: u64,
+        /// What went unstable.
+        reason: String,
+    },
     /// Reading or writing a file.
     #[error("I/O error on {path}: {source}")]
     Io {
+        /// The file.
         path: String,
+        /// The underlying error.
         #[source]
         source: std::io::Error,
     },
     /// The caller's progress callback asked the run to stop (e.g. Ctrl-C in Python).
     #[error("interrupted at step {step}")]
-    Interrupted { step: u64 },
+    Interrupted {
+        /// The step it happened at.
+        step: u64,
+    },
     /// Parsing a configuration file.
     #[error("configuration: {0}")]
     Config(String),
@@ -35,7 +50,7 @@ pub enum DemError {
 
 impl DemError {
     pub(crate) fn param(name: &'static str, reason: impl Into<String>) -> Self {
-        DemError::Param {
+        DemError::InvalidParameter {
             name,
             reason: reason.into(),
         }

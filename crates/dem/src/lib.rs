@@ -20,8 +20,7 @@
 //!
 //! Units are SI throughout (m, kg, s, N, Pa); names carry their unit where it is not obvious.
 
-mod bond_kernel;
-mod bond_lanes;
+mod bonds;
 pub mod contact;
 pub mod cpu;
 pub mod crush;

@@ -1,4 +1,4 @@
-//! AVX2 building blocks of the lane kernels (`bond_lanes`, `motion::integrate_lanes`): four
+//! AVX2 building blocks of the lane kernels (`bonds::lanes`, `motion::integrate_lanes`): four
 //! f64 lanes with glam's operations written out term for term (no fused multiply-add, the
 //! same association of every sum), so that a lane computes bit for bit what glam's scalar code
 //! computes. Every function requires AVX2 (callers check it at run time).

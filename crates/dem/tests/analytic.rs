@@ -230,7 +230,7 @@ fn unstable_time_step_is_refused_or_diagnosed() {
     let m = column(2, a, 2, &p);
     assert!(matches!(
         Crusher::new(m, p),
-        Err(grainbreak_dem::DemError::Param { name: "dt_s", .. })
+        Err(grainbreak_dem::DemError::InvalidParameter { name: "dt_s", .. })
     ));
     // Forcing one anyway: the run stops with a diagnostic instead of writing garbage.
     let p = Params {

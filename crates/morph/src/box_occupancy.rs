@@ -15,8 +15,21 @@
 //! object" (PoreSpy's boundary count; the region padded by background). Everything is
 //! integer and bit arithmetic: the counts do not depend on the number of threads.
 
-use crate::boxcount::CountMode;
 use rayon::prelude::*;
+
+/// What a box must contain to be counted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum CountMode {
+    /// At least one object voxel (the paper's reading; Moisy's boxcount.m).
+    Mass,
+    /// At least one object and one background voxel (PoreSpy's boxcount).
+    Boundary,
+    /// At least one outline voxel: object voxels with a 6-neighbour in the background
+    /// (BoneJ counts the hollowed object).
+    Outline,
+}
 
 /// Rows of at least this many voxels per parallel task: smaller regions (single grains) are
 /// counted on the calling thread, where rayon's splitting would cost more than it saves.
@@ -143,8 +156,8 @@ fn pack_row(src: &[u8], dst: &mut [u64]) {
 }
 
 /// Non-zero flags of 64 bytes as one word. On x86-64 four SSE2 compare + movemask steps (SSE2
-/// is part of the x86-64 baseline, so no run-time check is needed); a portable fold, which the
-/// compiler widens to 64-bit lanes, took several times longer and dominated the counting.
+/// is part of the x86-64 baseline, so no run-time check is needed); the portable fold the
+/// compiler widens to 64-bit lanes is the slower alternative (see docs/decisions.md, "Measurements behind code choices").
 #[inline]
 fn pack64(c: &[u8; 64]) -> u64 {
     #[cfg(target_arch = "x86_64")]

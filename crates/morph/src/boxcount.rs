@@ -12,22 +12,9 @@
 //! AND and then read at box origins (see [`crate::box_occupancy`]): a size r costs about
 //! N/64 word operations plus a few per box, for any r, powers of two or not.
 
+pub use crate::box_occupancy::CountMode;
 use crate::box_occupancy::{min_box_count, PackedRegion, Scratch};
 use crate::error::{check_grid, MorphError};
-
-/// What a box must contain to be counted.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
-#[serde(rename_all = "lowercase")]
-pub enum CountMode {
-    /// At least one object voxel (the paper's reading; Moisy's boxcount.m).
-    Mass,
-    /// At least one object and one background voxel (PoreSpy's boxcount).
-    Boundary,
-    /// At least one outline voxel: object voxels with a 6-neighbour in the background
-    /// (BoneJ counts the hollowed object).
-    Outline,
-}
 
 /// Box sizes in voxels.
 #[derive(Clone, Debug, PartialEq)]
@@ -66,9 +53,13 @@ pub enum Anchor {
 /// Options of [`box_count`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct BoxCountOptions {
+    /// What a box must contain to be counted.
     pub mode: CountMode,
+    /// The box sizes tried.
     pub sizes: SizeLadder,
+    /// Largest box size, relative to the object.
     pub max_size: MaxSize,
+    /// Where the box grid starts.
     pub anchor: Anchor,
     /// Grid offsets tried per axis and size (1 = the anchored grid only). With k > 1 the
     /// offsets floor(i r / k), i < k, are tried on every axis and the smallest N(r) kept
@@ -98,37 +89,37 @@ impl BoxCountOptions {
     /// geometric factor > 1, no zero size in a list, a non-empty fit range, a max size >= 1.
     pub fn validate(&self) -> Result<(), MorphError> {
         if self.offsets == 0 || self.offsets > 4096 {
-            return Err(MorphError::BadParameter {
+            return Err(MorphError::InvalidParameter {
                 name: "offsets",
-                msg: format!("{} (expected 1 to 4096)", self.offsets),
+                reason: format!("{} (expected 1 to 4096)", self.offsets),
             });
         }
         match &self.sizes {
             SizeLadder::Geometric(f) if !(f.is_finite() && *f > 1.0) => {
-                return Err(MorphError::BadParameter {
+                return Err(MorphError::InvalidParameter {
                     name: "sizes",
-                    msg: format!("geometric factor {f} must be > 1"),
+                    reason: format!("geometric factor {f} must be > 1"),
                 });
             }
             SizeLadder::List(l) if l.contains(&0) || l.is_empty() => {
-                return Err(MorphError::BadParameter {
+                return Err(MorphError::InvalidParameter {
                     name: "sizes",
-                    msg: format!("{l:?}: sizes must be >= 1 voxel"),
+                    reason: format!("{l:?}: sizes must be >= 1 voxel"),
                 });
             }
             _ => {}
         }
         if let MaxSize::Voxels(0) = self.max_size {
-            return Err(MorphError::BadParameter {
+            return Err(MorphError::InvalidParameter {
                 name: "max_size",
-                msg: "0 voxels".into(),
+                reason: "0 voxels".into(),
             });
         }
         if let Some((a, b)) = self.fit_range {
             if a > b || b == 0 {
-                return Err(MorphError::BadParameter {
+                return Err(MorphError::InvalidParameter {
                     name: "fit_range",
-                    msg: format!("{a}:{b} is empty"),
+                    reason: format!("{a}:{b} is empty"),
                 });
             }
         }
@@ -139,7 +130,9 @@ impl BoxCountOptions {
 /// Result of [`box_count`].
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct BoxCountResult {
+    /// Box sizes r, voxels, ascending.
     pub sizes_vox: Vec<usize>,
+    /// N(r): boxes counted at each size.
     pub counts: Vec<u64>,
     /// -Δ ln N / Δ ln r between consecutive sizes (length n - 1).
     pub local_slopes: Vec<f64>,
@@ -180,9 +173,9 @@ pub fn box_count(
 ) -> Result<BoxCountResult, MorphError> {
     check_grid(mask.len(), shape, [1.0; 3])?;
     if opts.offsets == 0 || opts.offsets > 4096 {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "offsets",
-            msg: format!("{} (expected 1 to 4096)", opts.offsets),
+            reason: format!("{} (expected 1 to 4096)", opts.offsets),
         });
     }
     let Some((packed, (lo, hi))) = PackedRegion::pack(mask, shape) else {
@@ -198,9 +191,9 @@ pub fn box_count(
         MaxSize::Half => (max_ext / 2).max(1),
         MaxSize::Voxels(n) if n >= 1 => n,
         MaxSize::Voxels(n) => {
-            return Err(MorphError::BadParameter {
+            return Err(MorphError::InvalidParameter {
                 name: "max_size",
-                msg: format!("{n}"),
+                reason: format!("{n}"),
             })
         }
     };
@@ -224,9 +217,9 @@ pub fn box_count(
         .collect();
     let (a, b) = opts.fit_range.unwrap_or((1, usize::MAX));
     if a > b {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "fit_range",
-            msg: format!("{a}:{b} is empty"),
+            reason: format!("{a}:{b} is empty"),
         });
     }
     let pts: Vec<(f64, f64)> = sizes
@@ -260,9 +253,9 @@ pub fn ladder(l: &SizeLadder, max: usize) -> Result<Vec<usize>, MorphError> {
             .collect(),
         SizeLadder::Geometric(f) => {
             if !(f.is_finite() && *f > 1.0) {
-                return Err(MorphError::BadParameter {
+                return Err(MorphError::InvalidParameter {
                     name: "sizes",
-                    msg: format!("geometric factor {f} must be > 1"),
+                    reason: format!("geometric factor {f} must be > 1"),
                 });
             }
             let mut out = Vec::new();
@@ -275,9 +268,9 @@ pub fn ladder(l: &SizeLadder, max: usize) -> Result<Vec<usize>, MorphError> {
         }
         SizeLadder::List(s) => {
             if s.contains(&0) {
-                return Err(MorphError::BadParameter {
+                return Err(MorphError::InvalidParameter {
                     name: "sizes",
-                    msg: "box size 0".into(),
+                    reason: "box size 0".into(),
                 });
             }
             s.iter()
@@ -289,9 +282,9 @@ pub fn ladder(l: &SizeLadder, max: usize) -> Result<Vec<usize>, MorphError> {
     v.sort_unstable();
     v.dedup();
     if v.len() < 2 {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "sizes",
-            msg: format!(
+            reason: format!(
                 "only {} box size(s) available up to {max} voxels; at least 2 are needed",
                 v.len()
             ),

@@ -9,7 +9,9 @@ use rayon::prelude::*;
 /// Box counting of one label.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct LabelBoxCount {
+    /// The label.
     pub label: u32,
+    /// Its voxels.
     pub n_voxels: usize,
     /// The counts, or why the label could not be counted (e.g. too small for two sizes).
     #[serde(flatten)]
@@ -34,9 +36,9 @@ pub fn box_count_labels(
     opts.validate()?;
     if let Some(n) = normalise_vox {
         if !(4..=2048).contains(&n) {
-            return Err(MorphError::BadParameter {
+            return Err(MorphError::InvalidParameter {
                 name: "normalise",
-                msg: format!("{n} voxels across (expected 4 to 2048)"),
+                reason: format!("{n} voxels across (expected 4 to 2048)"),
             });
         }
     }
@@ -77,9 +79,9 @@ pub fn label_grey_stats(
     grey: &[f32],
 ) -> Result<Vec<(u32, usize, f64, f64)>, MorphError> {
     if labels.len() != grey.len() {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "grey",
-            msg: format!(
+            reason: format!(
                 "{} grey voxels for {} label voxels",
                 grey.len(),
                 labels.len()

@@ -9,9 +9,13 @@ use crate::TriMesh;
 /// Inclusive voxel bounding box (z, y, x) of one label, with its voxel count.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LabelBox {
+    /// The label.
     pub label: u32,
+    /// First voxel (z, y, x).
     pub lo: [usize; 3],
+    /// Last voxel (z, y, x), inclusive.
     pub hi: [usize; 3],
+    /// Voxels of the label.
     pub n_voxels: usize,
 }
 
@@ -171,9 +175,9 @@ pub fn label_to_mesh(
     check_grid(labels.len(), shape, spacing_m)?;
     check_sigma(smooth_sigma_vox)?;
     if label == 0 {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "label",
-            msg: "0 is the background".into(),
+            reason: "0 is the background".into(),
         });
     }
     let bbox = label_box(labels, shape, label).ok_or(MorphError::EmptyLabel(label))?;
@@ -182,9 +186,9 @@ pub fn label_to_mesh(
 
 pub(crate) fn check_sigma(s: f64) -> Result<(), MorphError> {
     if !s.is_finite() || !(0.0..=20.0).contains(&s) {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "smooth_sigma_vox",
-            msg: format!("{s} (expected 0 to 20 voxels)"),
+            reason: format!("{s} (expected 0 to 20 voxels)"),
         });
     }
     Ok(())

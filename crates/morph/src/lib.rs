@@ -12,6 +12,7 @@
 //! [`box_count`] / [`box_count_labels`] / [`box_count_mesh`] (fractal dimension),
 //! [`mesh_to_voxels`] (solid fill).
 
+#![warn(missing_docs)]
 // `!(x > 0.0)` is used on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 

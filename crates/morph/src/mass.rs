@@ -12,7 +12,9 @@ use crate::trimesh::{tet6, TriMesh};
 /// `inertia_m5` by the density (kg/m^3) to get kg m^2.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct MassProperties {
+    /// Enclosed volume, m³.
     pub volume_m3: f64,
+    /// Centroid of the solid (x, y, z), m.
     pub centroid_m: [f64; 3],
     /// Inertia tensor about the centroid per unit density (m^5): `∫ (|r|² I - r rᵀ) dV`.
     pub inertia_m5: [[f64; 3]; 3],

@@ -31,6 +31,7 @@ pub struct MeasureOptions {
     pub smooth_sigma_vox: f64,
     /// Taubin lambda|mu iterations on the mesh after marching cubes (0 = none).
     pub taubin_iterations: usize,
+    /// How a >= b >= c are read ([`AxesMode`]).
     pub axes: AxesMode,
     /// Box counting per grain; None skips it (fd = NaN).
     pub boxcount: Option<BoxCountOptions>,
@@ -58,6 +59,7 @@ impl Default for MeasureOptions {
 /// `p - centroid` to the frame with the major axis on x and the minor on z.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ParticleMeasures {
+    /// The label (0 for a mesh input).
     pub label: u32,
     /// Voxels of the label (0 for a mesh input).
     pub n_voxels: usize,
@@ -71,31 +73,44 @@ pub struct ParticleMeasures {
     pub d_eq_m: f64,
     /// a >= b >= c per the chosen [`AxesMode`].
     pub a_m: f64,
+    /// Intermediate principal dimension.
     pub b_m: f64,
+    /// Minor principal dimension.
     pub c_m: f64,
     /// Extents along the principal axes, sorted (largest first; the axis of largest variance
     /// need not carry the largest extent).
     pub extent_a_m: f64,
+    /// Second largest extent.
     pub extent_b_m: f64,
+    /// Smallest extent.
     pub extent_c_m: f64,
     /// Equivalent-ellipsoid full axes 2 sqrt(5 λ).
     pub ellipsoid_a_m: f64,
+    /// Intermediate equivalent-ellipsoid axis.
     pub ellipsoid_b_m: f64,
+    /// Minor equivalent-ellipsoid axis.
     pub ellipsoid_c_m: f64,
+    /// Elongation index EI = b / a.
     pub ei: f64,
+    /// Flatness index FI = c / b.
     pub fi: f64,
     /// Wadell sphericity from the mesh volume and area (a consistent pair).
     pub si: f64,
     /// Mesh volume / convex hull volume (NaN when not computed).
     pub convexity: f64,
+    /// 3D box-counting fractal dimension (NaN when not computed).
     pub fd: f64,
+    /// R² of the log-log fit behind `fd`.
     pub fd_r2: f64,
+    /// Whether the grain touches the volume's border (cut by the field of view).
     pub touches_border: bool,
     /// False when the grain was too small for the requested smoothing and was meshed raw.
     pub smoothed: bool,
     /// Euler characteristic of the mesh (2 for one closed genus-0 surface).
     pub euler: i64,
+    /// Centroid (x, y, z), m.
     pub centroid_m: [f64; 3],
+    /// Maps `p - centroid` to the principal frame (major axis on x, minor on z).
     pub rotation: [[f64; 3]; 3],
     /// Inertia tensor about the centroid per unit density (m^5).
     pub inertia_m5: [[f64; 3]; 3],
@@ -148,16 +163,16 @@ pub fn measure_labels_meshes(
 fn check_options(opts: &MeasureOptions) -> Result<(), MorphError> {
     check_sigma(opts.smooth_sigma_vox)?;
     if opts.taubin_iterations > 10_000 {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "taubin_iterations",
-            msg: format!("{}", opts.taubin_iterations),
+            reason: format!("{}", opts.taubin_iterations),
         });
     }
     if let Some(n) = opts.normalise_vox {
         if !(4..=2048).contains(&n) {
-            return Err(MorphError::BadParameter {
+            return Err(MorphError::InvalidParameter {
                 name: "normalise",
-                msg: format!("{n} voxels across (expected 4 to 2048)"),
+                reason: format!("{n} voxels across (expected 4 to 2048)"),
             });
         }
     }
@@ -180,9 +195,9 @@ pub fn measure_label_crop(
     check_grid(crop.len(), cs, spacing_m)?;
     check_options(opts)?;
     if (0..3).any(|k| b.lo[k] > b.hi[k] || b.hi[k] >= full_shape[k]) {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "bounding box",
-            msg: format!("{:?}..={:?} outside the volume {full_shape:?}", b.lo, b.hi),
+            reason: format!("{:?}..={:?} outside the volume {full_shape:?}", b.lo, b.hi),
         });
     }
     let local = LabelBox {

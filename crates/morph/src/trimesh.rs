@@ -7,7 +7,9 @@ use crate::error::MeshError;
 /// outside (outward normals by the right-hand rule) when the mesh is closed and oriented.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TriMesh {
+    /// Vertex positions (x, y, z), m.
     pub vertices: Vec<[f64; 3]>,
+    /// Vertex indices of each triangle, counter-clockwise from outside.
     pub triangles: Vec<[u32; 3]>,
 }
 
@@ -18,6 +20,7 @@ pub struct Topology {
     pub n_vertices: usize,
     /// Undirected edges.
     pub n_edges: usize,
+    /// Triangles.
     pub n_triangles: usize,
     /// Edges used by exactly one triangle (holes).
     pub boundary_edges: usize,

@@ -14,13 +14,18 @@ use crate::TriMesh;
 /// (0, 0, 0) centred at `origin_m` given as (x, y, z) like mesh vertices.
 #[derive(Clone, Debug, PartialEq)]
 pub struct VoxelGrid {
+    /// Occupancy, 1 inside, (z, y, x) C order.
     pub mask: Vec<u8>,
+    /// [nz, ny, nx].
     pub shape: [usize; 3],
+    /// Centre of voxel (0, 0, 0) as (x, y, z), m.
     pub origin_m: [f64; 3],
+    /// Voxel side, m.
     pub pitch_m: f64,
 }
 
 impl VoxelGrid {
+    /// Voxels inside.
     pub fn count(&self) -> usize {
         self.mask.iter().filter(|v| **v != 0).count()
     }
@@ -33,18 +38,18 @@ impl VoxelGrid {
 pub fn mesh_to_voxels(mesh: &TriMesh, pitch_m: f64) -> Result<VoxelGrid, MorphError> {
     mesh.check_closed()?;
     if !(pitch_m.is_finite() && pitch_m > 0.0) {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "pitch_m",
-            msg: format!("{pitch_m}"),
+            reason: format!("{pitch_m}"),
         });
     }
     let (lo, hi) = mesh.bounds();
     let n: [usize; 3] = std::array::from_fn(|k| ((hi[k] - lo[k]) / pitch_m).ceil() as usize + 3);
     let total = n[0] as u128 * n[1] as u128 * n[2] as u128;
     if total > (1u128 << 31) {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "pitch_m",
-            msg: format!("{pitch_m} m gives {total} voxels"),
+            reason: format!("{pitch_m} m gives {total} voxels"),
         });
     }
     let origin: [f64; 3] = std::array::from_fn(|k| lo[k] - pitch_m);
@@ -62,15 +67,15 @@ pub fn mesh_to_voxels_on(
 ) -> Result<VoxelGrid, MorphError> {
     mesh.check_closed()?;
     if !(pitch_m.is_finite() && pitch_m > 0.0) || origin_m.iter().any(|o| !o.is_finite()) {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "pitch_m",
-            msg: format!("{pitch_m} / origin {origin_m:?}"),
+            reason: format!("{pitch_m} / origin {origin_m:?}"),
         });
     }
     if shape.contains(&0) || shape.iter().map(|&n| n as u128).product::<u128>() > (1u128 << 31) {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "shape",
-            msg: format!("{shape:?}"),
+            reason: format!("{shape:?}"),
         });
     }
     Ok(fill(mesh, pitch_m, origin_m, shape))
@@ -180,9 +185,9 @@ pub fn box_count_mesh(
     opts: &crate::BoxCountOptions,
 ) -> Result<crate::BoxCountResult, MorphError> {
     if !(4..=2048).contains(&n_across) {
-        return Err(MorphError::BadParameter {
+        return Err(MorphError::InvalidParameter {
             name: "normalise",
-            msg: format!("{n_across} voxels across (expected 4 to 2048)"),
+            reason: format!("{n_across} voxels across (expected 4 to 2048)"),
         });
     }
     let (lo, hi) = mesh.bounds();

@@ -68,10 +68,11 @@ fn classify(e: &anyhow::Error) -> Kind {
     use grainbreak_segment::SegmentError as S;
     use grainbreak_stats::StatsError as St;
     use grainbreak_volume::VolumeError as V;
+    let mut study = false;
     for c in e.chain() {
         if let Some(d) = c.downcast_ref::<D>() {
             match d {
-                D::Param { .. } | D::Config(_) => return Kind::Param,
+                D::InvalidParameter { .. } | D::Config(_) => return Kind::Param,
                 D::Geometry(_) | D::Io { .. } => return Kind::Input,
                 D::Interrupted { .. } => return Kind::Interrupted,
                 _ => return Kind::Run,
@@ -79,13 +80,13 @@ fn classify(e: &anyhow::Error) -> Kind {
         }
         if let Some(s) = c.downcast_ref::<S>() {
             return match s {
-                S::BadParam { .. } | S::BadSpacing(_) => Kind::Param,
+                S::InvalidParameter { .. } | S::BadSpacing(_) => Kind::Param,
                 _ => Kind::Input,
             };
         }
         if let Some(m) = c.downcast_ref::<M>() {
             return match m {
-                M::BadParameter { .. } | M::BadSpacing(_) => Kind::Param,
+                M::InvalidParameter { .. } | M::BadSpacing(_) => Kind::Param,
                 _ => Kind::Input,
             };
         }
@@ -98,7 +99,7 @@ fn classify(e: &anyhow::Error) -> Kind {
         }
         if let Some(v) = c.downcast_ref::<V>() {
             return match v {
-                V::Argument(_) => Kind::Param,
+                V::InvalidParameter { .. } => Kind::Param,
                 _ => Kind::Input,
             };
         }
@@ -111,11 +112,14 @@ fn classify(e: &anyhow::Error) -> Kind {
         if c.downcast_ref::<std::io::Error>().is_some() {
             return Kind::Input;
         }
-        if c.downcast_ref::<grainbreak_study::runner::StudyError>()
-            .is_some()
-        {
-            return Kind::Run;
+        if c.downcast_ref::<grainbreak_study::StudyError>().is_some() {
+            // A failed stage carries the crate's error as its source: classify by that when a
+            // later cause says more; a stage failing on the study's own check is a run error.
+            study = true;
         }
+    }
+    if study {
+        return Kind::Run;
     }
     // What is left are the command line's own checks of the data (`no grains`, shapes that
     // differ, too few values): input errors.

@@ -3,15 +3,17 @@
 //! `MaskDecoder` on the same embedding. Used while optimising the decoder; the side-by-side
 //! figure that counts is `bench/sam/run.sh`.
 //!
-//! Usage: decoder_bench [--batch B] [--reps R] [--stock] [--encoder-first]
+//! Usage: decoder_bench [--batch B] [--reps R] [--stock] [--encoder-first] [--candle-encoder]
+//!   [--portable-kernels] [--profile]
 //!
-//! `--encoder-first` runs the image encoder once before (as AMG does; set
-//! `GRAINBREAK_SAM_CANDLE_ENCODER=1` for candle's) to check its effect on the decoder.
+//! `--encoder-first` runs the image encoder once before (as AMG does; with
+//! `--candle-encoder` candle's) to check its effect on the decoder; the last three flags set
+//! the [`grainbreak_sam::SamOptions`] of the same names.
 
 use candle_core::{Device, Tensor};
 use grainbreak_sam::checkpoint::ModelSpec;
 use grainbreak_sam::random::{random_state_dict, write_safetensors};
-use grainbreak_sam::{DeviceChoice, SamModel};
+use grainbreak_sam::{DeviceChoice, SamModel, SamOptions};
 use std::time::Instant;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -27,7 +29,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("random.safetensors");
     write_safetensors(&path, &random_state_dict(&ModelSpec::mobile_sam(), 1)?)?;
-    let model = SamModel::load(&path, DeviceChoice::Cpu)?;
+    let mut model = SamModel::load(&path, DeviceChoice::Cpu)?;
+    let flag = |k: &str| args.iter().any(|a| a == k);
+    model.set_options(SamOptions {
+        candle_encoder: flag("--candle-encoder"),
+        portable_kernels: flag("--portable-kernels"),
+        profile: flag("--profile"),
+    });
     let emb = Tensor::randn(0f32, 1f32, (1, 256, 64, 64), &Device::Cpu)?;
     if args.iter().any(|a| a == "--encoder-first") {
         // Run the image encoder once first (as AMG does), to see its effect on the decoder.

@@ -38,10 +38,15 @@ pub enum Variant {
 /// whose `Sam::new_tiny` fixes them).
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct ModelSpec {
+    /// Which SAM.
     pub variant: Variant,
+    /// Encoder width (ViT-B 768, ViT-L 1024, ViT-H 1280).
     pub embed_dim: usize,
+    /// Encoder blocks (12, 24, 32).
     pub depth: usize,
+    /// Attention heads per encoder block (12, 16, 16).
     pub heads: usize,
+    /// Indices of the blocks with global (not windowed) attention.
     pub global_attn: Vec<usize>,
 }
 
@@ -125,9 +130,13 @@ pub enum Format {
 
 /// A checkpoint read into memory (CPU tensors), with its detected variant.
 pub struct Checkpoint {
+    /// The file it was read from.
     pub path: PathBuf,
+    /// Its serialisation.
     pub format: Format,
+    /// The variant and encoder sizes read from the tensors' names and shapes.
     pub spec: ModelSpec,
+    /// Every tensor by its state-dict name, as f32 on the CPU.
     pub tensors: HashMap<String, Tensor>,
 }
 

@@ -10,24 +10,44 @@ pub enum SamError {
     NotFound(PathBuf),
     /// The file exists but cannot be read as a checkpoint (truncated, corrupt, wrong format).
     #[error("checkpoint {path}: {msg}")]
-    Corrupt { path: PathBuf, msg: String },
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
     /// The tensors read fine but do not form a SAM / MobileSAM state dict.
     #[error("checkpoint {path}: unknown layout: {msg}")]
-    UnknownLayout { path: PathBuf, msg: String },
+    UnknownLayout {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
     /// The layout was recognised but a tensor is missing or has the wrong shape.
     #[error("checkpoint {path}: does not fit {variant}: {msg}")]
     Mismatch {
+        /// The file.
         path: PathBuf,
+        /// The detected variant.
         variant: String,
+        /// What is wrong.
         msg: String,
     },
     /// A parameter is outside its meaningful range.
     #[error("invalid parameter `{name}`: {reason}")]
-    BadParam { name: &'static str, reason: String },
+    InvalidParameter {
+        /// The parameter's name.
+        name: &'static str,
+        /// Why the value is refused.
+        reason: String,
+    },
     /// An I/O error on a named file.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The underlying error.
         source: std::io::Error,
     },
     /// A tensor operation failed while running the network.

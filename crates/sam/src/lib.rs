@@ -21,13 +21,18 @@
 //! Reference: Kirillov et al., "Segment Anything", ICCV 2023; Zhang et al., "Faster Segment
 //! Anything: Towards Lightweight SAM for Mobile Applications" (MobileSAM), 2023.
 
+#![warn(missing_docs)]
+
 pub mod checkpoint;
-// `cpu` first: its `dispatch!` macro is used by `tinyvit` too.
+// `kernels` first: its `dispatch!` macro is used by `cpu`, `tinyvit` and `vit`.
 #[macro_use]
+mod kernels;
+mod consts;
 mod cpu;
 pub mod decoder;
 pub mod error;
 pub mod model;
+pub mod options;
 pub mod oracle;
 pub mod predictor;
 pub mod pth;
@@ -40,6 +45,7 @@ pub mod volume;
 pub use checkpoint::{Checkpoint, ModelSpec, Variant};
 pub use error::{Result, SamError};
 pub use model::{DeviceChoice, SamModel};
+pub use options::SamOptions;
 pub use predictor::CandlePredictor;
 pub use volume::{
     segment_volume, segment_volume_sam, OracleModel, PromptMode, SamSummary, SamVolumeOptions,

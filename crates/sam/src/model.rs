@@ -6,6 +6,7 @@
 use crate::checkpoint::{Checkpoint, ModelSpec, Variant};
 use crate::decoder::FastDecoder;
 use crate::error::{Result, SamError};
+use crate::options::SamOptions;
 use crate::tinyvit::TinyVitCpu;
 use crate::vit::VitCpu;
 use candle_core::{DType, Device, Tensor};
@@ -13,12 +14,12 @@ use candle_nn::VarBuilder;
 use candle_transformers::models::segment_anything::sam::Sam;
 use std::path::Path;
 
-/// Side of the square encoder input.
-pub const IMG: usize = 1024;
+pub use crate::consts::IMG;
 
 /// Where the network runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub enum DeviceChoice {
+    /// The CPU (grainbreak's own encoder and decoder paths).
     Cpu,
     /// CUDA device `n` (needs the crate's `cuda` feature).
     Cuda(usize),
@@ -32,7 +33,7 @@ impl DeviceChoice {
             "cuda" | "gpu" => Ok(DeviceChoice::Cuda(0)),
             t => match t.strip_prefix("cuda:").and_then(|n| n.parse().ok()) {
                 Some(n) => Ok(DeviceChoice::Cuda(n)),
-                None => Err(SamError::BadParam {
+                None => Err(SamError::InvalidParameter {
                     name: "device",
                     reason: format!("`{s}`: use cpu, cuda or cuda:N"),
                 }),
@@ -40,12 +41,13 @@ impl DeviceChoice {
         }
     }
 
+    /// The candle device; CUDA only in a build with the `cuda` feature and a GPU.
     pub fn device(&self) -> Result<Device> {
         match self {
             DeviceChoice::Cpu => Ok(Device::Cpu),
             DeviceChoice::Cuda(n) => {
                 if !candle_core::utils::cuda_is_available() {
-                    return Err(SamError::BadParam {
+                    return Err(SamError::InvalidParameter {
                         name: "device",
                         reason: "CUDA requested but this build has no CUDA support: rebuild with \
                                  `--features cuda`"
@@ -65,10 +67,16 @@ pub struct SamModel {
     tiny_cpu: Option<TinyVitCpu>,
     /// ViT-B/L/H's encoder with grainbreak's attention core (CPU device only).
     vit_cpu: Option<VitCpu>,
+    /// Prompt encoder and mask decoder ([`FastDecoder`]).
     pub decoder: FastDecoder,
+    /// Variant and encoder sizes of the checkpoint.
     pub spec: ModelSpec,
+    /// Where the network runs.
     pub device: Device,
+    /// Parameters in the checkpoint.
     pub n_params: usize,
+    /// Engine choices ([`SamModel::set_options`]).
+    options: SamOptions,
 }
 
 /// Builds candle-transformers' `Sam` for a spec.
@@ -133,7 +141,21 @@ impl SamModel {
             spec: ck.spec.clone(),
             device: dev,
             n_params,
+            options: SamOptions::default(),
         })
+    }
+
+    /// Sets the engine choices (encoder implementation, decoder kernels, profiling); they
+    /// change how the masks are computed, not what they are.
+    pub fn set_options(&mut self, options: SamOptions) {
+        self.options = options;
+        self.decoder.portable_kernels = options.portable_kernels;
+        self.decoder.profile = options.profile;
+    }
+
+    /// The engine choices in force.
+    pub fn options(&self) -> SamOptions {
+        self.options
     }
 
     /// candle-transformers' own model (the stock decoder and `generate_masks`, for
@@ -146,11 +168,11 @@ impl SamModel {
     /// longest side is 1024 (`rgb` interleaved, `h` x `w` x 3): `Sam::embeddings` normalises
     /// with the pixel mean/std and zero-pads to 1024 x 1024 as the reference `preprocess`.
     /// On the CPU, MobileSAM runs grainbreak's [`TinyVitCpu`] and ViT-B/L/H grainbreak's
-    /// [`VitCpu`]; other devices candle's encoder. The environment variable
-    /// `GRAINBREAK_SAM_CANDLE_ENCODER` forces candle's (A/B timing).
+    /// [`VitCpu`]; other devices candle's encoder, and so does
+    /// [`SamOptions::candle_encoder`] (A/B timing).
     pub fn embed_resized_rgb(&self, rgb: &[u8], h: usize, w: usize) -> Result<Tensor> {
         let t = self.image_tensor(rgb, h, w)?;
-        if std::env::var_os("GRAINBREAK_SAM_CANDLE_ENCODER").is_none() {
+        if !self.options.candle_encoder {
             if let Some(enc) = &self.tiny_cpu {
                 return Ok(enc.forward(&self.sam.preprocess(&t)?)?);
             }
@@ -180,7 +202,7 @@ impl SamModel {
 
     fn image_tensor(&self, rgb: &[u8], h: usize, w: usize) -> Result<Tensor> {
         if rgb.len() != h * w * 3 || h == 0 || w == 0 || h > IMG || w > IMG || h.max(w) != IMG {
-            return Err(SamError::BadParam {
+            return Err(SamError::InvalidParameter {
                 name: "image",
                 reason: format!(
                     "{} bytes for {h} x {w} x 3; the longest side must be {IMG}",
@@ -238,7 +260,7 @@ fn pil_coeffs(n_in: usize, n_out: usize) -> Vec<(usize, Vec<f64>)> {
 /// to 8 bits as PIL does (PIL's fixed-point arithmetic can differ by one grey level).
 pub fn resize_longest_side(grey: &[u8], h: usize, w: usize) -> Result<(Vec<u8>, usize, usize)> {
     if grey.len() != h * w || h == 0 || w == 0 {
-        return Err(SamError::BadParam {
+        return Err(SamError::InvalidParameter {
             name: "image",
             reason: format!("{} pixels for {h} x {w}", grey.len()),
         });

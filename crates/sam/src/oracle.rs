@@ -18,9 +18,10 @@ pub struct OraclePredictor<'a> {
 }
 
 impl<'a> OraclePredictor<'a> {
+    /// An oracle over the ground-truth labels `truth` of one `h` x `w` slice (row-major).
     pub fn new(truth: &'a [u32], h: usize, w: usize) -> grainbreak_segment::Result<Self> {
         if truth.len() != h * w || h == 0 || w == 0 {
-            return Err(grainbreak_segment::SegmentError::BadParam {
+            return Err(grainbreak_segment::SegmentError::InvalidParameter {
                 name: "oracle",
                 reason: format!("{} labels for a {h} x {w} slice", truth.len()),
             });

@@ -18,6 +18,7 @@ pub struct CandlePredictor<'m> {
     decode_batch: usize,
     /// Seconds spent in the image encoder and in the decoder since creation.
     pub encode_s: f64,
+    /// Seconds spent in the decoder since creation.
     pub decode_s: f64,
 }
 
@@ -25,7 +26,7 @@ impl<'m> CandlePredictor<'m> {
     /// `decode_batch` prompts are decoded together (>= 1; 16 keeps the batch near 0.6 GB).
     pub fn new(model: &'m SamModel, decode_batch: usize) -> Result<Self> {
         if decode_batch == 0 {
-            return Err(SamError::BadParam {
+            return Err(SamError::InvalidParameter {
                 name: "decode_batch",
                 reason: "must be >= 1".into(),
             });
@@ -57,7 +58,7 @@ impl<'m> CandlePredictor<'m> {
     /// Decodes prompts (1024-frame coordinates): per prompt the three low-res logit maps
     /// (row-major 256 x 256) and predicted IoUs.
     pub fn decode(&mut self, points: &[[f64; 2]]) -> Result<Vec<Prediction>> {
-        let img = self.image.as_ref().ok_or(SamError::BadParam {
+        let img = self.image.as_ref().ok_or(SamError::InvalidParameter {
             name: "predictor",
             reason: "no image set (call set_grey first)".into(),
         })?;
@@ -81,9 +82,10 @@ impl<'m> CandlePredictor<'m> {
 
 impl MaskPredictor for CandlePredictor<'_> {
     fn predict(&mut self, points: &[[f64; 2]]) -> grainbreak_segment::Result<Vec<Prediction>> {
-        self.decode(points).map_err(|e| SegmentError::BadParam {
-            name: "sam predictor",
-            reason: e.to_string(),
-        })
+        self.decode(points)
+            .map_err(|e| SegmentError::InvalidParameter {
+                name: "sam predictor",
+                reason: e.to_string(),
+            })
     }
 }

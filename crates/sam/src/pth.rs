@@ -45,7 +45,7 @@ struct Zip {
 impl Zip {
     fn add(&mut self, name: &str, data: &[u8]) -> Result<()> {
         if data.len() >= u32::MAX as usize || self.buf.len() >= u32::MAX as usize {
-            return Err(SamError::BadParam {
+            return Err(SamError::InvalidParameter {
                 name: "pth",
                 reason: "entries above 4 GiB need zip64, which this writer does not do".into(),
             });
@@ -118,7 +118,7 @@ impl Pickle {
         self.0.extend_from_slice(s.as_bytes());
     }
     fn int(&mut self, v: usize) -> Result<()> {
-        let v = i32::try_from(v).map_err(|_| SamError::BadParam {
+        let v = i32::try_from(v).map_err(|_| SamError::InvalidParameter {
             name: "pth",
             reason: format!("{v} does not fit a pickle BININT"),
         })?;

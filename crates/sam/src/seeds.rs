@@ -29,13 +29,13 @@ pub fn seed_points(
     per_section: usize,
 ) -> Result<Vec<[f64; 2]>> {
     if labels.len() != h * w || h == 0 || w == 0 {
-        return Err(SamError::BadParam {
+        return Err(SamError::InvalidParameter {
             name: "seed labels",
             reason: format!("{} labels for a {h} x {w} slice", labels.len()),
         });
     }
     if per_section == 0 {
-        return Err(SamError::BadParam {
+        return Err(SamError::InvalidParameter {
             name: "seed_points_per_section",
             reason: "must be >= 1".into(),
         });
@@ -53,7 +53,7 @@ pub fn seed_points(
         })
         .collect();
     let d = distance_transform_edt(&inner, [1, h, w], [1.0, 1.0, 1.0]).map_err(|e| {
-        SamError::BadParam {
+        SamError::InvalidParameter {
             name: "seed labels",
             reason: e.to_string(),
         }

@@ -29,8 +29,8 @@
 //! thread count; each chunk is computed by one thread with single-threaded GEMMs, so the
 //! result does not depend on the number of threads.
 
-use crate::cpu::mm;
-use crate::decoder::exp_f32;
+use crate::kernels::exp_f32;
+use crate::kernels::mm;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 use rayon::prelude::*;
@@ -747,7 +747,7 @@ fn softmax_rows_impl(s: &mut [f32], n: usize, scale: f32, ab: &[f32]) {
         for (x, &b) in row.iter_mut().zip(br) {
             *x = *x * scale + b;
         }
-        crate::cpu::exp_normalize(row, crate::cpu::max8(row));
+        crate::kernels::exp_normalize(row, crate::kernels::max8(row));
     }
 }
 
@@ -792,7 +792,7 @@ fn dw_row_impl(
     }
 }
 
-// `dispatch!` (runtime AVX2 dispatch of a kernel) comes from `cpu.rs`.
+// `dispatch!` (runtime AVX2 dispatch of a kernel) comes from `kernels.rs`.
 
 dispatch!(gelu_inplace, gelu_inplace_avx2, gelu_inplace_impl, (v: &mut [f32]));
 dispatch!(add_gelu, add_gelu_avx2, add_gelu_impl, (d: &mut [f32], s: &[f32]));

@@ -18,7 +18,7 @@
 //! Determinism: each output row is computed by one task with single-threaded matrix
 //! products, so the result does not depend on the thread count.
 
-use crate::cpu::mm;
+use crate::kernels::mm;
 use candle_core::{Module, Tensor};
 use candle_nn::{LayerNorm, VarBuilder};
 use candle_transformers::models::segment_anything::{linear, LayerNorm2d, Linear, MlpBlock};
@@ -288,7 +288,7 @@ fn rel_softmax_impl(s: &mut [f32], th: &[f32], tw: &[f32], i0: usize, h: usize, 
                 *x = *x + a + t;
             }
         }
-        crate::cpu::exp_normalize(row, crate::cpu::max8(row));
+        crate::kernels::exp_normalize(row, crate::kernels::max8(row));
     }
 }
 

@@ -61,7 +61,10 @@ pub enum PromptMode {
     Grid,
     /// Up to `per_section` points per 2D section of the seed labels, at its distance-map
     /// maxima ([`crate::seeds::seed_points`]).
-    Seeds { per_section: usize },
+    Seeds {
+        /// Most prompts per grain section.
+        per_section: usize,
+    },
 }
 
 /// What runs the prompts of one slice: the real SAM ([`SamModel`]) or a stand-in
@@ -69,6 +72,7 @@ pub enum PromptMode {
 pub trait SliceModel: Sync {
     /// Name reported in the summary.
     fn name(&self) -> String;
+    /// Parameters of the model (0 for a stand-in).
     fn n_params(&self) -> usize;
     /// A predictor holding slice `z`'s image (8-bit grey, `h` x `w`): SAM runs its image
     /// encoder here. Returns it with the seconds spent.
@@ -105,7 +109,9 @@ impl SliceModel for SamModel {
 
 /// The ideal-SAM stand-in over a ground-truth label volume (`shape` = [nz, ny, nx]).
 pub struct OracleModel<'a> {
+    /// Ground-truth labels, C order.
     pub truth: &'a [u32],
+    /// [nz, ny, nx] of `truth`.
     pub shape: [usize; 3],
 }
 
@@ -126,13 +132,13 @@ impl SliceModel for OracleModel<'_> {
     ) -> Result<Box<dyn MaskPredictor + 's>> {
         let [nz, ny, nx] = self.shape;
         if (ny, nx) != (h, w) || z >= nz || self.truth.len() != nz * ny * nx {
-            return Err(SamError::BadParam {
+            return Err(SamError::InvalidParameter {
                 name: "oracle",
                 reason: format!("truth of shape {:?} for slice {z} of {h} x {w}", self.shape),
             });
         }
         let p = crate::oracle::OraclePredictor::new(&self.truth[z * h * w..(z + 1) * h * w], h, w)
-            .map_err(|e| SamError::BadParam {
+            .map_err(|e| SamError::InvalidParameter {
                 name: "oracle",
                 reason: e.to_string(),
             })?;
@@ -158,6 +164,7 @@ impl Default for SamVolumeOptions {
 /// What happened on one slice.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct SliceStats {
+    /// Slice index.
     pub z: usize,
     /// Candidates, masks dropped by reason, masks kept by the generator.
     pub amg: AmgStats,
@@ -165,27 +172,36 @@ pub struct SliceStats {
     pub policy: PolicyStats,
     /// Prompts run on this slice.
     pub prompts: usize,
-    /// Seconds: image encoder (predictor set-up), AMG (decoder + mask post-processing),
-    /// whole slice.
+    /// Seconds in the image encoder (the predictor's set-up).
     pub encode_s: f64,
+    /// Seconds in AMG: decoder and mask post-processing.
     pub decode_s: f64,
+    /// Seconds for the whole slice.
     pub total_s: f64,
 }
 
 /// Summary of a volume run (serialises to the JSON of `grainbreak segment --method sam`).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct SamSummary {
+    /// Model name (variant, or the oracle).
     pub model: String,
+    /// Parameters of the model.
     pub n_params: usize,
     /// Grey values mapped to 0 and 255.
     pub window: [f64; 2],
+    /// The options the run used.
     pub options: SamVolumeOptions,
+    /// Per slice, in z order.
     pub slices: Vec<SliceStats>,
     /// Sums over slices.
     pub amg_total: AmgStats,
+    /// Sums over slices of the label policy's counts.
     pub policy_total: PolicyStats,
+    /// What the z-stitching did.
     pub stitch: StitchReport,
+    /// Whether the 3D watershed refinement ran.
     pub refined: bool,
+    /// 3D grains in the result.
     pub n_grains: u64,
     /// (step, seconds).
     pub timings: Vec<(String, f64)>,
@@ -228,7 +244,7 @@ pub fn segment_slice_sam(
             crate::seeds::seed_points(sl, h, w, per_section)?
         }
         (PromptMode::Seeds { .. }, None) => {
-            return Err(SamError::BadParam {
+            return Err(SamError::InvalidParameter {
                 name: "prompts",
                 reason: "seed prompts need seed labels (a classical segmentation)".into(),
             })
@@ -285,20 +301,20 @@ pub fn segment_volume<T: Grey>(
     let [nz, h, w] = shape;
     let plane = h * w;
     if grey.len() != nz * plane || plane == 0 || nz == 0 {
-        return Err(SamError::BadParam {
+        return Err(SamError::InvalidParameter {
             name: "volume",
             reason: format!("{} voxels for shape {shape:?}", grey.len()),
         });
     }
     if o.slice_workers == 0 {
-        return Err(SamError::BadParam {
+        return Err(SamError::InvalidParameter {
             name: "slice_workers",
             reason: "must be >= 1".into(),
         });
     }
     let (qlo, qhi) = o.window_percentiles;
     if !(qlo.is_finite() && qhi.is_finite() && 0.0 <= qlo && qlo < qhi && qhi <= 100.0) {
-        return Err(SamError::BadParam {
+        return Err(SamError::InvalidParameter {
             name: "window_percentiles",
             reason: format!("{qlo}:{qhi} must satisfy 0 <= low < high <= 100"),
         });
@@ -308,7 +324,7 @@ pub fn segment_volume<T: Grey>(
     let lo = percentile(grey, qlo)?;
     let hi = percentile(grey, qhi)?;
     if hi <= lo {
-        return Err(SamError::BadParam {
+        return Err(SamError::InvalidParameter {
             name: "window_percentiles",
             reason: format!(
                 "the {qlo} and {qhi} percentiles of the volume are equal ({lo}): no contrast to \
@@ -322,14 +338,14 @@ pub fn segment_volume<T: Grey>(
     let sections = match (o.prompts, seeds) {
         (PromptMode::Seeds { .. }, Some(sd)) => {
             if sd.len() != grey.len() {
-                return Err(SamError::BadParam {
+                return Err(SamError::InvalidParameter {
                     name: "seeds",
                     reason: format!("{} seed labels for shape {shape:?}", sd.len()),
                 });
             }
             let t = Instant::now();
             let sec = grainbreak_segment::stitch::label_slice_components(sd, shape, true).map_err(
-                |e| SamError::BadParam {
+                |e| SamError::InvalidParameter {
                     name: "seeds",
                     reason: e.to_string(),
                 },
@@ -338,7 +354,7 @@ pub fn segment_volume<T: Grey>(
             Some(sec)
         }
         (PromptMode::Seeds { .. }, None) => {
-            return Err(SamError::BadParam {
+            return Err(SamError::InvalidParameter {
                 name: "prompts",
                 reason: "seed prompts need seed labels (a classical segmentation)".into(),
             })
@@ -364,7 +380,7 @@ pub fn segment_volume<T: Grey>(
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(o.slice_workers)
             .build()
-            .map_err(|e| SamError::BadParam {
+            .map_err(|e| SamError::InvalidParameter {
                 name: "slice_workers",
                 reason: format!("cannot start {} workers: {e}", o.slice_workers),
             })?;

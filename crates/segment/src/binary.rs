@@ -11,8 +11,7 @@ use rayon::prelude::*;
 /// (whose default structure is 6-connectivity for the background). The background is labelled
 /// with the parallel [`label`] (union-find per z-slab, then stitched), the labels met on the six
 /// faces are marked as open, and every other background label is filled. This replaces a
-/// sequential breadth-first flood from the border: same set, but both cores work (the flood took
-/// about 1.8 s of a 21 s pipeline on the 90 x 700 x 700 phantom). Memory: one byte per voxel for
+/// sequential breadth-first flood from the border: same set, but every core works (see docs/decisions.md, "Measurements behind code choices"). Memory: one byte per voxel for
 /// the background mask and four for its labels, freed on return (below the pipeline's peak, which
 /// comes later with the distance map and the watershed labels). Returns the number of voxels
 /// filled.
@@ -98,7 +97,7 @@ pub fn binary_opening(
     radius: f64,
 ) -> Result<()> {
     if !(radius.is_finite() && radius > 0.0) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "opening radius",
             reason: format!("{radius} must be finite and > 0"),
         });

@@ -13,7 +13,7 @@ pub fn n_voxels(shape: Shape) -> Result<usize> {
     shape[0]
         .checked_mul(shape[1])
         .and_then(|v| v.checked_mul(shape[2]))
-        .ok_or(SegmentError::BadParam {
+        .ok_or(SegmentError::InvalidParameter {
             name: "shape",
             reason: format!("{shape:?} overflows usize"),
         })
@@ -73,7 +73,7 @@ impl Connectivity {
             6 => Ok(Self::Six),
             18 => Ok(Self::Eighteen),
             26 => Ok(Self::TwentySix),
-            _ => Err(SegmentError::BadParam {
+            _ => Err(SegmentError::InvalidParameter {
                 name: "connectivity",
                 reason: format!("{n} is not 6, 18 or 26"),
             }),

@@ -10,6 +10,8 @@
 //! Every step is a plain function on a C-order slice plus `shape = [nz, ny, nx]` and
 //! `spacing = [dz, dy, dx]` in metres, scikit-image style; [`pipeline::segment`] chains them.
 
+#![warn(missing_docs)]
+
 pub mod binary;
 pub mod chunked;
 pub mod edt;

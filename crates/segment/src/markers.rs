@@ -44,7 +44,7 @@ pub fn h_maxima(
         check_shape(m.len(), shape)?;
     }
     if !(h.is_finite() && h > 0.0) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "h",
             reason: format!("{h} must be finite and > 0"),
         });
@@ -186,7 +186,7 @@ pub fn peak_local_max(
         check_shape(m.len(), shape)?;
     }
     if opts.min_distance == 0 || opts.min_distance > 1000 {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "min_distance",
             reason: format!("{} voxels must be in 1..=1000", opts.min_distance),
         });

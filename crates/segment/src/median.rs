@@ -54,7 +54,7 @@ fn network27() -> &'static [(u8, u8)] {
 pub fn median_filter<T: Grey>(data: &[T], shape: Shape, size: usize) -> Result<Vec<T>> {
     check_shape(data.len(), shape)?;
     if size == 0 || size % 2 == 0 || size > 63 {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "median size",
             reason: format!("{size} must be odd and in 1..=63"),
         });

@@ -13,7 +13,7 @@ pub fn percentile<T: Grey>(data: &[T], q: f64) -> Result<f64> {
         return Err(SegmentError::Empty([0, 0, 0]));
     }
     if !(0.0..=100.0).contains(&q) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "percentile",
             reason: format!("{q} is not in 0..=100"),
         });
@@ -95,7 +95,7 @@ pub fn normalize_percentile<T: Grey>(
     p_hi: f64,
 ) -> Result<(Vec<f32>, (f64, f64))> {
     if !(p_lo < p_hi) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "percentile window",
             reason: format!("low {p_lo} must be < high {p_hi}"),
         });

@@ -126,7 +126,7 @@ impl Default for TrainParams {
 }
 
 fn bad(name: &'static str, reason: String) -> SegmentError {
-    SegmentError::BadParam { name, reason }
+    SegmentError::InvalidParameter { name, reason }
 }
 
 /// The normalisation window of a volume: its `p` percentiles.
@@ -419,8 +419,6 @@ impl FgModel {
         let [nz, ny, nx] = shape;
         let nf = self.features.len();
         let mut prob = vec![0f32; grey.len()];
-        // GRAINBREAK_FG_PROFILE=1 prints per-tile times of the two halves.
-        let profile = std::env::var_os("GRAINBREAK_FG_PROFILE").is_some();
         // Tiles: start from the whole volume and halve the longest core side until a tile
         // holds at most `tile_voxels` core voxels: near-cubic tiles keep the halo overhead
         // small (a 90 x 1400 x 1400 scan gets 90 x 175 x 175 cores, 1.5x the voxels with
@@ -444,9 +442,7 @@ impl FgModel {
                             (x0 + t[2]).min(nx),
                         ],
                     };
-                    let t0 = std::time::Instant::now();
                     let f = features_of_region(grey, shape, spacing, &self.features, core, norm)?;
-                    let t_feat = t0.elapsed().as_secs_f64();
                     let n = core.len();
                     let mut rows = vec![0f32; n * nf];
                     {
@@ -463,15 +459,8 @@ impl FgModel {
                             });
                     }
                     drop(f);
-                    let t_rows = t0.elapsed().as_secs_f64() - t_feat;
                     let mut p = vec![0f32; n];
                     self.forest.predict_proba(&rows, &mut p)?;
-                    if profile {
-                        eprintln!(
-                            "fg-model tile {core:?}: features {t_feat:.2} s, rows {t_rows:.2} s, forest {:.2} s",
-                            t0.elapsed().as_secs_f64() - t_feat - t_rows
-                        );
-                    }
                     let cs = core.shape();
                     for z in 0..cs[0] {
                         for y in 0..cs[1] {

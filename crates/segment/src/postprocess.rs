@@ -347,7 +347,7 @@ pub fn merge_over_segmented(
     threshold: f64,
 ) -> Result<usize> {
     if !(threshold.is_finite() && threshold > 0.0) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "merge threshold",
             reason: format!("{threshold} must be > 0"),
         });
@@ -388,7 +388,7 @@ pub fn resplit_under_segmented(
     min_voxels: u64,
 ) -> Result<usize> {
     if !(threshold.is_finite() && threshold >= 1.0) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "re-split threshold",
             reason: format!("{threshold} must be >= 1"),
         });
@@ -484,7 +484,7 @@ pub fn merge_by_saddle(
     check_shape(labels.len(), shape)?;
     check_shape(dist.len(), shape)?;
     if !(ratio.is_finite() && ratio > 0.0 && ratio <= 1.0) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "merge_saddle",
             reason: format!("{ratio} must be in (0, 1]"),
         });

@@ -360,7 +360,7 @@ pub fn score_table(t: &Contingency, gt_is_mask: bool) -> Score {
 pub fn slice_z<T: Copy>(data: &[T], shape: Shape, z: usize) -> Result<(Vec<T>, Shape)> {
     check_shape(data.len(), shape)?;
     if z >= shape[0] {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "slice",
             reason: format!("z = {z} is outside 0..{}", shape[0]),
         });

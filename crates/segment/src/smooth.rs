@@ -42,7 +42,7 @@ pub fn gaussian_filter<T: Grey>(
         Sigma::Metres(m) => [m / spacing[0], m / spacing[1], m / spacing[2]],
     };
     if s.iter().any(|v| !v.is_finite() || *v < 0.0 || *v > 1e3) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "sigma",
             reason: format!("{s:?} voxels must be finite, >= 0 and <= 1000"),
         });
@@ -90,7 +90,7 @@ pub fn bilateral_filter<T: Grey>(
         && sigma_range > 0.0
         && sigma_range.is_finite())
     {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "bilateral sigmas",
             reason: format!(
                 "spatial {sigma_spatial} must be in (0, 10] voxels and range {sigma_range} > 0"

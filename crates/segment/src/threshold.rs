@@ -142,7 +142,7 @@ pub fn class_means(counts: &[u64], centres: &[f64], t: f64) -> Option<(f64, f64)
 /// scaling. Solid is `value > threshold`.
 pub fn threshold_otsu_level<T: Grey>(data: &[T], level: f64) -> Result<OtsuLevel> {
     if !(level.is_finite() && level > 0.0 && level < 1.0) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "iso level",
             reason: format!(
                 "{level} must be strictly between 0 (the lower class mean) and 1 (the upper)"
@@ -154,7 +154,7 @@ pub fn threshold_otsu_level<T: Grey>(data: &[T], level: f64) -> Result<OtsuLevel
     // Otsu on a non-constant histogram always leaves both classes non-empty (its split lies
     // between the first and the last occupied bin), so this cannot fail.
     let (mean_low, mean_high) =
-        class_means(&counts, &centres, otsu).ok_or_else(|| SegmentError::BadParam {
+        class_means(&counts, &centres, otsu).ok_or_else(|| SegmentError::InvalidParameter {
             name: "iso level",
             reason: "Otsu's split left a class empty".into(),
         })?;
@@ -173,7 +173,7 @@ pub fn threshold_otsu_level<T: Grey>(data: &[T], level: f64) -> Result<OtsuLevel
 /// exceeds exactly k thresholds. Use for three-phase scans (pore / binder or water / grain).
 pub fn threshold_multiotsu<T: Grey>(data: &[T], classes: usize, nbins: usize) -> Result<Vec<f64>> {
     if !(2..=16).contains(&classes) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "classes",
             reason: format!("{classes} must be in 2..=16"),
         });
@@ -187,7 +187,7 @@ pub fn threshold_multiotsu<T: Grey>(data: &[T], classes: usize, nbins: usize) ->
     let (counts, centres) = histogram(data, if use_int { 0 } else { nbins })?;
     let nb = counts.len();
     if nb < classes {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "classes",
             reason: format!("{classes} classes need at least as many grey levels; data has {nb}"),
         });
@@ -315,7 +315,7 @@ mod tests {
         for bad in [0.0, 1.0, -0.2, f64::NAN] {
             assert!(matches!(
                 threshold_otsu_level(&d, bad),
-                Err(SegmentError::BadParam { .. })
+                Err(SegmentError::InvalidParameter { .. })
             ));
         }
         assert!(matches!(

@@ -62,7 +62,7 @@ pub fn watershed_in_place(
         check_shape(m.len(), shape)?;
     }
     if !(opts.compactness.is_finite() && opts.compactness >= 0.0) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "compactness",
             reason: format!("{} must be finite and >= 0", opts.compactness),
         });

@@ -7,6 +7,8 @@
 //! documented with its reference. Units: whatever the caller passes, except where a name
 //! says otherwise (`_pa`, `_n`, `_m`); [`units`] holds the column-name unit rule.
 
+#![warn(missing_docs)]
+
 pub mod error;
 pub mod histogram;
 pub mod lab;

@@ -9,8 +9,7 @@
 //! whole force-displacement curve stretches by k in both axes, so sigma_0(k) is close to
 //! k sigma_0(1) (inertia and damping break the exact scaling slightly). The search is
 //! therefore a secant iteration on log sigma_0 against log k, started with the proportional
-//! step (measured: 3 to 5 rounds to 2 % on point-loaded test grains of 16 blocks, where
-//! sigma_0 is only roughly proportional to k).
+//! step (rounds it needs: docs/decisions.md, "Measurements behind code choices").
 //!
 //! Every round's per-grain results are cached on disk (atomically) under the factor, so an
 //! interrupted calibration resumes without crushing a grain twice: the factor sequence is a

@@ -12,23 +12,13 @@
 
 use crate::calibrate::{calibrate, CalGrain, CalibrateOptions, Calibration};
 use crate::config::StudyConfig;
-use crate::runner::{Progress, StudyError};
+use crate::error::StudyError;
+use crate::progress::Progress;
 use grainbreak_dem::Params;
 use grainbreak_morph::TriMesh;
-use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// What the calibration stage did, kept in the study's results.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct StudyCalibration {
-    pub calibration: Calibration,
-    /// The `calibrate.grains` rule used ("odd", "even" or "all").
-    pub rule: String,
-    /// Labels of the grains the strengths were calibrated on, by size rank.
-    pub calibration_labels: Vec<u32>,
-    /// Labels of the other selected grains (the validation half), by size rank.
-    pub validation_labels: Vec<u32>,
-}
+pub use crate::results::StudyCalibration;
 
 /// Split `(label, d_eq)` by size rank (smallest first, ties by label): "odd" gives ranks
 /// 1, 3, 5, ... to calibration and the even ranks to validation, "even" the reverse, "all"
@@ -72,10 +62,7 @@ pub fn run_calibration(
     out: &Path,
     progress: &Progress,
 ) -> Result<Option<(Params, StudyCalibration)>, StudyError> {
-    let stage = |msg: String| StudyError::Stage {
-        stage: "calibrate",
-        msg,
-    };
+    let stage = crate::error::stage::<String>("calibrate");
     let Some(target) = &cfg.calibrate.target_sigma0 else {
         return Ok(None);
     };

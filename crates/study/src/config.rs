@@ -108,8 +108,7 @@ pub struct InputConfig {
 
 impl InputConfig {
     /// The sizing of mesh grains these fields ask for, checked.
-    pub fn mesh_scale(&self) -> Result<crate::mesh_input::MeshScale, ConfigError> {
-        use crate::mesh_input::MeshScale;
+    pub fn mesh_scale(&self) -> Result<MeshScale, ConfigError> {
         let len = |name: &'static str, s: &str| {
             grainbreak_volume::units::parse_length_m(s).map_err(|e| field(name, e.to_string()))
         };
@@ -642,6 +641,31 @@ tolerance = 0.02
 # At most this many rounds; each crushes every calibration grain.
 max_rounds = 6
 "#;
+
+/// How the grains of a mesh folder are sized before they are measured and crushed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MeshScale {
+    /// The file's coordinates times the mesh unit.
+    AsRead,
+    /// Every grain rescaled to this volume-equivalent diameter, m (for
+    /// meshes in arbitrary units, like `grainbreak crush --scale-to-d`).
+    ToD(f64),
+    /// The folder's diameters mapped onto [lo, hi], m, by [`crate::mesh_input::range_scale_factors`]: the
+    /// smallest grain becomes lo, the largest hi, and the order and the ratios of the sizes
+    /// in between are kept (up to one common power).
+    ToRange(f64, f64),
+}
+
+impl MeshScale {
+    /// [`MeshScale::ToRange`] after checking 0 < lo <= hi (both finite).
+    pub fn range(lo: f64, hi: f64) -> Result<MeshScale, String> {
+        if lo > 0.0 && hi >= lo && hi.is_finite() {
+            Ok(MeshScale::ToRange(lo, hi))
+        } else {
+            Err(format!("[{lo} m, {hi} m]: need 0 < lower <= upper"))
+        }
+    }
+}
 
 #[cfg(test)]
 mod tests {

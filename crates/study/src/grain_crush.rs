@@ -1,6 +1,7 @@
 //! Crushing one grain of a study and describing its fragments: the per-grain job the runner
 //! runs in parallel. Each job is a plain function of the grain's mesh and the parameters.
 
+use crate::config::StudyConfig;
 use crate::results::{
     BreakageRendering, CrushOutcome, Curve, FragmentRecord, GrainView, Morphology,
 };
@@ -291,4 +292,47 @@ pub fn crush_grain(
     });
     let view = grain_view(c, label, &out.block_fragment);
     Ok((outcome, fragments, rendering, view))
+}
+
+/// A stable fingerprint of what determines one grain's crush.
+/// Fingerprint of one grain's crush: the crusher parameters used (a rate-sweep run changes the
+/// velocity, a ParaView grain its frame interval), the fractal options, the label and the mesh.
+pub(crate) fn fingerprint_of(
+    params: &grainbreak_dem::Params,
+    cfg: &StudyConfig,
+    mesh: &TriMesh,
+    label: u32,
+) -> String {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    serde_json::to_string(params)
+        .unwrap_or_default()
+        .hash(&mut h);
+    serde_json::to_string(&cfg.fractal)
+        .unwrap_or_default()
+        .hash(&mut h);
+    cfg.strength.diameter.hash(&mut h);
+    label.hash(&mut h);
+    for v in &mesh.vertices {
+        for c in v {
+            c.to_bits().hash(&mut h);
+        }
+    }
+    mesh.triangles.hash(&mut h);
+    format!("{:016x}", h.finish())
+}
+
+/// The result a finished run left at `path`, when its fingerprint is `fp` (the resume rule of
+/// the study's grains and of the rate sweep: same inputs, same result, so it is reused).
+pub(crate) fn previous_result(path: &Path, fp: &str) -> Option<GrainJobResult> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let prev: GrainJobResult = serde_json::from_str(&text).ok()?;
+    (prev.fingerprint == fp).then_some(prev)
+}
+
+/// Writes a job's result atomically: a `result.json` present is always complete, which is what
+/// [`previous_result`] relies on after a crash.
+pub(crate) fn write_result(path: &Path, res: &GrainJobResult) -> Result<(), String> {
+    let s = serde_json::to_string(res).map_err(|e| e.to_string())?;
+    grainbreak_volume::atomic::write_atomic_bytes(path, s.as_bytes()).map_err(|e| e.to_string())
 }

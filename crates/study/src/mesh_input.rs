@@ -8,9 +8,9 @@
 //! paper's scan resolution). Grains and fragments are both counted at that one pitch, as in a
 //! volume study, so their F_D are comparable.
 
-use crate::lab_input::natural_cmp;
 use crate::results::Morphology;
 use grainbreak_morph::{MeasureOptions, TriMesh};
+use grainbreak_volume::io::slices::natural_cmp;
 use std::path::{Path, PathBuf};
 
 /// Grains per median diameter when no voxel size is given.
@@ -45,30 +45,7 @@ pub fn mesh_files(dir: &Path) -> Result<Vec<PathBuf>, String> {
     Ok(files)
 }
 
-/// How the grains of a mesh folder are sized before they are measured and crushed.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum MeshScale {
-    /// The file's coordinates times the mesh unit.
-    AsRead,
-    /// Every grain rescaled to this volume-equivalent diameter, m (for
-    /// meshes in arbitrary units, like `grainbreak crush --scale-to-d`).
-    ToD(f64),
-    /// The folder's diameters mapped onto [lo, hi], m, by [`range_scale_factors`]: the
-    /// smallest grain becomes lo, the largest hi, and the order and the ratios of the sizes
-    /// in between are kept (up to one common power).
-    ToRange(f64, f64),
-}
-
-impl MeshScale {
-    /// [`MeshScale::ToRange`] after checking 0 < lo <= hi (both finite).
-    pub fn range(lo: f64, hi: f64) -> Result<MeshScale, String> {
-        if lo > 0.0 && hi >= lo && hi.is_finite() {
-            Ok(MeshScale::ToRange(lo, hi))
-        } else {
-            Err(format!("[{lo} m, {hi} m]: need 0 < lower <= upper"))
-        }
-    }
-}
+pub use crate::config::MeshScale;
 
 fn d_eq(m: &TriMesh) -> f64 {
     grainbreak_dem::geometry::pose::d_eq(m.signed_volume().abs())
@@ -172,7 +149,7 @@ pub fn load_meshes(
                 .map(|r| (r.fd, r.r2))
                 .unwrap_or((f64::NAN, f64::NAN)),
         };
-        let mut morphology = crate::runner::morph_of(&m);
+        let mut morphology = crate::results::morph_of(&m);
         morphology.fd = fd;
         morphology.fd_r2 = fd_r2;
         grains.push(MeshGrain {

@@ -8,7 +8,7 @@
 //! grain, so `--resume` keeps finished velocities.
 
 use crate::config::StudyConfig;
-use crate::grain_crush::{crush_grain, GrainJobResult};
+use crate::grain_crush::{crush_grain, previous_result, write_result, GrainJobResult};
 use crate::results::Curve;
 use grainbreak_morph::{BoxCountOptions, TriMesh};
 use rayon::prelude::*;
@@ -50,7 +50,7 @@ pub fn run_rate_sweep(
     bc: &BoxCountOptions,
     out: &Path,
     resume: bool,
-    progress: &crate::runner::Progress,
+    progress: &crate::progress::Progress,
 ) -> SweepOutcome {
     let mut o = SweepOutcome::default();
     let v = &cfg.rate_sweep.velocities_m_s;
@@ -77,18 +77,11 @@ pub fn run_rate_sweep(
             params.platen_velocity_m_s = vel;
             params.seed = cfg.crush.seed.wrapping_add(label as u64);
             let dir = out.join("rate_sweep").join(format!("v_{vel:.4}_m_s"));
-            let fp = crate::runner::fingerprint_of(&params, cfg, mesh, label);
+            let fp = crate::grain_crush::fingerprint_of(&params, cfg, mesh, label);
             let path = dir.join("result.json");
-            if resume {
-                if let Some(prev) = std::fs::read_to_string(&path)
-                    .ok()
-                    .and_then(|s| serde_json::from_str::<GrainJobResult>(&s).ok())
-                {
-                    if prev.fingerprint == fp {
-                        pb.inc(1);
-                        return (vel, Ok(prev.crush.curve));
-                    }
-                }
+            if let Some(prev) = resume.then(|| previous_result(&path, &fp)).flatten() {
+                pb.inc(1);
+                return (vel, Ok(prev.crush.curve));
             }
             let r = std::fs::create_dir_all(&dir)
                 .map_err(|e| e.to_string())
@@ -113,9 +106,7 @@ pub fn run_rate_sweep(
                         rendering: None,
                         view: None,
                     };
-                    let s = serde_json::to_string(&res).map_err(|e| e.to_string())?;
-                    grainbreak_volume::atomic::write_atomic_bytes(&path, s.as_bytes())
-                        .map_err(|e| e.to_string())?;
+                    write_result(&path, &res)?;
                     Ok(res.crush.curve)
                 });
             pb.inc(1);

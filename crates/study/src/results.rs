@@ -198,7 +198,7 @@ pub struct StudyResults {
     pub segmentation: Option<SegmentationSlices>,
     /// The calibration stage's outcome and halves, when `[calibrate]` set a target.
     #[serde(default)]
-    pub calibration: Option<crate::calibrate_stage::StudyCalibration>,
+    pub calibration: Option<StudyCalibration>,
 }
 
 /// A few z-slices of the grey volume and of its labels, downsampled in-plane, for the
@@ -259,6 +259,46 @@ pub struct BreakageRendering {
     pub blocks_before: Vec<Vec<Vec<[f64; 3]>>>,
     pub blocks_after: Vec<Vec<Vec<[f64; 3]>>>,
     pub fragment_of_block: Vec<usize>,
+}
+
+/// What the calibration stage did, kept in the study's results.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct StudyCalibration {
+    pub calibration: crate::calibrate::Calibration,
+    /// The `calibrate.grains` rule used ("odd", "even" or "all").
+    pub rule: String,
+    /// Labels of the grains the strengths were calibrated on, by size rank.
+    pub calibration_labels: Vec<u32>,
+    /// Labels of the other selected grains (the validation half), by size rank.
+    pub validation_labels: Vec<u32>,
+}
+
+/// The study's morphology record of one measured grain.
+pub(crate) fn morph_of(m: &grainbreak_morph::ParticleMeasures) -> Morphology {
+    Morphology {
+        volume_m3: m.volume_m3,
+        area_m2: m.area_m2,
+        d_eq_m: m.d_eq_m,
+        a_m: m.a_m,
+        b_m: m.b_m,
+        c_m: m.c_m,
+        ei: m.ei,
+        fi: m.fi,
+        si: m.si,
+        convexity: m.convexity,
+        fd: m.fd,
+        fd_r2: m.fd_r2,
+    }
+}
+
+/// Writes `v` as pretty JSON, atomically.
+pub(crate) fn write_json(
+    path: &std::path::Path,
+    v: &serde_json::Value,
+) -> Result<(), crate::error::StudyError> {
+    let s = serde_json::to_string_pretty(v).map_err(crate::error::stage("output"))?;
+    grainbreak_volume::atomic::write_atomic_bytes(path, s.as_bytes())
+        .map_err(crate::error::stage("output"))
 }
 
 #[cfg(test)]

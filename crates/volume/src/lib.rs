@@ -4,6 +4,8 @@
 //! Conventions: arrays are C-ordered with shape `(z, y, x)` (x fastest), spacing and origin are
 //! in metres per axis in the same `(z, y, x)` order.
 
+#![warn(missing_docs)]
+
 pub mod atomic;
 pub mod budget;
 pub mod cpu;

@@ -4,24 +4,30 @@
 //! A polytope is kept in both representations: its planes (n . x <= d, n unit) and its faces as
 //! convex polygons ordered counter-clockwise seen from outside.
 
+/// A point or vector (x, y, z).
 pub type V3 = [f64; 3];
 
+/// `a - b`.
 #[inline]
 pub fn sub(a: V3, b: V3) -> V3 {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
+/// `a + b`.
 #[inline]
 pub fn add(a: V3, b: V3) -> V3 {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
+/// `s a`.
 #[inline]
 pub fn scale(a: V3, s: f64) -> V3 {
     [a[0] * s, a[1] * s, a[2] * s]
 }
+/// `a . b`.
 #[inline]
 pub fn dot(a: V3, b: V3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
+/// `a x b`.
 #[inline]
 pub fn cross(a: V3, b: V3) -> V3 {
     [
@@ -30,6 +36,7 @@ pub fn cross(a: V3, b: V3) -> V3 {
         a[0] * b[1] - a[1] * b[0],
     ]
 }
+/// Euclidean length.
 #[inline]
 pub fn norm(a: V3) -> f64 {
     dot(a, a).sqrt()
@@ -38,7 +45,9 @@ pub fn norm(a: V3) -> f64 {
 /// Half-space n . x <= d with |n| = 1.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Plane {
+    /// Unit outward normal.
     pub n: V3,
+    /// Offset: the plane is n . x = d.
     pub d: f64,
 }
 
@@ -51,6 +60,7 @@ impl Plane {
             d: d / l,
         })
     }
+    /// Signed distance `n . p - d` (< 0 inside).
     #[inline]
     pub fn dist(&self, p: V3) -> f64 {
         dot(self.n, p) - self.d
@@ -97,6 +107,7 @@ pub fn polygon_area(poly: &[V3]) -> f64 {
 /// A bounded convex polytope.
 #[derive(Clone, Debug)]
 pub struct Polytope {
+    /// Bounding half-spaces.
     pub planes: Vec<Plane>,
     /// One polygon per plane that bounds the polytope (same order as `face_plane`).
     pub faces: Vec<Vec<V3>>,
@@ -107,6 +118,7 @@ pub struct Polytope {
 /// Second-order mass properties of a solid: volume, first and second moments about the origin.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Moments {
+    /// Volume.
     pub volume: f64,
     /// Integral of x over the solid.
     pub first: V3,
@@ -115,6 +127,7 @@ pub struct Moments {
 }
 
 impl Moments {
+    /// First moment over volume.
     pub fn centroid(&self) -> V3 {
         scale(self.first, 1.0 / self.volume)
     }
@@ -129,6 +142,7 @@ impl Moments {
         }
         m
     }
+    /// Moments of the union (`sign` 1) or difference (`sign` -1) of disjoint solids.
     pub fn add(&self, o: &Moments, sign: f64) -> Moments {
         let mut s = self.second;
         for (i, row) in s.iter_mut().enumerate() {
@@ -183,6 +197,7 @@ impl Polytope {
         p
     }
 
+    /// Fewer than four faces: no volume.
     pub fn is_empty(&self) -> bool {
         self.faces.len() < 4
     }
@@ -310,6 +325,7 @@ impl Polytope {
         v
     }
 
+    /// Surface area.
     pub fn area(&self) -> f64 {
         self.faces.iter().map(|f| polygon_area(f)).sum()
     }
@@ -358,10 +374,12 @@ impl Polytope {
             .fold(f64::NEG_INFINITY, |a, pl| a.max(pl.dist(p)))
     }
 
+    /// Whether `p` is inside or on the boundary.
     pub fn contains(&self, p: V3) -> bool {
         self.sdf_bound(p) <= 0.0
     }
 
+    /// The polytope moved by `t`.
     pub fn translate(&self, t: V3) -> Polytope {
         Polytope {
             planes: self
@@ -381,6 +399,7 @@ impl Polytope {
         }
     }
 
+    /// The polytope scaled by `s` about the origin.
     pub fn scaled(&self, s: f64) -> Polytope {
         Polytope {
             planes: self
@@ -406,13 +425,16 @@ impl Polytope {
 /// for one or two parts.
 #[derive(Clone, Debug)]
 pub struct Solid {
+    /// The convex parts.
     pub parts: Vec<Polytope>,
 }
 
 impl Solid {
+    /// Whether `p` is inside any part.
     pub fn contains(&self, p: V3) -> bool {
         self.parts.iter().any(|q| q.contains(p))
     }
+    /// Lower bound of the signed distance (min over the parts').
     #[inline]
     pub fn sdf_bound(&self, p: V3) -> f64 {
         self.parts
@@ -448,10 +470,12 @@ impl Solid {
         }
     }
 
+    /// Vertices of every part.
     pub fn vertices(&self) -> Vec<V3> {
         self.parts.iter().flat_map(|p| p.vertices()).collect()
     }
 
+    /// Whether no part has volume.
     pub fn is_empty(&self) -> bool {
         self.parts.iter().all(|p| p.is_empty())
     }

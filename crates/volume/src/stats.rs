@@ -4,16 +4,22 @@ use crate::volume::{each, AnyVolume};
 use crate::voxel::Voxel;
 use rayon::prelude::*;
 
+/// Grey-value statistics of a volume.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Summary {
+    /// Smallest value.
     pub min: f64,
+    /// Largest value.
     pub max: f64,
+    /// Mean.
     pub mean: f64,
+    /// Standard deviation (population).
     pub std: f64,
     /// (percent, value) pairs.
     pub percentiles: Vec<(f64, f64)>,
     /// Number of NaN voxels (float volumes); excluded from the other figures.
     pub n_nan: usize,
+    /// Voxels not equal to 0.
     pub n_nonzero: usize,
 }
 

@@ -9,6 +9,7 @@
 
 /// An element index: `u32` where memory matters (one per provisional label), else `usize`.
 pub trait SetIndex: Copy + Ord {
+    /// The index as `usize`.
     fn index(self) -> usize;
 }
 

@@ -11,7 +11,10 @@ pub const VOXEL_SIZE_RANGE_M: std::ops::RangeInclusive<f64> = 1e-10..=1.0;
 /// `m`, `mm`, `um` (also `µm`, `micron`), `nm`. Examples: `20um`, `0.02mm`, `2e-5`.
 pub fn parse_length_m(s: &str) -> Result<f64> {
     let (v, unit) = number_and_unit(s).ok_or_else(|| {
-        VolumeError::Argument(format!("`{s}` is not a length (try 20um, 0.02mm or 2e-5)"))
+        VolumeError::invalid(
+            "length",
+            format!("`{s}` is not a length (try 20um, 0.02mm or 2e-5)"),
+        )
     })?;
     let f = match unit {
         "" | "m" => 1.0,
@@ -19,28 +22,34 @@ pub fn parse_length_m(s: &str) -> Result<f64> {
         "um" | "µm" | "micron" | "microns" => 1e-6,
         "nm" => 1e-9,
         u => {
-            return Err(VolumeError::Argument(format!(
-                "unknown length unit `{u}` in `{s}` (use m, mm, um or nm)"
-            )))
+            return Err(VolumeError::invalid(
+                "length",
+                format!("unknown length unit `{u}` in `{s}` (use m, mm, um or nm)"),
+            ))
         }
     };
     let m = v * f;
     if !m.is_finite() || m <= 0.0 {
-        return Err(VolumeError::Argument(format!(
-            "length `{s}` must be positive and finite"
-        )));
+        return Err(VolumeError::invalid(
+            "length",
+            format!("length `{s}` must be positive and finite"),
+        ));
     }
     if m > *VOXEL_SIZE_RANGE_M.end() {
-        return Err(VolumeError::Argument(format!(
+        return Err(VolumeError::invalid(
+            "length",
+            format!(
             "length `{s}` is over 1 m: voxel sizes are given in metres or with a unit such as 20um"
-        )));
+        ),
+        ));
     }
     // The same lower bound as a file's declared spacing: below 0.1 nm is no voxel (1e-300 m
     // passed and overflowed the phantom's grid).
     if m < *VOXEL_SIZE_RANGE_M.start() {
-        return Err(VolumeError::Argument(format!(
-            "length `{s}` is under 0.1 nm: give it in metres or with a unit such as 20um"
-        )));
+        return Err(VolumeError::invalid(
+            "length",
+            format!("length `{s}` is under 0.1 nm: give it in metres or with a unit such as 20um"),
+        ));
     }
     Ok(m)
 }
@@ -63,7 +72,10 @@ fn number_and_unit(s: &str) -> Option<(f64, &str)> {
 /// Examples: `51.38MPa`, `5.138e7`, `0.05 GPa`.
 pub fn parse_stress_pa(s: &str) -> Result<f64> {
     let (v, unit) = number_and_unit(s).ok_or_else(|| {
-        VolumeError::Argument(format!("`{s}` is not a stress (try 51.38MPa or 5.138e7)"))
+        VolumeError::invalid(
+            "stress",
+            format!("`{s}` is not a stress (try 51.38MPa or 5.138e7)"),
+        )
     })?;
     let f = match unit {
         "" | "Pa" => 1.0,
@@ -71,16 +83,18 @@ pub fn parse_stress_pa(s: &str) -> Result<f64> {
         "MPa" => 1e6,
         "GPa" => 1e9,
         u => {
-            return Err(VolumeError::Argument(format!(
-                "unknown stress unit `{u}` in `{s}` (use Pa, kPa, MPa or GPa)"
-            )))
+            return Err(VolumeError::invalid(
+                "stress",
+                format!("unknown stress unit `{u}` in `{s}` (use Pa, kPa, MPa or GPa)"),
+            ))
         }
     };
     let p = v * f;
     if !(p.is_finite() && p > 0.0) {
-        return Err(VolumeError::Argument(format!(
-            "stress `{s}` must be positive and finite"
-        )));
+        return Err(VolumeError::invalid(
+            "stress",
+            format!("stress `{s}` must be positive and finite"),
+        ));
     }
     Ok(p)
 }
@@ -98,9 +112,10 @@ pub fn parse_voxel_size(s: &str) -> Result<[f64; 3]> {
             parse_length_m(parts[1])?,
             parse_length_m(parts[2])?,
         ]),
-        _ => Err(VolumeError::Argument(format!(
-            "voxel size `{s}`: give one length or three as Z,Y,X"
-        ))),
+        _ => Err(VolumeError::invalid(
+            "voxel_size",
+            format!("voxel size `{s}`: give one length or three as Z,Y,X"),
+        )),
     }
 }
 
@@ -108,19 +123,21 @@ pub fn parse_voxel_size(s: &str) -> Result<[f64; 3]> {
 pub fn parse_shape(s: &str) -> Result<[usize; 3]> {
     let parts: Vec<&str> = s.split(['x', 'X']).collect();
     if parts.len() != 3 {
-        return Err(VolumeError::Argument(format!(
-            "shape `{s}` must be ZxYxX, e.g. 96x256x256"
-        )));
+        return Err(VolumeError::invalid(
+            "shape",
+            format!("shape `{s}` must be ZxYxX, e.g. 96x256x256"),
+        ));
     }
     let mut out = [0usize; 3];
     for (o, p) in out.iter_mut().zip(&parts) {
         *o = p.trim().parse().map_err(|_| {
-            VolumeError::Argument(format!("shape `{s}`: `{p}` is not a whole number"))
+            VolumeError::invalid("shape", format!("shape `{s}`: `{p}` is not a whole number"))
         })?;
         if *o == 0 {
-            return Err(VolumeError::Argument(format!(
-                "shape `{s}` has a zero dimension"
-            )));
+            return Err(VolumeError::invalid(
+                "shape",
+                format!("shape `{s}` has a zero dimension"),
+            ));
         }
     }
     Ok(out)

@@ -104,39 +104,49 @@ impl<T: Voxel> Volume<T> {
         })
     }
 
+    /// The same volume with its origin (x, y, z of voxel (0, 0, 0)), m.
     pub fn with_origin(mut self, origin_m: [f64; 3]) -> Self {
         self.origin_m = origin_m;
         self
     }
 
+    /// The same volume with a new voxel size (z, y, x), m (finite and positive).
     pub fn with_spacing(mut self, spacing_m: [f64; 3]) -> Result<Self> {
         check_geometry(self.shape, spacing_m)?;
         self.spacing_m = spacing_m;
         Ok(self)
     }
 
+    /// [nz, ny, nx].
     pub fn shape(&self) -> [usize; 3] {
         self.shape
     }
+    /// Voxel size (z, y, x), m.
     pub fn spacing_m(&self) -> [f64; 3] {
         self.spacing_m
     }
+    /// Position of voxel (0, 0, 0), m.
     pub fn origin_m(&self) -> [f64; 3] {
         self.origin_m
     }
+    /// Element type.
     pub fn dtype(&self) -> DType {
         T::DTYPE
     }
+    /// Voxels.
     pub fn len(&self) -> usize {
         self.shape[0] * self.shape[1] * self.shape[2]
     }
+    /// Whether it has no voxels.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+    /// Whether the data is memory-mapped from a file rather than owned.
     pub fn is_mapped(&self) -> bool {
         matches!(self.data, Storage::Mapped { .. })
     }
 
+    /// The voxels, C order (z slowest).
     pub fn data(&self) -> &[T] {
         match &self.data {
             Storage::Owned(v) => v,
@@ -157,6 +167,7 @@ impl<T: Voxel> Volume<T> {
         }
     }
 
+    /// The voxels as an owned vector (copied when mapped).
     pub fn into_vec(self) -> Vec<T> {
         match self.data {
             Storage::Owned(v) => v,
@@ -164,11 +175,13 @@ impl<T: Voxel> Volume<T> {
         }
     }
 
+    /// Linear index of voxel (z, y, x).
     #[inline]
     pub fn idx(&self, z: usize, y: usize, x: usize) -> usize {
         (z * self.shape[1] + y) * self.shape[2] + x
     }
 
+    /// Value of voxel (z, y, x).
     #[inline]
     pub fn get(&self, z: usize, y: usize, x: usize) -> T {
         self.data()[self.idx(z, y, x)]
@@ -205,9 +218,13 @@ impl<T: Voxel> Volume<T> {
 /// A volume of any supported element type, as returned by the readers.
 #[derive(Clone, Debug)]
 pub enum AnyVolume {
+    /// 8-bit grey values.
     U8(Volume<u8>),
+    /// 16-bit grey values.
     U16(Volume<u16>),
+    /// Labels (or 32-bit integers).
     U32(Volume<u32>),
+    /// Float grey values.
     F32(Volume<f32>),
 }
 
@@ -224,29 +241,37 @@ macro_rules! each {
 pub(crate) use each;
 
 impl AnyVolume {
+    /// Element type.
     pub fn dtype(&self) -> DType {
         each!(self, v => v.dtype())
     }
+    /// [nz, ny, nx].
     pub fn shape(&self) -> [usize; 3] {
         each!(self, v => v.shape())
     }
+    /// Voxel size (z, y, x), m.
     pub fn spacing_m(&self) -> [f64; 3] {
         each!(self, v => v.spacing_m())
     }
+    /// Position of voxel (0, 0, 0), m.
     pub fn origin_m(&self) -> [f64; 3] {
         each!(self, v => v.origin_m())
     }
+    /// Voxels.
     pub fn len(&self) -> usize {
         each!(self, v => v.len())
     }
+    /// Whether it has no voxels.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+    /// Replaces the voxel size (finite and positive).
     pub fn set_spacing(&mut self, spacing_m: [f64; 3]) -> Result<()> {
         check_geometry(self.shape(), spacing_m)?;
         each!(self, v => v.spacing_m = spacing_m);
         Ok(())
     }
+    /// Replaces the origin.
     pub fn set_origin(&mut self, origin_m: [f64; 3]) {
         each!(self, v => v.origin_m = origin_m);
     }

@@ -6,13 +6,18 @@ use std::fmt;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum DType {
+    /// Unsigned 8-bit.
     U8,
+    /// Unsigned 16-bit.
     U16,
+    /// Unsigned 32-bit (labels).
     U32,
+    /// 32-bit float.
     F32,
 }
 
 impl DType {
+    /// Bytes per element.
     pub fn size(self) -> usize {
         match self {
             DType::U8 => 1,
@@ -20,6 +25,7 @@ impl DType {
             DType::U32 | DType::F32 => 4,
         }
     }
+    /// Short name (`u8`, `u16`, `u32`, `f32`).
     pub fn name(self) -> &'static str {
         match self {
             DType::U8 => "u8",
@@ -28,6 +34,7 @@ impl DType {
             DType::F32 => "f32",
         }
     }
+    /// Parses a short name or numpy's (`uint8`, `float32`, ...).
     pub fn parse(s: &str) -> Option<DType> {
         match s.to_ascii_lowercase().as_str() {
             "u8" | "uint8" => Some(DType::U8),
@@ -49,10 +56,13 @@ impl fmt::Display for DType {
 pub trait Voxel:
     bytemuck::Pod + Copy + Send + Sync + PartialOrd + Default + fmt::Debug + 'static
 {
+    /// The element type tag.
     const DTYPE: DType;
+    /// Exact conversion to f64.
     fn to_f64(self) -> f64;
     /// Saturating, rounding conversion (NaN maps to 0 for integer types).
     fn from_f64(v: f64) -> Self;
+    /// The value with its bytes reversed (reading the other byte order).
     fn swap_bytes(self) -> Self;
 }
 

@@ -95,6 +95,16 @@ pub struct SamArgs {
     /// Device: cpu, cuda or cuda:N (cuda needs a build with `--features cuda`).
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// Engine check: candle-transformers' image encoder instead of grainbreak's CPU
+    /// encoder (same network; for A/B timing).
+    #[arg(long)]
+    pub sam_candle_encoder: bool,
+    /// Engine check: the decoder's portable loops instead of its AVX2 + FMA intrinsics.
+    #[arg(long)]
+    pub sam_portable_kernels: bool,
+    /// Print the decoder's stage times per batch to stderr.
+    #[arg(long)]
+    pub sam_profile: bool,
 }
 
 #[cfg(not(feature = "sam"))]
@@ -165,7 +175,12 @@ pub fn run(a: &Args) -> Result<()> {
 
     let t0 = Instant::now();
     let device = DeviceChoice::parse(&s.device)?;
-    let model = SamModel::load(ck, device)?;
+    let mut model = SamModel::load(ck, device)?;
+    model.set_options(grainbreak_sam::SamOptions {
+        candle_encoder: s.sam_candle_encoder,
+        portable_kernels: s.sam_portable_kernels,
+        profile: s.sam_profile,
+    });
     let t_model = t0.elapsed().as_secs_f64();
     let (vol, _) = common::load(&a.volume, &a.input)?;
     let (shape, spacing, origin) = (vol.shape(), vol.spacing_m(), vol.origin_m());
@@ -230,6 +245,7 @@ pub fn run(a: &Args) -> Result<()> {
         "n_grains": summary.n_grains,
         "model_load_s": t_model,
         "prompts": s.prompts,
+        "engine": model.options(),
         "seed_labels_s": t_seeds,
         "total_s": total,
         "threads": rayon::current_num_threads(),

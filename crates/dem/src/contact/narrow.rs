@@ -13,14 +13,11 @@
 //!    polyhedron), the overlap depth `V(P) / S` (the mean thickness of P along `n`), capped by
 //!    the separating-axis penetration along `n`, and the contact point the centroid of P.
 //!
-//! Why the projection of all of P and the cap. The depth used to be `V(P)` over the projected
-//! area of P's faces on A's boundary only. That equals the mean thickness when P is bounded on
-//! the `+n` side by A's faces alone (face-face, edge-face and vertex-face contacts), but a sliver
-//! P at an edge of B, bounded on that side mostly by B's faces, has almost no such area: on
-//! demo grain 52 (issue 6) a corner of one block poked 0.6 um through a face of its neighbour
-//! next to that face's edge, P had V = 3e-21 m^3 over 3e-19 m^2 of A-side area, the depth came
-//! out as 9.4 mm and the contact spring released 4.3 J in one step (the platens had done 2e-4 J
-//! of work). The mean thickness `V / S` can never exceed the extent of P along `n`, and that
+//! Why the projection of all of P and the cap. `V(P)` over the projected area of P's faces on
+//! A's boundary only equals the mean thickness when P is bounded on the `+n` side by A's faces
+//! alone (face-face, edge-face and vertex-face contacts), but a sliver P at an edge of B,
+//! bounded on that side mostly by B's faces, has almost no such area, and the depth then
+//! explodes (the energy blow-up that showed it: docs/decisions.md, "Measurements behind code choices"). The mean thickness `V / S` can never exceed the extent of P along `n`, and that
 //! extent is at most the separating-axis penetration (P lies between A's reference plane and
 //! the deepest vertex of B beyond it), so the cap only guards rounding.
 //!
@@ -185,9 +182,7 @@ pub fn contact_or_gap(
     let tol = 1e-12 * size;
     // P = A ∩ B: the block that owns the reference face clips the other, the reference plane
     // first. That cut leaves the thin slab of the overlap, so most of the remaining planes no
-    // longer cut anything and the others cut a small polyhedron (with A's planes in face order
-    // the pair evaluations after the failure on sand_finer.stl took 1.69 s, ~8 us per exact
-    // evaluation; in this order 0.99 s).
+    // longer cut anything and the others cut a small polyhedron (the order's cost: see docs/decisions.md, "Measurements behind code choices").
     let (cutter, mut p) = if from_a {
         (a, b.clone())
     } else {

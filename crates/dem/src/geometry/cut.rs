@@ -206,7 +206,7 @@ fn process(
         // Within the tolerance a patch may still be slightly concave (marching-cubes staircase,
         // small dents), and then every triangle plane shaves off a little of the solid: accept
         // the clip only if it keeps the volume of `piece ∩ grain`, else split like a concave
-        // patch (this took 80-block phantom grains from -2..-3 % to within 0.3 %).
+        // patch (the volume check and its effect: see docs/decisions.md, "Measurements behind code choices").
         let v_clip = p.as_ref().map_or(0.0, |q| q.mass_props().volume_m3);
         let accept = depth >= ctx.params.max_depth || {
             let v_piece = poly.mass_props().volume_m3;

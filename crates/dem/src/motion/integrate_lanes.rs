@@ -3,8 +3,7 @@
 //!
 //! Why: the integrator is a chain of dependent operations per body (two rotation matrices, two
 //! quaternion exponentials and products, two normalisations), and one body at a time left the
-//! out-of-order core waiting on that chain; it took 2.1 of 15.1 s of a crush (14 %, phase
-//! timers) after the first rework of the bond lanes (`bond_lanes`). Each lane performs the
+//! out-of-order core waiting on that chain (its share of a crush: docs/decisions.md, "Measurements behind code choices"). Each lane performs the
 //! same IEEE operations in the same order as
 //! [`Body::step`] and glam (no fused multiply-add, the same association of every sum), so the
 //! result is bit for bit the scalar one (`tests::lanes_match_scalar_bit_for_bit`); the

@@ -27,9 +27,9 @@
 //! apart or slid/rotated by more than 5 % of the bond length / 0.05 rad; it is then handed to
 //! the geometric contact detection like any never-bonded pair.
 
-pub use crate::bond_kernel::BondState;
-use crate::bond_kernel::{event, BondTable, LANE_HIST, LANE_OUT};
-use crate::bond_lanes::Lanes;
+use crate::bonds::lanes::Lanes;
+pub use crate::bonds::BondState;
+use crate::bonds::{event, BondTable, LANE_HIST, LANE_OUT};
 use crate::contact::broad::sweep_and_prune;
 use crate::contact::narrow::{contact_or_gap, half_space, sat_axis, ContactGeom, Proximity};
 use crate::error::DemError;
@@ -246,7 +246,7 @@ pub struct Crusher {
     /// Packed bond constants for the force loop, and its per-bond outputs.
     bond_table: BondTable,
     /// Per block of four bonds: linear-part histories and outputs of the last step
-    /// (`bond_kernel::LANE_HIST`, `LANE_OUT`), event bits per bond (`bond_kernel::event`).
+    /// (`bonds::LANE_HIST`, `LANE_OUT`), event bits per bond (`bonds::event`).
     bond_hist: Vec<f64>,
     bond_out: Vec<f64>,
     bond_events: Vec<u8>,
@@ -255,7 +255,7 @@ pub struct Crusher {
     /// Where the CPU has AVX2 (and `use_vector_kernels` left it on): the vector lanes run.
     avx2: Option<crate::cpu::Avx2>,
     /// Block poses by field for the vector bond evaluation, refreshed every step.
-    body_soa: crate::bond_lanes::BodySoa,
+    body_soa: crate::bonds::lanes::BodySoa,
     near: Vec<NearPair>,
     near_eval: Vec<PairEval>,
     bond_pairs: HashSet<(u32, u32)>,

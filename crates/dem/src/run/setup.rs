@@ -408,10 +408,10 @@ impl Crusher {
     /// eigenvalues (a positive semi-definite 6 x 6 block's largest eigenvalue is at most the
     /// sum of its diagonal blocks'). Each contact is a spring (kn_wall, kn_wall /
     /// wall_stiffness_ratio) at its contact point, brought into the body's initial frame.
-    /// Unbonded block-block contacts are left out as before: they replace broken bonds of
+    /// Unbonded block-block contacts are left out: they replace broken bonds of
     /// about the same stiffness, and the broken bonds stay in `lambda_bonds` (which only
     /// falls as bonds break). Without bonds between bodies (`lambda_bonds` = 0) the step is
-    /// PFC's per-body bound, as before.
+    /// PFC's per-body bound.
     pub(super) fn auto_timestep(&self) -> f64 {
         let n_groups = self.groups.len();
         let bonded = self.lambda_bonds > 0.0;

@@ -5,7 +5,7 @@
 //! for bit whatever the thread count; moving code between stages must keep that order.
 
 use super::*;
-use crate::bond_kernel::BondForces;
+use crate::bonds::BondForces;
 
 /// The contacts a step evaluates, chosen before the narrow phase (scratch, rebuilt per step).
 pub(super) struct Candidates {
@@ -123,7 +123,7 @@ impl Crusher {
         }
         let rot = &self.rot;
         let body_soa = &self.body_soa;
-        // Four bonds at a time in lanes (`bond_lanes`, bit for bit the scalar `eval`).
+        // Four bonds at a time in lanes (`bonds::lanes`, bit for bit the scalar `eval`).
         let avx2 = self.avx2;
         let states = &self.bond_state;
         let nb = states.len();

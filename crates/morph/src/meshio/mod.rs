@@ -21,8 +21,11 @@ use std::path::Path;
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum MeshFormat {
+    /// STL (stereolithography triangles).
     Stl,
+    /// PLY (Stanford polygon format).
     Ply,
+    /// Wavefront OBJ.
     Obj,
 }
 

@@ -12,8 +12,9 @@
 //! a Cody-Waite split of ln 2); results differ from it by rounding only (FMA, summation
 //! order), and are deterministic on a given CPU.
 
-use super::{mm, Fold, Scratch, Upscale, BAND, TOKENS};
-use crate::decoder::EMBED;
+use super::{Fold, Scratch, Upscale, BAND};
+use crate::consts::{EMBED, TOKENS};
+use crate::kernels::mm;
 use std::arch::x86_64::*;
 
 #[inline(always)]

@@ -30,13 +30,18 @@ pub trait MaskPredictor {
 /// Parameters of [`generate_masks`]; defaults are the reference's.
 #[derive(Clone, Copy, Debug, serde::Serialize)]
 pub struct AmgOptions {
+    /// Prompt grid: this many points per side of the image (the paper: 32, 1024 prompts).
     pub points_per_side: usize,
+    /// Prompts decoded per call of the predictor (the reference: 64).
     pub points_per_batch: usize,
     /// Keep predicted IoU > this (strict); 0 disables.
     pub pred_iou_thresh: f64,
     /// Keep stability score >= this; 0 disables.
     pub stability_score_thresh: f64,
+    /// Logit offset of the stability score: the IoU of the masks thresholded at
+    /// `mask_threshold` +- this offset.
     pub stability_score_offset: f32,
+    /// Boxes overlapping a better-scored kept box by more than this IoU are dropped.
     pub box_nms_thresh: f64,
     /// Holes and islands below this area (pixels) are removed, then NMS again; 0 disables.
     pub min_mask_region_area: u64,
@@ -63,10 +68,16 @@ impl Default for AmgOptions {
 /// `predicted_iou`, `point_coords`, `stability_score`), `bbox` kept as x0, y0, x1, y1.
 #[derive(Clone, Debug)]
 pub struct MaskRecord {
+    /// Binary mask, row-major, the original image's height x width.
     pub mask: Vec<bool>,
+    /// Pixels in the mask.
     pub area: u64,
+    /// Tight bounding box of the mask.
     pub bbox: BoxXyxy,
+    /// The model's own estimate of the mask's IoU with the object.
     pub predicted_iou: f64,
+    /// IoU of the mask thresholded at the two offsets (see
+    /// [`AmgOptions::stability_score_offset`]).
     pub stability_score: f64,
     /// Prompt point in original image pixels (x, y).
     pub point: [f64; 2],
@@ -75,17 +86,25 @@ pub struct MaskRecord {
 /// Where candidates went.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct AmgStats {
+    /// Masks the predictor returned (three per prompt).
     pub candidates: u64,
+    /// Dropped by [`AmgOptions::pred_iou_thresh`].
     pub dropped_pred_iou: u64,
+    /// Dropped by [`AmgOptions::stability_score_thresh`].
     pub dropped_stability: u64,
+    /// Dropped for touching a crop edge that is not an image edge (the reference's rule;
+    /// never with the single whole-image crop generated here).
     pub dropped_crop_edge: u64,
+    /// Dropped by the box non-maximum suppression.
     pub dropped_nms: u64,
+    /// Dropped by the second suppression after the small-region clean-up.
     pub dropped_small_region_nms: u64,
+    /// Masks returned.
     pub kept: u64,
 }
 
 fn check(o: &AmgOptions) -> Result<()> {
-    let bad = |name, reason: String| Err(SegmentError::BadParam { name, reason });
+    let bad = |name, reason: String| Err(SegmentError::InvalidParameter { name, reason });
     if o.points_per_batch == 0 {
         return bad("points_per_batch", "must be >= 1".into());
     }
@@ -156,7 +175,7 @@ pub fn generate_masks_at(
         .iter()
         .find(|p| !(p[0].is_finite() && p[1].is_finite()))
     {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "points",
             reason: format!("prompt {p:?} is not finite"),
         });
@@ -168,7 +187,7 @@ pub fn generate_masks_at(
         let tp = apply_coords(batch, h, w)?;
         let preds = predictor.predict(&tp)?;
         if preds.len() != batch.len() {
-            return Err(SegmentError::BadParam {
+            return Err(SegmentError::InvalidParameter {
                 name: "predictor",
                 reason: format!("{} predictions for {} points", preds.len(), batch.len()),
             });
@@ -176,7 +195,7 @@ pub fn generate_masks_at(
         for p in &preds {
             for k in 0..3 {
                 if p.low_res_logits[k].len() != LOW_RES * LOW_RES {
-                    return Err(SegmentError::BadParam {
+                    return Err(SegmentError::InvalidParameter {
                         name: "predictor",
                         reason: format!(
                             "low-res logits of {} values, expected {}",

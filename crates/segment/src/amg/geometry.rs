@@ -14,7 +14,7 @@ pub const LOW_RES: usize = 256;
 /// `stack([tile(x), tile(y)]).reshape(-1, 2)`).
 pub fn point_grid(n: usize) -> Result<Vec<[f64; 2]>> {
     if n == 0 || n > 1024 {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "points_per_side",
             reason: format!("{n} must be in 1..=1024"),
         });
@@ -51,7 +51,7 @@ pub fn scaled_grid(n: usize, h: usize, w: usize) -> Result<Vec<[f64; 2]>> {
 /// `long_side`, each rounded as `int(v + 0.5)`.
 pub fn preprocess_shape(h: usize, w: usize, long_side: usize) -> Result<(usize, usize)> {
     if h == 0 || w == 0 || long_side == 0 {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "image size",
             reason: format!("{h} x {w} -> {long_side} is empty"),
         });
@@ -77,7 +77,7 @@ pub fn apply_coords(points: &[[f64; 2]], h: usize, w: usize) -> Result<Vec<[f64;
 /// at the last row/column).
 pub fn resize_bilinear(src: &[f32], h: usize, w: usize, oh: usize, ow: usize) -> Result<Vec<f32>> {
     if src.len() != h * w || h == 0 || w == 0 || oh == 0 || ow == 0 {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "resize",
             reason: format!("{} values for {h} x {w} -> {oh} x {ow}", src.len()),
         });
@@ -119,13 +119,13 @@ pub fn postprocess_logits(
     w: usize,
 ) -> Result<Vec<f32>> {
     if input_h == 0 || input_w == 0 || input_h > IMG_SIZE || input_w > IMG_SIZE {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "input size",
             reason: format!("{input_h} x {input_w} outside 1..={IMG_SIZE}"),
         });
     }
     if low_res.len() != LOW_RES * LOW_RES || h == 0 || w == 0 {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "resize",
             reason: format!(
                 "{} low-res values (expected {}) for an output of {h} x {w}",
@@ -208,7 +208,7 @@ pub const PIXEL_STD: [f32; 3] = [58.395, 57.12, 57.375];
 /// layout (3 x 1024 x 1024), as `Sam.preprocess`.
 pub fn normalize_and_pad(rgb: &[u8], h: usize, w: usize) -> Result<Vec<f32>> {
     if rgb.len() != h * w * 3 || h > IMG_SIZE || w > IMG_SIZE || h == 0 || w == 0 {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "image",
             reason: format!(
                 "{} bytes for {h} x {w} x 3 (at most {IMG_SIZE} per side)",
@@ -233,7 +233,7 @@ pub fn normalize_and_pad(rgb: &[u8], h: usize, w: usize) -> Result<Vec<f32>> {
 /// SAM's masks, flicker from slice to slice. Values are clamped, rounded to nearest.
 pub fn window_to_u8(grey: &[f32], lo: f32, hi: f32) -> Result<Vec<u8>> {
     if !(lo.is_finite() && hi.is_finite() && hi > lo) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "window",
             reason: format!("[{lo}, {hi}] must be finite with hi > lo"),
         });

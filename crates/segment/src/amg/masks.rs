@@ -69,7 +69,7 @@ pub fn box_iou(a: &BoxXyxy, b: &BoxXyxy) -> f64 {
 /// unspecified).
 pub fn nms(boxes: &[BoxXyxy], scores: &[f64], iou_threshold: f64) -> Result<Vec<usize>> {
     if boxes.len() != scores.len() {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "nms",
             reason: format!("{} boxes but {} scores", boxes.len(), scores.len()),
         });

@@ -31,13 +31,17 @@ impl Default for LabelPolicy {
 /// Why masks were dropped, and what is left.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct PolicyStats {
+    /// Masks given to the policy.
     pub masks_in: u64,
+    /// Dropped as pore: mean grey below `pore_grey`.
     pub dropped_pore: u64,
+    /// Dropped for covering more than `max_area_fraction` of the slice.
     pub dropped_too_large: u64,
     /// Masks painted over completely by smaller masks.
     pub hidden: u64,
     /// Connected pieces smaller than `min_area` removed.
     pub pieces_too_small: u64,
+    /// Labels in the slice's label map.
     pub labels_out: u64,
 }
 
@@ -56,7 +60,7 @@ pub fn masks_to_labels(
     let n = h * w;
     if let Some(g) = grey {
         if g.len() != n {
-            return Err(SegmentError::BadParam {
+            return Err(SegmentError::InvalidParameter {
                 name: "grey",
                 reason: format!("{} values for a {h} x {w} slice", g.len()),
             });
@@ -64,7 +68,7 @@ pub fn masks_to_labels(
     }
     if !(p.max_area_fraction.is_finite() && p.max_area_fraction > 0.0 && p.max_area_fraction <= 1.0)
     {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "max_area_fraction",
             reason: format!("{} must be in (0, 1]", p.max_area_fraction),
         });
@@ -76,7 +80,7 @@ pub fn masks_to_labels(
     let mut order: Vec<usize> = Vec::new();
     for (i, m) in masks.iter().enumerate() {
         if m.mask.len() != n {
-            return Err(SegmentError::BadParam {
+            return Err(SegmentError::InvalidParameter {
                 name: "mask",
                 reason: format!("mask {i} has {} pixels, slice {h} x {w}", m.mask.len()),
             });

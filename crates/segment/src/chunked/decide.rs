@@ -51,7 +51,7 @@ pub(super) fn decide(
     let mut group: Vec<u32> = (0..=n as u32).collect();
     if let Some(thr) = params.merge_over {
         if !(thr.is_finite() && thr > 0.0) {
-            return Err(SegmentError::BadParam {
+            return Err(SegmentError::InvalidParameter {
                 name: "merge threshold",
                 reason: format!("{thr} must be > 0"),
             });

@@ -265,7 +265,7 @@ pub fn bytes_per_voxel(grey_bytes: usize) -> u64 {
 }
 
 fn unsupported(name: &'static str, why: &str) -> SegmentError {
-    SegmentError::BadParam {
+    SegmentError::InvalidParameter {
         name,
         reason: format!("{why} is not available chunk by chunk; segment in memory (a larger --memory-limit) or convert the volume"),
     }
@@ -297,14 +297,14 @@ fn check_supported(params: &SegmentParams) -> Result<()> {
 pub type ChunkProgress<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
 
 pub(super) fn src_err(e: String) -> SegmentError {
-    SegmentError::BadParam {
+    SegmentError::InvalidParameter {
         name: "volume",
         reason: format!("reading a chunk: {e}"),
     }
 }
 
 pub(super) fn store_err(e: String) -> SegmentError {
-    SegmentError::BadParam {
+    SegmentError::InvalidParameter {
         name: "labels",
         reason: format!("storing a chunk: {e}"),
     }

@@ -21,7 +21,7 @@ pub fn plan(
     let core = match opts.core {
         Some(c) => {
             if c.contains(&0) {
-                return Err(SegmentError::BadParam {
+                return Err(SegmentError::InvalidParameter {
                     name: "chunk core",
                     reason: format!("{c:?}: every edge must be >= 1 voxel"),
                 });
@@ -40,7 +40,7 @@ pub fn plan(
                 }
                 if align == [1, 1, 1] {
                     let need = ext([1, 1, 1]) * bpv;
-                    return Err(SegmentError::BadParam {
+                    return Err(SegmentError::InvalidParameter {
                         name: "memory limit",
                         reason: format!(
                             "{} bytes cannot hold one chunk with a halo of {halo} voxels \

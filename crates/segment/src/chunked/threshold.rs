@@ -74,7 +74,7 @@ pub(super) fn global_threshold<T: Grey>(
 ) -> Result<f64> {
     if let Threshold::Manual(t) = params.threshold {
         if !t.is_finite() {
-            return Err(SegmentError::BadParam {
+            return Err(SegmentError::InvalidParameter {
                 name: "threshold",
                 reason: format!("{t} is not finite"),
             });
@@ -84,7 +84,7 @@ pub(super) fn global_threshold<T: Grey>(
     }
     if let Threshold::OtsuLevel(level) = params.threshold {
         if !(level.is_finite() && level > 0.0 && level < 1.0) {
-            return Err(SegmentError::BadParam {
+            return Err(SegmentError::InvalidParameter {
                 name: "iso level",
                 reason: format!(
                     "{level} must be strictly between 0 (the lower class mean) and 1 (the upper)"
@@ -162,11 +162,12 @@ pub(super) fn global_threshold<T: Grey>(
             } else {
                 level
             };
-            let (m0, m1) =
-                class_means(&counts, &centres, otsu).ok_or_else(|| SegmentError::BadParam {
+            let (m0, m1) = class_means(&counts, &centres, otsu).ok_or_else(|| {
+                SegmentError::InvalidParameter {
                     name: "iso level",
                     reason: "Otsu's split left a class empty".into(),
-                })?;
+                }
+            })?;
             let t = m0 + f * (m1 - m0);
             summary.thresholds = vec![t];
             summary.class_means = Some((m0, m1));

@@ -189,7 +189,7 @@ fn valley_cuts(
 }
 
 fn check(o: &StitchOptions) -> Result<()> {
-    let bad = |name, reason: String| Err(SegmentError::BadParam { name, reason });
+    let bad = |name, reason: String| Err(SegmentError::InvalidParameter { name, reason });
     if !(o.min_overlap.is_finite() && o.min_overlap > 0.0 && o.min_overlap <= 1.0) {
         return bad(
             "min_overlap",

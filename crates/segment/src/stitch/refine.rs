@@ -39,7 +39,7 @@ pub fn refine_watershed(
     check_shape(solid.len(), shape)?;
     check_spacing(spacing_m)?;
     if !(o.core_fraction.is_finite() && (0.0..=1.0).contains(&o.core_fraction)) {
-        return Err(SegmentError::BadParam {
+        return Err(SegmentError::InvalidParameter {
             name: "core_fraction",
             reason: format!("{} must be in [0, 1]", o.core_fraction),
         });

@@ -6,7 +6,8 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
-use super::canvas::{self, cell, font, pe, series_colour, Plot, Table};
+use super::canvas::{self, cell, pe, series_colour, Plot, Table};
+use super::text::{self, font};
 use super::StudyFigureError;
 use crate::convergence::Convergence;
 
@@ -53,7 +54,7 @@ impl Plot for ConvergencePlot {
             .axis_desc_style(font(canvas::AXIS_DESC_PX))
             .label_style(font(canvas::TICK_PX))
             .x_label_formatter(&|v| format!("{v:.0}"))
-            .y_label_formatter(&canvas::tick)
+            .y_label_formatter(&text::tick)
             .light_line_style(RGBColor(235, 235, 235))
             .bold_line_style(RGBColor(215, 215, 215))
             .draw()

@@ -5,7 +5,8 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::canvas::{self, cell, decimate, font, pe, series_colour, Plot, Table};
+use super::canvas::{self, cell, decimate, pe, series_colour, Plot, Table};
+use super::text::{self, font};
 use super::{dropped_note, Planned, StudyFigureError};
 use crate::results::{Curve, StudyResults};
 
@@ -149,8 +150,8 @@ pub(crate) fn draw_curves<DB: DrawingBackend>(
         .y_desc("Force (N)")
         .axis_desc_style(font(canvas::AXIS_DESC_PX))
         .label_style(font(canvas::TICK_PX))
-        .x_label_formatter(&canvas::tick)
-        .y_label_formatter(&canvas::tick)
+        .x_label_formatter(&text::tick)
+        .y_label_formatter(&text::tick)
         .light_line_style(RGBColor(235, 235, 235))
         .bold_line_style(RGBColor(215, 215, 215))
         .draw()
@@ -197,7 +198,7 @@ pub(crate) fn draw_curves<DB: DrawingBackend>(
 /// cannot draw the subscript of F_f).
 fn peak_text(c: &Curve) -> String {
     match c.peak_index.and_then(|i| c.force_n.get(i)) {
-        Some(f) => format!(", splitting peak {} N", canvas::sig(*f, 3)),
+        Some(f) => format!(", splitting peak {} N", text::sig(*f, 3)),
         None => ", no peak detected".into(),
     }
 }
@@ -219,7 +220,7 @@ pub fn rate_sweep_figure(
     let mut dropped = 0;
     for &i in &picks {
         let (v, c) = sweep[i];
-        let (s, d) = to_series(c, format!("v = {} m/s", canvas::short(*v, 3)), ID)?;
+        let (s, d) = to_series(c, format!("v = {} m/s", text::short(*v, 3)), ID)?;
         dropped += d;
         series.push(s);
     }
@@ -229,8 +230,8 @@ pub fn rate_sweep_figure(
          velocity decreases towards quasi-static loading (paper Fig. 5).{}",
         sweep.len(),
         series.len(),
-        canvas::short(sweep.last().map(|s| s.0).unwrap_or(f64::NAN), 3),
-        canvas::short(sweep[0].0, 3),
+        text::short(sweep.last().map(|s| s.0).unwrap_or(f64::NAN), 3),
+        text::short(sweep[0].0, 3),
         dropped_note(dropped)
     );
     Ok(Some(Planned {

@@ -24,6 +24,7 @@ pub(crate) mod rendering;
 pub(crate) mod sizes;
 pub(crate) mod slices;
 pub(crate) mod strength;
+mod text;
 
 use std::path::{Path, PathBuf};
 

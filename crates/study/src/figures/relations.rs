@@ -10,9 +10,10 @@ use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
 use super::canvas::{
-    self, cell, column_to_si, fit_curve, fit_withheld, font, pe, series_colour, sig, Plot, Table,
+    self, cell, column_to_si, fit_curve, fit_withheld, pe, series_colour, Plot, Table,
     MIN_FIT_POINTS,
 };
+use super::text::{self, font, sig};
 use super::{dropped_note, fragments_after, grains_before, Planned};
 use crate::results::{FitRecord, Morphology, StudyResults};
 
@@ -32,7 +33,7 @@ pub(crate) struct PointId {
 /// One scatter panel in plot units.
 pub struct ScatterPanel {
     pub(crate) title: String,
-    /// Axis titles, with `_{...}` subscripts (see `canvas::draw_rich_text`).
+    /// Axis titles, with `_{...}` subscripts (see `text::draw_rich_text`).
     pub(crate) x_label: String,
     pub(crate) y_label: String,
     pub(crate) points_label: String,
@@ -56,7 +57,7 @@ pub struct ScatterPlot {
 impl ScatterPlot {
     /// One band height for every panel, so that their axes line up.
     fn band_px(&self) -> u32 {
-        canvas::warning_band_px(
+        text::warning_band_px(
             self.panels
                 .iter()
                 .map(|p| p.warnings.len())
@@ -79,8 +80,8 @@ impl Plot for ScatterPlot {
         let areas = root.split_evenly((1, self.panels.len()));
         let band = self.band_px();
         for (p, a) in self.panels.iter().zip(&areas) {
-            let a = canvas::titled(a, &p.title)?;
-            draw_scatter(&canvas::warning_band(&a, &p.warnings, band)?, p)?;
+            let a = text::titled(a, &p.title)?;
+            draw_scatter(&text::warning_band(&a, &p.warnings, band)?, p)?;
         }
         Ok(())
     }
@@ -228,13 +229,13 @@ fn draw_scatter<DB: DrawingBackend>(
     chart
         .configure_mesh()
         .label_style(font(canvas::TICK_PX))
-        .x_label_formatter(&canvas::tick)
-        .y_label_formatter(&canvas::tick)
+        .x_label_formatter(&text::tick)
+        .y_label_formatter(&text::tick)
         .light_line_style(RGBColor(235, 235, 235))
         .bold_line_style(RGBColor(215, 215, 215))
         .draw()
         .map_err(pe)?;
-    canvas::axis_titles(
+    text::axis_titles(
         area,
         chart.plotting_area().get_pixel_range(),
         &p.x_label,

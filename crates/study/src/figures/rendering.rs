@@ -11,7 +11,8 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::canvas::{self, cell, font, pe, Plot, Table};
+use super::canvas::{self, cell, pe, Plot, Table};
+use super::text::{self, font};
 use super::{Planned, StudyFigureError};
 use crate::results::{BreakageRendering, StudyResults};
 
@@ -323,7 +324,7 @@ impl Plot for RenderPlot {
             ))
             .map_err(pe)?;
             area.draw(&Text::new(
-                format!("{} mm", canvas::short(bar_mm, 2)),
+                format!("{} mm", text::short(bar_mm, 2)),
                 (40, y0 - 40),
                 font(canvas::TICK_PX),
             ))

@@ -5,7 +5,8 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::canvas::{self, cell, font, pe, sig, Plot, Table};
+use super::canvas::{self, cell, pe, Plot, Table};
+use super::text::{self, font, sig};
 use super::{dropped_note, fragments_after, grains_before, Planned, StudyFigureError};
 use crate::results::StudyResults;
 
@@ -73,7 +74,7 @@ impl Plot for SizePlot {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         let areas = root.split_evenly((1, self.panels.len()));
         for (p, a) in self.panels.iter().zip(&areas) {
-            draw_hist(&canvas::titled(a, &p.title)?, p)?;
+            draw_hist(&text::titled(a, &p.title)?, p)?;
         }
         Ok(())
     }

@@ -9,7 +9,8 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::canvas::{self, cell, font, pe, Plot, Raster, Table};
+use super::canvas::{self, cell, pe, Plot, Raster, Table};
+use super::text::{self, font};
 use super::{Planned, StudyFigureError};
 use crate::results::{SegmentationSlices, SliceSample, StudyResults};
 
@@ -296,7 +297,7 @@ fn check(s: &SegmentationSlices) -> Result<(), String> {
 
 /// Micrometres for the caption and footer: "20 µm", "12.5 µm".
 fn um(v_m: f64) -> String {
-    format!("{} µm", canvas::short(v_m * 1e6, 4))
+    format!("{} µm", text::short(v_m * 1e6, 4))
 }
 
 /// The segmentation check figure: the stored slices side by side at the same scale, each with
@@ -381,17 +382,17 @@ pub fn segmentation_figure(
                 format!(
                     "({letter}) slice z = {}, {} mm deep",
                     s.z,
-                    canvas::sig(z_mm, 3)
+                    text::sig(z_mm, 3)
                 ),
                 format!(
                     "{} grain{}, {} % foreground",
                     st.n_labels,
                     if st.n_labels == 1 { "" } else { "s" },
-                    canvas::short(100.0 * st.foreground_fraction, 3)
+                    text::short(100.0 * st.foreground_fraction, 3)
                 ),
             ],
             bar_px: (bar_mm * 1e-3 / (step * dx) * sw as f64 / s.width as f64).round() as i32,
-            bar_label: format!("{} mm", canvas::short(bar_mm, 2)),
+            bar_label: format!("{} mm", text::short(bar_mm, 2)),
             raster: raster.clone(),
         });
         table.rows.push(vec![
@@ -424,8 +425,8 @@ pub fn segmentation_figure(
     let footer = format!(
         "Voxel size {voxel}; {pixel}; grey window (1st–99th percentile) {} – {}; \
          outlines: boundary pixels of each label, one colour per label",
-        canvas::sig(w[0], 4),
-        canvas::sig(w[1], 4)
+        text::sig(w[0], 4),
+        text::sig(w[1], 4)
     );
     let zs: Vec<String> = counts.iter().map(|c| c.0.to_string()).collect();
     let ns: Vec<String> = counts.iter().map(|c| c.1.to_string()).collect();
@@ -448,8 +449,8 @@ pub fn segmentation_figure(
          ({} – {} grey units); voxel size {voxel}; scale bars in mm.{down}",
         zs.join(", "),
         ns.join(", "),
-        canvas::sig(w[0], 4),
-        canvas::sig(w[1], 4),
+        text::sig(w[0], 4),
+        text::sig(w[1], 4),
     );
     let n = seg.slices.len() as i32;
     Ok(Some(Planned {

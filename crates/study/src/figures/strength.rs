@@ -7,9 +7,8 @@ use plotters::coord::Shift;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
-use super::canvas::{
-    self, cell, fit_withheld, font, pe, series_colour, sig, Plot, Table, MIN_FIT_POINTS,
-};
+use super::canvas::{self, cell, fit_withheld, pe, series_colour, Plot, Table, MIN_FIT_POINTS};
+use super::text::{self, font, sig};
 use super::{Planned, StudyFigureError};
 use crate::results::{StudyResults, WeibullSummary};
 
@@ -54,7 +53,7 @@ impl StrengthPlot {
 
 impl Plot for StrengthPlot {
     fn size(&self) -> (u32, u32) {
-        let h = canvas::PANEL_H + 60 + canvas::warning_band_px(self.warnings.len());
+        let h = canvas::PANEL_H + 60 + text::warning_band_px(self.warnings.len());
         if self.two_panels() {
             (2 * canvas::PANEL_W, h)
         } else {
@@ -63,10 +62,10 @@ impl Plot for StrengthPlot {
     }
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
-        let root = canvas::warning_band(
+        let root = text::warning_band(
             root,
             &self.warnings,
-            canvas::warning_band_px(self.warnings.len()),
+            text::warning_band_px(self.warnings.len()),
         )?;
         let two = self.two_panels();
         let (left, right) = if two {
@@ -75,9 +74,9 @@ impl Plot for StrengthPlot {
         } else {
             (root.clone(), None)
         };
-        self.draw_per_grain(&canvas::titled(&left, "(a) crushing strength per grain")?)?;
+        self.draw_per_grain(&text::titled(&left, "(a) crushing strength per grain")?)?;
         if let Some(r) = right {
-            self.draw_survival(&canvas::titled(&r, "(b) probability of survival")?)?;
+            self.draw_survival(&text::titled(&r, "(b) probability of survival")?)?;
         }
         Ok(())
     }
@@ -111,7 +110,7 @@ impl Plot for StrengthPlot {
     }
 }
 
-/// Axis titles with `_{...}` subscripts (see `canvas::draw_rich_text`).
+/// Axis titles with `_{...}` subscripts (see `text::draw_rich_text`).
 const STRENGTH_TITLE: &str = "Crushing strength σ_{f} (MPa)";
 const SURVIVAL_TITLE: &str = "Probability of survival P_{s}";
 const X_AREA: u32 = 80;
@@ -145,13 +144,13 @@ impl StrengthPlot {
         chart
             .configure_mesh()
             .label_style(font(canvas::TICK_PX))
-            .x_label_formatter(&canvas::tick)
-            .y_label_formatter(&canvas::tick)
+            .x_label_formatter(&text::tick)
+            .y_label_formatter(&text::tick)
             .light_line_style(RGBColor(235, 235, 235))
             .bold_line_style(RGBColor(215, 215, 215))
             .draw()
             .map_err(pe)?;
-        canvas::axis_titles(
+        text::axis_titles(
             area,
             chart.plotting_area().get_pixel_range(),
             "Grain / test number",
@@ -209,13 +208,13 @@ impl StrengthPlot {
         chart
             .configure_mesh()
             .label_style(font(canvas::TICK_PX))
-            .x_label_formatter(&canvas::tick)
-            .y_label_formatter(&canvas::tick)
+            .x_label_formatter(&text::tick)
+            .y_label_formatter(&text::tick)
             .light_line_style(RGBColor(235, 235, 235))
             .bold_line_style(RGBColor(215, 215, 215))
             .draw()
             .map_err(pe)?;
-        canvas::axis_titles(
+        text::axis_titles(
             area,
             chart.plotting_area().get_pixel_range(),
             STRENGTH_TITLE,

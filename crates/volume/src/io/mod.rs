@@ -18,19 +18,23 @@ use crate::voxel::DType;
 use std::io::Read;
 use std::path::Path;
 
+/// Byte order of raw files.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Endian {
+    /// Least significant byte first (x86, most scanners' raw exports).
     #[serde(alias = "le")]
     #[cfg_attr(feature = "clap", value(alias = "le"))]
     Little,
+    /// Most significant byte first.
     #[serde(alias = "be")]
     #[cfg_attr(feature = "clap", value(alias = "be"))]
     Big,
 }
 
 impl Endian {
+    /// `little`/`le` or `big`/`be`, any case.
     pub fn parse(s: &str) -> Option<Endian> {
         match s.to_ascii_lowercase().as_str() {
             "little" | "le" => Some(Endian::Little),
@@ -43,8 +47,11 @@ impl Endian {
 /// How to interpret a headerless raw file.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RawSpec {
+    /// [nz, ny, nx] voxels.
     pub shape: [usize; 3],
+    /// Element type.
     pub dtype: DType,
+    /// Byte order of multi-byte elements.
     pub endian: Endian,
     /// Bytes to skip before the voxels.
     pub offset: usize,
@@ -54,12 +61,19 @@ pub struct RawSpec {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Format {
+    /// A multi-page TIFF stack.
     Tiff,
+    /// A folder of single-slice TIFF or PNG files, in natural order.
     SliceDir,
+    /// One PNG slice.
     Png,
+    /// Headerless raw voxels ([`RawSpec`]).
     Raw,
+    /// NRRD (raw or gzip payload).
     Nrrd,
+    /// NIfTI-1 `.nii`.
     Nifti,
+    /// NIfTI-1 gzip-compressed `.nii.gz`.
     NiftiGz,
     /// A Zarr folder (v3, or v2 to read; OME-Zarr voxel size).
     Zarr,
@@ -106,7 +120,9 @@ pub(crate) fn expect_end(path: &Path, r: &mut dyn std::io::Read, what: &str) -> 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SpacingSource {
+    /// Read from the file's header.
     File,
+    /// Given by the user (`--voxel-size`), replacing the file's.
     Override,
     /// The file carried none: 1 m per voxel placeholder; commands must warn.
     Missing,
@@ -185,7 +201,7 @@ pub fn detect_format(path: &Path, raw: bool) -> Result<Format> {
         ));
     }
     match ext_lower(path).as_str() {
-        "raw" | "bin" | "vol" => Err(VolumeError::Argument(format!(
+        "raw" | "bin" | "vol" => Err(VolumeError::invalid("format", format!(
             "{}: raw file: give --shape ZxYxX --dtype u8|u16|f32 [--endian little|big]",
             path.display()
         ))),
@@ -262,19 +278,24 @@ pub fn output_format(path: &Path) -> Result<Format> {
         "nii.gz" => Ok(Format::NiftiGz),
         "raw" | "bin" => Ok(Format::Raw),
         "zarr" => Ok(Format::Zarr),
-        e => Err(VolumeError::Argument(format!(
-            "{}: cannot write `.{e}` files (use .tif, .nrrd, .nii, .nii.gz, .raw or .zarr)",
-            path.display()
-        ))),
+        e => Err(VolumeError::invalid(
+            "format",
+            format!(
+                "{}: cannot write `.{e}` files (use .tif, .nrrd, .nii, .nii.gz, .raw or .zarr)",
+                path.display()
+            ),
+        )),
     }
 }
 
 /// Options for [`write_volume_with`].
 #[derive(Clone, Copy, Debug, Default)]
 pub struct WriteOptions {
+    /// Compression of TIFF output.
     pub tiff_compression: TiffCompression,
     /// NRRD payload gzip-compressed (default true).
     pub nrrd_raw: bool,
+    /// Byte order of raw output (default little-endian).
     pub raw_endian: Option<Endian>,
 }
 
@@ -283,6 +304,7 @@ pub fn write_volume(path: &Path, v: &AnyVolume) -> Result<()> {
     write_volume_with(path, v, &WriteOptions::default())
 }
 
+/// Write a volume atomically with explicit [`WriteOptions`]; the format follows the extension.
 pub fn write_volume_with(path: &Path, v: &AnyVolume, o: &WriteOptions) -> Result<()> {
     match output_format(path)? {
         Format::Tiff => write_atomic_seek(path, |w| {

@@ -19,9 +19,12 @@ use tiff::ColorType;
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum TiffCompression {
+    /// Uncompressed.
     #[default]
     None,
+    /// LZW.
     Lzw,
+    /// Deflate (zlib).
     Deflate,
 }
 
@@ -385,12 +388,16 @@ pub(crate) fn nbytes(v: &AnyVolume) -> usize {
 pub struct TiffPages {
     path: std::path::PathBuf,
     d: Decoder<BufReader<std::fs::File>>,
+    /// [pages, height, width].
     pub shape: [usize; 3],
+    /// Element type of every page.
     pub dtype: DType,
+    /// Voxel size (z, y, x), m, when the file records one.
     pub spacing: Option<[f64; 3]>,
 }
 
 impl TiffPages {
+    /// Opens a stack and checks that every page has the same size and type.
     pub fn open(path: &Path) -> Result<TiffPages> {
         let f = std::fs::File::open(path).map_err(|e| VolumeError::io(path, e))?;
         let mut d = Decoder::new(BufReader::with_capacity(1 << 20, f))

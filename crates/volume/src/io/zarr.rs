@@ -187,15 +187,19 @@ pub fn read_zarr(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
 /// Slabs of whole z-slices handed to [`write_zarr_from_slices`]: `fill(z0, buf)` writes slices
 /// z0.. into `buf` (C order, as many slices as `buf` holds).
 pub trait SliceSource {
+    /// Fills `buf` with u8 slices from `_z0` on (sources of u8 volumes).
     fn fill_u8(&mut self, _z0: usize, _buf: &mut [u8]) -> Result<()> {
         unreachable!("a source fills the type it declares")
     }
+    /// Fills `buf` with u16 slices from `_z0` on (sources of u16 volumes).
     fn fill_u16(&mut self, _z0: usize, _buf: &mut [u16]) -> Result<()> {
         unreachable!("a source fills the type it declares")
     }
+    /// Fills `buf` with u32 slices from `_z0` on (sources of label volumes).
     fn fill_u32(&mut self, _z0: usize, _buf: &mut [u32]) -> Result<()> {
         unreachable!("a source fills the type it declares")
     }
+    /// Fills `buf` with f32 slices from `_z0` on (sources of float volumes).
     fn fill_f32(&mut self, _z0: usize, _buf: &mut [f32]) -> Result<()> {
         unreachable!("a source fills the type it declares")
     }
@@ -410,6 +414,7 @@ pub struct ZarrLabels {
 }
 
 impl ZarrLabels {
+    /// Opens a Zarr label array (u32, or any unsigned type widened) for box reads.
     pub fn open(path: &Path) -> Result<ZarrLabels> {
         let store = Arc::new(FilesystemStore::new(path).map_err(|e| zerr(path, e))?);
         let (array_path, spacing) = match zarrs::group::Group::open(store.clone(), "/") {
@@ -478,10 +483,10 @@ impl ZarrLabels {
     /// The labels of the box `lo..=hi` (z, y, x), C order.
     pub fn read_box(&self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<u32>> {
         if (0..3).any(|k| lo[k] > hi[k] || hi[k] >= self.shape[k]) {
-            return Err(VolumeError::Argument(format!(
-                "box {lo:?}..={hi:?} outside {:?}",
-                self.shape
-            )));
+            return Err(VolumeError::invalid(
+                "box",
+                format!("box {lo:?}..={hi:?} outside {:?}", self.shape),
+            ));
         }
         let mut subset: Vec<std::ops::Range<u64>> = vec![0..1; self.lead];
         subset.extend((0..3).map(|k| lo[k] as u64..hi[k] as u64 + 1));
@@ -511,8 +516,8 @@ impl ZarrLabels {
     /// Like [`Self::read_box`], but read in pieces of at most `piece_bytes` (rounded up to
     /// whole stored chunk rows) copied into the result: a read of a box holds its decoded
     /// bytes and the converted copy at once, so one large read of a band of slices peaks at
-    /// twice its size (measured: 1948 MiB under a 2 GB limit on bench/scale); pieces keep the
-    /// peak at the box plus twice one piece.
+    /// twice its size (bench/scale/README.md); pieces keep the peak at the box plus twice one
+    /// piece.
     pub fn read_box_in_pieces(
         &self,
         lo: [usize; 3],
@@ -520,10 +525,10 @@ impl ZarrLabels {
         piece_bytes: usize,
     ) -> Result<Vec<u32>> {
         if (0..3).any(|k| lo[k] > hi[k] || hi[k] >= self.shape[k]) {
-            return Err(VolumeError::Argument(format!(
-                "box {lo:?}..={hi:?} outside {:?}",
-                self.shape
-            )));
+            return Err(VolumeError::invalid(
+                "box",
+                format!("box {lo:?}..={hi:?} outside {:?}", self.shape),
+            ));
         }
         let lead = vec![0u64; self.lead + 3];
         let chunk: [usize; 3] = self

@@ -91,10 +91,10 @@ impl ZarrBoxReader {
 
     fn subset(&self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<std::ops::Range<u64>>> {
         if (0..3).any(|k| lo[k] >= hi[k] || hi[k] > self.shape[k]) {
-            return Err(VolumeError::Argument(format!(
-                "box {lo:?}..{hi:?} outside {:?}",
-                self.shape
-            )));
+            return Err(VolumeError::invalid(
+                "box",
+                format!("box {lo:?}..{hi:?} outside {:?}", self.shape),
+            ));
         }
         let mut s: Vec<std::ops::Range<u64>> = vec![0..1; self.lead];
         s.extend((0..3).map(|k| lo[k] as u64..hi[k] as u64));
@@ -136,11 +136,14 @@ impl ZarrBoxReader {
 
     fn typed(&self, want: DType) -> Result<()> {
         if self.dtype != want {
-            return Err(VolumeError::Argument(format!(
-                "{}: read as {want:?} but stored as {:?}",
-                self.path.display(),
-                self.dtype
-            )));
+            return Err(VolumeError::invalid(
+                "box",
+                format!(
+                    "{}: read as {want:?} but stored as {:?}",
+                    self.path.display(),
+                    self.dtype
+                ),
+            ));
         }
         Ok(())
     }
@@ -275,10 +278,13 @@ impl ZarrBoxWriter {
     ) -> Result<Vec<std::ops::Range<u64>>> {
         let n: usize = (0..3).map(|k| hi[k].saturating_sub(lo[k])).product();
         if (0..3).any(|k| lo[k] >= hi[k] || hi[k] > self.shape[k]) || n != len {
-            return Err(VolumeError::Argument(format!(
-                "box {lo:?}..{hi:?} of {len} voxels does not fit {:?}",
-                self.shape
-            )));
+            return Err(VolumeError::invalid(
+                "box",
+                format!(
+                    "box {lo:?}..{hi:?} of {len} voxels does not fit {:?}",
+                    self.shape
+                ),
+            ));
         }
         Ok((0..3).map(|k| lo[k] as u64..hi[k] as u64).collect())
     }

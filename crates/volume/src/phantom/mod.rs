@@ -19,6 +19,7 @@ use crate::polytope::{scale, Solid, V3};
 use crate::volume::Volume;
 use rand::{Rng, SeedableRng};
 
+/// How closely the grains of a phantom are packed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
@@ -36,11 +37,15 @@ pub struct PhantomParams {
     pub shape: [usize; 3],
     /// Isotropic voxel size in metres.
     pub voxel_size_m: f64,
+    /// Grains asked for (fewer when the box is full).
     pub n_grains: usize,
+    /// Dense or sparse packing.
     pub packing: Packing,
+    /// Seed of every random choice.
     pub seed: u64,
     /// Volume-equivalent diameter range before fitting to the box, metres.
     pub d_min_m: f64,
+    /// Largest volume-equivalent diameter, m.
     pub d_max_m: f64,
     /// Fraction of grains with a second lobe (non-convex).
     pub lobe_probability: f64,
@@ -56,6 +61,7 @@ pub struct PhantomParams {
     pub gap_m: f64,
     /// Grey values of pore and grain before blur and noise (u16 output).
     pub pore_grey: f64,
+    /// Grey value of grain before blur and noise.
     pub grain_grey: f64,
 }
 
@@ -85,41 +91,59 @@ impl Default for PhantomParams {
 /// frame whose origin is the corner of voxel (0, 0, 0)).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct GrainTruth {
+    /// Label in the truth volume.
     pub label: u32,
+    /// Centroid (x, y, z), m.
     pub centroid_m: V3,
+    /// Exact volume, m³.
     pub volume_m3: f64,
+    /// Exact surface area, m².
     pub area_m2: f64,
+    /// Volume-equivalent diameter (6 V / pi)^(1/3), m.
     pub d_eq_m: f64,
     /// Extents along the principal axes of inertia, a >= b >= c.
     pub a_m: f64,
+    /// Intermediate extent.
     pub b_m: f64,
+    /// Smallest extent.
     pub c_m: f64,
     /// Unit principal axes (major, intermediate, minor), (x, y, z).
     pub axes: [V3; 3],
+    /// Elongation index b / a.
     pub ei: f64,
+    /// Flatness index c / b.
     pub fi: f64,
+    /// Wadell sphericity (36 pi V²)^(1/3) / A.
     pub si: f64,
+    /// Whether the grain is one convex polytope (no second lobe).
     pub convex: bool,
+    /// Whether it reaches the volume's border.
     pub touches_border: bool,
     /// Voxels labelled with this grain in `labels`.
     pub n_voxels: u64,
 }
 
+/// A generated phantom: grey volume, truth labels and the exact grains behind them.
 pub struct Phantom {
+    /// The synthetic scan (blurred, noisy, u16).
     pub grey: Volume<u16>,
+    /// Truth labels of voxel centres (0 = pore).
     pub labels: Volume<u32>,
+    /// Exact geometry of each grain, label order.
     pub grains: Vec<GrainTruth>,
     /// The analytic grains, label i + 1 = `solids[i]`.
     pub solids: Vec<Solid>,
     /// Factor applied to the requested diameter range to fit the box.
     pub size_scale: f64,
+    /// Grain pairs in contact.
     pub n_contacts: usize,
+    /// The parameters it was made from.
     pub params: PhantomParams,
 }
 
 /// The checks [`generate`] makes before any work: shape, memory, sizes, counts.
 pub fn validate(p: &PhantomParams) -> Result<()> {
-    let bad = |m: String| Err(VolumeError::Argument(m));
+    let bad = |m: String| Err(VolumeError::invalid("phantom", m));
     if p.shape.iter().any(|&n| n < 8) {
         return bad(format!(
             "phantom shape {:?}: each dimension must be at least 8 voxels",
@@ -428,7 +452,7 @@ fn write_files(ph: &Phantom, dir: &std::path::Path) -> Result<()> {
             "touches_border",
             "n_voxels",
         ])
-        .map_err(|e| VolumeError::Argument(e.to_string()))?;
+        .map_err(|e| VolumeError::io(dir, e.into()))?;
         for g in &ph.grains {
             w.write_record([
                 g.label.to_string(),
@@ -448,7 +472,7 @@ fn write_files(ph: &Phantom, dir: &std::path::Path) -> Result<()> {
                 g.touches_border.to_string(),
                 g.n_voxels.to_string(),
             ])
-            .map_err(|e| VolumeError::Argument(e.to_string()))?;
+            .map_err(|e| VolumeError::io(dir, e.into()))?;
         }
         w.flush().map_err(|e| VolumeError::io(dir, e))?;
     }

@@ -6,6 +6,7 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
+/// The voxelised phantom before blur and noise.
 pub struct Rendered {
     /// Solid fraction per voxel in [0, 1].
     pub fraction: Vec<f32>,

@@ -26,8 +26,11 @@ pub struct SpherePack {
     pub radii: Vec<f64>,
     /// Grey of pore and grain, and the noise sd (grey units).
     pub pore: f64,
+    /// Grey of grain.
     pub grain: f64,
+    /// Noise standard deviation, grey units.
     pub noise_sd: f64,
+    /// Seed of the noise.
     pub seed: u64,
     /// Sphere indices sorted by their lowest z (for the slab search) and that lowest z.
     order: Vec<(f64, u32)>,
@@ -36,9 +39,11 @@ pub struct SpherePack {
 /// Parameters of [`pack`].
 #[derive(Clone, Copy, Debug)]
 pub struct SphereParams {
+    /// (z, y, x) voxels.
     pub shape: [usize; 3],
     /// Radius range, voxels.
     pub r_min: f64,
+    /// Largest radius, voxels.
     pub r_max: f64,
     /// Centre distance over the sum of radii at which spheres may sit (< 1: overlap).
     pub contact: f64,
@@ -46,12 +51,13 @@ pub struct SphereParams {
     pub solid_fraction: f64,
     /// Noise sd as a fraction of the grain-pore contrast.
     pub noise: f64,
+    /// Seed of the placement and the noise.
     pub seed: u64,
 }
 
 /// Random sequential addition (module docs).
 pub fn pack(p: &SphereParams) -> Result<SpherePack> {
-    let bad = |m: String| Err(VolumeError::Argument(m));
+    let bad = |m: String| Err(VolumeError::invalid("phantom", m));
     if p.shape.contains(&0) {
         return bad(format!(
             "sphere phantom shape {:?} has an empty axis",

@@ -23,6 +23,12 @@
 use crate::error::{Result, SegmentError};
 use rayon::prelude::*;
 
+mod binned;
+mod packed;
+use binned::Binned;
+use packed::Packed;
+pub use packed::LANES;
+
 /// Forest hyper-parameters.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ForestParams {
@@ -190,7 +196,7 @@ pub fn fit(
     y: &[bool],
     params: &ForestParams,
 ) -> Result<RandomForest> {
-    let bad = |name: &'static str, reason: String| SegmentError::BadParam { name, reason };
+    let bad = |name: &'static str, reason: String| SegmentError::InvalidParameter { name, reason };
     let n = y.len();
     if n == 0 || n_features == 0 || x.len() != n * n_features {
         return Err(bad(
@@ -395,14 +401,14 @@ impl RandomForest {
     /// Checks the structure (used after loading a model file).
     pub fn validate(&self) -> Result<()> {
         if self.trees.is_empty() || self.n_features == 0 {
-            return Err(SegmentError::BadParam {
+            return Err(SegmentError::InvalidParameter {
                 name: "forest",
                 reason: "no tree or no feature".into(),
             });
         }
         for (t, tree) in self.trees.iter().enumerate() {
             tree.check(self.n_features)
-                .map_err(|e| SegmentError::BadParam {
+                .map_err(|e| SegmentError::InvalidParameter {
                     name: "forest",
                     reason: format!("tree {t}: {e}"),
                 })?;
@@ -429,7 +435,7 @@ impl RandomForest {
     pub fn predict_proba(&self, rows: &[f32], out: &mut [f32]) -> Result<()> {
         let nf = self.n_features;
         if rows.len() != out.len() * nf {
-            return Err(SegmentError::BadParam {
+            return Err(SegmentError::InvalidParameter {
                 name: "prediction rows",
                 reason: format!("{} values for {} rows of {nf}", rows.len(), out.len()),
             });
@@ -460,227 +466,6 @@ impl RandomForest {
                 o.iter_mut().for_each(|v| *v *= inv);
             });
         Ok(())
-    }
-}
-
-/// The forest on quantised features: every threshold of feature f is one of at most 255
-/// distinct values (the training bin edges), so a row can be replaced by its bin indices
-/// (`#edges < x`, one byte per feature) and `x <= edges[b]` by `bin <= b`, exactly. Rows
-/// shrink from 4 to 1 byte per feature and nodes to 8 bytes, so a block of rows and the top
-/// of a tree stay in L1: the same result as the float walk, several times faster.
-struct Binned {
-    edges: Vec<Vec<f32>>,
-    /// `edges` padded to 255 entries with +inf.
-    padded: Vec<[f32; 255]>,
-    trees: Vec<BTree>,
-}
-
-#[derive(Clone, Copy)]
-#[repr(C)]
-struct BNode {
-    /// Left child; the right child is `left + 1` (how `fit` allocates them). A leaf points
-    /// to itself with bin 255, which every row satisfies.
-    left: u32,
-    feature: u16,
-    bin: u8,
-    _pad: u8,
-}
-
-struct BTree {
-    nodes: Vec<BNode>,
-    value: Vec<f32>,
-}
-
-impl Binned {
-    /// `None` when the forest does not fit the byte layout (a model not made by `fit`).
-    // `i` indexes the tree's four parallel arrays.
-    #[allow(clippy::needless_range_loop)]
-    fn new(f: &RandomForest) -> Option<Self> {
-        if f.n_features > u16::MAX as usize {
-            return None;
-        }
-        let mut edges: Vec<Vec<f32>> = vec![Vec::new(); f.n_features];
-        for t in &f.trees {
-            for i in 0..t.feature.len() {
-                if t.feature[i] >= 0 {
-                    edges[t.feature[i] as usize].push(t.threshold[i]);
-                }
-            }
-        }
-        for e in edges.iter_mut() {
-            e.sort_by(|a, b| a.total_cmp(b));
-            e.dedup();
-            if e.len() > 255 {
-                return None;
-            }
-        }
-        let mut trees = Vec::with_capacity(f.trees.len());
-        for t in &f.trees {
-            let n = t.feature.len();
-            let mut nodes = Vec::with_capacity(n);
-            let mut value = vec![0f32; n];
-            for i in 0..n {
-                if t.feature[i] < 0 {
-                    nodes.push(BNode {
-                        left: i as u32,
-                        feature: 0,
-                        bin: 255,
-                        _pad: 0,
-                    });
-                    value[i] = t.threshold[i];
-                } else {
-                    if t.right[i] != t.left[i] + 1 {
-                        return None;
-                    }
-                    let fe = t.feature[i] as usize;
-                    let b = edges[fe].partition_point(|&e| e < t.threshold[i]);
-                    nodes.push(BNode {
-                        left: t.left[i],
-                        feature: fe as u16,
-                        bin: b as u8,
-                        _pad: 0,
-                    });
-                }
-            }
-            trees.push(BTree { nodes, value });
-        }
-        let padded = edges
-            .iter()
-            .map(|e| {
-                let mut p = [f32::INFINITY; 255];
-                p[..e.len()].copy_from_slice(e);
-                p
-            })
-            .collect();
-        Some(Self {
-            edges,
-            padded,
-            trees,
-        })
-    }
-
-    /// Bin indices of the rows of `r` into `q` (NaN to 255: right at every split, as the
-    /// float walk sends it). Edges are padded to 255 with +inf so the search is a fixed
-    /// 8-step branch-free bisection.
-    fn quantise(&self, r: &[f32], q: &mut Vec<u8>) {
-        let nf = self.edges.len();
-        q.clear();
-        q.resize(r.len(), 0);
-        for (row, qr) in r.chunks(nf).zip(q.chunks_mut(nf)) {
-            for ((x, e), o) in row.iter().zip(&self.padded).zip(qr.iter_mut()) {
-                let mut lo = 0usize;
-                for step in [128usize, 64, 32, 16, 8, 4, 2, 1] {
-                    lo += ((e[lo + step - 1] < *x) as usize) * step;
-                }
-                *o = if x.is_nan() { 255 } else { lo as u8 };
-            }
-        }
-    }
-}
-
-impl BTree {
-    fn add_block(&self, q: &[u8], nf: usize, o: &mut [f32]) {
-        let nodes = &self.nodes[..];
-        let n = o.len();
-        let mut k0 = 0;
-        while k0 < n {
-            // A full group of lanes; past the end the last row is walked again and dropped.
-            let base: [usize; LANES] = std::array::from_fn(|l| (k0 + l).min(n - 1) * nf);
-            let mut cur = [0u32; LANES];
-            loop {
-                let mut moved = 0u32;
-                for l in 0..LANES {
-                    let c = cur[l];
-                    let nd = nodes[c as usize];
-                    let x = q[base[l] + nd.feature as usize];
-                    let next = nd.left + (x > nd.bin) as u32;
-                    moved |= next ^ c;
-                    cur[l] = next;
-                }
-                if moved == 0 {
-                    break;
-                }
-            }
-            for l in 0..LANES.min(n - k0) {
-                o[k0 + l] += self.value[cur[l] as usize];
-            }
-            k0 += LANES;
-        }
-    }
-}
-
-/// Rows walked down a tree together by [`RandomForest::predict_proba`].
-pub const LANES: usize = 8;
-
-#[derive(Clone, Copy)]
-#[repr(C)]
-struct PNode {
-    feature: u32,
-    threshold: f32,
-    child: [u32; 2],
-}
-
-/// A tree in one array of 16-byte nodes, leaves as self-loops, values apart.
-struct Packed {
-    nodes: Vec<PNode>,
-    value: Vec<f32>,
-}
-
-impl Packed {
-    // `i` indexes the tree's four parallel arrays.
-    #[allow(clippy::needless_range_loop)]
-    fn new(t: &Tree) -> Self {
-        let n = t.feature.len();
-        let mut nodes = Vec::with_capacity(n);
-        let mut value = vec![0f32; n];
-        for i in 0..n {
-            if t.feature[i] < 0 {
-                nodes.push(PNode {
-                    feature: 0,
-                    threshold: f32::INFINITY,
-                    child: [i as u32, i as u32],
-                });
-                value[i] = t.threshold[i];
-            } else {
-                nodes.push(PNode {
-                    feature: t.feature[i] as u32,
-                    threshold: t.threshold[i],
-                    child: [t.left[i], t.right[i]],
-                });
-            }
-        }
-        Self { nodes, value }
-    }
-
-    /// Adds this tree's leaf value of every row of `r` to `o`.
-    fn add_block(&self, r: &[f32], nf: usize, o: &mut [f32]) {
-        let nodes = &self.nodes[..];
-        let mut k0 = 0;
-        while k0 < o.len() {
-            let w = LANES.min(o.len() - k0);
-            let mut cur = [0u32; LANES];
-            loop {
-                let mut moved = false;
-                for l in 0..w {
-                    let c = cur[l] as usize;
-                    let nd = nodes[c];
-                    let x = r[(k0 + l) * nf + nd.feature as usize];
-                    // x <= t goes to child 0 (a leaf's +inf sends any finite x to itself;
-                    // NaN goes right, as in `Tree::predict`, and a leaf's right is itself).
-                    #[allow(clippy::neg_cmp_op_on_partial_ord)]
-                    let next = nd.child[!(x <= nd.threshold) as usize];
-                    moved |= next as usize != c;
-                    cur[l] = next;
-                }
-                if !moved {
-                    break;
-                }
-            }
-            for l in 0..w {
-                o[k0 + l] += self.value[cur[l] as usize];
-            }
-            k0 += w;
-        }
     }
 }
 

@@ -9,8 +9,8 @@
 //! at least 0.2 mm lies in 0.2-0.4 mm; a trend agrees when the fitted slope has the paper's
 //! sign; R^2 and MSE are reported, not judged (the paper's come from 30-grain scatter).
 
+use super::{escape, rich_html};
 use crate::figures::MIN_FRAGMENT_BLOCKS;
-use crate::report::{escape, rich_html};
 use crate::results::{FitRecord, StudyResults, WeibullSummary};
 use serde::Serialize;
 use std::fmt::Write;

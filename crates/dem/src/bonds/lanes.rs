@@ -24,9 +24,7 @@
 //! lane values. Without AVX2 (or on other architectures) [`BondTable::eval4`] calls the
 //! scalar path four times.
 
-use crate::bond_kernel::{
-    event, BondForces, BondHist, BondState, BondTable, HotBond, LANE_HIST, LANE_OUT,
-};
+use super::{event, BondForces, BondHist, BondState, BondTable, HotBond, LANE_HIST, LANE_OUT};
 use crate::cpu::Avx2;
 use crate::law::parallel_bond::BreakMode;
 use crate::motion::integrate::Body;

@@ -2,9 +2,9 @@
 //! copy of the bond constants.
 //!
 //! Why a copy: [`Bond`] carries what the outputs need (face polygon in the world, its area and
-//! normal at the start) and keeps its section polygon in a heap vector of its own, so the
-//! force loop walked ~3,400 scattered allocations per step and called the law through a
-//! by-value struct return. Here the constants the loop reads sit in one array in bond order
+//! normal at the start) and keeps its section polygon in a heap vector of its own, so a loop
+//! over bonds would visit one scattered allocation per bond per step and call the law through
+//! a by-value struct return. Here the constants the loop reads sit in one array in bond order
 //! and the section polygons of all bonds in one flat table, and the evaluation writes only
 //! what the rest of the step reads (forces and torques; stresses and the break/release flags
 //! in separate small arrays). The arithmetic is the same expression for expression as the
@@ -18,6 +18,8 @@ use crate::law::parallel_bond::{
 use crate::model::bond::Bond;
 use crate::motion::integrate::{rot_log, Body};
 use glam::{DMat3, DQuat, DVec3};
+
+pub(crate) mod lanes;
 
 /// State of one bond that the rest of the step reads.
 #[derive(Clone, Copy, Debug, Default)]
@@ -123,8 +125,8 @@ pub(crate) struct HotBond {
 pub(crate) struct BondTable {
     pub hot: Vec<HotBond>,
     fibres: Vec<[f64; 2]>,
-    /// The same constants by field, for the four-lane evaluation (`bond_lanes`).
-    pub soa: crate::bond_lanes::BondSoa,
+    /// The same constants by field, for the four-lane evaluation (`bonds::lanes`).
+    pub soa: lanes::BondSoa,
 }
 
 impl BondTable {
@@ -164,7 +166,7 @@ impl BondTable {
                 .fold(0.0, f64::max)
                 * (1.0 + 1e-12)
         };
-        let soa = crate::bond_lanes::BondSoa::new(&hot, r_bound);
+        let soa = lanes::BondSoa::new(&hot, r_bound);
         BondTable { hot, fibres, soa }
     }
 
