@@ -31,12 +31,16 @@ use grainbreak_morph::TriMesh;
 /// What went wrong, by stage (each keeps the crusher's own error as its source).
 #[derive(Debug, thiserror::Error)]
 pub enum CrushError {
+    /// The grain mesh was refused.
     #[error("grain: {0}")]
     Grain(#[source] DemError),
+    /// The block model could not be built.
     #[error("block model: {0}")]
     Model(#[source] DemError),
+    /// The crusher could not be set up (parameters, time step).
     #[error("crusher: {0}")]
     Setup(#[source] DemError),
+    /// The run failed (instability, interruption).
     #[error("crush: {0}")]
     Run(#[source] DemError),
 }
@@ -44,9 +48,13 @@ pub enum CrushError {
 /// A finished crush: the crusher in its final state (rows, breaks, frames), why it stopped,
 /// the outcome (summary and fragments) and the wall time of the run itself, s.
 pub struct CrushRun {
+    /// The crusher in its final state.
     pub crusher: Crusher,
+    /// Why the run stopped.
     pub stop: StopReason,
+    /// Peak force, strength, fragments.
     pub outcome: CrushOutcome,
+    /// Wall time of the run itself (s).
     pub wall_s: f64,
 }
 

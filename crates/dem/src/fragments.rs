@@ -64,19 +64,27 @@ pub fn loose_edges(
 /// One fragment.
 #[derive(Clone, Debug, Serialize)]
 pub struct Fragment {
+    /// Index of the fragment, by decreasing volume.
     pub id: usize,
+    /// Blocks it is made of.
     pub blocks: Vec<usize>,
+    /// Volume (m³).
     pub volume_m3: f64,
+    /// Volume-equivalent diameter (m).
     pub d_eq_m: f64,
+    /// Centroid in the current poses (m).
     pub centroid_m: [f64; 3],
     /// Extents along the fragment's principal axes, a >= b >= c (m).
     pub a_m: f64,
+    /// Intermediate extent (m).
     pub b_m: f64,
+    /// Smallest extent (m).
     pub c_m: f64,
     /// Area of the fragment's surface (the boundary of the union of its blocks, m^2).
     pub area_m2: f64,
     /// Wadell sphericity (36 pi V^2)^(1/3) / A from `volume_m3` and `area_m2`.
     pub si: f64,
+    /// A primary fragment: at least `primary_ratio` of the grain's volume.
     pub primary: bool,
     /// The closed, oriented surface in the current poses
     /// ([`crate::fragment_surface::fragment_surface`]).

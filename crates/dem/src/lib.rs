@@ -20,6 +20,8 @@
 //!
 //! Units are SI throughout (m, kg, s, N, Pa); names carry their unit where it is not obvious.
 
+#![warn(missing_docs)]
+
 mod bonds;
 pub mod contact;
 pub mod cpu;

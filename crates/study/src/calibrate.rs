@@ -73,29 +73,45 @@ impl CalibrateOptions {
 /// One round: the factor tried and the Weibull fit of the strengths it gave.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Round {
+    /// Factor applied to both bond strengths.
     pub factor: f64,
+    /// Weibull sigma_0 of the strengths (Pa).
     pub sigma0_pa: f64,
+    /// Weibull modulus of the strengths.
     pub m: f64,
+    /// Grains crushed.
     pub n: usize,
+    /// Grains whose crush failed.
     pub n_failed: usize,
+    /// The strengths sigma_f (Pa).
     pub strengths_pa: Vec<f64>,
 }
 
 /// Result of a calibration.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Calibration {
+    /// The sigma_0 aimed at (Pa).
     pub target_sigma0_pa: f64,
+    /// The factor found.
     pub factor: f64,
+    /// Calibrated bond tensile strength (Pa).
     pub bond_tensile_strength_pa: f64,
+    /// Calibrated bond cohesion (Pa).
     pub bond_cohesion_pa: f64,
+    /// sigma_0 of the last round (Pa).
     pub achieved_sigma0_pa: f64,
+    /// Weibull modulus of the last round.
     pub achieved_m: f64,
+    /// Whether the last round was within the tolerance.
     pub converged: bool,
+    /// Every round, in order.
     pub rounds: Vec<Round>,
 }
 
+/// Why a calibration could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrateError {
+    /// The calibration could not run or find a factor; the message says why.
     #[error("calibrate: {0}")]
     Bad(String),
 }

@@ -17,12 +17,20 @@ pub enum SegmentMethod {
 }
 use std::path::PathBuf;
 
+/// Why a study.toml was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// Not valid TOML, or an unknown key or a wrong type.
     #[error("configuration: {0}")]
     Parse(String),
+    /// A field with a value outside its allowed values.
     #[error("configuration field `{field}`: {msg}")]
-    Field { field: String, msg: String },
+    Field {
+        /// The field, as `section.key`.
+        field: String,
+        /// What is wrong with its value.
+        msg: String,
+    },
 }
 
 fn field(f: &str, m: impl Into<String>) -> ConfigError {
@@ -32,20 +40,31 @@ fn field(f: &str, m: impl Into<String>) -> ConfigError {
     }
 }
 
+/// A study, as `study.toml` describes it: one section per stage.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct StudyConfig {
+    /// `[input]`.
     pub input: InputConfig,
+    /// `[segment]`.
     pub segment: SegmentConfig,
+    /// `[select]`.
     pub select: SelectConfig,
+    /// `[measure]`.
     pub measure: MeasureConfig,
+    /// `[fractal]`.
     pub fractal: FractalConfig,
     /// Crusher parameters: Table 1 of the paper by default (see `grainbreak crush`).
     pub crush: grainbreak_dem::Params,
+    /// `[strength]`.
     pub strength: StrengthConfig,
+    /// `[lab]`.
     pub lab: LabConfig,
+    /// `[rate_sweep]`.
     pub rate_sweep: RateSweepConfig,
+    /// `[paraview]`.
     pub paraview: ParaviewConfig,
+    /// `[calibrate]`.
     pub calibrate: CalibrateConfig,
 }
 
@@ -76,6 +95,7 @@ impl Default for CalibrateConfig {
     }
 }
 
+/// `[input]`: what the study starts from.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct InputConfig {
@@ -97,12 +117,17 @@ pub struct InputConfig {
     pub voxel_size: Option<String>,
     /// Raw files only.
     pub raw_shape: Option<String>,
+    /// Raw files only: element type (u8, u16, u32, f32).
     pub raw_dtype: Option<String>,
+    /// Raw files only: byte order (little, big).
     pub raw_endian: String,
     /// Built-in phantom used when no input is given.
     pub phantom_shape: String,
+    /// Grains of the built-in phantom.
     pub phantom_grains: usize,
+    /// Voxel size of the built-in phantom ("20um").
     pub phantom_voxel_size: String,
+    /// Seed of the built-in phantom.
     pub phantom_seed: u64,
 }
 
@@ -151,6 +176,7 @@ impl Default for InputConfig {
     }
 }
 
+/// `[segment]`: the classical segmentation, or labels as given.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct SegmentConfig {
@@ -184,12 +210,14 @@ impl Default for SegmentConfig {
     }
 }
 
+/// `[select]`: which grains are crushed.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct SelectConfig {
     /// Volume-equivalent diameter range of grains to crush, mm (paper: 1.2-2.0 mm). Use
     /// "scaled" to take the phantom's scaled range.
     pub d_min_mm: f64,
+    /// Upper end of the diameter range, mm.
     pub d_max_mm: f64,
     /// Only crush grains not cut by the volume border.
     pub drop_border: bool,
@@ -208,6 +236,7 @@ impl Default for SelectConfig {
     }
 }
 
+/// `[measure]`: meshing and shape measures.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct MeasureConfig {
@@ -223,6 +252,7 @@ impl Default for MeasureConfig {
     }
 }
 
+/// `[fractal]`: the box counting of grains and fragments.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct FractalConfig {
@@ -242,6 +272,7 @@ impl Default for FractalConfig {
     }
 }
 
+/// `[strength]`: the strength definition and the Weibull fit.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct StrengthConfig {
@@ -267,6 +298,7 @@ impl Default for StrengthConfig {
     }
 }
 
+/// `[lab]`: optional lab tests to compare with.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct LabConfig {
@@ -292,6 +324,7 @@ impl Default for LabConfig {
     }
 }
 
+/// `[rate_sweep]`: optional loading-rate sweep on one grain (Fig. 5).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct RateSweepConfig {
@@ -323,6 +356,7 @@ impl Default for ParaviewConfig {
 }
 
 impl StudyConfig {
+    /// Parses and checks a study.toml.
     pub fn from_toml(text: &str) -> Result<StudyConfig, ConfigError> {
         let c: StudyConfig = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
         c.validate()?;

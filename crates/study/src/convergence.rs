@@ -23,52 +23,78 @@ pub const CONVERGED_REL: f64 = 0.05;
 /// and the other crusher parameters (their `n_blocks`, `seed` and `bond_section` are replaced).
 #[derive(Clone, Debug)]
 pub struct ConvergenceSpec {
+    /// Named grain meshes (metres).
     pub grains: Vec<(String, TriMesh)>,
+    /// The N_c levels (Voronoi cells per grain).
     pub n_cells: Vec<usize>,
+    /// Seeds of the Voronoi seeds, one crush per seed.
     pub seeds: Vec<u64>,
+    /// Bond-section modes.
     pub sections: Vec<BondSection>,
+    /// The other crusher parameters.
     pub params: Params,
 }
 
 /// One crush.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct ConvergenceRun {
+    /// Grain name.
     pub grain: String,
+    /// Bond-section mode.
     pub section: String,
+    /// N_c.
     pub n_cells: usize,
+    /// Seed.
     pub seed: u64,
+    /// Fingerprint of the inputs (resume key).
     pub fingerprint: String,
+    /// Blocks of the model.
     pub n_blocks: usize,
+    /// Peak force (N).
     pub peak_force_n: f64,
+    /// Strength sigma_f (Pa).
     pub sigma_f_pa: f64,
     /// Platen closure at the peak over the initial gap.
     pub peak_closure_ratio: f64,
+    /// Primary fragments.
     pub n_primary_fragments: usize,
+    /// Steps run.
     pub steps: u64,
+    /// Wall time (s).
     pub wall_s: f64,
 }
 
 /// Mean over the seeds of one (grain, section, N_c).
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct ConvergenceCell {
+    /// Grain name.
     pub grain: String,
+    /// Bond-section mode.
     pub section: String,
+    /// N_c.
     pub n_cells: usize,
+    /// Seeds that ran.
     pub n_runs: usize,
+    /// Mean strength over the seeds (Pa).
     pub mean_sigma_f_pa: f64,
     /// Sample standard deviation over mean (NaN for one run).
     pub cv_sigma_f: f64,
+    /// Mean closure at the peak over the initial gap.
     pub mean_peak_closure_ratio: f64,
+    /// Mean primary fragments.
     pub mean_primary_fragments: f64,
 }
 
 /// The verdict of one (grain, section).
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct ConvergenceVerdict {
+    /// Grain name.
     pub grain: String,
+    /// Bond-section mode.
     pub section: String,
     /// |sigma(1000) - sigma(500)| / sigma(500), when both levels were run.
     pub change_500_to_1000: Option<f64>,
+    /// Whether `change_500_to_1000` is below [`CONVERGED_REL`].
     pub converged_at_500: Option<bool>,
     /// The smallest N_c whose next level changes the mean by less than [`CONVERGED_REL`].
     pub converged_n_cells: Option<usize>,
@@ -77,8 +103,11 @@ pub struct ConvergenceVerdict {
 /// Everything a convergence study returns.
 #[derive(Clone, Debug, Serialize)]
 pub struct Convergence {
+    /// Every crush.
     pub runs: Vec<ConvergenceRun>,
+    /// Means per (grain, section, N_c).
     pub cells: Vec<ConvergenceCell>,
+    /// Verdicts per (grain, section).
     pub verdicts: Vec<ConvergenceVerdict>,
 }
 

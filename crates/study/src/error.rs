@@ -5,15 +5,19 @@
 /// The source of a failed stage: a crate's typed error, or the study's own message.
 pub type StageSource = Box<dyn std::error::Error + Send + Sync>;
 
+/// Why a study stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum StudyError {
+    /// The configuration was refused.
     #[error(transparent)]
     Config(#[from] crate::config::ConfigError),
     /// Stage `stage` failed; what failed is `source` (printed after the stage by `{:#}` and
     /// anyhow's chain).
     #[error("{stage}")]
     Stage {
+        /// The stage's name.
         stage: &'static str,
+        /// What failed.
         #[source]
         source: StageSource,
     },

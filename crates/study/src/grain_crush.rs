@@ -25,12 +25,16 @@ pub type GrainCrush = (
 /// What one grain's job leaves in `grains/label_NNNNN/result.json`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct GrainJobResult {
+    /// The grain.
     pub label: u32,
     /// Fingerprint of everything that determines the result; `--resume` redoes a grain whose
     /// fingerprint changed.
     pub fingerprint: String,
+    /// The crush outcome.
     pub crush: CrushOutcome,
+    /// Its fragments, measured.
     pub fragments: Vec<FragmentRecord>,
+    /// The Fig. 10 rendering (first grain only).
     pub rendering: Option<BreakageRendering>,
     /// The compact blocks for the report's 3D view (absent in results of older versions).
     #[serde(default)]

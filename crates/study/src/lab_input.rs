@@ -19,7 +19,9 @@ use std::path::{Path, PathBuf};
 /// What the lab data gave.
 #[derive(Clone, Debug, Default)]
 pub struct LabData {
+    /// Jaeger strengths of the lab tests (Pa).
     pub strengths_pa: Vec<f64>,
+    /// The lab force-displacement curves.
     pub curves: Vec<Curve>,
     /// One message per file or test that could not be used.
     pub issues: Vec<String>,

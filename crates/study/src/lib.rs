@@ -1,6 +1,8 @@
 //! `grainbreak-study`: from a CT scan (or a folder of grain meshes) to the paper's results:
 //! configuration, the resumable parallel runner, the study tables, figures and the report.
 
+#![warn(missing_docs)]
+
 mod analyse;
 pub mod calibrate;
 pub mod calibrate_stage;

@@ -18,9 +18,13 @@ pub const DEFAULT_VOXELS_PER_D: f64 = 40.0;
 
 /// One mesh grain: label (1-based file order), file, measures, mesh (metres).
 pub struct MeshGrain {
+    /// Label: 1-based file order.
     pub label: u32,
+    /// The mesh file.
     pub file: PathBuf,
+    /// Its measures.
     pub morphology: Morphology,
+    /// The mesh, metres.
     pub mesh: TriMesh,
 }
 

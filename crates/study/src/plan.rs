@@ -12,6 +12,7 @@ use std::time::Instant;
 /// How to run (not part of the results' identity).
 #[derive(Clone, Debug, Default)]
 pub struct RunOptions {
+    /// Output folder.
     pub out: PathBuf,
     /// Keep finished grains of an earlier run with the same configuration.
     pub resume: bool,
@@ -28,23 +29,38 @@ pub struct RunOptions {
 /// exactly as one local run would.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Part {
+    /// The whole study in one run.
     #[default]
     All,
     /// The shared stages, then `shards.json` (which selected grains each of n shards crushes).
-    Plan { shards: usize },
+    Plan {
+        /// Shards to plan.
+        shards: usize,
+    },
     /// Crush the grains of shard `index` (0-based) of `shards`.
-    Shard { index: usize, shards: usize },
+    Shard {
+        /// This shard (0-based).
+        index: usize,
+        /// Shards in all.
+        shards: usize,
+    },
     /// The stages after the crush, refusing to start while a selected grain is not crushed.
     Merge,
 }
 
 /// What a finished study leaves on disk and in memory.
 pub struct StudyOutput {
+    /// Everything the study produced.
     pub results: StudyResults,
+    /// Grains crushed by this run.
     pub n_crushed: usize,
+    /// Grains whose crush failed.
     pub n_failed: usize,
+    /// Grains taken from an earlier run.
     pub n_resumed: usize,
+    /// Wall time (s).
     pub wall_s: f64,
+    /// The report, when written.
     pub report: Option<PathBuf>,
 }
 

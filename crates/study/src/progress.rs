@@ -93,6 +93,7 @@ impl Progress {
         Ok(())
     }
 
+    /// Clears the bars.
     pub fn finish(&self) {
         self.overall.finish_and_clear();
     }

@@ -17,7 +17,9 @@ use std::path::Path;
 /// Curves of a sweep, sorted by velocity, and the runs that failed.
 #[derive(Clone, Debug, Default)]
 pub struct SweepOutcome {
+    /// (platen velocity m/s, curve), by velocity.
     pub curves: Vec<(f64, Curve)>,
+    /// Runs that failed, one message each.
     pub errors: Vec<String>,
     /// The grain swept, if any.
     pub label: Option<u32>,

@@ -26,6 +26,7 @@ fn write(path: &Path, header: &[&str], rows: Vec<Vec<String>>) -> Result<(), Str
     grainbreak_volume::atomic::write_atomic_bytes(path, &buf).map_err(|e| e.to_string())
 }
 
+/// Writes the study's CSV tables (grains, fragments, Weibull, fits) into `dir`, atomically.
 pub fn write_tables(r: &StudyResults, dir: &Path) -> Result<(), String> {
     let morph_cols = [
         "volume_m3",

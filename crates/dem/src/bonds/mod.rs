@@ -24,6 +24,7 @@ pub(crate) mod lanes;
 /// State of one bond that the rest of the step reads.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct BondState {
+    /// The bond holds (not broken).
     pub intact: bool,
     /// Broken and handed over to geometric contact detection.
     pub released: bool,

@@ -37,10 +37,13 @@ pub struct ContactGeom {
     /// Unit normal from A to B (for a platen: from the platen into the block, i.e. the
     /// direction of the force on the block).
     pub normal: DVec3,
+    /// Contact point: the centroid of the overlap (m).
     pub point: DVec3,
     /// Overlap depth (m), > 0.
     pub overlap_m: f64,
+    /// Area of the overlap's section normal to `normal` (m²).
     pub area_m2: f64,
+    /// Volume of the overlap (m³).
     pub volume_m3: f64,
 }
 
@@ -148,8 +151,13 @@ pub fn convex_convex(a: &ConvexPolyhedron, b: &ConvexPolyhedron) -> Option<Conta
 /// them (a normal outcome of the narrow phase, not an error).
 #[derive(Clone, Copy, Debug)]
 pub enum Proximity {
+    /// The bodies overlap.
     Touching(ContactGeom),
-    Apart { gap_m: f64 },
+    /// The bodies are apart.
+    Apart {
+        /// A lower bound of the gap between them (m).
+        gap_m: f64,
+    },
 }
 
 impl Proximity {

@@ -68,19 +68,28 @@ impl Default for CutParams {
 /// One convex block-to-be and the Voronoi cell it came from.
 #[derive(Clone, Debug)]
 pub struct Piece {
+    /// The block's convex polyhedron.
     pub poly: ConvexPolyhedron,
+    /// Index of its Voronoi cell.
     pub cell: u32,
 }
 
 /// What the cut did (reported with every run).
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct CutReport {
+    /// Voronoi cells entirely inside the grain (kept whole).
     pub cells_inside: usize,
+    /// Cells entirely outside (dropped).
     pub cells_outside: usize,
+    /// Cells cut by the grain surface.
     pub cells_cut: usize,
+    /// Splits of a cell into two convex pieces where the surface inside it is concave.
     pub splits: usize,
+    /// Pieces at the split depth limit cut by one best-fit plane instead.
     pub plane_fallbacks: usize,
+    /// Pieces dropped as slivers (too small or too thin).
     pub slivers_removed: usize,
+    /// Volume of those pieces (m³).
     pub sliver_volume_m3: f64,
 }
 

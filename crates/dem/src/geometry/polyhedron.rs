@@ -13,7 +13,12 @@ pub enum FaceTag {
     /// The outer bounding box of the Voronoi construction (never part of a final block).
     Box,
     /// Bisector plane between Voronoi cells `lo < hi`.
-    Bisector { lo: u32, hi: u32 },
+    Bisector {
+        /// The lower cell index.
+        lo: u32,
+        /// The higher cell index.
+        hi: u32,
+    },
     /// An internal split plane (a curved-surface cell cut in two); `id` is unique.
     Split(u32),
     /// A plane of the grain surface.
@@ -27,22 +32,29 @@ pub enum FaceTag {
 /// One planar convex face: `normal . x = offset` with `normal` pointing out of the polyhedron.
 #[derive(Clone, Debug)]
 pub struct Face {
+    /// Vertices, counter-clockwise seen from outside.
     pub verts: Vec<DVec3>,
+    /// Unit outward normal.
     pub normal: DVec3,
+    /// Plane offset: `normal . x = offset`.
     pub offset: f64,
+    /// Where the face came from.
     pub tag: FaceTag,
 }
 
 /// A convex polyhedron as a set of outward-oriented convex faces.
 #[derive(Clone, Debug, Default)]
 pub struct ConvexPolyhedron {
+    /// The faces.
     pub faces: Vec<Face>,
 }
 
 /// Volume, centroid and second moments of a solid of unit density.
 #[derive(Clone, Copy, Debug)]
 pub struct MassProps {
+    /// Volume (m³).
     pub volume_m3: f64,
+    /// Centroid (m).
     pub centroid_m: DVec3,
     /// Covariance `∫ (x - c)(x - c)^T dV` about the centroid (m^5).
     pub covariance_m5: DMat3,
@@ -304,6 +316,7 @@ impl ConvexPolyhedron {
         (hi - lo).max_element()
     }
 
+    /// Fewer than four faces: no volume.
     pub fn is_empty(&self) -> bool {
         self.faces.len() < 4
     }

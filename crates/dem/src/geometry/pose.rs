@@ -179,7 +179,9 @@ pub fn principal_extents(mesh: &TriMesh) -> [f64; 3] {
 /// The pose applied to a grain: `posed = rotation * (original - centroid)`.
 #[derive(Clone, Copy, Debug)]
 pub struct Pose {
+    /// The original mesh's centroid (m).
     pub centroid_m: DVec3,
+    /// Rotation applied about it.
     pub rotation: DMat3,
 }
 

@@ -23,7 +23,9 @@ use glam::DVec3;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BreakMode {
+    /// The normal stress reached the tensile strength.
     Tension,
+    /// The shear stress reached the Mohr-Coulomb shear strength.
     Shear,
 }
 
@@ -31,14 +33,23 @@ pub enum BreakMode {
 #[derive(Clone, Debug)]
 pub enum Fibres {
     /// A disc of radius R (pfc mode): sigma_bend = |M_b| R / I, tau_twist = |M_t| R / J.
-    Disc { radius_m: f64 },
+    Disc {
+        /// Disc radius R (m).
+        radius_m: f64,
+    },
     /// Polygon vertices relative to the centroid in the principal (e1, e2) basis (face mode).
-    Polygon { pts: Vec<[f64; 2]>, r_max_m: f64 },
+    Polygon {
+        /// Vertices (e1, e2) relative to the centroid (m).
+        pts: Vec<[f64; 2]>,
+        /// Largest vertex distance from the centroid (m), the twisting fibre.
+        r_max_m: f64,
+    },
 }
 
 /// Section and stiffness of one bond, in the frame where `n, e1, e2` are given.
 #[derive(Clone, Debug)]
 pub struct BondSection {
+    /// Section area A (m²).
     pub area_m2: f64,
     /// Second moment for bending about e1 (m^4).
     pub i1_m4: f64,
@@ -46,18 +57,24 @@ pub struct BondSection {
     pub i2_m4: f64,
     /// Polar moment (m^4).
     pub j_m4: f64,
+    /// Where the extreme fibres are.
     pub fibres: Fibres,
     /// Normal stiffness per unit area kn_bar (Pa/m) and shear ks_bar.
     pub kn_pa_m: f64,
+    /// Shear stiffness per unit area ks_bar (Pa/m).
     pub ks_pa_m: f64,
 }
 
 /// Strength parameters of a bond.
 #[derive(Clone, Copy, Debug)]
 pub struct BondStrength {
+    /// Tensile strength sigma_c (Pa).
     pub tensile_pa: f64,
+    /// Cohesion c (Pa).
     pub cohesion_pa: f64,
+    /// Tangent of the friction angle of the shear strength.
     pub tan_phi: f64,
+    /// Moment contribution factor (PFC's pb_mcf) of the bending and twisting stresses.
     pub beta: f64,
 }
 
@@ -86,9 +103,13 @@ pub struct BondOut {
     pub m_t: f64,
     /// Bending moment on B about e1, e2 (N m).
     pub m_b: [f64; 2],
+    /// Largest normal stress of the section (Pa).
     pub sigma_pa: f64,
+    /// Largest shear stress of the section (Pa).
     pub tau_pa: f64,
+    /// How the bond failed this step, if it did.
     pub broken: Option<BreakMode>,
+    /// Elastic energy stored in the bond (J).
     pub energy_j: f64,
 }
 
@@ -102,11 +123,17 @@ pub fn parallel_bond(k: &BondKinematics, s: &BondSection, st: &BondStrength) -> 
 /// packed next to the other per-bond constants (the polygon vertices live in one flat table).
 #[derive(Clone, Copy, Debug)]
 pub struct SectionConsts {
+    /// Section area (m²).
     pub area_m2: f64,
+    /// Second moment about e1 (m⁴).
     pub i1_m4: f64,
+    /// Second moment about e2 (m⁴).
     pub i2_m4: f64,
+    /// Polar moment (m⁴).
     pub j_m4: f64,
+    /// Normal stiffness per unit area (Pa/m).
     pub kn_pa_m: f64,
+    /// Shear stiffness per unit area (Pa/m).
     pub ks_pa_m: f64,
     /// Disc radius (disc) or largest vertex distance from the centroid (polygon).
     pub r_m: f64,

@@ -12,12 +12,15 @@ pub struct Block {
     pub shape: ConvexPolyhedron,
     /// Distinct vertices in the body frame (platen and AABB queries).
     pub verts: Vec<DVec3>,
+    /// Volume (m³).
     pub volume_m3: f64,
+    /// Mass (kg).
     pub mass_kg: f64,
     /// Principal moments of inertia (kg m^2) about the body axes.
     pub inertia_kg_m2: DVec3,
     /// Initial centroid (m) and orientation (body -> world).
     pub x0_m: DVec3,
+    /// Initial orientation (body -> world).
     pub q0: DQuat,
     /// Radius of the ball about the centroid enclosing the block (m): a bound for contact
     /// search and time-step estimates.

@@ -9,32 +9,44 @@ use glam::{DMat3, DQuat, DVec3};
 /// A bond between blocks `a < b` (or any order; n points from a to b).
 #[derive(Clone, Debug)]
 pub struct Bond {
+    /// First block.
     pub a: u32,
+    /// Second block.
     pub b: u32,
     /// Index of the face of each block that carries the bond (in `Block::shape.faces`);
     /// `u32::MAX` for a bond on an edge or vertex contact ([`make_gap_bond`]).
     pub face_a: u32,
+    /// Face of block B that carries the bond (`u32::MAX` off a face).
     pub face_b: u32,
     /// Bond frame in A's body frame: normal (A -> B) and principal in-plane axes.
     pub n_a: DVec3,
+    /// First principal in-plane axis, in A's body frame.
     pub e1_a: DVec3,
+    /// Second principal in-plane axis, in A's body frame.
     pub e2_a: DVec3,
     /// Bond centroid relative to each block's centroid, in each block's body frame.
     pub p_a: DVec3,
+    /// Bond centroid relative to B's centroid, in B's body frame.
     pub p_b: DVec3,
     /// Relative orientation `q_a^-1 q_b` when the bond was made.
     pub q_rel0: DQuat,
+    /// Section and stiffness of the parallel bond.
     pub section: BondSection,
+    /// Strengths of the parallel bond.
     pub strength: BondStrength,
     /// Linear (frictional) part stiffness, N/m.
     pub kn_lin: f64,
+    /// Linear (frictional) part shear stiffness, N/m.
     pub ks_lin: f64,
     /// Shared face polygon at bonding time (world) and its area/centroid/normal; for an edge or
     /// vertex contact the points of the touching feature, area 0, its midpoint and the
     /// centroid-to-centroid direction.
     pub face_world: Vec<DVec3>,
+    /// Area of the shared face at bonding time (m²; 0 off a face).
     pub face_area_m2: f64,
+    /// Centroid of the shared face at bonding time (world, m).
     pub centroid0_m: DVec3,
+    /// Normal of the shared face at bonding time (world, A -> B).
     pub normal0: DVec3,
     /// Bond length used for kn_bar = E_bar / L (m).
     pub length_m: f64,

@@ -28,11 +28,15 @@ use std::collections::{BTreeMap, HashSet};
 /// Consistency figures of a block model (reported with every run).
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct ModelReport {
+    /// Volume of the grain mesh (m³).
     pub grain_volume_m3: f64,
+    /// Summed volume of the blocks (m³).
     pub block_volume_m3: f64,
     /// (block volume - grain volume) / grain volume.
     pub volume_error_rel: f64,
+    /// Voronoi cells generated.
     pub n_cells: usize,
+    /// Blocks after the cut.
     pub n_blocks: usize,
     /// Bonds, rigid links included.
     pub n_bonds: usize,
@@ -43,14 +47,18 @@ pub struct ModelReport {
     /// the JSON when zero (always without the option).
     #[serde(skip_serializing_if = "is_zero")]
     pub n_small_face_bonds: usize,
+    /// Bonds on edge or vertex contacts (see `n_small_face_bonds`).
     #[serde(skip_serializing_if = "is_zero")]
     pub n_edge_vertex_bonds: usize,
     /// Blocks glued to a neighbour, and the number of rigid bodies that move independently.
     pub glued_blocks: usize,
+    /// Rigid bodies that move independently.
     pub n_bodies: usize,
+    /// What the cut of the Voronoi cells to the grain did.
     pub cut: CutReport,
     /// Blocks dropped because no bond tied them to the main body, and their volume.
     pub disconnected_blocks: usize,
+    /// Volume of the dropped blocks (m³).
     pub disconnected_volume_m3: f64,
     /// Fraction of the bisector/split face area of the blocks not covered by a bond (zero
     /// inside the grain; non-zero only where a neighbour was cut away by the surface).
@@ -60,7 +68,9 @@ pub struct ModelReport {
     pub max_interior_face_mismatch: f64,
     /// Mean number of faces of blocks that were not cut by the surface.
     pub mean_faces_interior: f64,
+    /// Smallest block volume (m³).
     pub min_block_volume_m3: f64,
+    /// Largest block volume (m³).
     pub max_block_volume_m3: f64,
 }
 
@@ -79,8 +89,11 @@ enum BondKind {
 /// The assembly of blocks and bonds ready to be crushed (blocks in the posed frame).
 #[derive(Clone, Debug)]
 pub struct BlockModel {
+    /// The blocks, in the posed frame.
     pub blocks: Vec<Block>,
+    /// The bonds between them.
     pub bonds: Vec<Bond>,
+    /// Consistency figures.
     pub report: ModelReport,
 }
 

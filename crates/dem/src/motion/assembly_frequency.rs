@@ -23,9 +23,11 @@ use rand_chacha::ChaCha8Rng;
 /// Mass properties of one rigid body.
 #[derive(Clone, Copy, Debug)]
 pub struct BodyMass {
+    /// Mass (kg).
     pub mass_kg: f64,
     /// Principal moments of inertia (kg m^2) and the body-to-world rotation of their axes.
     pub inertia_kg_m2: DVec3,
+    /// Body-to-world rotation of the principal axes.
     pub rot: DMat3,
     /// Centroid (m).
     pub x_m: DVec3,
@@ -34,12 +36,15 @@ pub struct BodyMass {
 /// A linear spring between two bodies (indices into the body list).
 #[derive(Clone, Copy, Debug)]
 pub struct Link {
+    /// First body.
     pub a: usize,
+    /// Second body.
     pub b: usize,
     /// Point of action (m).
     pub point_m: DVec3,
     /// Translational (N/m) and rotational (N m/rad) stiffness matrices, world frame.
     pub k_trans: DMat3,
+    /// Rotational stiffness matrix (N m/rad), world frame.
     pub k_rot: DMat3,
 }
 

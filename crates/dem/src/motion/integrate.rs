@@ -10,18 +10,24 @@ use glam::{DMat3, DQuat, DVec3};
 /// Dynamic state of one rigid body.
 #[derive(Clone, Copy, Debug)]
 pub struct Body {
+    /// Centroid position (m).
     pub x: DVec3,
+    /// Orientation (body -> world).
     pub q: DQuat,
     /// Velocity at the last half step (m/s).
     pub v: DVec3,
     /// Angular momentum (world, kg m^2/s) and angular velocity (world, rad/s).
     pub l: DVec3,
+    /// Angular velocity (world, rad/s).
     pub w: DVec3,
+    /// Mass (kg).
     pub mass_kg: f64,
+    /// Inverse principal moments of inertia (1/(kg m²)), body frame.
     pub inv_inertia: DVec3,
 }
 
 impl Body {
+    /// A body at rest at `x` with orientation `q`, mass and principal moments of inertia.
     pub fn new(x: DVec3, q: DQuat, mass_kg: f64, inertia: DVec3) -> Body {
         Body {
             x,

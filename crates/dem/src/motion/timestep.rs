@@ -13,7 +13,9 @@ use glam::{DMat3, DVec3};
 /// Stiffness matrices of one body (world frame): translational (N/m) and rotational (N m/rad).
 #[derive(Clone, Copy, Debug)]
 pub struct BodyStiffness {
+    /// Translational stiffness (N/m).
     pub k_trans: DMat3,
+    /// Rotational stiffness (N m/rad).
     pub k_rot: DMat3,
 }
 

@@ -41,7 +41,9 @@ pub fn write_atomic(
 /// Fragment counts of one definition.
 #[derive(Clone, Debug, Serialize)]
 pub struct FragmentCounts {
+    /// Fragments.
     pub n_fragments: usize,
+    /// Primary fragments (at least `primary_fragment_ratio` of the grain).
     pub n_primary_fragments: usize,
     /// Fragments of a single block with no intact bond.
     pub n_isolated_blocks: usize,
@@ -52,7 +54,9 @@ pub struct FragmentCounts {
 /// `summary.json`.
 #[derive(Clone, Debug, Serialize)]
 pub struct CrushSummary {
+    /// Peak platen force F_f (N).
     pub peak_force_n: f64,
+    /// Platen closure at the peak (m).
     pub displacement_at_peak_m: f64,
     /// Initial platen gap (the d of sigma_f, as in the paper).
     pub d_platen_m: f64,
@@ -60,17 +64,25 @@ pub struct CrushSummary {
     pub d_eq_m: f64,
     /// F_peak / d_platen^2.
     pub sigma_f_pa: f64,
+    /// Blocks of the model.
     pub n_blocks: usize,
+    /// Bonds of the model.
     pub n_bonds: usize,
+    /// Bonds broken at the end.
     pub n_broken: usize,
+    /// Of them, broken in tension.
     pub n_broken_tension: usize,
+    /// Of them, broken in shear.
     pub n_broken_shear: usize,
     /// Fragments by the strict intact-bond graph (PFC's definition).
     pub n_fragments: usize,
+    /// Primary fragments by the strict definition.
     pub n_primary_fragments: usize,
+    /// Fragment counts by the strict intact-bond graph.
     pub fragments_strict: FragmentCounts,
     /// Fragments ignoring intact bonds that carry negligible stress.
     pub fragments_loose: FragmentCounts,
+    /// Why the run stopped.
     pub stop_reason: StopReason,
     /// Which rule declared the failure (`force_drop` or `split`), null without failure.
     pub failure_rule: Option<crate::run::FailureRule>,
@@ -79,28 +91,45 @@ pub struct CrushSummary {
     pub dt_s: f64,
     /// Mean time step (simulated time / steps).
     pub dt_mean_s: f64,
+    /// Critical step with a platen contact on every block (s).
     pub dt_crit_s: f64,
+    /// Critical step of the bonded assembly without platens (s).
     pub dt_bonds_crit_s: f64,
+    /// Steps run.
     pub steps: u64,
+    /// Simulated time (s).
     pub simulated_time_s: f64,
+    /// Wall time of the run (s).
     pub wall_s: f64,
+    /// Steps per wall-clock second.
     pub steps_per_s: f64,
+    /// Bond and contact evaluations per wall-clock second.
     pub interaction_updates_per_s: f64,
+    /// Threads the run used.
     pub threads: usize,
+    /// Rebuilds of the Verlet neighbour list.
     pub verlet_rebuilds: u64,
     /// Wall time of each stage of the step, s (profiling; varies from run to run).
     pub stage_seconds: crate::run::StageSeconds,
+    /// Quasi-static checks (energy ratios, platen force balance).
     pub quasi_static: QuasiStatic,
+    /// The block model's consistency figures.
     pub model: ModelReport,
+    /// Seed of the Voronoi seeds.
     pub seed: u64,
+    /// The parameters of the run.
     pub params: Params,
 }
 
 /// Everything a finished crush produced.
 pub struct CrushOutcome {
+    /// The summary (`summary.json`).
     pub summary: CrushSummary,
+    /// Fragments by the strict definition, largest first.
     pub fragments: Vec<Fragment>,
+    /// Fragment index of each block.
     pub block_fragment: Vec<usize>,
+    /// Fragments ignoring intact bonds with negligible stress.
     pub fragments_loose: Vec<Fragment>,
 }
 
@@ -196,18 +225,31 @@ fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<(), DemError> {
 /// One row of `fragments.csv`.
 #[derive(Serialize)]
 pub struct FragmentRow {
+    /// Fragment index.
     pub id: usize,
+    /// Blocks in it.
     pub blocks: usize,
+    /// Volume (m³).
     pub volume_m3: f64,
+    /// Volume-equivalent diameter (m).
     pub d_eq_m: f64,
+    /// Centroid x (m).
     pub centroid_x_m: f64,
+    /// Centroid y (m).
     pub centroid_y_m: f64,
+    /// Centroid z (m).
     pub centroid_z_m: f64,
+    /// Largest principal extent (m).
     pub a_m: f64,
+    /// Intermediate extent (m).
     pub b_m: f64,
+    /// Smallest extent (m).
     pub c_m: f64,
+    /// Surface area (m²).
     pub area_m2: f64,
+    /// Wadell sphericity.
     pub si: f64,
+    /// Whether it is a primary fragment.
     pub primary: bool,
 }
 

@@ -85,8 +85,11 @@ pub fn write_blocks_vtu(
 /// Per-bond data of one moment: state (0 intact, 1 broken in tension, 2 broken in shear) and
 /// the bond stresses of intact bonds (Pa; 0 once broken).
 pub struct BondFrame<'a> {
+    /// State per bond: 0 intact, 1 broken in tension, 2 broken in shear.
     pub state: &'a [u8],
+    /// Normal stress of each intact bond (Pa).
     pub sigma_pa: &'a [f64],
+    /// Shear stress of each intact bond (Pa).
     pub tau_pa: &'a [f64],
 }
 

@@ -95,40 +95,65 @@ struct PairEval {
 /// One row of the force-displacement table.
 #[derive(Clone, Debug, Serialize)]
 pub struct FdRow {
+    /// Step.
     pub step: u64,
+    /// Simulated time (s).
     pub time_s: f64,
+    /// Platen gap (m).
     pub gap_m: f64,
+    /// Platen closure since the start (m).
     pub displacement_m: f64,
+    /// Force on the top platen (N).
     pub force_top_n: f64,
+    /// Force on the bottom platen (N).
     pub force_bottom_n: f64,
+    /// Kinetic energy of the blocks (J).
     pub kinetic_j: f64,
+    /// Elastic energy in bonds and contacts (J).
     pub strain_j: f64,
+    /// Bonds broken in tension so far.
     pub broken_tension: usize,
+    /// Bonds broken in shear so far.
     pub broken_shear: usize,
 }
 
 /// One bond failure.
 #[derive(Clone, Debug, Serialize)]
 pub struct BreakEvent {
+    /// Step of the failure.
     pub step: u64,
+    /// Simulated time (s).
     pub time_s: f64,
+    /// Bond index.
     pub bond: usize,
+    /// First block.
     pub block_a: u32,
+    /// Second block.
     pub block_b: u32,
+    /// Tension or shear.
     pub mode: BreakMode,
+    /// Bond centroid x (m).
     pub x_m: f64,
+    /// Bond centroid y (m).
     pub y_m: f64,
+    /// Bond centroid z (m).
     pub z_m: f64,
+    /// Normal stress at failure (Pa).
     pub sigma_pa: f64,
+    /// Shear stress at failure (Pa).
     pub tau_pa: f64,
 }
 
 /// Block poses at one recorded instant (ParaView time series).
 #[derive(Clone, Debug)]
 pub struct Frame {
+    /// Step.
     pub step: u64,
+    /// Simulated time (s).
     pub time_s: f64,
+    /// Block centroids (m).
     pub pos: Vec<DVec3>,
+    /// Block orientations (body -> world).
     pub rot: Vec<DQuat>,
     /// Fragment of each block at this step: components of the intact-bond graph, numbered
     /// in the order of their smallest block (stable from frame to frame).
@@ -138,11 +163,15 @@ pub struct Frame {
     /// Per bond: normal (with bending) and shear (with twist) stress of the intact bonds in
     /// this pose (Pa); 0 for broken ones and rigid links.
     pub bond_sigma_pa: Vec<f64>,
+    /// Shear stress (with twist) of the intact bonds (Pa).
     pub bond_tau_pa: Vec<f64>,
+    /// Top platen height (m).
     pub z_top_m: f64,
+    /// Bottom platen height (m).
     pub z_bot_m: f64,
     /// Filtered platen forces (N).
     pub force_top_n: f64,
+    /// Filtered force on the bottom platen (N).
     pub force_bottom_n: f64,
 }
 
@@ -155,6 +184,7 @@ pub enum StopReason {
     Failure,
     /// The maximum platen closure was reached without the drop.
     MaxClosure,
+    /// The step limit `max_steps` was reached.
     MaxSteps,
     /// Stopped by the caller (test drivers).
     Caller,
@@ -174,10 +204,15 @@ pub enum FailureRule {
 /// What the progress callback sees.
 #[derive(Clone, Copy, Debug)]
 pub struct Progress {
+    /// Step.
     pub step: u64,
+    /// Closure over the maximum closure.
     pub closure_ratio: f64,
+    /// Mean platen force (N).
     pub force_n: f64,
+    /// Peak force so far (N).
     pub peak_n: f64,
+    /// Bonds broken so far.
     pub broken: usize,
 }
 
@@ -191,6 +226,7 @@ pub struct StepCounters {
     /// Exact narrow-phase evaluations (separating axes + clipping) of unbonded pairs; the other
     /// awake pairs are advanced incrementally.
     pub exact_pair_evals: u64,
+    /// Evaluations of block-platen contacts.
     pub platen_evals: u64,
     /// Interaction evaluations (bonds + contacts + platen contacts).
     pub interaction_updates: u64,
@@ -201,16 +237,27 @@ pub struct StepCounters {
 /// Cumulative wall time of each stage of [`Crusher::step`], s.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct StageSeconds {
+    /// Choosing the time step.
     pub timestep: f64,
+    /// Bond forces.
     pub bonds: f64,
+    /// Finding the pairs to evaluate.
     pub wake: f64,
+    /// Refreshing world-frame block shapes.
     pub world_shapes: f64,
+    /// Block-block contacts.
     pub narrow_phase: f64,
+    /// Block-platen contacts.
     pub platens: f64,
+    /// Summing forces and torques per body.
     pub accumulate: f64,
+    /// Applying bond failures.
     pub breaks: f64,
+    /// Advancing the bodies.
     pub integrate: f64,
+    /// Moving the platens.
     pub platen_motion: f64,
+    /// Refreshing the Verlet list.
     pub verlet: f64,
 }
 
@@ -227,11 +274,14 @@ impl StageClock {
 
 /// The crusher state (see module docs).
 pub struct Crusher {
+    /// The block model being crushed.
     pub model: BlockModel,
+    /// The parameters.
     pub p: Params,
     /// Pose and velocity of every block (members of a rigid group included, kept in step with
     /// their group).
     pub bodies: Vec<Body>,
+    /// Intact / released state of each bond.
     pub bond_state: Vec<BondState>,
     /// World shape and world distinct vertices of each block, refreshed in place for the
     /// blocks whose contact geometry is recomputed.
@@ -261,6 +311,7 @@ pub struct Crusher {
     bond_pairs: HashSet<(u32, u32)>,
     verlet_x: Vec<DVec3>,
     verlet_q: Vec<DQuat>,
+    /// Verlet margin (m).
     pub margin_m: f64,
     max_margin_m: f64,
     last_rebuild_step: u64,
@@ -277,14 +328,23 @@ pub struct Crusher {
     /// `path_m` at the last Verlet rebuild (bounds the travel since, see `verlet_stale`).
     verlet_path: Vec<f64>,
     kn_wall: Vec<f64>,
+    /// Top platen height (m).
     pub z_top_m: f64,
+    /// Bottom platen height (m).
     pub z_bot_m: f64,
+    /// Initial top platen height (m).
     pub z_top0_m: f64,
+    /// Initial bottom platen height (m).
     pub z_bot0_m: f64,
+    /// Initial platen gap (m): the d of sigma_f.
     pub gap0_m: f64,
+    /// Simulated time (s).
     pub time_s: f64,
+    /// Steps done.
     pub step_count: u64,
+    /// Time step of the last step (s).
     pub dt_s: f64,
+    /// Critical step with a platen contact on every block (s).
     pub dt_crit_s: f64,
     /// Per-block translational and rotational time-step limits sqrt(m/k), sqrt(I/k) (s), with
     /// a platen contact anywhere on the block (the bound behind `dt_crit_s`).
@@ -298,6 +358,7 @@ pub struct Crusher {
     /// Highest eigenvalue omega^2 of the bonded assembly (rad^2/s^2) and the power
     /// iterations it took.
     pub lambda_bonds: f64,
+    /// Power iterations behind `lambda_bonds`.
     pub lambda_iters: usize,
     /// Smallest time step used so far (s).
     pub dt_min_s: f64,
@@ -313,7 +374,9 @@ pub struct Crusher {
     path_m: Vec<f64>,
     /// Rotation matrices of the blocks at the current step.
     rot: Vec<DMat3>,
+    /// Force on the top platen this step (N).
     pub force_top_n: f64,
+    /// Force on the bottom platen this step (N).
     pub force_bottom_n: f64,
     /// Low-pass of the platen forces that the peak and the failure rules read.
     force_filter: ForceFilter,
@@ -326,15 +389,25 @@ pub struct Crusher {
     /// Filtered platen forces at the current step (N): the time-weighted mean over the last
     /// `force_window_closure_ratio` of closure.
     pub avg_top_n: f64,
+    /// Filtered bottom platen force (N).
     pub avg_bot_n: f64,
+    /// Elastic energy in bonds and contacts (J).
     pub strain_j: f64,
+    /// Work done by the platens (J).
     pub work_j: f64,
+    /// Force-displacement rows recorded (every `record_every` steps).
     pub rows: Vec<FdRow>,
+    /// Every bond failure, in order.
     pub breaks: Vec<BreakEvent>,
+    /// Bonds broken in tension.
     pub n_tension: usize,
+    /// Bonds broken in shear.
     pub n_shear: usize,
+    /// Peak filtered platen force (N), tracked every step.
     pub peak_force_n: f64,
+    /// Closure at the peak (m).
     pub peak_closure_m: f64,
+    /// Step of the peak.
     pub peak_step: u64,
     drop_closure_m: Option<f64>,
     /// The rule that declared the failure, once it has.
@@ -371,6 +444,7 @@ impl Crusher {
         0.5 * (self.force_top_n + self.force_bottom_n)
     }
 
+    /// Kinetic energy of the blocks (J).
     pub fn kinetic_j(&self) -> f64 {
         self.bodies.iter().map(|b| b.kinetic()).sum()
     }

@@ -46,7 +46,9 @@ pub struct Figure {
     pub title: String,
     /// Caption for the report: what is plotted, which data, which fits, anything left out.
     pub caption: String,
+    /// The PNG file.
     pub png: PathBuf,
+    /// The SVG file.
     pub svg: PathBuf,
 }
 
@@ -61,21 +63,40 @@ impl Figure {
 /// Why a figure could not be made.
 #[derive(Debug, thiserror::Error)]
 pub enum StudyFigureError {
+    /// The output folder could not be made.
     #[error("figure output folder {path}: {source}")]
     OutDir {
+        /// The file.
         path: PathBuf,
+        /// The underlying error.
         #[source]
         source: std::io::Error,
     },
+    /// The embedded font could not be loaded.
     #[error("the embedded font could not be loaded")]
     Font,
+    /// Drawing failed.
     #[error("figure {figure}: drawing failed: {message}")]
-    Plot { figure: String, message: String },
+    Plot {
+        /// The figure.
+        figure: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// The data cannot make this figure.
     #[error("figure {figure}: {reason}")]
-    Data { figure: String, reason: String },
+    Data {
+        /// The figure.
+        figure: String,
+        /// TODO ason
+        reason: String,
+    },
+    /// A figure file could not be written.
     #[error("writing {path}: {source}")]
     Write {
+        /// The file.
         path: PathBuf,
+        /// The underlying error.
         #[source]
         source: grainbreak_volume::VolumeError,
     },

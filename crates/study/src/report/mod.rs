@@ -33,30 +33,42 @@ fn above_limit(ratio: f64) -> bool {
 /// Where the report was written.
 #[derive(Clone, Debug)]
 pub struct ReportFiles {
+    /// `report.html`.
     pub html: PathBuf,
+    /// `summary.json`.
     pub summary_json: PathBuf,
 }
 
 /// Why the report could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum StudyReportError {
+    /// The output folder could not be made.
     #[error("report folder {path}: {source}")]
     OutDir {
+        /// The file.
         path: PathBuf,
+        /// The underlying error.
         #[source]
         source: std::io::Error,
     },
+    /// A figure file could not be read.
     #[error("reading figure {path} to embed it: {source}")]
     ReadFigure {
+        /// The file.
         path: PathBuf,
+        /// The underlying error.
         #[source]
         source: std::io::Error,
     },
+    /// The summary could not be encoded.
     #[error("encoding summary.json: {0}")]
     Json(#[from] serde_json::Error),
+    /// A file could not be written.
     #[error("writing {path}: {source}")]
     Write {
+        /// The file.
         path: PathBuf,
+        /// The underlying error.
         #[source]
         source: grainbreak_volume::VolumeError,
     },
@@ -65,9 +77,13 @@ pub enum StudyReportError {
 /// min / max / mean of a set of values (finite ones only; `n` counts them).
 #[derive(Clone, Debug, Serialize)]
 pub struct Range3 {
+    /// Finite values.
     pub n: usize,
+    /// Smallest.
     pub min: f64,
+    /// Largest.
     pub max: f64,
+    /// Mean.
     pub mean: f64,
 }
 
@@ -87,11 +103,17 @@ fn range3(v: impl IntoIterator<Item = f64>) -> Option<Range3> {
 /// Mean shape of a set of particles.
 #[derive(Clone, Debug, Serialize)]
 pub struct MeanShape {
+    /// Particles.
     pub n: usize,
+    /// Mean elongation index.
     pub ei: f64,
+    /// Mean flatness index.
     pub fi: f64,
+    /// Mean sphericity.
     pub si: f64,
+    /// Mean fractal dimension.
     pub fd: f64,
+    /// Mean convexity.
     pub convexity: f64,
 }
 
@@ -117,70 +139,114 @@ fn mean_shape(ms: &[&Morphology]) -> Option<MeanShape> {
     })
 }
 
+/// One Weibull fit in `summary.json` (sigma_0 in MPa and Pa).
 #[derive(Clone, Debug, Serialize)]
 pub struct WeibullJson {
+    /// "simulation", "lab", or a calibration half.
     pub source: String,
+    /// Strengths fitted.
     pub n: usize,
+    /// Estimator of m and sigma_0.
     pub method: String,
+    /// Survival-probability estimator.
     pub estimator: String,
+    /// Weibull modulus.
     pub m: f64,
+    /// 90 % interval of m.
     pub m_ci: [f64; 2],
+    /// Characteristic strength (MPa).
     pub sigma0_mpa: f64,
+    /// 90 % interval of sigma_0 (MPa).
     pub sigma0_ci_mpa: [f64; 2],
+    /// Characteristic strength (Pa).
     pub sigma0_pa: f64,
 }
 
+/// The quasi-static check in `summary.json`.
 #[derive(Clone, Debug, Serialize)]
 pub struct QuasiStaticJson {
+    /// Kinetic / strain energy ratio above which a grain is flagged.
     pub limit: f64,
+    /// Largest ratio among the crushed grains.
     pub max_kinetic_ratio: Option<f64>,
     /// Labels of crushed grains whose ratio exceeds `limit` (or is not finite).
     pub flagged: Vec<u32>,
 }
 
+/// A grain whose crush failed.
 #[derive(Clone, Debug, Serialize)]
 pub struct FailureJson {
+    /// The grain.
     pub label: u32,
+    /// Why its crush failed.
     pub error: String,
 }
 
+/// A figure of the report.
 #[derive(Clone, Debug, Serialize)]
 pub struct FigureJson {
+    /// Figure id (file stem).
     pub id: String,
+    /// Title.
     pub title: String,
+    /// Caption.
     pub caption: String,
+    /// PNG path, relative to the report.
     pub png: String,
+    /// SVG path, relative to the report.
     pub svg: String,
 }
 
 /// `summary.json`: the study's headline numbers (researcher units where the key says so).
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
+    /// Grains measured.
     pub n_grains: usize,
+    /// Grains selected for crushing.
     pub n_selected: usize,
+    /// Grains touching the scan's border.
     pub n_touching_border: usize,
+    /// Grains crushed.
     pub n_crushed: usize,
+    /// Grains whose crush failed.
     pub n_failed: usize,
+    /// Fragments of all crushed grains.
     pub n_fragments: usize,
     /// Fragments of at least `min_fragment_blocks` blocks (the "after breakage" set).
     pub n_fragments_counted: usize,
+    /// Blocks a fragment needs to be counted.
     pub min_fragment_blocks: usize,
+    /// Diameters of the selected grains (mm).
     pub d_selected_mm: Option<Range3>,
+    /// Diameters of the counted fragments (mm).
     pub d_fragments_mm: Option<Range3>,
+    /// Mean shape of the grains.
     pub shape_before: Option<MeanShape>,
+    /// Mean shape of the counted fragments.
     pub shape_after: Option<MeanShape>,
+    /// Peak forces (N).
     pub peak_force_n: Option<Range3>,
+    /// Strengths sigma_f (MPa).
     pub sigma_f_mpa: Option<Range3>,
+    /// Primary fragments per grain.
     pub primary_fragments: Option<Range3>,
+    /// Weibull fits.
     pub weibull: Vec<WeibullJson>,
+    /// Regressions.
     pub fits: Vec<FitRecord>,
+    /// Before/after comparisons (Chow tests).
     pub comparisons: Vec<crate::results::ComparisonRecord>,
+    /// The quasi-static check.
     pub quasi_static: QuasiStaticJson,
+    /// Failed crushes.
     pub failures: Vec<FailureJson>,
     /// Input files, lab files/tests and rate-sweep runs that could not be used.
     pub input_issues: Vec<String>,
+    /// Lab files or tests that could not be used.
     pub lab_issues: Vec<String>,
+    /// Rate-sweep runs that failed.
     pub rate_sweep_errors: Vec<String>,
+    /// The figures.
     pub figures: Vec<FigureJson>,
     /// Every number and trend of the paper next to this study's ([`paper`]).
     pub paper_comparison: Vec<paper::PaperRow>,

@@ -17,13 +17,17 @@ use std::fmt::Write;
 
 /// The paper's simulated characteristic strength and Weibull modulus (Section 3.3).
 pub const PAPER_SIGMA0_MPA: f64 = 51.38;
+/// The paper's simulated Weibull modulus (Section 3.3).
 pub const PAPER_M: f64 = 3.15;
 
 /// One line of the comparison.
 #[derive(Clone, Debug, Serialize)]
 pub struct PaperRow {
+    /// What is compared.
     pub quantity: String,
+    /// The paper's value.
     pub paper: String,
+    /// This study's value.
     pub study: String,
     /// `Some(true)` agrees by the module's rule, `Some(false)` does not, `None` not judged.
     pub agrees: Option<bool>,
