@@ -49,6 +49,22 @@ impl Default for WatershedOptions {
 /// `labels` in place (no second label volume: 4 bytes per voxel in total). Voxels outside
 /// `mask` stay 0, as do masked voxels that no seed can reach. Seeds outside the mask are
 /// cleared. Returns the number of voxels labelled by the flood.
+///
+/// # Examples
+///
+/// A row of 9 voxels with two valleys (x = 1 and x = 7) and a ridge at x = 5: flooding from
+/// a seed in each valley splits the row at the ridge, which goes to the basin that reaches
+/// it first (the left one, at the lower level 3 against 4).
+///
+/// ```
+/// use grainbreak_segment::watershed::{watershed_in_place, WatershedOptions};
+/// let image = [2.0f32, 0.0, 1.0, 2.0, 3.0, 5.0, 4.0, 0.5, 1.0];
+/// let mut labels = [0u32, 1, 0, 0, 0, 0, 0, 2, 0];
+/// let n = watershed_in_place(&image, &mut labels, None, [1, 1, 9], WatershedOptions::default())
+///     .unwrap();
+/// assert_eq!(n, 7);
+/// assert_eq!(labels, [1, 1, 1, 1, 1, 1, 2, 2, 2]);
+/// ```
 pub fn watershed_in_place(
     image: &[f32],
     labels: &mut [u32],

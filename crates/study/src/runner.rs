@@ -22,7 +22,30 @@ pub use crate::reconstruct::check_inputs;
 use crate::reconstruct::*;
 use crate::results::write_json;
 
-/// Run a whole study into `opts.out`.
+/// Run a whole study into `opts.out`: reconstruct (or read) the grains, measure them, select,
+/// crush every selected grain (Table 1 of the paper by default), fit sigma_f = F_f / d^2 with
+/// Weibull's law and F_D against size, strength and shape, and write the tables, figures and
+/// report (the paper's sections 2.3-3.4).
+///
+/// # Examples
+///
+/// The built-in phantom (12 grains in 40 x 96 x 96 voxels), one grain crushed with 16 blocks:
+///
+/// ```
+/// use grainbreak_study::config::StudyConfig;
+/// use grainbreak_study::runner::{run_study, RunOptions};
+/// let text = "[input]\nphantom_shape = \"40x96x96\"\nphantom_grains = 12\nphantom_seed = 3\n\
+///             [select]\nd_min_mm = 0.0\nd_max_mm = 100.0\ndrop_border = false\nmax_grains = 1\n\
+///             [crush]\nn_blocks = 16\nseed = 1\nplaten_velocity_m_s = 0.4\n";
+/// let cfg = StudyConfig::from_toml(text).unwrap();
+/// let dir = tempfile::tempdir().unwrap();
+/// let opts = RunOptions { out: dir.path().join("study"), quiet: true, ..Default::default() };
+/// let o = run_study(&cfg, text, &opts).unwrap();
+/// assert_eq!(o.n_crushed, 1);
+/// let crushed: Vec<_> = o.results.grains.iter().filter_map(|g| g.crush.as_ref()).collect();
+/// assert!(crushed[0].sigma_f_pa > 0.0 && crushed[0].peak_force_n > 0.0);
+/// assert!(dir.path().join("study/report.html").exists());
+/// ```
 pub fn run_study(
     cfg: &StudyConfig,
     cfg_text: &str,

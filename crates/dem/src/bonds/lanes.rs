@@ -24,22 +24,59 @@
 //! lane values. Without AVX2 (or on other architectures) [`BondTable::eval4`] calls the
 //! scalar path four times.
 
-use super::{event, BondForces, BondHist, BondState, BondTable, HotBond, LANE_HIST, LANE_OUT};
+use super::{
+    event, hist_at, out_at, BondForces, BondHist, BondState, BondTable, HotBond, LANE_HIST,
+    LANE_OUT,
+};
 use crate::cpu::Avx2;
 use crate::law::parallel_bond::BreakMode;
 use crate::motion::integrate::Body;
 use glam::DMat3;
 
-/// Bond constants by field, padded to a multiple of 4 bonds.
+/// Columns of [`BondSoa::v`]: the bond frame, each vector as three consecutive columns
+/// (x, y, z) and the inverse initial relative rotation as four (x, y, z, w).
+mod vcol {
+    pub const P_A: usize = 0;
+    pub const P_B: usize = 3;
+    pub const N: usize = 6;
+    pub const E1: usize = 9;
+    pub const E2: usize = 12;
+    pub const Q_REL0_INV: usize = 15;
+    pub const COUNT: usize = 19;
+}
+
+/// Columns of [`BondSoa::s`]: the section, stiffness and strength scalars.
+mod scol {
+    pub const AREA: usize = 0;
+    pub const KN: usize = 1;
+    pub const KS: usize = 2;
+    pub const I1: usize = 3;
+    pub const I2: usize = 4;
+    pub const J: usize = 5;
+    pub const R: usize = 6;
+    pub const BETA: usize = 7;
+    pub const KN_LIN: usize = 8;
+    pub const KS_LIN: usize = 9;
+    pub const TENSILE: usize = 10;
+    pub const COHESION: usize = 11;
+    pub const TAN_PHI: usize = 12;
+    /// Bound radius of the extreme fibre.
+    pub const R_BOUND: usize = 13;
+    /// Disc section: all bits set; polygon: zero (a lane mask as it is).
+    pub const DISC: usize = 14;
+    /// 1 / area, the same IEEE value the law computes every step.
+    pub const INV_AREA: usize = 15;
+    pub const COUNT: usize = 16;
+}
+
+/// Bond constants by field, padded to a multiple of 4 bonds; column `f` of `v` or `s` holds
+/// field `f` ([`vcol`], [`scol`]) of every bond.
 #[derive(Default)]
 pub(crate) struct BondSoa {
     ia: Vec<i32>,
     ib: Vec<i32>,
-    /// p_a, p_b, n, e1, e2 (x, y, z each), q_rel0^-1 (x, y, z, w).
-    v: [Vec<f64>; 19],
-    /// area, kn, ks, i1, i2, j, r, beta, kn_lin, ks_lin, tensile, cohesion, tan_phi, bound
-    /// radius of the extreme fibre, disc (all bits set) or polygon (zero), 1 / area.
-    s: [Vec<f64>; 16],
+    v: [Vec<f64>; vcol::COUNT],
+    s: [Vec<f64>; scol::COUNT],
 }
 
 impl BondSoa {
@@ -51,54 +88,42 @@ impl BondSoa {
             let h = &hot[k.min(hot.len() - 1)];
             soa.ia.push(h.a as i32);
             soa.ib.push(h.b as i32);
-            let v = [
-                h.p_a.x,
-                h.p_a.y,
-                h.p_a.z,
-                h.p_b.x,
-                h.p_b.y,
-                h.p_b.z,
-                h.n_a.x,
-                h.n_a.y,
-                h.n_a.z,
-                h.e1_a.x,
-                h.e1_a.y,
-                h.e1_a.z,
-                h.e2_a.x,
-                h.e2_a.y,
-                h.e2_a.z,
-                h.q_rel0_inv.x,
-                h.q_rel0_inv.y,
-                h.q_rel0_inv.z,
-                h.q_rel0_inv.w,
-            ];
+            let mut v = [0.0; vcol::COUNT];
+            for (col, d) in [
+                (vcol::P_A, h.p_a),
+                (vcol::P_B, h.p_b),
+                (vcol::N, h.n_a),
+                (vcol::E1, h.e1_a),
+                (vcol::E2, h.e2_a),
+            ] {
+                v[col..col + 3].copy_from_slice(&d.to_array());
+            }
+            v[vcol::Q_REL0_INV..vcol::Q_REL0_INV + 4].copy_from_slice(&h.q_rel0_inv.to_array());
             for (c, x) in soa.v.iter_mut().zip(v) {
                 c.push(x);
             }
             let s = &h.section;
-            let sc = [
-                s.area_m2,
-                s.kn_pa_m,
-                s.ks_pa_m,
-                s.i1_m4,
-                s.i2_m4,
-                s.j_m4,
-                s.r_m,
-                h.strength.beta,
-                h.kn_lin,
-                h.ks_lin,
-                h.strength.tensile_pa,
-                h.strength.cohesion_pa,
-                h.strength.tan_phi,
-                r_bound(h),
-                if s.disc {
-                    f64::from_bits(u64::MAX)
-                } else {
-                    0.0
-                },
-                // What the law computes every step: the same IEEE value.
-                1.0 / s.area_m2,
-            ];
+            let mut sc = [0.0; scol::COUNT];
+            sc[scol::AREA] = s.area_m2;
+            sc[scol::KN] = s.kn_pa_m;
+            sc[scol::KS] = s.ks_pa_m;
+            sc[scol::I1] = s.i1_m4;
+            sc[scol::I2] = s.i2_m4;
+            sc[scol::J] = s.j_m4;
+            sc[scol::R] = s.r_m;
+            sc[scol::BETA] = h.strength.beta;
+            sc[scol::KN_LIN] = h.kn_lin;
+            sc[scol::KS_LIN] = h.ks_lin;
+            sc[scol::TENSILE] = h.strength.tensile_pa;
+            sc[scol::COHESION] = h.strength.cohesion_pa;
+            sc[scol::TAN_PHI] = h.strength.tan_phi;
+            sc[scol::R_BOUND] = r_bound(h);
+            sc[scol::DISC] = if s.disc {
+                f64::from_bits(u64::MAX)
+            } else {
+                0.0
+            };
+            sc[scol::INV_AREA] = 1.0 / s.area_m2;
             for (c, x) in soa.s.iter_mut().zip(sc) {
                 c.push(x);
             }
@@ -358,7 +383,13 @@ mod avx {
             y: c(f + 1),
             z: c(f + 2),
         };
-        let (p_a, p_b, n, e1, e2) = (cv(0), cv(3), cv(6), cv(9), cv(12));
+        let (p_a, p_b, n, e1, e2) = (
+            cv(vcol::P_A),
+            cv(vcol::P_B),
+            cv(vcol::N),
+            cv(vcol::E1),
+            cv(vcol::E2),
+        );
         let pa = xa.add(mat_vec(&ra, p_a));
         let pb = xb.add(mat_vec(&rb, p_b));
         let d = mat_t_vec(&ra, pb.sub(pa));
@@ -367,7 +398,8 @@ mod avx {
         let ds1 = d.dot(e2);
         // dq = qa^-1 qb q0^-1 (glam's inverse of a unit quaternion is its conjugate).
         let qa_inv = [neg(qa[0]), neg(qa[1]), neg(qa[2]), qa[3]];
-        let q0 = [c(15), c(16), c(17), c(18)];
+        let q = vcol::Q_REL0_INV;
+        let q0 = [c(q), c(q + 1), c(q + 2), c(q + 3)];
         let th = rot_log(qmul(qmul(qa_inv, qb), q0));
         let point = pa.add(pb).scale(splat(0.5));
         let intact = mask(intact_m);
@@ -375,8 +407,16 @@ mod avx {
 
         // Parallel bond (as `parallel_bond_consts`).
         let sc = |f: usize| ld(&s.s[f], k0);
-        let (area, kn, ks, i1, i2, jp, r, beta) =
-            (sc(0), sc(1), sc(2), sc(3), sc(4), sc(5), sc(6), sc(7));
+        let (area, kn, ks, i1, i2, jp, r, beta) = (
+            sc(scol::AREA),
+            sc(scol::KN),
+            sc(scol::KS),
+            sc(scol::I1),
+            sc(scol::I2),
+            sc(scol::J),
+            sc(scol::R),
+            sc(scol::BETA),
+        );
         let tt = th.dot(n);
         let tb0 = th.dot(e1);
         let tb1 = th.dot(e2);
@@ -389,7 +429,7 @@ mod avx {
         let m_b0 = mul(mul(neg(kn), i1), tb0);
         let m_b1 = mul(mul(neg(kn), i2), tb1);
         let tau_twist = div(mul(abs(m_t), r), jp);
-        let disc = sc(14);
+        let disc = sc(scol::DISC);
         // The disc's fibre (pfc sections) only where a lane has one.
         let disc_bend = if _mm256_movemask_pd(disc) == 0 {
             splat(0.0)
@@ -400,14 +440,19 @@ mod avx {
             )
         };
         let (k1, k2) = (div(m_b0, i1), div(m_b1, i2));
-        let (tensile, cohesion, tan_phi, r_bound) = (sc(10), sc(11), sc(12), sc(13));
+        let (tensile, cohesion, tan_phi, r_bound) = (
+            sc(scol::TENSILE),
+            sc(scol::COHESION),
+            sc(scol::TAN_PHI),
+            sc(scol::R_BOUND),
+        );
         // Upper bound of the polygon's extreme fibre (exact for a disc).
         let bound = mul(
             mul(_mm256_sqrt_pd(add(mul(k1, k1), mul(k2, k2))), r_bound),
             splat(1.0 + 1e-9),
         );
         let fs_mag = _mm256_sqrt_pd(add(mul(fs0, fs0), mul(fs1, fs1)));
-        let inv_a = sc(15);
+        let inv_a = sc(scol::INV_AREA);
         let sigma_n = mul(f_n, inv_a);
         let tau = add(mul(fs_mag, inv_a), mul(beta, tau_twist));
         // `sigma_n.min(tensile)`: f64::min and minpd both give `tensile` for a NaN sigma_n.
@@ -496,12 +541,12 @@ mod avx {
         // Linear part (as `linear_contact`; zero output without overlap).
         let hist = lanes.hist;
         let hp = hist.as_mut_ptr();
-        let fsp0 = _mm256_loadu_pd(hp);
-        let fsp1 = _mm256_loadu_pd(hp.add(4));
-        let prev0 = _mm256_loadu_pd(hp.add(8));
-        let prev1 = _mm256_loadu_pd(hp.add(12));
+        let fsp0 = _mm256_loadu_pd(hp.add(hist_at::FS0));
+        let fsp1 = _mm256_loadu_pd(hp.add(hist_at::FS1));
+        let prev0 = _mm256_loadu_pd(hp.add(hist_at::DP0));
+        let prev1 = _mm256_loadu_pd(hp.add(hist_at::DP1));
         let overlap = neg(dn);
-        let (kn_lin, ks_lin) = (sc(8), sc(9));
+        let (kn_lin, ks_lin) = (sc(scol::KN_LIN), sc(scol::KS_LIN));
         // `linear_contact` returns early on `overlap <= 0` (NaN goes on).
         let on = _mm256_cmp_pd::<_CMP_NLE_UQ>(overlap, zero);
         let lf_n = mul(kn_lin, overlap);
@@ -528,22 +573,22 @@ mod avx {
         let f_loc = V::sel(push, f_loc.add(n.scale(lf_n)), f_loc);
         let f_loc = f_loc.add(e1.scale(lfs.x).add(e2.scale(lfs.y)));
         let energy = add(energy, le);
-        _mm256_storeu_pd(hp, sel(active, lfs.x, fsp0));
-        _mm256_storeu_pd(hp.add(4), sel(active, lfs.y, fsp1));
-        _mm256_storeu_pd(hp.add(8), sel(active, ds0, prev0));
-        _mm256_storeu_pd(hp.add(12), sel(active, ds1, prev1));
+        _mm256_storeu_pd(hp.add(hist_at::FS0), sel(active, lfs.x, fsp0));
+        _mm256_storeu_pd(hp.add(hist_at::FS1), sel(active, lfs.y, fsp1));
+        _mm256_storeu_pd(hp.add(hist_at::DP0), sel(active, ds0, prev0));
+        _mm256_storeu_pd(hp.add(hist_at::DP1), sel(active, ds1, prev1));
 
         let fw = mat_vec(&ra, f_loc);
         let mw = mat_vec(&ra, m_loc);
         let ta = point.sub(xa).cross(fw).neg().sub(mw);
         let tb = point.sub(xb).cross(fw).add(mw);
         let op = lanes.out.as_mut_ptr();
-        for (f, v) in [fw, ta, tb].into_iter().enumerate() {
-            _mm256_storeu_pd(op.add(12 * f), sel(active, v.x, zero));
-            _mm256_storeu_pd(op.add(12 * f + 4), sel(active, v.y, zero));
-            _mm256_storeu_pd(op.add(12 * f + 8), sel(active, v.z, zero));
+        for (at, v) in [(out_at::FB, fw), (out_at::TA, ta), (out_at::TB, tb)] {
+            _mm256_storeu_pd(op.add(at), sel(active, v.x, zero));
+            _mm256_storeu_pd(op.add(at + 4), sel(active, v.y, zero));
+            _mm256_storeu_pd(op.add(at + 8), sel(active, v.z, zero));
         }
-        _mm256_storeu_pd(op.add(36), sel(active, energy, zero));
+        _mm256_storeu_pd(op.add(out_at::ENERGY), sel(active, energy, zero));
     }
 
     /// `rot_log` per lane: the series in lanes, a large rotation per lane.

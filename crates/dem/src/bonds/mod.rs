@@ -47,6 +47,24 @@ pub(crate) const LANE_HIST: usize = 16;
 /// is minus the force on B and is not stored.
 pub(crate) const LANE_OUT: usize = 40;
 
+/// Where each field of a history block starts (four lanes per field, see [`LANE_HIST`]):
+/// the linear part's shear force (two components) and the previous shear displacement.
+pub(crate) mod hist_at {
+    pub const FS0: usize = 0;
+    pub const FS1: usize = 4;
+    pub const DP0: usize = 8;
+    pub const DP1: usize = 12;
+}
+
+/// Where each field of an output block starts (see [`LANE_OUT`]): a vector field holds x at
+/// the offset, y four values later and z eight values later.
+pub(crate) mod out_at {
+    pub const FB: usize = 0;
+    pub const TA: usize = 12;
+    pub const TB: usize = 24;
+    pub const ENERGY: usize = 36;
+}
+
 /// Event bits of a bond in a step (`bond_flags`).
 pub(crate) mod event {
     pub const TENSION: u8 = 1;
@@ -57,15 +75,15 @@ pub(crate) mod event {
 impl BondHist {
     pub(crate) fn get(block: &[f64], j: usize) -> BondHist {
         BondHist {
-            fs: [block[j], block[4 + j]],
-            dp: [block[8 + j], block[12 + j]],
+            fs: [block[hist_at::FS0 + j], block[hist_at::FS1 + j]],
+            dp: [block[hist_at::DP0 + j], block[hist_at::DP1 + j]],
         }
     }
     pub(crate) fn set(self, block: &mut [f64], j: usize) {
-        block[j] = self.fs[0];
-        block[4 + j] = self.fs[1];
-        block[8 + j] = self.dp[0];
-        block[12 + j] = self.dp[1];
+        block[hist_at::FS0 + j] = self.fs[0];
+        block[hist_at::FS1 + j] = self.fs[1];
+        block[hist_at::DP0 + j] = self.dp[0];
+        block[hist_at::DP1 + j] = self.dp[1];
     }
 }
 
@@ -73,28 +91,25 @@ impl BondForces {
     /// Lane `j` of an output block (see [`LANE_OUT`]).
     #[inline]
     pub(crate) fn get(block: &[f64], j: usize) -> BondForces {
-        let v = |f: usize| {
-            DVec3::new(
-                block[12 * f + j],
-                block[12 * f + 4 + j],
-                block[12 * f + 8 + j],
-            )
-        };
-        let fb = v(0);
+        let v = |at: usize| DVec3::new(block[at + j], block[at + 4 + j], block[at + 8 + j]);
         BondForces {
-            ta: v(1),
-            fb,
-            tb: v(2),
-            energy: block[36 + j],
+            ta: v(out_at::TA),
+            fb: v(out_at::FB),
+            tb: v(out_at::TB),
+            energy: block[out_at::ENERGY + j],
         }
     }
     pub(crate) fn set(&self, block: &mut [f64], j: usize) {
-        for (f, v) in [self.fb, self.ta, self.tb].into_iter().enumerate() {
-            block[12 * f + j] = v.x;
-            block[12 * f + 4 + j] = v.y;
-            block[12 * f + 8 + j] = v.z;
+        for (at, v) in [
+            (out_at::FB, self.fb),
+            (out_at::TA, self.ta),
+            (out_at::TB, self.tb),
+        ] {
+            block[at + j] = v.x;
+            block[at + 4 + j] = v.y;
+            block[at + 8 + j] = v.z;
         }
-        block[36 + j] = self.energy;
+        block[out_at::ENERGY + j] = self.energy;
     }
 }
 
