@@ -96,9 +96,9 @@ fn main() {
     );
     println!(
         "peak {:.2} N at closure {:.4} mm; sigma_f {:.2} MPa; broken t {} s {}; rebuilds {}",
-        c.peak_force_n,
-        c.peak_closure_m * 1e3,
-        c.peak_force_n / c.gap0_m.powi(2) / 1e6,
+        c.monitor.peak_force_n,
+        c.monitor.peak_closure_m * 1e3,
+        c.monitor.peak_force_n / c.gap0_m.powi(2) / 1e6,
         c.n_tension,
         c.n_shear,
         c.counters.rebuilds

@@ -66,7 +66,7 @@ fn two_blocks_in_tension_break_at_bond_strength() {
     c.bodies[1].v = DVec3::new(v, 0.0, 0.0);
     let x0 = [c.bodies[0].x, c.bodies[1].x];
     let mut steps = 0;
-    while c.breaks.is_empty() && steps < 2_000_000 {
+    while c.recorder.breaks.is_empty() && steps < 2_000_000 {
         // Displacement control: impose the positions of both blocks before each step.
         let s = v * c.time_s;
         c.bodies[0].x = x0[0] - DVec3::X * s;
@@ -75,14 +75,14 @@ fn two_blocks_in_tension_break_at_bond_strength() {
         steps += 1;
     }
     assert_eq!(
-        c.breaks.len(),
+        c.recorder.breaks.len(),
         1,
         "bond must break: x {:?} strain {} dt {}",
         c.bodies[1].x - c.bodies[0].x,
         c.strain_j,
         c.dt_s
     );
-    let e = &c.breaks[0];
+    let e = &c.recorder.breaks[0];
     assert_eq!(e.mode, BreakMode::Tension);
     // sigma at break = sigma_c within one step's load increment.
     let rel = (e.sigma_pa - 29e6) / 29e6;
@@ -141,7 +141,7 @@ fn two_block_oscillator_period_and_energy() {
         "period {period} vs {t_exp}"
     );
     assert!(emax < 0.05, "energy error {emax}");
-    assert!(c.breaks.is_empty());
+    assert!(c.recorder.breaks.is_empty());
 }
 
 #[test]
@@ -204,7 +204,7 @@ fn bonded_column_stiffness_matches_e_a_over_l() {
     let mut c = Crusher::new(m, p).unwrap();
     c.run(|_| {}).unwrap();
     // Secant stiffness between 40 % and 100 % of the closure (past the ramp).
-    let rows = &c.rows;
+    let rows = &c.recorder.rows;
     let last = rows.last().unwrap();
     let mid = rows
         .iter()

@@ -47,7 +47,7 @@ fn crush_capped(scale: f64, threads: usize, max_steps: Option<u64>) -> Crusher {
             stop,
             StopReason::Failure,
             "the grain must fail (peak {} N)",
-            c.peak_force_n
+            c.monitor.peak_force_n
         );
     }
     c
@@ -56,19 +56,24 @@ fn crush_capped(scale: f64, threads: usize, max_steps: Option<u64>) -> Crusher {
 #[test]
 fn small_grain_fails_with_balanced_platens_and_fragments() {
     let c = crush(1.0, 2);
-    assert!(c.peak_force_n > 1.0, "peak {}", c.peak_force_n);
+    assert!(
+        c.monitor.peak_force_n > 1.0,
+        "peak {}",
+        c.monitor.peak_force_n
+    );
     assert!(c.n_tension + c.n_shear > 5);
     // A clear elastic rise: the force at half the peak closure is well below the peak.
     let half = c
+        .recorder
         .rows
         .iter()
-        .find(|r| r.displacement_m >= 0.5 * c.peak_closure_m)
+        .find(|r| r.displacement_m >= 0.5 * c.monitor.peak_closure_m)
         .unwrap();
-    assert!(0.5 * (half.force_top_n + half.force_bottom_n) < 0.8 * c.peak_force_n);
+    assert!(0.5 * (half.force_top_n + half.force_bottom_n) < 0.8 * c.monitor.peak_force_n);
     let qs = c.quasi_static();
     eprintln!(
         "steps {} peak {} rebuilds {} qs {qs:?}",
-        c.step_count, c.peak_force_n, c.counters.rebuilds
+        c.step_count, c.monitor.peak_force_n, c.counters.rebuilds
     );
     // A 30-block grain at 5x the paper's speed is coarse and fast; the 500-block figures at
     // 0.04 m/s are reported by the ignored full run. Still bounded here.
@@ -99,11 +104,11 @@ fn small_grain_fails_with_balanced_platens_and_fragments() {
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
             .unwrap();
     let sig = s["sigma_f_pa"].as_f64().unwrap();
-    assert!((sig - c.peak_force_n / c.gap0_m.powi(2)).abs() < 1e-6 * sig);
+    assert!((sig - c.monitor.peak_force_n / c.gap0_m.powi(2)).abs() < 1e-6 * sig);
     assert_eq!(s["params"]["seed"].as_u64(), Some(3));
     let csv = std::fs::read_to_string(dir.path().join("force_displacement.csv")).unwrap();
     assert!(csv.starts_with("step,time_s,gap_m,displacement_m,force_top_n,force_bottom_n,kinetic_j,strain_j,broken_tension,broken_shear"));
-    assert_eq!(csv.lines().count(), c.rows.len() + 1);
+    assert_eq!(csv.lines().count(), c.recorder.rows.len() + 1);
     // Fragment surfaces: every one closed and outward, enclosing the fragment's volume, with
     // the area of fragments.csv, and a sphericity below 1 (a union of convex blocks counted
     // with its inner faces came out at a third of the true value).
@@ -172,9 +177,12 @@ fn results_do_not_depend_on_thread_count() {
         "the capped run must include breakage"
     );
     assert_eq!(a.step_count, b.step_count);
-    assert_eq!(a.peak_force_n.to_bits(), b.peak_force_n.to_bits());
-    assert_eq!(a.breaks.len(), b.breaks.len());
-    for (x, y) in a.rows.iter().zip(&b.rows) {
+    assert_eq!(
+        a.monitor.peak_force_n.to_bits(),
+        b.monitor.peak_force_n.to_bits()
+    );
+    assert_eq!(a.recorder.breaks.len(), b.recorder.breaks.len());
+    for (x, y) in a.recorder.rows.iter().zip(&b.recorder.rows) {
         assert_eq!(
             x.force_top_n.to_bits(),
             y.force_top_n.to_bits(),
@@ -205,8 +213,8 @@ fn vector_kernels_equal_the_scalar_paths() {
     };
     let (a, b) = (run(true), run(false));
     assert_eq!(a.step_count, b.step_count);
-    assert_eq!(a.rows.len(), b.rows.len());
-    for (x, y) in a.rows.iter().zip(&b.rows) {
+    assert_eq!(a.recorder.rows.len(), b.recorder.rows.len());
+    for (x, y) in a.recorder.rows.iter().zip(&b.recorder.rows) {
         for (u, v) in [
             (x.force_top_n, y.force_top_n),
             (x.force_bottom_n, y.force_bottom_n),
@@ -216,8 +224,8 @@ fn vector_kernels_equal_the_scalar_paths() {
             assert_eq!(u.to_bits(), v.to_bits(), "step {}", x.step);
         }
     }
-    assert_eq!(a.breaks.len(), b.breaks.len());
-    for (x, y) in a.breaks.iter().zip(&b.breaks) {
+    assert_eq!(a.recorder.breaks.len(), b.recorder.breaks.len());
+    for (x, y) in a.recorder.breaks.iter().zip(&b.recorder.breaks) {
         assert_eq!((x.step, x.bond), (y.step, y.bond));
         assert_eq!(x.sigma_pa.to_bits(), y.sigma_pa.to_bits());
     }
@@ -236,10 +244,10 @@ fn vector_kernels_equal_the_scalar_paths() {
 fn scale_invariance() {
     let a = crush(1.0, 2);
     let b = crush(2.0, 2);
-    let ratio = b.peak_force_n / a.peak_force_n;
+    let ratio = b.monitor.peak_force_n / a.monitor.peak_force_n;
     assert!((ratio - 4.0).abs() < 0.2, "F ratio {ratio}");
-    let sa = a.peak_force_n / a.gap0_m.powi(2);
-    let sb = b.peak_force_n / b.gap0_m.powi(2);
+    let sa = a.monitor.peak_force_n / a.gap0_m.powi(2);
+    let sb = b.monitor.peak_force_n / b.gap0_m.powi(2);
     assert!((sa - sb).abs() / sa < 0.05, "sigma {sa} vs {sb}");
 }
 
@@ -264,8 +272,8 @@ fn split_rule_stops_at_the_split_not_at_the_rubble() {
     let (with, stop_with) = run(0.7);
     let (without, _) = run(0.0);
     assert_eq!(stop_with, StopReason::Failure);
-    assert_eq!(with.failure_rule, Some(FailureRule::Split));
-    assert_ne!(without.failure_rule, Some(FailureRule::Split));
+    assert_eq!(with.monitor.failure_rule, Some(FailureRule::Split));
+    assert_ne!(without.monitor.failure_rule, Some(FailureRule::Split));
     assert!(
         2 * with.step_count < without.step_count,
         "{} vs {}",
@@ -273,8 +281,8 @@ fn split_rule_stops_at_the_split_not_at_the_rubble() {
         without.step_count
     );
     // Same physics up to the stop (the last row of `with` may be a partial interval).
-    let n = with.rows.len() - 1;
-    for (a, b) in with.rows[..n].iter().zip(&without.rows) {
+    let n = with.recorder.rows.len() - 1;
+    for (a, b) in with.recorder.rows[..n].iter().zip(&without.recorder.rows) {
         assert_eq!((a.step, a.force_top_n), (b.step, b.force_top_n));
     }
     let out = finish(&with, stop_with, 1.0, 1);
@@ -309,18 +317,24 @@ fn peak_and_failure_do_not_depend_on_record_every() {
     };
     let (stop0, c0) = run(20);
     assert_eq!(stop0, StopReason::Failure);
-    assert!(c0.peak_force_n > 1.0);
+    assert!(c0.monitor.peak_force_n > 1.0);
     for every in [1, 7, 1000, u64::MAX] {
         let (stop, c) = run(every);
         assert_eq!(stop, stop0, "record_every {every}");
         assert_eq!(
-            c.peak_force_n.to_bits(),
-            c0.peak_force_n.to_bits(),
+            c.monitor.peak_force_n.to_bits(),
+            c0.monitor.peak_force_n.to_bits(),
             "record_every {every}"
         );
-        assert_eq!(c.peak_step, c0.peak_step, "record_every {every}");
+        assert_eq!(
+            c.monitor.peak_step, c0.monitor.peak_step,
+            "record_every {every}"
+        );
         assert_eq!(c.step_count, c0.step_count, "record_every {every}");
-        assert_eq!(c.failure_rule, c0.failure_rule, "record_every {every}");
+        assert_eq!(
+            c.monitor.failure_rule, c0.monitor.failure_rule,
+            "record_every {every}"
+        );
         let (q, q0) = (c.quasi_static(), c0.quasi_static());
         assert_eq!(
             q.max_force_mismatch.to_bits(),
@@ -331,8 +345,8 @@ fn peak_and_failure_do_not_depend_on_record_every() {
             q0.max_kinetic_strain_ratio.to_bits()
         );
         // Rows sample the same filtered force: the rows at steps common to both runs agree.
-        for r in &c.rows {
-            if let Some(r0) = c0.rows.iter().find(|r0| r0.step == r.step) {
+        for r in &c.recorder.rows {
+            if let Some(r0) = c0.recorder.rows.iter().find(|r0| r0.step == r.step) {
                 assert_eq!(r.force_top_n.to_bits(), r0.force_top_n.to_bits());
             }
         }

@@ -95,10 +95,14 @@ fn pvd_time_series_reads_back_to_the_end_of_the_run() {
             )
         })
         .collect();
-    assert_eq!(files.len(), 3 * c.frames.len());
-    assert!(c.frames.len() >= 3, "{} frames", c.frames.len());
+    assert_eq!(files.len(), 3 * c.recorder.frames.len());
+    assert!(
+        c.recorder.frames.len() >= 3,
+        "{} frames",
+        c.recorder.frames.len()
+    );
     // The last frame is the last step of the run.
-    assert_eq!(c.frames.last().unwrap().step, c.step_count);
+    assert_eq!(c.recorder.frames.last().unwrap().step, c.step_count);
     let mut n_frag = Vec::new();
     for (t, part, file) in &files {
         let v = Vtk::import(dir.path().join(file)).unwrap();

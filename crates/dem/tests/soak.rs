@@ -142,7 +142,8 @@ fn soak(n: usize) -> Tally {
         ]
         .iter()
         .all(|x| x.is_finite())
-            && c.rows
+            && c.recorder
+                .rows
                 .iter()
                 .all(|r| r.force_top_n.is_finite() && r.force_bottom_n.is_finite());
         if !finite {

@@ -142,8 +142,8 @@ pub fn crush<'py>(
     let d = PyDict::new(py);
     let summary = serde_json::to_value(&out.summary).map_err(|e| param(e).into_pyerr())?;
     d.set_item("summary", json_to_py(py, &summary)?)?;
-    d.set_item("curve", columns(py, &c.rows)?)?;
-    d.set_item("breaks", columns(py, &c.breaks)?)?;
+    d.set_item("curve", columns(py, &c.recorder.rows)?)?;
+    d.set_item("breaks", columns(py, &c.recorder.breaks)?)?;
     d.set_item("fragments", columns(py, &fragment_rows(&out.fragments))?)?;
     d.set_item(
         "fragments_loose",

@@ -218,6 +218,7 @@ pub fn crush_grain(
     write_outputs(&dir.join("crush"), c, out).map_err(|e| format!("writing crush outputs: {e}"))?;
     let s = &out.summary;
     let force_n: Vec<f64> = c
+        .recorder
         .rows
         .iter()
         .map(|r| 0.5 * (r.force_top_n + r.force_bottom_n))
@@ -228,7 +229,7 @@ pub fn crush_grain(
         .max_by(|a, b| a.1.total_cmp(b.1))
         .map(|(i, _)| i);
     let curve = Curve {
-        displacement_m: c.rows.iter().map(|r| r.displacement_m).collect(),
+        displacement_m: c.recorder.rows.iter().map(|r| r.displacement_m).collect(),
         force_n,
         peak_index,
         name: format!("grain {label}"),

@@ -213,10 +213,10 @@ fn run_in_pool(a: Args) -> Result<()> {
             "half-rate",
         )?;
         let c2 = &run2.crusher;
-        let change = (c2.peak_force_n - c.peak_force_n) / c.peak_force_n;
+        let change = (c2.monitor.peak_force_n - c.monitor.peak_force_n) / c.monitor.peak_force_n;
         let j = serde_json::json!({
-            "peak_force_n": c.peak_force_n,
-            "peak_force_half_rate_n": c2.peak_force_n,
+            "peak_force_n": c.monitor.peak_force_n,
+            "peak_force_half_rate_n": c2.monitor.peak_force_n,
             "relative_change": change,
             "velocity_m_s": [p.platen_velocity_m_s, 0.5 * p.platen_velocity_m_s],
             "dt_s": [c.dt_min_s, 0.5 * c.dt_min_s],

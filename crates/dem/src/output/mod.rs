@@ -155,11 +155,11 @@ pub fn finish(c: &Crusher, stop: StopReason, wall_s: f64, threads: usize) -> Cru
     let (frl, _) = fragments(&c.model.blocks, &pos, &rot, &c.intact_edges(true), gv, pr);
     let strict = counts(&frs);
     let summary = CrushSummary {
-        peak_force_n: c.peak_force_n,
-        displacement_at_peak_m: c.peak_closure_m,
+        peak_force_n: c.monitor.peak_force_n,
+        displacement_at_peak_m: c.monitor.peak_closure_m,
         d_platen_m: c.gap0_m,
         d_eq_m: crate::geometry::pose::d_eq(gv),
-        sigma_f_pa: c.peak_force_n / (c.gap0_m * c.gap0_m),
+        sigma_f_pa: c.monitor.peak_force_n / (c.gap0_m * c.gap0_m),
         n_blocks: c.model.blocks.len(),
         n_bonds: c.model.bonds.len(),
         n_broken: c.n_tension + c.n_shear,
@@ -170,7 +170,7 @@ pub fn finish(c: &Crusher, stop: StopReason, wall_s: f64, threads: usize) -> Cru
         fragments_strict: strict,
         fragments_loose: counts(&frl),
         stop_reason: stop,
-        failure_rule: c.failure_rule,
+        failure_rule: c.monitor.failure_rule,
         dt_s: if c.dt_min_s.is_finite() {
             c.dt_min_s
         } else {
@@ -314,8 +314,8 @@ pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), 
         Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io(e)),
         _ => {}
     }
-    write_csv(&dir.join("force_displacement.csv"), &c.rows)?;
-    write_csv(&dir.join("bond_breaks.csv"), &c.breaks)?;
+    write_csv(&dir.join("force_displacement.csv"), &c.recorder.rows)?;
+    write_csv(&dir.join("bond_breaks.csv"), &c.recorder.breaks)?;
     write_csv(&dir.join("fragments.csv"), &fragment_rows(&out.fragments))?;
     write_csv(
         &dir.join("fragments_loose.csv"),
@@ -348,8 +348,8 @@ pub fn write_outputs(dir: &Path, c: &Crusher, out: &CrushOutcome) -> Result<(), 
         [now.z_bot_m, now.z_top_m],
         [now.force_bottom_n, now.force_top_n],
     )?;
-    if !c.frames.is_empty() {
-        vtk::write_time_series(dir, c, &c.frames)?;
+    if !c.recorder.frames.is_empty() {
+        vtk::write_time_series(dir, c, &c.recorder.frames)?;
     }
     let json =
         serde_json::to_string_pretty(&out.summary).map_err(|e| DemError::Config(e.to_string()))?;

@@ -64,7 +64,7 @@ impl Crusher {
             .map(|l| l as u32)
             .collect();
         let mut bond_state = vec![0u8; self.model.bonds.len()];
-        for e in &self.breaks {
+        for e in &self.recorder.breaks {
             bond_state[e.bond] = match e.mode {
                 BreakMode::Tension => 1,
                 BreakMode::Shear => 2,
@@ -91,8 +91,8 @@ impl Crusher {
             bond_tau_pa: tau,
             z_top_m: self.z_top_m,
             z_bot_m: self.z_bot_m,
-            force_top_n: self.avg_top_n,
-            force_bottom_n: self.avg_bot_n,
+            force_top_n: self.monitor.avg_top_n,
+            force_bottom_n: self.monitor.avg_bot_n,
         }
     }
 

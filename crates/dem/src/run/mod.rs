@@ -378,50 +378,22 @@ pub struct Crusher {
     pub force_top_n: f64,
     /// Force on the bottom platen this step (N).
     pub force_bottom_n: f64,
-    /// Low-pass of the platen forces that the peak and the failure rules read.
-    force_filter: ForceFilter,
-    /// Closure at which the failure rules are evaluated next (once per filter window).
-    next_check_closure_m: f64,
-    /// Filtered forces and energies sampled once per filter window of closure, for the
-    /// quasi-static figures (independent of the output rows), and the next sampling closure.
-    monitor_samples: Vec<MonitorSample>,
-    next_sample_closure_m: f64,
-    /// Filtered platen forces at the current step (N): the time-weighted mean over the last
-    /// `force_window_closure_ratio` of closure.
-    pub avg_top_n: f64,
-    /// Filtered bottom platen force (N).
-    pub avg_bot_n: f64,
+    /// The failure monitor: filtered platen forces, the peak, the failure rules.
+    pub monitor: FailureMonitor,
     /// Elastic energy in bonds and contacts (J).
     pub strain_j: f64,
     /// Work done by the platens (J).
     pub work_j: f64,
-    /// Force-displacement rows recorded (every `record_every` steps).
-    pub rows: Vec<FdRow>,
-    /// Every bond failure, in order.
-    pub breaks: Vec<BreakEvent>,
     /// Bonds broken in tension.
     pub n_tension: usize,
     /// Bonds broken in shear.
     pub n_shear: usize,
-    /// Peak filtered platen force (N), tracked every step.
-    pub peak_force_n: f64,
-    /// Closure at the peak (m).
-    pub peak_closure_m: f64,
-    /// Step of the peak.
-    pub peak_step: u64,
-    drop_closure_m: Option<f64>,
-    /// The rule that declared the failure, once it has.
-    pub failure_rule: Option<FailureRule>,
-    /// Broken-bond count at the last fragment check, and the largest bonded fragment's share
-    /// of the grain volume then (the check reruns only when bonds have broken since).
-    split_checked_broken: usize,
-    largest_fragment_ratio: f64,
     /// Work done and wall time per stage so far (speed figures; not part of the results).
     pub counters: StepCounters,
     /// Platens move and act (off in analytic tests of the bonds alone).
     pub platens_enabled: bool,
-    /// Recorded poses every `vtk_every` steps.
-    pub frames: Vec<Frame>,
+    /// What the run records for its outputs (rows, breaks, frames).
+    pub recorder: Recorder,
 }
 
 mod inspect;
@@ -430,8 +402,7 @@ mod setup;
 mod stages;
 mod verlet;
 
-use monitor::MonitorSample;
-pub use monitor::QuasiStatic;
+pub use monitor::{FailureMonitor, QuasiStatic, Recorder};
 
 impl Crusher {
     /// Platen closure so far (m).

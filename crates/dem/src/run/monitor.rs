@@ -23,6 +23,72 @@ pub struct QuasiStatic {
     pub max_kinetic_strain_ratio: f64,
 }
 
+/// What a run records for its outputs. Sampled from the state the monitor tracks every step,
+/// so how often rows are written never changes the peak or the failure step.
+#[derive(Clone, Debug, Default)]
+pub struct Recorder {
+    /// Force-displacement rows, every `record_every` steps and the last.
+    pub rows: Vec<FdRow>,
+    /// Every bond failure, in order.
+    pub breaks: Vec<BreakEvent>,
+    /// Recorded poses every `vtk_every` steps.
+    pub frames: Vec<Frame>,
+}
+
+/// The failure monitor: the low-pass filtered platen forces, the peak and the rules that
+/// declare the failure (force drop after the peak, split of the largest fragment), evaluated
+/// every step.
+#[derive(Clone, Debug)]
+pub struct FailureMonitor {
+    /// Low-pass of the platen forces that the peak and the failure rules read.
+    pub(super) force_filter: ForceFilter,
+    /// Closure at which the failure rules are evaluated next (once per filter window).
+    pub(super) next_check_closure_m: f64,
+    /// Filtered forces and energies sampled once per filter window of closure, for the
+    /// quasi-static figures (independent of the output rows), and the next sampling closure.
+    pub(super) samples: Vec<MonitorSample>,
+    pub(super) next_sample_closure_m: f64,
+    /// Filtered top platen force at the current step (N): the time-weighted mean over the
+    /// last `force_window_closure_ratio` of closure.
+    pub avg_top_n: f64,
+    /// Filtered bottom platen force (N).
+    pub avg_bot_n: f64,
+    /// Peak filtered platen force (N), tracked every step.
+    pub peak_force_n: f64,
+    /// Closure at the peak (m).
+    pub peak_closure_m: f64,
+    /// Step of the peak.
+    pub peak_step: u64,
+    pub(super) drop_closure_m: Option<f64>,
+    /// The rule that declared the failure, once it has.
+    pub failure_rule: Option<FailureRule>,
+    /// Broken-bond count at the last fragment check, and the largest bonded fragment's share
+    /// of the grain volume then (the check reruns only when bonds have broken since).
+    pub(super) split_checked_broken: usize,
+    pub(super) largest_fragment_ratio: f64,
+}
+
+impl FailureMonitor {
+    /// A monitor whose force filter averages over `window_m` of platen closure.
+    pub(super) fn new(window_m: f64) -> Self {
+        FailureMonitor {
+            force_filter: ForceFilter::new(window_m),
+            next_check_closure_m: 0.0,
+            samples: Vec::new(),
+            next_sample_closure_m: 0.0,
+            avg_top_n: 0.0,
+            avg_bot_n: 0.0,
+            peak_force_n: 0.0,
+            peak_closure_m: 0.0,
+            peak_step: 0,
+            drop_closure_m: None,
+            failure_rule: None,
+            split_checked_broken: 0,
+            largest_fragment_ratio: 1.0,
+        }
+    }
+}
+
 impl Crusher {
     fn record(&mut self) -> Result<(), DemError> {
         let ke = self.kinetic_j();
@@ -47,13 +113,13 @@ impl Crusher {
                 ),
             });
         }
-        self.rows.push(FdRow {
+        self.recorder.rows.push(FdRow {
             step: self.step_count,
             time_s: self.time_s,
             gap_m: self.z_top_m - self.z_bot_m,
             displacement_m: self.closure_m(),
-            force_top_n: self.avg_top_n,
-            force_bottom_n: self.avg_bot_n,
+            force_top_n: self.monitor.avg_top_n,
+            force_bottom_n: self.monitor.avg_bot_n,
             kinetic_j: ke,
             strain_j: self.strain_j,
             broken_tension: self.n_tension,
@@ -81,32 +147,32 @@ impl Crusher {
         loop {
             if self.p.vtk_every > 0 && self.step_count % self.p.vtk_every == 0 {
                 let fr = self.frame_now();
-                self.frames.push(fr);
+                self.recorder.frames.push(fr);
             }
             let t_before = self.time_s;
             self.step()?;
             // The monitor runs every step on the filtered force; rows only sample it, so the
             // peak and the failure step do not depend on `record_every`.
             let closure = self.closure_m();
-            (self.avg_top_n, self.avg_bot_n) = self.force_filter.push(
+            (self.monitor.avg_top_n, self.monitor.avg_bot_n) = self.monitor.force_filter.push(
                 closure,
                 self.time_s - t_before,
                 self.force_top_n,
                 self.force_bottom_n,
             );
-            let f = 0.5 * (self.avg_top_n + self.avg_bot_n);
-            if f > self.peak_force_n {
-                self.peak_force_n = f;
-                self.peak_closure_m = closure;
-                self.peak_step = self.step_count;
+            let f = 0.5 * (self.monitor.avg_top_n + self.monitor.avg_bot_n);
+            if f > self.monitor.peak_force_n {
+                self.monitor.peak_force_n = f;
+                self.monitor.peak_closure_m = closure;
+                self.monitor.peak_step = self.step_count;
             }
-            if closure >= self.next_sample_closure_m {
-                self.next_sample_closure_m =
+            if closure >= self.monitor.next_sample_closure_m {
+                self.monitor.next_sample_closure_m =
                     closure + self.p.force_window_closure_ratio * self.gap0_m;
-                self.monitor_samples.push(MonitorSample {
+                self.monitor.samples.push(MonitorSample {
                     step: self.step_count,
-                    force_top_n: self.avg_top_n,
-                    force_bottom_n: self.avg_bot_n,
+                    force_top_n: self.monitor.avg_top_n,
+                    force_bottom_n: self.monitor.avg_bot_n,
                     kinetic_j: self.kinetic_j(),
                     strain_j: self.strain_j,
                 });
@@ -118,7 +184,7 @@ impl Crusher {
                     step: self.step_count,
                     closure_ratio: closure / self.gap0_m,
                     force_n: f,
-                    peak_n: self.peak_force_n,
+                    peak_n: self.monitor.peak_force_n,
                     broken: self.n_tension + self.n_shear,
                 });
                 if !go_on {
@@ -130,32 +196,33 @@ impl Crusher {
             // The failure rules (fragment graphs: costlier than a step) are evaluated once per
             // filter window of closure, a physical cadence independent of the output.
             let broken = self.n_tension + self.n_shear;
-            if closure >= self.next_check_closure_m
-                && self.drop_closure_m.is_none()
+            if closure >= self.monitor.next_check_closure_m
+                && self.monitor.drop_closure_m.is_none()
                 && broken as f64
                     >= (MIN_BROKEN_FRACTION_FOR_FAILURE * self.n_deformable_bonds as f64).max(1.0)
-                && closure > self.peak_closure_m
+                && closure > self.monitor.peak_closure_m
             {
-                self.next_check_closure_m =
+                self.monitor.next_check_closure_m =
                     closure + self.p.force_window_closure_ratio * self.gap0_m;
-                if self.p.split_largest_ratio > 0.0 && broken != self.split_checked_broken {
-                    self.split_checked_broken = broken;
-                    self.largest_fragment_ratio = self.largest_fragment_ratio_now();
+                if self.p.split_largest_ratio > 0.0 && broken != self.monitor.split_checked_broken {
+                    self.monitor.split_checked_broken = broken;
+                    self.monitor.largest_fragment_ratio = self.largest_fragment_ratio_now();
                 }
                 // A drop with the grain still in one piece is a corner crushed at a platen
                 // (load builds up again), not the splitting failure: the drop counts only
                 // once the loose fragment graph holds two primary fragments.
-                if f < self.p.drop_fraction * self.peak_force_n
+                if f < self.p.drop_fraction * self.monitor.peak_force_n
                     && self.loose_primary_fragments_now() >= 2
                 {
-                    self.drop_closure_m = Some(closure);
-                    self.failure_rule = Some(FailureRule::ForceDrop);
-                } else if self.largest_fragment_ratio < self.p.split_largest_ratio {
-                    self.drop_closure_m = Some(closure);
-                    self.failure_rule = Some(FailureRule::Split);
+                    self.monitor.drop_closure_m = Some(closure);
+                    self.monitor.failure_rule = Some(FailureRule::ForceDrop);
+                } else if self.monitor.largest_fragment_ratio < self.p.split_largest_ratio {
+                    self.monitor.drop_closure_m = Some(closure);
+                    self.monitor.failure_rule = Some(FailureRule::Split);
                 }
             }
             let reason = if self
+                .monitor
                 .drop_closure_m
                 .is_some_and(|c| closure >= c + self.p.post_drop_closure_ratio * self.gap0_m)
             {
@@ -173,10 +240,14 @@ impl Crusher {
                 }
                 // The time series runs to the end of the run.
                 if self.p.vtk_every > 0
-                    && self.frames.last().is_none_or(|f| f.step != self.step_count)
+                    && self
+                        .recorder
+                        .frames
+                        .last()
+                        .is_none_or(|f| f.step != self.step_count)
                 {
                     let fr = self.frame_now();
-                    self.frames.push(fr);
+                    self.recorder.frames.push(fr);
                 }
                 return Ok(r);
             }
@@ -217,7 +288,7 @@ impl Crusher {
 
     /// Closure at which the drop below `drop_fraction` of the peak was seen.
     pub fn drop_closure_m(&self) -> Option<f64> {
-        self.drop_closure_m
+        self.monitor.drop_closure_m
     }
 
     /// Quasi-static figures before the peak (see [`QuasiStatic`]), from the monitor's samples
@@ -225,12 +296,13 @@ impl Crusher {
     pub fn quasi_static(&self) -> QuasiStatic {
         let mut q = QuasiStatic::default();
         for r in self
-            .monitor_samples
+            .monitor
+            .samples
             .iter()
-            .filter(|r| r.step <= self.peak_step)
+            .filter(|r| r.step <= self.monitor.peak_step)
         {
             let mean = 0.5 * (r.force_top_n + r.force_bottom_n);
-            if mean < 0.2 * self.peak_force_n || mean <= 0.0 {
+            if mean < 0.2 * self.monitor.peak_force_n || mean <= 0.0 {
                 continue;
             }
             q.max_force_mismatch = q

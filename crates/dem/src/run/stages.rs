@@ -501,7 +501,7 @@ impl Crusher {
                         BreakMode::Tension => self.n_tension += 1,
                         BreakMode::Shear => self.n_shear += 1,
                     }
-                    self.breaks.push(BreakEvent {
+                    self.recorder.breaks.push(BreakEvent {
                         step: self.step_count,
                         time_s: self.time_s,
                         bond: k,
