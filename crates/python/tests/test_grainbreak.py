@@ -335,6 +335,9 @@ def test_study_from_a_dict(tmp_path):
     assert "crush" in stages and "measure" in stages
     with pytest.raises(gb.InvalidParameter, match="unknown field"):
         gb.study({"selekt": {}}, tmp_path / "t")
+    # A failed stage keeps the crate's error as its cause: a missing scan is bad input.
+    with pytest.raises(gb.InvalidInput, match="does not exist"):
+        gb.study({"input": {"volume": str(tmp_path / "missing.tif")}}, tmp_path / "u")
 
 
 # ---------------------------------------------------------------- bad input

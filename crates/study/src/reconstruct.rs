@@ -40,10 +40,12 @@ pub fn check_inputs(cfg: &StudyConfig) -> Result<(), StudyError> {
         ("input.meshes", &cfg.input.meshes),
     ] {
         if let Some(p) = p {
-            if std::fs::metadata(p).is_err() {
-                return Err(stage("input")(format!(
-                    "{name} = {} does not exist or cannot be read",
-                    p.display()
+            if let Err(e) = std::fs::metadata(p) {
+                // The system's error kind stays with the message, so callers can tell missing
+                // input from a failed computation.
+                return Err(stage("input")(std::io::Error::new(
+                    e.kind(),
+                    format!("{name} = {} does not exist or cannot be read", p.display()),
                 )));
             }
         }
