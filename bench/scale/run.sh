@@ -5,7 +5,7 @@
 # and the segmentation scored against the truth slab by slab. Then the same chunked path on
 # a volume that fits, against the in-memory path.
 #
-#   bench/scale/run.sh [WORKDIR]     (default /tmp/gb-scale; needs ~12 GB of disk)
+#   bench/scale/run.sh [WORKDIR]     (default /tmp/gb-scale; the grey phantom alone is 3.8 GB on disk)
 #   GB_SCALE_SHAPE=128x512x512 bench/scale/run.sh   (a quick run of the same steps)
 #
 # Environment: GB (the grainbreak binary; default target/release/grainbreak), GB_SCALE_SHAPE,

@@ -93,8 +93,19 @@ pub(crate) fn ome(
     Some((path, spacing))
 }
 
-/// Read a Zarr volume: (volume, voxel size if the metadata give one).
-pub fn read_zarr(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
+/// An opened Zarr array: the array of a plain array folder or of an OME-Zarr group's first
+/// multiscale level, its voxel size (OME-Zarr scale, else grainbreak's own attribute), its
+/// full shape and its element type. Every Zarr reader starts here, so the layouts accepted
+/// and the messages are the same everywhere.
+pub(crate) struct OpenedZarr {
+    pub array: Array<FilesystemStore>,
+    pub spacing_m: Option<[f64; 3]>,
+    pub dims: Vec<usize>,
+    pub dtype: DType,
+}
+
+/// Opens the Zarr array at `path` (metadata only; see [`OpenedZarr`]).
+pub(crate) fn open_zarr(path: &Path) -> Result<OpenedZarr> {
     let store = Arc::new(FilesystemStore::new(path).map_err(|e| zerr(path, e))?);
     let (array_path, spacing) = match zarrs::group::Group::open(store.clone(), "/") {
         Ok(g) => match ome(g.attributes()) {
@@ -109,30 +120,18 @@ pub fn read_zarr(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
         Err(_) => ("/".to_string(), None),
     };
     let array = Array::open(store, &array_path).map_err(|e| zerr(path, e))?;
-    let spacing = spacing.or_else(|| {
+    let spacing_m = spacing.or_else(|| {
         array
             .attributes()
             .get("grainbreak")
             .and_then(|g| g.get("spacing_m"))
             .and_then(|s| serde_json::from_value::<[f64; 3]>(s.clone()).ok())
     });
-    let shape: Vec<u64> = array.shape().to_vec();
-    let n = shape.len();
-    if n < 2 || shape[..n.saturating_sub(3)].iter().any(|&d| d != 1) {
-        return Err(VolumeError::unsupported(
-            path,
-            format!("Zarr array of shape {shape:?}: grainbreak reads 2D or 3D (z, y, x) arrays"),
-        ));
-    }
-    let dims: Vec<usize> = shape
+    let dims: Vec<usize> = array
+        .shape()
         .iter()
         .map(|&d| usize::try_from(d).map_err(|_| zerr(path, "dimension beyond usize")))
         .collect::<Result<_>>()?;
-    let s3 = if n == 2 {
-        [1, dims[0], dims[1]]
-    } else {
-        [dims[n - 3], dims[n - 2], dims[n - 1]]
-    };
     let dt = array.data_type();
     let dtype = if *dt == data_type::uint8() {
         DType::U8
@@ -148,6 +147,56 @@ pub fn read_zarr(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
             format!("Zarr data type {dt:?}: grainbreak reads uint8, uint16, uint32 and float32"),
         ));
     };
+    Ok(OpenedZarr {
+        array,
+        spacing_m,
+        dims,
+        dtype,
+    })
+}
+
+impl OpenedZarr {
+    /// (z, y, x) and the number of leading axes of a 3D volume stored with leading axes of
+    /// length 1 (t, c); `what` names the volume in the message when it is not one.
+    pub fn zyx(&self, path: &Path, what: &str) -> Result<([usize; 3], usize)> {
+        let n = self.dims.len();
+        if n < 3 || self.dims[..n - 3].iter().any(|&d| d != 1) {
+            return Err(VolumeError::unsupported(
+                path,
+                format!(
+                    "Zarr array of shape {:?}: a 3D (z, y, x) {what} is needed",
+                    self.dims
+                ),
+            ));
+        }
+        Ok((
+            [self.dims[n - 3], self.dims[n - 2], self.dims[n - 1]],
+            n - 3,
+        ))
+    }
+}
+
+/// Read a Zarr volume: (volume, voxel size if the metadata give one).
+pub fn read_zarr(path: &Path) -> Result<(AnyVolume, Option<[f64; 3]>)> {
+    let OpenedZarr {
+        array,
+        spacing_m: spacing,
+        dims,
+        dtype,
+    } = open_zarr(path)?;
+    let n = dims.len();
+    if n < 2 || dims[..n.saturating_sub(3)].iter().any(|&d| d != 1) {
+        return Err(VolumeError::unsupported(
+            path,
+            format!("Zarr array of shape {dims:?}: grainbreak reads 2D or 3D (z, y, x) arrays"),
+        ));
+    }
+    let s3 = if n == 2 {
+        [1, dims[0], dims[1]]
+    } else {
+        [dims[n - 3], dims[n - 2], dims[n - 1]]
+    };
+    let shape: Vec<u64> = array.shape().to_vec();
     crate::budget::check_voxels(path, s3, dtype.size(), "Zarr array")?;
     let subset: Vec<std::ops::Range<u64>> = shape.iter().map(|&d| 0..d).collect();
     let sp = spacing.unwrap_or([1.0; 3]);
@@ -416,49 +465,15 @@ pub struct ZarrLabels {
 impl ZarrLabels {
     /// Opens a Zarr label array (u32, or any unsigned type widened) for box reads.
     pub fn open(path: &Path) -> Result<ZarrLabels> {
-        let store = Arc::new(FilesystemStore::new(path).map_err(|e| zerr(path, e))?);
-        let (array_path, spacing) = match zarrs::group::Group::open(store.clone(), "/") {
-            Ok(g) => match ome(g.attributes()) {
-                Some((p, s)) => (format!("/{}", p.trim_start_matches('/')), s),
-                None => {
-                    return Err(VolumeError::unsupported(
-                        path,
-                        "a Zarr group without OME-Zarr multiscales: give the array's folder",
-                    ))
-                }
-            },
-            Err(_) => ("/".to_string(), None),
-        };
-        let array = Array::open(store, &array_path).map_err(|e| zerr(path, e))?;
-        let spacing = spacing.or_else(|| {
-            array
-                .attributes()
-                .get("grainbreak")
-                .and_then(|g| g.get("spacing_m"))
-                .and_then(|s| serde_json::from_value::<[f64; 3]>(s.clone()).ok())
-        });
-        let shape: Vec<u64> = array.shape().to_vec();
-        let n = shape.len();
-        if n < 3 || shape[..n - 3].iter().any(|&d| d != 1) {
+        let z = open_zarr(path)?;
+        let (s3, lead) = z.zyx(path, "label volume")?;
+        if z.dtype == DType::F32 {
             return Err(VolumeError::unsupported(
                 path,
-                format!("Zarr array of shape {shape:?}: a 3D (z, y, x) label volume is needed"),
+                "Zarr data type float32: labels are uint8, uint16 or uint32",
             ));
         }
-        let s3: [usize; 3] = std::array::from_fn(|k| shape[n - 3 + k] as usize);
-        let dt = array.data_type();
-        let dtype = if *dt == data_type::uint8() {
-            DType::U8
-        } else if *dt == data_type::uint16() {
-            DType::U16
-        } else if *dt == data_type::uint32() {
-            DType::U32
-        } else {
-            return Err(VolumeError::unsupported(
-                path,
-                format!("Zarr data type {dt:?}: labels are uint8, uint16 or uint32"),
-            ));
-        };
+        let (array, spacing, dtype, n) = (z.array, z.spacing_m, z.dtype, lead + 3);
         Ok(ZarrLabels {
             path: path.to_path_buf(),
             array,

@@ -4,7 +4,7 @@
 //! when [`ZarrBoxWriter::finish`] is called (an interrupted run leaves no folder that looks
 //! complete; the temporary folder is removed when the writer is dropped unfinished).
 
-use super::zarr::{create_array, ome, temp_sibling, zerr};
+use super::zarr::{create_array, open_zarr, temp_sibling, zerr};
 use crate::error::{Result, VolumeError};
 use crate::voxel::DType;
 use std::path::{Path, PathBuf};
@@ -28,57 +28,9 @@ pub struct ZarrBoxReader {
 impl ZarrBoxReader {
     /// Open the volume at `path` (metadata only).
     pub fn open(path: &Path) -> Result<ZarrBoxReader> {
-        let store = Arc::new(FilesystemStore::new(path).map_err(|e| zerr(path, e))?);
-        let (array_path, spacing) = match zarrs::group::Group::open(store.clone(), "/") {
-            Ok(g) => match ome(g.attributes()) {
-                Some((p, s)) => (format!("/{}", p.trim_start_matches('/')), s),
-                None => {
-                    return Err(VolumeError::unsupported(
-                        path,
-                        "a Zarr group without OME-Zarr multiscales: give the array's folder",
-                    ))
-                }
-            },
-            Err(_) => ("/".to_string(), None),
-        };
-        let array = Array::open(store, &array_path).map_err(|e| zerr(path, e))?;
-        let spacing = spacing.or_else(|| {
-            array
-                .attributes()
-                .get("grainbreak")
-                .and_then(|g| g.get("spacing_m"))
-                .and_then(|s| serde_json::from_value::<[f64; 3]>(s.clone()).ok())
-        });
-        let shape: Vec<u64> = array.shape().to_vec();
-        let n = shape.len();
-        if n < 3 || shape[..n - 3].iter().any(|&d| d != 1) {
-            return Err(VolumeError::unsupported(
-                path,
-                format!("Zarr array of shape {shape:?}: a 3D (z, y, x) volume is needed"),
-            ));
-        }
-        let mut s3 = [0usize; 3];
-        for k in 0..3 {
-            s3[k] = usize::try_from(shape[n - 3 + k])
-                .map_err(|_| zerr(path, "dimension beyond usize"))?;
-        }
-        let dt = array.data_type();
-        let dtype = if *dt == data_type::uint8() {
-            DType::U8
-        } else if *dt == data_type::uint16() {
-            DType::U16
-        } else if *dt == data_type::uint32() {
-            DType::U32
-        } else if *dt == data_type::float32() {
-            DType::F32
-        } else {
-            return Err(VolumeError::unsupported(
-                path,
-                format!(
-                    "Zarr data type {dt:?}: grainbreak reads uint8, uint16, uint32 and float32"
-                ),
-            ));
-        };
+        let z = open_zarr(path)?;
+        let (s3, lead) = z.zyx(path, "volume")?;
+        let (array, spacing, dtype, n) = (z.array, z.spacing_m, z.dtype, lead + 3);
         Ok(ZarrBoxReader {
             path: path.to_path_buf(),
             array,
