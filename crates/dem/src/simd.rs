@@ -3,6 +3,8 @@
 //! same association of every sum), so that a lane computes bit for bit what glam's scalar code
 //! computes. Every function requires AVX2 (callers check it at run time).
 
+use crate::cpu::Avx2;
+use crate::law::lane::{Lane, Vec3};
 use core::arch::x86_64::*;
 use glam::DVec3;
 
@@ -64,11 +66,6 @@ pub(crate) unsafe fn div(a: F, b: F) -> F {
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn neg(a: F) -> F {
     _mm256_xor_pd(a, _mm256_set1_pd(-0.0))
-}
-#[inline]
-#[target_feature(enable = "avx2")]
-pub(crate) unsafe fn abs(a: F) -> F {
-    _mm256_andnot_pd(_mm256_set1_pd(-0.0), a)
 }
 #[inline]
 #[target_feature(enable = "avx2")]
@@ -146,15 +143,6 @@ impl V {
             x: sub(mul(self.y, o.z), mul(o.y, self.z)),
             y: sub(mul(self.z, o.x), mul(o.z, self.x)),
             z: sub(mul(self.x, o.y), mul(o.x, self.y)),
-        }
-    }
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    pub(crate) unsafe fn sel(c: F, a: V, b: V) -> V {
-        V {
-            x: sel(c, a.x, b.x),
-            y: sel(c, a.y, b.y),
-            z: sel(c, a.z, b.z),
         }
     }
     #[inline]
@@ -248,6 +236,179 @@ impl V {
             x: mul(self.x, o.x),
             y: mul(self.y, o.y),
             z: mul(self.z, o.z),
+        }
+    }
+}
+
+/// Four f64 lanes as a [`Lane`]: the type the contact laws are written over, so that the
+/// AVX2 build of a law is the scalar law's own source (`law::lane`).
+///
+/// Soundness: every value carries an [`Avx2`] token (zero-sized), which only
+/// `Avx2::detect` makes on a CPU with AVX2, so the safe operators below never run AVX
+/// instructions on a CPU without them.
+#[derive(Clone, Copy)]
+pub(crate) struct F4(F, Avx2);
+
+/// Four lane masks (all bits set or clear per lane), with the token as [`F4`].
+#[derive(Clone, Copy)]
+pub(crate) struct M4(F, Avx2);
+
+impl F4 {
+    /// Wrap four lanes.
+    #[inline(always)]
+    pub(crate) fn new(t: Avx2, v: F) -> F4 {
+        F4(v, t)
+    }
+    /// The four lanes.
+    #[inline(always)]
+    pub(crate) fn raw(self) -> F {
+        self.0
+    }
+}
+
+impl M4 {
+    /// Wrap a lane mask (each lane all ones or all zeros).
+    #[inline(always)]
+    pub(crate) fn new(t: Avx2, m: F) -> M4 {
+        M4(m, t)
+    }
+    /// The mask.
+    #[inline(always)]
+    pub(crate) fn raw(self) -> F {
+        self.0
+    }
+}
+
+/// `impl $tr for F4` with the intrinsic `$f` (SAFETY: the token in `self`, see [`F4`]).
+macro_rules! f4_binop {
+    ($tr:ident, $m:ident, $f:ident) => {
+        impl core::ops::$tr for F4 {
+            type Output = F4;
+            #[inline(always)]
+            fn $m(self, o: F4) -> F4 {
+                // SAFETY: an F4 exists only where the CPU has AVX2 (its token).
+                F4(unsafe { $f(self.0, o.0) }, self.1)
+            }
+        }
+    };
+}
+f4_binop!(Add, add, _mm256_add_pd);
+f4_binop!(Sub, sub, _mm256_sub_pd);
+f4_binop!(Mul, mul, _mm256_mul_pd);
+f4_binop!(Div, div, _mm256_div_pd);
+
+impl core::ops::Neg for F4 {
+    type Output = F4;
+    #[inline(always)]
+    fn neg(self) -> F4 {
+        // SAFETY: see `F4`.
+        F4(
+            unsafe { _mm256_xor_pd(self.0, _mm256_set1_pd(-0.0)) },
+            self.1,
+        )
+    }
+}
+
+/// `impl $tr for M4` with the intrinsic `$f`.
+macro_rules! m4_binop {
+    ($tr:ident, $m:ident, $f:ident) => {
+        impl core::ops::$tr for M4 {
+            type Output = M4;
+            #[inline(always)]
+            fn $m(self, o: M4) -> M4 {
+                // SAFETY: see `F4`.
+                M4(unsafe { $f(self.0, o.0) }, self.1)
+            }
+        }
+    };
+}
+m4_binop!(BitAnd, bitand, _mm256_and_pd);
+m4_binop!(BitOr, bitor, _mm256_or_pd);
+
+impl core::ops::Not for M4 {
+    type Output = M4;
+    #[inline(always)]
+    fn not(self) -> M4 {
+        // SAFETY: see `F4`.
+        M4(
+            unsafe { _mm256_xor_pd(self.0, _mm256_castsi256_pd(_mm256_set1_epi64x(-1))) },
+            self.1,
+        )
+    }
+}
+
+/// `F4` comparison `$name` with the predicate `$p`.
+macro_rules! f4_cmp {
+    ($name:ident, $p:ident) => {
+        #[inline(always)]
+        fn $name(self, o: F4) -> M4 {
+            // SAFETY: see `F4`.
+            M4(unsafe { _mm256_cmp_pd::<$p>(self.0, o.0) }, self.1)
+        }
+    };
+}
+
+impl Lane for F4 {
+    type Mask = M4;
+    type Token = Avx2;
+    #[inline(always)]
+    fn splat(t: Avx2, x: f64) -> F4 {
+        // SAFETY: `t` proves AVX2.
+        F4(unsafe { _mm256_set1_pd(x) }, t)
+    }
+    #[inline(always)]
+    fn abs(self) -> F4 {
+        // SAFETY: see `F4`.
+        F4(
+            unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0) },
+            self.1,
+        )
+    }
+    #[inline(always)]
+    fn sqrt(self) -> F4 {
+        // SAFETY: see `F4`.
+        F4(unsafe { _mm256_sqrt_pd(self.0) }, self.1)
+    }
+    #[inline(always)]
+    fn min(self, o: F4) -> F4 {
+        // minpd gives its second operand when either is NaN: `o` for a NaN `self`, as
+        // f64::min.
+        // SAFETY: see `F4`.
+        F4(unsafe { _mm256_min_pd(self.0, o.0) }, self.1)
+    }
+    f4_cmp!(ge, _CMP_GE_OQ);
+    f4_cmp!(gt, _CMP_GT_OQ);
+    f4_cmp!(not_lt, _CMP_NLT_UQ);
+    f4_cmp!(not_le, _CMP_NLE_UQ);
+    #[inline(always)]
+    fn select(m: M4, a: F4, b: F4) -> F4 {
+        // SAFETY: see `F4`.
+        F4(unsafe { _mm256_blendv_pd(b.0, a.0, m.0) }, m.1)
+    }
+    #[inline(always)]
+    fn any(m: M4) -> bool {
+        // SAFETY: see `F4`.
+        unsafe { _mm256_movemask_pd(m.0) != 0 }
+    }
+}
+
+impl V {
+    /// As a lane vector of the laws.
+    #[inline(always)]
+    pub(crate) fn lanes_of(self, t: Avx2) -> Vec3<F4> {
+        Vec3 {
+            x: F4::new(t, self.x),
+            y: F4::new(t, self.y),
+            z: F4::new(t, self.z),
+        }
+    }
+    /// From a lane vector of the laws.
+    #[inline(always)]
+    pub(crate) fn of_lanes(v: Vec3<F4>) -> V {
+        V {
+            x: v.x.raw(),
+            y: v.y.raw(),
+            z: v.z.raw(),
         }
     }
 }

@@ -5,24 +5,28 @@
 //! that the scalar code issued one double at a time. Here the bond constants sit in
 //! structure-of-arrays form ([`BondSoa`]), the positions and orientations of the blocks are
 //! gathered per lane from [`BodySoa`] (refreshed once per step; the rotation matrices are
-//! formed in the lanes from the quaternions, with glam's formula), and every lane performs the
-//! same IEEE operations in the same order as the scalar path (no fused multiply-add, the same
-//! association of every sum), so the results are bit for bit those of [`BondTable::eval`]:
-//! `tests::lanes_match_scalar_bit_for_bit` checks this on random bonds, and a whole crush
-//! writes byte-identical tables with either path.
+//! formed in the lanes from the quaternions, with glam's formula), and the law itself is the
+//! scalar path's own source: [`bond_local`](super::bond_local) (parallel bond and linear part)
+//! and [`may_fail`](crate::law::parallel_bond::may_fail), generic over
+//! [`Lane`](crate::law::lane::Lane), run here on `simd::F4` (four lanes that carry the
+//! [`Avx2`] token). The kinematics around it are glam's operations written out term for term
+//! (`crate::simd`: no fused multiply-add, the same association of every sum), so the results
+//! are bit for bit those of [`BondTable::eval`]: `tests::lanes_match_scalar_bit_for_bit`
+//! checks this on random bonds, and a whole crush writes byte-identical tables with either
+//! path.
 //!
 //! The linear-part history and the outputs are kept by block of four bonds, field by field
 //! ([`LANE_HIST`], [`LANE_OUT`]), so they move as whole vectors. The failure test of a face
 //! section needs the extreme bending fibre, a maximum over the polygon vertices that does not
-//! vectorise; it is needed only when a bond may fail, so the lanes first bound it by
-//! `|k| r_max` (Cauchy-Schwarz: `|k1 p2 - k2 p1| <= |k| |p|`, with a relative margin of 1e-9
-//! for rounding) and run the exact vertex loop only on lanes whose bound reaches the tensile
-//! strength or that fail in shear. The decision is therefore the exact one. Stresses are
-//! written only for failing bonds (the break record); the end-of-run stresses come from
-//! [`BondTable::stress`]. The branches that do not vectorise (the rotation logarithm of a
-//! large rotation, the exact fibre, the release test of broken bonds) run per lane on the
-//! lane values. Without AVX2 (or on other architectures) [`BondTable::eval4`] calls the
-//! scalar path four times.
+//! vectorise; it is needed only when a bond may fail, so the lanes first bound it
+//! ([`may_fail`](crate::law::parallel_bond::may_fail)) and run the exact vertex loop
+//! ([`bending_stress`](crate::law::parallel_bond::bending_stress), then
+//! [`failure`](crate::law::parallel_bond::failure), as the scalar path) only on lanes that may
+//! fail. The decision is therefore the exact one. Stresses are written only for failing bonds
+//! (the break record); the end-of-run stresses come from [`BondTable::stress`]. The branches
+//! that do not vectorise (the rotation logarithm of a large rotation, the exact fibre, the
+//! release test of broken bonds) run per lane on the lane values. Without AVX2 (or on other
+//! architectures) [`BondTable::eval4`] calls the scalar path four times.
 
 use super::{
     event, hist_at, out_at, BondForces, BondHist, BondState, BondTable, HotBond, LANE_HIST,
@@ -192,9 +196,9 @@ impl BondTable {
         let k0 = 4 * c;
         let (active, intact) = self.lane_masks(k0, states);
         #[cfg(target_arch = "x86_64")]
-        if avx2.is_some() {
+        if let Some(tok) = avx2 {
             // SAFETY: an Avx2 token exists only where the CPU has AVX2 (crate::cpu).
-            unsafe { avx::eval4(self, k0, active, intact, soa, mu, lanes) };
+            unsafe { avx::eval4(tok, self, k0, active, intact, soa, mu, lanes) };
             return;
         }
         let _ = (avx2, soa);
@@ -264,9 +268,9 @@ impl BondTable {
                 && states.len() + 4 > 4 * n
         );
         #[cfg(target_arch = "x86_64")]
-        if avx2.is_some() {
+        if let Some(tok) = avx2 {
             // SAFETY: an Avx2 token exists only where the CPU has AVX2 (crate::cpu).
-            unsafe { avx::eval_blocks(self, c0, states, soa, mu, lanes) };
+            unsafe { avx::eval_blocks(tok, self, c0, states, soa, mu, lanes) };
             return;
         }
         for (i, (((hist, out), events), stress)) in lanes
@@ -291,7 +295,10 @@ impl BondTable {
 
 #[cfg(target_arch = "x86_64")]
 mod avx {
+    use super::super::{bond_local, released};
     use super::*;
+    use crate::law::lane::Lane;
+    use crate::law::parallel_bond::{bending_stress, failure, may_fail, BondKinematics, PbConsts};
     use crate::simd::*;
     use core::arch::x86_64::*;
 
@@ -332,6 +339,7 @@ mod avx {
 
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn eval_blocks(
+        tok: Avx2,
         t: &BondTable,
         c0: usize,
         states: &[BondState],
@@ -349,13 +357,15 @@ mod avx {
                 events: &mut lanes.events[4 * i..4 * i + 4],
                 stress: &mut lanes.stress[4 * i..4 * i + 4],
             };
-            eval4(t, k0, active, intact, body, mu, l);
+            eval4(tok, t, k0, active, intact, body, mu, l);
         }
     }
 
     #[inline]
     #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn eval4(
+        tok: Avx2,
         t: &BondTable,
         k0: usize,
         active_m: [bool; 4],
@@ -405,119 +415,81 @@ mod avx {
         let intact = mask(intact_m);
         let active = mask(active_m);
 
-        // Parallel bond (as `parallel_bond_consts`).
-        let sc = |f: usize| ld(&s.s[f], k0);
-        let (area, kn, ks, i1, i2, jp, r, beta) = (
-            sc(scol::AREA),
-            sc(scol::KN),
-            sc(scol::KS),
-            sc(scol::I1),
-            sc(scol::I2),
-            sc(scol::J),
-            sc(scol::R),
-            sc(scol::BETA),
-        );
-        let tt = th.dot(n);
-        let tb0 = th.dot(e1);
-        let tb1 = th.dot(e2);
-        let kn_a = mul(kn, area);
-        let ks_a = mul(ks, area);
-        let f_n = mul(kn_a, dn);
-        let fs0 = mul(neg(ks_a), ds0);
-        let fs1 = mul(neg(ks_a), ds1);
-        let m_t = mul(mul(neg(ks), jp), tt);
-        let m_b0 = mul(mul(neg(kn), i1), tb0);
-        let m_b1 = mul(mul(neg(kn), i2), tb1);
-        let tau_twist = div(mul(abs(m_t), r), jp);
-        let disc = sc(scol::DISC);
-        // The disc's fibre (pfc sections) only where a lane has one.
-        let disc_bend = if _mm256_movemask_pd(disc) == 0 {
-            splat(0.0)
-        } else {
-            div(
-                mul(_mm256_sqrt_pd(add(mul(m_b0, m_b0), mul(m_b1, m_b1))), r),
-                i1,
-            )
+        // The law, from the scalar path's own source (`bond_local`).
+        let w = |x: F| F4::new(tok, x);
+        let sc = |f: usize| w(ld(&s.s[f], k0));
+        let cs = PbConsts {
+            area: sc(scol::AREA),
+            inv_area: sc(scol::INV_AREA),
+            kn: sc(scol::KN),
+            ks: sc(scol::KS),
+            i1: sc(scol::I1),
+            i2: sc(scol::I2),
+            j: sc(scol::J),
+            r: sc(scol::R),
+            beta: sc(scol::BETA),
+            tensile: sc(scol::TENSILE),
+            cohesion: sc(scol::COHESION),
+            tan_phi: sc(scol::TAN_PHI),
+            disc: M4::new(tok, ld(&s.s[scol::DISC], k0)),
         };
-        let (k1, k2) = (div(m_b0, i1), div(m_b1, i2));
-        let (tensile, cohesion, tan_phi, r_bound) = (
-            sc(scol::TENSILE),
-            sc(scol::COHESION),
-            sc(scol::TAN_PHI),
-            sc(scol::R_BOUND),
+        let (n, e1, e2, thl) = (
+            n.lanes_of(tok),
+            e1.lanes_of(tok),
+            e2.lanes_of(tok),
+            th.lanes_of(tok),
         );
-        // Upper bound of the polygon's extreme fibre (exact for a disc).
-        let bound = mul(
-            mul(_mm256_sqrt_pd(add(mul(k1, k1), mul(k2, k2))), r_bound),
-            splat(1.0 + 1e-9),
+        let kin = BondKinematics {
+            delta_n: w(dn),
+            delta_s: [w(ds0), w(ds1)],
+            theta_t: thl.dot(n),
+            theta_b: [thl.dot(e1), thl.dot(e2)],
+        };
+        let hist = lanes.hist;
+        let hp = hist.as_mut_ptr();
+        let hl = |at: usize| _mm256_loadu_pd(hp.add(at));
+        let (fsp0, fsp1, prev0, prev1) = (
+            hl(hist_at::FS0),
+            hl(hist_at::FS1),
+            hl(hist_at::DP0),
+            hl(hist_at::DP1),
         );
-        let fs_mag = _mm256_sqrt_pd(add(mul(fs0, fs0), mul(fs1, fs1)));
-        let inv_a = sc(scol::INV_AREA);
-        let sigma_n = mul(f_n, inv_a);
-        let tau = add(mul(fs_mag, inv_a), mul(beta, tau_twist));
-        // `sigma_n.min(tensile)`: f64::min and minpd both give `tensile` for a NaN sigma_n.
-        let tau_c = sub(cohesion, mul(_mm256_min_pd(sigma_n, tensile), tan_phi));
-        let shear = _mm256_cmp_pd::<_CMP_GE_OQ>(tau, tau_c);
-        let sigma_hi = add(sigma_n, mul(beta, sel(disc, disc_bend, bound)));
-        // Unordered counts as "may fail": a NaN goes to the exact test.
-        let may_fail = _mm256_or_pd(_mm256_cmp_pd::<_CMP_NLT_UQ>(sigma_hi, tensile), shear);
+        let hist0 = BondHist {
+            fs: [w(fsp0), w(fsp1)],
+            dp: [w(prev0), w(prev1)],
+        };
+        let lin = [sc(scol::KN_LIN), sc(scol::KS_LIN), F4::splat(tok, mu)];
+        let l = bond_local(
+            tok,
+            M4::new(tok, intact),
+            &kin,
+            &cs,
+            hist0,
+            lin,
+            [n, e1, e2],
+        );
+        let e = &l.pb;
+        let may_fail = may_fail(tok, e, &cs, sc(scol::R_BOUND)).raw();
         let slow = _mm256_movemask_pd(_mm256_and_pd(intact, may_fail));
-        let e_pb = mul(
-            splat(0.5),
-            add(
-                add(
-                    add(
-                        mul(mul(kn_a, dn), dn),
-                        mul(ks_a, add(mul(ds0, ds0), mul(ds1, ds1))),
-                    ),
-                    mul(mul(mul(ks, jp), tt), tt),
-                ),
-                mul(kn, add(mul(mul(i1, tb0), tb0), mul(mul(i2, tb1), tb1))),
-            ),
-        );
-        let zero = splat(0.0);
-        let zv = V {
-            x: zero,
-            y: zero,
-            z: zero,
-        };
-        // f_loc = 0 + (-f_n n + f_s0 e1 + f_s1 e2) on intact lanes, else 0.
-        let fpb = n.scale(neg(f_n)).add(e1.scale(fs0)).add(e2.scale(fs1));
-        let mpb = n.scale(m_t).add(e1.scale(m_b0)).add(e2.scale(m_b1));
-        let f_loc = V::sel(intact, zv.add(fpb), zv);
-        let m_loc = V::sel(intact, zv.add(mpb), zv);
-        let energy = sel(intact, add(zero, e_pb), zero);
 
         let events = lanes.events;
         events[..4].fill(0);
         if slow != 0 {
-            // Exact failure test (as `parallel_bond_consts`) on the lanes that may fail.
-            let (k1, k2, disc_bend) = (arr(k1), arr(k2), arr(disc_bend));
-            let (sigma_n, tau, tau_c, beta) = (arr(sigma_n), arr(tau), arr(tau_c), arr(beta));
+            // The exact failure test on the lanes that may fail.
+            let (k1, k2, disc_bend) =
+                (arr(e.k[0].raw()), arr(e.k[1].raw()), arr(e.disc_bend.raw()));
+            let (sigma_n, tau, tau_c) =
+                (arr(e.sigma_n.raw()), arr(e.tau.raw()), arr(e.tau_c.raw()));
             for j in 0..4 {
                 if slow & (1 << j) == 0 {
                     continue;
                 }
                 let h = &t.hot[k0 + j];
-                let bend = if h.section.disc {
-                    disc_bend[j]
-                } else {
-                    let mut sb: f64 = 0.0;
-                    for p in t.pts(h) {
-                        sb = sb.max((k1[j] * p[1] - k2[j] * p[0]).abs());
-                    }
-                    sb
-                };
-                let sigma = sigma_n[j] + beta[j] * bend;
-                let brk = if sigma >= h.strength.tensile_pa {
-                    event::TENSION
-                } else if tau[j] >= tau_c[j] {
-                    event::SHEAR
-                } else {
-                    0
-                };
-                if brk != 0 {
-                    events[j] = brk;
+                let bend = bending_stress(h.section.disc, disc_bend[j], [k1[j], k2[j]], t.pts(h));
+                let sigma = sigma_n[j] + h.strength.beta * bend;
+                let brk = failure(sigma, tau[j], tau_c[j], h.strength.tensile_pa);
+                if brk.is_some() {
+                    events[j] = events_of(brk, false);
                     lanes.stress[j] = [sigma, tau[j]];
                 }
             }
@@ -527,54 +499,22 @@ mod avx {
             // Release test of broken bonds (rare).
             let (dn_l, ds0_l, ds1_l, th_l) = (arr(dn), arr(ds0), arr(ds1), th.lanes());
             for j in 0..4 {
-                if broken & (1 << j) == 0 {
-                    continue;
-                }
-                let lim = t.hot[k0 + j].release_m;
-                let (a, b) = (ds0_l[j], ds1_l[j]);
-                if dn_l[j] > lim || (a * a + b * b).sqrt() > lim || th_l[j].length() > 0.05 {
+                if broken & (1 << j) != 0
+                    && released(
+                        dn_l[j],
+                        [ds0_l[j], ds1_l[j]],
+                        th_l[j],
+                        t.hot[k0 + j].release_m,
+                    )
+                {
                     events[j] |= event::RELEASE;
                 }
             }
         }
-
-        // Linear part (as `linear_contact`; zero output without overlap).
-        let hist = lanes.hist;
-        let hp = hist.as_mut_ptr();
-        let fsp0 = _mm256_loadu_pd(hp.add(hist_at::FS0));
-        let fsp1 = _mm256_loadu_pd(hp.add(hist_at::FS1));
-        let prev0 = _mm256_loadu_pd(hp.add(hist_at::DP0));
-        let prev1 = _mm256_loadu_pd(hp.add(hist_at::DP1));
-        let overlap = neg(dn);
-        let (kn_lin, ks_lin) = (sc(scol::KN_LIN), sc(scol::KS_LIN));
-        // `linear_contact` returns early on `overlap <= 0` (NaN goes on).
-        let on = _mm256_cmp_pd::<_CMP_NLE_UQ>(overlap, zero);
-        let lf_n = mul(kn_lin, overlap);
-        let lfs = V {
-            x: sub(fsp0, mul(ks_lin, sub(ds0, prev0))),
-            y: sub(fsp1, mul(ks_lin, sub(ds1, prev1))),
-            z: sub(zero, mul(ks_lin, zero)),
-        };
-        let lim = mul(splat(mu), lf_n);
-        let mag = _mm256_sqrt_pd(lfs.dot(lfs));
-        let slide = _mm256_cmp_pd::<_CMP_GT_OQ>(mag, lim);
-        let scale = sel(_mm256_cmp_pd::<_CMP_GT_OQ>(mag, zero), div(lim, mag), zero);
-        let lfs = V::sel(slide, lfs.scale_r(scale), lfs);
-        let le_s = sel(
-            _mm256_cmp_pd::<_CMP_GT_OQ>(ks_lin, zero),
-            div(mul(splat(0.5), lfs.dot(lfs)), ks_lin),
-            zero,
-        );
-        let le = add(mul(mul(splat(0.5), lf_n), overlap), le_s);
-        let lf_n = sel(on, lf_n, zero);
-        let lfs = V::sel(on, lfs, zv);
-        let le = sel(on, le, zero);
-        let push = _mm256_cmp_pd::<_CMP_GT_OQ>(lf_n, zero);
-        let f_loc = V::sel(push, f_loc.add(n.scale(lf_n)), f_loc);
-        let f_loc = f_loc.add(e1.scale(lfs.x).add(e2.scale(lfs.y)));
-        let energy = add(energy, le);
-        _mm256_storeu_pd(hp.add(hist_at::FS0), sel(active, lfs.x, fsp0));
-        _mm256_storeu_pd(hp.add(hist_at::FS1), sel(active, lfs.y, fsp1));
+        let zero = splat(0.0);
+        let (f_loc, m_loc, energy) = (V::of_lanes(l.f_loc), V::of_lanes(l.m_loc), l.energy.raw());
+        _mm256_storeu_pd(hp.add(hist_at::FS0), sel(active, l.fs.x.raw(), fsp0));
+        _mm256_storeu_pd(hp.add(hist_at::FS1), sel(active, l.fs.y.raw(), fsp1));
         _mm256_storeu_pd(hp.add(hist_at::DP0), sel(active, ds0, prev0));
         _mm256_storeu_pd(hp.add(hist_at::DP1), sel(active, ds1, prev1));
 

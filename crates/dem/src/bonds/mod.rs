@@ -7,13 +7,16 @@
 //! a by-value struct return. Here the constants the loop reads sit in one array in bond order
 //! and the section polygons of all bonds in one flat table, and the evaluation writes only
 //! what the rest of the step reads (forces and torques; stresses and the break/release flags
-//! in separate small arrays). The arithmetic is the same expression for expression as the
-//! law's reference functions ([`parallel_bond`](crate::law::parallel_bond::parallel_bond),
-//! [`linear_contact`]), so a run is bit for bit the same as with them.
+//! in separate small arrays). The law itself is [`bond_local`], written once over
+//! [`Lane`] from the law's functions
+//! ([`parallel_bond_elastic`], [`linear_contact_lanes`]) for this scalar path and the AVX2
+//! lanes of [`lanes`], so the two agree bit for bit and a change to the law is made once.
 
-use crate::law::linear::linear_contact;
+use crate::law::lane::{Lane, Vec3};
+use crate::law::linear::linear_contact_lanes;
 use crate::law::parallel_bond::{
-    parallel_bond_consts, BondKinematics, BondStrength, BreakMode, SectionConsts,
+    bending_stress, failure, parallel_bond_consts, parallel_bond_elastic, BondKinematics,
+    BondStrength, BreakMode, PbConsts, PbElastic, SectionConsts,
 };
 use crate::model::bond::Bond;
 use crate::motion::integrate::{rot_log, Body};
@@ -34,9 +37,9 @@ pub struct BondState {
 /// turns with A) and the shear displacement of the last step. Kept by lane block (see
 /// [`LANE_HIST`]) so that the force loop loads and stores it as whole vectors.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub(crate) struct BondHist {
-    pub fs: [f64; 2],
-    pub dp: [f64; 2],
+pub(crate) struct BondHist<L = f64> {
+    pub fs: [L; 2],
+    pub dp: [L; 2],
 }
 
 /// Values of history per block of four bonds: `fs[0]`, `fs[1]`, `dp[0]`, `dp[1]` of the four
@@ -213,52 +216,113 @@ impl BondTable {
         let b = &self.hot[k];
         let ra = *ra;
         let (kin, th, point) = self.kinematics(b, ba, bb, &ra, rb);
-        let (dn, ds) = (kin.delta_n, kin.delta_s);
-        let mut energy = 0.0;
+        let c = PbConsts::of(&b.section, &b.strength);
+        let l = bond_local(
+            (),
+            intact,
+            &kin,
+            &c,
+            *st,
+            [b.kn_lin, b.ks_lin, mu],
+            [b.n_a.into(), b.e1_a.into(), b.e2_a.into()],
+        );
         let mut flags = BondFlags::default();
         let mut stress = [0.0; 2];
-        let mut f_loc = DVec3::ZERO;
-        let mut m_loc = DVec3::ZERO;
         if intact {
-            let o = parallel_bond_consts(&kin, &b.section, self.pts(b), &b.strength);
-            f_loc += -o.f_n * b.n_a + o.f_s[0] * b.e1_a + o.f_s[1] * b.e2_a;
-            m_loc += o.m_t * b.n_a + o.m_b[0] * b.e1_a + o.m_b[1] * b.e2_a;
-            energy += o.energy_j;
-            flags.brk = o.broken;
-            stress = [o.sigma_pa, o.tau_pa];
+            let e = &l.pb;
+            let bend = bending_stress(b.section.disc, e.disc_bend, e.k, self.pts(b));
+            let sigma = e.sigma_n + b.strength.beta * bend;
+            flags.brk = failure(sigma, e.tau, e.tau_c, b.strength.tensile_pa);
+            stress = [sigma, e.tau];
         } else {
-            let lim = b.release_m;
-            if dn > lim || (ds[0] * ds[0] + ds[1] * ds[1]).sqrt() > lim || th.length() > 0.05 {
-                flags.release = true;
-            }
+            flags.release = released(kin.delta_n, kin.delta_s, th, b.release_m);
         }
-        // Linear part (present bonded or not): compression and Coulomb-capped shear.
-        let overlap = -dn;
-        let dus = DVec3::new(ds[0] - st.dp[0], ds[1] - st.dp[1], 0.0);
-        st.dp = ds;
-        let lin = linear_contact(
-            overlap,
-            dus,
-            DVec3::new(st.fs[0], st.fs[1], 0.0),
-            b.kn_lin,
-            b.ks_lin,
-            mu,
-        );
-        st.fs = [lin.f_s.x, lin.f_s.y];
-        if lin.f_n > 0.0 {
-            f_loc += lin.f_n * b.n_a;
-        }
-        f_loc += lin.f_s.x * b.e1_a + lin.f_s.y * b.e2_a;
-        energy += lin.energy_j;
-        let fw = ra * f_loc;
-        let mw = ra * m_loc;
+        *st = BondHist {
+            fs: [l.fs.x, l.fs.y],
+            dp: kin.delta_s,
+        };
+        let fw = ra * DVec3::from(l.f_loc);
+        let mw = ra * DVec3::from(l.m_loc);
         let out = BondForces {
             ta: -(point - ba.x).cross(fw) - mw,
             fb: fw,
             tb: (point - bb.x).cross(fw) + mw,
-            energy,
+            energy: l.energy,
         };
         (out, flags, stress)
+    }
+}
+
+/// A broken bond leaves its glued frame (and is handed to the contact detection) once the
+/// opening, the slip or the relative rotation exceeds its limits.
+#[inline]
+pub(crate) fn released(dn: f64, ds: [f64; 2], th: DVec3, lim: f64) -> bool {
+    dn > lim || (ds[0] * ds[0] + ds[1] * ds[1]).sqrt() > lim || th.length() > 0.05
+}
+
+/// What the law gives for one bond (or four lanes) in A's frame.
+#[derive(Clone, Copy)]
+pub(crate) struct BondLocal<L: Lane> {
+    /// The parallel bond's forces and stresses (used only where the bond is intact).
+    pub pb: PbElastic<L>,
+    /// The linear part's new shear force (components along e1, e2 and a zero third).
+    pub fs: Vec3<L>,
+    /// Force on B (n, e1, e2 frame expressed in A's axes).
+    pub f_loc: Vec3<L>,
+    /// Moment on B.
+    pub m_loc: Vec3<L>,
+    /// Stored energy (J).
+    pub energy: L,
+}
+
+/// The bond law in A's frame, written once for the scalar path ([`BondTable::eval`]) and the
+/// AVX2 lanes (`lanes::avx`): the parallel bond where `intact`, plus the linear part present
+/// bonded or not (compression along n, Coulomb-capped shear from the history `hist`).
+/// `lin` is `[kn, ks, mu]` of the linear part, `frame` the bond's `[n, e1, e2]`.
+#[inline(always)]
+pub(crate) fn bond_local<L: Lane>(
+    t: L::Token,
+    intact: L::Mask,
+    kin: &BondKinematics<L>,
+    c: &PbConsts<L>,
+    hist: BondHist<L>,
+    lin: [L; 3],
+    frame: [Vec3<L>; 3],
+) -> BondLocal<L> {
+    let [n, e1, e2] = frame;
+    let zero = L::splat(t, 0.0);
+    let zv = Vec3::zero(t);
+    let pb = parallel_bond_elastic(t, kin, c);
+    let fpb = n
+        .scale(-pb.f_n)
+        .add(e1.scale(pb.f_s[0]))
+        .add(e2.scale(pb.f_s[1]));
+    let mpb = n
+        .scale(pb.m_t)
+        .add(e1.scale(pb.m_b[0]))
+        .add(e2.scale(pb.m_b[1]));
+    let f_loc = Vec3::select(intact, zv.add(fpb), zv);
+    let m_loc = Vec3::select(intact, zv.add(mpb), zv);
+    let energy = L::select(intact, zero + pb.energy, zero);
+    let dus = Vec3 {
+        x: kin.delta_s[0] - hist.dp[0],
+        y: kin.delta_s[1] - hist.dp[1],
+        z: zero,
+    };
+    let fs_prev = Vec3 {
+        x: hist.fs[0],
+        y: hist.fs[1],
+        z: zero,
+    };
+    let o = linear_contact_lanes(t, -kin.delta_n, dus, fs_prev, lin[0], lin[1], lin[2]);
+    let f_loc = Vec3::select(o.f_n.gt(zero), f_loc.add(n.scale(o.f_n)), f_loc);
+    let f_loc = f_loc.add(e1.scale(o.f_s.x).add(e2.scale(o.f_s.y)));
+    BondLocal {
+        pb,
+        fs: o.f_s,
+        f_loc,
+        m_loc,
+        energy: energy + o.energy_j,
     }
 }
 

@@ -7,6 +7,7 @@
 //! The shear force is carried from step to step by the caller and must already be rotated into
 //! the current contact plane.
 
+use super::lane::{Lane, Vec3};
 use glam::DVec3;
 
 /// Result of one evaluation of the linear law.
@@ -33,29 +34,53 @@ pub fn linear_contact(
     ks: f64,
     mu: f64,
 ) -> LinearOut {
-    if overlap_m <= 0.0 {
-        return LinearOut::default();
-    }
-    let f_n = kn * overlap_m;
-    let mut f_s = fs_prev - ks * dus_m;
-    let lim = mu * f_n;
-    let mag = f_s.length();
-    let mut sliding = false;
-    if mag > lim {
-        f_s *= if mag > 0.0 { lim / mag } else { 0.0 };
-        sliding = true;
-    }
-    let energy_j = 0.5 * f_n * overlap_m
-        + if ks > 0.0 {
-            0.5 * f_s.length_squared() / ks
-        } else {
-            0.0
-        };
+    let o = linear_contact_lanes((), overlap_m, dus_m.into(), fs_prev.into(), kn, ks, mu);
     LinearOut {
-        f_n,
-        f_s,
-        sliding,
-        energy_j,
+        f_n: o.f_n,
+        f_s: o.f_s.into(),
+        sliding: o.sliding,
+        energy_j: o.energy_j,
+    }
+}
+
+/// [`LinearOut`] per lane.
+#[derive(Clone, Copy)]
+pub(crate) struct LinearLanes<L: Lane> {
+    pub f_n: L,
+    pub f_s: Vec3<L>,
+    pub sliding: L::Mask,
+    pub energy_j: L,
+}
+
+/// The law of the module docs on lanes, written once for [`linear_contact`] (`f64`) and the
+/// bonds' AVX2 lanes: every output is zero where `overlap_m <= 0` (a NaN overlap goes on).
+#[inline(always)]
+pub(crate) fn linear_contact_lanes<L: Lane>(
+    t: L::Token,
+    overlap_m: L,
+    dus_m: Vec3<L>,
+    fs_prev: Vec3<L>,
+    kn: L,
+    ks: L,
+    mu: L,
+) -> LinearLanes<L> {
+    let zero = L::splat(t, 0.0);
+    let half = L::splat(t, 0.5);
+    let on = overlap_m.not_le(zero);
+    let f_n = kn * overlap_m;
+    let f_s = fs_prev.sub(dus_m.scale(ks));
+    let lim = mu * f_n;
+    let mag = f_s.dot(f_s).sqrt();
+    let sliding = mag.gt(lim);
+    let scale = L::select(mag.gt(zero), lim / mag, zero);
+    let f_s = Vec3::select(sliding, f_s.scale_r(scale), f_s);
+    let energy_s = L::select(ks.gt(zero), half * f_s.dot(f_s) / ks, zero);
+    let energy_j = half * f_n * overlap_m + energy_s;
+    LinearLanes {
+        f_n: L::select(on, f_n, zero),
+        f_s: Vec3::select(on, f_s, Vec3::zero(t)),
+        sliding: on & sliding,
+        energy_j: L::select(on, energy_j, zero),
     }
 }
 

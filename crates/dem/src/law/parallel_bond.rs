@@ -17,6 +17,7 @@
 //! ~ 1.5 %) this equals PFC's incremental update, and it conserves energy exactly, does not
 //! drift, and is objective under rigid rotation of the pair.
 
+use super::lane::Lane;
 use glam::DVec3;
 
 /// Which way a bond failed.
@@ -78,17 +79,18 @@ pub struct BondStrength {
     pub beta: f64,
 }
 
-/// Relative kinematics of B with respect to A in the bond frame (n: A -> B).
+/// Relative kinematics of B with respect to A in the bond frame (n: A -> B), one value per
+/// lane (`f64`: one bond).
 #[derive(Clone, Copy, Debug, Default)]
-pub struct BondKinematics {
+pub struct BondKinematics<L = f64> {
     /// Normal opening (m), positive = separation.
-    pub delta_n: f64,
+    pub delta_n: L,
     /// Shear displacement (m): components along e1, e2.
-    pub delta_s: [f64; 2],
+    pub delta_s: [L; 2],
     /// Twist about n (rad).
-    pub theta_t: f64,
+    pub theta_t: L,
     /// Bending rotation components about e1, e2 (rad).
-    pub theta_b: [f64; 2],
+    pub theta_b: [L; 2],
 }
 
 /// Bond force and moment on block B (components in the n, e1, e2 frame), stresses and the
@@ -164,6 +166,170 @@ impl SectionConsts {
     }
 }
 
+/// The section, stiffness and strength of a bond as the law reads them, one value per lane
+/// (one bond for `f64`, four for the vector lanes of `bonds::lanes`).
+#[derive(Clone, Copy)]
+pub(crate) struct PbConsts<L: Lane> {
+    pub area: L,
+    /// `1 / area`, the one IEEE value both builds divide by.
+    pub inv_area: L,
+    pub kn: L,
+    pub ks: L,
+    pub i1: L,
+    pub i2: L,
+    pub j: L,
+    /// Disc radius or largest vertex distance (the twisting fibre).
+    pub r: L,
+    pub beta: L,
+    pub tensile: L,
+    pub cohesion: L,
+    pub tan_phi: L,
+    /// Disc section (else polygon).
+    pub disc: L::Mask,
+}
+
+impl PbConsts<f64> {
+    /// The constants of one bond.
+    #[inline(always)]
+    pub(crate) fn of(s: &SectionConsts, st: &BondStrength) -> PbConsts<f64> {
+        PbConsts {
+            area: s.area_m2,
+            inv_area: 1.0 / s.area_m2,
+            kn: s.kn_pa_m,
+            ks: s.ks_pa_m,
+            i1: s.i1_m4,
+            i2: s.i2_m4,
+            j: s.j_m4,
+            r: s.r_m,
+            beta: st.beta,
+            tensile: st.tensile_pa,
+            cohesion: st.cohesion_pa,
+            tan_phi: st.tan_phi,
+            disc: s.disc,
+        }
+    }
+}
+
+/// The elastic part of the parallel bond law and the stresses of its failure test, except
+/// the polygon's extreme bending fibre (a maximum over vertices, see [`bending_stress`]).
+#[derive(Clone, Copy)]
+pub(crate) struct PbElastic<L> {
+    /// Normal force, tension positive (N).
+    pub f_n: L,
+    /// Shear force on B along e1, e2 (N).
+    pub f_s: [L; 2],
+    /// Twisting moment on B (N m).
+    pub m_t: L,
+    /// Bending moment on B about e1, e2 (N m).
+    pub m_b: [L; 2],
+    /// `F_n / A` (Pa).
+    pub sigma_n: L,
+    /// `|F_s| / A + beta |M_t| R / J` (Pa).
+    pub tau: L,
+    /// Shear strength `c - min(F_n / A, sigma_c) tan(phi)` (Pa).
+    pub tau_c: L,
+    /// `(M_b1 / I1, M_b2 / I2)`: the bending stress at fibre `p` is `|k1 p2 - k2 p1|`.
+    pub k: [L; 2],
+    /// The disc's bending stress `|M_b| R / I` (Pa); zero when no lane is a disc.
+    pub disc_bend: L,
+    /// Elastic energy stored in the bond (J).
+    pub energy: L,
+}
+
+/// The law of the module docs on lanes: forces, moments, energy and every stress but the
+/// polygon's bending fibre. Written once for [`parallel_bond_consts`] (`f64`) and the AVX2
+/// lanes, which therefore agree bit for bit.
+#[inline(always)]
+pub(crate) fn parallel_bond_elastic<L: Lane>(
+    t: L::Token,
+    k: &BondKinematics<L>,
+    s: &PbConsts<L>,
+) -> PbElastic<L> {
+    let kn_a = s.kn * s.area;
+    let ks_a = s.ks * s.area;
+    let f_n = kn_a * k.delta_n;
+    let f_s = [-ks_a * k.delta_s[0], -ks_a * k.delta_s[1]];
+    let m_t = -s.ks * s.j * k.theta_t;
+    let m_b = [-s.kn * s.i1 * k.theta_b[0], -s.kn * s.i2 * k.theta_b[1]];
+    let tau_twist = m_t.abs() * s.r / s.j;
+    // Only where some lane is a disc: the face sections of most models never need it.
+    let disc_bend = if L::any(s.disc) {
+        (m_b[0] * m_b[0] + m_b[1] * m_b[1]).sqrt() * s.r / s.i1
+    } else {
+        L::splat(t, 0.0)
+    };
+    let k_bend = [m_b[0] / s.i1, m_b[1] / s.i2];
+    let fs_mag = (f_s[0] * f_s[0] + f_s[1] * f_s[1]).sqrt();
+    let sigma_n = f_n * s.inv_area;
+    let tau = fs_mag * s.inv_area + s.beta * tau_twist;
+    let tau_c = s.cohesion - sigma_n.min(s.tensile) * s.tan_phi;
+    let half = L::splat(t, 0.5);
+    let energy = half
+        * (kn_a * k.delta_n * k.delta_n
+            + ks_a * (k.delta_s[0] * k.delta_s[0] + k.delta_s[1] * k.delta_s[1])
+            + s.ks * s.j * k.theta_t * k.theta_t
+            + s.kn * (s.i1 * k.theta_b[0] * k.theta_b[0] + s.i2 * k.theta_b[1] * k.theta_b[1]));
+    PbElastic {
+        f_n,
+        f_s,
+        m_t,
+        m_b,
+        sigma_n,
+        tau,
+        tau_c,
+        k: k_bend,
+        disc_bend,
+        energy,
+    }
+}
+
+/// Whether a bond may fail this step, decided without the polygon's vertex loop: the extreme
+/// bending fibre is bounded by `|k| r_bound` (Cauchy-Schwarz, `|k1 p2 - k2 p1| <= |k| |p|`,
+/// with a relative margin of 1e-9 for rounding; `r_bound` bounds every vertex distance), and
+/// is exact for a disc. False only where [`failure`] of the exact stress is `None`; a NaN
+/// counts as "may fail", so that the exact test sees it. The AVX2 lanes run the vertex loop
+/// only where this is true.
+#[inline(always)]
+pub(crate) fn may_fail<L: Lane>(
+    t: L::Token,
+    e: &PbElastic<L>,
+    s: &PbConsts<L>,
+    r_bound: L,
+) -> L::Mask {
+    let [k1, k2] = e.k;
+    let bound = (k1 * k1 + k2 * k2).sqrt() * r_bound * L::splat(t, 1.0 + 1e-9);
+    let sigma_hi = e.sigma_n + s.beta * L::select(s.disc, e.disc_bend, bound);
+    sigma_hi.not_lt(s.tensile) | e.tau.ge(e.tau_c)
+}
+
+/// The largest bending stress of one bond's section: the disc's, or the maximum over the
+/// polygon's vertices `pts` (the extreme of a linear field over a convex section is at a
+/// vertex; a moment about e1 strains fibres by their e2 coordinate and vice versa).
+#[inline(always)]
+pub(crate) fn bending_stress(disc: bool, disc_bend: f64, k: [f64; 2], pts: &[[f64; 2]]) -> f64 {
+    if disc {
+        return disc_bend;
+    }
+    let mut sb: f64 = 0.0;
+    for p in pts {
+        sb = sb.max((k[0] * p[1] - k[1] * p[0]).abs());
+    }
+    sb
+}
+
+/// The failure decision of one bond from its largest normal stress `sigma`: tension is
+/// checked first, then shear against `tau_c`.
+#[inline(always)]
+pub(crate) fn failure(sigma: f64, tau: f64, tau_c: f64, tensile: f64) -> Option<BreakMode> {
+    if sigma >= tensile {
+        Some(BreakMode::Tension)
+    } else if tau >= tau_c {
+        Some(BreakMode::Shear)
+    } else {
+        None
+    }
+}
+
 /// [`parallel_bond`] on the section's scalars and polygon vertices `pts` (ignored for a disc).
 #[inline(always)]
 pub fn parallel_bond_consts(
@@ -172,58 +338,17 @@ pub fn parallel_bond_consts(
     pts: &[[f64; 2]],
     st: &BondStrength,
 ) -> BondOut {
-    let kn_a = s.kn_pa_m * s.area_m2;
-    let ks_a = s.ks_pa_m * s.area_m2;
-    let f_n = kn_a * k.delta_n;
-    let f_s = [-ks_a * k.delta_s[0], -ks_a * k.delta_s[1]];
-    let m_t = -s.ks_pa_m * s.j_m4 * k.theta_t;
-    let m_b = [
-        -s.kn_pa_m * s.i1_m4 * k.theta_b[0],
-        -s.kn_pa_m * s.i2_m4 * k.theta_b[1],
-    ];
-    let (sigma_bend, tau_twist) = if s.disc {
-        let mb = (m_b[0] * m_b[0] + m_b[1] * m_b[1]).sqrt();
-        (mb * s.r_m / s.i1_m4, m_t.abs() * s.r_m / s.j_m4)
-    } else {
-        // Normal stress of bending at fibre (p1, p2): moment about e1 strains fibres by their
-        // e2 coordinate and vice versa; the extreme over a convex section is at a vertex.
-        let (k1, k2) = (m_b[0] / s.i1_m4, m_b[1] / s.i2_m4);
-        let mut sb: f64 = 0.0;
-        for p in pts {
-            sb = sb.max((k1 * p[1] - k2 * p[0]).abs());
-        }
-        (sb, m_t.abs() * s.r_m / s.j_m4)
-    };
-    let fs_mag = (f_s[0] * f_s[0] + f_s[1] * f_s[1]).sqrt();
-    let inv_a = 1.0 / s.area_m2;
-    let sigma = f_n * inv_a + st.beta * sigma_bend;
-    let tau = fs_mag * inv_a + st.beta * tau_twist;
-    let broken = if sigma >= st.tensile_pa {
-        Some(BreakMode::Tension)
-    } else {
-        let sigma_avg = (f_n * inv_a).min(st.tensile_pa);
-        let tau_c = st.cohesion_pa - sigma_avg * st.tan_phi;
-        if tau >= tau_c {
-            Some(BreakMode::Shear)
-        } else {
-            None
-        }
-    };
-    let energy_j = 0.5
-        * (kn_a * k.delta_n * k.delta_n
-            + ks_a * (k.delta_s[0] * k.delta_s[0] + k.delta_s[1] * k.delta_s[1])
-            + s.ks_pa_m * s.j_m4 * k.theta_t * k.theta_t
-            + s.kn_pa_m
-                * (s.i1_m4 * k.theta_b[0] * k.theta_b[0] + s.i2_m4 * k.theta_b[1] * k.theta_b[1]));
+    let e = parallel_bond_elastic((), k, &PbConsts::of(s, st));
+    let sigma = e.sigma_n + st.beta * bending_stress(s.disc, e.disc_bend, e.k, pts);
     BondOut {
-        f_n,
-        f_s,
-        m_t,
-        m_b,
+        f_n: e.f_n,
+        f_s: e.f_s,
+        m_t: e.m_t,
+        m_b: e.m_b,
         sigma_pa: sigma,
-        tau_pa: tau,
-        broken,
-        energy_j,
+        tau_pa: e.tau,
+        broken: failure(sigma, e.tau, e.tau_c, st.tensile_pa),
+        energy_j: e.energy,
     }
 }
 
@@ -370,6 +495,38 @@ mod tests {
         assert_eq!(o.broken, Some(BreakMode::Shear));
         let m_exp = 28.5e6 * d.j_m4 / 5e-5;
         assert!((o.m_t.abs() - m_exp).abs() < 1e-9 * m_exp);
+    }
+
+    /// The lanes' cheap test never clears a bond the exact test breaks, and clears most of
+    /// those far from failure (else it would be useless), on random loads of a square face.
+    #[test]
+    fn may_fail_bounds_the_exact_failure() {
+        use rand::{Rng, SeedableRng};
+        let a = 1e-4;
+        let s = square(a);
+        let (c, pts) = SectionConsts::of(&s);
+        let r_bound = (a / 2.0) * 2f64.sqrt() * (1.0 + 1e-12);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let (mut broken, mut cleared) = (0, 0);
+        for _ in 0..20_000 {
+            let mut r = |x: f64| rng.random_range(-x..x);
+            let k = BondKinematics {
+                delta_n: r(2e-6),
+                delta_s: [r(4e-6), r(4e-6)],
+                theta_t: r(0.05),
+                theta_b: [r(0.03), r(0.03)],
+            };
+            let exact = parallel_bond_consts(&k, &c, pts, &strength());
+            let e = parallel_bond_elastic((), &k, &PbConsts::of(&c, &strength()));
+            let may = may_fail((), &e, &PbConsts::of(&c, &strength()), r_bound);
+            if exact.broken.is_some() {
+                assert!(may, "{k:?}");
+                broken += 1;
+            } else if !may {
+                cleared += 1;
+            }
+        }
+        assert!(broken > 1000 && cleared > 1000, "{broken} {cleared}");
     }
 
     #[test]

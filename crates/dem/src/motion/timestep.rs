@@ -1,10 +1,11 @@
 //! Critical time step from each body's contact stiffness (PFC's scheme, with the full stiffness
 //! matrices instead of scalar sums): for block i, `omega_t^2 = lambda_max(K_t) / m` and
-//! `omega_r^2 = lambda_max(I^-1/2 K_r I^-1/2)`, where K_t = sum S_c, K_r = sum [r]x^T S_c [r]x +
-//! bending/twist terms over its contacts (S_c = kn n n^T + ks (1 - n n^T) at arm r), and
-//! `dt = s * min_i 1 / max(omega_t, omega_r)`. For one spring this is `s sqrt(m / k)`; the
-//! leapfrog limit is `2 / omega` of the assembly's highest mode, which for blocks between
-//! equal neighbours is at most `sqrt(2)` times the single-block frequency, so `s <= 1` is safe.
+//! `omega_r^2 = lambda_max(I^-1/2 K_r I^-1/2)`, where `K_t = sum S_c`,
+//! `K_r = sum [r]x^T S_c [r]x` + bending/twist terms over its contacts (S_c = kn n n^T +
+//! ks (1 - n n^T) at arm r), and `dt = s * min_i 1 / max(omega_t, omega_r)`. For one spring
+//! this is `s sqrt(m / k)`; the leapfrog limit is `2 / omega` of the assembly's highest mode,
+//! which for blocks between equal neighbours is at most `sqrt(2)` times the single-block
+//! frequency, so `s <= 1` is safe.
 //! Using the matrices rather than `sum kn |r|^2` matters for face bonds, whose normal force has
 //! almost no lever arm: the scalar bound was ~3x too pessimistic on real grains.
 
