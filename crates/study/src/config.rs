@@ -261,6 +261,14 @@ pub struct FractalConfig {
     /// Fragments and grains are voxelised at this pitch, as a fraction of the scan voxel size
     /// (1 = same resolution as the scan).
     pub pitch_ratio: f64,
+    /// Size-normalised counting: each grain and fragment is voxelised on its own grid with
+    /// this many voxels across its largest extent (`grainbreak fractal --normalise`), so that
+    /// F_D reads shape, not size in voxels (at one pitch mass counting rises with the object's
+    /// size, ../shared/design/analysis.md). Unset: one pitch for everything (`pitch_ratio`).
+    /// Left out of the serialised config when unset, so studies without it keep their resume
+    /// fingerprints.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub normalise_vox: Option<usize>,
 }
 
 impl Default for FractalConfig {
@@ -268,6 +276,7 @@ impl Default for FractalConfig {
         FractalConfig {
             mode: CountMode::Mass,
             pitch_ratio: 1.0,
+            normalise_vox: None,
         }
     }
 }
@@ -404,6 +413,14 @@ impl StudyConfig {
         }
         if !(self.fractal.pitch_ratio > 0.05 && self.fractal.pitch_ratio <= 4.0) {
             return Err(field("fractal.pitch_ratio", "must be in (0.05, 4]"));
+        }
+        if let Some(n) = self.fractal.normalise_vox {
+            if !(8..=512).contains(&n) {
+                return Err(field(
+                    "fractal.normalise_vox",
+                    "must be 8 to 512 voxels across",
+                ));
+            }
         }
         one_of(
             "strength.diameter",
@@ -627,6 +644,9 @@ smooth_sigma_vox = 0.75
 mode = "mass"
 # Voxelisation pitch of grains and fragments, as a fraction of the scan voxel size.
 pitch_ratio = 1.0
+# Size-normalised F_D instead: every grain and fragment on its own grid, this many voxels
+# across its largest extent (8-512; unset = one pitch for all, which makes F_D grow with size).
+# normalise_vox = 64
 
 [strength]
 # d in sigma_f = F_f / d^2: "platen-gap" (gap at first contact, the paper's simulations) or "d-eq".
@@ -753,6 +773,23 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("segment.threshold"), "{e}");
+        let e = StudyConfig::from_toml("[fractal]\nnormalise_vox = 4\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("fractal.normalise_vox"), "{e}");
+        let c = StudyConfig::from_toml("[fractal]\nnormalise_vox = 64\n").unwrap();
+        assert_eq!(c.fractal.normalise_vox, Some(64));
+    }
+
+    /// An unset `normalise_vox` leaves the serialised `[fractal]` as it was, so the resume
+    /// fingerprints of existing studies (which hash it) do not change.
+    #[test]
+    fn unset_normalise_keeps_the_fractal_fingerprint_text() {
+        let f = FractalConfig::default();
+        assert_eq!(
+            serde_json::to_string(&f).unwrap(),
+            r#"{"mode":"mass","pitch_ratio":1.0}"#
+        );
     }
 
     #[test]

@@ -63,7 +63,7 @@ fn fragment_fd(
     pos: &[DVec3],
     rot: &[DQuat],
     members: &[usize],
-    pitch: f64,
+    grid: FdGrid,
     bc: &BoxCountOptions,
 ) -> (f64, f64) {
     let mut lo = DVec3::splat(f64::INFINITY);
@@ -80,6 +80,10 @@ fn fragment_fd(
             world_planes(&blk.shape, pos[b], rot[b])
         })
         .collect();
+    let pitch = grid.pitch_for((hi - lo).max_element());
+    if !(pitch > 0.0) {
+        return (f64::NAN, f64::NAN);
+    }
     let n = ((hi - lo) / pitch).ceil().max(DVec3::ONE);
     let shape = [n.z as usize + 1, n.y as usize + 1, n.x as usize + 1];
     if shape.iter().product::<usize>() > 64_000_000 {
@@ -198,16 +202,36 @@ pub fn grain_view(c: &Crusher, label: u32, block_fragment: &[usize]) -> Option<G
     })
 }
 
+/// How an object is voxelised for box counting.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum FdGrid {
+    /// One pitch (m) for every object: F_D then also reads the object's size in voxels.
+    Pitch(f64),
+    /// Each object on its own grid with this many voxels across its largest extent (the
+    /// size-normalised F_D of `grainbreak fractal --normalise`).
+    VoxelsAcross(usize),
+}
+
+impl FdGrid {
+    /// The pitch (m) for an object whose largest extent is `extent_m`.
+    pub fn pitch_for(self, extent_m: f64) -> f64 {
+        match self {
+            FdGrid::Pitch(p) => p,
+            FdGrid::VoxelsAcross(n) => extent_m / n as f64,
+        }
+    }
+}
+
 /// Crush `mesh` (metres, any pose) with `params`, write the crusher's own outputs into
-/// `dir/crush/`, and return the outcome with every fragment measured. `pitch_m` is the
-/// voxelisation pitch of the fragments' box counting; `d_eq_strength` puts the grain's
+/// `dir/crush/`, and return the outcome with every fragment measured. `grid` is the
+/// voxelisation of the fragments' box counting; `d_eq_strength` puts the grain's
 /// volume-equivalent diameter instead of the platen gap in sigma_f = F / d^2.
 #[allow(clippy::too_many_arguments)]
 pub fn crush_grain(
     label: u32,
     mesh: &TriMesh,
     params: &Params,
-    pitch_m: f64,
+    grid: FdGrid,
     bc: &BoxCountOptions,
     render: bool,
     d_eq_strength: bool,
@@ -262,7 +286,7 @@ pub fn crush_grain(
         .iter()
         .map(|f| {
             let area = f.area_m2;
-            let (fd, fd_r2) = fragment_fd(c, &pos, &rot, &f.blocks, pitch_m, bc);
+            let (fd, fd_r2) = fragment_fd(c, &pos, &rot, &f.blocks, grid, bc);
             let v = f.volume_m3;
             FragmentRecord {
                 parent_label: label,

@@ -146,9 +146,12 @@ pub fn load_meshes(
                 continue;
             }
         };
-        let (fd, fd_r2) = match &opts.boxcount {
-            None => (f64::NAN, f64::NAN),
-            Some(bc) => grainbreak_morph::mesh_to_voxels(&mesh, pitch)
+        let (fd, fd_r2) = match (&opts.boxcount, opts.normalise_vox) {
+            (None, _) => (f64::NAN, f64::NAN),
+            (Some(bc), Some(n)) => grainbreak_morph::box_count_mesh(&mesh, n, bc)
+                .map(|r| (r.fd, r.r2))
+                .unwrap_or((f64::NAN, f64::NAN)),
+            (Some(bc), None) => grainbreak_morph::mesh_to_voxels(&mesh, pitch)
                 .and_then(|g| grainbreak_morph::box_count(&g.mask, g.shape, bc))
                 .map(|r| (r.fd, r.r2))
                 .unwrap_or((f64::NAN, f64::NAN)),
@@ -169,6 +172,54 @@ pub fn load_meshes(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// With `normalise_vox` a grain and its copy at twice the size get the same F_D (bit for
+    /// bit: the grids scale exactly), while one common pitch gives the larger copy a higher
+    /// one (mass counting reads the size in voxels).
+    #[test]
+    fn normalised_box_counting_does_not_read_size() {
+        let octa = |k: f64| TriMesh {
+            vertices: [
+                [1.3, 0.0, 0.0],
+                [-0.9, 0.1, 0.0],
+                [0.0, 1.1, 0.2],
+                [0.1, -0.8, 0.0],
+                [0.0, 0.0, 0.7],
+                [0.2, 0.1, -1.2],
+            ]
+            .iter()
+            .map(|v| v.map(|c| c * k * 1e-3))
+            .collect(),
+            triangles: vec![
+                [0, 2, 4],
+                [2, 1, 4],
+                [1, 3, 4],
+                [3, 0, 4],
+                [2, 0, 5],
+                [1, 2, 5],
+                [3, 1, 5],
+                [0, 3, 5],
+            ],
+        };
+        let dir = tempfile::tempdir().unwrap();
+        grainbreak_morph::write_mesh(dir.path().join("a.stl"), &octa(1.0)).unwrap();
+        grainbreak_morph::write_mesh(dir.path().join("b.stl"), &octa(2.0)).unwrap();
+        let fd = |normalise_vox| {
+            let opts = MeasureOptions {
+                normalise_vox,
+                ..MeasureOptions::default()
+            };
+            let (g, _, issues) =
+                load_meshes(dir.path(), 1.0, MeshScale::AsRead, None, &opts).unwrap();
+            assert!(issues.is_empty(), "{issues:?}");
+            [g[0].morphology.fd, g[1].morphology.fd]
+        };
+        let [a, b] = fd(Some(48));
+        assert!(a > 2.0 && a < 3.0, "{a}");
+        assert_eq!(a.to_bits(), b.to_bits());
+        let [a, b] = fd(None);
+        assert!(b > a + 0.02, "{a} {b}");
+    }
 
     #[test]
     fn range_map_hits_the_ends_and_keeps_log_spacing() {

@@ -92,7 +92,7 @@ pub fn run_rate_sweep(
                         label,
                         mesh,
                         &params,
-                        pitch_m,
+                        crate::reconstruct::fd_grid(cfg, pitch_m),
                         bc,
                         false,
                         cfg.strength.diameter == "d-eq",

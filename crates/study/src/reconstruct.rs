@@ -76,8 +76,18 @@ pub(crate) fn measure_opts(cfg: &StudyConfig) -> MeasureOptions {
     MeasureOptions {
         smooth_sigma_vox: cfg.measure.smooth_sigma_vox,
         boxcount: Some(box_opts(cfg)),
+        normalise_vox: cfg.fractal.normalise_vox,
         ..MeasureOptions::default()
     }
+}
+
+/// The fragments' box-counting grid: size-normalised when `[fractal] normalise_vox` is set,
+/// else the grains' pitch `pitch_m`.
+pub(crate) fn fd_grid(cfg: &StudyConfig, pitch_m: f64) -> crate::grain_crush::FdGrid {
+    use crate::grain_crush::FdGrid;
+    cfg.fractal
+        .normalise_vox
+        .map_or(FdGrid::Pitch(pitch_m), FdGrid::VoxelsAcross)
 }
 
 pub(crate) fn box_opts(cfg: &StudyConfig) -> BoxCountOptions {
