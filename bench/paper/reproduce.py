@@ -126,7 +126,9 @@ def main():
               "the opposite sign and does not state its counting pitch, size ladder or mode. "
               "grainbreak counts grains and fragments at one pitch (the median d / 40 for a mesh "
               "folder) so that they are comparable; a size-normalised count "
-              "(`grainbreak fractal --normalise`) separates shape from size.")
+              "(`grainbreak fractal --normalise`, in a study `[fractal] normalise_vox`) "
+              "separates shape from size. On this population (uncalibrated) it gives the paper's sign for "
+              "F_D against d but R² 0.04-0.07 and loses other trends (bench/paper/README.md).")
         w("")
     w("Weibull fits (maximum likelihood, 90 % likelihood-ratio intervals):\n")
     w("| data | n | m | m interval | σ₀ MPa | σ₀ interval |\n|---|---|---|---|---|---|")
