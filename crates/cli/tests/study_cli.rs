@@ -41,6 +41,24 @@ fn write_ellipsoids(path: &std::path::Path) {
     grainbreak_volume::write_labels(path, &v).unwrap();
 }
 
+/// FNV-1a, 64 bit: a stable hash that needs no dependency.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// Hashes of the small study's tables ([`small_study_runs_resumes_and_reports`]).
+const PINNED_TABLES: [(&str, u64); 4] = [
+    ("particles.csv", 0x0450_b669_ce85_edb5),
+    ("strengths.csv", 0xd453_b236_4be8_fdad),
+    ("fragments.csv", 0xd2ac_cd54_af7b_934d),
+    ("fits.csv", 0xef86_d979_a3bb_e9e9),
+];
+
 fn small_config(dir: &std::path::Path) -> std::path::PathBuf {
     let labels = dir.join("labels.tif");
     write_ellipsoids(&labels);
@@ -124,6 +142,38 @@ fn small_study_runs_resumes_and_reports() {
     );
     let particles_before = std::fs::read_to_string(out.join("particles.csv")).unwrap();
     let summary_before = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    // The tables pinned by a hash (issue 17: refactors must not change outputs). A change
+    // meant to change results updates the pins and says so in its commit.
+    // particles.csv without its wall-time column, the one field that is not a result.
+    let pinned_text = |f: &str| {
+        let t = std::fs::read_to_string(out.join(f)).unwrap();
+        let wall = t
+            .lines()
+            .next()
+            .unwrap()
+            .split(',')
+            .position(|c| c == "crush_wall_s");
+        t.lines()
+            .map(|l| {
+                let mut c: Vec<&str> = l.split(',').collect();
+                if let Some(i) = wall {
+                    c.remove(i);
+                }
+                c.join(",") + "\n"
+            })
+            .collect::<String>()
+    };
+    let pins: Vec<(&str, u64)> = [
+        "particles.csv",
+        "strengths.csv",
+        "fragments.csv",
+        "fits.csv",
+    ]
+    .iter()
+    .map(|f| (*f, fnv1a(pinned_text(f).as_bytes())))
+    .collect();
+    println!("{pins:#x?}");
+    assert_eq!(pins, PINNED_TABLES);
 
     // Resume: nothing is redone and the tables are identical.
     let o = gb(&[
