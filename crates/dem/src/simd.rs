@@ -279,23 +279,26 @@ impl M4 {
     }
 }
 
-/// `impl $tr for F4` with the intrinsic `$f` (SAFETY: the token in `self`, see [`F4`]).
-macro_rules! f4_binop {
-    ($tr:ident, $m:ident, $f:ident) => {
-        impl core::ops::$tr for F4 {
-            type Output = F4;
+/// `impl $tr for $t` (F4 or M4) with the intrinsic `$f` (SAFETY: the token in `self`, see
+/// [`F4`]).
+macro_rules! lane_binop {
+    ($t:ident, $tr:ident, $m:ident, $f:ident) => {
+        impl core::ops::$tr for $t {
+            type Output = $t;
             #[inline(always)]
-            fn $m(self, o: F4) -> F4 {
-                // SAFETY: an F4 exists only where the CPU has AVX2 (its token).
-                F4(unsafe { $f(self.0, o.0) }, self.1)
+            fn $m(self, o: $t) -> $t {
+                // SAFETY: an F4 or M4 exists only where the CPU has AVX2 (its token).
+                $t(unsafe { $f(self.0, o.0) }, self.1)
             }
         }
     };
 }
-f4_binop!(Add, add, _mm256_add_pd);
-f4_binop!(Sub, sub, _mm256_sub_pd);
-f4_binop!(Mul, mul, _mm256_mul_pd);
-f4_binop!(Div, div, _mm256_div_pd);
+lane_binop!(F4, Add, add, _mm256_add_pd);
+lane_binop!(F4, Sub, sub, _mm256_sub_pd);
+lane_binop!(F4, Mul, mul, _mm256_mul_pd);
+lane_binop!(F4, Div, div, _mm256_div_pd);
+lane_binop!(M4, BitAnd, bitand, _mm256_and_pd);
+lane_binop!(M4, BitOr, bitor, _mm256_or_pd);
 
 impl core::ops::Neg for F4 {
     type Output = F4;
@@ -308,22 +311,6 @@ impl core::ops::Neg for F4 {
         )
     }
 }
-
-/// `impl $tr for M4` with the intrinsic `$f`.
-macro_rules! m4_binop {
-    ($tr:ident, $m:ident, $f:ident) => {
-        impl core::ops::$tr for M4 {
-            type Output = M4;
-            #[inline(always)]
-            fn $m(self, o: M4) -> M4 {
-                // SAFETY: see `F4`.
-                M4(unsafe { $f(self.0, o.0) }, self.1)
-            }
-        }
-    };
-}
-m4_binop!(BitAnd, bitand, _mm256_and_pd);
-m4_binop!(BitOr, bitor, _mm256_or_pd);
 
 impl core::ops::Not for M4 {
     type Output = M4;
