@@ -135,6 +135,14 @@ fn bad_input_is_a_clear_error() {
             vec![two.clone().into(), "--min-z".into(), "0".into()],
             "min_z",
         ),
+        (
+            vec![
+                two.clone().into(),
+                "--attach-cap-ratio".into(),
+                "1.5".into(),
+            ],
+            "attach_cap_ratio",
+        ),
     ];
     for (args, needle) in cases {
         let out = bin()

@@ -40,6 +40,14 @@ pub struct Args {
     /// lobe of a non-convex grain is small; a grain under another's overhang is not).
     #[arg(long, default_value_t = 0.1)]
     pub attach_max_volume_ratio: f64,
+    /// Attach a piece only if its section at the junction is at least this fraction of its
+    /// own largest section (a lobe meets its grain at full width; a separate grain under an
+    /// overhang meets it with its narrowing cap), in (0, 1].
+    #[arg(long, default_value_t = 0.5)]
+    pub attach_cap_ratio: f64,
+    /// Disable the junction-width test of piece attachment.
+    #[arg(long)]
+    pub no_attach_cap: bool,
     /// Disable piece attachment.
     #[arg(long)]
     pub no_attach: bool,
@@ -53,6 +61,10 @@ pub struct Args {
     /// Minimum z-extent of a kept grain, in slices.
     #[arg(long, default_value_t = 2)]
     pub min_z: usize,
+    /// Minimum z-extent of a grain reaching the first or last slice (the scan's ends cut grains
+    /// to any thickness).
+    #[arg(long, default_value_t = 1)]
+    pub min_z_ends: usize,
     /// Split every in-slice label into its 8-connected pieces before stitching.
     #[arg(long)]
     pub split_pieces: bool,
@@ -94,7 +106,9 @@ pub fn run(a: Args) -> Result<()> {
             Some(a.attach_fraction)
         },
         attach_max_volume_ratio: a.attach_max_volume_ratio,
+        attach_cap_ratio: (!a.no_attach_cap).then_some(a.attach_cap_ratio),
         min_z: a.min_z,
+        min_z_ends: a.min_z_ends,
         valley_ratio: (!a.no_valley).then_some(a.valley_ratio),
     };
     let pb = common::progress(3, "stitch", a.json);
@@ -154,8 +168,8 @@ pub fn run(a: Args) -> Result<()> {
             rep.links, rep.bridge_cuts, rep.gaps_closed, rep.gap_pixels_filled
         );
         println!(
-            "  pieces attached {} | dropped (< {} slices) {} objects, {} voxels",
-            rep.pieces_attached, o.min_z, rep.objects_dropped, rep.voxels_dropped
+            "  pieces attached {} | dropped (< {} slices, < {} at the ends) {} objects, {} voxels",
+            rep.pieces_attached, o.min_z, o.min_z_ends, rep.objects_dropped, rep.voxels_dropped
         );
         println!("  voxel size {}", common::spacing_um(spacing));
         println!("  {:.2} s", t0.elapsed().as_secs_f64());

@@ -38,8 +38,18 @@ pub struct StitchOptions {
     /// (a lobe or branch of a non-convex grain is a small part of it; a grain resting on
     /// another under its overhang is not). 1 or more attaches regardless of size.
     pub attach_max_volume_ratio: f64,
+    /// A piece is attached only if its section at the junction is at least this fraction of
+    /// its own largest section: a lobe or branch meets its grain at full width, while a
+    /// separate convex grain under another's overhang meets it with its narrowing cap (the
+    /// reasoning of the valley cut, applied across the junction). `None` disables the test.
+    pub attach_cap_ratio: Option<f64>,
     /// Minimum z-extent of a kept grain, in slices (1 keeps everything).
     pub min_z: usize,
+    /// Minimum z-extent of a grain that reaches the first or last slice (1 keeps them all):
+    /// the end of the scan cuts grains to any thickness, so one slice there is a real grain
+    /// more often than a spurious mask (on the dense gen2 phantom 23 of its 27 one-slice
+    /// grains lie in an end slice).
+    pub min_z_ends: usize,
     /// Valley cut: a track is cut where its section area falls below this fraction of the
     /// largest area on both sides (two grains stacked in z meet cap to cap; a convex grain's
     /// area rises and falls once). `None` disables it.
@@ -57,7 +67,9 @@ impl Default for StitchOptions {
             fill_gaps: true,
             attach_fraction: Some(0.7),
             attach_max_volume_ratio: 0.1,
+            attach_cap_ratio: Some(0.5),
             min_z: 2,
+            min_z_ends: 1,
             valley_ratio: Some(0.5),
         }
     }
@@ -215,6 +227,11 @@ fn check(o: &StitchOptions) -> Result<()> {
             return bad("valley_ratio", format!("{v} must be in (0, 1)"));
         }
     }
+    if let Some(v) = o.attach_cap_ratio {
+        if !(v.is_finite() && v > 0.0 && v <= 1.0) {
+            return bad("attach_cap_ratio", format!("{v} must be in (0, 1]"));
+        }
+    }
     if !(o.attach_max_volume_ratio.is_finite() && o.attach_max_volume_ratio > 0.0) {
         return bad(
             "attach_max_volume_ratio",
@@ -223,6 +240,9 @@ fn check(o: &StitchOptions) -> Result<()> {
     }
     if o.min_z == 0 {
         return bad("min_z", "must be >= 1 slice".into());
+    }
+    if o.min_z_ends == 0 {
+        return bad("min_z_ends", "must be >= 1 slice".into());
     }
     Ok(())
 }
@@ -343,12 +363,26 @@ pub fn stitch(labels: &[u32], shape: Shape, o: &StitchOptions) -> Result<(Vec<u3
             }
         }
         // Track volumes (pixels), kept per root as pieces join.
+        // Largest section of each track, fixed before any piece joins: the cap test compares
+        // a junction section with its own track, not with what was attached to it.
         let mut vol = vec![0u64; ns];
+        let mut amax = vec![0u64; ns];
         for g in 0..ns {
             let r = find(&mut parent, g);
             vol[r] += s.area[g];
+            amax[r] = amax[r].max(s.area[g]);
         }
+        let track_max: Vec<u64> = (0..ns).map(|g| amax[find(&mut parent, g)]).collect();
+        // Each track joins at most one grain, through the junction that shares the most
+        // pixels: a one-slice piece lies inside a section of both neighbouring slices, and a
+        // track has two ends, so attaching at every valid junction would bridge two grains.
+        let track_of: Vec<usize> = (0..ns).map(|g| find(&mut parent, g)).collect();
+        let mut joined = vec![false; ns];
         for g in 0..ns {
+            if joined[track_of[g]] {
+                continue;
+            }
+            let mut best: Option<(u64, usize)> = None;
             for (c, other) in [best_below[g], best_above[g]].into_iter().flatten() {
                 let (rg, ro) = (find(&mut parent, g), find(&mut parent, other));
                 if rg == ro || (c as f64) < af * s.area[g] as f64 {
@@ -357,9 +391,21 @@ pub fn stitch(labels: &[u32], shape: Shape, o: &StitchOptions) -> Result<(Vec<u3
                 if vol[rg] as f64 > o.attach_max_volume_ratio * vol[ro] as f64 {
                     continue;
                 }
+                if let Some(cr) = o.attach_cap_ratio {
+                    if (s.area[g] as f64) < cr * track_max[g] as f64 {
+                        continue;
+                    }
+                }
+                if best.is_none_or(|(bc, _)| c > bc) {
+                    best = Some((c, other));
+                }
+            }
+            if let Some((_, other)) = best {
+                let (rg, ro) = (find(&mut parent, g), find(&mut parent, other));
                 let total = vol[rg] + vol[ro];
                 union(&mut parent, g, other);
                 vol[find(&mut parent, g)] = total;
+                joined[track_of[g]] = true;
                 rep.pieces_attached += 1;
             }
         }
@@ -379,7 +425,9 @@ pub fn stitch(labels: &[u32], shape: Shape, o: &StitchOptions) -> Result<(Vec<u3
     let mut n = 0u32;
     for g in 0..ns {
         if roots[g] == g {
-            if zmax[g] + 1 - zmin[g] >= o.min_z {
+            let at_end = zmin[g] == 0 || zmax[g] + 1 == nz;
+            let need = if at_end { o.min_z_ends } else { o.min_z };
+            if zmax[g] + 1 - zmin[g] >= need {
                 n += 1;
                 id[g] = n;
             } else {

@@ -28,10 +28,13 @@
 //!    non-convex grain (Y-shaped in z) and joins that grain; mirrored for track ends. The same
 //!    geometry occurs where a grain rests under another's overhang, so a piece joins only if
 //!    its volume is at most `attach_max_volume_ratio` of the grain's (a lobe is a small part
-//!    of its grain; a neighbour is not). On the independent phantom of bench/segment the
-//!    unlimited rule merged 91 of 848 grains that way.
+//!    of its grain; a neighbour is not), and only if its section at the junction is at least
+//!    `attach_cap_ratio` of its own largest section (a lobe meets its grain at full width, a
+//!    separate convex grain under an overhang with its narrowing cap). On the independent
+//!    phantom of bench/segment the unlimited rule merged 91 of 848 grains that way.
 //! 6. **Minimum z-extent**: tracks spanning fewer than `min_z` slices are dropped (spurious
-//!    single-slice masks).
+//!    single-slice masks); a track reaching the first or last slice needs only `min_z_ends`
+//!    (default 1), because the scan's ends cut grains to any thickness.
 //! 7. Optional [`refine::refine_watershed`]: 3D seeded watershed of the distance map of the
 //!    solid with the cores of the stitched grains as markers.
 //!

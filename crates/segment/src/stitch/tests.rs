@@ -230,6 +230,76 @@ fn non_convex_piece_attaches_and_min_z_drops_specks() {
 }
 
 #[test]
+fn a_grain_under_an_overhang_meets_it_with_a_cap_and_stays_apart() {
+    // Grain 1: a column in z 0..4 under a slab covering the whole slice in z 4..10 (an
+    // overhang). Grain 2: a small ball in z 0..4 under the slab, its top section a narrow cap.
+    // The slab's first section links to the column (larger IoU), so the ball's track ends
+    // under the slab: the geometry of a lobe joining its grain, except that the ball's
+    // junction section is about a third of its largest.
+    let shape = [10, 30, 40];
+    let mut v = vec![0u32; 10 * 30 * 40];
+    for z in 0..10 {
+        for y in 0..30 {
+            for x in 0..40 {
+                let column = z < 4 && (2..10).contains(&y) && (2..10).contains(&x);
+                if column || z >= 4 {
+                    v[(z * 30 + y) * 40 + x] = 1;
+                }
+            }
+        }
+        if z < 4 {
+            let dz = z as f64 - 0.5;
+            disc(&mut v, shape, z, 20.0, 25.0, (9.0 - dz * dz).sqrt(), 2);
+        }
+    }
+    let (out, rep) = stitch(&v, shape, &StitchOptions::default()).unwrap();
+    assert_eq!(rep.n_grains, 2, "{rep:?}");
+    assert_eq!(rep.pieces_attached, 0);
+    assert_ne!(at(&out, shape, 1, 20, 25), at(&out, shape, 5, 20, 25));
+    // Without the junction-width test the ball (about 1 % of the grain's volume) joins it.
+    let (_, rep) = stitch(
+        &v,
+        shape,
+        &StitchOptions {
+            attach_cap_ratio: None,
+            ..StitchOptions::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(rep.n_grains, 1, "{rep:?}");
+    assert_eq!(rep.pieces_attached, 1);
+}
+
+#[test]
+fn a_one_slice_piece_joins_one_grain_not_both_of_its_neighbours() {
+    // A small column X in z 0..3, a one-pixel section p in slice 3 lying inside X's footprint
+    // and inside the large grain Y above (z 4..7). With the IoU weight nothing links p, so it
+    // is a piece with a valid junction below (X) and above (Y); joining both would fuse X and
+    // Y through one pixel.
+    let shape = [7, 20, 40];
+    let mut v = vec![0u32; 7 * 20 * 40];
+    for z in 0..3 {
+        disc(&mut v, shape, z, 10.0, 10.0, 2.0, 1);
+    }
+    v[(3 * 20 + 10) * 40 + 10] = 2;
+    for z in 4..7 {
+        for i in 0..20 * 40 {
+            v[z * 800 + i] = 3;
+        }
+    }
+    let o = StitchOptions {
+        weight: LinkWeight::Iou,
+        ..StitchOptions::default()
+    };
+    let (out, rep) = stitch(&v, shape, &o).unwrap();
+    assert_eq!(rep.n_grains, 2, "{rep:?}");
+    assert_eq!(rep.pieces_attached, 1);
+    // p went to the junction found first at equal shared pixels (below: X).
+    assert_eq!(at(&out, shape, 3, 10, 10), at(&out, shape, 1, 10, 10));
+    assert_ne!(at(&out, shape, 1, 10, 10), at(&out, shape, 5, 10, 10));
+}
+
+#[test]
 fn bad_parameters_are_errors() {
     let v = vec![0u32; 8];
     for o in [
@@ -251,6 +321,18 @@ fn bad_parameters_are_errors() {
         },
         StitchOptions {
             attach_fraction: Some(1.5),
+            ..StitchOptions::default()
+        },
+        StitchOptions {
+            min_z_ends: 0,
+            ..StitchOptions::default()
+        },
+        StitchOptions {
+            attach_cap_ratio: Some(0.0),
+            ..StitchOptions::default()
+        },
+        StitchOptions {
+            attach_cap_ratio: Some(f64::NAN),
             ..StitchOptions::default()
         },
     ] {
@@ -378,11 +460,11 @@ fn phantom_slices_stitch_back_to_the_truth() {
     );
     assert!(s3.sa50 > s4.sa50 && s3.ari > s4.ari);
 
-    // Spurious single-slice masks in the pore (3 x 3 px, every third slice) are dropped by the
-    // minimum z-extent and do not change the scores.
+    // Spurious single-slice masks in the pore (3 x 3 px, every third interior slice) are
+    // dropped by the minimum z-extent and do not change the scores.
     let mut spur = dam.clone();
     let mut n_spur = 0;
-    for z in (0..shape[0]).step_by(3) {
+    for z in (3..shape[0] - 1).step_by(3) {
         let (y0, x0) = ((z * 37) % (shape[1] - 3), (z * 53) % (shape[2] - 3));
         let ok = (0..9).all(|k| gt[(z * shape[1] + y0 + k / 3) * shape[2] + x0 + k % 3] == 0);
         if ok {
@@ -401,6 +483,25 @@ fn phantom_slices_stitch_back_to_the_truth() {
     assert!(n_spur >= 3);
     assert!(r6.objects_dropped >= n_spur as u64);
     assert_eq!(s6.n_pred, s3.n_pred);
+    // In an end slice one slice is a grain cut by the scan: kept by default (`min_z_ends` 1),
+    // dropped when the ends get the interior's rule.
+    let mut end = spur.clone();
+    let (y0, x0) = (0..shape[1] - 3)
+        .flat_map(|y| (0..shape[2] - 3).map(move |x| (y, x)))
+        .find(|&(y, x)| (0..9).all(|k| gt[(y + k / 3) * shape[2] + x + k % 3] == 0))
+        .expect("a pore patch in slice 0");
+    for k in 0..9 {
+        end[(y0 + k / 3) * shape[2] + x0 + k % 3] = 0xFFFF_FFF0;
+    }
+    let (_, r7) = stitch(&end, shape, &StitchOptions::default()).unwrap();
+    assert_eq!(r7.n_grains, r6.n_grains + 1, "{r7:?}");
+    let strict = StitchOptions {
+        min_z_ends: 2,
+        ..StitchOptions::default()
+    };
+    let (_, r8) = stitch(&end, shape, &strict).unwrap();
+    let (_, r9) = stitch(&spur, shape, &strict).unwrap();
+    assert_eq!(r8.n_grains, r9.n_grains, "{r8:?}");
 
     // Refinement with the solid as mask gives back the removed voxels.
     let solid: Vec<bool> = gt.iter().map(|&g| g != 0).collect();
