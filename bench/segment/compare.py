@@ -49,7 +49,8 @@ def skimage_pipeline(grey_path, out_path, min_distance):
     labels = watershed(-dist, markers, mask=mask)
     steps["watershed"] = time.perf_counter() - t
     compute = sum(steps.values())
-    tifffile.imwrite(out_path, labels.astype(np.uint32), compression="zlib")
+    # zlib level 1, as grainbreak writes its labels (deflate "fast"): the same work.
+    tifffile.imwrite(out_path, labels.astype(np.uint32), compression="zlib", compressionargs={"level": 1})
     total = time.perf_counter() - t_start
     return {"threshold": float(thr), "n_markers": int(len(coords)), "steps_s": steps, "compute_s": compute, "total_s": total}
 

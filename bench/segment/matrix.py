@@ -67,8 +67,11 @@ CASES = [
     ("pv2", "partial volume (2x render, averaged)", "--shape 64x192x192 --size 16 --supersample 2"),
     ("combo", "d 12, PV 2x, blur 1.5, noise 0.15, rings 0.1, drift 0.1", "--shape 64x192x192 --size 12 --supersample 2 --blur 1.5 --noise 0.15 --rings 0.1 --drift 0.1"),
     ("elong-combo", "aspect 3:1 + PV 2x, noise 0.15, drift 0.1", "--shape 64x192x192 --model superellipsoid --aspect 3 --size 16 --supersample 2 --noise 0.15 --drift 0.1"),
+    # The issue's description of its independent volume: 96 x 320 x 320, ~250 dense angular
+    # faceted grains, every grain touching its neighbours.
+    ("angular-large", "issue-like: dense very angular d 42, 80 % of faces in contact", "--shape 96x320x320 --size 42 --angularity 1 --contact 0.8"),
 ]
-STITCH_CASES = ["base", "elong3"]
+STITCH_CASES = ["base", "elong3", "angular-large"]
 STITCH_VARIANTS = [("default", []), ("iou", ["--weight", "iou"])]
 
 
@@ -84,8 +87,8 @@ def gen_case(out_dir, gen_args, seed):
     return gen2.main(args)
 
 
-def run_grainbreak(binary, grey, out):
-    env = dict(os.environ, RAYON_NUM_THREADS="1")
+def run_grainbreak(binary, grey, out, threads=1):
+    env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
     t = time.perf_counter()
     r = subprocess.run([binary, "segment", grey, "--out", out, "--json"], check=True, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t
@@ -126,7 +129,8 @@ def run_skimage(grey_path, out_dir, sweep):
         t_ws = time.perf_counter() - t
         t = time.perf_counter()
         p = os.path.join(out_dir, f"skimage_md{md}.tif")
-        tifffile.imwrite(p, labels.astype(np.uint32), compression="zlib")
+        # zlib level 1, as grainbreak writes its labels (deflate "fast"): the same work.
+        tifffile.imwrite(p, labels.astype(np.uint32), compression="zlib", compressionargs={"level": 1})
         t_write = time.perf_counter() - t
         runs[md] = {"path": p, "n_markers": int(len(coords)), "markers_s": t_mark, "watershed_s": t_ws, "write_s": t_write,
                     "total_s": shared + t_mark + t_ws + t_write}
@@ -167,7 +171,11 @@ def np_scores(pred, gt):
     tp50 = int((iou > 0.5).sum())  # pairs with IoU > 0.5 are one-to-one by construction
     best = np.zeros(len(gsz))
     np.maximum.at(best, ig, iou)
-    return {"ari_fg_union": float(ari), "r50": tp50 / max(n_gt, 1), "frac_iou_gt_09_np": float((best[1:][gsz[1:] > 0] > 0.9).mean()),
+    # Recall among truth grains of at least 27 voxels (3^3): the generator's boxes cut some
+    # grains to slivers of 1-20 voxels at the faces, below what any CT segmentation resolves.
+    big = gsz[1:] >= 27
+    r50_27 = float((best[1:][big] > 0.5).sum() / max(int(big.sum()), 1))
+    return {"ari_fg_union": float(ari), "r50": tp50 / max(n_gt, 1), "r50_ge27": r50_27, "n_gt_ge27": int(big.sum()), "frac_iou_gt_09_np": float((best[1:][gsz[1:] > 0] > 0.9).mean()),
             "n_gt": n_gt, "n_pred": int((psz[1:] > 0).sum())}
 
 
@@ -203,6 +211,8 @@ def main():
     ap.add_argument("--cases", default="", help="comma-separated subset of case names")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-stitch", action="store_true")
+    ap.add_argument("--gb-threads", type=int, default=0,
+                    help="also time grainbreak with this many threads (a second column; the scores are the 1-thread run's)")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     want = set(filter(None, a.cases.split(",")))
@@ -224,6 +234,12 @@ def main():
         truth = tifffile.imread(gt)
         gb_out = os.path.join(d, "grainbreak.tif")
         gb = run_grainbreak(a.bin, grey, gb_out)
+        if a.gb_threads > 1:
+            gbt_out = os.path.join(d, "grainbreak_threads.tif")
+            gb["threads_run"] = run_grainbreak(a.bin, grey, gbt_out, a.gb_threads)
+            same = np.array_equal(tifffile.imread(gbt_out), tifffile.imread(gb_out))
+            gb["threads_run"]["same_labels"] = bool(same)
+            os.remove(gbt_out)
         gb_s = gb_score(a.bin, gb_out, gt)
         gb_np = np_scores(tifffile.imread(gb_out), truth)
         sk = run_skimage(grey, d, MD_SWEEP)
@@ -280,35 +296,41 @@ def main():
                 rec = {"case": name, "variant": variant, **info, "n_gt": sc["n_gt"], "n_pred": sc["n_pred"],
                        "lost_frac": (sc["n_gt"] - sc["n_pred"]) / sc["n_gt"], "ari": sc["ari"], "sa50": sc["sa50"],
                        "frac_iou_gt_05": sc["frac_iou_gt_05"], "frac_iou_gt_09": sc["frac_iou_gt_09"], "n_merged": sc["n_merged"],
-                       "n_split": sc["n_split"], "r50": npsc["r50"], "ari_fg_union": npsc["ari_fg_union"], "seconds": wall,
+                       "n_split": sc["n_split"], "r50": npsc["r50"], "r50_ge27": npsc["r50_ge27"], "n_gt_ge27": npsc["n_gt_ge27"], "ari_fg_union": npsc["ari_fg_union"], "seconds": wall,
                        "stitch_json": sj}
                 stitch.append(rec)
                 print(f"stitch {name} {variant}: {info['n_sections']} sections, {info['n_dropped']} dropped; grains {sc['n_pred']} for "
                       f"{sc['n_gt']} ({100 * rec['lost_frac']:.1f} % fewer), ARI {sc['ari']:.4f}, SA50 {sc['sa50']:.3f}, "
-                      f"R50 {npsc['r50']:.3f}, merged {sc['n_merged']}, split {sc['n_split']}, {wall:.2f}s", flush=True)
+                      f"R50 {npsc['r50']:.3f} (>= 27 vox {npsc['r50_ge27']:.3f} of {npsc['n_gt_ge27']}), merged {sc['n_merged']}, split {sc['n_split']}, {wall:.2f}s", flush=True)
     head["finished"] = datetime.datetime.now().isoformat(timespec="seconds")
     with open(os.path.join(a.out, "results.json"), "w") as fh:
         json.dump({"head": head, "cases": results, "stitch": stitch}, fh, indent=1)
 
     # markdown tables
-    lines = ["| case | truth grains | gb ARI | gb SA50 | gb IoU>0.9 | gb count | gb s | sk best md | sk ARI | sk SA50 | sk IoU>0.9 | sk count | sk s | speed ratio |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    tcol = a.gb_threads > 1
+    lines = ["| case | truth grains | gb ARI | gb SA50 | gb IoU>0.9 | gb count | gb s | sk best md | sk ARI | sk SA50 | sk IoU>0.9 | sk count | sk s | speed ratio |"
+             + (f" gb s, {a.gb_threads} threads | ratio |" if tcol else ""),
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if tcol else "")]
     for r in results:
         g, k = r["grainbreak"]["score"], r["skimage"]["score"]
         gs, ks = r["grainbreak"]["run"]["total_s"], r["skimage"]["total_s"]
+        extra = ""
+        if tcol:
+            tr = r["grainbreak"]["run"]["threads_run"]
+            extra = f" {tr['total_s']:.2f}{'' if tr['same_labels'] else ' (labels differ!)'} | x{ks / tr['total_s']:.1f} |"
         lines.append(f"| {r['case']} | {g['n_gt']} | {g['ari']:.4f} | {g['sa50']:.3f} | {g['frac_iou_gt_09']:.3f} | {g['n_pred']} | {gs:.2f} | "
-                     f"{r['skimage']['best_md']} | {k['ari']:.4f} | {k['sa50']:.3f} | {k['frac_iou_gt_09']:.3f} | {k['n_pred']} | {ks:.2f} | x{ks / gs:.1f} |")
+                     f"{r['skimage']['best_md']} | {k['ari']:.4f} | {k['sa50']:.3f} | {k['frac_iou_gt_09']:.3f} | {k['n_pred']} | {ks:.2f} | x{ks / gs:.1f} |" + extra)
     lines += ["", "| case | gb ARI fg-union | gb R50 | sk ARI fg-union | sk R50 | gb fg accuracy | sk fg accuracy |", "|---|---|---|---|---|---|---|"]
     for r in results:
         g, k = r["grainbreak"], r["skimage"]
         lines.append(f"| {r['case']} | {g['np']['ari_fg_union']:.4f} | {g['np']['r50']:.3f} | {k['np']['ari_fg_union']:.4f} | {k['np']['r50']:.3f} | "
                      f"{g['score']['foreground_accuracy']:.4f} | {k['score']['foreground_accuracy']:.4f} |")
     if stitch:
-        lines += ["", "| stitch case | stitch options | sections | dropped | truth grains | stitched grains | fewer | ARI | SA50 | R50 | merged | split |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines += ["", "| stitch case | stitch options | sections | dropped | truth grains | stitched grains | fewer | ARI | SA50 | R50 | R50 >= 27 vox | merged | split |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for s in stitch:
             lines.append(f"| {s['case']} | {s['variant']} | {s['n_sections']} | {s['n_dropped']} | {s['n_gt']} | {s['n_pred']} | {100 * s['lost_frac']:.1f} % | "
-                         f"{s['ari']:.4f} | {s['sa50']:.3f} | {s['r50']:.3f} | {s['n_merged']} | {s['n_split']} |")
+                         f"{s['ari']:.4f} | {s['sa50']:.3f} | {s['r50']:.3f} | {s['r50_ge27']:.3f} | {s['n_merged']} | {s['n_split']} |")
     txt = "\n".join(lines)
     with open(os.path.join(a.out, "table.md"), "w") as fh:
         fh.write(txt + "\n")

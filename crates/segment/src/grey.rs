@@ -67,14 +67,26 @@ pub fn check_finite<T: Grey>(data: &[T]) -> crate::Result<()> {
     if T::INTEGER {
         return Ok(());
     }
-    use rayon::prelude::*;
-    if let Some(i) = data.par_iter().position_first(|v| !v.to_f64().is_finite()) {
+    if let Some(i) = first_where(data, |v| !v.to_f64().is_finite()) {
         return Err(crate::SegmentError::NonFinite {
             index: i,
             value: data[i].to_f64(),
         });
     }
     Ok(())
+}
+
+/// Index of the first element satisfying `bad`, searched in parallel over chunks of 64 Ki
+/// elements. Rayon's per-element `position_first` costs ~15 ns an element in its splitting
+/// bookkeeping (36 ms on a 2.4 M-voxel distance map, more than the test itself); a chunk is
+/// scanned with a plain loop.
+pub(crate) fn first_where<T: Sync>(data: &[T], bad: impl Fn(&T) -> bool + Sync) -> Option<usize> {
+    use rayon::prelude::*;
+    const CHUNK: usize = 1 << 16;
+    data.par_chunks(CHUNK)
+        .enumerate()
+        .find_first(|(_, c)| c.iter().any(&bad))
+        .map(|(k, c)| k * CHUNK + c.iter().position(&bad).expect("the chunk holds a match"))
 }
 
 /// (min, max) of the data.
@@ -88,4 +100,27 @@ pub fn min_max<T: Grey>(data: &[T]) -> (T, T) {
         })
         .reduce_with(|a, b| (T::min_g(a.0, b.0), T::max_g(a.1, b.1)))
         .unwrap_or((T::default(), T::default()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_where_finds_the_first_match_across_chunks() {
+        // Three and a half chunks; matches in the second and fourth chunk: the first one wins
+        // whatever the thread that scans it.
+        let n = (7 << 16) / 2;
+        let mut v = vec![0.0f32; n];
+        v[(1 << 16) + 5] = f32::NAN;
+        v[(3 << 16) + 1] = f32::INFINITY;
+        v[(1 << 16) + 9] = f32::NAN;
+        assert_eq!(first_where(&v, |x| !x.is_finite()), Some((1 << 16) + 5));
+        assert_eq!(first_where(&v[..1 << 16], |x| !x.is_finite()), None);
+        assert_eq!(first_where::<f32>(&[], |x| !x.is_finite()), None);
+        let e = check_finite(&v).unwrap_err();
+        assert!(
+            matches!(e, crate::SegmentError::NonFinite { index, .. } if index == (1 << 16) + 5)
+        );
+    }
 }

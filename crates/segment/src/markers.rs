@@ -52,7 +52,7 @@ pub fn h_maxima(
     if n >= u32::MAX as usize {
         return Err(SegmentError::TooLarge(n, "h_maxima"));
     }
-    if let Some(i) = image.par_iter().position_first(|v| !v.is_finite()) {
+    if let Some(i) = crate::grey::first_where(image, |v| !v.is_finite()) {
         return Err(SegmentError::NonFinite {
             index: i,
             value: image[i] as f64,

@@ -183,9 +183,9 @@ pub fn score(pred: &[u32], gt: &[u32], shape: Shape, opts: ScoreOptions) -> Resu
     let is_mask = match opts.gt_is_mask {
         Some(b) => b,
         None => {
-            let first = gt.par_iter().find_first(|&&v| v != 0).cloned();
+            let first = crate::grey::first_where(gt, |&v| v != 0).map(|i| gt[i]);
             match first {
-                Some(v) => !gt.par_iter().any(|&w| w != 0 && w != v),
+                Some(v) => crate::grey::first_where(gt, |&w| w != 0 && w != v).is_none(),
                 None => false,
             }
         }

@@ -208,7 +208,7 @@ impl<'a> LevelIndex<'a> {
 /// are more than [`MAX_LEVELS`]. Fails on non-finite values.
 fn distinct_levels(image: &[f32], mask: Option<&[bool]>) -> Result<Option<Vec<u32>>> {
     use rayon::prelude::*;
-    if let Some(i) = image.par_iter().position_first(|v| !v.is_finite()) {
+    if let Some(i) = crate::grey::first_where(image, |v| !v.is_finite()) {
         return Err(SegmentError::NonFinite {
             index: i,
             value: image[i] as f64,
@@ -219,15 +219,20 @@ fn distinct_levels(image: &[f32], mask: Option<&[bool]>) -> Result<Option<Vec<u3
         .enumerate()
         .try_fold(KeySet::default, |mut s, (k, c)| {
             let base = k << 16;
-            let mut last = None;
+            // A direct-mapped cache of keys already in the set: a distance map has a few
+            // hundred levels, so almost every voxel is answered here without hashing (the
+            // set insert per voxel was a quarter of the watershed's time). u32::MAX is no
+            // finite value's key, so it marks an empty slot.
+            let mut seen = [u32::MAX; 1024];
             for (o, &v) in c.iter().enumerate() {
                 if mask.is_some_and(|m| !m[base + o]) {
                     continue;
                 }
                 let key = crate::markers::f32_key(v);
-                if last != Some(key) {
+                let slot = ((key ^ (key >> 10) ^ (key >> 20)) & 1023) as usize;
+                if seen[slot] != key {
                     s.insert(key);
-                    last = Some(key);
+                    seen[slot] = key;
                 }
             }
             if s.len() > MAX_LEVELS {
@@ -288,7 +293,7 @@ fn flood_buckets(
     const EDGE: u32 = 1 << 31;
     const PREFETCH_AHEAD: usize = 8;
     let n = labels.len();
-    if n >= (1usize << 31) || labels.par_iter().any(|&l| l >= FREE) {
+    if n >= (1usize << 31) || crate::grey::first_where(labels, |&l| l >= FREE).is_some() {
         return flood_buckets_plain(image, labels, mask, shape, nb, levels);
     }
     let index = LevelIndex::new(levels);

@@ -355,7 +355,9 @@ pub(crate) fn write_tiff_to<W: std::io::Write + Seek>(
     let c = match compression {
         TiffCompression::None => tiff::encoder::Compression::Uncompressed,
         TiffCompression::Lzw => tiff::encoder::Compression::Lzw,
-        TiffCompression::Deflate => tiff::encoder::Compression::Deflate(Default::default()),
+        TiffCompression::Deflate => {
+            tiff::encoder::Compression::Deflate(tiff::encoder::DeflateLevel::Fast)
+        }
     };
     // Classic TIFF offsets are 32-bit: stacks near 4 GiB go out as BigTIFF (tifffile, Fiji
     // and this reader all read it).
