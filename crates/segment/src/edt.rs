@@ -66,12 +66,21 @@ pub(crate) fn squared_edt_in_place(f: &mut [f32], shape: Shape, rel: [f64; 3]) {
             }
         }
     });
+    // With unit weights every finite value is an integer (squared distances in voxels), and
+    // below 2^24 an f32 holds it exactly: the envelope can then be built in integer
+    // arithmetic, which gives the same values without a division per parabola.
+    let longest = shape.iter().copied().max().unwrap_or(0) as f64;
+    let isotropic_exact = rel.iter().all(|&r| r == 1.0) && 3.0 * longest * longest < 16_777_216.0;
     for axis in [1usize, 0] {
         if shape[axis] == 1 {
             continue;
         }
         let w = rel[axis] * rel[axis];
-        for_each_line(f, shape, axis, |inp, out| lower_envelope(inp, w, out));
+        if w == 1.0 && isotropic_exact {
+            for_each_line(f, shape, axis, lower_envelope_unit);
+        } else {
+            for_each_line(f, shape, axis, |inp, out| lower_envelope(inp, w, out));
+        }
     }
 }
 
@@ -116,6 +125,52 @@ pub(crate) fn lower_envelope(f: &[f32], w: f64, out: &mut [f32]) {
         }
         let q = v[k] as f64;
         out[p] = (w * (pf - q) * (pf - q) + f[v[k]] as f64) as f32;
+    }
+}
+
+/// [`lower_envelope`] for `w = 1` on integer-valued samples (each finite `f[q]` an integer
+/// below 2^24): the parabola intersections are kept as fractions `num / den` and compared by
+/// cross-multiplication in i64, so no division is done and the result is the same exact
+/// integer minimum. Infinite samples are skipped as there.
+pub(crate) fn lower_envelope_unit(f: &[f32], out: &mut [f32]) {
+    let n = f.len();
+    // (vertex q, f(q) + q^2, intersection with the previous parabola as num / den; den > 0).
+    let mut v: Vec<(i64, i64, i64, i64)> = Vec::with_capacity(n);
+    for (q, &fq) in f.iter().enumerate() {
+        if !fq.is_finite() {
+            continue;
+        }
+        let q = q as i64;
+        let hq = fq as i64 + q * q;
+        let (mut num, mut den) = (0i64, 0i64);
+        while let Some(&(p, hp, zn, zd)) = v.last() {
+            // s = (hq - hp) / (2 (q - p)); pop while s <= z(last) (z = -inf for the first).
+            num = hq - hp;
+            den = 2 * (q - p);
+            if zd != 0 && num * zd <= zn * den {
+                v.pop();
+            } else {
+                break;
+            }
+        }
+        if v.is_empty() {
+            den = 0; // -inf
+        }
+        v.push((q, hq, num, den));
+    }
+    if v.is_empty() {
+        out.iter_mut().for_each(|o| *o = f32::INFINITY);
+        return;
+    }
+    let mut k = 0usize;
+    for (p, o) in out.iter_mut().enumerate() {
+        let p = p as i64;
+        // Advance while the next parabola starts before p: num / den < p.
+        while k + 1 < v.len() && v[k + 1].2 < p * v[k + 1].3 {
+            k += 1;
+        }
+        let (q, hq, _, _) = v[k];
+        *o = (hq - q * q + (p - q) * (p - q)) as f32;
     }
 }
 
@@ -181,6 +236,27 @@ mod tests {
                     want[i]
                 );
             }
+        }
+    }
+
+    #[test]
+    fn integer_envelope_equals_the_float_one() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..2000 {
+            let n = rng.random_range(1..60);
+            let f: Vec<f32> = (0..n)
+                .map(|_| {
+                    if rng.random_bool(0.3) {
+                        f32::INFINITY
+                    } else {
+                        rng.random_range(0..3000u32) as f32
+                    }
+                })
+                .collect();
+            let (mut a, mut b) = (vec![0f32; n], vec![0f32; n]);
+            lower_envelope(&f, 1.0, &mut a);
+            lower_envelope_unit(&f, &mut b);
+            assert_eq!(a, b, "{f:?}");
         }
     }
 

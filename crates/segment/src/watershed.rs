@@ -319,15 +319,23 @@ fn flood_buckets(
             cur = cur.min(r);
         }
     }
+    // Row by row, so the face flag needs no coordinate division per voxel.
     labels
-        .par_iter_mut()
+        .par_chunks_mut(nx)
         .enumerate()
-        .with_min_len(1 << 14)
-        .for_each(|(i, l)| {
-            if mask.is_some_and(|m| !m[i]) {
-                *l = OUT;
-            } else if *l == 0 {
-                *l = FREE | rank(image[i]) | if on_edge(i) { FREE_EDGE } else { 0 };
+        .with_min_len(64)
+        .for_each(|(row, ls)| {
+            let (z, y) = (row / ny, row % ny);
+            let edge_row = z == 0 || y == 0 || z + 1 == nz || y + 1 == ny;
+            let base = row * nx;
+            for (x, l) in ls.iter_mut().enumerate() {
+                let i = base + x;
+                if mask.is_some_and(|m| !m[i]) {
+                    *l = OUT;
+                } else if *l == 0 {
+                    let edge = edge_row || x == 0 || x + 1 == nx;
+                    *l = FREE | rank(image[i]) | if edge { FREE_EDGE } else { 0 };
+                }
             }
         });
     let restore = |labels: &mut [u32]| {
