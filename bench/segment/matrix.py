@@ -211,6 +211,9 @@ def main():
     ap.add_argument("--cases", default="", help="comma-separated subset of case names")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-stitch", action="store_true")
+    ap.add_argument("--repeat", type=int, default=0,
+                    help="time both pipelines end to end this many more times, alternating (grainbreak, then "
+                         "scikit-image at its best min_distance, compare.py's pipeline); the table's seconds become medians")
     ap.add_argument("--gb-threads", type=int, default=0,
                     help="also time grainbreak with this many threads (a second column; the scores are the 1-thread run's)")
     a = ap.parse_args()
@@ -251,6 +254,18 @@ def main():
         for md, r in sk["runs"].items():  # keep only the best volume on disk
             if md != best:
                 os.remove(r["path"])
+        if a.repeat > 0:
+            import compare  # noqa: E402 (bench/segment is on sys.path with matrix.py)
+            gb_t, sk_t = [gb["total_s"]], [sk["runs"][best]["total_s"]]
+            rep_out = os.path.join(d, "repeat.tif")
+            for _ in range(a.repeat):
+                gb_t.append(run_grainbreak(a.bin, grey, rep_out)["total_s"])
+                os.remove(rep_out)
+                sk_t.append(compare.skimage_pipeline(grey, rep_out, best)["total_s"])
+                os.remove(rep_out)
+            gb["total_s_runs"], gb["total_s"] = gb_t, float(np.median(gb_t))
+            sk["runs"][best]["total_s_runs"] = sk_t
+            sk["runs"][best]["total_s"] = float(np.median(sk_t))
         res = {"case": name, "desc": desc, "gen_args": gargs, "shape": list(truth.shape), "gen": {k: gen[k] for k in (
             "n_grains", "solid_fraction", "fraction_touching", "d_eq_vox_mean_interior", "d_eq_vox_p5_p95_interior", "model_info")},
             "grainbreak": {"run": gb, "score": gb_s, "np": gb_np},
