@@ -30,8 +30,10 @@
 //!    its volume is at most `attach_max_volume_ratio` of the grain's (a lobe is a small part
 //!    of its grain; a neighbour is not), and only if its section at the junction is at least
 //!    `attach_cap_ratio` of its own largest section (a lobe meets its grain at full width, a
-//!    separate convex grain under an overhang with its narrowing cap). On the independent
-//!    phantom of bench/segment the unlimited rule merged 91 of 848 grains that way.
+//!    separate convex grain under an overhang with its narrowing cap). A track joins at most
+//!    one grain, through the junction sharing the most pixels (a one-slice piece lies inside
+//!    sections of both neighbouring slices; joining both fused two grains). On the
+//!    independent phantom of bench/segment the unlimited rule merged 91 of 848 grains.
 //! 6. **Minimum z-extent**: tracks spanning fewer than `min_z` slices are dropped (spurious
 //!    single-slice masks); a track reaching the first or last slice needs only `min_z_ends`
 //!    (default 1), because the scan's ends cut grains to any thickness.
