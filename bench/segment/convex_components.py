@@ -24,7 +24,7 @@ from scipy.spatial import ConvexHull
 def score(binary, pred, gt):
     r = subprocess.run([binary, "score", pred, gt, "--json"], capture_output=True, text=True, check=True)
     j = json.loads(r.stdout)
-    return [round(j[k], 4) for k in ("ari", "sa50", "frac_iou_gt_09")] + [j["n_pred"]]
+    return [round(j[k], 4) for k in ("ari", "sa50", "frac_iou_gt_09")] + [j["n_pred"]], j["n_gt"]
 
 
 def solidity(coords):
@@ -67,8 +67,9 @@ def main():
                 whole += 1
         hp = os.path.join(d, "convex_components.tif")
         tifffile.imwrite(hp, out.astype(np.uint32), compression="zlib")
-        row = [f"{case}: truth {score(a.bin, gt, gt)[3]}", f"pk{a.min_distance} {score(a.bin, pk, gt)}",
-               f"+ convex components ({whole} of {n} components kept whole) {score(a.bin, hp, gt)}"]
+        (s_pk, n_gt), (s_hp, _) = score(a.bin, pk, gt), score(a.bin, hp, gt)
+        row = [f"{case}: truth {n_gt}", f"pk{a.min_distance} {s_pk}",
+               f"+ convex components ({whole} of {n} components kept whole) {s_hp}"]
         if case in by:
             k, g = by[case]["skimage"]["score"], by[case]["grainbreak"]["score"]
             pick = lambda s: [round(s[x], 4) for x in ("ari", "sa50", "frac_iou_gt_09")] + [s["n_pred"]]  # noqa: E731

@@ -115,7 +115,14 @@ mod tests {
         v[(1 << 16) + 5] = f32::NAN;
         v[(3 << 16) + 1] = f32::INFINITY;
         v[(1 << 16) + 9] = f32::NAN;
-        assert_eq!(first_where(&v, |x| !x.is_finite()), Some((1 << 16) + 5));
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let got = pool.install(|| first_where(&v, |x| !x.is_finite()));
+            assert_eq!(got, Some((1 << 16) + 5), "{threads} threads");
+        }
         assert_eq!(first_where(&v[..1 << 16], |x| !x.is_finite()), None);
         assert_eq!(first_where::<f32>(&[], |x| !x.is_finite()), None);
         let e = check_finite(&v).unwrap_err();

@@ -221,8 +221,9 @@ fn distinct_levels(image: &[f32], mask: Option<&[bool]>) -> Result<Option<Vec<u3
             let base = k << 16;
             // A direct-mapped cache of keys already in the set: a distance map has a few
             // hundred levels, so almost every voxel is answered here without hashing (the
-            // set insert per voxel was a quarter of the watershed's time). u32::MAX is no
-            // finite value's key, so it marks an empty slot.
+            // level scan of gen2 base, one thread: 16 ms with a hash insert at every change
+            // of value, 5-13 ms with the cache). u32::MAX is no finite value's key, so it
+            // marks an empty slot.
             let mut seen = [u32::MAX; 1024];
             for (o, &v) in c.iter().enumerate() {
                 if mask.is_some_and(|m| !m[base + o]) {
