@@ -3,8 +3,9 @@
 
   python3 bench/dem/fidelity.py [--out DIR] [--only dt|rate] [--grainbreak PATH]
 
-dt: each grain x section mode crushed at timestep_safety 0.8 (default) and 0.4; prints the
-    peak change and the platen-force mismatch before the peak (summary.json quasi_static).
+dt: each grain x section mode crushed at each timestep_safety of --safeties (default 0.8,0.4;
+    the 2026-12-25 ladder: 0.8,0.4,0.2,0.1); prints the peak change between neighbouring
+    factors and the platen-force mismatch before the peak (summary.json quasi_static).
 rate: Fig. 5 of the paper: platen speeds 0.01-0.5 m/s under both readings (each platen moves
     at v; or the gap closes at v, each platen at v/2), face mode; prints F(v) / F(0.01) - 1.
 Grains: ../shared/data (sand_finer.stl, rock blocks SP2A and SP3A scaled to d_eq = 1.5 mm) and
@@ -48,33 +49,45 @@ def main():
     ap.add_argument("--only", choices=["dt", "rate"])
     ap.add_argument("--grainbreak", default=os.path.join(ROOT, "target", "release", "grainbreak"))
     ap.add_argument("--section", default="face", help="section mode of the rate study")
+    ap.add_argument("--safeties", default="0.8,0.4",
+                    help="timestep_safety ladder of the dt study, e.g. 0.8,0.4,0.2,0.1")
+    ap.add_argument("--sections", default="face,pfc,pfc-area", help="section modes of the dt study")
     ap.add_argument("--extra", default="", help="TOML lines added to every rate-study crush")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     work = tempfile.mkdtemp(prefix="fidelity")
     gs = grains(a.grainbreak, work)
     if a.only in (None, "dt"):
+        # A ladder of safety factors, each half the one before: the change between neighbours
+        # says whether the peak converges as the step shrinks (it does when the changes shrink)
+        # or is set by a failure cascade that any perturbation moves (changes of either sign
+        # that do not shrink).
+        ladder = [float(x) for x in a.safeties.split(",")]
         rows = []
-        print("grain | section | F(0.8) N | F(0.4) N | change % | mismatch (0.8) % | mismatch (0.4) %")
+        print("grain | section | " + " | ".join(f"F({s}) N" for s in ladder) + " | "
+              + " | ".join(f"{ladder[i]}->{ladder[i + 1]} %" for i in range(len(ladder) - 1))
+              + " | mismatch % (each)")
         for g in gs:
-            for sec in ["face", "pfc", "pfc-area"]:
+            for sec in a.sections.split(","):
                 r = []
-                for s in [0.8, 0.4]:
+                for s in ladder:
                     j, err = crush(a.grainbreak, g, work, f"timestep_safety = {s}\n", sec)
                     r.append(j)
                 if None in r:
                     print(f"{g['name']} | {sec} | failed")
                     continue
-                f8, f4 = r[0]["peak_force_n"], r[1]["peak_force_n"]
-                m8 = r[0]["quasi_static"]["max_force_mismatch"]
-                m4 = r[1]["quasi_static"]["max_force_mismatch"]
-                ch = 100 * (f4 / f8 - 1)
-                print(f"{g['name']} | {sec} | {f8:.3f} | {f4:.3f} | {ch:+.2f} | {100*m8:.2f} | {100*m4:.2f}", flush=True)
-                rows.append([g["name"], sec, f8, f4, ch, m8, m4, r[0]["n_primary_fragments"]])
-        with open(os.path.join(a.out, "fidelity_dt.csv"), "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(["grain", "section", "peak_n_safety_0.8", "peak_n_safety_0.4", "change_pct",
-                        "mismatch_0.8", "mismatch_0.4", "primary_fragments"])
+                f = [j["peak_force_n"] for j in r]
+                m = [j["quasi_static"]["max_force_mismatch"] for j in r]
+                ch = [100 * (f[i + 1] / f[i] - 1) for i in range(len(f) - 1)]
+                print(f"{g['name']} | {sec} | " + " | ".join(f"{x:.3f}" for x in f) + " | "
+                      + " | ".join(f"{x:+.2f}" for x in ch) + " | "
+                      + " / ".join(f"{100 * x:.2f}" for x in m), flush=True)
+                rows.append([g["name"], sec] + f + ch + m + [r[0]["n_primary_fragments"]])
+        with open(os.path.join(a.out, "fidelity_dt.csv"), "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["grain", "section"] + [f"peak_n_safety_{s}" for s in ladder]
+                       + [f"change_pct_{ladder[i]}_to_{ladder[i + 1]}" for i in range(len(ladder) - 1)]
+                       + [f"mismatch_{s}" for s in ladder] + ["primary_fragments"])
             w.writerows(rows)
     if a.only in (None, "rate"):
         rows = []

@@ -106,6 +106,10 @@ def main():
     w(f"| platen speed | {crush.get('platen_velocity_m_s', 0.04)} m/s each platen | the paper's 0.04 m/s, "
       "read as each platen's speed (the rate study compares both readings) |")
     w("| strength diameter | platen gap at first contact | the paper's simulations |")
+    ts = crush.get("timestep_safety")
+    w(f"| time step | {ts if ts is not None else 'the default'} x the leapfrog limit 2 / omega_max | "
+      "PFC's automatic step is 0.42 of it; 0.4 is the default since 2026-12-25 (0.8 before; "
+      "bench/dem/README.md, the time-step ladder) |")
     if calc:
         w(f"| calibration target | {calc['target_sigma0_pa'] / 1e6:.2f} MPa on the odd size ranks "
           f"({len(cal['calibration_labels'])} grains) | the paper calibrated to its lab's 50.65 MPa |")

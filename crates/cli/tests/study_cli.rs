@@ -51,12 +51,13 @@ fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
-/// Hashes of the small study's tables ([`small_study_runs_resumes_and_reports`]).
+/// Hashes of the small study's tables ([`small_study_runs_resumes_and_reports`]). Last
+/// changed 2026-12-25 (second session): default `timestep_safety` 0.8 -> 0.4.
 const PINNED_TABLES: [(&str, u64); 4] = [
-    ("particles.csv", 0x0450_b669_ce85_edb5),
-    ("strengths.csv", 0xd453_b236_4be8_fdad),
-    ("fragments.csv", 0xd2ac_cd54_af7b_934d),
-    ("fits.csv", 0xef86_d979_a3bb_e9e9),
+    ("particles.csv", 0x76b3_a072_243c_ed3a),
+    ("strengths.csv", 0xe226_f8f9_0068_4d6e),
+    ("fragments.csv", 0x6a4f_4255_8e22_a19d),
+    ("fits.csv", 0xb9cc_57e8_fda1_c5f3),
 ];
 
 fn small_config(dir: &std::path::Path) -> std::path::PathBuf {

@@ -86,7 +86,10 @@ pub struct Params {
     pub platen_velocity_m_s: f64,
     /// Duration of the smooth (half-cosine) velocity ramp from rest (s).
     pub ramp_time_s: f64,
-    /// Time-step safety factor s in dt = s * min sqrt(m / k).
+    /// Time-step safety factor s: dt = s x the leapfrog stability limit 2 / omega_max of the
+    /// bonded assembly with its platen contacts. Default 0.4, PFC's own automatic step (0.42
+    /// of that limit on sand_finer.stl): at 0.8 two of eleven measured peaks were 3.5 % and
+    /// 6.8 % off the value that 0.4, 0.2 and 0.1 agree on (bench/dem/README.md, dt ladder).
     pub timestep_safety: f64,
     /// Use this time step instead of the automatic one (must not exceed the critical one).
     pub dt_s: Option<f64>,
@@ -153,7 +156,7 @@ impl Default for Params {
             wall_stiffness_ratio: 1.0,
             platen_velocity_m_s: 0.04,
             ramp_time_s: 2e-4,
-            timestep_safety: 0.8,
+            timestep_safety: 0.4,
             dt_s: None,
             gravity_m_s2: 0.0,
             drop_fraction: 0.3,
