@@ -10,6 +10,7 @@ configuration next to the paper's simulated sigma_0 = 51.38 MPa, m = 3.15:
   rmul0.75  bond_radius_multiplier 0.75          rmul0.5  bond_radius_multiplier 0.5
   rmul0.6   bond_radius_multiplier 0.6 (interpolated after the first bracket)
   rmul0.52  bond_radius_multiplier 0.52 (the pb_rmul^2 scaling's prediction for 51.38 MPa)
+  rmul0.55  bond_radius_multiplier 0.55 (0.52 gave -6.1 % at the former 0.8 step)
   mcf0      moment_factor 0 (bond moments do not load the bond)
   gap       also bond edge and vertex contacts (bond_gap_ratio 0)
   relative  0.02 m/s per platen (0.04 m/s relative speed)
@@ -48,6 +49,8 @@ CONFIGS = {
     "rmul0.6": {"bond_section": '"pfc"', "bond_radius_multiplier": "0.6"},
     # The pb_rmul^2 scaling's prediction for the paper's 51.38 MPa: sqrt(51.38 / 189.6).
     "rmul0.52": {"bond_section": '"pfc"', "bond_radius_multiplier": "0.52"},
+    # After the 2026-12-24 bracket (0.52: -6.1 %, growing more slowly than pb_rmul^2 near 0.5).
+    "rmul0.55": {"bond_section": '"pfc"', "bond_radius_multiplier": "0.55"},
     "mcf0": {"bond_section": '"pfc"', "moment_factor": "0.0"},
     "gap": {"bond_section": '"pfc"', "bond_gap_ratio": "0.0"},
     "relative": {"bond_section": '"pfc"', "platen_velocity_m_s": "0.02"},
