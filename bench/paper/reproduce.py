@@ -153,6 +153,12 @@ def main():
             p = ", ".join(f"{v:.4g}" for v in f["params"])
             w(f"| {f['relation']} | {f['model']} | {p} | {f['r2']:.3f} | {f['mse']:.4g} | {f['n']} |")
     w("")
+    if not any(os.path.exists(os.path.join(c, "convergence.md")) for c in a.convergence):
+        w("N_c convergence: not run for this document (`CHECKS=1 bench/paper/run.sh` runs it); "
+          "the latest measurement is in bench/dem/README.md, with the time step it used.\n")
+    if not any(os.path.exists(p) for p in a.rate):
+        w("Loading rate (Fig. 5): not run for this document (`CHECKS=1`); the latest "
+          "measurement is in bench/dem/README.md, with the time step it used.\n")
     for cdir in a.convergence:
         md = os.path.join(cdir, "convergence.md")
         if not os.path.exists(md):
