@@ -79,6 +79,18 @@ fn phantom_segment_and_score_end_to_end() {
     ] {
         assert!(s.get(key).is_some(), "summary lacks {key}: {s}");
     }
+    // The default threshold reports what it was chosen from, and is what it says it is.
+    let sl = &s["surface"];
+    let (pore, solid, level) = (f(sl, "pore_level"), f(sl, "solid_level"), f(sl, "level"));
+    assert!(pore < f(sl, "otsu") && f(sl, "otsu") < solid, "{sl}");
+    assert!(
+        level > 0.3 && level < 0.5 && !sl["level_given"].as_bool().unwrap(),
+        "{sl}"
+    );
+    assert!(
+        (f(&s, "threshold") - (pore + level * (solid - pore))).abs() < 1e-6,
+        "{s}"
+    );
     for key in [
         "n_pred",
         "n_gt",
@@ -302,26 +314,40 @@ fn real_furan_sand_crop_if_present() {
             .collect::<Vec<_>>()
     };
     let default = run("default.tif", &[]);
+    let otsu_run = run("otsu.tif", &["--threshold", "otsu"]);
     let recipe = run("recipe.tif", &["--iso-level", "0.4"]);
     let author: Vec<f64> = (0..3).map(|z| score_slice(&otsu, z, true)).collect();
-    eprintln!("default {default:?}\nrecipe {recipe:?}\nauthor's Otsu {author:?}");
-    // Measured: default 0.9016 / 0.8988 / 0.9089; recipe 0.9127 / 0.9089 / 0.9109; the
-    // author's Otsu masks 0.9166 / 0.9105 / 0.9084. The recipe beats the defaults on every
-    // slice and the author's Otsu on slice 2 only; on slices 0 and 1 it stays 0.4 and 0.2
-    // points below it (the hand masks are not consistent enough for any global threshold to
-    // do better: crates/segment/README.md, "Real sand"). Guard what is reached.
+    eprintln!(
+        "default {default:?}\nOtsu {otsu_run:?}\nrecipe {recipe:?}\nauthor's Otsu {author:?}"
+    );
+    // Measured (2026-12-25): default (surface threshold) 0.9090 / 0.9054 / 0.9090; Otsu
+    // 0.9016 / 0.8988 / 0.9089; recipe (--iso-level 0.4 between the surface threshold's
+    // phase levels) 0.9144 / 0.9114 / 0.9081; the author's Otsu masks 0.9166 / 0.9105 /
+    // 0.9084. The default is at or above Otsu on every slice and beats the author's masks on
+    // slice 2; the recipe beats them on slice 1 and stays within 0.0025 elsewhere (no global
+    // threshold beats them on all three: crates/segment/README.md, "Real sand").
     for z in 0..3 {
         assert!(
-            recipe[z] > default[z] + 0.001,
-            "slice {z}: {recipe:?} vs {default:?}"
+            default[z] >= otsu_run[z],
+            "slice {z}: {default:?} vs {otsu_run:?}"
         );
         assert!(
-            recipe[z] > author[z] - 0.005,
+            recipe[z] > author[z] - 0.003,
             "slice {z}: {recipe:?} vs {author:?}"
         );
     }
-    assert!(recipe[2] > author[2], "{recipe:?} vs {author:?}");
-    assert!(recipe.iter().sum::<f64>() / 3.0 > 0.910, "{recipe:?}");
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    assert!(
+        mean(&default) > mean(&otsu_run) + 0.004,
+        "{default:?} vs {otsu_run:?}"
+    );
+    assert!(default[2] > author[2], "{default:?} vs {author:?}");
+    assert!(
+        recipe[0] > default[0] + 0.003 && recipe[1] > default[1] + 0.003,
+        "{recipe:?}"
+    );
+    assert!(recipe[1] > author[1], "{recipe:?} vs {author:?}");
+    assert!(mean(&recipe) > 0.911, "{recipe:?}");
 }
 
 /// Runs a command that must fail with a clear message: exit status 1 (anyhow's error path), not

@@ -2,8 +2,8 @@
 //! scoring used to judge every segmenter.
 //!
 //! Pipeline (spam / scikit-image semantics, see `shared/design/reconstruction.md`):
-//! percentile normalisation -> median / Gaussian / bilateral denoising -> Otsu, multi-Otsu or
-//! manual threshold -> fill holes -> remove small objects -> optional opening -> exact EDT ->
+//! percentile normalisation -> median / Gaussian / bilateral denoising -> surface threshold
+//! (default), Otsu, multi-Otsu or manual threshold -> fill holes -> remove small objects -> optional opening -> exact EDT ->
 //! h-maxima or peak_local_max markers -> marker-controlled watershed of -EDT masked to the solid
 //! -> post-processing (border grains, minimum volume, over/under-segmentation QC).
 //!

@@ -166,6 +166,321 @@ pub fn threshold_otsu_level<T: Grey>(data: &[T], level: f64) -> Result<OtsuLevel
     })
 }
 
+/// Iso-level that puts the threshold on the surface of a blurred convex grain: the
+/// coefficient `K` of `level = 0.5 - K * band / solid` ([`threshold_surface`]).
+///
+/// A Gaussian point spread of width sigma moves the 50 % iso-surface of a grain of mean
+/// radius of curvature R inward: the blurred indicator of a ball at its own surface is
+/// `1/2 - phi(0) sigma / R` (phi the standard normal density; the exact blurred-ball profile
+/// at r = R, dropping terms in exp(-2 R^2 / sigma^2)). Both lengths are read off the
+/// histogram: a blurred step puts `2 Phi^-1(3/4) sigma = 1.349 sigma` of grey ramp between
+/// the 25 % and 75 % levels, so the voxels of that band number `1.349 sigma S` for an
+/// interface of area S, and `R = 3 V / S` for grains of volume V (exact for balls). The area
+/// cancels: `phi(0) sigma / R = phi(0) / (6 Phi^-1(3/4)) * band / V`.
+pub const SURFACE_LEVEL_K: f64 = 0.398_942_280_401_432_7 / (6.0 * 0.674_489_750_196_081_7);
+
+/// Lowest level [`threshold_surface`] computes: a band as large as the solid (sigma of the
+/// order of R) means the blur model no longer describes the scan; the level stops there.
+pub const SURFACE_LEVEL_MIN: f64 = 0.3;
+
+/// The threshold of [`threshold_surface`] and every number it was chosen from (grey units
+/// of the data it saw).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SurfaceLevel {
+    /// Otsu's threshold, which splits the voxels into the two phases first.
+    pub otsu: f64,
+    /// Grey level of the pore: the median of the voxels whose whole 3x3x3 neighbourhood is
+    /// on the pore side of Otsu's threshold (the mean of Otsu's pore class where none is).
+    pub pore_level: f64,
+    /// Grey level of the solid, the same way.
+    pub solid_level: f64,
+    /// Voxels with grey between the 25 % and 75 % levels of pore -> solid, per voxel of
+    /// Otsu's solid class.
+    pub band_fraction: f64,
+    /// Fraction of the way from `pore_level` to `solid_level` the threshold sits at.
+    pub level: f64,
+    /// True when `level` was given (`--iso-level`), false when computed from the band.
+    pub level_given: bool,
+    /// True when a phase had no interior voxel and its level is Otsu's class mean.
+    pub levels_from_class_means: bool,
+    /// `pore_level + level * (solid_level - pore_level)`.
+    pub threshold: f64,
+}
+
+impl SurfaceLevel {
+    /// The grey values mapped back from a 0..1 normalisation of the window `(lo, hi)`.
+    pub fn to_input_units(&mut self, (lo, hi): (f64, f64)) {
+        let m = |v: f64| lo + v * (hi - lo);
+        self.otsu = m(self.otsu);
+        self.pore_level = m(self.pore_level);
+        self.solid_level = m(self.solid_level);
+        self.threshold = m(self.threshold);
+    }
+}
+
+/// The bins of the threshold histograms: one per integer value between the minimum and the
+/// maximum for integer data (when fewer than 2^20), else 256 equal bins over [min, max]
+/// (2 for integer data that wide), as [`histogram`] and the chunked pass build them.
+#[derive(Clone, Copy, Debug)]
+pub struct Binning {
+    lo: f64,
+    hi: f64,
+    per_int: bool,
+    n: usize,
+}
+
+impl Binning {
+    /// Bins for data with minimum `lo`, maximum `hi` (`lo < hi`), integer or not.
+    pub fn new(lo: f64, hi: f64, integer: bool) -> Self {
+        let per_int = integer && (hi - lo) < (1 << 20) as f64;
+        let n = if per_int {
+            (hi - lo) as usize + 1
+        } else if integer {
+            2
+        } else {
+            256
+        };
+        Binning { lo, hi, per_int, n }
+    }
+    /// Number of bins.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+    /// Always false (at least two bins).
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+    /// Bin of value `v` (clamped to the range).
+    #[inline]
+    pub fn index(&self, v: f64) -> usize {
+        if self.per_int {
+            ((v - self.lo) as usize).min(self.n - 1)
+        } else {
+            (((v - self.lo) / (self.hi - self.lo) * self.n as f64) as usize).min(self.n - 1)
+        }
+    }
+    /// Bin centres.
+    pub fn centres(&self) -> Vec<f64> {
+        let w = (self.hi - self.lo) / self.n as f64;
+        (0..self.n)
+            .map(|i| {
+                if self.per_int {
+                    self.lo + i as f64
+                } else {
+                    self.lo + (i as f64 + 0.5) * w
+                }
+            })
+            .collect()
+    }
+}
+
+/// Adds to `low` / `high` the voxels of the box `[lo, hi)` of `data` (a box of shape `shape`)
+/// whose 3x3x3 neighbourhood, as far as it lies inside `data`, is wholly at or below
+/// (`low`) or wholly above (`high`) `t`. Pass a box with a one-voxel ring around `[lo, hi)`
+/// wherever that ring exists in the volume, so that a chunk counts what the whole volume
+/// would.
+///
+/// The neighbourhood test is an erosion by the 3x3x3 cube, which for cubic voxels is exactly
+/// "no voxel of the other phase within a Euclidean distance below 2": the voxels it keeps
+/// are out of reach of the partial-volume rim of a sharp edge.
+#[allow(clippy::too_many_arguments)]
+pub fn count_interior<T: Grey>(
+    data: &[T],
+    shape: [usize; 3],
+    lo: [usize; 3],
+    hi: [usize; 3],
+    t: f64,
+    bins: &Binning,
+    low: &mut [u64],
+    high: &mut [u64],
+) {
+    let [nz, ny, nx] = shape;
+    let side: Vec<u8> = data.par_iter().map(|v| u8::from(v.to_f64() > t)).collect();
+    // (min, max) of the side over the neighbourhood, one axis at a time.
+    let mut mn = side.clone();
+    let mut mx = side;
+    for axis in [2usize, 1, 0] {
+        let (n, stride) = match axis {
+            2 => (nx, 1),
+            1 => (ny, nx),
+            _ => (nz, ny * nx),
+        };
+        let (a, b) = (mn.clone(), mx.clone());
+        let line = |i: usize| (i / stride) % n;
+        mn.par_iter_mut()
+            .zip(mx.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (m0, m1))| {
+                let k = line(i);
+                let mut lo_v = a[i];
+                let mut hi_v = b[i];
+                if k > 0 {
+                    lo_v = lo_v.min(a[i - stride]);
+                    hi_v = hi_v.max(b[i - stride]);
+                }
+                if k + 1 < n {
+                    lo_v = lo_v.min(a[i + stride]);
+                    hi_v = hi_v.max(b[i + stride]);
+                }
+                *m0 = lo_v;
+                *m1 = hi_v;
+            });
+    }
+    let nb = bins.len();
+    let (l, h) = (lo[0]..hi[0])
+        .into_par_iter()
+        .fold(
+            || (vec![0u64; nb], vec![0u64; nb]),
+            |(mut l, mut h), z| {
+                for y in lo[1]..hi[1] {
+                    let row = (z * ny + y) * nx;
+                    for i in row + lo[2]..row + hi[2] {
+                        if mx[i] == 0 {
+                            l[bins.index(data[i].to_f64())] += 1;
+                        } else if mn[i] == 1 {
+                            h[bins.index(data[i].to_f64())] += 1;
+                        }
+                    }
+                }
+                (l, h)
+            },
+        )
+        .reduce(
+            || (vec![0u64; nb], vec![0u64; nb]),
+            |(mut a, mut b), (c, d)| {
+                a.iter_mut().zip(c).for_each(|(x, y)| *x += y);
+                b.iter_mut().zip(d).for_each(|(x, y)| *x += y);
+                (a, b)
+            },
+        );
+    low.iter_mut().zip(l).for_each(|(x, y)| *x += y);
+    high.iter_mut().zip(h).for_each(|(x, y)| *x += y);
+}
+
+/// Median of a histogram: the centre of the first bin where the cumulative count reaches
+/// half the total; `None` for an empty histogram.
+fn histogram_median(counts: &[u64], centres: &[f64]) -> Option<f64> {
+    let total: u64 = counts.iter().sum();
+    if total == 0 {
+        return None;
+    }
+    let mut c = 0u64;
+    for (&n, &x) in counts.iter().zip(centres) {
+        c += n;
+        if 2 * c >= total {
+            return Some(x);
+        }
+    }
+    centres.last().copied()
+}
+
+/// The surface threshold from the whole histogram (`counts` at `centres`), Otsu's threshold
+/// on it, and the interior histograms of [`count_interior`] (same bins). `level`: a given
+/// fraction instead of the computed one. `dark_solid`: the solid is the darker phase.
+pub fn surface_level_from_counts(
+    counts: &[u64],
+    centres: &[f64],
+    otsu: f64,
+    interior_low: &[u64],
+    interior_high: &[u64],
+    dark_solid: bool,
+    level: Option<f64>,
+) -> Result<SurfaceLevel> {
+    if let Some(f) = level {
+        if !(f.is_finite() && f > 0.0 && f < 1.0) {
+            return Err(SegmentError::InvalidParameter {
+                name: "iso level",
+                reason: format!(
+                    "{f} must be strictly between 0 (the pore level) and 1 (the solid level)"
+                ),
+            });
+        }
+    }
+    let (m0, m1) =
+        class_means(counts, centres, otsu).ok_or_else(|| SegmentError::InvalidParameter {
+            name: "threshold",
+            reason: "Otsu's split left a class empty".into(),
+        })?;
+    let low = histogram_median(interior_low, centres);
+    let high = histogram_median(interior_high, centres);
+    let levels_from_class_means = low.is_none() || high.is_none();
+    let (low, high) = (low.unwrap_or(m0), high.unwrap_or(m1));
+    let (pore, solid) = if dark_solid { (high, low) } else { (low, high) };
+    let (b0, b1) = {
+        let a = pore + 0.25 * (solid - pore);
+        let b = pore + 0.75 * (solid - pore);
+        (a.min(b), a.max(b))
+    };
+    let (mut band, mut n_solid) = (0u64, 0u64);
+    for (&n, &x) in counts.iter().zip(centres) {
+        if x > b0 && x <= b1 {
+            band += n;
+        }
+        if (x > otsu) != dark_solid {
+            n_solid += n;
+        }
+    }
+    let band_fraction = band as f64 / n_solid.max(1) as f64;
+    let f = level.unwrap_or_else(|| (0.5 - SURFACE_LEVEL_K * band_fraction).max(SURFACE_LEVEL_MIN));
+    Ok(SurfaceLevel {
+        otsu,
+        pore_level: pore,
+        solid_level: solid,
+        band_fraction,
+        level: f,
+        level_given: level.is_some(),
+        levels_from_class_means,
+        threshold: pore + f * (solid - pore),
+    })
+}
+
+/// Threshold on the surface of the grains (the default of the classical pipeline): at the
+/// fraction `level` of the way from the grey level of the pore to that of the solid, each
+/// the median of its phase's interior (voxels at least 2 voxels from Otsu's boundary, free
+/// of the partial-volume rim), with `level = 0.5 - SURFACE_LEVEL_K * band / solid` unless
+/// given: the grey value a blurred convex grain has at its own surface
+/// ([`SURFACE_LEVEL_K`]), from the width of the grey ramp and the grain size the histogram
+/// shows. Solid is `value > threshold` (`value <= threshold` with `dark_solid`).
+///
+/// Why not Otsu: Otsu's threshold is the midpoint of its class means, and those are pulled
+/// toward each other by the rim voxels in proportion to the interface per voxel of each
+/// class; in a dense packing (a small pore class) that moves Otsu toward the solid and thins
+/// every grain. Measured on 14 volumes of an independent phantom generator
+/// (bench/segment/README-matrix.md): foreground accuracy at this threshold within 0.003 of
+/// the best threshold chosen against the truth on 12 of them, where Otsu is 0.001-0.035 below
+/// it.
+///
+/// # Examples
+///
+/// Pore 100, solid 200, no blur: the phases' levels are exact and, with no ramp, the level is
+/// 0.5.
+///
+/// ```
+/// use grainbreak_segment::threshold::threshold_surface;
+/// let shape = [8, 8, 16];
+/// let grey: Vec<u8> = (0..8 * 8 * 16).map(|i| if i % 16 < 8 { 100 } else { 200 }).collect();
+/// let s = threshold_surface(&grey, shape, false, None).unwrap();
+/// assert_eq!((s.pore_level, s.solid_level, s.level), (100.0, 200.0, 0.5));
+/// assert_eq!(s.threshold, 150.0);
+/// ```
+pub fn threshold_surface<T: Grey>(
+    data: &[T],
+    shape: [usize; 3],
+    dark_solid: bool,
+    level: Option<f64>,
+) -> Result<SurfaceLevel> {
+    crate::grid::check_shape(data.len(), shape)?;
+    let (counts, centres) = histogram(data, if T::INTEGER { 0 } else { 256 })?;
+    let otsu = otsu_from_histogram(&counts, &centres);
+    let (lo, hi) = min_max(data);
+    let bins = Binning::new(lo.to_f64(), hi.to_f64(), T::INTEGER);
+    debug_assert_eq!(bins.len(), counts.len());
+    let mut low = vec![0u64; bins.len()];
+    let mut high = vec![0u64; bins.len()];
+    count_interior(data, shape, [0; 3], shape, otsu, &bins, &mut low, &mut high);
+    surface_level_from_counts(&counts, &centres, otsu, &low, &high, dark_solid, level)
+}
+
 /// Multi-level Otsu (Liao, Chen & Chung 2001): the `classes - 1` thresholds that maximise the
 /// between-class variance, found exactly by dynamic programming over a `nbins` histogram
 /// (256 as scikit-image's `threshold_multiotsu`; integer data with fewer distinct values use
@@ -322,6 +637,111 @@ mod tests {
             threshold_otsu_level(&[5u8; 10], 0.3),
             Err(SegmentError::Constant(_))
         ));
+    }
+
+    /// The analytic profile of a ball of radius `r0` blurred by a Gaussian of sigma `s`, at
+    /// distance `r` from its centre.
+    fn blurred_ball(r: f64, r0: f64, s: f64) -> f64 {
+        let erf = |x: f64| libm_erf(x);
+        let g = |x: f64| (-x * x / (2.0 * s * s)).exp();
+        let radial = 0.5 * (erf((r0 - r) / (2f64.sqrt() * s)) + erf((r0 + r) / (2f64.sqrt() * s)));
+        if r < 1e-9 {
+            return radial - (2.0 / std::f64::consts::PI).sqrt() * r0 / s * g(r0);
+        }
+        radial - s / r / (2.0 * std::f64::consts::PI).sqrt() * (g(r0 - r) - g(r0 + r))
+    }
+
+    /// erf by Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7), enough for a test profile.
+    fn libm_erf(x: f64) -> f64 {
+        let t = 1.0 / (1.0 + 0.3275911 * x.abs());
+        let y = 1.0
+            - (((((1.061405429 * t - 1.453152027) * t) + 1.421413741) * t - 0.284496736) * t
+                + 0.254829592)
+                * t
+                * (-x * x).exp();
+        y.copysign(x)
+    }
+
+    #[test]
+    fn surface_threshold_finds_the_surface_of_blurred_balls() {
+        // Eight balls of radius 9 voxels blurred by sigma 1.5 voxels, pore 100, solid 200.
+        // The blurred grey at the balls' own surface is 100 + 100 (1/2 - 0.399 * 1.5 / 9) =
+        // 143.4 (the exact profile: `blurred_ball(9, 9, 1.5)`), where Otsu sits near the
+        // midpoint of its class means; the surface threshold must recover the surface grey and
+        // with it the balls' volume 8 * 4/3 pi 9^3.
+        let (r0, s) = (9.0, 1.5);
+        let n = 48usize;
+        let shape = [n, n, n];
+        let centres: Vec<[f64; 3]> = (0..8)
+            .map(|k| {
+                let c = |b: usize| 12.0 + 24.0 * b as f64;
+                [c(k & 1), c((k >> 1) & 1), c(k >> 2)]
+            })
+            .collect();
+        let grey: Vec<f32> = (0..n * n * n)
+            .map(|i| {
+                let p = [(i / (n * n)) as f64, ((i / n) % n) as f64, (i % n) as f64];
+                let v: f64 = centres
+                    .iter()
+                    .map(|c| {
+                        let r =
+                            ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2))
+                                .sqrt();
+                        blurred_ball(r, r0, s)
+                    })
+                    .sum();
+                (100.0 + 100.0 * v) as f32
+            })
+            .collect();
+        let want = 100.0 + 100.0 * blurred_ball(r0, r0, s);
+        assert!((want - 143.4).abs() < 0.6, "analytic surface grey {want}");
+        let sl = threshold_surface(&grey, shape, false, None).unwrap();
+        assert!((sl.pore_level - 100.0).abs() < 0.5, "{sl:?}");
+        // The interior of a ball of 9 voxels under this blur stays a few grey levels below the
+        // pure solid (its median voxel is 6 voxels deep, where the profile is 0.98).
+        assert!((sl.solid_level - 200.0).abs() < 4.0, "{sl:?}");
+        assert!(!sl.level_given && !sl.levels_from_class_means);
+        assert!((sl.threshold - want).abs() < 1.5, "{sl:?} vs {want}");
+        let vol = 8.0 * 4.0 / 3.0 * std::f64::consts::PI * r0.powi(3);
+        let count = |t: f64| grey.iter().filter(|&&v| v as f64 > t).count() as f64;
+        let err = (count(sl.threshold) / vol - 1.0).abs();
+        assert!(err < 0.02, "volume error {err}, {sl:?}");
+        // The 50 % level of the same phases (what a curvature-blind iso-surface takes) thins
+        // every ball: more than twice the error.
+        let mid = sl.pore_level + 0.5 * (sl.solid_level - sl.pore_level);
+        let err_mid = (count(mid) / vol - 1.0).abs();
+        assert!(err_mid > 2.0 * err && err_mid > 0.03, "{err_mid} vs {err}");
+        // A given level is the same affine rule between the same phase levels.
+        let g = threshold_surface(&grey, shape, false, Some(0.3)).unwrap();
+        assert!(g.level_given && g.level == 0.3);
+        assert!((g.threshold - (g.pore_level + 0.3 * (g.solid_level - g.pore_level))).abs() < 1e-9);
+        // Inverted contrast with dark_solid: the same levels, mirrored.
+        let inv: Vec<f32> = grey.iter().map(|&v| 300.0 - v).collect();
+        let d = threshold_surface(&inv, shape, true, None).unwrap();
+        assert!(
+            (d.pore_level - (300.0 - sl.pore_level)).abs() < 1.0,
+            "{d:?}"
+        );
+        assert!(
+            (d.solid_level - (300.0 - sl.solid_level)).abs() < 1.0,
+            "{d:?}"
+        );
+        assert!((d.level - sl.level).abs() < 0.01, "{d:?} vs {sl:?}");
+        // Bad levels are errors.
+        for bad in [0.0, 1.0, f64::NAN] {
+            assert!(threshold_surface(&grey, shape, false, Some(bad)).is_err());
+        }
+    }
+
+    #[test]
+    fn surface_threshold_without_interior_falls_back_to_class_means() {
+        // Alternating single-voxel planes: no voxel has a 3x3x3 neighbourhood on one side.
+        let shape = [4, 4, 8];
+        let grey: Vec<u8> = (0..128).map(|i| if i % 2 == 0 { 10 } else { 90 }).collect();
+        let sl = threshold_surface(&grey, shape, false, None).unwrap();
+        assert!(sl.levels_from_class_means, "{sl:?}");
+        assert_eq!((sl.pore_level, sl.solid_level), (10.0, 90.0));
+        assert!(sl.threshold > 10.0 && sl.threshold < 90.0);
     }
 
     #[test]

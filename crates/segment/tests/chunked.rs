@@ -102,7 +102,15 @@ fn many_chunks_give_the_same_grains_as_the_whole_volume() {
     assert_eq!(cs.plan.grid, [2, 3, 3]);
     assert_eq!(
         cs.summary.thresholds, ms.thresholds,
-        "global Otsu from the cores"
+        "global threshold from the cores"
+    );
+    // The default surface threshold: the cores' interior histograms (each with its one-voxel
+    // ring) add up to the whole volume's, so every number it was chosen from is the same.
+    let (a, b) = (cs.summary.surface.unwrap(), ms.surface.unwrap());
+    assert_eq!(a, b);
+    assert!(
+        !a.levels_from_class_means && a.level < 0.5 && a.level > 0.4,
+        "{a:?}"
     );
     let agree = score(&ch, &mem, shape, ScoreOptions::default()).unwrap();
     let vs_truth_mem = score(&mem, &truth, shape, ScoreOptions::default()).unwrap();

@@ -40,5 +40,6 @@ fn default_segmentation_of_a_fixed_phantom_is_pinned() {
     assert_eq!((summary.n_grains, h), (PINNED_GRAINS, PINNED_HASH));
 }
 
-const PINNED_GRAINS: u32 = 60;
-const PINNED_HASH: u64 = 0x8905_26ff_be0c_dc19;
+// 2026-12-25: the default threshold became `surface` (was Otsu): 61 grains (was 60).
+const PINNED_GRAINS: u32 = 61;
+const PINNED_HASH: u64 = 0xb93b_5ab1_b463_e7d0;

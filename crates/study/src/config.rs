@@ -184,7 +184,8 @@ pub struct SegmentConfig {
     pub method: SegmentMethod,
     /// Median filter edge in voxels (0 or 1 = none).
     pub median: usize,
-    /// "otsu" or a number (manual threshold in grey units).
+    /// "surface" (the default of `grainbreak segment`), "otsu" or a number (manual threshold
+    /// in grey units).
     pub threshold: String,
     /// "h-maxima" (spam) or "peak-local-max" (scikit-image), as `grainbreak segment --markers`.
     pub markers: MarkerRule,
@@ -201,7 +202,7 @@ impl Default for SegmentConfig {
         SegmentConfig {
             method: SegmentMethod::Watershed,
             median: 3,
-            threshold: "otsu".into(),
+            threshold: "surface".into(),
             markers: MarkerRule::HMaxima,
             h: 1.0,
             min_distance: 5,
@@ -384,10 +385,15 @@ impl StudyConfig {
                 ))
             }
         };
-        if self.segment.threshold != "otsu" && self.segment.threshold.parse::<f64>().is_err() {
+        if !matches!(self.segment.threshold.as_str(), "surface" | "otsu")
+            && self.segment.threshold.parse::<f64>().is_err()
+        {
             return Err(field(
                 "segment.threshold",
-                format!("`{}` is not `otsu` or a number", self.segment.threshold),
+                format!(
+                    "`{}` is not `surface`, `otsu` or a number",
+                    self.segment.threshold
+                ),
             ));
         }
         if !(self.segment.h > 0.0 && self.segment.h.is_finite()) {
@@ -614,8 +620,9 @@ phantom_seed = 1
 method = "watershed"
 # Median filter edge, voxels (0 = none).
 median = 3
-# "otsu" or a manual threshold in grey units.
-threshold = "otsu"
+# "surface" (the grey value at the grains' surface, grainbreak segment's default), "otsu",
+# or a manual threshold in grey units.
+threshold = "surface"
 # Watershed seeds: "h-maxima" of the distance map (spam) or "peak-local-max" (scikit-image).
 markers = "h-maxima"
 # h of the h-maxima, voxels.

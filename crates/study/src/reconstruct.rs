@@ -104,12 +104,14 @@ pub(crate) fn segment_params(
 ) -> Result<grainbreak_segment::pipeline::SegmentParams, StudyError> {
     use grainbreak_segment::pipeline::{Denoise, SegmentParams, Threshold};
     let s = &cfg.segment;
-    let threshold = if s.threshold == "otsu" {
+    let threshold = if s.threshold == "surface" {
+        Threshold::Surface(None)
+    } else if s.threshold == "otsu" {
         Threshold::Otsu
     } else {
         Threshold::Manual(s.threshold.parse::<f64>().map_err(|_| {
             stage("segment")(format!(
-                "segment.threshold `{}` is not `otsu` or a number",
+                "segment.threshold `{}` is not `surface`, `otsu` or a number",
                 s.threshold
             ))
         })?)

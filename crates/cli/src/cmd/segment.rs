@@ -70,13 +70,16 @@ pub struct Args {
     /// Bilateral range sigma in grey units of the filtered data (0..1 after --normalize).
     #[arg(long)]
     pub range_sigma: Option<f64>,
-    /// Threshold: `otsu`, `multiotsu`, or a number (grey units after --normalize, if given).
-    #[arg(long, default_value = "otsu")]
+    /// Threshold: `surface` (the grey value at the grains' surface, from the phases' interior
+    /// levels, the blur and the grain size the histogram shows; printed and in the JSON
+    /// report), `otsu`, `multiotsu`, or a number (grey units after --normalize, if given).
+    #[arg(long, default_value = "surface")]
     pub threshold: String,
-    /// With `--threshold otsu`: place the threshold at this fraction of the way from the mean of
-    /// Otsu's pore class to the mean of its solid class instead (0.5 is Otsu again; lower counts
-    /// more of the blurred grain rim as solid, e.g. to match hand-traced outlines: see
-    /// crates/segment/README.md, "Real sand").
+    /// Place the threshold at this fraction of the way from the pore's grey level to the
+    /// solid's: with `surface`, the medians of the two phases' interiors, instead of the level
+    /// computed from the blur; with `otsu`, the means of Otsu's classes (0.5 is Otsu again).
+    /// Lower counts more of the blurred grain rim as solid, e.g. to match hand-traced outlines:
+    /// see crates/segment/README.md, "Real sand".
     #[arg(long, value_name = "F")]
     pub iso_level: Option<f64>,
     /// Foreground model from `grainbreak fg-train`: a voxel classifier trained on annotated
@@ -211,19 +214,21 @@ pub fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
         }
     };
     let threshold = match a.threshold.as_str() {
+        "surface" => Threshold::Surface(a.iso_level),
         "otsu" => match a.iso_level {
             None => Threshold::Otsu,
             Some(f) => Threshold::OtsuLevel(f),
         },
-        _ if a.iso_level.is_some() => bail!("--iso-level works with --threshold otsu only"),
+        _ if a.iso_level.is_some() => {
+            bail!("--iso-level works with --threshold surface or otsu only")
+        }
         "multiotsu" => Threshold::MultiOtsu {
             classes: a.classes,
             solid_from: a.solid_class.unwrap_or(a.classes.saturating_sub(1)),
         },
-        t => Threshold::Manual(
-            t.parse::<f64>()
-                .with_context(|| format!("--threshold `{t}`: use otsu, multiotsu or a number"))?,
-        ),
+        t => Threshold::Manual(t.parse::<f64>().with_context(|| {
+            format!("--threshold `{t}`: use surface, otsu, multiotsu or a number")
+        })?),
     };
     let markers = a.markers.with(a.h, a.min_distance, a.exclude_border);
     Ok(SegmentParams {
@@ -315,6 +320,7 @@ pub fn summary_json(summary: &SegmentSummary, p: &SegmentParams) -> serde_json::
         "threshold": summary.thresholds.first(),
         "thresholds": summary.thresholds,
         "class_means": summary.class_means,
+        "surface": summary.surface,
         "window": summary.window,
         "n_markers": summary.n_markers,
         "holes_filled": summary.holes_filled,
@@ -446,6 +452,28 @@ fn report(
             summary.thresholds,
             summary.n_markers
         );
+        if let Some(sl) = &summary.surface {
+            println!(
+                "threshold {:.2} = pore level {:.2} + {:.3} x (solid level {:.2} - pore level){}; \
+                 rim band {:.4} of the solid{}; Otsu {:.2}",
+                sl.threshold,
+                sl.pore_level,
+                sl.level,
+                sl.solid_level,
+                if sl.level_given {
+                    " (--iso-level)"
+                } else {
+                    " (level from the blur and the grain size)"
+                },
+                sl.band_fraction,
+                if sl.levels_from_class_means {
+                    ", phase levels from Otsu's class means (no interior voxels)"
+                } else {
+                    ""
+                },
+                sl.otsu
+            );
+        }
         for t in &summary.timings {
             println!("  {:<26} {:>8.3} s", t.step, t.seconds);
         }

@@ -219,6 +219,8 @@ struct ThresholdRecord {
     threshold: f64,
     thresholds: Vec<f64>,
     class_means: Option<(f64, f64)>,
+    #[serde(default)]
+    surface: Option<crate::threshold::SurfaceLevel>,
 }
 
 /// Share of the memory limit the chunk buffers are planned to use.
@@ -395,6 +397,7 @@ pub fn segment_chunked<T: Grey>(
         Some(r) => {
             summary.thresholds = r.thresholds;
             summary.class_means = r.class_means;
+            summary.surface = r.surface;
             r.threshold
         }
         None => {
@@ -403,6 +406,7 @@ pub fn segment_chunked<T: Grey>(
                 threshold: thr,
                 thresholds: summary.thresholds.clone(),
                 class_means: summary.class_means,
+                surface: summary.surface,
             };
             let text = serde_json::to_string(&r).map_err(|e| store_err(e.to_string()))?;
             store

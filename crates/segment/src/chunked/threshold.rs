@@ -8,7 +8,9 @@ use crate::grid::{relative_spacing, Shape};
 use crate::median::median_filter;
 use crate::pipeline::{Denoise, SegmentParams, SegmentSummary, Threshold};
 use crate::smooth::{bilateral_filter, gaussian_filter, Sigma};
-use crate::threshold::{class_means, otsu_from_histogram};
+use crate::threshold::{
+    class_means, count_interior, otsu_from_histogram, surface_level_from_counts, Binning,
+};
 use std::collections::HashMap;
 
 /// A denoised box in the type the in-memory pipeline would threshold.
@@ -155,6 +157,48 @@ pub(super) fn global_threshold<T: Grey>(
         )
     };
     let otsu = otsu_from_histogram(&counts, &centres);
+    if let Threshold::Surface(level) = params.threshold {
+        // Sweep 3: the phases' interior histograms, each core with a one-voxel ring of its
+        // denoised neighbourhood so that the 3x3x3 test sees what the whole volume shows.
+        let bins = Binning::new(lo, hi, integer);
+        debug_assert_eq!(bins.len(), counts.len());
+        let mut low = vec![0u64; bins.len()];
+        let mut high = vec![0u64; bins.len()];
+        let cs1 = chunks(shape, pl.core, reach + 1);
+        for c in &cs1 {
+            let ring: [usize; 3] = std::array::from_fn(|k| c.lo[k].saturating_sub(1));
+            let ring_hi: [usize; 3] = std::array::from_fn(|k| (c.hi[k] + 1).min(shape[k]));
+            let ext = Chunk {
+                lo: ring,
+                hi: ring_hi,
+                elo: c.elo,
+                ehi: c.ehi,
+            };
+            let rs = box_shape(ring, ring_hi);
+            let lo_in: [usize; 3] = std::array::from_fn(|k| c.lo[k] - ring[k]);
+            let hi_in: [usize; 3] = std::array::from_fn(|k| c.hi[k] - ring[k]);
+            match denoised_core(src, spacing, params, &ext)? {
+                Denoised::Grey(v) => {
+                    count_interior(&v, rs, lo_in, hi_in, otsu, &bins, &mut low, &mut high)
+                }
+                Denoised::F32(v) => {
+                    count_interior(&v, rs, lo_in, hi_in, otsu, &bins, &mut low, &mut high)
+                }
+            }
+        }
+        let sl = surface_level_from_counts(
+            &counts,
+            &centres,
+            otsu,
+            &low,
+            &high,
+            params.dark_solid,
+            level,
+        )?;
+        summary.thresholds = vec![sl.threshold];
+        summary.surface = Some(sl);
+        return Ok(sl.threshold);
+    }
     Ok(match params.threshold {
         Threshold::OtsuLevel(level) => {
             let f = if params.dark_solid {

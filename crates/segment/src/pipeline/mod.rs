@@ -1,13 +1,14 @@
 //! The whole classical pipeline, grey volume -> grain labels, with per-step timings.
 //!
-//! Defaults follow the spam chain of `shared/design/reconstruction.md`: median 3^3, Otsu, fill
-//! holes, exact EDT, h-maxima (h = 1 voxel) markers, 26-connected watershed of -EDT masked to
+//! Defaults follow the spam chain of `shared/design/reconstruction.md` (median 3^3, a global
+//! threshold, fill holes, exact EDT, h-maxima (h = 1 voxel) markers, 26-connected watershed of -EDT masked to
 //! the solid, then spam's over-segmentation fix (merge a grain into its largest-contact
 //! neighbour when the coefficient exceeds [`DEFAULT_MERGE_OVER`]). The plain spam watershed
 //! (no merge) is `merge_over: None`; the scikit-image chain is `Markers::PeakLocalMax` with
 //! `min_distance` 10, 6-connectivity and no merge. Why the merge is on by default: see
 //! [`DEFAULT_MERGE_OVER`]. Memory (bytes per voxel; the input, b bytes/voxel, is held by the
-//! caller): b + b while the median runs; b + 1 + 4 + 1 while holes are filled (mask, background
+//! caller): b + b while the median runs; b + b + 4 while the surface threshold runs (phase
+//! side and its 3x3x3 minimum and maximum, two of them copies); b + 1 + 4 + 1 while holes are filled (mask, background
 //! labels and flags); then, with the grey volume freed as the CLI does ([`solid`] then
 //! [`segment_solid`]), mask 1 + EDT 4 + marker flags 1 (h-maxima keeps hash sets, not a
 //! per-voxel array), and at the peak, the watershed, mask 1 + EDT 4 + labels 4 plus the flood
@@ -29,7 +30,9 @@ use crate::postprocess::{
     resplit_under_segmented,
 };
 use crate::smooth::{bilateral_filter, gaussian_filter, Sigma};
-use crate::threshold::{binarize, threshold_multiotsu, threshold_otsu, threshold_otsu_level};
+use crate::threshold::{
+    binarize, threshold_multiotsu, threshold_otsu, threshold_otsu_level, threshold_surface,
+};
 use crate::watershed::{watershed_in_place, WatershedOptions};
 use rayon::prelude::*;
 use std::time::Instant;
@@ -66,7 +69,8 @@ impl<'a> Clock<'a> {
 /// Segments a grey volume into grains. `progress` is called with the name of each step as it
 /// starts (for a CLI progress display). Returns the u32 label volume (0 = pore) and a summary.
 ///
-/// The classical pipeline of scikit-image / spam: denoise, threshold (Otsu by default),
+/// The classical pipeline of scikit-image / spam: denoise, threshold (the grains' surface grey
+/// value by default, [`crate::threshold::threshold_surface`]; Otsu on request),
 /// Euclidean distance transform, markers at its maxima (h-maxima by default), marker-based
 /// watershed on the negated distance (Meyer's flooding), small-grain clean-up.
 ///
@@ -162,6 +166,9 @@ fn solid_inner<T: Grey>(
         summary.class_means = summary
             .class_means
             .map(|(a, b)| (win.0 + a * (win.1 - win.0), win.0 + b * (win.1 - win.0)));
+        if let Some(s) = summary.surface.as_mut() {
+            s.to_input_units(win);
+        }
         m
     } else {
         denoise_and_threshold(grey, shape, spacing, params, clock, summary)?
@@ -253,18 +260,18 @@ fn denoise_and_threshold<U: Grey>(
     summary: &mut SegmentSummary,
 ) -> Result<Vec<bool>> {
     match params.denoise {
-        Denoise::None => threshold_step(data, params, clock, summary),
+        Denoise::None => threshold_step(data, shape, params, clock, summary),
         Denoise::Median(size) => {
             clock.start("median");
             let d = median_filter(data, shape, size)?;
             clock.stop("median");
-            threshold_step(&d, params, clock, summary)
+            threshold_step(&d, shape, params, clock, summary)
         }
         Denoise::Gaussian(sigma) => {
             clock.start("gaussian");
             let d = gaussian_filter(data, shape, spacing, sigma)?;
             clock.stop("gaussian");
-            threshold_step(&d, params, clock, summary)
+            threshold_step(&d, shape, params, clock, summary)
         }
         Denoise::Bilateral {
             sigma_spatial,
@@ -273,19 +280,26 @@ fn denoise_and_threshold<U: Grey>(
             clock.start("bilateral");
             let d = bilateral_filter(data, shape, spacing, sigma_spatial, sigma_range)?;
             clock.stop("bilateral");
-            threshold_step(&d, params, clock, summary)
+            threshold_step(&d, shape, params, clock, summary)
         }
     }
 }
 
 fn threshold_step<U: Grey>(
     data: &[U],
+    shape: Shape,
     params: &SegmentParams,
     clock: &mut Clock,
     summary: &mut SegmentSummary,
 ) -> Result<Vec<bool>> {
     clock.start("threshold");
     let t = match params.threshold {
+        Threshold::Surface(level) => {
+            let s = threshold_surface(data, shape, params.dark_solid, level)?;
+            summary.thresholds = vec![s.threshold];
+            summary.surface = Some(s);
+            s.threshold
+        }
         Threshold::Otsu => {
             let t = threshold_otsu(data)?;
             summary.thresholds = vec![t];

@@ -25,6 +25,11 @@ pub enum Denoise {
 /// How the solid is separated from the pore.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Threshold {
+    /// The default: the grey value at the grains' surface
+    /// ([`crate::threshold::threshold_surface`]): a fraction of the way from the pore's to the
+    /// solid's interior grey level, computed from the blur and the grain size the histogram
+    /// shows (`None`) or given (`Some(level)`, in (0, 1); 0.5 is the midpoint of the phases).
+    Surface(Option<f64>),
     /// Otsu's threshold; solid = brighter class.
     Otsu,
     /// Threshold at this fraction of the way from the mean of Otsu's pore class to the mean of
@@ -154,7 +159,7 @@ impl Default for SegmentParams {
         Self {
             normalize: None,
             denoise: Denoise::Median(3),
-            threshold: Threshold::Otsu,
+            threshold: Threshold::Surface(None),
             dark_solid: false,
             fill_holes: true,
             min_object_voxels: 0,
@@ -194,6 +199,9 @@ pub struct SegmentSummary {
     /// Means of Otsu's two classes (darker, brighter) in input grey units, for
     /// [`Threshold::OtsuLevel`].
     pub class_means: Option<(f64, f64)>,
+    /// How [`Threshold::Surface`] chose its threshold (phase levels, band, level), in input
+    /// grey units.
+    pub surface: Option<crate::threshold::SurfaceLevel>,
     /// Percentile window used, in input grey units.
     pub window: Option<(f64, f64)>,
     /// Watershed seeds.
