@@ -294,38 +294,21 @@ pub fn count_interior<T: Grey>(
     low: &mut [u64],
     high: &mut [u64],
 ) {
-    let [nz, ny, nx] = shape;
-    let side: Vec<u8> = data.par_iter().map(|v| u8::from(v.to_f64() > t)).collect();
-    // (min, max) of the side over the neighbourhood, one axis at a time.
-    let mut mn = side.clone();
-    let mut mx = side;
-    for axis in [2usize, 1, 0] {
-        let (n, stride) = match axis {
-            2 => (nx, 1),
-            1 => (ny, nx),
-            _ => (nz, ny * nx),
-        };
-        let (a, b) = (mn.clone(), mx.clone());
-        let line = |i: usize| (i / stride) % n;
-        mn.par_iter_mut()
-            .zip(mx.par_iter_mut())
-            .enumerate()
-            .for_each(|(i, (m0, m1))| {
-                let k = line(i);
-                let mut lo_v = a[i];
-                let mut hi_v = b[i];
-                if k > 0 {
-                    lo_v = lo_v.min(a[i - stride]);
-                    hi_v = hi_v.max(b[i - stride]);
-                }
-                if k + 1 < n {
-                    lo_v = lo_v.min(a[i + stride]);
-                    hi_v = hi_v.max(b[i + stride]);
-                }
-                *m0 = lo_v;
-                *m1 = hi_v;
-            });
-    }
+    let [_, ny, nx] = shape;
+    let mut side: Vec<u8> = data.par_iter().map(|v| u8::from(v.to_f64() > t)).collect();
+    // Minimum (all solid) and maximum (any solid) of the side over the 3x3x3 neighbourhood,
+    // separably, three bytes per voxel in all: mn ends in t1, mx in t2.
+    let mut t1 = vec![0u8; side.len()];
+    let mut t2 = vec![0u8; side.len()];
+    let min3 = |a: u8, b: u8, c: u8| a.min(b).min(c);
+    let max3 = |a: u8, b: u8, c: u8| a.max(b).max(c);
+    neighbourhood_pass(&side, &mut t1, shape, 2, min3);
+    neighbourhood_pass(&t1, &mut t2, shape, 1, min3);
+    neighbourhood_pass(&t2, &mut t1, shape, 0, min3);
+    neighbourhood_pass(&side, &mut t2, shape, 2, max3);
+    neighbourhood_pass(&t2, &mut side, shape, 1, max3);
+    neighbourhood_pass(&side, &mut t2, shape, 0, max3);
+    let (mn, mx) = (t1, t2);
     let nb = bins.len();
     let (l, h) = (lo[0]..hi[0])
         .into_par_iter()
@@ -355,6 +338,57 @@ pub fn count_interior<T: Grey>(
         );
     low.iter_mut().zip(l).for_each(|(x, y)| *x += y);
     high.iter_mut().zip(h).for_each(|(x, y)| *x += y);
+}
+
+/// `dst = op(src[-1], src[0], src[+1])` along `axis` of a C-order volume (neighbours outside
+/// the volume left out), row by row so that the compiler vectorises it.
+fn neighbourhood_pass(
+    src: &[u8],
+    dst: &mut [u8],
+    [nz, ny, nx]: [usize; 3],
+    axis: usize,
+    op: impl Fn(u8, u8, u8) -> u8 + Sync,
+) {
+    let plane = ny * nx;
+    match axis {
+        2 => dst
+            .par_chunks_mut(nx)
+            .zip(src.par_chunks(nx))
+            .for_each(|(d, s)| {
+                if nx < 3 {
+                    for x in 0..nx {
+                        d[x] = op(s[x.saturating_sub(1)], s[x], s[(x + 1).min(nx - 1)]);
+                    }
+                    return;
+                }
+                d[0] = op(s[0], s[0], s[1]);
+                d[nx - 1] = op(s[nx - 2], s[nx - 1], s[nx - 1]);
+                for (o, w) in d[1..nx - 1].iter_mut().zip(s.windows(3)) {
+                    *o = op(w[0], w[1], w[2]);
+                }
+            }),
+        1 => dst.par_chunks_mut(plane).enumerate().for_each(|(z, d)| {
+            let s = &src[z * plane..(z + 1) * plane];
+            for y in 0..ny {
+                let (ym, yp) = (y.saturating_sub(1), (y + 1).min(ny - 1));
+                let (a, b, c) = (&s[ym * nx..][..nx], &s[y * nx..][..nx], &s[yp * nx..][..nx]);
+                for (((o, &a), &b), &c) in d[y * nx..][..nx].iter_mut().zip(a).zip(b).zip(c) {
+                    *o = op(a, b, c);
+                }
+            }
+        }),
+        _ => dst.par_chunks_mut(plane).enumerate().for_each(|(z, d)| {
+            let (zm, zp) = (z.saturating_sub(1), (z + 1).min(nz - 1));
+            let (a, b, c) = (
+                &src[zm * plane..][..plane],
+                &src[z * plane..][..plane],
+                &src[zp * plane..][..plane],
+            );
+            for (((o, &a), &b), &c) in d.iter_mut().zip(a).zip(b).zip(c) {
+                *o = op(a, b, c);
+            }
+        }),
+    }
 }
 
 /// Median of a histogram: the centre of the first bin where the cumulative count reaches
