@@ -779,6 +779,71 @@ mod tests {
     }
 
     #[test]
+    fn surface_threshold_on_thin_and_tiny_volumes() {
+        // Every axis of length 1, 2 and 3 (the neighbourhood passes' edge cases): a threshold
+        // inside the data range, and the same numbers as a brute-force 3x3x3 test.
+        for shape in [
+            [1, 1, 2],
+            [1, 2, 1],
+            [2, 1, 1],
+            [1, 1, 3],
+            [3, 1, 1],
+            [2, 3, 5],
+            [3, 3, 3],
+        ] {
+            let n = shape.iter().product::<usize>();
+            let grey: Vec<u16> = (0..n).map(|i| ((i * 7919 + 13) % 97) as u16 * 10).collect();
+            let sl = threshold_surface(&grey, shape, false, None).unwrap();
+            let (lo, hi) = min_max(&grey);
+            assert!(
+                sl.threshold >= lo as f64 && sl.threshold <= hi as f64,
+                "{shape:?} {sl:?}"
+            );
+            let bins = Binning::new(lo as f64, hi as f64, true);
+            let (mut l, mut h) = (vec![0u64; bins.len()], vec![0u64; bins.len()]);
+            count_interior(&grey, shape, [0; 3], shape, sl.otsu, &bins, &mut l, &mut h);
+            let (mut bl, mut bh) = (vec![0u64; bins.len()], vec![0u64; bins.len()]);
+            let [nz, ny, nx] = shape;
+            for z in 0..nz {
+                for y in 0..ny {
+                    for x in 0..nx {
+                        let v = grey[(z * ny + y) * nx + x] as f64;
+                        let side = v > sl.otsu;
+                        let mut same = true;
+                        for dz in -1i64..=1 {
+                            for dy in -1i64..=1 {
+                                for dx in -1i64..=1 {
+                                    let (a, b, c) = (z as i64 + dz, y as i64 + dy, x as i64 + dx);
+                                    if a < 0
+                                        || b < 0
+                                        || c < 0
+                                        || a >= nz as i64
+                                        || b >= ny as i64
+                                        || c >= nx as i64
+                                    {
+                                        continue;
+                                    }
+                                    let w = grey[((a as usize) * ny + b as usize) * nx + c as usize]
+                                        as f64;
+                                    same &= (w > sl.otsu) == side;
+                                }
+                            }
+                        }
+                        if same {
+                            if side {
+                                bh[bins.index(v)] += 1
+                            } else {
+                                bl[bins.index(v)] += 1
+                            }
+                        }
+                    }
+                }
+            }
+            assert_eq!((l, h), (bl, bh), "{shape:?}");
+        }
+    }
+
+    #[test]
     fn multiotsu_finds_three_phases() {
         let mut d = vec![20u8; 300];
         d.extend(vec![100u8; 300]);
