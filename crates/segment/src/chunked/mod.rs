@@ -5,10 +5,12 @@
 //! denoise, threshold, binary clean-up, EDT, h-maxima markers, watershed. Only the core's
 //! voxels are kept. Three passes:
 //!
-//! 1. **Threshold** (Otsu and its iso level): the denoised cores' histograms are summed into
-//!    the histogram the in-memory pipeline would build (per-integer bins between the global
-//!    minimum and maximum for integer data, 256 bins for floats — a second sweep for floats,
-//!    whose bin edges need the global range first).
+//! 1. **Threshold** (the surface threshold, Otsu and its iso level): the denoised cores'
+//!    histograms are summed into the histogram the in-memory pipeline would build (per-integer
+//!    bins between the global minimum and maximum for integer data, 256 bins for floats — a
+//!    second sweep for floats, whose bin edges need the global range first); the surface
+//!    threshold adds one more sweep for the phases' interior histograms (each core denoised
+//!    with a one-voxel ring, so its 3x3x3 test sees what the whole volume shows).
 //! 2. **Labels**: every marker gets a global name, the raster index of its first voxel in the
 //!    whole volume. Two chunks that see the same grain see the same marker (the halo holds all
 //!    of it), so they give its voxels the same name and a grain crossing a chunk border is one
