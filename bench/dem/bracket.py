@@ -11,6 +11,7 @@ configuration next to the paper's simulated sigma_0 = 51.38 MPa, m = 3.15:
   rmul0.6   bond_radius_multiplier 0.6 (interpolated after the first bracket)
   rmul0.52  bond_radius_multiplier 0.52 (the pb_rmul^2 scaling's prediction for 51.38 MPa)
   rmul0.55  bond_radius_multiplier 0.55 (0.52 gave -6.1 % at the former 0.8 step)
+  rmul0.52-dt0.2  rmul0.52 at half the default time-step factor (0.2)
   mcf0      moment_factor 0 (bond moments do not load the bond)
   gap       also bond edge and vertex contacts (bond_gap_ratio 0)
   relative  0.02 m/s per platen (0.04 m/s relative speed)
@@ -51,6 +52,10 @@ CONFIGS = {
     "rmul0.52": {"bond_section": '"pfc"', "bond_radius_multiplier": "0.52"},
     # After the 2026-12-24 bracket (0.52: -6.1 %, growing more slowly than pb_rmul^2 near 0.5).
     "rmul0.55": {"bond_section": '"pfc"', "bond_radius_multiplier": "0.55"},
+    # The time-step check on the population (issue 14 item 2): rmul0.52 at half the default
+    # time-step factor (0.2 of the leapfrog limit instead of 0.4).
+    "rmul0.52-dt0.2": {"bond_section": '"pfc"', "bond_radius_multiplier": "0.52",
+                       "timestep_safety": "0.2"},
     "mcf0": {"bond_section": '"pfc"', "moment_factor": "0.0"},
     "gap": {"bond_section": '"pfc"', "bond_gap_ratio": "0.0"},
     "relative": {"bond_section": '"pfc"', "platen_velocity_m_s": "0.02"},

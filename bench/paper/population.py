@@ -5,7 +5,10 @@
 
 Sources (../shared/data; nothing is copied into the repository):
   * the grains of the real CT crop of furan casting sand (furan-sand-ct, 96x192x192 voxels),
-    segmented by `grainbreak segment` (default classical pipeline) and meshed by
+    segmented by `grainbreak segment --threshold otsu` (the classical pipeline with the Otsu
+    threshold, the default when the calibrated population of docs/paper-reproduction.md was
+    made; the surface threshold that is the default since 2026-12-25 gives other grains and
+    would need its own calibration) and meshed by
     `grainbreak measure --meshes`: whole grains only (not touching the crop's border) of at
     least 0.40 mm at the declared 20 um voxel (>= 20 voxels across), N picked evenly by size
     rank. The crop's voxel size is not stated (README), so 20 um is a placeholder scale: only
@@ -79,7 +82,9 @@ def main():
     work = os.path.join(a.out, "work")
     os.makedirs(work, exist_ok=True)
     labels = os.path.join(work, "furan_labels.tif")
-    subprocess.run([a.bin, "segment", crop, "--voxel-size", "20um", "--out", labels],
+    # Otsu, not the newer surface default: keeps the documented, calibrated population.
+    subprocess.run([a.bin, "segment", crop, "--voxel-size", "20um", "--threshold", "otsu",
+                    "--out", labels],
                    check=True, capture_output=True)
     meshes = os.path.join(work, "furan_meshes")
     table = os.path.join(work, "furan_grains.csv")
@@ -101,7 +106,7 @@ def main():
     for label, t in ct:
         name = f"ct_{int(label):04d}.stl"
         write_stl(os.path.join(grains, name), t, k_ct)
-        listing.append({"file": name, "source": "furan-sand-ct (grainbreak segment)",
+        listing.append({"file": name, "source": "furan-sand-ct (grainbreak segment --threshold otsu)",
                         "label": int(label), "d_eq_mm_as_scaled": d_eq(t) * k_ct})
     t = read_stl(sand)
     k = 1.5 / d_eq(t)
