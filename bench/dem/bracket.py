@@ -12,6 +12,7 @@ configuration next to the paper's simulated sigma_0 = 51.38 MPa, m = 3.15:
   rmul0.52  bond_radius_multiplier 0.52 (the pb_rmul^2 scaling's prediction for 51.38 MPa)
   rmul0.55  bond_radius_multiplier 0.55 (0.52 gave -6.1 % at the former 0.8 step)
   rmul0.52-dt0.2  rmul0.52 at half the default time-step factor (0.2)
+  rmul0.52-v0.01  rmul0.52 with each platen at 0.01 m/s (a quarter of the paper's speed)
   mcf0      moment_factor 0 (bond moments do not load the bond)
   gap       also bond edge and vertex contacts (bond_gap_ratio 0)
   relative  0.02 m/s per platen (0.04 m/s relative speed)
@@ -56,6 +57,9 @@ CONFIGS = {
     # time-step factor (0.2 of the leapfrog limit instead of 0.4).
     "rmul0.52-dt0.2": {"bond_section": '"pfc"', "bond_radius_multiplier": "0.52",
                        "timestep_safety": "0.2"},
+    # The loading-rate check on the population: rmul0.52 with each platen at 0.01 m/s.
+    "rmul0.52-v0.01": {"bond_section": '"pfc"', "bond_radius_multiplier": "0.52",
+                       "platen_velocity_m_s": "0.01"},
     "mcf0": {"bond_section": '"pfc"', "moment_factor": "0.0"},
     "gap": {"bond_section": '"pfc"', "bond_gap_ratio": "0.0"},
     "relative": {"bond_section": '"pfc"', "platen_velocity_m_s": "0.02"},
