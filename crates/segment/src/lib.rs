@@ -3,8 +3,8 @@
 //!
 //! Pipeline (spam / scikit-image semantics, see `shared/design/reconstruction.md`):
 //! percentile normalisation -> median / Gaussian / bilateral denoising -> surface threshold
-//! (default), Otsu, multi-Otsu or manual threshold -> fill holes -> remove small objects -> optional opening -> exact EDT ->
-//! h-maxima or peak_local_max markers -> marker-controlled watershed of -EDT masked to the solid
+//! (default), Otsu, multi-Otsu or manual threshold -> fill holes -> remove small objects ->
+//! optional opening -> exact EDT -> h-maxima or peak_local_max markers -> marker-controlled watershed of -EDT masked to the solid
 //! -> post-processing (border grains, minimum volume, over/under-segmentation QC).
 //!
 //! Every step is a plain function on a C-order slice plus `shape = [nz, ny, nx]` and

@@ -8,6 +8,12 @@ use rayon::prelude::*;
 /// value between min and max (`_bincount_histogram`), float data `nbins` equal bins over
 /// [min, max] (`np.histogram`). Returns (counts, bin centres).
 pub fn histogram<T: Grey>(data: &[T], nbins: usize) -> Result<(Vec<u64>, Vec<f64>)> {
+    let (counts, bins) = histogram_binned(data, nbins)?;
+    Ok((counts, bins.centres()))
+}
+
+/// [`histogram`] with its [`Binning`] (for further histograms on the same bins).
+pub fn histogram_binned<T: Grey>(data: &[T], nbins: usize) -> Result<(Vec<u64>, Binning)> {
     if data.is_empty() {
         return Err(SegmentError::Empty([0, 0, 0]));
     }
@@ -17,27 +23,15 @@ pub fn histogram<T: Grey>(data: &[T], nbins: usize) -> Result<(Vec<u64>, Vec<f64
     if lo == hi {
         return Err(SegmentError::Constant(lo));
     }
-    let per_int = T::INTEGER && (hi - lo) < (1 << 20) as f64 && nbins == 0;
-    let nb = if per_int {
-        (hi - lo) as usize + 1
-    } else {
-        nbins.max(2)
-    };
-    let width = (hi - lo) / nb as f64;
-    let bin = |v: f64| -> usize {
-        if per_int {
-            (v - lo) as usize
-        } else {
-            (((v - lo) / (hi - lo) * nb as f64) as usize).min(nb - 1)
-        }
-    };
+    let bins = Binning::with_bins(lo, hi, T::INTEGER, nbins);
+    let nb = bins.len();
     let counts = data
         .par_chunks(1 << 18)
         .fold(
             || vec![0u64; nb],
             |mut h, c| {
                 for &v in c {
-                    h[bin(v.to_f64())] += 1;
+                    h[bins.index(v.to_f64())] += 1;
                 }
                 h
             },
@@ -49,16 +43,7 @@ pub fn histogram<T: Grey>(data: &[T], nbins: usize) -> Result<(Vec<u64>, Vec<f64
                 a
             },
         );
-    let centres = (0..nb)
-        .map(|i| {
-            if per_int {
-                lo + i as f64
-            } else {
-                lo + (i as f64 + 0.5) * width
-            }
-        })
-        .collect();
-    Ok((counts, centres))
+    Ok((counts, bins))
 }
 
 /// Otsu's threshold (Otsu 1979): the bin centre that maximises the between-class variance,
@@ -218,9 +203,10 @@ impl SurfaceLevel {
     }
 }
 
-/// The bins of the threshold histograms: one per integer value between the minimum and the
-/// maximum for integer data (when fewer than 2^20), else 256 equal bins over [min, max]
-/// (2 for integer data that wide), as [`histogram`] and the chunked pass build them.
+/// The bins of the threshold histograms ([`histogram`], the chunked pass, the surface
+/// threshold's interior histograms): one per integer value between the minimum and the
+/// maximum for integer data when asked for (`nbins = 0`) and fewer than 2^20, else `nbins`
+/// (at least 2) equal bins over [min, max].
 #[derive(Clone, Copy, Debug)]
 pub struct Binning {
     lo: f64,
@@ -230,17 +216,24 @@ pub struct Binning {
 }
 
 impl Binning {
-    /// Bins for data with minimum `lo`, maximum `hi` (`lo < hi`), integer or not.
+    /// The bins Otsu's threshold uses for data with minimum `lo` and maximum `hi` (`lo < hi`):
+    /// per integer for integer data, 256 for floats.
     pub fn new(lo: f64, hi: f64, integer: bool) -> Self {
-        let per_int = integer && (hi - lo) < (1 << 20) as f64;
+        Self::with_bins(lo, hi, integer, if integer { 0 } else { 256 })
+    }
+    /// As [`histogram`] with `nbins`.
+    pub fn with_bins(lo: f64, hi: f64, integer: bool, nbins: usize) -> Self {
+        let per_int = integer && (hi - lo) < (1 << 20) as f64 && nbins == 0;
         let n = if per_int {
             (hi - lo) as usize + 1
-        } else if integer {
-            2
         } else {
-            256
+            nbins.max(2)
         };
         Binning { lo, hi, per_int, n }
+    }
+    /// One bin per integer value.
+    pub fn per_integer(&self) -> bool {
+        self.per_int
     }
     /// Number of bins.
     pub fn len(&self) -> usize {
@@ -479,10 +472,10 @@ pub fn surface_level_from_counts(
 /// Why not Otsu: Otsu's threshold is the midpoint of its class means, and those are pulled
 /// toward each other by the rim voxels in proportion to the interface per voxel of each
 /// class; in a dense packing (a small pore class) that moves Otsu toward the solid and thins
-/// every grain. Measured on 14 volumes of an independent phantom generator
-/// (bench/segment/README-matrix.md): foreground accuracy at this threshold within 0.003 of
-/// the best threshold chosen against the truth on 12 of them, where Otsu is 0.001-0.035 below
-/// it.
+/// every grain. Measured on 12 volumes of an independent phantom generator
+/// (bench/segment/README-matrix.md): foreground accuracy at this threshold within 0.002 of
+/// that of the best level chosen against the truth on 10 of them (0.006 and 0.012 below it on
+/// the two blurriest), where Otsu's is 0.001-0.034 below it.
 ///
 /// # Examples
 ///
@@ -504,11 +497,9 @@ pub fn threshold_surface<T: Grey>(
     level: Option<f64>,
 ) -> Result<SurfaceLevel> {
     crate::grid::check_shape(data.len(), shape)?;
-    let (counts, centres) = histogram(data, if T::INTEGER { 0 } else { 256 })?;
+    let (counts, bins) = histogram_binned(data, if T::INTEGER { 0 } else { 256 })?;
+    let centres = bins.centres();
     let otsu = otsu_from_histogram(&counts, &centres);
-    let (lo, hi) = min_max(data);
-    let bins = Binning::new(lo.to_f64(), hi.to_f64(), T::INTEGER);
-    debug_assert_eq!(bins.len(), counts.len());
     let mut low = vec![0u64; bins.len()];
     let mut high = vec![0u64; bins.len()];
     count_interior(data, shape, [0; 3], shape, otsu, &bins, &mut low, &mut high);

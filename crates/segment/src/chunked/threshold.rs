@@ -128,40 +128,29 @@ pub(super) fn global_threshold<T: Grey>(
     if lo == hi {
         return Err(SegmentError::Constant(lo));
     }
-    let per_int = integer && (hi - lo) < (1 << 20) as f64;
-    let (counts, centres) = if per_int {
-        let m = ints.unwrap_or_default();
-        let nb = (hi - lo) as usize + 1;
-        let mut counts = vec![0u64; nb];
-        for (v, c) in m {
-            counts[(v as f64 - lo) as usize] += c;
+    // The in-memory pipeline's bins (`threshold::histogram`).
+    let bins = Binning::new(lo, hi, integer);
+    let mut counts = vec![0u64; bins.len()];
+    if bins.per_integer() {
+        for (v, c) in ints.unwrap_or_default() {
+            counts[bins.index(v as f64)] += c;
         }
-        (counts, (0..nb).map(|i| lo + i as f64).collect::<Vec<_>>())
     } else {
-        // As `threshold::histogram`: 256 bins for floats; integer data this wide get 2.
-        let nb = if integer { 2 } else { 256 };
-        let mut counts = vec![0u64; nb];
         for c in &cs {
             let vals: Vec<f64> = match denoised_core(src, spacing, params, c)? {
                 Denoised::Grey(v) => v.iter().map(|x| x.to_f64()).collect(),
                 Denoised::F32(v) => v.iter().map(|&x| x as f64).collect(),
             };
             for v in vals {
-                counts[(((v - lo) / (hi - lo) * nb as f64) as usize).min(nb - 1)] += 1;
+                counts[bins.index(v)] += 1;
             }
         }
-        let width = (hi - lo) / nb as f64;
-        (
-            counts,
-            (0..nb).map(|i| lo + (i as f64 + 0.5) * width).collect(),
-        )
-    };
+    }
+    let centres = bins.centres();
     let otsu = otsu_from_histogram(&counts, &centres);
     if let Threshold::Surface(level) = params.threshold {
         // Sweep 3: the phases' interior histograms, each core with a one-voxel ring of its
         // denoised neighbourhood so that the 3x3x3 test sees what the whole volume shows.
-        let bins = Binning::new(lo, hi, integer);
-        debug_assert_eq!(bins.len(), counts.len());
         let mut low = vec![0u64; bins.len()];
         let mut high = vec![0u64; bins.len()];
         let cs1 = chunks(shape, pl.core, reach + 1);

@@ -1,15 +1,15 @@
 //! The whole classical pipeline, grey volume -> grain labels, with per-step timings.
 //!
 //! Defaults follow the spam chain of `shared/design/reconstruction.md` (median 3^3, a global
-//! threshold, fill holes, exact EDT, h-maxima (h = 1 voxel) markers, 26-connected watershed of -EDT masked to
-//! the solid, then spam's over-segmentation fix (merge a grain into its largest-contact
+//! threshold, fill holes, exact EDT, h-maxima (h = 1 voxel) markers, 26-connected watershed of
+//! -EDT masked to the solid, then spam's over-segmentation fix (merge a grain into its largest-contact
 //! neighbour when the coefficient exceeds [`DEFAULT_MERGE_OVER`]). The plain spam watershed
 //! (no merge) is `merge_over: None`; the scikit-image chain is `Markers::PeakLocalMax` with
 //! `min_distance` 10, 6-connectivity and no merge. Why the merge is on by default: see
 //! [`DEFAULT_MERGE_OVER`]. Memory (bytes per voxel; the input, b bytes/voxel, is held by the
-//! caller): b + b while the median runs; b + b + 4 while the surface threshold runs (phase
-//! side and its 3x3x3 minimum and maximum, two of them copies); b + 1 + 4 + 1 while holes are filled (mask, background
-//! labels and flags); then, with the grey volume freed as the CLI does ([`solid`] then
+//! caller): b + b while the median runs; b + b + 3 while the surface threshold runs (the phase
+//! side and two buffers for its 3x3x3 minimum and maximum); b + 1 + 4 + 1 while holes are
+//! filled (mask, background labels and flags); then, with the grey volume freed as the CLI does ([`solid`] then
 //! [`segment_solid`]), mask 1 + EDT 4 + marker flags 1 (h-maxima keeps hash sets, not a
 //! per-voxel array), and at the peak, the watershed, mask 1 + EDT 4 + labels 4 plus the flood
 //! queues. Measured (whole process, `tests/memory.rs`): 10.1 bytes/voxel on the paper's
