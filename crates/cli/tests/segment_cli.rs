@@ -128,10 +128,11 @@ fn phantom_segment_and_score_end_to_end() {
             "--no-merge",
         ],
     );
-    // Measured on this phantom: default 43 grains, ARI 0.97914, mean IoU 0.94475, IoU>0.9
-    // 0.900; scikit-image settings 46, 0.97896, 0.93855, 0.875; bare spam (h-maxima, no
-    // merge) 47, 0.97912, 0.93013, 0.875. (On seeds 6 and 7 of this small size the default
-    // loses mean IoU to the scikit-image settings: see crates/segment/README.md.)
+    // Measured on this phantom (2026-12-25, the saddle-merge default): default 42 grains, ARI
+    // 0.97863, mean IoU 0.94032, IoU>0.9 0.925, SA50 0.907 (saddle ratio 0.799 from band
+    // density 0.52); scikit-image settings 47, 0.97857, 0.92834, 0.875, 0.851; spam's chain
+    // (h-maxima, spam merge 0.7; the default until then) 42, 0.97883, 0.95173, 0.925, 0.952;
+    // the default markers without a merge 130 grains.
     for k in ["ari", "mean_iou", "frac_iou_gt_09"] {
         assert!(
             f(&sc, k) >= f(&sk, k),
@@ -145,7 +146,22 @@ fn phantom_segment_and_score_end_to_end() {
     assert!(f(&sc, "mean_iou") > 0.93, "{sc}");
     assert!(f(&sc, "frac_iou_gt_09") >= 0.875, "{sc}");
     assert!(s["merged"].as_u64().unwrap() >= 2, "{s}");
-    // The bare spam watershed (--no-merge) over-splits: more grains than the default.
+    // The saddle merge says what ratio it chose from what, and merged what the summary counts.
+    let sd = &s["saddle"];
+    assert_eq!(s["merge_saddle"], "auto", "{s}");
+    assert!(!sd["given"].as_bool().unwrap(), "{sd}");
+    assert!(f(sd, "ratio") >= 0.75 && f(sd, "ratio") <= 0.98, "{sd}");
+    assert_eq!(sd["merged"], s["merged"], "{s}");
+    let (pairs, contact, band) = (f(sd, "pairs"), f(sd, "contact_pairs"), f(sd, "band_pairs"));
+    assert!(contact >= 30.0 && contact + band <= pairs, "{sd}");
+    let q = (f(sd, "band_pairs_resolved") / 0.4) / (contact / 0.55);
+    assert!((f(sd, "band_density") - q).abs() < 1e-9, "{sd}");
+    // A given ratio is used as given.
+    let given_lab = dir.path().join("given.tif");
+    let (g, _) = segment_and_score(&grey, &gt, &given_lab, &["--merge-saddle", "0.9"]);
+    assert_eq!(g["saddle"]["ratio"].as_f64(), Some(0.9), "{g}");
+    assert_eq!(g["saddle"]["given"].as_bool(), Some(true), "{g}");
+    // The bare watershed of the default markers (--no-merge) over-splits: more grains.
     let spam_lab = dir.path().join("spam.tif");
     let (spam, _) = segment_and_score(&grey, &gt, &spam_lab, &["--no-merge"]);
     assert!(
@@ -247,6 +263,24 @@ fn bad_input_gives_clear_errors() {
         .output()
         .unwrap();
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("median size"));
+    // A saddle ratio outside (0, 1] or not a number is refused before anything is read.
+    for bad in ["1.5", "0", "nan", "often"] {
+        let out = bin()
+            .arg("segment")
+            .arg(&c)
+            .arg("--out")
+            .arg(dir.path().join("p.tif"))
+            .args(["--merge-saddle", bad])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "--merge-saddle {bad}: {err}");
+        assert!(
+            err.contains("--merge-saddle") && err.contains("auto"),
+            "{err}"
+        );
+        assert!(!dir.path().join("p.tif").exists());
+    }
     let a = dir.path().join("a.tif");
     let b = dir.path().join("b.tif");
     write_labels(

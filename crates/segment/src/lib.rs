@@ -4,8 +4,10 @@
 //! Pipeline (spam / scikit-image semantics, see `shared/design/reconstruction.md`):
 //! percentile normalisation -> median / Gaussian / bilateral denoising -> surface threshold
 //! (default), Otsu, multi-Otsu or manual threshold -> fill holes -> remove small objects ->
-//! optional opening -> exact EDT -> h-maxima or peak_local_max markers -> marker-controlled watershed of -EDT masked to the solid
-//! -> post-processing (border grains, minimum volume, over/under-segmentation QC).
+//! optional opening -> exact EDT -> peak_local_max (default) or h-maxima markers ->
+//! marker-controlled watershed of -EDT masked to the solid -> saddle merge with its ratio read
+//! from the volume ([`saddle`]) -> post-processing (border grains, minimum volume,
+//! over/under-segmentation QC).
 //!
 //! Every step is a plain function on a C-order slice plus `shape = [nz, ny, nx]` and
 //! `spacing = [dz, dy, dx]` in metres, scikit-image style; [`pipeline::segment`] chains them.
@@ -28,6 +30,7 @@ pub mod normalize;
 pub mod pipeline;
 pub mod pixel_classifier;
 pub mod postprocess;
+pub mod saddle;
 pub mod score;
 
 pub mod smooth;

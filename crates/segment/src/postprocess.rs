@@ -474,113 +474,15 @@ pub fn resplit_under_segmented(
 /// body (the saddle is near the smaller piece's maximum). The relative test does not depend on
 /// the grain size in voxels, unlike an absolute h. Pairs are merged by decreasing ratio with
 /// the maxima of merged groups updated, so a chain of pieces merges step by step. Labels are
-/// renumbered 1..n. Returns the number of merges.
+/// renumbered 1..n. Returns the number of merges. [`crate::saddle`] has the graph, the
+/// ratio chosen from the data and the merge itself.
 pub fn merge_by_saddle(
     labels: &mut [u32],
     dist: &[f32],
     shape: Shape,
     ratio: f64,
 ) -> Result<usize> {
-    check_shape(labels.len(), shape)?;
-    check_shape(dist.len(), shape)?;
-    if !(ratio.is_finite() && ratio > 0.0 && ratio <= 1.0) {
-        return Err(SegmentError::InvalidParameter {
-            name: "merge_saddle",
-            reason: format!("{ratio} must be in (0, 1]"),
-        });
-    }
-    let n = labels.par_iter().copied().max().unwrap_or(0) as usize;
-    if n < 2 {
-        return Ok(0);
-    }
-    let [nz, ny, nx] = shape;
-    let plane = ny * nx;
-    // Per-slab maxima and boundary saddles, merged in slab order (deterministic).
-    type Found = (Vec<f32>, std::collections::HashMap<(u32, u32), f32>);
-    let slabs: Vec<Found> = (0..nz)
-        .into_par_iter()
-        .map(|z| {
-            let mut maxd = vec![0f32; n + 1];
-            let mut sad: std::collections::HashMap<(u32, u32), f32> = Default::default();
-            let mut see = |p: usize, q: usize| {
-                let (a, b) = (labels[p], labels[q]);
-                if a != 0 && b != 0 && a != b {
-                    let s = dist[p].min(dist[q]);
-                    let e = sad.entry((a.min(b), a.max(b))).or_insert(0.0);
-                    *e = e.max(s);
-                }
-            };
-            for y in 0..ny {
-                for x in 0..nx {
-                    let p = z * plane + y * nx + x;
-                    let l = labels[p] as usize;
-                    if l != 0 {
-                        maxd[l] = maxd[l].max(dist[p]);
-                    }
-                    if x + 1 < nx {
-                        see(p, p + 1);
-                    }
-                    if y + 1 < ny {
-                        see(p, p + nx);
-                    }
-                    if z + 1 < nz {
-                        see(p, p + plane);
-                    }
-                }
-            }
-            (maxd, sad)
-        })
-        .collect();
-    let mut maxd = vec![0f32; n + 1];
-    let mut sad: std::collections::HashMap<(u32, u32), f32> = Default::default();
-    for (m, s) in slabs {
-        for (a, b) in maxd.iter_mut().zip(m) {
-            *a = a.max(b);
-        }
-        for (k, v) in s {
-            let e = sad.entry(k).or_insert(0.0);
-            *e = e.max(v);
-        }
-    }
-    let rel = |a: usize, b: usize, s: f32, maxd: &[f32]| {
-        let m = maxd[a].min(maxd[b]);
-        if m > 0.0 {
-            f64::from(s) / f64::from(m)
-        } else {
-            0.0
-        }
-    };
-    let mut pairs: Vec<(f64, u32, u32, f32)> = sad
-        .iter()
-        .map(|(&(a, b), &s)| (rel(a as usize, b as usize, s, &maxd), a, b, s))
-        .filter(|p| p.0 >= ratio)
-        .collect();
-    pairs.sort_by(|x, y| y.0.total_cmp(&x.0).then((x.1, x.2).cmp(&(y.1, y.2))));
-    let mut parent: Vec<u32> = (0..=n as u32).collect();
-    fn root(p: &mut [u32], mut a: u32) -> u32 {
-        while p[a as usize] != a {
-            p[a as usize] = p[p[a as usize] as usize];
-            a = p[a as usize];
-        }
-        a
-    }
-    let mut merges = 0;
-    for (_, a, b, s) in pairs {
-        let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
-        if ra == rb || rel(ra as usize, rb as usize, s, &maxd) < ratio {
-            continue;
-        }
-        let (keep, gone) = (ra.min(rb), ra.max(rb));
-        parent[gone as usize] = keep;
-        maxd[keep as usize] = maxd[keep as usize].max(maxd[gone as usize]);
-        merges += 1;
-    }
-    if merges > 0 {
-        let map: Vec<u32> = (0..=n as u32).map(|l| root(&mut parent, l)).collect();
-        labels.par_iter_mut().for_each(|l| *l = map[*l as usize]);
-        crate::label::relabel_sequential(labels);
-    }
-    Ok(merges)
+    Ok(crate::saddle::merge_saddle_auto(labels, dist, shape, Some(ratio))?.merged)
 }
 
 #[cfg(test)]

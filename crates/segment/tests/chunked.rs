@@ -3,7 +3,9 @@
 //! chunks must give the same grains (ARI >= 0.999, same count).
 
 use grainbreak_segment::chunked::{segment_chunked, ChunkOptions, SliceSource, VecStore};
-use grainbreak_segment::pipeline::{segment, Markers, SegmentParams, Threshold};
+use grainbreak_segment::pipeline::{
+    segment, Markers, SaddleMerge, SegmentParams, Threshold, DEFAULT_MERGE_OVER,
+};
 use grainbreak_segment::score::{score, ScoreOptions};
 use grainbreak_volume::phantom::{generate, Packing, PhantomParams};
 
@@ -64,8 +66,19 @@ fn one_chunk_is_the_in_memory_segmentation_voxel_for_voxel() {
             ..SegmentParams::default()
         },
         SegmentParams {
-            merge_over: None,
+            merge_saddle: None,
             threshold: Threshold::OtsuLevel(0.4),
+            ..SegmentParams::default()
+        },
+        // spam's chain, grainbreak's default until 2026-12-25.
+        SegmentParams {
+            markers: Markers::HMaxima { h: 1.0 },
+            merge_saddle: None,
+            merge_over: Some(DEFAULT_MERGE_OVER),
+            ..SegmentParams::default()
+        },
+        SegmentParams {
+            merge_saddle: Some(SaddleMerge::Ratio(0.9)),
             ..SegmentParams::default()
         },
     ] {
@@ -74,6 +87,7 @@ fn one_chunk_is_the_in_memory_segmentation_voxel_for_voxel() {
         assert_eq!(cs.summary.thresholds, ms.thresholds);
         assert_eq!(cs.summary.n_grains, ms.n_grains, "{params:?}");
         assert_eq!(cs.summary.merged, ms.merged);
+        assert_eq!(cs.summary.saddle, ms.saddle, "{params:?}");
         assert_eq!(cs.summary.border_grains_removed, ms.border_grains_removed);
         assert_eq!(cs.summary.small_grains_removed, ms.small_grains_removed);
         let diff = mem.iter().zip(&ch).filter(|(a, b)| a != b).count();
@@ -172,11 +186,18 @@ fn options_that_need_the_whole_volume_are_refused() {
             SegmentParams {
                 markers: Markers::PeakLocalMax {
                     min_distance: 3,
-                    exclude_border: false,
+                    exclude_border: true,
                 },
                 ..SegmentParams::default()
             },
-            "peak_local_max",
+            "exclude_border",
+        ),
+        (
+            SegmentParams {
+                merge_over: Some(0.7),
+                ..SegmentParams::default()
+            },
+            "spam's merge",
         ),
         (
             SegmentParams {

@@ -41,5 +41,7 @@ fn default_segmentation_of_a_fixed_phantom_is_pinned() {
 }
 
 // 2026-12-25: the default threshold became `surface` (was Otsu): 61 grains (was 60).
-const PINNED_GRAINS: u32 = 61;
-const PINNED_HASH: u64 = 0xb93b_5ab1_b463_e7d0;
+// 2026-12-25: the default markers became peak_local_max (min_distance 2) with the saddle merge
+// at a ratio chosen from the volume (were h-maxima h = 1 with spam's merge): 63 grains.
+const PINNED_GRAINS: u32 = 63;
+const PINNED_HASH: u64 = 0xb788_bbe9_3a17_ecc9;

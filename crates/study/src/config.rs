@@ -187,12 +187,19 @@ pub struct SegmentConfig {
     /// "surface" (the default of `grainbreak segment`), "otsu" or a number (manual threshold
     /// in grey units).
     pub threshold: String,
-    /// "h-maxima" (spam) or "peak-local-max" (scikit-image), as `grainbreak segment --markers`.
+    /// "peak-local-max" (scikit-image's rule, the default) or "h-maxima" (spam's), as
+    /// `grainbreak segment --markers`.
     pub markers: MarkerRule,
     /// h of the h-maxima, voxels.
     pub h: f64,
     /// min_distance of peak-local-max, voxels.
     pub min_distance: usize,
+    /// The saddle merge: "auto" (ratio chosen from the volume, the default), "off", or a
+    /// ratio in (0, 1], as `grainbreak segment --merge-saddle`.
+    pub merge_saddle: String,
+    /// spam's over-segmentation merge threshold (`--merge-over`); absent = off.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub merge_over: Option<f64>,
     /// Drop grains smaller than this many voxels.
     pub min_grain_voxels: u64,
 }
@@ -203,9 +210,11 @@ impl Default for SegmentConfig {
             method: SegmentMethod::Watershed,
             median: 3,
             threshold: "surface".into(),
-            markers: MarkerRule::HMaxima,
+            markers: MarkerRule::PeakLocalMax,
             h: 1.0,
-            min_distance: 5,
+            min_distance: grainbreak_segment::pipeline::DEFAULT_MIN_DISTANCE,
+            merge_saddle: "auto".into(),
+            merge_over: None,
             min_grain_voxels: 27,
         }
     }
@@ -398,6 +407,29 @@ impl StudyConfig {
         }
         if !(self.segment.h > 0.0 && self.segment.h.is_finite()) {
             return Err(field("segment.h", "must be positive"));
+        }
+        if self.segment.min_distance == 0 {
+            return Err(field("segment.min_distance", "must be at least 1 voxel"));
+        }
+        if !matches!(self.segment.merge_saddle.as_str(), "auto" | "off")
+            && !self
+                .segment
+                .merge_saddle
+                .parse::<f64>()
+                .is_ok_and(|r| r > 0.0 && r <= 1.0)
+        {
+            return Err(field(
+                "segment.merge_saddle",
+                format!(
+                    "`{}` is not `auto`, `off` or a ratio in (0, 1]",
+                    self.segment.merge_saddle
+                ),
+            ));
+        }
+        if let Some(t) = self.segment.merge_over {
+            if !(t > 0.0 && t.is_finite()) {
+                return Err(field("segment.merge_over", "must be positive"));
+            }
         }
         if self.segment.method == SegmentMethod::Labels && self.input.labels.is_none() {
             return Err(field(
@@ -623,12 +655,19 @@ median = 3
 # "surface" (the grey value at the grains' surface, grainbreak segment's default), "otsu",
 # or a manual threshold in grey units.
 threshold = "surface"
-# Watershed seeds: "h-maxima" of the distance map (spam) or "peak-local-max" (scikit-image).
-markers = "h-maxima"
+# Watershed seeds: "peak-local-max" (scikit-image's rule) or "h-maxima" of the distance
+# map (spam's).
+markers = "peak-local-max"
 # h of the h-maxima, voxels.
 h = 1.0
-# min_distance of peak-local-max, voxels.
-min_distance = 5
+# min_distance of peak-local-max, voxels (2 over-seeds; the saddle merge joins the pieces).
+min_distance = 2
+# Saddle merge of the watershed pieces: "auto" (ratio from the volume's saddle ratios),
+# "off", or a ratio in (0, 1].
+merge_saddle = "auto"
+# spam's over-segmentation merge (its chain: markers = "h-maxima", merge_saddle = "off",
+# merge_over = 0.7); absent = off.
+# merge_over = 0.7
 # Grains smaller than this many voxels are dropped.
 min_grain_voxels = 27
 
@@ -786,6 +825,33 @@ mod tests {
         assert!(e.contains("fractal.normalise_vox"), "{e}");
         let c = StudyConfig::from_toml("[fractal]\nnormalise_vox = 64\n").unwrap();
         assert_eq!(c.fractal.normalise_vox, Some(64));
+        for bad in ["\"sometimes\"", "\"1.5\"", "\"0\""] {
+            let e = StudyConfig::from_toml(&format!("[segment]\nmerge_saddle = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("segment.merge_saddle") && e.contains("auto"),
+                "{e}"
+            );
+        }
+        let e = StudyConfig::from_toml("[segment]\nmerge_over = -1.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("segment.merge_over"), "{e}");
+        // spam's chain, the default until 2026-12-25, is still one config away.
+        let c = StudyConfig::from_toml(
+            "[segment]\nmarkers = \"h-maxima\"\nmerge_saddle = \"off\"\nmerge_over = 0.7\n",
+        )
+        .unwrap();
+        let p = crate::reconstruct::segment_params(&c).unwrap();
+        use grainbreak_segment::pipeline::{Markers, SaddleMerge};
+        assert_eq!(p.markers, Markers::HMaxima { h: 1.0 });
+        assert_eq!((p.merge_saddle, p.merge_over), (None, Some(0.7)));
+        let p = crate::reconstruct::segment_params(&StudyConfig::default()).unwrap();
+        assert_eq!(p.merge_saddle, Some(SaddleMerge::Auto));
+        let c = StudyConfig::from_toml("[segment]\nmerge_saddle = \"0.9\"\n").unwrap();
+        let p = crate::reconstruct::segment_params(&c).unwrap();
+        assert_eq!(p.merge_saddle, Some(SaddleMerge::Ratio(0.9)));
     }
 
     /// An unset `normalise_vox` leaves the serialised `[fractal]` as it was, so the resume

@@ -102,7 +102,7 @@ pub(crate) fn box_opts(cfg: &StudyConfig) -> BoxCountOptions {
 pub(crate) fn segment_params(
     cfg: &StudyConfig,
 ) -> Result<grainbreak_segment::pipeline::SegmentParams, StudyError> {
-    use grainbreak_segment::pipeline::{Denoise, SegmentParams, Threshold};
+    use grainbreak_segment::pipeline::{Denoise, SaddleMerge, SegmentParams, Threshold};
     let s = &cfg.segment;
     let threshold = if s.threshold == "surface" {
         Threshold::Surface(None)
@@ -124,6 +124,15 @@ pub(crate) fn segment_params(
         },
         threshold,
         markers: s.markers.with(s.h, s.min_distance, false),
+        merge_saddle: match s.merge_saddle.as_str() {
+            "off" => None,
+            "auto" => Some(SaddleMerge::Auto),
+            // validate() has checked the number.
+            r => Some(SaddleMerge::Ratio(r.parse::<f64>().map_err(|_| {
+                stage("segment")(format!("segment.merge_saddle `{r}`"))
+            })?)),
+        },
+        merge_over: s.merge_over,
         min_grain_voxels: s.min_grain_voxels,
         ..SegmentParams::default()
     })

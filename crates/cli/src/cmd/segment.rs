@@ -4,8 +4,8 @@ use super::common::{self, InputArgs, ValueName};
 use anyhow::{bail, Context, Result};
 use grainbreak_segment::grey::Grey;
 use grainbreak_segment::pipeline::{
-    segment_solid, solid, solid_from_model, Denoise, MarkerRule, SegmentParams, SegmentSummary,
-    StepTime, Threshold,
+    segment_solid, solid, solid_from_model, Denoise, MarkerRule, SaddleMerge, SegmentParams,
+    SegmentSummary, StepTime, Threshold,
 };
 use grainbreak_segment::pixel_classifier::FgModel;
 use grainbreak_segment::smooth::Sigma;
@@ -108,15 +108,16 @@ pub struct Args {
     /// Gaussian smoothing of the distance map before the marker search (voxels; SNOW uses 0.4).
     #[arg(long)]
     pub edt_sigma: Option<f64>,
-    /// Marker rule: `h-maxima` (spam) or `peak-local-max` (scikit-image; `hmaxima` and
-    /// `peaks` are read too).
-    #[arg(long, value_enum, default_value_t = MarkerRule::HMaxima)]
+    /// Marker rule: `peak-local-max` (scikit-image's; the default, at --min-distance 2, then
+    /// the saddle merge) or `h-maxima` (spam's; `hmaxima` and `peaks` are read too).
+    #[arg(long, value_enum, default_value_t = MarkerRule::PeakLocalMax)]
     pub markers: MarkerRule,
     /// h-maxima height in voxels of the finest axis.
     #[arg(long, default_value_t = 1.0)]
     pub h: f64,
-    /// peak_local_max minimum distance between peaks, voxels.
-    #[arg(long, default_value_t = 10)]
+    /// peak_local_max minimum distance between peaks, voxels. The default over-seeds on
+    /// purpose: the saddle merge joins the pieces of one grain (crates/segment/README.md).
+    #[arg(long, default_value_t = grainbreak_segment::pipeline::DEFAULT_MIN_DISTANCE)]
     pub min_distance: usize,
     /// peak_local_max: ignore peaks closer than min_distance to the volume faces.
     #[arg(long)]
@@ -133,19 +134,23 @@ pub struct Args {
     /// Drop grains smaller than this many voxels.
     #[arg(long, default_value_t = 0)]
     pub min_grain: u64,
-    /// Merge a grain into its largest-contact neighbour when spam's over-segmentation
-    /// coefficient (largest contact area x equivalent radius / volume) exceeds this. On by
-    /// default: h-maxima h=1 over-splits elongated grains (see crates/segment/README.md).
-    #[arg(long, default_value_t = grainbreak_segment::pipeline::DEFAULT_MERGE_OVER)]
-    pub merge_over: f64,
-    /// Skip the over-segmentation merge (the bare spam watershed, or with `--markers peaks
-    /// --connectivity 6` the scikit-image pipeline).
+    /// Also merge a grain into its largest-contact neighbour when spam's over-segmentation
+    /// coefficient (largest contact area x equivalent radius / volume) exceeds this (spam's
+    /// chain: `--markers h-maxima --no-merge --merge-over 0.7`, grainbreak's default until
+    /// 2026-12-25). Off by default.
+    #[arg(long)]
+    pub merge_over: Option<f64>,
+    /// No default merge: the bare watershed of the markers (with `--markers peak-local-max
+    /// --min-distance 10 --connectivity 6`, scikit-image's pipeline). A --merge-saddle or
+    /// --merge-over given as well still applies.
     #[arg(long)]
     pub no_merge: bool,
-    /// Merge neighbouring grains whose boundary on the distance map is no neck: the saddle
-    /// reaches this fraction of the smaller grain's maximum distance, in (0, 1].
-    #[arg(long, value_name = "RATIO")]
-    pub merge_saddle: Option<f64>,
+    /// Merge neighbouring pieces whose boundary on the distance map is no neck: the saddle
+    /// reaches RATIO (in (0, 1]) of the smaller piece's maximum distance. `auto` (the default)
+    /// chooses RATIO from the volume's saddle ratios: 0.75 where contacts are necks, 0.98
+    /// where grains meet along flat facets (crates/segment/README.md).
+    #[arg(long, value_name = "auto|RATIO")]
+    pub merge_saddle: Option<String>,
     /// Re-split grains whose spam under-segmentation coefficient (convex / actual volume) exceeds this (e.g. 1.15).
     #[arg(long)]
     pub resplit_under: Option<f64>,
@@ -245,8 +250,19 @@ pub fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
         compactness: a.compactness,
         remove_border: a.remove_border,
         min_grain_voxels: a.min_grain,
-        merge_over: (!a.no_merge).then_some(a.merge_over),
-        merge_saddle: a.merge_saddle,
+        merge_over: a.merge_over,
+        merge_saddle: match a.merge_saddle.as_deref() {
+            None if a.no_merge => None,
+            None | Some("auto") => Some(SaddleMerge::Auto),
+            Some(r) => Some(SaddleMerge::Ratio(
+                r.parse::<f64>()
+                    .ok()
+                    .filter(|r| r.is_finite() && *r > 0.0 && *r <= 1.0)
+                    .with_context(|| {
+                        format!("--merge-saddle `{r}`: use auto or a ratio in (0, 1]")
+                    })?,
+            )),
+        },
         resplit_under: a.resplit_under,
         resplit_h: a.resplit_h,
     })
@@ -328,6 +344,12 @@ pub fn summary_json(summary: &SegmentSummary, p: &SegmentParams) -> serde_json::
         "border_grains_removed": summary.border_grains_removed,
         "small_grains_removed": summary.small_grains_removed,
         "merge_over": p.merge_over,
+        "merge_saddle": match p.merge_saddle {
+            None => serde_json::Value::Null,
+            Some(SaddleMerge::Auto) => "auto".into(),
+            Some(SaddleMerge::Ratio(r)) => r.into(),
+        },
+        "saddle": summary.saddle,
         "merged": summary.merged,
         "resplit": summary.resplit,
         "warnings": summary.warnings,
@@ -472,6 +494,29 @@ fn report(
                     ""
                 },
                 sl.otsu
+            );
+        }
+        if let Some(c) = &summary.saddle {
+            println!(
+                "saddle merge at ratio {:.3}{}: {} of {} touching pairs merged ({} below {}, {} in the band to {}, {} of them >= {} voxel below the maximum{})",
+                c.ratio,
+                if c.given {
+                    " (--merge-saddle)"
+                } else {
+                    " (from the saddle ratios)"
+                },
+                c.merged,
+                c.pairs,
+                c.contact_pairs,
+                grainbreak_segment::saddle::SADDLE_BAND_LO,
+                c.band_pairs,
+                grainbreak_segment::saddle::SADDLE_BAND_HI,
+                c.band_pairs_resolved,
+                grainbreak_segment::saddle::SADDLE_MIN_DYNAMIC,
+                match c.band_density {
+                    Some(q) => format!(", band density {q:.2} of the contacts'"),
+                    None => ", too few pairs to read the packing".into(),
+                }
             );
         }
         for t in &summary.timings {

@@ -3,11 +3,13 @@
 use super::labels::Tables;
 use crate::error::{Result, SegmentError};
 use crate::grid::Shape;
-use crate::pipeline::{SegmentParams, SegmentSummary};
+use crate::pipeline::{SaddleMerge, SegmentParams, SegmentSummary};
+use crate::saddle::{choose_saddle_ratio, SaddleGraph};
 use std::collections::HashMap;
 
-/// spam's over-segmentation merge, border and small-grain removal and sequential numbering,
-/// as `pipeline::mask_to_labels` does them on the whole label volume, on the tables alone.
+/// The saddle merge or spam's over-segmentation merge, border and small-grain removal and
+/// sequential numbering, as `pipeline::mask_to_labels` does them on the whole label volume,
+/// on the tables alone.
 pub(super) fn decide(
     t: &Tables,
     _shape: Shape,
@@ -49,6 +51,34 @@ pub(super) fn decide(
     }
     // group[l]: the label l ends up in.
     let mut group: Vec<u32> = (0..=n as u32).collect();
+    if let Some(m) = params.merge_saddle {
+        let mut max_dist = vec![0f32; n + 1];
+        for (k, &d) in &t.max_dist {
+            if let Some(&l) = id.get(k) {
+                max_dist[l as usize] = d;
+            }
+        }
+        let mut saddles: Vec<((u32, u32), f32)> = t
+            .saddles
+            .iter()
+            .filter_map(|((a, b), &s)| {
+                let (la, lb) = (*id.get(a)?, *id.get(b)?);
+                Some(((la.min(lb), la.max(lb)), s))
+            })
+            .collect();
+        saddles.sort_unstable_by_key(|p| p.0);
+        let g = SaddleGraph { max_dist, saddles };
+        let mut choice = choose_saddle_ratio(&g.ratios());
+        if let SaddleMerge::Ratio(r) = m {
+            choice.ratio = r;
+            choice.given = true;
+        }
+        let (map, merged) = g.merge(choice.ratio)?;
+        choice.merged = merged;
+        group = map;
+        summary.merged += merged;
+        summary.saddle = Some(choice);
+    }
     if let Some(thr) = params.merge_over {
         if !(thr.is_finite() && thr > 0.0) {
             return Err(SegmentError::InvalidParameter {

@@ -12,12 +12,16 @@ use rayon::prelude::*;
 use std::collections::{HashMap, HashSet};
 
 /// What the labels pass leaves: per chunk, the name of each chunk-local label; per name, the
-/// voxel count and whether it touches the volume's faces; face contacts between names.
+/// voxel count, whether it touches the volume's faces and its largest distance to the pore;
+/// face contacts between names and the highest distance-map saddle on them (the saddle
+/// merge's graph, [`crate::saddle::SaddleGraph`], by name).
 pub(super) struct Tables {
     pub(super) chunk_keys: Vec<Vec<u64>>,
     pub(super) sizes: HashMap<u64, u64>,
     pub(super) border: HashSet<u64>,
     pub(super) contacts: HashMap<(u64, u64), [u64; 3]>,
+    pub(super) max_dist: HashMap<u64, f32>,
+    pub(super) saddles: HashMap<(u64, u64), f32>,
     pub(super) n_solid: u64,
 }
 
@@ -102,6 +106,10 @@ pub(super) struct ChunkRecord {
     border: Vec<u64>,
     /// (name, name, face contacts along z, y, x) from this core, sorted.
     contacts: Vec<(u64, u64, [u64; 3])>,
+    /// Largest distance to the pore of each chunk-local label in this core (as `keys`).
+    max_dist: Vec<f32>,
+    /// (name, name, highest saddle on their faces in this core), sorted.
+    saddles: Vec<(u64, u64, f32)>,
     /// The largest distance to the pore in this core, voxels.
     r_max: f64,
     holes_filled: usize,
@@ -112,7 +120,8 @@ pub(super) struct ChunkRecord {
 /// Name of the record of chunk `ci` in a labels pass with halo `halo`: a pass with another
 /// halo stores other labels, so its records must not be taken for this one's.
 fn record_name(halo: usize, ci: usize) -> String {
-    format!("labels-h{halo}-c{ci}")
+    // v2: records carry the saddle graph; a v1 record (without it) is not taken.
+    format!("labels-v2-h{halo}-c{ci}")
 }
 
 /// Segments chunk `c` with its halo: the core's labels with chunk-local numbers, and the
@@ -144,6 +153,7 @@ pub(super) fn label_chunk<T: Grey>(
         (((c.elo[0] + z) * ny + c.elo[1] + y) * nx + c.elo[2] + x) as u64
     };
     let mut r_max = 0f64;
+    let mut dist: Vec<f32> = Vec::new();
     let (lab, name): (Vec<u32>, Vec<u64>) = if n_ext_solid == 0 {
         (vec![0; mask.len()], vec![u64::MAX])
     } else if n_ext_solid == mask.len() {
@@ -170,6 +180,8 @@ pub(super) fn label_chunk<T: Grey>(
         let name = std::iter::once(u64::MAX)
             .chain(seeds.iter().map(|&i| ext_global(i)))
             .collect();
+        dist = neg_dist;
+        dist.par_iter_mut().for_each(|d| *d = -*d);
         (labels, name)
     };
     drop(mask);
@@ -181,6 +193,10 @@ pub(super) fn label_chunk<T: Grey>(
     let mut border: HashSet<u64> = HashSet::new();
     let mut out = vec![0u32; core[0] * core[1] * core[2]];
     let mut contacts: HashMap<(u64, u64), [u64; 3]> = HashMap::new();
+    let mut max_dist: Vec<f32> = Vec::new();
+    let mut saddles: HashMap<(u64, u64), f32> = HashMap::new();
+    // An all-solid chunk has no distance map (every distance is unbounded); 0 stands in.
+    let d_at = |i: usize| dist.get(i).copied().unwrap_or(0.0);
     let mut k = 0;
     for z in 0..core[0] {
         let gz = c.lo[0] + z;
@@ -194,10 +210,14 @@ pub(super) fn label_chunk<T: Grey>(
                     if local[l as usize] == 0 {
                         keys.push(name[l as usize]);
                         sizes.push(0);
+                        max_dist.push(0.0);
                         local[l as usize] = keys.len() as u32;
                     }
                     let li = local[l as usize];
                     sizes[li as usize - 1] += 1;
+                    let di = d_at(i);
+                    let md = &mut max_dist[li as usize - 1];
+                    *md = md.max(di);
                     out[k] = li;
                     let a = name[l as usize];
                     if gz == 0
@@ -214,7 +234,10 @@ pub(super) fn label_chunk<T: Grey>(
                         if m != 0 && m != l {
                             let b = name[m as usize];
                             if a != b {
-                                contacts.entry((a.min(b), a.max(b))).or_default()[axis] += 1;
+                                let key = (a.min(b), a.max(b));
+                                contacts.entry(key).or_default()[axis] += 1;
+                                let sd = saddles.entry(key).or_insert(0.0);
+                                *sd = sd.max(di.min(d_at(j)));
                             }
                         }
                     };
@@ -237,11 +260,16 @@ pub(super) fn label_chunk<T: Grey>(
     let mut contacts: Vec<(u64, u64, [u64; 3])> =
         contacts.into_iter().map(|((a, b), v)| (a, b, v)).collect();
     contacts.sort_unstable_by_key(|&(a, b, _)| (a, b));
+    let mut saddles: Vec<(u64, u64, f32)> =
+        saddles.into_iter().map(|((a, b), v)| (a, b, v)).collect();
+    saddles.sort_unstable_by_key(|&(a, b, _)| (a, b));
     let rec = ChunkRecord {
         keys,
         sizes,
         border,
         contacts,
+        max_dist,
+        saddles,
         r_max,
         holes_filled: cs_sum.holes_filled,
         small_objects_removed: cs_sum.small_objects_removed,
@@ -270,6 +298,8 @@ pub(super) fn labels_pass<T: Grey>(
         sizes: HashMap::new(),
         border: HashSet::new(),
         contacts: HashMap::new(),
+        max_dist: HashMap::new(),
+        saddles: HashMap::new(),
         n_solid: 0,
     };
     let mut r_max = 0f64;
@@ -283,7 +313,7 @@ pub(super) fn labels_pass<T: Grey>(
             .load_record(&rname)
             .map_err(store_err)?
             .and_then(|text| serde_json::from_str::<ChunkRecord>(&text).ok())
-            .filter(|r| r.keys.len() == r.sizes.len());
+            .filter(|r| r.keys.len() == r.sizes.len() && r.keys.len() == r.max_dist.len());
         let rec = match kept {
             Some(r) => {
                 resumed += 1;
@@ -305,9 +335,15 @@ pub(super) fn labels_pass<T: Grey>(
                 summary.warnings.push(w);
             }
         }
-        for (key, s) in rec.keys.iter().zip(&rec.sizes) {
+        for ((key, s), d) in rec.keys.iter().zip(&rec.sizes).zip(&rec.max_dist) {
             *t.sizes.entry(*key).or_default() += s;
             t.n_solid += s;
+            let e = t.max_dist.entry(*key).or_insert(0.0);
+            *e = e.max(*d);
+        }
+        for (a, b, v) in rec.saddles {
+            let e = t.saddles.entry((a, b)).or_insert(0.0);
+            *e = e.max(v);
         }
         t.border.extend(rec.border);
         for (a, b, v) in rec.contacts {

@@ -2,7 +2,7 @@
 //!
 //! The volume is cut into core boxes; each is processed with a halo of `halo` voxels on every
 //! side (clamped to the volume) by the same functions as [`crate::pipeline::segment`]:
-//! denoise, threshold, binary clean-up, EDT, h-maxima markers, watershed. Only the core's
+//! denoise, threshold, binary clean-up, EDT, markers, watershed. Only the core's
 //! voxels are kept. Three passes:
 //!
 //! 1. **Threshold** (the surface threshold, Otsu and its iso level): the denoised cores'
@@ -16,8 +16,12 @@
 //!    of it), so they give its voxels the same name and a grain crossing a chunk border is one
 //!    label without any merge step. The cores' labels go to the [`LabelStore`] as chunk-local
 //!    numbers with a table to the names; voxel counts, volume-border contact and the face
-//!    contacts between names (spam's contact areas) are summed over cores.
-//! 3. **Post-processing and numbering**, on those tables alone: spam's over-segmentation merge,
+//!    contacts between names (spam's contact areas) are summed over cores, and so are, by
+//!    maximum, each name's largest distance and each contact's highest saddle (the saddle
+//!    merge's graph: a core's distances equal the whole volume's, the halo holds the nearest
+//!    pore).
+//! 3. **Post-processing and numbering**, on those tables alone: the saddle merge (its ratio
+//!    chosen from the whole volume's pairs, as in memory) or spam's over-segmentation merge,
 //!    border and small-grain removal, and sequential numbering in increasing name order, which
 //!    is the in-memory order (markers are numbered in raster order of their first voxel); then
 //!    each core is read back, renumbered and written.
@@ -42,7 +46,8 @@
 //! before it is renumbered again. The result equals an uninterrupted run's.
 //!
 //! Not supported chunk by chunk (an error names the option): percentile normalisation,
-//! multi-level Otsu, peak_local_max markers, `merge_saddle` and `resplit_under`.
+//! multi-level Otsu, peak_local_max with `exclude_border`, `merge_over` together with
+//! `merge_saddle`, and `resplit_under`.
 
 mod decide;
 mod labels;
@@ -282,11 +287,24 @@ fn check_supported(params: &SegmentParams) -> Result<()> {
     if matches!(params.threshold, Threshold::MultiOtsu { .. }) {
         return Err(unsupported("threshold", "multi-level Otsu"));
     }
-    if !matches!(params.markers, Markers::HMaxima { .. }) {
-        return Err(unsupported("markers", "peak_local_max markers"));
+    if matches!(
+        params.markers,
+        Markers::PeakLocalMax {
+            exclude_border: true,
+            ..
+        }
+    ) {
+        // A chunk's box is not the volume's: its faces are not the border to exclude.
+        return Err(unsupported(
+            "exclude_border",
+            "peak_local_max with exclude_border",
+        ));
     }
-    if params.merge_saddle.is_some() {
-        return Err(unsupported("merge_saddle", "the saddle merge"));
+    if params.merge_saddle.is_some() && params.merge_over.is_some() {
+        return Err(unsupported(
+            "merge_over",
+            "spam's merge after the saddle merge",
+        ));
     }
     if params.resplit_under.is_some() {
         return Err(unsupported(

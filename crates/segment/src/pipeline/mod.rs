@@ -1,12 +1,13 @@
 //! The whole classical pipeline, grey volume -> grain labels, with per-step timings.
 //!
-//! Defaults follow the spam chain of `shared/design/reconstruction.md` (median 3^3, a global
-//! threshold, fill holes, exact EDT, h-maxima (h = 1 voxel) markers, 26-connected watershed of
-//! -EDT masked to the solid, then spam's over-segmentation fix (merge a grain into its largest-contact
-//! neighbour when the coefficient exceeds [`DEFAULT_MERGE_OVER`]). The plain spam watershed
-//! (no merge) is `merge_over: None`; the scikit-image chain is `Markers::PeakLocalMax` with
-//! `min_distance` 10, 6-connectivity and no merge. Why the merge is on by default: see
-//! [`DEFAULT_MERGE_OVER`]. Memory (bytes per voxel; the input, b bytes/voxel, is held by the
+//! Defaults (median 3^3, the surface threshold, fill holes, exact EDT, peak_local_max markers at
+//! `min_distance` [`DEFAULT_MIN_DISTANCE`], 26-connected watershed of -EDT masked to the solid,
+//! then the saddle merge with its ratio chosen from the volume, [`crate::saddle`]): over-seed,
+//! then join the pieces whose boundary is a cut through a body rather than a contact; why: see
+//! [`crate::saddle`] and bench/segment/README-matrix.md. spam's chain is
+//! `Markers::HMaxima { h: 1.0 }` with `merge_over: Some(DEFAULT_MERGE_OVER)` and no saddle merge;
+//! the scikit-image chain is `Markers::PeakLocalMax` with `min_distance` 10, 6-connectivity and
+//! no merge. Memory (bytes per voxel; the input, b bytes/voxel, is held by the
 //! caller): b + b while the median runs; b + b + 3 while the surface threshold runs (the phase
 //! side and two buffers for its 3x3x3 minimum and maximum); b + 1 + 4 + 1 while holes are
 //! filled (mask, background labels and flags); then, with the grey volume freed as the CLI does ([`solid`] then
@@ -26,9 +27,9 @@ use crate::markers::{h_maxima, label_markers, peak_local_max, peaks_to_labels, P
 use crate::median::median_filter;
 use crate::normalize::normalize_percentile;
 use crate::postprocess::{
-    merge_by_saddle, merge_over_segmented, remove_border_labels, remove_small_labels,
-    resplit_under_segmented,
+    merge_over_segmented, remove_border_labels, remove_small_labels, resplit_under_segmented,
 };
+use crate::saddle::merge_saddle_auto;
 use crate::smooth::{bilateral_filter, gaussian_filter, Sigma};
 use crate::threshold::{
     binarize, threshold_multiotsu, threshold_otsu, threshold_otsu_level, threshold_surface,
@@ -71,8 +72,8 @@ impl<'a> Clock<'a> {
 ///
 /// The classical pipeline of scikit-image / spam: denoise, threshold (the grains' surface grey
 /// value by default, [`crate::threshold::threshold_surface`]; Otsu on request),
-/// Euclidean distance transform, markers at its maxima (h-maxima by default), marker-based
-/// watershed on the negated distance (Meyer's flooding), small-grain clean-up.
+/// Euclidean distance transform, markers at its maxima (peak_local_max by default), marker-based
+/// watershed on the negated distance (Meyer's flooding), the saddle merge, small-grain clean-up.
 ///
 /// # Examples
 ///
@@ -556,10 +557,16 @@ fn mask_to_labels(
     } = flood(&mask, shape, spacing, params, clock, summary, false)?;
     summary.n_markers = n_markers;
     drop(mask);
-    if let Some(r) = params.merge_saddle {
+    if let Some(m) = params.merge_saddle {
         clock.start("merge_by_saddle");
         dist.par_iter_mut().for_each(|d| *d = -*d);
-        summary.merged += merge_by_saddle(&mut labels, &dist, shape, r)?;
+        let given = match m {
+            SaddleMerge::Auto => None,
+            SaddleMerge::Ratio(r) => Some(r),
+        };
+        let c = merge_saddle_auto(&mut labels, &dist, shape, given)?;
+        summary.merged += c.merged;
+        summary.saddle = Some(c);
         clock.stop("merge_by_saddle");
     }
     drop(dist);

@@ -96,20 +96,35 @@ impl MarkerRule {
     }
 }
 
-/// Default over-segmentation merge threshold of [`SegmentParams`].
+/// spam's over-segmentation merge threshold, the partner of h-maxima markers
+/// (`--markers h-maxima --merge-over 0.7`, grainbreak's default until 2026-12-25).
 ///
 /// h-maxima with h = 1 voxel (spam's default) puts two seeds in a grain whose distance map has
 /// two maxima of dynamic >= 1 voxel — common in elongated and angular grains — so the bare
 /// watershed over-splits (368 grains for 300 on the 90 x 700 x 700 dense phantom, 57 grains
-/// split; mean IoU 0.916 and 79.7 % of grains at IoU > 0.9, below scikit-image's 0.936 /
-/// 84.7 %). The two halves of a split grain share a contact nearly as wide as the grain, so
+/// split). The two halves of a split grain share a contact nearly as wide as the grain, so
 /// spam's coefficient `A_max r_eq / V` is large (1.19 for a sphere cut through its centre),
 /// whereas two real grains pressed together share a contact disc of radius `a` with
-/// coefficient about `3 a^2 / (4 r^2)`: 0.7 needs `a` of about 0.97 `r`, a contact as wide as
-/// the grain itself, which real packings rarely show. With the merge at 0.7 the default meets the
-/// scikit-image pipeline on every accuracy metric on two phantoms (seeds 1 and 2; figures in
-/// the crate README) and stays scale-free, unlike peak_local_max's `min_distance`.
+/// coefficient about `3 a^2 / (4 r^2)`: 0.7 needs `a` of about 0.97 `r`. It stopped being the
+/// default because packings whose grains meet along whole flat facets (the gen2 matrix of
+/// bench/segment/README-matrix.md) are exactly such contacts, and h = 1 seeds too few of them.
 pub const DEFAULT_MERGE_OVER: f64 = 0.7;
+
+/// `min_distance` of the default markers: peak_local_max at the finest spacing that still
+/// keeps two peaks of one plateau apart. The default over-seeds on purpose and lets the saddle
+/// merge ([`SaddleMerge::Auto`]) decide which pieces are one grain, so no grain-size scale is
+/// built in (scikit-image's tuned `min_distance` is 2-3 on grains 10-40 voxels across and
+/// 10-12 on grainbreak's 44-voxel phantom; one fixed value cannot serve both).
+pub const DEFAULT_MIN_DISTANCE: usize = 2;
+
+/// The ratio of the saddle merge ([`crate::saddle`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SaddleMerge {
+    /// Chosen from the volume's saddle ratios ([`crate::saddle::choose_saddle_ratio`]).
+    Auto,
+    /// This ratio, in (0, 1].
+    Ratio(f64),
+}
 
 /// All parameters of [`segment`].
 #[derive(Clone, Debug)]
@@ -142,12 +157,14 @@ pub struct SegmentParams {
     pub remove_border: bool,
     /// Drop grains with fewer voxels than this after the watershed.
     pub min_grain_voxels: u64,
-    /// Merge grains whose spam over-segmentation coefficient exceeds this (default
-    /// [`DEFAULT_MERGE_OVER`]; `None` = the bare spam watershed).
+    /// Merge grains whose spam over-segmentation coefficient exceeds this (after the saddle
+    /// merge; [`DEFAULT_MERGE_OVER`] with h-maxima markers is spam's chain); `None` = off, the
+    /// default.
     pub merge_over: Option<f64>,
-    /// Merge neighbouring grains whose boundary saddle on the distance map reaches this
-    /// fraction of the smaller grain's maximum ([`merge_by_saddle`]); `None` = off.
-    pub merge_saddle: Option<f64>,
+    /// Merge neighbouring pieces whose boundary saddle on the distance map reaches a fraction
+    /// of the smaller piece's maximum ([`crate::saddle`]); default [`SaddleMerge::Auto`],
+    /// `None` = off.
+    pub merge_saddle: Option<SaddleMerge>,
     /// Re-split grains whose spam under-segmentation coefficient exceeds this.
     pub resplit_under: Option<f64>,
     /// h (voxels) of the re-split markers.
@@ -165,13 +182,16 @@ impl Default for SegmentParams {
             min_object_voxels: 0,
             opening_radius: None,
             edt_sigma: None,
-            markers: Markers::HMaxima { h: 1.0 },
+            markers: Markers::PeakLocalMax {
+                min_distance: DEFAULT_MIN_DISTANCE,
+                exclude_border: false,
+            },
             connectivity: Connectivity::TwentySix,
             compactness: 0.0,
             remove_border: false,
             min_grain_voxels: 0,
-            merge_over: Some(DEFAULT_MERGE_OVER),
-            merge_saddle: None,
+            merge_over: None,
+            merge_saddle: Some(SaddleMerge::Auto),
             resplit_under: None,
             resplit_h: 0.5,
         }
@@ -214,8 +234,10 @@ pub struct SegmentSummary {
     pub border_grains_removed: usize,
     /// Grains removed for being under `min_grain_voxels`.
     pub small_grains_removed: usize,
-    /// Over-segmented pairs merged.
+    /// Over-segmented pairs merged (saddle and spam merges together).
     pub merged: usize,
+    /// How the saddle merge chose its ratio and what it merged.
+    pub saddle: Option<crate::saddle::SaddleChoice>,
     /// Under-segmented grains re-split.
     pub resplit: usize,
     /// Notes on degenerate input (no solid, no pore, ...).
