@@ -5,10 +5,11 @@
 
 Sources (../shared/data; nothing is copied into the repository):
   * the grains of the real CT crop of furan casting sand (furan-sand-ct, 96x192x192 voxels),
-    segmented by `grainbreak segment --threshold otsu` (the classical pipeline with the Otsu
-    threshold, the default when the calibrated population of docs/paper-reproduction.md was
-    made; the surface threshold that is the default since 2026-12-25 gives other grains and
-    would need its own calibration) and meshed by
+    segmented by `grainbreak segment --threshold otsu --markers h-maxima --no-merge
+    --merge-over 0.7` (the classical pipeline as it was by default when the calibrated
+    population of docs/paper-reproduction.md was made: Otsu, h-maxima, spam's merge; the
+    surface threshold and the saddle-merge markers that are the defaults since 2026-12-25 give
+    other grains and would need their own calibration) and meshed by
     `grainbreak measure --meshes`: whole grains only (not touching the crop's border) of at
     least 0.40 mm at the declared 20 um voxel (>= 20 voxels across), N picked evenly by size
     rank. The crop's voxel size is not stated (README), so 20 um is a placeholder scale: only
@@ -82,8 +83,9 @@ def main():
     work = os.path.join(a.out, "work")
     os.makedirs(work, exist_ok=True)
     labels = os.path.join(work, "furan_labels.tif")
-    # Otsu, not the newer surface default: keeps the documented, calibrated population.
+    # The defaults of then, not the newer ones: keeps the documented, calibrated population.
     subprocess.run([a.bin, "segment", crop, "--voxel-size", "20um", "--threshold", "otsu",
+                    "--markers", "h-maxima", "--no-merge", "--merge-over", "0.7",
                     "--out", labels],
                    check=True, capture_output=True)
     meshes = os.path.join(work, "furan_meshes")

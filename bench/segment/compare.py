@@ -88,10 +88,10 @@ def main():
     sk_out = os.path.join(a.out, "skimage_labels.tif")
     runs["scikit-image (peaks md=%d)" % a.min_distance] = (skimage_pipeline(a.grey, sk_out, a.min_distance), sk_out)
     configs = {
-        "grainbreak default (h-maxima h=1, 26-conn, spam merge > 0.7)": [],
-        "grainbreak bare spam (h-maxima h=1, 26-conn, --no-merge)": ["--no-merge"],
+        "grainbreak default (peaks md=2, 26-conn, saddle merge, ratio from the data)": [],
+        "grainbreak default markers, --no-merge": ["--no-merge"],
         "grainbreak peaks md=%d, 6-conn, --no-merge (skimage settings)" % a.min_distance: ["--markers", "peaks", "--min-distance", str(a.min_distance), "--connectivity", "6", "--no-merge"],
-        "grainbreak peaks md=%d + spam merge > 0.7 (26-conn)" % a.min_distance: ["--markers", "peaks", "--min-distance", str(a.min_distance)],
+        "grainbreak spam's chain (h-maxima h=1, spam merge > 0.7; the default until 2026-12-25)": ["--markers", "h-maxima", "--no-merge", "--merge-over", "0.7"],
         # The real-sand recipe (crates/segment/README.md): how much the hand-mask convention
         # costs on a phantom whose truth is the unbiased (ISO-50) edge.
         "grainbreak default + --iso-level 0.4 (real-sand recipe)": ["--iso-level", "0.4"],
