@@ -402,7 +402,8 @@ def test_bad_inputs_raise_the_right_exceptions(tmp_path, ph, grain):
 
 def test_help_lists_the_cli_options():
     doc = gb.segment.__doc__
-    assert "median_size = 3" in doc and "min_distance = 10" in doc
+    assert "median_size = 3" in doc and "min_distance = 2" in doc
+    assert "merge_saddle" in doc and "merge_over" in doc
     assert "crush" in gb.crush.__doc__ and "blocks" in gb.crush.__doc__
     assert "voxel_size" not in doc  # the spacing is an argument, not an option
 
