@@ -173,3 +173,21 @@ fn necked_contacts_get_the_necked_ratio() {
     assert_eq!(sc.n_pred, sc.n_gt);
     assert!(sc.sa50 >= 0.99, "{sc:?}");
 }
+
+#[test]
+fn the_merge_does_not_depend_on_the_thread_count() {
+    let (mask, _, shape) = facet_packing(3);
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| segment_mask(mask.clone(), shape, [1.0; 3], &SegmentParams::default()))
+            .unwrap()
+    };
+    let (a, sa) = run(1);
+    let (b, sb) = run(3);
+    assert_eq!(sa.saddle, sb.saddle);
+    assert!(sa.saddle.unwrap().merged > 0);
+    assert!(a == b, "labels differ between 1 and 3 threads");
+}
