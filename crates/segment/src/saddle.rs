@@ -31,6 +31,31 @@ use crate::grid::{check_shape, Shape};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
+/// Hasher for packed label pairs (`a << 32 | b`): the splitmix64 finaliser, so that every key
+/// bit reaches the low bits the table indexes by. SipHash costs several times more per
+/// boundary face and the keys are not attacker-controlled.
+#[derive(Default, Clone, Copy)]
+struct PairHasher(u64);
+
+impl std::hash::Hasher for PairHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(8) ^ u64::from(b)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+    fn write_u64(&mut self, k: u64) {
+        let mut z = k.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        self.0 = z ^ (z >> 31);
+    }
+}
+
+type PairMap = HashMap<u64, f32, std::hash::BuildHasherDefault<PairHasher>>;
+
 /// Merge ratio for volumes whose contacts are necks: inside the empty band 0.55-0.95 of
 /// grainbreak's dense phantom (0.70 and 0.75 give the same labels there; 0.85 leaves two more
 /// cut grains, 0.9 three).
@@ -171,36 +196,47 @@ pub fn saddle_graph(labels: &[u32], dist: &[f32], shape: Shape) -> Result<Saddle
     let n = labels.par_iter().copied().max().unwrap_or(0) as usize;
     let [nz, ny, nx] = shape;
     let plane = ny * nx;
-    type Found = (Vec<f32>, HashMap<(u32, u32), f32>);
+    type Found = (Vec<f32>, PairMap);
     // One accumulator per rayon split (a few per thread), not per slab: the per-label
     // maxima are n + 1 floats each, which per slab would be nz (n + 1) floats.
-    let empty = || -> Found { (vec![0f32; n + 1], HashMap::new()) };
+    let empty = || -> Found { (vec![0f32; n + 1], PairMap::default()) };
     let (max_dist, sad) = (0..nz)
         .into_par_iter()
         .fold(empty, |(mut maxd, mut sad), z| {
-            let mut see = |p: usize, q: usize| {
-                let (a, b) = (labels[p], labels[q]);
-                if a != 0 && b != 0 && a != b {
-                    let s = dist[p].min(dist[q]);
-                    let e = sad.entry((a.min(b), a.max(b))).or_insert(0.0);
-                    *e = e.max(s);
-                }
+            let mut see = |a: u32, b: u32, s: f32| {
+                let key = (u64::from(a.min(b)) << 32) | u64::from(a.max(b));
+                let e = sad.entry(key).or_insert(0.0);
+                *e = e.max(s);
             };
             for y in 0..ny {
+                let row = z * plane + y * nx;
+                let lr = &labels[row..row + nx];
+                let dr = &dist[row..row + nx];
+                // The next row and the next slice, where they exist.
+                let ln = (y + 1 < ny).then(|| &labels[row + nx..row + 2 * nx]);
+                let dn = (y + 1 < ny).then(|| &dist[row + nx..row + 2 * nx]);
+                let lz = (z + 1 < nz).then(|| &labels[row + plane..row + plane + nx]);
+                let dz = (z + 1 < nz).then(|| &dist[row + plane..row + plane + nx]);
                 for x in 0..nx {
-                    let p = z * plane + y * nx + x;
-                    let l = labels[p] as usize;
-                    if l != 0 {
-                        maxd[l] = maxd[l].max(dist[p]);
+                    let a = lr[x];
+                    if a == 0 {
+                        continue;
                     }
-                    if x + 1 < nx {
-                        see(p, p + 1);
+                    let da = dr[x];
+                    let m = &mut maxd[a as usize];
+                    *m = m.max(da);
+                    if x + 1 < nx && lr[x + 1] != a && lr[x + 1] != 0 {
+                        see(a, lr[x + 1], da.min(dr[x + 1]));
                     }
-                    if y + 1 < ny {
-                        see(p, p + nx);
+                    if let (Some(l), Some(d)) = (ln, dn) {
+                        if l[x] != a && l[x] != 0 {
+                            see(a, l[x], da.min(d[x]));
+                        }
                     }
-                    if z + 1 < nz {
-                        see(p, p + plane);
+                    if let (Some(l), Some(d)) = (lz, dz) {
+                        if l[x] != a && l[x] != 0 {
+                            see(a, l[x], da.min(d[x]));
+                        }
                     }
                 }
             }
@@ -216,7 +252,10 @@ pub fn saddle_graph(labels: &[u32], dist: &[f32], shape: Shape) -> Result<Saddle
             }
             (ma, sa)
         });
-    let mut saddles: Vec<((u32, u32), f32)> = sad.into_iter().collect();
+    let mut saddles: Vec<((u32, u32), f32)> = sad
+        .into_iter()
+        .map(|(k, v)| (((k >> 32) as u32, k as u32), v))
+        .collect();
     saddles.sort_unstable_by_key(|p| p.0);
     Ok(SaddleGraph { max_dist, saddles })
 }
