@@ -165,7 +165,7 @@ def main():
             continue
         w(f"## N_c convergence (`grainbreak convergence`, {os.path.basename(os.path.normpath(cdir))})\n")
         w("Table 1 as given with the crusher settings of that run (bench/dem/README.md); "
-          "\"first converged N_c\" is the first level whose next level changes the mean by < 5 %.\n")
+          "\"first converged N_c\" is the smallest level from which every further level run changes the mean by < 5 % per step.\n")
         text = open(md).read()
         body = text.split("\n", 1)[1] if text.startswith("# ") else text
         w(body.replace("\n## ", "\n### "))

@@ -96,7 +96,8 @@ pub struct ConvergenceVerdict {
     pub change_500_to_1000: Option<f64>,
     /// Whether `change_500_to_1000` is below [`CONVERGED_REL`].
     pub converged_at_500: Option<bool>,
-    /// The smallest N_c whose next level changes the mean by less than [`CONVERGED_REL`].
+    /// The smallest N_c from which every further level run changes the mean by less than
+    /// [`CONVERGED_REL`] per step; `None` when the last step does not.
     pub converged_n_cells: Option<usize>,
 }
 
@@ -287,11 +288,19 @@ pub fn verdicts(cells: &[ConvergenceCell]) -> Vec<ConvergenceVerdict> {
                 (Some(a), Some(b)) => Some((b - a).abs() / a),
                 _ => None,
             };
-            let converged_n_cells = levels.windows(2).find_map(|w| {
-                ((w[1].mean_sigma_f_pa - w[0].mean_sigma_f_pa).abs() / w[0].mean_sigma_f_pa
-                    < CONVERGED_REL)
-                    .then_some(w[0].n_cells)
-            });
+            // The smallest level from which every further step stays within the bar: a level
+            // whose next step is small but whose later ones are not (a plateau between two
+            // falls) is not converged.
+            let mut converged_n_cells = None;
+            for w in levels.windows(2).rev() {
+                let step =
+                    (w[1].mean_sigma_f_pa - w[0].mean_sigma_f_pa).abs() / w[0].mean_sigma_f_pa;
+                if step < CONVERGED_REL {
+                    converged_n_cells = Some(w[0].n_cells);
+                } else {
+                    break;
+                }
+            }
             ConvergenceVerdict {
                 grain: g,
                 section: s,
@@ -393,5 +402,22 @@ mod tests {
         });
         assert!(md.contains("| g | face | 250 | 2 | 25.00 | 5.7 |"), "{md}");
         assert!(md.contains("| g | face | 2.4 | yes | 500 |"), "{md}");
+        // A plateau between two falls is not convergence: 125 -> 250 moves 1 %, 250 -> 500
+        // 20 %, 500 -> 1000 3 %: converged from 500, not 125.
+        let runs = vec![
+            run("h", 125, 1, 30.3),
+            run("h", 250, 1, 30.0),
+            run("h", 500, 1, 24.0),
+            run("h", 1000, 1, 23.28),
+        ];
+        let v = verdicts(&summarise(&runs));
+        assert_eq!(v[0].converged_n_cells, Some(500));
+        // Still falling at the last step: none.
+        let runs = vec![run("k", 500, 1, 30.0), run("k", 1000, 1, 27.0)];
+        let v = verdicts(&summarise(&runs));
+        assert_eq!(
+            (v[0].converged_n_cells, v[0].converged_at_500),
+            (None, Some(false))
+        );
     }
 }
