@@ -161,6 +161,16 @@ fn phantom_segment_and_score_end_to_end() {
     let (g, _) = segment_and_score(&grey, &gt, &given_lab, &["--merge-saddle", "0.9"]);
     assert_eq!(g["saddle"]["ratio"].as_f64(), Some(0.9), "{g}");
     assert_eq!(g["saddle"]["given"].as_bool(), Some(true), "{g}");
+    // `off` is no saddle merge: no `saddle` record and more grains than the default.
+    let (off, _) = segment_and_score(&grey, &gt, &given_lab, &["--merge-saddle", "off"]);
+    assert!(
+        off["saddle"].is_null() && off["merge_saddle"].is_null(),
+        "{off}"
+    );
+    assert!(
+        off["n_grains"].as_u64() > s["n_grains"].as_u64(),
+        "{off}\n{s}"
+    );
     // The bare watershed of the default markers (--no-merge) over-splits: more grains.
     let spam_lab = dir.path().join("spam.tif");
     let (spam, _) = segment_and_score(&grey, &gt, &spam_lab, &["--no-merge"]);

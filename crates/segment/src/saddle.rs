@@ -28,6 +28,7 @@
 
 use crate::error::{Result, SegmentError};
 use crate::grid::{check_shape, Shape};
+use grainbreak_volume::union_find::{find, union};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
@@ -57,12 +58,13 @@ impl std::hash::Hasher for PairHasher {
 type PairMap = HashMap<u64, f32, std::hash::BuildHasherDefault<PairHasher>>;
 
 /// Merge ratio for volumes whose contacts are necks: inside the empty band 0.55-0.95 of
-/// grainbreak's dense phantom (0.70 and 0.75 give the same labels there; 0.85 leaves two more
-/// cut grains, 0.9 three).
+/// grainbreak's dense phantom (seed 1: 0.70 and 0.75 both give 101 grains for 100, SA50 0.990;
+/// 0.80 102, 0.85 104, 0.90 105).
 pub const SADDLE_RATIO_NECKED: f64 = 0.75;
 /// Merge ratio for volumes with flush contacts: a boundary whose saddle is within 2 % of the
-/// smaller piece's maximum is a cut through a body. On the dense gen2 cases 0.97 leaves more
-/// cut grains and 0.99 starts to keep them split (bench/segment/README-matrix.md).
+/// smaller piece's maximum is a cut through a body. On gen2 base (848 grains) 0.97 merges more
+/// contacts (740 grains, SA50 0.601), 0.99 keeps more cuts (834, SA50 0.563); 0.98 gives 786,
+/// 0.589 (bench/segment/README-matrix.md).
 pub const SADDLE_RATIO_FLUSH: f64 = 0.98;
 /// Upper end of the contact range of saddle ratios and lower end of the band.
 pub const SADDLE_BAND_LO: f64 = 0.55;
@@ -78,7 +80,7 @@ pub const SADDLE_DENSITY_RAMP: (f64, f64) = (0.45, 0.8);
 pub const SADDLE_MIN_DYNAMIC: f64 = 1.0;
 /// Fewer contact pairs (ratio below [`SADDLE_BAND_LO`]) than this are too few to read the
 /// packing from; the flush ratio is then used, which merges only cuts through a body (gen2's
-/// sparse case has 14: its touching grains do meet along facets, and 0.75 merges 40 of them).
+/// sparse case has 14; at 0.75 it gives 523 grains for 563, at 0.98 564).
 pub const SADDLE_MIN_CONTACTS: usize = 30;
 
 /// The pieces of a label image and where they meet on the distance map: for each label its
@@ -144,26 +146,34 @@ impl SaddleGraph {
         // Decreasing ratio, ties by pair: the order does not depend on hash or thread order.
         pairs.sort_by(|x, y| y.0.total_cmp(&x.0).then((x.1, x.2).cmp(&(y.1, y.2))));
         let mut parent: Vec<u32> = (0..=n as u32).collect();
-        fn root(p: &mut [u32], mut a: u32) -> u32 {
-            while p[a as usize] != a {
-                p[a as usize] = p[p[a as usize] as usize];
-                a = p[a as usize];
-            }
-            a
-        }
         let mut merges = 0;
         for (_, a, b, s) in pairs {
-            let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
+            let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
             if ra == rb || ratio(s, maxd[ra as usize], maxd[rb as usize]) < min_ratio {
                 continue;
             }
+            // The workspace's union keeps the smaller root: the group's maximum goes there.
+            union(&mut parent, ra, rb);
             let (keep, gone) = (ra.min(rb), ra.max(rb));
-            parent[gone as usize] = keep;
             maxd[keep as usize] = maxd[keep as usize].max(maxd[gone as usize]);
             merges += 1;
         }
-        let map = (0..=n as u32).map(|l| root(&mut parent, l)).collect();
+        let map = (0..=n as u32).map(|l| find(&mut parent, l)).collect();
         Ok((map, merges))
+    }
+
+    /// The merge at `given`, or (with `None`) at the ratio [`choose_saddle_ratio`] reads from
+    /// these pairs: the label map of [`Self::merge`] and what was chosen and merged. The one
+    /// place both the in-memory and the chunked pipeline decide the merge.
+    pub fn merge_choosing(&self, given: Option<f64>) -> Result<(Vec<u32>, SaddleChoice)> {
+        let mut choice = choose_saddle_ratio(&self.ratios());
+        if let Some(r) = given {
+            choice.ratio = r;
+            choice.given = true;
+        }
+        let (map, merged) = self.merge(choice.ratio)?;
+        choice.merged = merged;
+        Ok((map, choice))
     }
 }
 
@@ -311,15 +321,8 @@ pub fn merge_saddle_auto(
     if let Some(r) = ratio {
         check_ratio(r)?;
     }
-    let g = saddle_graph(labels, dist, shape)?;
-    let mut choice = choose_saddle_ratio(&g.ratios());
-    if let Some(r) = ratio {
-        choice.ratio = r;
-        choice.given = true;
-    }
-    let (map, merged) = g.merge(choice.ratio)?;
-    choice.merged = merged;
-    if merged > 0 {
+    let (map, choice) = saddle_graph(labels, dist, shape)?.merge_choosing(ratio)?;
+    if choice.merged > 0 {
         labels.par_iter_mut().for_each(|l| *l = map[*l as usize]);
         crate::label::relabel_sequential(labels);
     }

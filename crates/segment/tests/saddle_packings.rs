@@ -10,25 +10,30 @@ use grainbreak_segment::saddle::{SADDLE_RATIO_FLUSH, SADDLE_RATIO_NECKED};
 use grainbreak_segment::score::{score, ScoreOptions};
 use rand::{Rng, SeedableRng};
 
+/// Points on a grid of `counts` cells of edge `pitch` (one at each cell centre), each moved
+/// by up to `jitter` voxels along every axis.
+fn jittered_grid(seed: u64, counts: [usize; 3], pitch: f64, jitter: f64) -> Vec<[f64; 3]> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::new();
+    for gz in 0..counts[0] {
+        for gy in 0..counts[1] {
+            for gx in 0..counts[2] {
+                let mut at =
+                    |g: usize| pitch * (g as f64 + 0.5) + rng.random_range(-jitter..jitter);
+                out.push([at(gz), at(gy), at(gx)]);
+            }
+        }
+    }
+    out
+}
+
 /// A 48 x 96 x 96 box of Voronoi cells (seeds on a jittered 12-voxel grid): a voxel belongs to
 /// its nearest seed; cells are rounded by a ball of radius 7.5 about their seed, and a pair of
 /// neighbours is either a flush contact (probability 0.6: solid up to their shared bisector
 /// plane, the gen2 generator's facet contacts) or separated by a two-voxel gap.
 fn facet_packing(seed: u64) -> (Vec<bool>, Vec<u32>, [usize; 3]) {
     let shape = [48, 96, 96];
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut seeds = Vec::new();
-    for gz in 0..4 {
-        for gy in 0..8 {
-            for gx in 0..8 {
-                let j = |g: usize, r: &mut rand_chacha::ChaCha8Rng| {
-                    6.0 + 12.0 * g as f64 + r.random_range(-2.5..2.5)
-                };
-                seeds.push([j(gz, &mut rng), j(gy, &mut rng), j(gx, &mut rng)]);
-            }
-        }
-    }
-    let n = seeds.len();
+    let seeds = jittered_grid(seed, [4, 8, 8], 12.0, 2.5);
     // Contact or gap per pair, drawn once (the pair's own hash, so the draw is symmetric).
     let contact = |a: usize, b: usize| {
         let (a, b) = (a.min(b) as u64, a.max(b) as u64);
@@ -69,26 +74,14 @@ fn facet_packing(seed: u64) -> (Vec<bool>, Vec<u32>, [usize; 3]) {
             }
         }
     }
-    assert!(n == 256);
     (mask, truth, shape)
 }
 
-/// Balls of radius 8 on a jittered 15-voxel grid, overlapping their neighbours slightly where
-/// the jitter brings them closer than 16: contacts are necks.
+/// Balls of radius 8 on a jittered 15-voxel grid (centres 13-17 voxels apart), most overlapping
+/// their neighbours a little: contacts are necks.
 fn necked_packing(seed: u64) -> (Vec<bool>, Vec<u32>, [usize; 3]) {
     let shape = [46, 92, 92];
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut centres = Vec::new();
-    for gz in 0..3 {
-        for gy in 0..6 {
-            for gx in 0..6 {
-                let j = |g: usize, r: &mut rand_chacha::ChaCha8Rng| {
-                    8.0 + 15.0 * g as f64 + r.random_range(-1.0..1.0)
-                };
-                centres.push([j(gz, &mut rng), j(gy, &mut rng), j(gx, &mut rng)]);
-            }
-        }
-    }
+    let centres = jittered_grid(seed, [3, 6, 6], 15.0, 1.0);
     let [nz, ny, nx] = shape;
     let mut mask = vec![false; nz * ny * nx];
     let mut truth = vec![0u32; nz * ny * nx];

@@ -411,21 +411,8 @@ impl StudyConfig {
         if self.segment.min_distance == 0 {
             return Err(field("segment.min_distance", "must be at least 1 voxel"));
         }
-        if !matches!(self.segment.merge_saddle.as_str(), "auto" | "off")
-            && !self
-                .segment
-                .merge_saddle
-                .parse::<f64>()
-                .is_ok_and(|r| r > 0.0 && r <= 1.0)
-        {
-            return Err(field(
-                "segment.merge_saddle",
-                format!(
-                    "`{}` is not `auto`, `off` or a ratio in (0, 1]",
-                    self.segment.merge_saddle
-                ),
-            ));
-        }
+        grainbreak_segment::pipeline::SaddleMerge::parse(&self.segment.merge_saddle)
+            .map_err(|e| field("segment.merge_saddle", e))?;
         if let Some(t) = self.segment.merge_over {
             if !(t > 0.0 && t.is_finite()) {
                 return Err(field("segment.merge_over", "must be positive"));

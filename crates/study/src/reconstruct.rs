@@ -124,14 +124,8 @@ pub(crate) fn segment_params(
         },
         threshold,
         markers: s.markers.with(s.h, s.min_distance, false),
-        merge_saddle: match s.merge_saddle.as_str() {
-            "off" => None,
-            "auto" => Some(SaddleMerge::Auto),
-            // validate() has checked the number.
-            r => Some(SaddleMerge::Ratio(r.parse::<f64>().map_err(|_| {
-                stage("segment")(format!("segment.merge_saddle `{r}`"))
-            })?)),
-        },
+        merge_saddle: SaddleMerge::parse(&s.merge_saddle)
+            .map_err(|e| stage("segment.merge_saddle")(e))?,
         merge_over: s.merge_over,
         min_grain_voxels: s.min_grain_voxels,
         ..SegmentParams::default()

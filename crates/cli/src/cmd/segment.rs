@@ -148,8 +148,8 @@ pub struct Args {
     /// Merge neighbouring pieces whose boundary on the distance map is no neck: the saddle
     /// reaches RATIO (in (0, 1]) of the smaller piece's maximum distance. `auto` (the default)
     /// chooses RATIO from the volume's saddle ratios: 0.75 where contacts are necks, 0.98
-    /// where grains meet along flat facets (crates/segment/README.md).
-    #[arg(long, value_name = "auto|RATIO")]
+    /// where grains meet along flat facets (crates/segment/README.md); `off` = none.
+    #[arg(long, value_name = "auto|off|RATIO")]
     pub merge_saddle: Option<String>,
     /// Re-split grains whose spam under-segmentation coefficient (convex / actual volume) exceeds this (e.g. 1.15).
     #[arg(long)]
@@ -253,15 +253,8 @@ pub fn params(a: &Args, spacing: [f64; 3]) -> Result<SegmentParams> {
         merge_over: a.merge_over,
         merge_saddle: match a.merge_saddle.as_deref() {
             None if a.no_merge => None,
-            None | Some("auto") => Some(SaddleMerge::Auto),
-            Some(r) => Some(SaddleMerge::Ratio(
-                r.parse::<f64>()
-                    .ok()
-                    .filter(|r| r.is_finite() && *r > 0.0 && *r <= 1.0)
-                    .with_context(|| {
-                        format!("--merge-saddle `{r}`: use auto or a ratio in (0, 1]")
-                    })?,
-            )),
+            None => Some(SaddleMerge::Auto),
+            Some(r) => SaddleMerge::parse(r).map_err(|e| anyhow::anyhow!("--merge-saddle {e}"))?,
         },
         resplit_under: a.resplit_under,
         resplit_h: a.resplit_h,

@@ -3,8 +3,8 @@
 use super::labels::Tables;
 use crate::error::{Result, SegmentError};
 use crate::grid::Shape;
-use crate::pipeline::{SaddleMerge, SegmentParams, SegmentSummary};
-use crate::saddle::{choose_saddle_ratio, SaddleGraph};
+use crate::pipeline::{SegmentParams, SegmentSummary};
+use crate::saddle::SaddleGraph;
 use std::collections::HashMap;
 
 /// The saddle merge or spam's over-segmentation merge, border and small-grain removal and
@@ -67,16 +67,9 @@ pub(super) fn decide(
             })
             .collect();
         saddles.sort_unstable_by_key(|p| p.0);
-        let g = SaddleGraph { max_dist, saddles };
-        let mut choice = choose_saddle_ratio(&g.ratios());
-        if let SaddleMerge::Ratio(r) = m {
-            choice.ratio = r;
-            choice.given = true;
-        }
-        let (map, merged) = g.merge(choice.ratio)?;
-        choice.merged = merged;
+        let (map, choice) = SaddleGraph { max_dist, saddles }.merge_choosing(m.given())?;
         group = map;
-        summary.merged += merged;
+        summary.merged += choice.merged;
         summary.saddle = Some(choice);
     }
     if let Some(thr) = params.merge_over {

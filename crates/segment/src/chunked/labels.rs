@@ -94,6 +94,9 @@ pub(super) fn sample_inscribed_radius<T: Grey>(
     Ok(r_max)
 }
 
+/// Face contacts along z, y, x of two names in one core, and the highest saddle on them.
+type PairFaces = ([u64; 3], f32);
+
 /// What one chunk adds to the [`Tables`], kept as a record in the store so that a resumed
 /// run need not segment the chunk again (its labels are already stored).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -192,9 +195,10 @@ pub(super) fn label_chunk<T: Grey>(
     let mut sizes: Vec<u64> = Vec::new();
     let mut border: HashSet<u64> = HashSet::new();
     let mut out = vec![0u32; core[0] * core[1] * core[2]];
-    let mut contacts: HashMap<(u64, u64), [u64; 3]> = HashMap::new();
+    // Per touching pair of names: face contacts along z, y, x and the highest saddle, in one
+    // entry so that a boundary face costs one lookup.
+    let mut contacts: HashMap<(u64, u64), PairFaces> = HashMap::new();
     let mut max_dist: Vec<f32> = Vec::new();
-    let mut saddles: HashMap<(u64, u64), f32> = HashMap::new();
     // An all-solid chunk has no distance map (every distance is unbounded); 0 stands in.
     let d_at = |i: usize| dist.get(i).copied().unwrap_or(0.0);
     let mut k = 0;
@@ -234,10 +238,9 @@ pub(super) fn label_chunk<T: Grey>(
                         if m != 0 && m != l {
                             let b = name[m as usize];
                             if a != b {
-                                let key = (a.min(b), a.max(b));
-                                contacts.entry(key).or_default()[axis] += 1;
-                                let sd = saddles.entry(key).or_insert(0.0);
-                                *sd = sd.max(di.min(d_at(j)));
+                                let e = contacts.entry((a.min(b), a.max(b))).or_default();
+                                e.0[axis] += 1;
+                                e.1 = e.1.max(di.min(d_at(j)));
                             }
                         }
                     };
@@ -257,12 +260,11 @@ pub(super) fn label_chunk<T: Grey>(
     }
     let mut border: Vec<u64> = border.into_iter().collect();
     border.sort_unstable();
-    let mut contacts: Vec<(u64, u64, [u64; 3])> =
-        contacts.into_iter().map(|((a, b), v)| (a, b, v)).collect();
-    contacts.sort_unstable_by_key(|&(a, b, _)| (a, b));
-    let mut saddles: Vec<(u64, u64, f32)> =
-        saddles.into_iter().map(|((a, b), v)| (a, b, v)).collect();
-    saddles.sort_unstable_by_key(|&(a, b, _)| (a, b));
+    let mut pairs: Vec<((u64, u64), PairFaces)> = contacts.into_iter().collect();
+    pairs.sort_unstable_by_key(|p| p.0);
+    let contacts: Vec<(u64, u64, [u64; 3])> =
+        pairs.iter().map(|&((a, b), (c, _))| (a, b, c)).collect();
+    let saddles: Vec<(u64, u64, f32)> = pairs.iter().map(|&((a, b), (_, s))| (a, b, s)).collect();
     let rec = ChunkRecord {
         keys,
         sizes,

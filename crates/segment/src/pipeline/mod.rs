@@ -11,10 +11,11 @@
 //! caller): b + b while the median runs; b + b + 3 while the surface threshold runs (the phase
 //! side and two buffers for its 3x3x3 minimum and maximum); b + 1 + 4 + 1 while holes are
 //! filled (mask, background labels and flags); then, with the grey volume freed as the CLI does ([`solid`] then
-//! [`segment_solid`]), mask 1 + EDT 4 + marker flags 1 (h-maxima keeps hash sets, not a
-//! per-voxel array), and at the peak, the watershed, mask 1 + EDT 4 + labels 4 plus the flood
-//! queues. Measured (whole process, `tests/memory.rs`): 10.1 bytes/voxel on the paper's
-//! 90 x 1400 x 1400 scan size (1.78 GB); the crate README has the 1000^3 figure. The percentile
+//! [`segment_solid`]), mask 1 + EDT 4 + the markers' maximum filter 4 (peak_local_max; h-maxima
+//! keeps 1 byte of flags and hash sets), and at the peak, the watershed, mask 1 + EDT 4 + labels 4 plus the flood
+//! queues. Measured (whole process, `tests/memory.rs`): 10.0 bytes/voxel on the paper's
+//! 90 x 1400 x 1400 scan size (1.76 GB; 10.1 with the former h-maxima default); the crate
+//! README has the 1000^3 figure (former default). The percentile
 //! normalisation adds 4 bytes/voxel (an f32 copy) while the denoising runs.
 
 use crate::binary::{binary_opening, fill_holes, remove_small_objects};
@@ -560,11 +561,7 @@ fn mask_to_labels(
     if let Some(m) = params.merge_saddle {
         clock.start("merge_by_saddle");
         dist.par_iter_mut().for_each(|d| *d = -*d);
-        let given = match m {
-            SaddleMerge::Auto => None,
-            SaddleMerge::Ratio(r) => Some(r),
-        };
-        let c = merge_saddle_auto(&mut labels, &dist, shape, given)?;
+        let c = merge_saddle_auto(&mut labels, &dist, shape, m.given())?;
         summary.merged += c.merged;
         summary.saddle = Some(c);
         clock.stop("merge_by_saddle");

@@ -126,6 +126,31 @@ pub enum SaddleMerge {
     Ratio(f64),
 }
 
+impl SaddleMerge {
+    /// Reads `auto`, `off` (no saddle merge: `None`) or a ratio in (0, 1], as the command line
+    /// and study.toml spell it; anything else is an error naming the allowed values.
+    pub fn parse(text: &str) -> std::result::Result<Option<Self>, String> {
+        match text {
+            "auto" => Ok(Some(SaddleMerge::Auto)),
+            "off" => Ok(None),
+            r => r
+                .parse::<f64>()
+                .ok()
+                .filter(|r| r.is_finite() && *r > 0.0 && *r <= 1.0)
+                .map(|r| Some(SaddleMerge::Ratio(r)))
+                .ok_or_else(|| format!("`{text}` is not `auto`, `off` or a ratio in (0, 1]")),
+        }
+    }
+
+    /// The ratio given, `None` for [`SaddleMerge::Auto`].
+    pub fn given(self) -> Option<f64> {
+        match self {
+            SaddleMerge::Auto => None,
+            SaddleMerge::Ratio(r) => Some(r),
+        }
+    }
+}
+
 /// All parameters of [`segment`].
 #[derive(Clone, Debug)]
 pub struct SegmentParams {
